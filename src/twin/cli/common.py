@@ -1,0 +1,117 @@
+"""Options shared by several subcommands: model, design, machine, profile, windows, integrator."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from twin import design as design_mod
+from twin import machine as machine_mod
+from twin.design import Design, preset
+from twin.errors import InputError
+from twin.machine import Machine
+from twin.metrics import Windows
+from twin.model import TwinModel, load_model, models_dir
+from twin.profiles import SpinProfile
+from twin.simulation import INTEGRATORS, SimOptions
+
+
+def number(text: str, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(f"{what} must be a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{what} must be finite, got {text!r}")
+    return v
+
+
+def window(text: str) -> tuple[float, float]:
+    try:
+        a, b = text.split(":")
+        return float(a), float(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B in seconds, got {text!r}") from None
+
+
+def add_model_args(p: argparse.ArgumentParser, design: bool = True) -> None:
+    g = p.add_argument_group("model")
+    g.add_argument("--model", help="MJCF file or shipped model name (default: washer2d)")
+    if design:
+        g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: the model's own)")
+    g.add_argument("--machine", help="machine JSON file, or a shipped machine name (default: the model's own)")
+    g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help=f"override a design variable ({' '.join(design_mod.FIELDS)}) or machine parameter "
+                        f"({' '.join(machine_mod.FIELDS)}); repeatable")
+
+
+def add_profile_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("spin profile and windows")
+    g.add_argument("--profile", default="ramp",
+                   help="ramp (paper eq. 3), updown (ramp, hold, stop) or a CSV file with columns t,rpm")
+    g.add_argument("--rpm", type=float, default=900.0, help="top spin speed (default 900)")
+    g.add_argument("--tau", type=float, default=1.8, help="ramp time constant in s (default 1.8)")
+    g.add_argument("--duration", type=float, default=None, help="simulated time in s (default 12, or the CSV's)")
+    g.add_argument("--down-at", type=float, default=None, help="updown: time the drum starts to stop (s)")
+    g.add_argument("--transient", type=window, default=(0.0, 5.0), metavar="A:B",
+                   help="transient window in s (default 0:5)")
+    g.add_argument("--steady", type=window, default=None, metavar="A:B",
+                   help="steady window in s (default 10:12 of a 12 s run)")
+    g = p.add_argument_group("integration")
+    g.add_argument("--dt", type=float, default=SimOptions.timestep_s, help="timestep in s (default %(default)s)")
+    g.add_argument("--integrator", default=SimOptions.integrator, choices=sorted(INTEGRATORS))
+    g.add_argument("--gravity", action="store_true", help="simulate with gravity and spring preload")
+    g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+
+
+def resolve_machine_path(name: str) -> Path:
+    p = Path(name)
+    shipped = models_dir() / f"{name}.json"
+    if p.suffix != ".json" and not p.exists() and shipped.exists():
+        return shipped
+    return p
+
+
+def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
+    twin = load_model(args.model)
+    design = preset(args.design) if getattr(args, "design", None) else twin.design
+    machine = Machine.load(resolve_machine_path(args.machine), base=twin.machine) if args.machine else twin.machine
+    d_changes, m_changes = {}, {}
+    for item in args.set:
+        if "=" not in item:
+            raise InputError(f"--set expects NAME=VALUE, got {item!r}")
+        name, value = (s.strip() for s in item.split("=", 1))
+        if name in design_mod.FIELDS:
+            d_changes[name] = number(value, f"--set {name}")
+        elif name in machine_mod.FIELDS or name in machine_mod.ALIASES:
+            m_changes[name] = number(value, f"--set {name}")
+        else:
+            raise InputError(f"unknown --set name {name!r}; expected a design variable "
+                             f"({', '.join(design_mod.FIELDS)}) or machine parameter ({', '.join(machine_mod.FIELDS)})")
+    return twin, design.replace(**d_changes), machine.replace(**m_changes)
+
+
+def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
+    if args.duration is not None and args.duration <= 0:
+        raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    if args.profile in ("ramp", "updown"):
+        profile = SpinProfile(kind=args.profile, rpm=args.rpm, tau_s=args.tau,
+                              duration_s=args.duration or (20.0 if args.profile == "updown" else 12.0),
+                              down_at_s=args.down_at)
+    else:
+        if not Path(args.profile).exists():
+            raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
+        profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
+    steady = args.steady or (max(0.0, profile.duration_s - 2.0), profile.duration_s)
+    if args.profile == "updown" and args.steady is None:
+        end = profile.down_at_s
+        steady = (max(0.0, end - 2.0), end)
+    windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
+    windows.check(profile.duration_s)
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be >= 1, got {args.threads}")
+    if not (args.dt > 0):
+        raise InputError(f"--dt must be > 0 s, got {args.dt}")
+    options = SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads)
+    return profile, windows, options

@@ -1,0 +1,95 @@
+"""twin simulate: one design through a spin-up; the paper's measures as a table, JSON and CSV."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from twin.cli import common
+from twin.metrics import METRIC_KEYS, compute_metrics, stepping_margin
+from twin.output import check_writable, write_csv, write_json
+from twin.profiles import RPM
+from twin.simulation import simulate
+
+ORDER = 10
+
+LABELS = {
+    "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
+    "z_tr_max_mm": "z transient max (mm)", "z_tr_min_mm": "z transient min (mm)",
+    "x_ss_amp_mm": "x steady amplitude (mm)", "z_ss_amp_mm": "z steady amplitude (mm)",
+    "radial_max_mm": "radial max (mm)", "span_st_m": "Span_st (m)", "span_tr_m": "Span_tr (m)",
+    "f1": "f1 (1/m)", "f2": "f2 (1/m)", "f3": "f3 (1/m)",
+    "stepping_margin_N": "stepping margin (N)", "stepping_ok": "stepping check",
+}
+
+
+def add_parser(sub):
+    p = sub.add_parser("simulate", help="simulate one design and print the paper's vibration measures",
+                       description="Simulate one design through a spin profile and print the paper's measures.")
+    common.add_model_args(p)
+    common.add_profile_args(p)
+    g = p.add_argument_group("output")
+    g.add_argument("--json", help="write design, machine, profile, metrics and status as JSON")
+    g.add_argument("--csv", help="write the trajectory (t, x, z, spin, cabinet forces) as CSV")
+    g.add_argument("--export", help="write the model with this design and machine as MJCF")
+    p.set_defaults(run=run)
+
+
+def result_dict(twin, traj, metrics, windows, options) -> dict:
+    return {
+        "model": twin.where,
+        "design": traj.design.as_dict(),
+        "machine": traj.machine.as_dict(),
+        "profile": traj.profile.as_dict(),
+        "windows": windows.as_dict(),
+        "integrator": {"name": options.integrator, "timestep_s": options.timestep_s, "gravity": options.gravity},
+        "metrics": metrics.as_dict(),
+        "status": traj.status,
+        "message": traj.message,
+    }
+
+
+def trajectory_columns(traj) -> dict[str, np.ndarray]:
+    return {
+        "t_s": traj.t, "x_mm": traj.x * 1e3, "z_mm": traj.z * 1e3, "spin_rpm": traj.spin / RPM,
+        "spin_command_rpm": traj.spin_command / RPM, "f_hor_N": traj.f_hor, "f_ver_N": traj.f_ver,
+        "stepping_margin_N": stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg,
+                                             traj.machine.friction),
+        "ax_m_s2": traj.acc[:, 0], "ay_m_s2": traj.acc[:, 1], "az_m_s2": traj.acc[:, 2],
+    }
+
+
+def format_table(result: dict) -> str:
+    d, m, pr = result["design"], result["machine"], result["profile"]
+    lines = [
+        f"model   {result['model']}",
+        "design  " + "  ".join(f"{k}={v:.6g}" for k, v in d.items()),
+        "machine " + "  ".join(f"{k}={v:.6g}" for k, v in m.items()),
+        "profile " + "  ".join(f"{k}={v}" for k, v in pr.items()),
+        f"status  {result['status']}" + (f" ({result['message']})" if result["message"] else ""),
+    ]
+    if result["status"] == "ok":
+        lines.append("")
+        for k in METRIC_KEYS:
+            v = result["metrics"][k]
+            text = ("pass" if v else "FAIL (the cabinet can step)") if k == "stepping_ok" else f"{v:10.4f}"
+            lines.append(f"  {LABELS[k]:<26} {text}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    twin, design, machine = common.model_design_machine(args)
+    profile, windows, options = common.profile_windows_options(args)
+    for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.export, "--export")):
+        check_writable(path, what)
+    traj = simulate(twin, design, machine, profile, options)[0]
+    metrics = compute_metrics(traj, windows)
+    result = result_dict(twin, traj, metrics, windows, options)
+    if args.json:
+        write_json(args.json, result)
+    if args.csv:
+        write_csv(args.csv, trajectory_columns(traj))
+    if args.export:
+        from twin.output import atomic_write_text
+        atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity))
+    print(format_table(result))
+    return 0 if traj.ok else 3

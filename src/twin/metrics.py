@@ -1,0 +1,130 @@
+"""Vibration measures of a trajectory (PAPER.md sections 2-3): Table-2 extremes, spans, f1-f3, stepping."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from twin.errors import InputError
+from twin.simulation import Trajectory
+
+GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
+
+METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
+               "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N")
+
+
+@dataclasses.dataclass(frozen=True)
+class Windows:
+    """Transient window [a, b) and steady window [a, b] in seconds."""
+
+    transient: tuple[float, float] = (0.0, 5.0)
+    steady: tuple[float, float] = (10.0, 12.0)
+
+    def __post_init__(self):
+        for name in ("transient", "steady"):
+            a, b = getattr(self, name)
+            if not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= a:
+                raise InputError(f"{name} window must be A:B with 0 <= A < B, got {a}:{b}")
+
+    def check(self, duration_s: float) -> None:
+        for name in ("transient", "steady"):
+            a, b = getattr(self, name)
+            if b > duration_s + 1e-9:
+                raise InputError(f"{name} window {a}:{b} s ends after the run ({duration_s} s)")
+
+    def as_dict(self) -> dict:
+        return {"transient_s": list(self.transient), "steady_s": list(self.steady)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Metrics:
+    """PAPER.md Table 2 measures (mm, signed: *_min_mm is below zero when the tub goes negative),
+    spans (m), fitness values f1-f3 (1/m) and the stepping check.
+
+    stepping_margin_N = min over t of (f_ver + M g) fc - |f_hor|, with f_ver the dynamic vertical
+    force of the suspension on the cabinet, positive downward, and f_hor the horizontal one;
+    the design passes (stepping_ok) when the margin stays above zero. Diverged runs hold NaN.
+    """
+
+    x_tr_max_mm: float
+    x_tr_min_mm: float
+    z_tr_max_mm: float
+    z_tr_min_mm: float
+    x_ss_amp_mm: float
+    z_ss_amp_mm: float
+    radial_max_mm: float
+    span_st_m: float
+    span_tr_m: float
+    f1: float
+    f2: float
+    f3: float
+    stepping_ok: bool
+    stepping_margin_N: float
+    status: str = "ok"
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in METRIC_KEYS}
+
+    def fitness(self, name: str) -> float:
+        """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it."""
+        if self.status != "ok" or not self.stepping_ok:
+            return 0.0
+        return float(getattr(self, name))
+
+    @classmethod
+    def diverged(cls) -> "Metrics":
+        nan = float("nan")
+        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status="diverged")
+
+
+def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
+    """Extreme (max for sign +1, min for -1) of y over the mask, refined by a parabola through the
+    three samples around it (a sampled sine's peak would otherwise sit up to a few % low)."""
+    idx = np.flatnonzero(mask)
+    i = idx[np.argmax(sign * y[idx])]
+    v = sign * y[i]
+    if idx[0] < i < idx[-1]:
+        a, b, c = sign * y[i - 1], v, sign * y[i + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            v = b - (a - c) ** 2 / (8 * den)
+    return float(sign * v)
+
+
+def stepping_margin(f_hor: np.ndarray, f_ver: np.ndarray, machine_mass_kg: float, friction: float) -> np.ndarray:
+    """(f_ver + M g) fc - |f_hor| at each time (N): > 0 means friction holds the cabinet (eq. 21)."""
+    return (f_ver + machine_mass_kg * GRAVITY) * friction - np.abs(f_hor)
+
+
+def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics:
+    """The paper's measures of one trajectory, with the transient/steady windows given."""
+    windows = windows or Windows()
+    if not traj.ok:
+        return Metrics.diverged()
+    t = traj.t
+    eps = 1e-9
+    tr = (t >= windows.transient[0] - eps) & (t < windows.transient[1] - eps)
+    st = (t >= windows.steady[0] - eps) & (t <= windows.steady[1] + eps)
+    if tr.sum() < 3 or st.sum() < 3:
+        raise InputError("transient and steady windows must each hold at least 3 samples")
+    ext = {}
+    for name, y in (("x", traj.x), ("z", traj.z)):
+        for wname, mask in (("tr", tr), ("st", st)):
+            ext[name, wname] = (_peak(t, y, mask, +1), _peak(t, y, mask, -1))
+    span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
+    span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
+    radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
+    margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
+    margin = float(np.min(margin_t))
+    return Metrics(
+        x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
+        z_tr_max_mm=1e3 * ext["z", "tr"][0], z_tr_min_mm=1e3 * ext["z", "tr"][1],
+        x_ss_amp_mm=1e3 * (ext["x", "st"][0] - ext["x", "st"][1]) / 2,
+        z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
+        radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
+        f1=1.0 / radial, f2=1.0 / span_st, f3=1.0 / span_st + 1.0 / span_tr,
+        stepping_ok=bool(margin > 0), stepping_margin_N=margin,
+    )

@@ -1,0 +1,238 @@
+"""Headless batched simulation: many (design, machine) pairs in one multi-threaded mujoco.rollout."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable, Sequence
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from twin import names
+from twin.design import Design
+from twin.errors import InputError
+from twin.machine import Machine
+from twin.model import TwinModel
+from twin.profiles import SpinProfile
+
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+# A tub that leaves the cabinet by this much, or a drum that misses its command by this much,
+# has diverged (an explicit integrator can blow up without MuJoCo noticing: API_NOTES 1.6).
+DIVERGED_EXCURSION_M = 0.5
+DIVERGED_SPIN_ERROR = 0.5  # fraction of the profile's top speed (plus 10 rad/s)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """Integrator settings (chosen by the convergence study in scripts/convergence.py)."""
+
+    timestep_s: float = 0.005
+    integrator: str = "rk4"
+    gravity: bool = False
+    nthread: int | None = None  # None: all cores
+    chunk: int = 64  # designs per rollout call (bounds memory)
+
+    def __post_init__(self):
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"unknown integrator {self.integrator!r}; expected one of {', '.join(INTEGRATORS)}")
+        if not (self.timestep_s > 0):
+            raise InputError(f"timestep must be > 0 s, got {self.timestep_s!r}")
+        if self.chunk < 1:
+            raise InputError(f"chunk must be >= 1, got {self.chunk!r}")
+
+    def threads(self) -> int:
+        return max(1, self.nthread or os.cpu_count() or 1)
+
+
+@dataclasses.dataclass
+class Trajectory:
+    """One simulated run, sampled every timestep from t = 0 to the profile's duration.
+
+    x, z: tub centre displacement from equilibrium (m); angle (rad) and spin (rad/s) of the drum;
+    acc: accelerometer on the tub (m/s^2, site frame, includes gravity when it is on);
+    tension: axial force of each element (N, > 0 pulls), in names.ELEMENTS order;
+    force: the force the suspension puts on the cabinet, dynamic part, world (x, z) (N).
+    """
+
+    design: Design
+    machine: Machine
+    profile: SpinProfile
+    t: np.ndarray
+    x: np.ndarray
+    z: np.ndarray
+    angle: np.ndarray
+    spin: np.ndarray
+    spin_command: np.ndarray
+    acc: np.ndarray
+    tension: np.ndarray
+    force: np.ndarray
+    status: str = "ok"
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def f_hor(self) -> np.ndarray:
+        """Horizontal force on the cabinet (N, +x)."""
+        return self.force[:, 0]
+
+    @property
+    def f_ver(self) -> np.ndarray:
+        """Vertical force on the cabinet (N), positive downward (pressing the cabinet on the floor)."""
+        return -self.force[:, 1]
+
+
+def _broadcast(designs, machines):
+    designs = list(designs)
+    machines = list(machines)
+    if len(designs) == 1 and len(machines) > 1:
+        designs = designs * len(machines)
+    if len(machines) == 1 and len(designs) > 1:
+        machines = machines * len(designs)
+    if len(designs) != len(machines):
+        raise InputError(f"got {len(designs)} designs and {len(machines)} machines; give one or the same number")
+    return designs, machines
+
+
+def _sensor(model: mujoco.MjModel, sens: np.ndarray, name: str) -> np.ndarray:
+    i = model.sensor(name).id
+    adr, dim = model.sensor_adr[i], model.sensor_dim[i]
+    out = sens[..., adr:adr + dim]
+    return out[..., 0] if dim == 1 else out
+
+
+def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray) -> np.ndarray:
+    """Velocity-servo command with inertia feed-forward, so the drum follows the profile closely.
+
+    A velocity actuator gives torque kv (u - w); with u = w_cmd + I w_cmd' / kv the servo supplies
+    the torque the drum's spin inertia I needs and only corrects the small remainder.
+    """
+    a = model.actuator(names.SPIN_ACTUATOR)
+    kv = float(a.gainprm[0])
+    if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
+        raise InputError(f"actuator {names.SPIN_ACTUATOR!r} must be a velocity servo (kv > 0)")
+    dof = model.jnt_dofadr[model.joint(names.DRUM_JOINT).id]
+    inertia = float(model.dof_M0[dof])
+    return profile.omega(t_mid) + inertia * profile.domega(t_mid) / kv
+
+
+def _options_into(model: mujoco.MjModel, options: SimOptions) -> None:
+    model.opt.timestep = options.timestep_s
+    model.opt.integrator = INTEGRATORS[options.integrator]
+
+
+def build_models(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine],
+                 options: SimOptions) -> list[mujoco.MjModel]:
+    models = []
+    for d, m in zip(designs, machines):
+        mm = twin.compile(d, m, gravity=options.gravity)
+        _options_into(mm, options)
+        models.append(mm)
+    return models
+
+
+def _tensions(model: mujoco.MjModel, sens: np.ndarray) -> np.ndarray:
+    """Axial force of each element (N), from its length and rate sensors (no MuJoCo output exists)."""
+    out = []
+    for e in names.ELEMENTS:
+        i = model.tendon(e).id
+        length = _sensor(model, sens, names.sensor_length(e))
+        rate = _sensor(model, sens, names.sensor_velocity(e))
+        lo, hi = model.tendon_lengthspring[i]
+        stretch = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
+        k2, k3 = model.tendon_stiffnesspoly[i]
+        c2, c3 = model.tendon_dampingpoly[i]
+        out.append(model.tendon_stiffness[i] * stretch + k2 * stretch**2 + k3 * stretch**3
+                   + model.tendon_damping[i] * rate + c2 * rate * np.abs(rate) + c3 * rate**3)
+    return np.stack(out, axis=-1)
+
+
+def _cabinet_force(model: mujoco.MjModel, sens: np.ndarray, tension: np.ndarray) -> np.ndarray:
+    """Force of all elements on the cabinet, world x and z (N): each pulls its anchor towards the tub."""
+    total = 0.0
+    for j, e in enumerate(names.ELEMENTS):
+        d = _sensor(model, sens, names.sensor_tub_pos(e)) - _sensor(model, sens, names.sensor_cabinet_pos(e))
+        total = total + tension[..., j, None] * d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return total[..., [0, 2]]
+
+
+def _rollout_chunk(models, profile, options, nstep):
+    nthread = options.threads()
+    m0 = models[0]
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty((len(models), mujoco.mj_stateSize(m0, full)))
+    for i, m in enumerate(models):
+        d = mujoco.MjData(m)
+        mujoco.mj_getState(m, d, state0[i], full)
+    dt = options.timestep_s
+    t_mid = (np.arange(nstep) + 0.5) * dt
+    spin_index = m0.actuator(names.SPIN_ACTUATOR).id
+    control = np.zeros((len(models), nstep, m0.nu))
+    for i, m in enumerate(models):
+        control[i, :, spin_index] = spin_control(m, profile, t_mid)
+    datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
+    warnings: list[str] = []
+    mujoco.set_mju_user_warning(warnings.append)
+    try:
+        with rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as r:
+            state, sens = r.rollout(models, datas, state0, control)
+    finally:
+        mujoco.set_mju_user_warning(None)
+    return state, sens, warnings
+
+
+def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
+             machines: Sequence[Machine] | Machine | None = None,
+             profile: SpinProfile | None = None, options: SimOptions | None = None,
+             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
+    """Simulate every (design, machine) pair through the spin profile; one list entry per pair.
+
+    A single design or machine is broadcast against a list of the other. Designs run in chunks of
+    options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
+    each chunk with the number of designs just finished.
+    """
+    profile = profile or SpinProfile()
+    options = options or SimOptions()
+    designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else designs
+    machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
+    designs, machines = _broadcast(designs, machines)
+    nstep = int(round(profile.duration_s / options.timestep_s)) + 1
+    t = np.arange(nstep) * options.timestep_s
+    w_cmd = profile.omega(t)
+    spin_limit = DIVERGED_SPIN_ERROR * float(np.max(w_cmd)) + 10.0
+    out: list[Trajectory] = []
+    for start in range(0, len(designs), options.chunk):
+        ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
+        models = build_models(twin, ds, ms, options)
+        state, sens, warnings = _rollout_chunk(models, profile, options, nstep)
+        for i, (d, m) in enumerate(zip(ds, ms)):
+            mm, s = models[i], sens[i]
+            pos = _sensor(mm, s, names.SENSOR_TUB_POS)
+            pos = pos - pos[0]
+            spin = _sensor(mm, s, names.SENSOR_DRUM_SPEED)
+            tension = _tensions(mm, s)
+            force = _cabinet_force(mm, s, tension)
+            force = force - force[0]
+            status, message = "ok", ""
+            if not np.all(np.diff(state[i, :, 0]) > 0):
+                status, message = "diverged", "MuJoCo reset an unstable simulation" + (
+                    f" ({warnings[0]})" if warnings else "")
+            elif not (np.all(np.isfinite(s)) and np.all(np.isfinite(state[i]))):
+                status, message = "diverged", "non-finite state"
+            elif np.max(np.abs(pos)) > DIVERGED_EXCURSION_M:
+                status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
+            elif np.max(np.abs(spin - w_cmd)) > spin_limit:
+                status, message = "diverged", "drum speed left its command (integrator unstable)"
+            out.append(Trajectory(design=d, machine=m, profile=profile, t=t, x=pos[:, 0], z=pos[:, 2],
+                                  angle=_sensor(mm, s, names.SENSOR_DRUM_ANGLE) + m.unbalance_angle_rad,
+                                  spin=spin, spin_command=w_cmd, acc=_sensor(mm, s, names.SENSOR_TUB_ACC),
+                                  tension=tension, force=force, status=status, message=message))
+        if progress:
+            progress(len(ds))
+    return out
