@@ -113,6 +113,9 @@ class TwinModel:
         except Exception as e:
             raise ModelError(f"{where}: cannot compile MJCF: {_one_line(e)}") from None
         self.geometry = _geometry(base)
+        tub, ub = base.body(names.TUB_BODY).id, base.body(names.UNBALANCE_BODY).id
+        # Group bodies other than the tub and the unbalance (drum, motor, ...): fixed by the XML.
+        self._fixed_group_mass = float(base.body_subtreemass[tub] - base.body_mass[tub] - base.body_mass[ub])
         self.design = self._read_design(spec)
         self.machine = self._read_machine(spec, base)
 
@@ -177,9 +180,7 @@ class TwinModel:
         ub.pos = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad), float(ub.pos[1]),
                   machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
         # The tub body takes whatever group mass the other group bodies leave.
-        base = spec.compile()
-        tub_id = base.body(names.TUB_BODY).id
-        others = base.body_subtreemass[tub_id] - base.body_mass[tub_id]
+        others = self._fixed_group_mass + machine.unbalance_mass_kg
         tub_mass = machine.group_mass_kg - others
         if tub_mass <= 0:
             raise ModelError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "

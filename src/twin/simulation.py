@@ -100,13 +100,6 @@ def _broadcast(designs, machines):
     return designs, machines
 
 
-def _sensor(model: mujoco.MjModel, sens: np.ndarray, name: str) -> np.ndarray:
-    i = model.sensor(name).id
-    adr, dim = model.sensor_adr[i], model.sensor_dim[i]
-    out = sens[..., adr:adr + dim]
-    return out[..., 0] if dim == 1 else out
-
-
 def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray) -> np.ndarray:
     """Velocity-servo command with inertia feed-forward, so the drum follows the profile closely.
 
@@ -122,9 +115,18 @@ def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray)
     return profile.omega(t_mid) + inertia * profile.domega(t_mid) / kv
 
 
+def _has_constraints(model: mujoco.MjModel) -> bool:
+    """Whether anything can ever make a contact or constraint (a floor, limits, equalities)."""
+    can_touch = bool(np.any((model.geom_contype[:, None] & model.geom_conaffinity[None, :]) != 0))
+    return (can_touch or model.npair > 0 or model.neq > 0 or bool(np.any(model.jnt_limited))
+            or bool(np.any(model.tendon_limited)))
+
+
 def _options_into(model: mujoco.MjModel, options: SimOptions) -> None:
     model.opt.timestep = options.timestep_s
     model.opt.integrator = INTEGRATORS[options.integrator]
+    if not _has_constraints(model):  # skip collision and the constraint solver: a 20 % saving
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 
 def build_models(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine],
@@ -137,28 +139,45 @@ def build_models(twin: TwinModel, designs: Sequence[Design], machines: Sequence[
     return models
 
 
-def _tensions(model: mujoco.MjModel, sens: np.ndarray) -> np.ndarray:
-    """Axial force of each element (N), from its length and rate sensors (no MuJoCo output exists)."""
-    out = []
-    for e in names.ELEMENTS:
-        i = model.tendon(e).id
-        length = _sensor(model, sens, names.sensor_length(e))
-        rate = _sensor(model, sens, names.sensor_velocity(e))
-        lo, hi = model.tendon_lengthspring[i]
-        stretch = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
-        k2, k3 = model.tendon_stiffnesspoly[i]
-        c2, c3 = model.tendon_dampingpoly[i]
-        out.append(model.tendon_stiffness[i] * stretch + k2 * stretch**2 + k3 * stretch**3
-                   + model.tendon_damping[i] * rate + c2 * rate * np.abs(rate) + c3 * rate**3)
-    return np.stack(out, axis=-1)
+class _Slices:
+    """sensordata column ranges by sensor name, resolved once per chunk (all models share a layout)."""
+
+    def __init__(self, model: mujoco.MjModel):
+        self.model = model
+
+    def __call__(self, sens: np.ndarray, name: str) -> np.ndarray:
+        i = self.model.sensor(name).id
+        adr, dim = self.model.sensor_adr[i], self.model.sensor_dim[i]
+        out = sens[..., adr:adr + dim]
+        return out[..., 0] if dim == 1 else out
 
 
-def _cabinet_force(model: mujoco.MjModel, sens: np.ndarray, tension: np.ndarray) -> np.ndarray:
-    """Force of all elements on the cabinet, world x and z (N): each pulls its anchor towards the tub."""
+def _tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: _Slices) -> np.ndarray:
+    """Axial force of each element (N), (nbatch, nstep, nelement), from its length and rate sensors
+    (MuJoCo has no passive tendon force output: API_NOTES 1.5)."""
+    ids = [models[0].tendon(e).id for e in names.ELEMENTS]
+    k = np.array([m.tendon_stiffness[ids] for m in models])[:, None, :]
+    kp = np.array([m.tendon_stiffnesspoly[ids] for m in models])[:, None, :, :]
+    c = np.array([m.tendon_damping[ids] for m in models])[:, None, :]
+    cp = np.array([m.tendon_dampingpoly[ids] for m in models])[:, None, :, :]
+    lo, hi = (np.array([m.tendon_lengthspring[ids, j] for m in models])[:, None, :] for j in (0, 1))
+    length = np.stack([get(sens, names.sensor_length(e)) for e in names.ELEMENTS], axis=-1)
+    rate = np.stack([get(sens, names.sensor_velocity(e)) for e in names.ELEMENTS], axis=-1)
+    x = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
+    out = k * x + c * rate
+    if kp.any():
+        out += kp[..., 0] * x**2 + kp[..., 1] * x**3
+    if cp.any():
+        out += cp[..., 0] * rate * np.abs(rate) + cp[..., 1] * rate**3
+    return out
+
+
+def _cabinet_force(sens: np.ndarray, tension: np.ndarray, get: _Slices) -> np.ndarray:
+    """Force of all elements on the cabinet, world (x, z) (N): each pulls its anchor towards the tub."""
     total = 0.0
     for j, e in enumerate(names.ELEMENTS):
-        d = _sensor(model, sens, names.sensor_tub_pos(e)) - _sensor(model, sens, names.sensor_cabinet_pos(e))
-        total = total + tension[..., j, None] * d / np.linalg.norm(d, axis=-1, keepdims=True)
+        d = get(sens, names.sensor_tub_pos(e)) - get(sens, names.sensor_cabinet_pos(e))
+        total = total + tension[..., j, None] * d / np.sqrt(np.einsum("...i,...i->...", d, d))[..., None]
     return total[..., [0, 2]]
 
 
@@ -211,28 +230,33 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
         ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
         models = build_models(twin, ds, ms, options)
         state, sens, warnings = _rollout_chunk(models, profile, options, nstep)
+        get = _Slices(models[0])
+        pos = get(sens, names.SENSOR_TUB_POS)
+        pos = pos - pos[:, :1]
+        spin = get(sens, names.SENSOR_DRUM_SPEED)
+        angle = get(sens, names.SENSOR_DRUM_ANGLE)
+        acc = get(sens, names.SENSOR_TUB_ACC)
+        tension = _tensions(models, sens, get)
+        force = _cabinet_force(sens, tension, get)
+        force = force - force[:, :1]
+        reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
+        finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
+        excursion = np.max(np.abs(pos), axis=(1, 2))
+        spin_error = np.max(np.abs(spin - w_cmd), axis=1)
         for i, (d, m) in enumerate(zip(ds, ms)):
-            mm, s = models[i], sens[i]
-            pos = _sensor(mm, s, names.SENSOR_TUB_POS)
-            pos = pos - pos[0]
-            spin = _sensor(mm, s, names.SENSOR_DRUM_SPEED)
-            tension = _tensions(mm, s)
-            force = _cabinet_force(mm, s, tension)
-            force = force - force[0]
             status, message = "ok", ""
-            if not np.all(np.diff(state[i, :, 0]) > 0):
+            if reset[i]:
                 status, message = "diverged", "MuJoCo reset an unstable simulation" + (
                     f" ({warnings[0]})" if warnings else "")
-            elif not (np.all(np.isfinite(s)) and np.all(np.isfinite(state[i]))):
+            elif not finite[i]:
                 status, message = "diverged", "non-finite state"
-            elif np.max(np.abs(pos)) > DIVERGED_EXCURSION_M:
+            elif excursion[i] > DIVERGED_EXCURSION_M:
                 status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
-            elif np.max(np.abs(spin - w_cmd)) > spin_limit:
+            elif spin_error[i] > spin_limit:
                 status, message = "diverged", "drum speed left its command (integrator unstable)"
-            out.append(Trajectory(design=d, machine=m, profile=profile, t=t, x=pos[:, 0], z=pos[:, 2],
-                                  angle=_sensor(mm, s, names.SENSOR_DRUM_ANGLE) + m.unbalance_angle_rad,
-                                  spin=spin, spin_command=w_cmd, acc=_sensor(mm, s, names.SENSOR_TUB_ACC),
-                                  tension=tension, force=force, status=status, message=message))
+            out.append(Trajectory(design=d, machine=m, profile=profile, t=t, x=pos[i, :, 0], z=pos[i, :, 2],
+                                  angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=w_cmd,
+                                  acc=acc[i], tension=tension[i], force=force[i], status=status, message=message))
         if progress:
             progress(len(ds))
     return out
