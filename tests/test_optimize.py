@@ -1,0 +1,205 @@
+"""The paper's GA: dead members, two-stage termination, determinism, cache, checkpoint/resume."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from twin import space as space_mod
+from twin.cli import main
+from twin.design import PRESETS
+from twin.errors import InputError
+from twin.evaluate import evaluate
+from twin.machine import Machine
+from twin.metrics import Metrics
+from twin.optimize import GASettings, Interrupted, optimize, pareto_mask
+
+SPACE = space_mod.paper()
+
+
+def fake(fitness: float, ok: bool = True) -> Metrics:
+    return Metrics(x_tr_max_mm=1, x_tr_min_mm=-1, z_tr_max_mm=1, z_tr_min_mm=-1, x_ss_amp_mm=1, z_ss_amp_mm=1,
+                   radial_max_mm=1, span_st_m=1 / fitness, span_tr_m=1, f1=fitness, f2=fitness, f3=fitness,
+                   stepping_ok=ok, stepping_margin_N=1.0 if ok else -1.0)
+
+
+class Counting:
+    """Synthetic evaluator: fitness is a smooth function of the design; counts what it simulates."""
+
+    def __init__(self, fn, dead=lambda d: False):
+        self.fn, self.dead, self.seen = fn, dead, []
+
+    def __call__(self, designs):
+        self.seen.extend(d.as_tuple() for d in designs)
+        return [fake(self.fn(d), ok=not self.dead(d)) for d in designs]
+
+
+def smooth(d):
+    return 100.0 + d.k / 1000.0 - 50 * abs(d.zd - 0.15)
+
+
+def run(evaluator, **kw):
+    settings = GASettings(**({"population": 10, "generations": 8, "seed": 3} | kw))
+    return optimize(None, SPACE, settings, machine=Machine(), evaluator=evaluator)
+
+
+def test_stage_one_stops_after_five_flat_generations_and_takes_the_last_generations_best():
+    result = run(Counting(lambda d: 100.0), stall_tolerance=0.01, generations=50)
+    assert result.termination["stage"] == 1 and result.termination["generation"] == 5
+    assert len(result.history) == 6  # generations 0..5
+    last = result.populations[-1]
+    assert result.best_design == SPACE.design(last[0][int(np.argmax(last[1]))])
+
+
+def test_stage_two_runs_to_the_cap_and_takes_the_best_of_all_generations():
+    result = run(Counting(smooth), stall_tolerance=0.0, generations=8)
+    assert result.termination["stage"] == 2 and result.termination["generation"] == 8
+    best_ever = max(g.best_fitness for g in result.history)
+    assert result.best_fitness == best_ever == smooth(result.best_design)
+
+
+def test_total_fitness_rule_uses_the_relative_change():
+    # Fitness that halves every call: totals change by 50 % per generation, so stage 1 never fires.
+    calls = {"n": 0}
+
+    def shrinking(d):
+        calls["n"] += 1
+        return 1e6 / calls["n"]
+
+    result = run(Counting(shrinking), stall_tolerance=0.01, generations=7)
+    assert result.termination["stage"] == 2
+
+
+def test_dead_members_score_zero_and_have_no_offspring():
+    dead = lambda d: d.k > 6000  # noqa: E731
+    result = run(Counting(smooth, dead=dead), generations=6, stall_tolerance=0.0)
+    for designs, fit in result.populations:
+        for row, f in zip(designs, fit):
+            assert (f == 0.0) == dead(SPACE.design(row))
+    assert all(g.dead == int(sum(dead(SPACE.design(r)) for r in p[0])) for g, p in
+               zip(result.history, result.populations))
+    assert not dead(result.best_design)
+
+
+def test_a_stepping_design_is_dead_in_the_real_twin(twin_model):
+    light = Machine(machine_mass_kg=10.0)  # a 10 kg machine walks with any design
+    m = evaluate(twin_model, [PRESETS["paper"]], light)[0]
+    assert not m.stepping_ok and m.stepping_margin_N < 0 and m.fitness("f3") == 0.0
+
+
+def test_same_seed_same_run_and_designs_are_simulated_once():
+    a_eval, b_eval = Counting(smooth), Counting(smooth)
+    a = run(a_eval, stall_tolerance=0.0)
+    b = run(b_eval, stall_tolerance=0.0)
+    assert [g.as_dict() for g in a.history] == [g.as_dict() for g in b.history]
+    assert len(a_eval.seen) == len(set(a_eval.seen)) == a.evaluations  # cache: nothing simulated twice
+    assert a.evaluations < 10 * 9  # repeats across generations were not re-simulated
+    c = run(Counting(smooth), stall_tolerance=0.0, seed=4)
+    assert [g.best_design for g in c.history] != [g.best_design for g in a.history]
+
+
+def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path):
+    full = run(Counting(smooth), stall_tolerance=0.0, generations=8)
+    ckpt = tmp_path / "ga.ckpt"
+
+    def stop_at_3(g):
+        if g.generation == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted) as e:
+        optimize(None, SPACE, GASettings(population=10, generations=8, seed=3, stall_tolerance=0.0),
+                 machine=Machine(), evaluator=Counting(smooth), checkpoint=ckpt, progress=stop_at_3)
+    assert e.value.result.history[-1].generation == 3
+    resumed = optimize(None, None, resume=ckpt, evaluator=Counting(smooth))
+    assert [g.as_dict() for g in resumed.history] == [g.as_dict() for g in full.history]
+    assert resumed.best_design == full.best_design and resumed.termination == full.termination
+
+
+def test_pareto_mask():
+    obj = np.array([[1, 5], [2, 4], [1.5, 3], [3, 1], [0.5, 5]])
+    assert pareto_mask(obj).tolist() == [True, True, False, True, False]
+
+
+def test_bad_settings():
+    with pytest.raises(InputError, match="unknown fitness 'f4'"):
+        GASettings(fitness="f4")
+    with pytest.raises(InputError, match="population must be >= 2"):
+        GASettings(population=1)
+    with pytest.raises(InputError, match="generations must be >= 1"):
+        GASettings(generations=0)
+    with pytest.raises(InputError, match="objectives needs two or more"):
+        GASettings(objectives=("transient", "wobble"))
+
+
+def test_small_real_run_improves_on_the_original_design_and_export_reproduces_it(twin_model, tmp_path):
+    j, x = tmp_path / "ga.json", tmp_path / "best.xml"
+    assert main(["optimize", "--fitness", "f3", "--population", "12", "--generations", "6", "--seed", "1",
+                 "--json", str(j), "--export", str(x), "--quiet"]) == 0
+    r = json.loads(j.read_text())
+    assert {"best", "history", "termination", "evaluations", "seed", "settings"} <= set(r)
+    assert set(r["history"][0]) >= {"generation", "best_fitness", "mean_fitness", "total_fitness", "dead",
+                                    "evaluations"}
+    original = evaluate(twin_model, [PRESETS["paper"]])[0]
+    assert r["best"]["fitness"] > original.f3
+    j2 = tmp_path / "sim.json"
+    assert main(["simulate", "--model", str(x), "--json", str(j2)]) == 0
+    assert json.loads(j2.read_text())["metrics"] == r["best"]["metrics"]
+
+
+def test_nsga2_writes_a_non_dominated_front(tmp_path):
+    j, c = tmp_path / "moo.json", tmp_path / "front.csv"
+    assert main(["optimize", "--objectives", "transient,steady", "--population", "10", "--generations", "3",
+                 "--json", str(j), "--pareto", str(c), "--quiet", "--duration", "12"]) == 0
+    front = json.loads(j.read_text())["pareto"]
+    assert front and len(c.read_text().splitlines()) == 1 + len(front)
+    obj = np.array([[1 / f["span_tr_m"], 1 / f["span_st_m"]] for f in front])
+    assert pareto_mask(obj).all()
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["--fitness", "f9"], "unknown fitness 'f9'"),
+    (["--population", "1"], "--population must be >= 2"),
+    (["--generations", "0"], "--generations must be >= 1"),
+    (["--space", "nope.toml"], "neither paper, continuous nor an existing TOML file"),
+])
+def test_bad_input_exits_2(argv, text):
+    p = subprocess.run([sys.executable, "-m", "twin", "optimize", *argv], capture_output=True, text=True)
+    assert p.returncode == 2 and text in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("toml, text", [
+    ("[k]\nlow = 7000\nhigh = 5000\n", "bounds need low < high"),
+    ("[k\nlow = 1\n", "does not parse"),
+    ("[q]\nlow = 1\nhigh = 2\n", "unknown design variable"),
+])
+def test_bad_space_files_exit_2(tmp_path, toml, text):
+    f = tmp_path / "space.toml"
+    f.write_text(toml)
+    p = subprocess.run([sys.executable, "-m", "twin", "optimize", "--space", str(f)], capture_output=True, text=True)
+    assert p.returncode == 2 and text in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
+    import signal
+    import time
+
+    ckpt, j, j2 = tmp_path / "c.ckpt", tmp_path / "part.json", tmp_path / "done.json"
+    args = ["--population", "8", "--generations", "40", "--stall-tolerance", "0", "--seed", "2", "--quiet"]
+    p = subprocess.Popen([sys.executable, "-m", "twin", "optimize", *args, "--checkpoint", str(ckpt),
+                          "--json", str(j)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not ckpt.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    part = json.loads(j.read_text())
+    assert part["termination"]["reason"].startswith("interrupted") and part["history"]
+    assert subprocess.run([sys.executable, "-m", "twin", "optimize", "--resume", str(ckpt), "--json", str(j2),
+                           "--quiet"], capture_output=True).returncode == 0
+    done = json.loads(j2.read_text())
+    assert done["termination"]["generation"] == 40 and len(done["history"]) == 41
+    assert done["history"][:len(part["history"])] == part["history"]
