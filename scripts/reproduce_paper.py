@@ -1,0 +1,76 @@
+"""Reproduce the paper's optimisation (PAPER.md section 3) headless and compare with its Table 5.
+
+    python scripts/reproduce_paper.py [--population 50] [--generations 100] [--seed 0] [--out recordings]
+
+Runs the GA for f1, f2 and f3 on the paper's 8-level genotype, evaluates the original design and
+the paper's own Table 5 designs in the twin, and writes recordings/reproduce_paper.{md,json}:
+transient max/min, steady amplitudes, f1-f3 and the stepping margin of each, with the GA's
+termination stage, generation and number of designs simulated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from twin import load_model
+from twin import space as space_mod
+from twin.design import PRESETS
+from twin.evaluate import evaluate
+from twin.optimize import GASettings, optimize
+from twin.output import atomic_write_text, write_json
+
+COLUMNS = [("x_tr_max_mm", "x tr max (mm)"), ("x_tr_min_mm", "x tr min (mm)"), ("z_tr_max_mm", "z tr max (mm)"),
+           ("z_tr_min_mm", "z tr min (mm)"), ("x_ss_amp_mm", "x ss amp (mm)"), ("z_ss_amp_mm", "z ss amp (mm)"),
+           ("f1", "f1"), ("f2", "f2"), ("f3", "f3"), ("stepping_margin_N", "margin (N)")]
+
+
+def table(rows: list[dict]) -> str:
+    head = "| design | k | c | xs | zs | xd | zd | " + " | ".join(c for _, c in COLUMNS) + " | GA run |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        d, m = r["design"], r["metrics"]
+        cells = [r["name"]] + [f"{d[k]:.5g}" for k in ("k", "c", "xs", "zs", "xd", "zd")]
+        cells += [f"{m[k]:.3f}" if "mm" in k else f"{m[k]:.2f}" for k, _ in COLUMNS]
+        cells.append(r.get("run", ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--population", type=int, default=50)
+    ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="recordings")
+    args = ap.parse_args()
+    twin = load_model()
+    space = space_mod.paper()
+    names = ["paper", "paper-f1", "paper-f2", "paper-f3"]
+    rows = [{"name": f"{n} (Table {'2' if n == 'paper' else '5'})", "design": PRESETS[n].as_dict(),
+             "metrics": m.as_dict()} for n, m in zip(names, evaluate(twin, [PRESETS[n] for n in names]))]
+    for fitness in ("f1", "f2", "f3"):
+        settings = GASettings(fitness=fitness, population=args.population, generations=args.generations,
+                              seed=args.seed)
+        t0 = time.perf_counter()
+        res = optimize(twin, space, settings)
+        wall = time.perf_counter() - t0
+        t = res.termination
+        run = (f"stage {t['stage']} at gen {t['generation']}, {res.evaluations} designs, {wall:.0f} s")
+        print(f"{fitness}: {run}", file=sys.stderr, flush=True)
+        rows.append({"name": f"twin GA {fitness}", "design": res.best_design.as_dict(),
+                     "metrics": res.best_metrics.as_dict(), "run": run, "termination": t,
+                     "evaluations": res.evaluations, "wall_s": wall})
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = table(rows)
+    atomic_write_text(out / "reproduce_paper.md", text + "\n")
+    write_json(out / "reproduce_paper.json", {"settings": vars(args), "rows": rows})
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
