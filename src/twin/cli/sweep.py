@@ -1,0 +1,116 @@
+"""twin sweep: many designs (a CSV, the paper's full grid, a TOML grid or a Latin hypercube), streamed to disk."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from twin import backend as backend_mod
+from twin import space as space_mod
+from twin import sweep as sweep_mod
+from twin.cli import common
+from twin.errors import InputError
+from twin.output import check_writable
+
+ORDER = 25
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "sweep", help="evaluate many designs (CSV, paper grid, TOML grid, Latin hypercube); resumable",
+        description="Evaluate many designs and write one row per design (design, varied machine parameters, "
+                    "every metric of twin simulate, status). Rows stream to --out as chunks finish; running the "
+                    "same command again resumes an interrupted sweep.")
+    g = p.add_argument_group("designs (one source)")
+    g.add_argument("--designs", metavar="CSV", help="CSV with columns k,c,xs,zs,xd,zd (+ optional machine columns)")
+    g.add_argument("--grid", metavar="paper|FILE.toml",
+                   help="paper: all 8^6 = 262,144 level combinations; or a TOML file of levels per variable")
+    g.add_argument("--lhs", type=int, metavar="N",
+                   help="N Latin-hypercube samples over the paper's ranges, or over --grid FILE.toml's bounds")
+    g.add_argument("--seed", type=int, default=None, help="--lhs random seed (default 0)")
+    g = p.add_argument_group("output")
+    g.add_argument("--out", help="results file: .csv, or .parquet (streamed to OUT.partial.csv until complete)")
+    g.add_argument("--overwrite", action="store_true", help="start again even if --out holds an earlier sweep")
+    g.add_argument("--top", type=int, metavar="N", help="print the N best feasible designs")
+    g.add_argument("--fitness", default="f3", choices=sweep_mod.FITNESS, help="ranking for --top (default f3)")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    common.add_model_args(p)
+    common.add_profile_args(p)
+    backend_mod.add_backend_args(p)
+    p.set_defaults(run=run)
+
+
+def plan_from_args(args, design, machine) -> sweep_mod.Plan:
+    """The rows the options ask for (InputError for none, several or a bad file)."""
+    sources = [s for s in ("designs", "grid", "lhs") if getattr(args, s) is not None]
+    if not sources:
+        raise InputError("give the designs: --designs CSV, --grid paper|FILE.toml or --lhs N")
+    if args.seed is not None and args.lhs is None:
+        raise InputError("--seed only applies to --lhs")
+    if args.lhs is not None:
+        if args.designs is not None:
+            raise InputError("--lhs samples a space; it cannot be combined with --designs")
+        if args.grid == "paper":
+            raise InputError("--lhs already samples the paper's ranges; give --grid only with a TOML file of bounds")
+        seed = 0 if args.seed is None else args.seed
+        if args.grid is None:
+            return sweep_mod.lhs_plan(args.lhs, seed, space_mod.continuous(design), (), machine)
+        space, axes = sweep_mod.load_sweep_space(_existing(args.grid, "--grid"), design)
+        return sweep_mod.lhs_plan(args.lhs, seed, space, axes, machine)
+    if len(sources) > 1:
+        raise InputError("give one of --designs CSV or --grid paper|FILE.toml")
+    if args.designs is not None:
+        return sweep_mod.read_designs_csv(_existing(args.designs, "--designs"), machine)
+    if args.grid == "paper":
+        return sweep_mod.paper_grid(machine)
+    space, axes = sweep_mod.load_sweep_space(_existing(args.grid, "--grid"), design)
+    return sweep_mod.grid_plan(space, axes, machine, label=f"grid {Path(args.grid).name}")
+
+
+def _existing(path: str, what: str) -> str:
+    if not Path(path).is_file():
+        raise InputError(f"{what} {path!r} is not an existing file")
+    return path
+
+
+def format_top(columns, rows, fitness: str, machine_names) -> str:
+    head = ["rank", "index", "k", "c", "xs", "zs", "xd", "zd", *machine_names, "f1", "f2", "f3", "margin_N"]
+    lines = ["  ".join(f"{h:>10}" for h in head)]
+    for rank, r in enumerate(rows, start=1):
+        cells = [f"{rank:>10d}", f"{int(columns['index'][r]):>10d}"]
+        cells += [f"{columns[c][r]:>10.5g}" for c in ("k", "c", "xs", "zs", "xd", "zd", *machine_names)]
+        cells += [f"{columns[c][r]:>10.4f}" for c in ("f1", "f2", "f3", "stepping_margin_N")]
+        lines.append("  ".join(cells))
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    if args.out is None and args.top is None:
+        raise InputError("nothing to do: give --out PATH and/or --top N")
+    if args.top is not None and args.top < 1:
+        raise InputError(f"--top needs N >= 1, got {args.top}")
+    twin, design, machine = common.model_design_machine(args)
+    profile, windows, options = common.profile_windows_options(args)
+    options = backend_mod.options_with_chunk(options, args)
+    plan = plan_from_args(args, design, machine)
+    check_writable(args.out, "--out")
+    with backend_mod.backend_from_args(args) as backend:
+        print(f"twin sweep: {len(plan):,} designs ({plan.label}) on {backend.describe()}", file=sys.stderr)
+        try:
+            result = sweep_mod.run_sweep(twin, plan, args.out, backend=backend, profile=profile, windows=windows,
+                                         options=options, progress=not args.no_progress, overwrite=args.overwrite)
+        except sweep_mod.SweepInterrupted as e:
+            where = f" are in {str(e.out)!r}; run the same command again to resume" if e.out else " (no --out)"
+            print(f"twin sweep: interrupted: {e.done:,} of {e.total:,} designs{where}", file=sys.stderr)
+            return 130
+    c = result.columns
+    ok = int((c["status"] == "ok").sum())
+    feasible = int(result.feasible().sum())
+    print(f"{len(result):,} designs: {ok:,} ok, {len(result) - ok:,} diverged, {feasible:,} feasible "
+          f"(stepping check passed); {result.evaluated:,} evaluated now, {result.resumed:,} from an earlier run"
+          + (f"; results in {args.out}" if args.out else ""))
+    if args.top is not None:
+        rows = sweep_mod.top(c, args.fitness, args.top)
+        print(f"\nbest {len(rows)} feasible by {args.fitness}:")
+        print(format_top(c, rows, args.fitness, plan.machine_names) if len(rows) else "  (no feasible design)")
+    return 0
