@@ -9,24 +9,32 @@ from twin.machine import Machine
 from twin.metrics import Metrics, Windows, compute_metrics
 from twin.model import TwinModel
 from twin.profiles import SpinProfile
-from twin.simulation import SimOptions, _broadcast, simulate
+from twin.simulation import SimOptions, broadcast_runs, simulate
 
 
 def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine] | Machine | None = None,
-             profile: SpinProfile | None = None, windows: Windows | None = None,
+             profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
              options: SimOptions | None = None,
-             progress: Callable[[int], None] | None = None) -> list[Metrics]:
-    """Metrics of every (design, machine) pair; trajectories are dropped chunk by chunk."""
-    profile = profile or SpinProfile()
+             progress: Callable[[int], None] | None = None, backend=None) -> list[Metrics]:
+    """Metrics of every (design, machine) pair; trajectories are dropped chunk by chunk.
+
+    profile may be one profile for all pairs or a list, one per pair (simulation.profiles_for).
+    backend: a twin.backend.Backend (e.g. DaskBackend) to run the chunks on; None runs them here.
+    """
+    if backend is not None:
+        return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
     windows = windows or Windows()
-    windows.check(profile.duration_s)
     options = options or SimOptions()
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
-    designs, machines = _broadcast(list(designs), machines)
+    designs, machines, profiles = broadcast_runs(list(designs), machines, profile)
+    if not profiles:
+        return []
+    windows.check(profiles[0].duration_s)
+    same = all(p is profiles[0] for p in profiles)
     out: list[Metrics] = []
     for start in range(0, len(designs), options.chunk):
         trajs = simulate(twin, designs[start:start + options.chunk], machines[start:start + options.chunk],
-                         profile, options)
+                         profiles[0] if same else profiles[start:start + options.chunk], options)
         out.extend(compute_metrics(tr, windows) for tr in trajs)
         if progress:
             progress(len(trajs))

@@ -100,6 +100,32 @@ def _broadcast(designs, machines):
     return designs, machines
 
 
+def profiles_for(profile: SpinProfile | Sequence[SpinProfile] | None, n: int) -> list[SpinProfile]:
+    """One profile per (design, machine) pair: a single profile (None: the paper's ramp) is shared.
+
+    A list gives each pair its own drive (e.g. a fitted ramp time constant); all must share
+    duration_s so the batch has one time base.
+    """
+    if profile is None or isinstance(profile, SpinProfile):
+        return [profile or SpinProfile()] * n
+    profiles = list(profile)
+    if len(profiles) == 1:
+        profiles = profiles * n
+    if len(profiles) != n:
+        raise InputError(f"got {len(profiles)} profiles for {n} designs; give one or the same number")
+    if len({p.duration_s for p in profiles}) > 1:
+        raise InputError("profiles simulated together must share duration_s")
+    return profiles
+
+
+def broadcast_runs(designs, machines, profile) -> tuple[list, list, list[SpinProfile]]:
+    """Designs, machines and profiles of equal length: any of them given once is repeated."""
+    designs, machines = _broadcast(designs, machines)
+    if not (profile is None or isinstance(profile, SpinProfile)) and len(designs) == 1 and len(profile) > 1:
+        designs, machines = designs * len(profile), machines * len(profile)
+    return designs, machines, profiles_for(profile, len(designs))
+
+
 def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray) -> np.ndarray:
     """Velocity-servo command with inertia feed-forward, so the drum follows the profile closely.
 
@@ -181,7 +207,7 @@ def _cabinet_force(sens: np.ndarray, tension: np.ndarray, get: _Slices) -> np.nd
     return total[..., [0, 2]]
 
 
-def _rollout_chunk(models, profile, options, nstep):
+def _rollout_chunk(models, profiles, options, nstep):
     nthread = options.threads()
     m0 = models[0]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -194,7 +220,7 @@ def _rollout_chunk(models, profile, options, nstep):
     spin_index = m0.actuator(names.SPIN_ACTUATOR).id
     control = np.zeros((len(models), nstep, m0.nu))
     for i, m in enumerate(models):
-        control[i, :, spin_index] = spin_control(m, profile, t_mid)
+        control[i, :, spin_index] = spin_control(m, profiles[i], t_mid)
     datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
     warnings: list[str] = []
     mujoco.set_mju_user_warning(warnings.append)
@@ -208,28 +234,35 @@ def _rollout_chunk(models, profile, options, nstep):
 
 def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
              machines: Sequence[Machine] | Machine | None = None,
-             profile: SpinProfile | None = None, options: SimOptions | None = None,
+             profile: SpinProfile | Sequence[SpinProfile] | None = None, options: SimOptions | None = None,
              progress: Callable[[int], None] | None = None) -> list[Trajectory]:
     """Simulate every (design, machine) pair through the spin profile; one list entry per pair.
 
     A single design or machine is broadcast against a list of the other. Designs run in chunks of
     options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
-    each chunk with the number of designs just finished.
+    each chunk with the number of designs just finished. profile may also be a list, one per pair
+    (see profiles_for).
     """
-    profile = profile or SpinProfile()
     options = options or SimOptions()
     designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else designs
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
-    designs, machines = _broadcast(designs, machines)
-    nstep = int(round(profile.duration_s / options.timestep_s)) + 1
+    designs, machines, profiles = broadcast_runs(designs, machines, profile)
+    if not profiles:
+        return []
+    nstep = int(round(profiles[0].duration_s / options.timestep_s)) + 1
     t = np.arange(nstep) * options.timestep_s
-    w_cmd = profile.omega(t)
-    spin_limit = DIVERGED_SPIN_ERROR * float(np.max(w_cmd)) + 10.0
+    commands: dict[SpinProfile, np.ndarray] = {}  # omega(t) per distinct profile
     out: list[Trajectory] = []
     for start in range(0, len(designs), options.chunk):
         ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
+        ps = profiles[start:start + options.chunk]
+        for p in ps:
+            if p not in commands:
+                commands[p] = p.omega(t)
+        w_cmd = np.array([commands[p] for p in ps])
+        spin_limit = DIVERGED_SPIN_ERROR * np.max(w_cmd, axis=1) + 10.0
         models = build_models(twin, ds, ms, options)
-        state, sens, warnings = _rollout_chunk(models, profile, options, nstep)
+        state, sens, warnings = _rollout_chunk(models, ps, options, nstep)
         get = _Slices(models[0])
         pos = get(sens, names.SENSOR_TUB_POS)
         pos = pos - pos[:, :1]
@@ -252,10 +285,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                 status, message = "diverged", "non-finite state"
             elif excursion[i] > DIVERGED_EXCURSION_M:
                 status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
-            elif spin_error[i] > spin_limit:
+            elif spin_error[i] > spin_limit[i]:
                 status, message = "diverged", "drum speed left its command (integrator unstable)"
-            out.append(Trajectory(design=d, machine=m, profile=profile, t=t, x=pos[i, :, 0], z=pos[i, :, 2],
-                                  angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=w_cmd,
+            out.append(Trajectory(design=d, machine=m, profile=ps[i], t=t, x=pos[i, :, 0], z=pos[i, :, 2],
+                                  angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=commands[ps[i]],
                                   acc=acc[i], tension=tension[i], force=force[i], status=status, message=message))
         if progress:
             progress(len(ds))
