@@ -1,0 +1,233 @@
+"""Accuracy of the measurement chain on synthetic records with known truth (issue 5).
+
+    python scripts/measurement_accuracy.py [--out recordings/measurement_accuracy] [--full]
+
+Synthesises records of the twin (twin.measurement.synthesize: 300 Hz, +-10 g, gravity on az) for
+4 designs x 3 machines x 3 profiles (two run-up/hold/stop, one run-up cut at speed) x 4 sensor grades, estimates each with the
+paper's chain (twin.measurement.estimate, automatic steady window) and compares with the truth
+over the same windows. Prints markdown tables (worst case per sensor grade; --full: every record),
+writes OUT.json (every record) and OUT.png (estimated vs true rpm(t) and displacement, like the
+paper's Figs. 10-13).
+
+Targets (issue 5): steady displacement amplitude within 5 %, steady spin speed within 2 %, spin
+speed tracked through the ramps above 3 Hz. "Tracked" is measured here as: the estimate is valid
+on at least 98 % of the samples whose true speed is above 3 Hz (outside the first and last 0.5 s,
+the Hilbert edge zone, invalid by construction), and within 2 % of the truth on 95 % of them (the
+worst single sample is reported too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from twin import Machine, SpinProfile, load_model
+from twin.design import PRESETS
+from twin.measurement import SensorModel, estimate, synthesize
+from twin.output import write_json
+from twin.signals import TABLE2_KEYS, acceleration_to_displacement, table2_measures
+
+DESIGNS = ("paper", "paper-f1", "paper-f2", "paper-f3")
+MACHINES = {
+    "default": Machine(),
+    "heavy": Machine(group_mass_kg=55.0, unbalance_mass_kg=1.2, unbalance_radius_m=0.22, unbalance_angle_rad=1.0),
+    "light": Machine(group_mass_kg=30.0, unbalance_mass_kg=0.4, unbalance_radius_m=0.25, unbalance_angle_rad=2.0),
+}
+# The paper's experiment: run up to 900 rpm (eq. 3, tau 1.8 s), hold, switch off and coast down.
+PROFILES = {
+    "900rpm": SpinProfile(kind="updown", rpm=900.0, tau_s=1.8, duration_s=20.0, down_at_s=12.0),
+    "600rpm": SpinProfile(kind="updown", rpm=600.0, tau_s=2.5, duration_s=20.0, down_at_s=12.0, tau_down_s=2.0),
+    # eq. 3 alone: the record stops with the drum at 900 rpm (its last 3 s of displacement unreliable).
+    "900rpm-cut": SpinProfile(kind="ramp", rpm=900.0, tau_s=1.8, duration_s=14.0),
+}
+BIAS = (0.4, -0.3, 0.5)  # m/s^2, a capacitive sensor's zero-g offsets (removed by the high-pass)
+SENSORS = {
+    "ideal": dict(noise_m_s2=0.0, bits=0, bias_m_s2=(0.0, 0.0, 0.0)),
+    "good (0.02 m/s2, 16 bit)": dict(noise_m_s2=0.02, bits=16, bias_m_s2=BIAS),
+    "MEMS (0.05 m/s2, 12 bit)": dict(noise_m_s2=0.05, bits=12, bias_m_s2=BIAS),
+    "noisy (0.2 m/s2, 12 bit)": dict(noise_m_s2=0.2, bits=12, bias_m_s2=BIAS),
+}
+TRACK_HZ = 3.0
+FIGURE_CASE = ("paper", "default", "900rpm", "MEMS (0.05 m/s2, 12 bit)")
+
+
+def true_steady_window(t, rpm, tol=0.03):
+    near = rpm >= (1 - tol) * rpm.max()
+    idx = np.flatnonzero(near)
+    return float(t[idx[0]]), float(t[idx[-1]])
+
+
+def assess(syn, est) -> dict:
+    t = syn.record.t
+    truth = table2_measures(t, syn.x_m, syn.z_m, est.transient_s, est.steady_s)
+    st = (t >= est.steady_s[0] - 1e-9) & (t <= est.steady_s[1] + 1e-9)
+    rpm_true_steady = float(np.mean(syn.rpm[st]))
+    f_true = syn.rpm / 60.0
+    edge = est.freq_chain.edge_s  # the Hilbert edge zone, invalid by construction
+    above = (f_true > TRACK_HZ) & (t >= t[0] + edge) & (t <= t[-1] - edge)
+    rel = np.abs(est.rpm[above] - syn.rpm[above]) / syn.rpm[above]
+    good = rel[np.isfinite(rel)]
+    return {
+        "steady_window_s": list(est.steady_s), "true_3pct_window_s": true_steady_window(t, syn.rpm),
+        "x_ss_err_pct": 100 * (est.metrics["x_ss_amp_mm"] / truth["x_ss_amp_mm"] - 1),
+        "z_ss_err_pct": 100 * (est.metrics["z_ss_amp_mm"] / truth["z_ss_amp_mm"] - 1),
+        "rpm_steady_err_pct": 100 * (est.spin["rpm_steady"] / rpm_true_steady - 1),
+        "coverage_above_3hz": float(np.isfinite(rel).mean()),
+        "p95_err_above_3hz_pct": 100 * float(np.percentile(good, 95)),
+        "max_err_above_3hz_pct": 100 * float(np.max(good)),
+        "max_err_above_6hz_pct": 100 * float(np.nanmax(np.abs(est.rpm[f_true > 6] - syn.rpm[f_true > 6])
+                                                       / syn.rpm[f_true > 6])),
+        "tr_abs_err_mm": max(abs(est.metrics[k] - truth[k]) for k in TABLE2_KEYS[:4]),
+        "chain_gain": est.chain_gain, "clipped": syn.clipped,
+        "estimate": est.metrics, "truth": truth,
+        "rpm_steady_est": est.spin["rpm_steady"], "rpm_steady_true": rpm_true_steady,
+    }
+
+
+def noise_floor() -> dict[str, tuple[float, float]]:
+    """RMS and the largest |value| in a 5 s stretch of the chain's output for the noise alone."""
+    out = {}
+    for s, kw in SENSORS.items():
+        if kw["noise_m_s2"] > 0:
+            n = kw["noise_m_s2"] * np.random.default_rng(0).standard_normal(6001)
+            x = acceleration_to_displacement(n, 300.0)[600:-600]
+            out[s] = (1e3 * float(x.std()), 1e3 * float(np.abs(x[1300:2800]).max()))
+    return out
+
+
+def passes(r: dict) -> bool:
+    return (abs(r["x_ss_err_pct"]) <= 5 and abs(r["z_ss_err_pct"]) <= 5 and abs(r["rpm_steady_err_pct"]) <= 2
+            and r["coverage_above_3hz"] >= 0.98 and r["p95_err_above_3hz_pct"] <= 2)
+
+
+def figure(path: Path, syn, est, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = syn.record.t
+    fig, ax = plt.subplots(3, 2, figsize=(13, 9), gridspec_kw={"width_ratios": [3, 1.2]})
+    zooms = [(0.0, 2.5), (10.0, 10.4), (10.0, 10.4)]
+    for c in range(2):
+        a = ax[0, c]
+        a.plot(t, syn.rpm, "k-", lw=1.2, label="true (drum speed)")
+        a.plot(t, est.rpm, "r--", lw=1.2, label="estimated (Hilbert)")
+        inv = ~est.valid
+        a.fill_between(t, 0, 1, where=inv, transform=a.get_xaxis_transform(), color="0.85", lw=0,
+                       label="invalid (< 1.5 Hz, weak, or record edge)")
+        a.axhline(60 * 3.0, color="0.5", lw=0.6, ls=":")
+        a.set_ylabel("spin speed (rpm)")
+        for r in (1, 2):
+            key, y = ("x", syn.x_m) if r == 1 else ("z", syn.z_m)
+            e = est.x_m if r == 1 else est.z_m
+            b = ax[r, c]
+            b.plot(t, 1e3 * y, "k-", lw=1.0, label=f"true {key}")
+            b.plot(t, 1e3 * e, "r--", lw=1.0, label=f"estimated {key}")
+            b.set_ylabel(f"{key} (mm)")
+        if c == 1:
+            for r, (lo, hi) in enumerate(zooms):
+                ax[r, c].set_xlim(lo, hi)
+            ax[0, 1].set_ylim(0, 600)
+    for r in range(3):
+        for c in range(2):
+            ax[r, c].grid(True, lw=0.3)
+        ax[r, 0].axvspan(*est.steady_s, color="tab:green", alpha=0.08, lw=0)
+    ax[0, 0].legend(loc="upper right", fontsize=8)
+    ax[1, 0].legend(loc="upper right", fontsize=8)
+    ax[2, 0].set_xlabel("t (s)")
+    ax[2, 1].set_xlabel("t (s)")
+    ax[0, 1].set_title("run-up (zoom)", fontsize=9)
+    ax[1, 1].set_title("steady state (zoom)", fontsize=9)
+    ax[0, 0].set_title(title + "; green: automatic steady window", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="recordings/measurement_accuracy", help="output stem (.json, .png)")
+    ap.add_argument("--full", action="store_true", help="also print every record")
+    args = ap.parse_args()
+    twin = load_model()
+    cases = [(d, m, p, s) for d in DESIGNS for m in MACHINES for p in PROFILES for s in SENSORS]
+    rows, fig_data = [], None
+    for seed, (d, m, p, s) in enumerate(tqdm(cases, desc="records", file=sys.stderr)):
+        sensor = SensorModel(fs_hz=300.0, seed=seed, **SENSORS[s])
+        syn = synthesize(twin, PRESETS[d], MACHINES[m], PROFILES[p], sensor)
+        if not syn.ok:
+            raise SystemExit(f"{d}/{m}/{p}: simulation diverged ({syn.trajectory.message})")
+        est = estimate(syn.record)
+        r = {"design": d, "machine": m, "profile": p, "sensor": s, "seed": seed, **assess(syn, est)}
+        r["pass"] = passes(r)
+        rows.append(r)
+        if (d, m, p, s) == FIGURE_CASE:
+            fig_data = (syn, est)
+        if m == "default" and p == "900rpm" and s == "ideal":
+            ez = estimate(syn.record, speed_axis="z")
+            r["speed_from_az"] = {k: assess(syn, ez)[k] for k in ("p95_err_above_3hz_pct", "max_err_above_3hz_pct")}
+            st = (syn.record.t >= est.steady_s[0]) & (syn.record.t <= est.steady_s[1])
+            r["true_mean_in_steady_mm"] = [1e3 * float(np.mean(syn.x_m[st])), 1e3 * float(np.mean(syn.z_m[st]))]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_json(out.with_suffix(".json"), {"cases": rows, "track_hz": TRACK_HZ})
+    figure(out.with_suffix(".png"), *fig_data, title=" / ".join(FIGURE_CASE))
+
+    print(f"Synthetic records: {len(DESIGNS)} designs x {len(MACHINES)} machines x {len(PROFILES)} profiles "
+          f"per sensor grade; 300 Hz, +-10 g, gravity on az, bias {BIAS} m/s^2 except 'ideal'.")
+    print("Worst case over each sensor grade (errors of the estimate against the truth, same windows):\n")
+    print("| sensor | records | steady amp. x err (%) | steady amp. z err (%) | steady speed err (%) "
+          "| valid above 3 Hz (min) | speed err above 3 Hz, p95 (%) | max (%) | max above 6 Hz (%) "
+          "| transient abs. err (mm) | pass |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for s in SENSORS:
+        g = [r for r in rows if r["sensor"] == s]
+
+        def worst(key, g=g):
+            return max((r[key] for r in g), key=abs)
+        print(f"| {s} | {len(g)} | {worst('x_ss_err_pct'):+.2f} | {worst('z_ss_err_pct'):+.2f} "
+              f"| {worst('rpm_steady_err_pct'):+.3f} | {100 * min(r['coverage_above_3hz'] for r in g):.1f} % "
+              f"| {max(r['p95_err_above_3hz_pct'] for r in g):.2f} | {max(r['max_err_above_3hz_pct'] for r in g):.1f} "
+              f"| {max(r['max_err_above_6hz_pct'] for r in g):.1f} | {max(r['tr_abs_err_mm'] for r in g):.2f} "
+              f"| {sum(r['pass'] for r in g)}/{len(g)} |")
+    gains = {p: [r["chain_gain"] for r in rows if r["sensor"] == "ideal" and r["profile"] == p] for p in PROFILES}
+    print("\nChain gain at the steady speed (filters and trapezoidal rule; 1 = exact): "
+          + ", ".join(f"{p} {min(g):.4f}-{max(g):.4f}" for p, g in gains.items()))
+    print("Displacement noise floor of the chain (white noise alone through it, 20 s at 300 Hz): "
+          + ", ".join(f"{s.split(' (')[0]} {v[0]:.3f} mm RMS / {v[1]:.3f} mm peak in 5 s"
+                      for s, v in noise_floor().items()))
+    w = [abs(r["steady_window_s"][0] - r["true_3pct_window_s"][0]) for r in rows]
+    print(f"Automatic steady window start vs the true 3 % window: worst {max(w):.3f} s off.")
+    print("\nBy design (ideal sensor, 900 rpm, default machine): transient extremes, estimate / truth (mm); the "
+          "true mean displacement over the steady window (mm; the chain's high-pass cannot see it); the speed "
+          "error above 3 Hz (p95 / max, %) read from ax (default) and from az:\n")
+    print("| design | " + " | ".join(TABLE2_KEYS[:4]) + " | true mean x, z in steady (mm) | speed from ax | from az |")
+    print("|---|" + "---|" * 7)
+    for d in DESIGNS:
+        r = next(r for r in rows if (r["design"], r["machine"], r["profile"], r["sensor"]) ==
+                 (d, "default", "900rpm", "ideal"))
+        az = r["speed_from_az"]
+        print(f"| {d} | " + " | ".join(f"{r['estimate'][k]:.2f} / {r['truth'][k]:.2f}" for k in TABLE2_KEYS[:4])
+              + f" | {r['true_mean_in_steady_mm'][0]:+.2f}, {r['true_mean_in_steady_mm'][1]:+.2f} "
+              f"| {r['p95_err_above_3hz_pct']:.2f} / {r['max_err_above_3hz_pct']:.1f} "
+              f"| {az['p95_err_above_3hz_pct']:.2f} / {az['max_err_above_3hz_pct']:.1f} |")
+    if args.full:
+        print("\n| design | machine | profile | sensor | x amp err % | z amp err % | speed err % | valid >3 Hz "
+              "| p95 % | max % | tr err mm | pass |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['design']} | {r['machine']} | {r['profile']} | {r['sensor']} | {r['x_ss_err_pct']:+.2f} "
+                  f"| {r['z_ss_err_pct']:+.2f} | {r['rpm_steady_err_pct']:+.3f} | {100 * r['coverage_above_3hz']:.1f} "
+                  f"| {r['p95_err_above_3hz_pct']:.2f} | {r['max_err_above_3hz_pct']:.1f} | {r['tr_abs_err_mm']:.2f} "
+                  f"| {'yes' if r['pass'] else 'NO'} |")
+    print(f"\nWrote {out.with_suffix('.json')} and {out.with_suffix('.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

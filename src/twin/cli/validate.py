@@ -1,0 +1,81 @@
+"""twin validate: the twin driven by the spin profile estimated from a record, beside the measurement."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+from twin.cli import common
+from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
+from twin.cli.simulate import LABELS
+from twin.errors import InputError
+from twin.measurement import validate_estimate
+from twin.output import atomic_write_text, check_writable, write_json
+from twin.profiles import RPM
+from twin.simulation import INTEGRATORS, SimOptions
+
+ORDER = 42
+
+
+def add_parser(sub):
+    p = sub.add_parser("validate", help="compare the twin with an accelerometer record (the paper's Table 2)",
+                       description="Estimate a record, simulate the twin driven by the spin profile estimated "
+                                   "from it, and print twin, measurement and absolute error of each Table-2 "
+                                   "measure over the same windows.")
+    add_record_args(p)
+    common.add_model_args(p)
+    g = p.add_argument_group("integration")
+    g.add_argument("--dt", type=float, default=SimOptions.timestep_s, help="timestep in s (default %(default)s)")
+    g.add_argument("--integrator", default=SimOptions.integrator, choices=sorted(INTEGRATORS))
+    g.add_argument("--gravity", action="store_true", help="simulate with gravity and spring preload")
+    g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    g = p.add_argument_group("output")
+    g.add_argument("--json", help="write the measurement, the estimated profile, the twin's metrics and the table")
+    g.add_argument("--csv", help="write the table (measure, twin, measurement, abs_error) as CSV")
+    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording: estimate beside the twin")
+    p.set_defaults(run=run)
+
+
+def format_table(v) -> str:
+    head = f"  {'':<26} {'twin':>10} {'measurement':>12} {'abs. error':>11}"
+    lines = [format_summary(v.estimate),
+             f"twin    {v.trajectory.status}" + (f" ({v.trajectory.message})" if v.trajectory.message else "")
+             + f", driven by the estimated speed ({len(v.profile.times_s)} points)", "", head]
+    for k, a, b, e in v.rows:
+        label = "steady spin (rpm)" if k == "rpm_steady" else LABELS[k]
+        lines.append(f"  {label:<26} {a:10.4f} {b:12.4f} {e:11.4f}")
+    return "\n".join(lines)
+
+
+def table_csv(v) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["measure", "twin", "measurement", "abs_error"])
+    for k, a, b, e in v.rows:
+        w.writerow([k, f"{a:.9g}", f"{b:.9g}", f"{e:.9g}"])
+    return buf.getvalue()
+
+
+def run(args) -> int:
+    twin, design, machine = common.model_design_machine(args)
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be >= 1, got {args.threads}")
+    if not (args.dt > 0):
+        raise InputError(f"--dt must be > 0 s, got {args.dt}")
+    options = SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads)
+    check_writable(args.json, "--json")
+    check_writable(args.csv, "--csv")
+    if args.record:
+        from twin.recording import check_path
+        check_path(args.record, "--record")
+    v = validate_estimate(estimate_from_args(args), twin, design, machine, options)
+    if args.record:
+        tr = v.trajectory
+        write_recording(args.record, v.estimate, twin_prediction={
+            "t": tr.t + v.estimate.t[0], "x": tr.x, "z": tr.z, "rpm": tr.spin / RPM})
+    if args.csv:
+        atomic_write_text(args.csv, table_csv(v))
+    if args.json:
+        write_json(args.json, v.as_dict())
+    print(format_table(v))
+    return 0 if v.ok else 3
