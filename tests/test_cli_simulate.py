@@ -75,4 +75,6 @@ def test_model_lacking_parts_names_them(tmp_path):
     p = subprocess.run([sys.executable, "-m", "twin", "simulate", "--model", str(bad)],
                        capture_output=True, text=True)
     assert p.returncode == 2
-    assert "missing body(s) drum, unbalance, cabinet (found: tub)" in p.stderr
+    assert "missing body 'unbalance' (unbalance; found: tub)" in p.stderr
+    assert "missing joint 'drum_spin' (drum joint; found: tub_x)" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

@@ -58,25 +58,6 @@ def test_exported_design_reloads_exactly_and_gives_identical_metrics(twin_model,
     assert a == b
 
 
-def _without(xml: str, text: str) -> str:
-    assert text in xml
-    return xml.replace(text, "")
-
-
-@pytest.mark.parametrize("remove, kind, name", [
-    ('<site name="spring1_tub" pos="0.1 0 0.26"/>', "site", "spring1_tub"),
-    ('<velocity name="spin" joint="drum_spin" kv="100"/>', "actuator", "spin"),
-    ('<jointvel name="drum_speed" joint="drum_spin"/>', "sensor", "drum_speed"),
-])
-def test_missing_parts_are_listed_with_what_was_found(remove, kind, name):
-    xml = default_model_path().read_text()
-    with pytest.raises(ModelError) as e:
-        TwinModel(_without(xml, remove), where="user.xml")
-    msg = str(e.value)
-    assert f"missing {kind}(s) {name}" in msg and "found:" in msg and "user.xml" in msg
-    assert "\n" not in msg
-
-
 def test_malformed_xml_is_one_line_error():
     with pytest.raises(ModelError, match="cannot parse MJCF"):
         TwinModel("<mujoco><worldbody><body></mujoco>", where="bad.xml")

@@ -137,14 +137,14 @@ def _design_array(designs: Sequence[Design]) -> np.ndarray:
 
 
 def _machine_array(machines: Sequence[Machine]) -> np.ndarray:
-    return np.array([[getattr(m, f) for f in MACHINE_FIELDS] for m in machines], dtype=float).reshape(-1, 6)
+    return np.array([[getattr(m, f) for f in MACHINE_FIELDS] for m in machines], dtype=float).reshape(-1, len(MACHINE_FIELDS))
 
 
 def evaluate_chunk(xml: str, where: str, designs: np.ndarray, machines: np.ndarray, profile,
                    windows: Windows, options: SimOptions) -> list[Metrics]:
     """Worker side of a task: rebuild the model from MJCF text and evaluate one chunk.
 
-    designs: (n, 6) in design.FIELDS order; machines: (n, 6) in machine.FIELDS order; profile: one
+    designs: (n, 6) in design.FIELDS order; machines: (n, len(machine.FIELDS)) in that order; profile: one
     SpinProfile or a list, one per row.
     """
     from twin.evaluate import evaluate

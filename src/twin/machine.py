@@ -16,10 +16,12 @@ FIELDS = (
     "unbalance_angle_rad",
     "machine_mass_kg",
     "friction",
+    "unbalance_offset_m",
 )
 # Short aliases accepted by --set on the command line.
 ALIASES = {"m": "group_mass_kg", "mu": "unbalance_mass_kg", "r": "unbalance_radius_m",
-           "beta0": "unbalance_angle_rad", "M": "machine_mass_kg", "fc": "friction"}
+           "beta0": "unbalance_angle_rad", "M": "machine_mass_kg", "fc": "friction",
+           "ey": "unbalance_offset_m"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,7 +29,8 @@ class Machine:
     """Everything that translates with the tub, the unbalance on the drum, and the stepping data.
 
     group_mass_kg includes tub, drum and unbalance. unbalance_angle_rad is beta at t = 0, measured
-    from +x towards +z. machine_mass_kg (cabinet + group) and friction enter the stepping check.
+    from +x towards +z. machine_mass_kg (cabinet + group) and friction enter the stepping check
+    (and, on a model whose cabinet stands on feet, set the cabinet's mass and the feet's friction).
     """
 
     group_mass_kg: float = 40.0
@@ -36,6 +39,7 @@ class Machine:
     unbalance_angle_rad: float = 0.0
     machine_mass_kg: float = 70.0
     friction: float = 0.2
+    unbalance_offset_m: float = 0.0  # along the drum axis (+y, towards the rear); 3D models only
 
     def __post_init__(self):
         for name in FIELDS:

@@ -64,9 +64,10 @@ class Metrics:
     stepping_ok: bool
     stepping_margin_N: float
     status: str = "ok"
+    extra: dict = dataclasses.field(default_factory=dict)  # 3D and floor measures (extra_metrics)
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in METRIC_KEYS}
+        return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
 
     def fitness(self, name: str) -> float:
         """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it."""
@@ -117,6 +118,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
     radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
+    extra = extra_metrics(traj, st)
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
     return Metrics(
@@ -126,5 +128,53 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
         f1=1.0 / radial, f2=1.0 / span_st, f3=1.0 / span_st + 1.0 / span_tr,
-        stepping_ok=bool(margin > 0), stepping_margin_N=margin,
+        stepping_ok=bool(margin > 0), stepping_margin_N=margin, extra=extra,
     )
+
+
+WALK_THRESHOLD_MM = 1.0  # a cabinet that slides further than this over the run has walked
+LIFT_THRESHOLD_MM = 0.1  # a foot that rises further than this has left the floor
+
+
+def _rotation_vectors(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (rad) of unit quaternions (w, x, y, z) relative to the first one."""
+    w0, v0 = q[0, 0], -q[0, 1:]
+    w, v = q[:, 0], q[:, 1:]
+    rw = w0 * w - v @ v0
+    rv = w0 * v + w[:, None] * v0 + np.cross(v0, v)
+    rv = rv * np.where(rw < 0, -1.0, 1.0)[:, None]
+    n = np.linalg.norm(rv, axis=1)
+    angle = 2.0 * np.arctan2(n, np.abs(rw))
+    return rv * np.where(n > 0, angle / np.where(n > 0, n, 1.0), 2.0)[:, None]
+
+
+def extra_metrics(traj: Trajectory, steady: np.ndarray) -> dict:
+    """Measures of 3D models (tub rotations, front/rear motion) and of cabinets on feet (walking).
+
+    rock_x: rotation about x (front-back rocking); roll_y: about the drum axis; yaw_z: about the
+    vertical; tilt: angle of the drum axis from its rest direction (the wobble). Angles in degrees.
+    """
+    out: dict = {}
+    q = traj.extra.get("tub_quat")
+    if q is not None:
+        rv = np.degrees(_rotation_vectors(q))
+        out.update(rock_x_max_deg=float(np.abs(rv[:, 0]).max()), roll_y_max_deg=float(np.abs(rv[:, 1]).max()),
+                   yaw_z_max_deg=float(np.abs(rv[:, 2]).max()))
+        yy = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 3] ** 2)  # y-y entry of the rotation matrix
+        out["tilt_max_deg"] = float(np.degrees(np.arccos(np.clip(yy, -1.0, 1.0))).max())
+        out["rock_x_ss_amp_deg"] = float(np.ptp(rv[steady, 0]) / 2)
+    for end in ("front", "rear"):
+        p = traj.extra.get(f"tub_{end}_pos")
+        if p is not None:
+            p = p - p[0]
+            out[f"{end}_x_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 0]) / 2)
+            out[f"{end}_z_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 2]) / 2)
+    cab = traj.extra.get("cabinet_pos")
+    if cab is not None:
+        slide = np.hypot(cab[:, 0] - cab[0, 0], cab[:, 1] - cab[0, 1])
+        feet = [v for k, v in traj.extra.items() if k.startswith("foot_")]
+        lift = max(float((f[:, 2] - f[0, 2]).max()) for f in feet) if feet else float((cab[:, 2] - cab[0, 2]).max())
+        out.update(cabinet_slide_mm=float(1e3 * slide.max()), cabinet_final_slide_mm=float(1e3 * slide[-1]),
+                   foot_lift_mm=1e3 * lift, walked=bool(1e3 * slide.max() > WALK_THRESHOLD_MM),
+                   lifted=bool(1e3 * lift > LIFT_THRESHOLD_MM))
+    return out

@@ -12,12 +12,13 @@ import mujoco
 import numpy as np
 
 from twin import names
+from twin.contract import Contract, add_sensors, resolve
 from twin.design import Design
 from twin.errors import ModelError
 from twin.machine import Machine
 
 GRAVITY = 9.81  # m/s^2, used when a simulation asks for gravity
-MODELS = ("washer2d",)
+MODELS = ("washer2d", "washer3d", "washer2d_floor")
 
 
 def models_dir() -> Path:
@@ -50,32 +51,9 @@ def _spec_from(xml: str, where: str) -> mujoco.MjSpec:
         raise ModelError(f"{where}: cannot parse MJCF: {_one_line(e)}") from None
 
 
-def _found(items) -> list[str]:
-    return sorted(x.name for x in items if x.name and x.name != "world")
-
-
-def check_contract(spec: mujoco.MjSpec, where: str) -> None:
-    """Raise ModelError listing every named part that is missing, with what was found instead."""
-    wanted = {
-        "body": ([names.TUB_BODY, names.DRUM_BODY, names.UNBALANCE_BODY, names.CABINET_BODY], spec.body, spec.bodies),
-        "joint": ([*names.TUB_JOINTS, names.DRUM_JOINT], spec.joint, spec.joints),
-        "actuator": ([names.SPIN_ACTUATOR], spec.actuator, spec.actuators),
-        "tendon": (list(names.ELEMENTS), spec.tendon, spec.tendons),
-        "site": ([f(e) for e in names.ELEMENTS for f in (names.tub_site, names.cabinet_site)], spec.site, spec.sites),
-        "sensor": (names.required_sensors(), spec.sensor, spec.sensors),
-    }
-    problems = []
-    for kind, (expected, lookup, everything) in wanted.items():
-        missing = [n for n in expected if lookup(n) is None]
-        if missing:
-            problems.append(f"missing {kind}(s) {', '.join(missing)} (found: {', '.join(_found(everything)) or 'none'})")
-    if problems:
-        raise ModelError(f"{where}: model lacks the named parts twin needs: " + "; ".join(problems))
-
-
 @dataclasses.dataclass(frozen=True)
 class Geometry:
-    """World positions at qpos0 that a design is laid out from (the tub never rotates here)."""
+    """World positions at qpos0 that a design is laid out from."""
 
     tub_sites: dict[str, np.ndarray]
     cabinet_sites: dict[str, np.ndarray]
@@ -83,13 +61,13 @@ class Geometry:
     cabinet_mat: np.ndarray
 
 
-def _geometry(model: mujoco.MjModel) -> Geometry:
+def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    cab = model.body(names.CABINET_BODY).id
+    cab = model.body(c.cabinet).id
     return Geometry(
-        tub_sites={e: data.site(names.tub_site(e)).xpos.copy() for e in names.ELEMENTS},
-        cabinet_sites={e: data.site(names.cabinet_site(e)).xpos.copy() for e in names.ELEMENTS},
+        tub_sites={e.name: data.site(e.tub_site).xpos.copy() for e in c.elements},
+        cabinet_sites={e.name: data.site(e.cabinet_site).xpos.copy() for e in c.elements},
         cabinet_pos=data.xpos[cab].copy(),
         cabinet_mat=data.xmat[cab].reshape(3, 3).copy(),
     )
@@ -107,13 +85,15 @@ class TwinModel:
         self.xml = xml
         self.where = where
         spec = _spec_from(xml, where)
-        check_contract(spec, where)
+        self.contract = resolve(spec, where)
+        add_sensors(spec, self.contract)
         try:
             base = spec.compile()
         except Exception as e:
             raise ModelError(f"{where}: cannot compile MJCF: {_one_line(e)}") from None
-        self.geometry = _geometry(base)
-        tub, ub = base.body(names.TUB_BODY).id, base.body(names.UNBALANCE_BODY).id
+        c = self.contract
+        self.geometry = _geometry(base, c)
+        tub, ub = base.body(c.tub).id, base.body(c.unbalance).id
         # Group bodies other than the tub and the unbalance (drum, motor, ...): fixed by the XML.
         self._fixed_group_mass = float(base.body_subtreemass[tub] - base.body_mass[tub] - base.body_mass[ub])
         self.design = self._read_design(spec)
@@ -124,18 +104,39 @@ class TwinModel:
         return _spec_from(self.xml, self.where).modelname
 
     def spec(self) -> mujoco.MjSpec:
-        """A fresh, independent MjSpec of the model as written."""
-        return _spec_from(self.xml, self.where)
+        """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
+        spec = _spec_from(self.xml, self.where)
+        add_sensors(spec, self.contract)
+        return spec
+
+    def space(self):
+        """The design space the model declares (default: the paper's 8 levels per gene)."""
+        from twin.space import PAPER_LEVELS, DesignSpace, Gene
+
+        c = self.contract
+        genes = []
+        for v in (f for f in names_fields() if f in c.variables):
+            if v in c.levels:
+                lv = c.levels[v]
+                genes.append(Gene(v, lv[0], lv[-1], lv))
+            elif v in c.bounds:
+                genes.append(Gene(v, *c.bounds[v]))
+            else:
+                lv = PAPER_LEVELS[v]
+                genes.append(Gene(v, lv[0], lv[-1], lv))
+        return DesignSpace(tuple(genes), self.design, f"model:{self.name}")
 
     # -- reading the model's own design and machine ------------------------------------------------
     def _vector(self, element: str) -> np.ndarray:
         return self.geometry.cabinet_sites[element] - self.geometry.tub_sites[element]
 
     def _read_design(self, spec: mujoco.MjSpec) -> Design:
-        s1, d1 = names.SPRINGS[0], names.DAMPERS[0]
-        vs, vd = self._vector(s1), self._vector(d1)
-        derived = [float(spec.tendon(s1).stiffness[0]), float(spec.tendon(d1).damping[0]),
-                   float(vs[0]), float(vs[2]), float(vd[0]), float(-vd[2])]
+        c = self.contract
+        s1, d1 = c.springs[0], c.dampers[0]
+        vs, vd = self._vector(s1.name), self._vector(d1.name)
+        derived = [float(spec.tendon(s1.name).stiffness[0]) / s1.share,
+                   float(spec.tendon(d1.name).damping[0]) / d1.share,
+                   abs(float(vs[0])), abs(float(vs[2])), abs(float(vd[0])), abs(float(vd[2]))]
         # The design numeric keeps the exact values the sites were laid out from (a site position
         # minus a tub position is off in the last bit); the geometry wins wherever they disagree.
         declared = spec.numeric(names.NUMERIC_DESIGN)
@@ -143,41 +144,42 @@ class TwinModel:
             derived = [float(n) if math.isclose(n, v, rel_tol=1e-9, abs_tol=1e-12) else v
                        for n, v in zip(declared.data, derived)]
         design = Design(*derived)
-        for e in names.ELEMENTS:
-            sx, sz = names.ELEMENT_SIGNS[e]
-            x, z = (design.xs, design.zs) if e in names.SPRINGS else (design.xd, design.zd)
-            v = self._vector(e)
-            if not np.allclose(v[[0, 2]], [sx * x, sz * z], atol=1e-9, rtol=1e-9):
-                raise ModelError(f"{self.where}: element {e} vector {v[[0, 2]].tolist()} breaks the symmetric "
-                                 f"block layout of PAPER.md section 1 (expected {[sx * x, sz * z]})")
-        for e in names.SPRINGS[1:]:
-            if spec.tendon(e).stiffness[0] != design.k:
-                raise ModelError(f"{self.where}: springs have different stiffness; the design is symmetric")
-        for e in names.DAMPERS[1:]:
-            if spec.tendon(e).damping[0] != design.c:
-                raise ModelError(f"{self.where}: dampers have different damping; the design is symmetric")
+        for e in c.elements:
+            x, z = (design.xs, design.zs) if e.kind == "spring" else (design.xd, design.zd)
+            v = self._vector(e.name)
+            if not np.allclose(np.abs(v[[0, 2]]), [x, z], atol=1e-9, rtol=1e-9):
+                raise ModelError(f"{self.where}: {e.kind} {e.name} vector (x, z) = {v[[0, 2]].tolist()} differs from "
+                                 f"the first {e.kind}'s ({x}, {z}); the design variables need a symmetric block")
+            t = spec.tendon(e.name)
+            value = t.stiffness[0] if e.kind == "spring" else t.damping[0]
+            expected = (design.k if e.kind == "spring" else design.c) * e.share
+            if not math.isclose(value, expected, rel_tol=1e-9, abs_tol=1e-12):
+                raise ModelError(f"{self.where}: {e.kind} {e.name} has {'stiffness' if e.kind == 'spring' else 'damping'}"
+                                 f" {value}, expected {expected} (the elements of a side share k and c equally)")
         return design
 
     def _read_machine(self, spec: mujoco.MjSpec, model: mujoco.MjModel) -> Machine:
-        ub = spec.body(names.UNBALANCE_BODY)
-        x, _, z = (float(v) for v in ub.pos)
+        c = self.contract
+        ub = spec.body(c.unbalance)
+        x, y, z = (float(v) for v in ub.pos)
         return Machine(
-            group_mass_kg=float(model.body_subtreemass[model.body(names.TUB_BODY).id]),
-            unbalance_mass_kg=float(model.body_mass[model.body(names.UNBALANCE_BODY).id]),
+            group_mass_kg=float(model.body_subtreemass[model.body(c.tub).id]),
+            unbalance_mass_kg=float(model.body_mass[model.body(c.unbalance).id]),
             unbalance_radius_m=math.hypot(x, z),
             unbalance_angle_rad=math.atan2(z, x),
             machine_mass_kg=_numeric(spec, names.NUMERIC_MACHINE_MASS, Machine.machine_mass_kg),
             friction=_numeric(spec, names.NUMERIC_FRICTION, Machine.friction),
+            unbalance_offset_m=y,
         )
 
     # -- writing a design and machine into a spec --------------------------------------------------
     def build_spec(self, design: Design, machine: Machine, gravity: bool = False) -> mujoco.MjSpec:
         """The model's spec with the design and machine written in (the single editing path)."""
         spec = self.spec()
-        g = self.geometry
-        ub = spec.body(names.UNBALANCE_BODY)
+        g, c = self.geometry, self.contract
+        ub = spec.body(c.unbalance)
         ub.mass = machine.unbalance_mass_kg
-        ub.pos = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad), float(ub.pos[1]),
+        ub.pos = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad), machine.unbalance_offset_m,
                   machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
         # The tub body takes whatever group mass the other group bodies leave.
         others = self._fixed_group_mass + machine.unbalance_mass_kg
@@ -185,28 +187,41 @@ class TwinModel:
         if tub_mass <= 0:
             raise ModelError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "
                              f"masses it includes ({others:.4g} kg)")
-        spec.body(names.TUB_BODY).mass = tub_mass
+        spec.body(c.tub).mass = tub_mass
+        if c.cabinet_free:
+            cabinet = machine.machine_mass_kg - machine.group_mass_kg
+            if cabinet <= 0:
+                raise ModelError(f"machine_mass_kg {machine.machine_mass_kg} must exceed group_mass_kg "
+                                 f"{machine.group_mass_kg} (the cabinet's mass is the difference)")
+            spec.body(c.cabinet).mass = cabinet
+            for geom in c.feet + ((c.floor,) if c.floor else ()):
+                spec.geom(geom).friction[0] = machine.friction
 
+        gravity = gravity or c.needs_gravity  # a hanging 3D tub or a cabinet on feet needs its weight
+        # Preload that keeps the same equilibrium under gravity: spring e carries tension
+        # T_e = W share_e L_e / (zs sum(share sz)), whose x (and y) parts cancel by symmetry.
         weight = machine.group_mass_kg * GRAVITY if gravity else 0.0
-        for e in names.ELEMENTS:
-            sx, sz = names.ELEMENT_SIGNS[e]
-            is_spring = e in names.SPRINGS
+        lift = design.zs * sum(e.share * e.sign_z for e in c.springs)
+        if weight and lift == 0:
+            raise ModelError("the springs cannot carry the group's weight (no vertical component)")
+        for e in c.elements:
+            is_spring = e.kind == "spring"
             x, z = (design.xs, design.zs) if is_spring else (design.xd, design.zd)
-            anchor_world = g.tub_sites[e] + np.array([sx * x, 0.0, sz * z])
-            spec.site(names.cabinet_site(e)).pos = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
-            t = spec.tendon(e)
-            length = math.hypot(x, z)
+            v0 = self._vector(e.name)
+            anchor_world = g.tub_sites[e.name] + np.array([e.sign_x * x, float(v0[1]), e.sign_z * z])
+            spec.site(e.cabinet_site).pos = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
+            t = spec.tendon(e.name)
+            length = math.sqrt(x * x + float(v0[1]) ** 2 + z * z)
             if is_spring:
-                t.stiffness[0] = design.k
-                # Preload that keeps the same equilibrium under gravity: the springs carry the weight.
-                tension = weight * length / (len(names.SPRINGS) * z)
-                rest = length - tension / design.k
+                t.stiffness[0] = design.k * e.share
+                tension = weight * e.share * length / lift if weight else 0.0
+                rest = length - tension / (design.k * e.share)
                 if rest <= 0:
-                    raise ModelError(f"spring {e} cannot carry the group weight at k = {design.k} N/m "
+                    raise ModelError(f"spring {e.name} cannot carry the group weight at k = {design.k} N/m "
                                      f"(rest length would be {rest:.4g} m)")
                 t.springlength = [rest, rest]
             else:
-                t.damping[0] = design.c
+                t.damping[0] = design.c * e.share
                 t.springlength = [length, length]
         spec.option.gravity = [0.0, 0.0, -GRAVITY if gravity else 0.0]
         for name, value in ((names.NUMERIC_MACHINE_MASS, [machine.machine_mass_kg]),
@@ -228,6 +243,12 @@ class TwinModel:
         """MJCF text of the model with the design and machine; reloading it reproduces them exactly."""
         spec = self.build_spec(design or self.design, machine or self.machine, gravity)
         return exact_xml(spec)
+
+
+def names_fields():
+    from twin.design import FIELDS
+
+    return FIELDS
 
 
 def _fmt(values) -> str:

@@ -64,3 +64,5 @@ def required_sensors() -> list[str]:
 NUMERIC_MACHINE_MASS = "machine_mass_kg"
 NUMERIC_FRICTION = "friction"
 NUMERIC_DESIGN = "design"
+SENSOR_TUB_QUAT = "tub_quat"
+SENSOR_CABINET_POS = "cabinet_pos"

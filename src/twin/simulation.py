@@ -54,7 +54,7 @@ class Trajectory:
 
     x, z: tub centre displacement from equilibrium (m); angle (rad) and spin (rad/s) of the drum;
     acc: accelerometer on the tub (m/s^2, site frame, includes gravity when it is on);
-    tension: axial force of each element (N, > 0 pulls), in names.ELEMENTS order;
+    tension: axial force of each element (N, > 0 pulls), in `elements` order;
     force: the force the suspension puts on the cabinet, dynamic part, world (x, z) (N).
     """
 
@@ -72,6 +72,8 @@ class Trajectory:
     force: np.ndarray
     status: str = "ok"
     message: str = ""
+    elements: tuple[str, ...] = names.ELEMENTS
+    extra: dict = dataclasses.field(default_factory=dict)  # 3D / floor series: tub_quat, cabinet_pos, ...
 
     @property
     def ok(self) -> bool:
@@ -126,17 +128,18 @@ def broadcast_runs(designs, machines, profile) -> tuple[list, list, list[SpinPro
     return designs, machines, profiles_for(profile, len(designs))
 
 
-def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray) -> np.ndarray:
+def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray,
+                 actuator: str = names.SPIN_ACTUATOR, joint: str = names.DRUM_JOINT) -> np.ndarray:
     """Velocity-servo command with inertia feed-forward, so the drum follows the profile closely.
 
     A velocity actuator gives torque kv (u - w); with u = w_cmd + I w_cmd' / kv the servo supplies
     the torque the drum's spin inertia I needs and only corrects the small remainder.
     """
-    a = model.actuator(names.SPIN_ACTUATOR)
+    a = model.actuator(actuator)
     kv = float(a.gainprm[0])
     if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
-        raise InputError(f"actuator {names.SPIN_ACTUATOR!r} must be a velocity servo (kv > 0)")
-    dof = model.jnt_dofadr[model.joint(names.DRUM_JOINT).id]
+        raise InputError(f"actuator {actuator!r} must be a velocity servo (kv > 0)")
+    dof = model.jnt_dofadr[model.joint(joint).id]
     inertia = float(model.dof_M0[dof])
     return profile.omega(t_mid) + inertia * profile.domega(t_mid) / kv
 
@@ -178,17 +181,17 @@ class _Slices:
         return out[..., 0] if dim == 1 else out
 
 
-def _tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: _Slices) -> np.ndarray:
+def _tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: _Slices, elements) -> np.ndarray:
     """Axial force of each element (N), (nbatch, nstep, nelement), from its length and rate sensors
     (MuJoCo has no passive tendon force output: API_NOTES 1.5)."""
-    ids = [models[0].tendon(e).id for e in names.ELEMENTS]
+    ids = [models[0].tendon(e.name).id for e in elements]
     k = np.array([m.tendon_stiffness[ids] for m in models])[:, None, :]
     kp = np.array([m.tendon_stiffnesspoly[ids] for m in models])[:, None, :, :]
     c = np.array([m.tendon_damping[ids] for m in models])[:, None, :]
     cp = np.array([m.tendon_dampingpoly[ids] for m in models])[:, None, :, :]
     lo, hi = (np.array([m.tendon_lengthspring[ids, j] for m in models])[:, None, :] for j in (0, 1))
-    length = np.stack([get(sens, names.sensor_length(e)) for e in names.ELEMENTS], axis=-1)
-    rate = np.stack([get(sens, names.sensor_velocity(e)) for e in names.ELEMENTS], axis=-1)
+    length = np.stack([get(sens, e.sensors["length"]) for e in elements], axis=-1)
+    rate = np.stack([get(sens, e.sensors["velocity"]) for e in elements], axis=-1)
     x = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
     out = k * x + c * rate
     if kp.any():
@@ -198,16 +201,19 @@ def _tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: _Slices) 
     return out
 
 
-def _cabinet_force(sens: np.ndarray, tension: np.ndarray, get: _Slices) -> np.ndarray:
+def _cabinet_force(sens: np.ndarray, tension: np.ndarray, get: _Slices, elements) -> np.ndarray:
     """Force of all elements on the cabinet, world (x, z) (N): each pulls its anchor towards the tub."""
     total = 0.0
-    for j, e in enumerate(names.ELEMENTS):
-        d = get(sens, names.sensor_tub_pos(e)) - get(sens, names.sensor_cabinet_pos(e))
+    for j, e in enumerate(elements):
+        d = get(sens, e.sensors["tub_pos"]) - get(sens, e.sensors["cabinet_pos"])
         total = total + tension[..., j, None] * d / np.sqrt(np.einsum("...i,...i->...", d, d))[..., None]
     return total[..., [0, 2]]
 
 
-def _rollout_chunk(models, profiles, options, nstep):
+SETTLE_S = 1.0  # a model with contacts rests this long (drum still) before t = 0
+
+
+def _rollout_chunk(models, profiles, options, nstep, contract, settle: bool):
     nthread = options.threads()
     m0 = models[0]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -217,19 +223,35 @@ def _rollout_chunk(models, profiles, options, nstep):
         mujoco.mj_getState(m, d, state0[i], full)
     dt = options.timestep_s
     t_mid = (np.arange(nstep) + 0.5) * dt
-    spin_index = m0.actuator(names.SPIN_ACTUATOR).id
+    spin_index = m0.actuator(contract.spin_actuator).id
     control = np.zeros((len(models), nstep, m0.nu))
     for i, m in enumerate(models):
-        control[i, :, spin_index] = spin_control(m, profiles[i], t_mid)
+        control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
+                                                 contract.drum_joint)
     datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
     warnings: list[str] = []
     mujoco.set_mju_user_warning(warnings.append)
     try:
         with rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as r:
+            if settle:  # let the feet find the floor with the drum still, then start the clock
+                nsettle = int(round(SETTLE_S / dt))
+                settled, _ = r.rollout(models, datas, state0, np.zeros((len(models), nsettle, m0.nu)))
+                state0 = settled[:, -1].copy()
+                state0[:, 0] = 0.0  # time
             state, sens = r.rollout(models, datas, state0, control)
     finally:
         mujoco.set_mju_user_warning(None)
     return state, sens, warnings
+
+
+def _extra_series(get: _Slices, sens: np.ndarray, model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    out = {}
+    wanted = [names.SENSOR_TUB_QUAT, "tub_front_pos", "tub_rear_pos", names.SENSOR_CABINET_POS]
+    wanted += [model.sensor(i).name for i in range(model.nsensor) if model.sensor(i).name.startswith("foot_")]
+    for name in wanted:
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name) >= 0:
+            out[name] = get(sens, name)
+    return out
 
 
 def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
@@ -262,15 +284,20 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
         w_cmd = np.array([commands[p] for p in ps])
         spin_limit = DIVERGED_SPIN_ERROR * np.max(w_cmd, axis=1) + 10.0
         models = build_models(twin, ds, ms, options)
-        state, sens, warnings = _rollout_chunk(models, ps, options, nstep)
+        contract = twin.contract
+        state, sens, warnings = _rollout_chunk(models, ps, options, nstep, contract,
+                                               settle=_has_constraints(models[0]))
         get = _Slices(models[0])
         pos = get(sens, names.SENSOR_TUB_POS)
+        extra = _extra_series(get, sens, models[0])
+        if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet
+            pos = pos - extra[names.SENSOR_CABINET_POS]
         pos = pos - pos[:, :1]
         spin = get(sens, names.SENSOR_DRUM_SPEED)
         angle = get(sens, names.SENSOR_DRUM_ANGLE)
         acc = get(sens, names.SENSOR_TUB_ACC)
-        tension = _tensions(models, sens, get)
-        force = _cabinet_force(sens, tension, get)
+        tension = _tensions(models, sens, get, contract.elements)
+        force = _cabinet_force(sens, tension, get, contract.elements)
         force = force - force[:, :1]
         reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
         finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
@@ -289,7 +316,8 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                 status, message = "diverged", "drum speed left its command (integrator unstable)"
             out.append(Trajectory(design=d, machine=m, profile=ps[i], t=t, x=pos[i, :, 0], z=pos[i, :, 2],
                                   angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=commands[ps[i]],
-                                  acc=acc[i], tension=tension[i], force=force[i], status=status, message=message))
+                                  acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
+                                  elements=contract.element_names, extra={k: v[i] for k, v in extra.items()}))
         if progress:
             progress(len(ds))
     return out
