@@ -54,6 +54,7 @@ def test_local_backend_is_twin_evaluate_bit_for_bit(twin_model):
     got = LocalBackend().evaluate(twin_model, ds, None, PROFILE, WINDOWS, SimOptions(chunk=5, nthread=1),
                                   progress=seen.append)
     assert seen == [5, 5, 2]
+    assert all(same(a, b) for a, b in zip(ref, evaluate(twin_model, ds, None, PROFILE, WINDOWS, backend=LocalBackend())))
     assert all(same(a, b) for a, b in zip(ref, got)) and len(got) == len(ref)
 
 
@@ -66,6 +67,8 @@ def test_dask_local_cluster_matches_local_bit_for_bit(twin_model):
         assert b.chunk_size(20, SimOptions()) == 10  # ceil(20 designs / 2 worker threads) > MIN_TASK_DESIGNS
         assert b.chunk_size(5000, SimOptions()) == SimOptions().chunk
         got = b.evaluate(twin_model, ds, machines, PROFILE, WINDOWS, SimOptions())
+        via_keyword = evaluate(twin_model, ds, machines, PROFILE, WINDOWS, SimOptions(), backend=b)
+        assert all(same(a, c) for a, c in zip(got, via_keyword))
         # A user mistake found inside a worker (the model cannot hold this machine) comes back as
         # the same one-line TwinError.
         light = twin_model.machine.replace(group_mass_kg=0.8, unbalance_mass_kg=0.7)

@@ -73,14 +73,15 @@ def _existing(path: str, what: str) -> str:
     return path
 
 
-def format_top(columns, rows, fitness: str, machine_names) -> str:
+def format_top(columns, rows, machine_names) -> str:
     head = ["rank", "index", "k", "c", "xs", "zs", "xd", "zd", *machine_names, "f1", "f2", "f3", "margin_N"]
-    lines = ["  ".join(f"{h:>10}" for h in head)]
+    width = [max(10, len(h)) for h in head]
+    lines = ["  ".join(f"{h:>{w}}" for h, w in zip(head, width))]
     for rank, r in enumerate(rows, start=1):
-        cells = [f"{rank:>10d}", f"{int(columns['index'][r]):>10d}"]
-        cells += [f"{columns[c][r]:>10.5g}" for c in ("k", "c", "xs", "zs", "xd", "zd", *machine_names)]
-        cells += [f"{columns[c][r]:>10.4f}" for c in ("f1", "f2", "f3", "stepping_margin_N")]
-        lines.append("  ".join(cells))
+        cells = [f"{rank:d}", f"{int(columns['index'][r]):d}"]
+        cells += [f"{columns[c][r]:.5g}" for c in ("k", "c", "xs", "zs", "xd", "zd", *machine_names)]
+        cells += [f"{columns[c][r]:.4f}" for c in ("f1", "f2", "f3", "stepping_margin_N")]
+        lines.append("  ".join(f"{c:>{w}}" for c, w in zip(cells, width)))
     return "\n".join(lines)
 
 
@@ -112,5 +113,5 @@ def run(args) -> int:
     if args.top is not None:
         rows = sweep_mod.top(c, args.fitness, args.top)
         print(f"\nbest {len(rows)} feasible by {args.fitness}:")
-        print(format_top(c, rows, args.fitness, plan.machine_names) if len(rows) else "  (no feasible design)")
+        print(format_top(c, rows, plan.machine_names) if len(rows) else "  (no feasible design)")
     return 0
