@@ -171,7 +171,7 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
         if spec.geom(g) is None:
             problems.append(f"missing geom {g!r} (feet/floor; found: {_found(spec.geoms)})")
     if problems:
-        raise ModelError(f"{where}: model does not meet the twin contract: " + "; ".join(problems))
+        raise ModelError(f"{where}: model does not meet the twin contract: " + "; ".join(problems), problems)
 
     try:
         model = spec.compile()
@@ -226,7 +226,7 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
             same_side = sum(1 for r in raw if (1.0 if r[3][0] >= 0 else -1.0) == sx)
             elements.append(Element(name, kind, ts, cs, sx, sz, 1.0 / same_side))
     if problems:
-        raise ModelError(f"{where}: model does not meet the twin contract: " + "; ".join(problems))
+        raise ModelError(f"{where}: model does not meet the twin contract: " + "; ".join(problems), problems)
     return Contract(tub=role["tub"], drum_joint=role["drum_joint"], spin_actuator=role["spin_actuator"],
                     unbalance=role["unbalance"], cabinet=role["cabinet"], elements=tuple(elements),
                     variables=tuple(variables), levels=levels, bounds=bounds,

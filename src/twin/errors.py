@@ -6,7 +6,14 @@ class TwinError(Exception):
 
 
 class ModelError(TwinError):
-    """A model file that is missing, malformed or lacks the named parts the code needs."""
+    """A model file that is missing, malformed or lacks the named parts the code needs.
+
+    problems: every individual problem found (the message joins them), for reports.
+    """
+
+    def __init__(self, message: str, problems: list[str] | None = None):
+        super().__init__(message)
+        self.problems = list(problems) if problems else [message]
 
 
 class InputError(TwinError):

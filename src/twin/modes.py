@@ -36,18 +36,19 @@ class Mode:
     natural_hz: float
     damping_ratio: float  # NaN for a rigid (zero-frequency) mode
     damped_hz: float  # natural_hz sqrt(1 - zeta^2); 0 when overdamped
-    shape: tuple[float, float]  # unit (x, z) displacement, largest component positive
+    shape: tuple[float, ...]  # unit displacement per tub DOF (labels), largest component positive
     critical_rpm: float  # spin speed at the natural frequency
     peak_rpm: float  # where the response to a rotating unbalance peaks; NaN if it has no peak
+    labels: tuple[str, ...] = ("x", "z")  # tub DOFs: x y z (m) and rx ry rz (rad) of a free tub
 
     @property
     def axis(self) -> str:
-        """'x' or 'z': the direction the mode mostly moves in."""
-        return "x" if abs(self.shape[0]) >= abs(self.shape[1]) else "z"
+        """The DOF the mode mostly moves in ('x' or 'z' for the planar tub)."""
+        return self.labels[int(np.argmax(np.abs(self.shape)))]
 
     def as_dict(self) -> dict:
         return {"axis": self.axis, "natural_hz": self.natural_hz, "damped_hz": self.damped_hz,
-                "damping_ratio": self.damping_ratio, "shape_x": self.shape[0], "shape_z": self.shape[1],
+                "damping_ratio": self.damping_ratio, **{f"shape_{k}": v for k, v in zip(self.labels, self.shape)},
                 "critical_rpm": self.critical_rpm, "peak_rpm": self.peak_rpm}
 
 
@@ -63,17 +64,35 @@ class Modal:
     damping_coupling: float  # |off-diagonal| / diagonal of the modal damping: 0 = modes uncoupled
 
 
+def tub_dofs(twin: TwinModel, model: mujoco.MjModel) -> tuple[list[int], tuple[str, ...]]:
+    """The tub's DOF indices and labels: its slide joints (x, z, ...) or its free joint (6 DOF)."""
+    tub = model.body(twin.contract.tub).id
+    dofs, labels = [], []
+    for j in range(model.njnt):
+        if model.jnt_bodyid[j] != tub:
+            continue
+        adr = int(model.jnt_dofadr[j])
+        if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
+            dofs += list(range(adr, adr + 6))
+            labels += ["x", "y", "z", "rx", "ry", "rz"]
+        else:
+            dofs.append(adr)
+            labels.append("xyz"[int(np.argmax(np.abs(model.jnt_axis[j])))])
+    return dofs, tuple(labels)
+
+
 def tub_matrices(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
                  gravity: bool = False, step: float = FD_STEP_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """M, K, C of the tub's (x, z) about equilibrium, from MuJoCo, with the drum held."""
+    """M, K, C of the tub's DOFs about equilibrium, from MuJoCo, with the drum (and cabinet) held."""
     model = twin.compile(design, machine, gravity=gravity)
     data = mujoco.MjData(model)
-    dofs = [int(model.jnt_dofadr[model.joint(j).id]) for j in names.TUB_JOINTS]
-    qadr = [int(model.jnt_qposadr[model.joint(j).id]) for j in names.TUB_JOINTS]
+    dofs, _ = tub_dofs(twin, model)
 
     def force(dq: np.ndarray, dv: np.ndarray) -> np.ndarray:
         mujoco.mj_resetData(model, data)
-        data.qpos[qadr] += dq
+        full = np.zeros(model.nv)
+        full[dofs] = dq
+        mujoco.mj_integratePos(model, data.qpos, full, 1.0)  # handles the free joint's quaternion
         data.qvel[dofs] += dv
         mujoco.mj_forward(model, data)
         return (data.qfrc_passive - data.qfrc_bias)[dofs].copy()
@@ -109,7 +128,8 @@ def closed_form_matrices(design: Design, machine: Machine, gravity: bool = False
     return mass, stiffness, damping
 
 
-def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray) -> Modal:
+def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
+             labels: tuple[str, ...] = ("x", "z")) -> Modal:
     """Modes of M x'' + C x' + K x = 0: undamped shapes and frequencies (K phi = w^2 M phi), modal
     damping ratios phi^T C phi / (2 w) for mass-normalised phi, and the exact state-space poles."""
     ks = 0.5 * (stiffness + stiffness.T)  # FD noise aside, K and C of springs/dampers are symmetric
@@ -129,8 +149,8 @@ def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray) -> Mo
             zeta = float(v @ cs @ v / (2 * wn))
             fd = fn * math.sqrt(1 - zeta**2) if zeta < 1 else 0.0
             peak = 60 * fn / math.sqrt(1 - 2 * zeta**2) if zeta**2 < 0.5 else float("nan")
-        out.append(Mode(natural_hz=fn, damping_ratio=zeta, damped_hz=fd, shape=(float(shape[0]), float(shape[1])),
-                        critical_rpm=60 * fn, peak_rpm=peak))
+        out.append(Mode(natural_hz=fn, damping_ratio=zeta, damped_hz=fd, shape=tuple(float(v) for v in shape),
+                        critical_rpm=60 * fn, peak_rpm=peak, labels=labels))
     n = len(mass)
     minv = np.linalg.inv(mass)
     state = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ stiffness, -minv @ damping]])
@@ -147,7 +167,8 @@ def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray) -> Mo
 def modes(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
           gravity: bool = False) -> Modal:
     """The suspension's modes about equilibrium, linearised from the MuJoCo model."""
-    return modes_of(*tub_matrices(twin, design, machine, gravity))
+    _, labels = tub_dofs(twin, twin.compile(design, machine, gravity=gravity))
+    return modes_of(*tub_matrices(twin, design, machine, gravity), labels=labels)
 
 
 # -- cross-check: the resonance of a slow spin sweep ----------------------------------------------

@@ -33,18 +33,21 @@ def add_parser(sub):
 
 
 def format_table(modal: modes_mod.Modal, peaks: dict | None) -> str:
-    lines = ["linearised about equilibrium, drum held (x, z):",
+    labels = modal.modes[0].labels if modal.modes else ("x", "z")
+    lines = [f"linearised about equilibrium, drum held ({', '.join(labels)}):",
              f"  M = {np.array2string(modal.mass + 0.0, precision=4, suppress_small=True)} kg".replace("\n", " "),
              f"  K = {np.array2string(np.where(np.abs(modal.stiffness) < 1e-9, 0.0, modal.stiffness), precision=2, suppress_small=True)} N/m".replace("\n", " "),
              f"  C = {np.array2string(np.where(np.abs(modal.damping) < 1e-9, 0.0, modal.damping), precision=3, suppress_small=True)} N s/m".replace("\n", " "),
              "",
-             f"  {'mode':<6}{'f_n (Hz)':>10}{'f_d (Hz)':>10}{'zeta':>8}{'shape (x, z)':>18}"
+             f"  {'mode':<9}{'f_n (Hz)':>10}{'f_d (Hz)':>10}{'zeta':>8}  {'shape (' + ', '.join(labels) + ')':<{8 * len(labels) + 2}}"
              f"{'critical rpm':>14}{'peak rpm':>10}" + (f"{'sweep rpm':>11}" if peaks else "")]
     for i, m in enumerate(modal.modes, 1):
-        row = (f"  {i} ({m.axis}) {m.natural_hz:10.4f}{m.damped_hz:10.4f}{m.damping_ratio:8.4f}"
-               f"{f'({m.shape[0]:+.3f}, {m.shape[1]:+.3f})':>18}{m.critical_rpm:14.2f}{m.peak_rpm:10.2f}")
+        shape = "(" + ", ".join(f"{v:+.3f}" for v in m.shape) + ")"
+        row = (f"  {f'{i} ({m.axis})':<9}{m.natural_hz:10.4f}{m.damped_hz:10.4f}{m.damping_ratio:8.4f}  "
+               f"{shape:<{8 * len(labels) + 2}}{m.critical_rpm:14.2f}{m.peak_rpm:10.2f}")
         if peaks:
-            row += f"{peaks[m.axis].rpm:11.2f}" if math.isfinite(m.peak_rpm) else f"{'(no peak)':>11}"
+            row += (f"{peaks[m.axis].rpm:11.2f}" if math.isfinite(m.peak_rpm) and m.axis in peaks
+                    else f"{'(no peak)':>11}")
         lines.append(row)
     lines.append("\ncritical rpm: spin frequency = natural frequency; peak rpm: largest response to the "
                  "rotating unbalance, f_n / sqrt(1 - 2 zeta^2)")

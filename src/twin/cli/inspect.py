@@ -1,0 +1,28 @@
+"""twin inspect: check a model against the MJCF contract and say what it holds."""
+
+from __future__ import annotations
+
+import sys
+
+from twin.inspection import inspect_model
+from twin.output import check_writable, write_json
+
+ORDER = 5
+
+
+def add_parser(sub):
+    p = sub.add_parser("inspect", help="check a model file against the contract and describe it",
+                       description="Validate an MJCF model against twin's contract; list its parts, masses, "
+                                   "design variables, sensors and modes, or every problem found.")
+    p.add_argument("model", nargs="?", default=None, help="MJCF file or shipped model name (default: washer2d)")
+    p.add_argument("--json", help="write the report as JSON")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    check_writable(args.json, "--json")
+    report = inspect_model(args.model)
+    if args.json:
+        write_json(args.json, {"model": report.path, "ok": report.ok, "problems": report.problems} | report.facts)
+    print(report.text(), file=sys.stdout if report.ok else sys.stderr)
+    return 0 if report.ok else 2

@@ -1,0 +1,104 @@
+"""What a model file holds, checked against the contract: parts, masses, variables, sensors, modes."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import mujoco
+
+from twin.errors import ModelError
+from twin.model import _spec_from, load_model, resolve_model_path
+
+
+@dataclasses.dataclass
+class Report:
+    """inspect_model's answer: ok with the facts, or the full list of problems."""
+
+    path: str
+    ok: bool
+    problems: list[str]
+    facts: dict
+
+    def text(self) -> str:
+        if not self.ok:
+            return "\n".join([f"{self.path}: does not meet the twin contract ({len(self.problems)} problem"
+                              f"{'s' if len(self.problems) != 1 else ''}):"] + [f"  - {p}" for p in self.problems])
+        f = self.facts
+        lines = [f"{self.path}: model '{f['model']}' meets the twin contract", "",
+                 "parts: " + ", ".join(f"{k} '{v}'" for k, v in f["parts"].items()),
+                 f"tub: {f['tub_motion']}; cabinet: {f['cabinet']}; gravity: {f['gravity']}",
+                 "masses (kg): " + ", ".join(f"{k} {v:.4g}" for k, v in f["masses_kg"].items()), "",
+                 f"{'element':<16}{'kind':<8}{'tub site':<20}{'anchor site':<23}{'vector x y z (m)':<26}{'share':>6}"
+                 f"{'k or c':>10}"]
+        for e in f["elements"]:
+            v = " ".join(f"{c:+.4f}" for c in e["vector_m"])
+            lines.append(f"{e['name']:<16}{e['kind']:<8}{e['tub_site']:<20}{e['cabinet_site']:<23}{v:<26}"
+                         f"{e['share']:>6.3g}{e['coefficient']:>10.5g}")
+        lines += ["", "design (from the XML): " + "  ".join(f"{k}={v:.6g}" for k, v in f["design"].items()),
+                  "machine (from the XML): " + "  ".join(f"{k}={v:.6g}" for k, v in f["machine"].items()), "",
+                  "design variables:"]
+        for name, g in f["variables"].items():
+            lines.append(f"  {name:<4}" + (f"{len(g['levels'])} levels {g['levels'][0]:.6g} .. {g['levels'][-1]:.6g}"
+                                           if "levels" in g else f"continuous [{g['low']:.6g}, {g['high']:.6g}]")
+                         + f"  ({g['source']})")
+        lines += ["", f"sensors in the XML: {', '.join(f['sensors_in_xml']) or 'none'}",
+                  f"sensors twin adds: {', '.join(f['sensors_added']) or 'none'}", "",
+                  f"modes (linearised about equilibrium, drum held; {', '.join(f['mode_dofs'])}):",
+                  f"  {'mode':<9}{'f_n (Hz)':>10}{'zeta':>9}{'critical rpm':>14}"]
+        for i, m in enumerate(f["modes"], 1):
+            label = f"{i} ({m['axis']})"
+            lines.append(f"  {label:<9}{m['natural_hz']:10.4f}{m['damping_ratio']:9.4f}{m['critical_rpm']:14.2f}")
+        return "\n".join(lines)
+
+
+def inspect_model(path: str | Path | None) -> Report:
+    """Check a model file against the contract and describe it; problems are collected, not raised."""
+    p = resolve_model_path(path)
+    try:
+        twin = load_model(p)
+    except ModelError as e:
+        return Report(str(p), False, e.problems, {})
+    from twin.modes import modes, tub_dofs
+
+    c = twin.contract
+    model = twin.compile()
+    plain = _spec_from(twin.xml, twin.where)
+    in_xml = sorted(s.name for s in plain.sensors)
+    added = sorted(s.name for s in twin.spec().sensors if s.name not in set(in_xml))
+    tub, ub, cab = (model.body(n).id for n in (c.tub, c.unbalance, c.cabinet))
+    masses = {"group": float(model.body_subtreemass[tub]), "tub": float(model.body_mass[tub]),
+              "unbalance": float(model.body_mass[ub]),
+              "other group bodies": float(model.body_subtreemass[tub] - model.body_mass[tub] - model.body_mass[ub])}
+    if c.cabinet_free:
+        masses["cabinet"] = float(model.body_mass[cab])
+    elements = []
+    for e in c.elements:
+        t = model.tendon(e.name)
+        elements.append({"name": e.name, "kind": e.kind, "tub_site": e.tub_site, "cabinet_site": e.cabinet_site,
+                         "vector_m": [float(v) for v in twin.geometry.cabinet_sites[e.name]
+                                      - twin.geometry.tub_sites[e.name]], "share": e.share,
+                         "coefficient": float(model.tendon_stiffness[t.id] if e.kind == "spring" else model.tendon_damping[t.id])})
+    space = twin.space()
+    variables = {}
+    for g in space.genes:
+        source = ("declared levels" if g.name in c.levels else "declared bounds" if g.name in c.bounds
+                  else "paper levels (not declared)")
+        variables[g.name] = ({"levels": list(g.levels)} if g.discrete else {"low": g.low, "high": g.high}) | {
+            "source": source}
+    _, labels = tub_dofs(twin, model)
+    modal = modes(twin)
+    facts = {
+        "model": twin.name, "parts": {"tub": c.tub, "drum joint": c.drum_joint, "spin actuator": c.spin_actuator,
+                                      "unbalance": c.unbalance, "cabinet": c.cabinet},
+        "tub_motion": "free (6 DOF)" if c.tub_free else "planar slides",
+        "cabinet": f"on feet {', '.join(c.feet)}" if c.cabinet_free else "fixed to the ground",
+        "gravity": "always on (declared or implied)" if c.needs_gravity else "off unless asked (--gravity)",
+        "masses_kg": masses, "elements": elements, "design": twin.design.as_dict(),
+        "machine": twin.machine.as_dict(), "variables": variables, "sensors_in_xml": in_xml,
+        "sensors_added": added, "mode_dofs": list(labels), "modes": [m.as_dict() for m in modal.modes],
+        "timestep_s": float(model.opt.timestep), "integrator": mujoco.mjtIntegrator(model.opt.integrator).name,
+    }
+    return Report(str(p), True, [], facts)
+
+
