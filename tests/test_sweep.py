@@ -303,3 +303,18 @@ def test_paper_grid_script_on_a_tiny_subset(tmp_path, capsys):
     assert (tmp_path / "grid.md").read_text().strip() == text.strip()
     assert pg.main(argv) == 0  # resumed: everything is on disk already
     assert sw.read_results(out)["index"].tolist() == list(rows)
+
+
+def test_sweep_of_a_3d_model_writes_its_extra_measures(tmp_path):
+    from twin import load_model
+
+    twin3 = load_model("washer3d")
+    extra = sw.extra_metric_keys(twin3)
+    assert "rock_x_max_deg" in extra and sw.extra_metric_keys(load_model()) == ()
+    plan = sw.lhs_plan(4, 0, space_mod.continuous(), (), twin3.machine)
+    res = run(twin3, plan, tmp_path / "r3.csv")
+    rows = sw.read_results(tmp_path / "r3.csv")
+    assert list(rows) == list(sw.result_columns(plan, extra))
+    ref = evaluate(twin3, plan.design_list(slice(None)), twin3.machine, PROFILE, WINDOWS)
+    for k in extra:
+        assert np.array_equal(rows[k], [m.extra[k] for m in ref]) and np.array_equal(res.columns[k], rows[k])

@@ -49,13 +49,13 @@ RESULT_KEYS = (*METRIC_KEYS, "status")  # the simulate schema's metrics, then th
 class Plan:
     """Rows to evaluate: index (n,) strictly increasing ints, designs (n, 6) in design.FIELDS order,
     and the machine parameters that vary, machine_values (n, len(machine_names)), written into
-    base_machine row by row."""
+    base_machine row by row (None: the model's own machine, filled in by run_sweep)."""
 
     index: np.ndarray
     designs: np.ndarray
     machine_names: tuple[str, ...] = ()
     machine_values: np.ndarray | None = None
-    base_machine: Machine = Machine()
+    base_machine: Machine | None = None
     label: str = ""
 
     def __post_init__(self):
@@ -85,9 +85,10 @@ class Plan:
         return [Design(*r) for r in self.designs[rows]]
 
     def machine_list(self, rows) -> list[Machine]:
+        base = self.base_machine or Machine()
         if not self.machine_names:
-            return [self.base_machine] * len(self.designs[rows])
-        return [self.base_machine.replace(**dict(zip(self.machine_names, r))) for r in self.machine_values[rows]]
+            return [base] * len(self.designs[rows])
+        return [base.replace(**dict(zip(self.machine_names, r))) for r in self.machine_values[rows]]
 
     def subset(self, rows) -> "Plan":
         """The rows at these positions (sorted), keeping their indices: a piece of a bigger sweep."""
@@ -100,14 +101,14 @@ class Plan:
         h = hashlib.sha256()
         for a in (self.index, self.designs, self.machine_values):
             h.update(np.ascontiguousarray(a).tobytes())
-        h.update(json.dumps([self.machine_names, self.base_machine.as_dict()]).encode())
+        h.update(json.dumps([self.machine_names, (self.base_machine or Machine()).as_dict()]).encode())
         return h.hexdigest()
 
     def check_machines(self) -> None:
         """Build the machine of every distinct row once, so a bad combination fails before any work."""
         if self.machine_names and len(self):
             for r in np.unique(self.machine_values, axis=0):
-                self.base_machine.replace(**dict(zip(self.machine_names, r)))
+                (self.base_machine or Machine()).replace(**dict(zip(self.machine_names, r)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,14 +147,13 @@ def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] 
               base_machine: Machine | None = None, label: str = "grid") -> Plan:
     """Every level combination, in itertools.product order: genes in design.FIELDS order (the first
     varies slowest), then the machine axes (fastest)."""
-    base_machine = base_machine or Machine()
     names = [g.name for g in space.genes] + [a.name for a in machine_axes]
     levels = [g.levels for g in space.genes] + [a.levels for a in machine_axes]
     loose = [n for n, lv in zip(names, levels) if lv is None]
     if loose:
         raise InputError(f"a grid needs levels for every variable; {', '.join(loose)} only has low/high "
                          f"(add n = N levels, or sample it with --lhs N)")
-    _check_values(space, machine_axes, base_machine)
+    _check_values(space, machine_axes, base_machine or Machine())
     mesh = np.meshgrid(*[np.asarray(lv, float) for lv in levels], indexing="ij")
     values = np.stack([m.reshape(-1) for m in mesh], axis=1)
     ng = len(space.genes)
@@ -179,12 +179,11 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
     from scipy.stats import qmc
 
     space = space or space_mod.continuous()
-    base_machine = base_machine or Machine()
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InputError(f"--lhs needs N >= 1, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError(f"--seed must be an integer >= 0, got {seed!r}")
-    _check_values(space, machine_axes, base_machine)
+    _check_values(space, machine_axes, base_machine or Machine())
     axes = list(space.genes) + list(machine_axes)
     u = qmc.LatinHypercube(d=len(axes), seed=seed).random(n)  # seed=, as space.DesignSpace.lhs
     lo = np.array([a.low for a in axes])
@@ -286,7 +285,6 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
     parameters (machine.FIELDS or aliases) that vary per row. Row indices count data rows from 0.
     A missing column or a bad value raises InputError naming the row and its line."""
     p = Path(path)
-    base_machine = base_machine or Machine()
     where = f"designs CSV {str(p)!r}"
     try:
         with p.open(newline="") as fh:
@@ -329,7 +327,7 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
         try:
             d = Design(**{f: values[f] for f in DESIGN_FIELDS})
             if mnames:
-                base_machine.replace(**{f: values[f] for f in mnames})
+                (base_machine or Machine()).replace(**{f: values[f] for f in mnames})
         except InputError as e:
             raise InputError(f"{here}: {e}") from None
         designs.append(d.as_tuple())
@@ -341,8 +339,21 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
 
 
 # -- result files ------------------------------------------------------------------------------------------
-def result_columns(plan: Plan) -> tuple[str, ...]:
-    return (*plan.columns, *RESULT_KEYS)
+def extra_metric_keys(twin: TwinModel, options: SimOptions | None = None) -> tuple[str, ...]:
+    """The model's measures beyond the paper's (Metrics.extra: 3D tub rotations, a cabinet on feet),
+    in their order; empty for the planar washer. Read from a simulation a few steps long."""
+    from twin.metrics import extra_metrics
+    from twin.simulation import simulate
+
+    options = dataclasses.replace(options or SimOptions(), nthread=1, chunk=1)
+    traj = simulate(twin, twin.design, twin.machine, SpinProfile(duration_s=4 * options.timestep_s), options)[0]
+    return tuple(extra_metrics(traj, np.ones(len(traj.t), bool)))
+
+
+def result_columns(plan: Plan, extra: Sequence[str] = ()) -> tuple[str, ...]:
+    """index, design, varied machine parameters, the simulate schema's metrics (extra: the model's
+    additional measures), status."""
+    return (*plan.columns, *METRIC_KEYS, *extra, "status")
 
 
 def _cell(v) -> str:
@@ -353,12 +364,14 @@ def _cell(v) -> str:
     return repr(float(v))  # shortest text that reads back to the same double
 
 
-def _lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics]) -> str:
+def _lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str]) -> str:
     out = []
     for r, m in zip(rows, metrics):
         cells = [str(int(plan.index[r]))] + [repr(float(v)) for v in plan.designs[r]]
         cells += [repr(float(v)) for v in plan.machine_values[r]]
-        cells += [_cell(getattr(m, k)) for k in RESULT_KEYS]
+        cells += [_cell(getattr(m, k)) for k in METRIC_KEYS]
+        cells += [_cell(m.extra.get(k, math.nan)) for k in extra]  # a diverged run has none: NaN
+        cells.append(m.status)
         out.append(",".join(cells))
     return "\n".join(out) + "\n"
 
@@ -477,11 +490,12 @@ class SweepFiles:
         return cls(p, journal, p.with_name(p.name + ".sweep.json"))
 
 
-def _settings(twin: TwinModel, plan: Plan, profile: SpinProfile, windows: Windows, options: SimOptions) -> dict:
+def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: SpinProfile, windows: Windows,
+              options: SimOptions) -> dict:
     """What the rows depend on (not where or how fast they ran: threads and chunking change nothing)."""
     prof = json.dumps(dataclasses.asdict(profile), sort_keys=True, default=str)
     return {
-        "columns": list(result_columns(plan)),
+        "columns": list(columns),
         "rows": len(plan),
         "plan": plan.label,
         "plan_sha256": plan.fingerprint(),
@@ -508,7 +522,7 @@ def _check_settings(files: SweepFiles, settings: dict) -> None:
                          f"or --overwrite to replace it")
 
 
-def _done_rows(files: SweepFiles, plan: Plan) -> tuple[dict[str, np.ndarray] | None, np.ndarray]:
+def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict[str, np.ndarray] | None, np.ndarray]:
     """Rows already on disk (checked against the plan) and their positions in the plan."""
     source = files.journal if files.journal.exists() else files.out if files.out.exists() else None
     if source is None:
@@ -518,8 +532,7 @@ def _done_rows(files: SweepFiles, plan: Plan) -> tuple[dict[str, np.ndarray] | N
     if source.stat().st_size == 0:
         return None, np.zeros(0, np.int64)
     cols = read_results(source)
-    want = list(result_columns(plan))
-    if list(cols) != want:
+    if list(cols) != list(want):
         raise InputError(f"{str(source)!r} has columns {list(cols)}, not those of this sweep; use --overwrite")
     idx = cols["index"]
     pos = np.searchsorted(plan.index, idx)
@@ -561,19 +574,22 @@ class SweepInterrupted(KeyboardInterrupt):
         self.done, self.total, self.out = done, total, out
 
 
-def _empty_columns(plan: Plan) -> dict[str, list]:
-    return {c: [] for c in result_columns(plan)}
+def _dtype(column: str):
+    return object if column == "status" else bool if column == "stepping_ok" else np.int64 if column == "index" \
+        else float
 
 
-def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics]) -> None:
+def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics],
+                    extra: Sequence[str]) -> None:
     cols["index"].append(plan.index[rows])
     for j, f in enumerate(DESIGN_FIELDS):
         cols[f].append(plan.designs[rows, j])
     for j, n in enumerate(plan.machine_names):
         cols[n].append(plan.machine_values[rows, j])
     for k in RESULT_KEYS:
-        cols[k].append(np.array([getattr(m, k) for m in metrics],
-                                dtype=object if k == "status" else bool if k == "stepping_ok" else float))
+        cols[k].append(np.array([getattr(m, k) for m in metrics], dtype=_dtype(k)))
+    for k in extra:
+        cols[k].append(np.array([float(m.extra.get(k, math.nan)) for m in metrics]))
 
 
 @contextlib.contextmanager
@@ -608,9 +624,13 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     windows = windows or Windows()
     windows.check(profile.duration_s)
     options = options or SimOptions()
+    if plan.base_machine is None:
+        plan = dataclasses.replace(plan, base_machine=twin.machine)
     plan.check_machines()
     files = SweepFiles.for_output(out) if out is not None else None
-    settings = _settings(twin, plan, profile, windows, options) if files else None
+    extra = extra_metric_keys(twin, options)
+    names = result_columns(plan, extra)
+    settings = _settings(twin, plan, names, profile, windows, options) if files else None
     done_cols, done_pos = None, np.zeros(0, np.int64)
     if files:
         check_writable(files.out, "--out")
@@ -622,11 +642,11 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
         elif files.journal.exists() or files.out.exists():
             raise InputError(f"{str(files.out)!r} exists but was not started by twin sweep (no "
                              f"{files.meta.name}); use another --out, or --overwrite to replace it")
-        done_cols, done_pos = _done_rows(files, plan)
+        done_cols, done_pos = _done_rows(files, plan, names)
         if not files.meta.exists():
             write_json(files.meta, settings)
     todo = np.setdiff1d(np.arange(len(plan)), done_pos)
-    new_cols = _empty_columns(plan)
+    new_cols = {c: [] for c in names}
     size = backend.chunk_size(len(todo), options)
     in_flight: dict[int, np.ndarray] = {}
 
@@ -650,17 +670,17 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
                 fresh = not files.journal.exists() or files.journal.stat().st_size == 0
                 journal = files.journal.open("a", newline="")
                 if fresh:
-                    journal.write(",".join(result_columns(plan)) + "\n")
+                    journal.write(",".join(names) + "\n")
                     journal.flush()
                     os.fsync(journal.fileno())
             with contextlib.closing(backend.run_chunks(twin, chunks(), windows, options)) as results:
                 for n, metrics in results:
                     rows = in_flight.pop(n)
                     if journal is not None:
-                        journal.write(_lines(plan, rows, metrics))
+                        journal.write(_lines(plan, rows, metrics, extra))
                         journal.flush()
                         os.fsync(journal.fileno())
-                    _append_columns(new_cols, plan, rows, metrics)
+                    _append_columns(new_cols, plan, rows, metrics, extra)
                     done += len(rows)
                     if bar is not None:
                         bar.update(len(rows))
@@ -675,7 +695,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
             bar.close()
     columns = _merge(plan, done_cols, new_cols)
     if files:
-        _finish(files, plan, columns)
+        _finish(files, names, columns)
     return SweepResult(columns, evaluated=len(todo), resumed=len(done_pos), out=files.out if files else None)
 
 
@@ -683,8 +703,7 @@ def _merge(plan: Plan, old: dict[str, np.ndarray] | None, new: dict[str, list]) 
     cols = {}
     for c, parts in new.items():
         arrays = ([old[c]] if old is not None else []) + parts
-        dtype = object if c == "status" else bool if c == "stepping_ok" else np.int64 if c == "index" else float
-        cols[c] = np.concatenate(arrays).astype(dtype) if arrays else np.zeros(0, dtype)
+        cols[c] = np.concatenate(arrays).astype(_dtype(c)) if arrays else np.zeros(0, _dtype(c))
     order = np.argsort(cols["index"], kind="stable")
     cols = {c: v[order] for c, v in cols.items()}
     if not np.array_equal(cols["index"], plan.index):
@@ -692,9 +711,8 @@ def _merge(plan: Plan, old: dict[str, np.ndarray] | None, new: dict[str, list]) 
     return cols
 
 
-def _finish(files: SweepFiles, plan: Plan, columns: dict[str, np.ndarray]) -> None:
+def _finish(files: SweepFiles, names: Sequence[str], columns: dict[str, np.ndarray]) -> None:
     """Leave the output complete and in index order (Dask finishes chunks out of order)."""
-    names = result_columns(plan)
     if _is_parquet(files.out):
         if files.journal.exists():
             _write_parquet(files.out, columns)
