@@ -203,3 +203,15 @@ def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
     done = json.loads(j2.read_text())
     assert done["termination"]["generation"] == 40 and len(done["history"]) == 41
     assert done["history"][:len(part["history"])] == part["history"]
+
+
+def test_small_optimisation_on_a_dask_cluster_equals_local(tmp_path):
+    """The backend only moves work: the GA's every generation must come out bit for bit the same."""
+    pytest.importorskip("distributed")
+    local, dask = tmp_path / "local.json", tmp_path / "dask.json"
+    args = ["optimize", "--population", "6", "--generations", "2", "--seed", "5", "--quiet", "--duration", "6",
+            "--transient", "0:3", "--steady", "4:6"]
+    assert main([*args, "--json", str(local)]) == 0
+    assert main([*args, "--json", str(dask), "--workers", "2"]) == 0
+    a, b = json.loads(local.read_text()), json.loads(dask.read_text())
+    assert a["history"] == b["history"] and a["best"] == b["best"]

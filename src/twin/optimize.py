@@ -165,10 +165,11 @@ class _Run:
     """State of one GA run; everything here goes into the checkpoint."""
 
     def __init__(self, twin: TwinModel, space: DesignSpace, settings: GASettings, machine: Machine,
-                 profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None):
+                 profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None, backend=None):
         self.twin, self.space, self.settings = twin, space, settings
         self.machine, self.profile, self.windows, self.options = machine, profile, windows, options
         self.evaluator = evaluator
+        self.backend = backend
         self.cache: dict[tuple[float, ...], Metrics] = {}
         self.history: list[Generation] = []
         self.populations: list[tuple[np.ndarray, np.ndarray]] = []
@@ -186,7 +187,8 @@ class _Run:
             if self.evaluator is not None:
                 got = self.evaluator(new)
             else:
-                got = evaluate(self.twin, new, self.machine, self.profile, self.windows, self.options)
+                got = evaluate(self.twin, new, self.machine, self.profile, self.windows, self.options,
+                               backend=self.backend)
             self.cache.update(zip(todo, got))
         return [self.cache[d.as_tuple()] for d in designs]
 
@@ -271,7 +273,8 @@ class _Run:
         hooks = (ga.fitness_func, ga.on_fitness, ga.on_generation)
         ga.fitness_func = ga.on_fitness = ga.on_generation = None
         try:
-            state = {k: v for k, v in self.__dict__.items() if k not in ("ga", "progress", "evaluator", "twin")}
+            state = {k: v for k, v in self.__dict__.items()
+                     if k not in ("ga", "progress", "evaluator", "backend", "twin")}
             twin = self.twin
             blob = cloudpickle.dumps({"version": 1, "xml": twin.xml if twin else None,
                                       "where": twin.where if twin else None, "state": state, "ga": ga})
@@ -332,20 +335,21 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              machine: Machine | None = None, profile: SpinProfile | None = None,
              windows: Windows | None = None, options: SimOptions | None = None,
              checkpoint: str | Path | None = None, resume: str | Path | None = None,
-             progress: Callable[[Generation], None] | None = None, evaluator=None) -> GAResult:
+             progress: Callable[[Generation], None] | None = None, evaluator=None, backend=None) -> GAResult:
     """Run the GA; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
     checkpoint: written atomically after every generation. resume: a checkpoint to continue from
     (its settings, space, machine, profile and cache are used; the run ends where an
-    uninterrupted one would, bit for bit). evaluator: optional callable list[Design] -> list[Metrics]
-    (e.g. a Dask backend); default twin.evaluate.evaluate with the given options.
+    uninterrupted one would, bit for bit). backend: a twin.backend.Backend (e.g. DaskBackend) that
+    runs each generation's new designs; results are identical to local ones. evaluator: a callable
+    list[Design] -> list[Metrics] that replaces the simulation altogether (tests, surrogates).
     """
     if resume is not None:
         data = _load_checkpoint(resume)
         twin = TwinModel(data["xml"], data["where"]) if data["xml"] is not None else None
         run = _Run.__new__(_Run)
         run.__dict__.update(data["state"])
-        run.twin, run.evaluator, run.progress = twin, evaluator, None
+        run.twin, run.evaluator, run.backend, run.progress = twin, evaluator, backend, None
         run.attach(data["ga"])
         if run.stopped_at is not None or run.ga.generations_completed >= run.settings.generations:
             return run.result()
@@ -356,7 +360,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         windows = windows or Windows()
         windows.check(profile.duration_s)
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
-                   options or SimOptions(), evaluator)
+                   options or SimOptions(), evaluator, backend)
         run.attach(run.build())
     run.progress = progress
     if checkpoint is not None:

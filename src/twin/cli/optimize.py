@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from twin import backend as backend_mod
 from twin import space as space_mod
 from twin.cli import common
 from twin.errors import InputError
@@ -35,6 +36,7 @@ def add_parser(sub):
     g.add_argument("--stall-generations", type=int, default=5, help="generations in a row (default 5)")
     common.add_model_args(p)
     common.add_profile_args(p)
+    backend_mod.add_backend_args(p)
     g = p.add_argument_group("output")
     g.add_argument("--json", help="write best design, metrics, history, termination and settings")
     g.add_argument("--export", help="write the best design as MJCF (twin simulate --model reproduces it)")
@@ -113,10 +115,16 @@ def run(args) -> int:
     total = settings.generations if settings else 100
     label = "GA " + (",".join(settings.objectives) if settings and settings.objectives else
                      settings.fitness if settings else "resume")
+    options = backend_mod.options_with_chunk(options, args)
+    with backend_mod.backend_from_args(args) as backend:
+        return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label)
+
+
+def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label) -> int:
     bar, update = _progress_bar(total, label, args.quiet)
     try:
         result = optimize(twin, space, settings, machine, profile, windows, options,
-                          checkpoint=args.checkpoint, resume=args.resume, progress=update)
+                          checkpoint=args.checkpoint, resume=args.resume, progress=update, backend=backend)
     except Interrupted as stop:
         if bar:
             bar.close()
