@@ -78,3 +78,22 @@ def test_model_lacking_parts_names_them(tmp_path):
     assert "missing body 'unbalance' (unbalance; found: tub)" in p.stderr
     assert "missing joint 'drum_spin' (drum joint; found: tub_x)" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_shipped_models_default_to_the_rig_machine_and_user_models_to_their_own(tmp_path):
+    from twin.machine import Machine
+    from twin.model import default_model_path, models_dir
+
+    rig = json.loads((models_dir() / "rig.json").read_text())
+    j = tmp_path / "r.json"
+    assert main(["simulate", "--json", str(j), "--duration", "6", "--transient", "0:3", "--steady", "4:6"]) == 0
+    got = json.loads(j.read_text())["machine"]
+    assert all(got[k] == v for k, v in rig.items() if not k.startswith("_") and k in got)
+    assert main(["simulate", "--machine", "model", "--json", str(j), "--duration", "6", "--transient", "0:3",
+                 "--steady", "4:6"]) == 0
+    assert json.loads(j.read_text())["machine"] == Machine().as_dict()
+    user = tmp_path / "mine.xml"
+    user.write_text(default_model_path().read_text())
+    assert main(["simulate", "--model", str(user), "--json", str(j), "--duration", "6", "--transient", "0:3",
+                 "--steady", "4:6"]) == 0
+    assert json.loads(j.read_text())["machine"] == Machine().as_dict()

@@ -77,7 +77,7 @@ def test_slow_sweep_resonance_is_at_the_predicted_peak_speed(twin_model):
 
 def test_cli_modes_json(tmp_path, capsys):
     j = tmp_path / "m.json"
-    assert main(["modes", "--design", "paper", "--json", str(j)]) == 0
+    assert main(["modes", "--design", "paper", "--machine", "model", "--json", str(j)]) == 0
     out = capsys.readouterr().out
     assert "critical rpm" in out and "1 (x)" in out
     r = json.loads(j.read_text())

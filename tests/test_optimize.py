@@ -136,7 +136,7 @@ def test_bad_settings():
 def test_small_real_run_improves_on_the_original_design_and_export_reproduces_it(twin_model, tmp_path):
     j, x = tmp_path / "ga.json", tmp_path / "best.xml"
     assert main(["optimize", "--fitness", "f3", "--population", "12", "--generations", "6", "--seed", "1",
-                 "--json", str(j), "--export", str(x), "--quiet"]) == 0
+                 "--machine", "model", "--json", str(j), "--export", str(x), "--quiet"]) == 0
     r = json.loads(j.read_text())
     assert {"best", "history", "termination", "evaluations", "seed", "settings"} <= set(r)
     assert set(r["history"][0]) >= {"generation", "best_fitness", "mean_fitness", "total_fitness", "dead",

@@ -176,7 +176,8 @@ def test_interrupted_sweep_resumes_with_exactly_one_row_per_design(tmp_path, twi
 
 def test_killed_cli_sweep_resumes(tmp_path, twin_model):
     out = tmp_path / "k.csv"
-    argv = ["sweep", "--lhs", "160", "--seed", "1", "--chunk", "2", "--threads", "1", "--out", str(out), *SHORT]
+    argv = ["sweep", "--lhs", "160", "--seed", "1", "--chunk", "2", "--threads", "1", "--out", str(out), *SHORT,
+            "--machine", "model"]
     proc = subprocess.Popen([sys.executable, "-m", "twin", *argv], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 60

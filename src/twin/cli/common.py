@@ -40,7 +40,8 @@ def add_model_args(p: argparse.ArgumentParser, design: bool = True) -> None:
     g.add_argument("--model", help="MJCF file or shipped model name (default: washer2d)")
     if design:
         g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: the model's own)")
-    g.add_argument("--machine", help="machine JSON file, or a shipped machine name (default: the model's own)")
+    g.add_argument("--machine", help="machine JSON file, a shipped machine (rig, paper-sim), or 'model' for the "
+                                     "model file's own (default: rig for the shipped models, else the model's own)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help=f"override a design variable ({' '.join(design_mod.FIELDS)}) or machine parameter "
                         f"({' '.join(machine_mod.FIELDS)}); repeatable")
@@ -73,10 +74,23 @@ def resolve_machine_path(name: str) -> Path:
     return p
 
 
+DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig.json)
+
+
+def default_machine(twin: TwinModel, name: str | None) -> Machine:
+    """The machine a command runs: the named one, else rig on a shipped model, else the model's own."""
+    if name is None:
+        shipped = Path(twin.where).resolve().parent == models_dir().resolve()
+        name = DEFAULT_MACHINE if shipped else "model"
+    if name == "model":
+        return twin.machine
+    return Machine.load(resolve_machine_path(name), base=twin.machine)
+
+
 def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
     twin = load_model(args.model)
     design = preset(args.design) if getattr(args, "design", None) else twin.design
-    machine = Machine.load(resolve_machine_path(args.machine), base=twin.machine) if args.machine else twin.machine
+    machine = default_machine(twin, args.machine)
     d_changes, m_changes = {}, {}
     for item in args.set:
         if "=" not in item:
