@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from twin.cli import common
+from twin.errors import InputError
 from twin.metrics import METRIC_KEYS, compute_metrics, stepping_margin
 from twin.output import check_writable, write_csv, write_json
 from twin.profiles import RPM
@@ -31,6 +32,9 @@ def add_parser(sub):
     g.add_argument("--json", help="write design, machine, profile, metrics and status as JSON")
     g.add_argument("--csv", help="write the trajectory (t, x, z, spin, cabinet forces) as CSV")
     g.add_argument("--export", help="write the model with this design and machine as MJCF")
+    g.add_argument("--record", metavar="PATH.rrd",
+                   help="write a rerun recording (3D scene, time series, report); open it with `rerun PATH.rrd`")
+    g.add_argument("--spawn", action="store_true", help="with --record: open the recording in the rerun viewer")
     p.set_defaults(run=run)
 
 
@@ -81,6 +85,7 @@ def run(args) -> int:
     profile, windows, options = common.profile_windows_options(args)
     for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.export, "--export")):
         check_writable(path, what)
+    record_problem = _check_record(args)
     traj = simulate(twin, design, machine, profile, options)[0]
     metrics = compute_metrics(traj, windows)
     result = result_dict(twin, traj, metrics, windows, options)
@@ -92,4 +97,27 @@ def run(args) -> int:
         from twin.output import atomic_write_text
         atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity))
     print(format_table(result))
+    if record_problem:  # the results asked for are written; now say why there is no recording (status 2)
+        raise record_problem
+    if args.record:
+        from twin.recording import record_simulation
+        record_simulation(args.record, twin, traj, metrics, windows, spawn=args.spawn)
+        print(f"recording written to {args.record} (open it with: rerun {args.record})")
     return 0 if traj.ok else 3
+
+
+def _check_record(args) -> InputError | None:
+    """Check --record before simulating. A bad path fails at once unless other results were asked
+    for: then those are still written and the error comes after them (exit status 2 either way)."""
+    if args.spawn and not args.record:
+        raise InputError("--spawn needs --record PATH.rrd")
+    if not args.record:
+        return None
+    from twin.recording import check_path  # check_writable plus the .rrd suffix
+    try:
+        check_path(args.record, "--record")
+    except InputError as e:
+        if args.json or args.csv or args.export:
+            return e
+        raise
+    return None

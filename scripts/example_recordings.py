@@ -1,0 +1,145 @@
+"""Example rerun recordings in recordings/ (git-ignored), and how long each took to record.
+
+    .venv/bin/python scripts/example_recordings.py [--out recordings] [--only simulation,...]
+
+simulation.rrd       the paper's design, 12 s spin-up at 5 ms (2401 samples)
+simulation_1khz.rrd  the same at 1 ms (12001 samples: the issue's "12 s at 1 kHz")
+diverged.rrd         k = 1e9 N/m: RK4 at 5 ms blows up; the recording says DIVERGED
+optimization.rrd     a small GA (f3, paper levels) with populations and the best design's run
+nsga2.rrd            a small NSGA-II run (transient, steady) with the Pareto front per generation
+measurement.rrd      a synthetic accelerometer record, its estimate, the truth and the twin's prediction
+
+Open any of them with `rerun recordings/<name>.rrd`. Times printed are for the record_* call
+alone (the simulation before it is not counted); each is the best of --repeat runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twin import load_model, preset, simulate
+from twin.evaluate import evaluate
+from twin.metrics import Windows, compute_metrics
+from twin.profiles import RPM, SpinProfile
+from twin.recording import record_measurement, record_optimization, record_simulation
+from twin.simulation import SimOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+KINDS = ("simulation", "simulation_1khz", "diverged", "optimization", "nsga2", "measurement")
+GA_PROFILE = SpinProfile(duration_s=6.0)  # a shorter run keeps the example GA quick
+GA_WINDOWS = Windows(transient=(0.0, 4.0), steady=(5.0, 6.0))
+
+
+def timed(repeat: int, fn) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def simulation(twin, out: Path, repeat: int, dt: float, name: str) -> str:
+    traj = simulate(twin, preset("paper"), options=SimOptions(timestep_s=dt))[0]
+    w = Windows()
+    m = compute_metrics(traj, w)
+    s = timed(repeat, lambda: record_simulation(out / name, twin, traj, m, w))
+    return f"{name:<20} {len(traj.t):6d} samples  {s:.3f} s  {(out / name).stat().st_size / 1e6:.1f} MB"
+
+
+def diverged(twin, out: Path, repeat: int) -> str:
+    traj = simulate(twin, preset("paper").replace(k=1e9))[0]
+    s = timed(repeat, lambda: record_simulation(out / "diverged.rrd", twin, traj, None, Windows()))
+    return f"{'diverged.rrd':<20} {len(traj.t):6d} samples  {s:.3f} s  status {traj.status}"
+
+
+def _ga(twin, settings):
+    from twin import space
+    from twin.optimize import optimize
+
+    sp = space.paper()
+    res = optimize(twin, sp, settings, profile=GA_PROFILE, windows=GA_WINDOWS)
+    # GAResult.populations hold the genotype rows (the searched genes): record wants k c xs zs xd zd.
+    population = [(np.array([d.as_tuple() for d in sp.designs(rows)]), fit) for rows, fit in res.populations]
+    best = simulate(twin, res.best_design, profile=GA_PROFILE)[0]
+    return res, population, best
+
+
+def optimization(twin, out: Path, repeat: int) -> str:
+    from twin.optimize import GASettings
+
+    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1))
+    history = [g.as_dict() for g in res.history]
+    s = timed(repeat, lambda: record_optimization(out / "optimization.rrd", history, best, res.best_metrics, twin,
+                                                  GA_WINDOWS, population))
+    return f"{'optimization.rrd':<20} {len(history):6d} generations  {s:.3f} s  best f3 {res.best_fitness:.4g}"
+
+
+def nsga2(twin, out: Path, repeat: int) -> str:
+    from twin.optimize import OBJECTIVES, GASettings, pareto_mask
+
+    objectives = ("transient", "steady")
+    res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives))
+    # Each generation's front among its living members (one batched evaluation for all of them).
+    from twin.design import Design
+    designs = [Design(*row) for d, _ in population for row in d]
+    metrics = evaluate(twin, designs, profile=GA_PROFILE, windows=GA_WINDOWS)
+    fronts, i = [], 0
+    for d, _ in population:
+        ms = metrics[i:i + len(d)]
+        i += len(d)
+        obj = np.array([[OBJECTIVES[o][1](m) for o in objectives] for m in ms if m.status == "ok" and m.stepping_ok])
+        fronts.append(obj[pareto_mask(obj)] if len(obj) else np.empty((0, 2)))
+    history = [g.as_dict() for g in res.history]
+    names = tuple(OBJECTIVES[o][0] for o in objectives)
+    s = timed(repeat, lambda: record_optimization(out / "nsga2.rrd", history, best, res.best_metrics, twin, GA_WINDOWS,
+                                                  population, fronts, objective_names=names))
+    return f"{'nsga2.rrd':<20} {len(history):6d} generations  {s:.3f} s  last front {len(fronts[-1])} designs"
+
+
+def measurement(twin, out: Path, repeat: int) -> str:
+    from twin.measurement import synthesize, validate
+
+    syn = synthesize(twin, profile=SpinProfile(kind="updown", duration_s=20.0))  # the paper's rig, 300 Hz
+    val = validate(syn.record, twin)  # estimate, then the twin driven by the estimated speed profile
+    est, rec, pred = val.estimate, syn.record, val.trajectory
+    t0 = float(rec.t[0])
+    truth = dict(t=rec.t, x=syn.x_m, z=syn.z_m, rpm=syn.rpm)
+    twin_pred = dict(t=pred.t + t0, x=pred.x, z=pred.z, rpm=pred.spin / RPM)
+    s = timed(repeat, lambda: record_measurement(out / "measurement.rrd", est.t, rec.acc, est.acc_filtered, est.x_m,
+                                                 est.z_m, est.rpm, truth=truth, twin_prediction=twin_pred))
+    return f"{'measurement.rrd':<20} {len(rec.t):6d} samples  {s:.3f} s"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ROOT / "recordings"), help="directory for the .rrd files")
+    ap.add_argument("--only", default=",".join(KINDS), help=f"comma-separated subset of {','.join(KINDS)}")
+    ap.add_argument("--repeat", type=int, default=3, help="record each file this many times, report the best")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    only = args.only.split(",")
+    unknown = sorted(set(only) - set(KINDS))
+    if unknown:
+        ap.error(f"unknown kinds {', '.join(unknown)}")
+    twin = load_model()
+    jobs = {
+        "simulation": lambda: simulation(twin, out, args.repeat, 0.005, "simulation.rrd"),
+        "simulation_1khz": lambda: simulation(twin, out, args.repeat, 0.001, "simulation_1khz.rrd"),
+        "diverged": lambda: diverged(twin, out, args.repeat),
+        "optimization": lambda: optimization(twin, out, args.repeat),
+        "nsga2": lambda: nsga2(twin, out, args.repeat),
+        "measurement": lambda: measurement(twin, out, args.repeat),
+    }
+    for kind in KINDS:
+        if kind in only:
+            print(jobs[kind](), flush=True)
+
+
+if __name__ == "__main__":
+    main()
