@@ -215,3 +215,33 @@ def test_small_optimisation_on_a_dask_cluster_equals_local(tmp_path):
     assert main([*args, "--json", str(dask), "--workers", "2"]) == 0
     a, b = json.loads(local.read_text()), json.loads(dask.read_text())
     assert a["history"] == b["history"] and a["best"] == b["best"]
+
+
+def test_optimize_and_sweep_record_what_they_found(tmp_path):
+    """The .rrd holds one point per generation, the best run, and the population in design space."""
+    from twin.recording import RecordingReader
+
+    j, rrd = tmp_path / "ga.json", tmp_path / "ga.rrd"
+    assert main(["optimize", "--population", "6", "--generations", "3", "--seed", "4", "--quiet", "--duration", "6",
+                 "--transient", "0:3", "--steady", "4:6", "--json", str(j), "--record", str(rrd)]) == 0
+    r = json.loads(j.read_text())
+    rec = RecordingReader(rrd)
+    gens, best = rec.series("fitness/best", "generation")
+    assert list(gens) == [g["generation"] for g in r["history"]]
+    assert np.allclose(best, [g["best_fitness"] for g in r["history"]], rtol=1e-12)
+    assert any(e.startswith("/best/") for e in rec.entities) and any("design_space" in e for e in rec.entities)
+    sw, srrd = tmp_path / "sw.csv", tmp_path / "sw.rrd"
+    assert main(["sweep", "--lhs", "8", "--seed", "2", "--out", str(sw), "--record", str(srrd), "--no-progress",
+                 "--duration", "6", "--transient", "0:3", "--steady", "4:6"]) == 0
+    rec = RecordingReader(srrd)
+    _, best = rec.series("fitness/best", "generation")
+    from twin import sweep as sweep_mod
+    rows = sweep_mod.read_results(sw)
+    feasible = (rows["status"] == "ok") & rows["stepping_ok"]
+    assert best[0] == pytest.approx(rows["f3"][feasible].max(), rel=1e-12)
+
+
+def test_bad_record_path_is_refused_before_the_run(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "twin", "optimize", "--record", str(tmp_path / "x.txt")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "must end in .rrd" in p.stderr and len(p.stderr.strip().splitlines()) == 1

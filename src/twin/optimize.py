@@ -120,8 +120,11 @@ class GAResult:
     settings: GASettings
     space: DesignSpace
     machine: Machine
+    profile: SpinProfile | None = None
+    windows: Windows | None = None
     pareto: list[dict] | None = None
-    populations: list[tuple[np.ndarray, np.ndarray]] | None = None
+    populations: list[tuple[np.ndarray, np.ndarray]] | None = None  # gene rows and fitness, per generation
+    fronts: list[np.ndarray] | None = None  # NSGA-II: objective values of each generation's front
 
     def as_dict(self) -> dict:
         out = {
@@ -173,6 +176,7 @@ class _Run:
         self.cache: dict[tuple[float, ...], Metrics] = {}
         self.history: list[Generation] = []
         self.populations: list[tuple[np.ndarray, np.ndarray]] = []
+        self.fronts: list[np.ndarray] = []
         self.best_all: tuple[float, Design] | None = None
         self.stall = 0
         self.stopped_at: int | None = None
@@ -216,7 +220,11 @@ class _Run:
         designs = self.space.designs(ga.population)
         metrics = self.metrics_of(designs)
         if self.settings.multi_objective:
-            fit = np.array([sum(self.score(m)) for m in metrics])
+            obj = np.array([self.score(m) for m in metrics], float)
+            alive = obj.any(axis=1)
+            live = obj[alive]
+            self.fronts.append(live[pareto_mask(live)] if len(live) else np.zeros((0, obj.shape[1])))
+            fit = obj.sum(axis=1)
         else:
             fit = np.array([m.fitness(self.settings.fitness) for m in metrics])
         dead = int(sum(m.status != "ok" or not m.stepping_ok for m in metrics))
@@ -301,8 +309,9 @@ class _Run:
         pareto = self.pareto() if s.multi_objective else None
         return GAResult(best_design=best, best_metrics=self.metrics_of([best])[0], best_fitness=best_fit,
                         history=list(self.history), termination=termination, evaluations=len(self.cache),
-                        settings=s, space=self.space, machine=self.machine, pareto=pareto,
-                        populations=list(self.populations))
+                        settings=s, space=self.space, machine=self.machine, profile=self.profile,
+                        windows=self.windows, pareto=pareto, populations=list(self.populations),
+                        fronts=list(self.fronts) if s.multi_objective else None)
 
     def pareto(self) -> list[dict]:
         """Non-dominated feasible designs among everything evaluated."""

@@ -30,10 +30,22 @@ def check_writable(path: str | Path | None, what: str = "output") -> Path | None
     return p
 
 
+def default_file_mode() -> int:
+    """The mode open() gives a new file under the current umask (mkstemp alone makes it 0600)."""
+    old = os.umask(0)
+    os.umask(old)
+    return 0o666 & ~old
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write data to path via a temporary file and a rename: readers never see half a file.
+
+    The file gets the mode an ordinary open() would give it (mkstemp alone makes it 0600).
+    """
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
     try:
+        os.fchmod(fd, default_file_mode())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

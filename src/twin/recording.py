@@ -36,7 +36,7 @@ from twin import names
 from twin.design import FIELDS, UNITS, Design
 from twin.errors import InputError, TwinError
 from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
-from twin.output import check_writable
+from twin.output import check_writable, default_file_mode
 from twin.profiles import RPM
 
 APP_ID = "twin"
@@ -69,6 +69,7 @@ class _Rrd:
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         except OSError as e:
             raise RecordingError(f"cannot write recording {str(self.path)!r}: {e.strerror}") from None
+        os.fchmod(fd, default_file_mode())
         os.close(fd)
         self.tmp = Path(tmp)
         self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())

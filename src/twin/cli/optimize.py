@@ -41,6 +41,9 @@ def add_parser(sub):
     g.add_argument("--json", help="write best design, metrics, history, termination and settings")
     g.add_argument("--export", help="write the best design as MJCF (twin simulate --model reproduces it)")
     g.add_argument("--pareto", help="NSGA-II: write the Pareto front as CSV (JSON goes into --json)")
+    g.add_argument("--record", help="write a rerun recording (.rrd): fitness history, genes, population, "
+                                    "the best design's run")
+    g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
     g.add_argument("--checkpoint", help="write a checkpoint after every generation")
     g.add_argument("--resume", help="continue from a checkpoint (its settings are used)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -72,6 +75,25 @@ def _progress_bar(total: int, label: str, quiet: bool):
     return bar, update
 
 
+def _record(args, result, twin) -> None:
+    """The run as a rerun recording: history, genes, population per generation, the best run."""
+    import numpy as np
+
+    from twin.recording import record_optimization
+    from twin.simulation import simulate
+
+    best = simulate(twin, result.best_design, result.machine, result.profile)[0]
+    population = [(np.array([d.as_tuple() for d in result.space.designs(rows)]), fit)
+                  for rows, fit in result.populations]
+    objectives = result.settings.objectives
+    two = result.fronts is not None and len(objectives) == 2
+    record_optimization(args.record, [g.as_dict() for g in result.history], best, result.best_metrics, twin,
+                        result.windows, population=population, pareto=result.fronts if two else None,
+                        spawn=args.spawn, **({"objective_names": [OBJECTIVES[o][0] for o in objectives]}
+                                             if two else {}))
+    print(f"recording written to {args.record} (open it with: rerun {args.record})", file=sys.stderr)
+
+
 def _write(args, result, twin) -> None:
     if args.json:
         write_json(args.json, result.as_dict() | {"model": twin.where})
@@ -83,6 +105,8 @@ def _write(args, result, twin) -> None:
         cols |= {f"obj_{k}": [r["objectives"][k] for r in rows] for k in result.settings.objectives}
         cols |= {k: [r[k] for r in rows] for k in ("span_tr_m", "span_st_m", "radial_max_mm", "stepping_margin_N")}
         write_csv(args.pareto, cols)
+    if args.record:
+        _record(args, result, twin)
 
 
 def _summary(result) -> str:
@@ -108,6 +132,12 @@ def run(args) -> int:
     for path, what in ((args.json, "--json"), (args.export, "--export"), (args.pareto, "--pareto"),
                        (args.checkpoint, "--checkpoint")):
         check_writable(path, what)
+    if args.spawn and not args.record:
+        raise InputError("--spawn needs --record")
+    if args.record:
+        from twin.recording import check_path
+
+        check_path(args.record, "--record")
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
     settings = None if args.resume else _settings(args)

@@ -34,6 +34,9 @@ def add_parser(sub):
     g.add_argument("--top", type=int, metavar="N", help="print the N best feasible designs")
     g.add_argument("--fitness", default="f3", choices=sweep_mod.FITNESS, help="ranking for --top (default f3)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--record", help="write a rerun recording (.rrd): every design in design space coloured "
+                                    "by --fitness, and the best feasible design's run")
+    g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
     common.add_model_args(p)
     common.add_profile_args(p)
     backend_mod.add_backend_args(p)
@@ -95,6 +98,12 @@ def run(args) -> int:
     options = backend_mod.options_with_chunk(options, args)
     plan = plan_from_args(args, design, machine)
     check_writable(args.out, "--out")
+    if args.spawn and not args.record:
+        raise InputError("--spawn needs --record")
+    if args.record:
+        from twin.recording import check_path
+
+        check_path(args.record, "--record")
     with backend_mod.backend_from_args(args) as backend:
         print(f"twin sweep: {len(plan):,} designs ({plan.label}) on {backend.describe()}", file=sys.stderr)
         try:
@@ -114,4 +123,34 @@ def run(args) -> int:
         rows = sweep_mod.top(c, args.fitness, args.top)
         print(f"\nbest {len(rows)} feasible by {args.fitness}:")
         print(format_top(c, rows, plan.machine_names) if len(rows) else "  (no feasible design)")
+    if args.record:
+        record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn)
     return 0
+
+
+def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn) -> None:
+    """The sweep as one population on the recording's generation timeline (generation 0): every
+    design in design space coloured by its fitness (infeasible ones grey), plus the best run."""
+    import numpy as np
+
+    from twin.design import FIELDS, Design
+    from twin.recording import record_optimization
+    from twin.simulation import simulate
+
+    c = result.columns
+    designs = np.column_stack([c[f] for f in FIELDS])
+    fit = np.where(result.feasible(), c[fitness], 0.0)
+    rows = sweep_mod.top(c, fitness, 1)
+    best_traj = best_metrics = None
+    best_design = dict(zip(FIELDS, designs[0]))
+    if len(rows):
+        i = int(rows[0])
+        best_design = dict(zip(FIELDS, designs[i]))
+        row_machine = machine.replace(**{n: float(c[n][i]) for n in plan.machine_names})
+        best_traj = simulate(twin, Design(**best_design), row_machine, profile, options)[0]
+    history = [{"generation": 0, "best_fitness": float(fit.max()), "mean_fitness": float(fit.mean()),
+                "total_fitness": float(fit.sum()), "dead": int((fit == 0).sum()), "evaluations": len(fit),
+                "best_design": best_design}]
+    record_optimization(path, history, best_traj, best_metrics, twin if best_traj is not None else None, windows,
+                        population=[(designs, fit)], spawn=spawn)
+    print(f"recording written to {path} (open it with: rerun {path})", file=sys.stderr)
