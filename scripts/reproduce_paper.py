@@ -13,7 +13,6 @@ recordings/ga_f1.json ... (the `twin optimize --json` schema, for scripts/paper_
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path

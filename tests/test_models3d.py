@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from twin import SimOptions, evaluate, load_model, space
+from twin import SimOptions, evaluate, load_model
 from twin.model import TwinModel, models_dir
 from twin.optimize import GASettings, optimize
 

@@ -243,7 +243,7 @@ def add_sensors(spec: mujoco.MjSpec, c: Contract) -> None:
         if spec.sensor(name) is None:
             spec.add_sensor(name=name, type=type_, objtype=objtype, objname=objname)
 
-    imu = spec.site(f"twin_imu")
+    imu = spec.site("twin_imu")
     if spec.sensor(names.SENSOR_TUB_ACC) is None and imu is None:
         imu = spec.body(c.tub).add_site(name="twin_imu", pos=[0, 0, 0])
     need(names.SENSOR_TUB_POS, S.mjSENS_FRAMEPOS, O.mjOBJ_BODY, c.tub)

@@ -18,3 +18,16 @@ class ModelError(TwinError):
 
 class InputError(TwinError):
     """A bad option, value or data file."""
+
+
+def parse_number(text: str, what: str) -> float:
+    """A finite float from text (an option value, a CSV cell), or InputError naming `what`."""
+    import math
+
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number, got {str(text).strip()!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{what} must be finite, got {str(text).strip()!r}")
+    return v

@@ -18,7 +18,6 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from twin import names
 from twin.design import Design
 from twin.machine import Machine
 from twin.model import GRAVITY, TwinModel

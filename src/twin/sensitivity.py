@@ -11,7 +11,6 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 
-import numpy as np
 
 from twin.design import FIELDS, Design
 from twin.errors import InputError

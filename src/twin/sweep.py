@@ -31,7 +31,7 @@ from twin import machine as machine_mod
 from twin import space as space_mod
 from twin.backend import Backend, LocalBackend
 from twin.design import Design
-from twin.errors import InputError
+from twin.errors import InputError, parse_number
 from twin.machine import Machine
 from twin.metrics import METRIC_KEYS, Metrics, Windows
 from twin.model import TwinModel
@@ -317,13 +317,7 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
             raise InputError(f"{here}: {len(cells)} values for {len(header)} columns")
         values = {}
         for name, cell in zip(canon, cells):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(f"{here}: {name} must be a number, got {cell.strip()!r}") from None
-            if not math.isfinite(v):
-                raise InputError(f"{here}: {name} must be finite, got {cell.strip()!r}")
-            values[name] = v
+            values[name] = parse_number(cell, f"{here}: {name}")
         try:
             d = Design(**{f: values[f] for f in DESIGN_FIELDS})
             if mnames:

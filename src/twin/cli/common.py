@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from twin import design as design_mod
 from twin import machine as machine_mod
 from twin.design import Design, preset
-from twin.errors import InputError
+from twin.errors import InputError, parse_number
 from twin.machine import Machine
 from twin.metrics import Windows
 from twin.model import TwinModel, load_model, models_dir
@@ -18,13 +17,7 @@ from twin.simulation import INTEGRATORS, SimOptions
 
 
 def number(text: str, what: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise InputError(f"{what} must be a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise InputError(f"{what} must be finite, got {text!r}")
-    return v
+    return parse_number(text, what)
 
 
 def window(text: str) -> tuple[float, float]:
