@@ -325,3 +325,15 @@ def test_record_api_rejects_directories_and_units(tmp_path):
     r = Record(t=np.arange(3) / 300.0, acc=np.zeros((3, 3)), fs_hz=300.0)
     with pytest.raises(Exception, match="record is too short"):
         estimate(r)
+
+
+def test_synthetic_record_times_are_the_simulation_times_when_it_steps_finer():
+    """At 100 Hz the twin steps at 5 ms (n = 2): sample k of the record is at k / fs, not k n / fs."""
+    from twin import load_model
+    from twin.measurement import SensorModel, synthesize
+    from twin.profiles import SpinProfile
+
+    syn = synthesize(load_model(), profile=SpinProfile(rpm=300, duration_s=2.0), sensor=SensorModel(fs_hz=100))
+    t = syn.record.t
+    assert t[-1] == pytest.approx(2.0) and np.allclose(np.diff(t), 0.01)
+    np.testing.assert_array_equal(t, syn.trajectory.t[::2])

@@ -86,3 +86,14 @@ def test_profiles(tmp_path):
     (tmp_path / "bad.csv").write_text("time,speed\n0,0\n")
     with pytest.raises(InputError, match="lacks column"):
         SpinProfile.from_csv(tmp_path / "bad.csv")
+
+
+def test_a_table_profile_must_start_at_rest(tmp_path):
+    (tmp_path / "p.csv").write_text("t,rpm\n0,900\n12,900\n")
+    with pytest.raises(InputError, match="must start at 0 rpm"):
+        SpinProfile.from_csv(tmp_path / "p.csv")
+
+
+def test_a_run_without_motion_has_no_fitness(twin_model):
+    m = evaluate(twin_model, [twin_model.design], profile=SpinProfile(rpm=0))[0]
+    assert math.isnan(m.f1) and math.isnan(m.f3) and m.fitness("f1") == 0.0 and m.fitness("f3") == 0.0

@@ -245,3 +245,22 @@ def test_bad_record_path_is_refused_before_the_run(tmp_path):
     p = subprocess.run([sys.executable, "-m", "twin", "optimize", "--record", str(tmp_path / "x.txt")],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "must end in .rrd" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_resume_writes_the_checkpointed_model_not_the_default(tmp_path):
+    ckpt, x = tmp_path / "c.ckpt", tmp_path / "best.xml"
+    short = ["--duration", "6", "--transient", "0:3", "--steady", "4:6", "--quiet"]
+    assert main(["optimize", "--model", "washer3d", "--population", "4", "--generations", "1", "--checkpoint",
+                 str(ckpt), *short]) == 0
+    assert main(["optimize", "--resume", str(ckpt), "--export", str(x), "--quiet"]) == 0
+    assert 'model="washer3d"' in x.read_text()
+
+
+def test_a_diverged_resonance_sweep_is_an_error_not_a_result(twin_model):
+    from twin.errors import DivergedError
+    from twin.modes import sweep_resonances
+    from twin.simulation import SimOptions
+
+    # A 50 ms step makes the drum servo unstable under RK4 (kv dt / I = 15 > 2.8): the sweep diverges.
+    with pytest.raises(DivergedError, match="sweep diverged"):
+        sweep_resonances(twin_model, sweep_s=20.0, options=SimOptions(timestep_s=0.05))

@@ -392,16 +392,21 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
 
     steps = np.array([FD_STEP * SCALES[n] for n in names])
 
+    lo_b = np.array([BOUNDS[n][0] for n in names])
+    hi_b = np.array([BOUNDS[n][1] for n in names])
+
     def fd_points(x: np.ndarray) -> list[np.ndarray]:
+        """x +- one step per parameter, kept inside the bounds (one-sided at a bound)."""
         pts = []
         for j in range(len(names)):
             e = np.zeros(len(names))
             e[j] = steps[j]
-            pts += [x + e, x - e]
+            pts += [np.minimum(x + e, hi_b), np.maximum(x - e, lo_b)]
         return pts
 
-    def jac_from(rows: np.ndarray) -> np.ndarray:
-        return ((rows[0::2] - rows[1::2]) / (2 * steps[:, None])).T
+    def jac_at(x: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        span = np.minimum(x + steps, hi_b) - np.maximum(x - steps, lo_b)  # the step actually taken
+        return ((rows[0::2] - rows[1::2]) / span[:, None]).T
 
     lock = _Lockstep(len(x0s), run_batch, progress)
     results: list = [None] * len(x0s)
@@ -410,7 +415,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
         try:
             results[i] = least_squares(
                 lambda x: lock.ask(i, [x])[0], np.array([x0s[i][n] for n in names], float),
-                jac=lambda x: jac_from(lock.ask(i, fd_points(x))), bounds=(lo, hi),
+                jac=lambda x: jac_at(x, lock.ask(i, fd_points(x))), bounds=(lo, hi),
                 x_scale=np.array([SCALES[n] for n in names]), max_nfev=max_nfev, method="trf")
         except _Aborted:
             pass

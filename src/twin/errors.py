@@ -20,6 +20,10 @@ class InputError(TwinError):
     """A bad option, value or data file."""
 
 
+class DivergedError(TwinError):
+    """A simulation a result depends on diverged; the CLI reports it and exits with status 3."""
+
+
 def parse_number(text: str, what: str) -> float:
     """A finite float from text (an option value, a CSV cell), or InputError naming `what`."""
     import math

@@ -84,6 +84,8 @@ class Machine:
             text = p.read_text()
         except OSError as e:
             raise InputError(f"cannot read machine file {str(p)!r}: {e.strerror}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"machine file {str(p)!r} is not UTF-8 text") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as e:

@@ -174,7 +174,7 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     options = dataclasses.replace(options, timestep_s=dt)
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     idx = np.arange(0, traj.t.size, n)
-    t = idx / sensor.fs_hz
+    t = traj.t[idx]  # every n-th simulation sample: sample k of the record is at k / fs
     acc, clipped = sensor.read(traj.acc[idx], gravity_in_acc=options.gravity)
     rec = Record(t=t, acc=acc, fs_hz=sensor.fs_hz, source="synthetic")
     return Synthetic(record=rec, x_m=traj.x[idx], z_m=traj.z[idx], rpm=traj.spin[idx] / RPM,

@@ -70,10 +70,12 @@ class Metrics:
         return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
 
     def fitness(self, name: str) -> float:
-        """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it."""
+        """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it,
+        and for a run without measurable motion (its f is NaN)."""
         if self.status != "ok" or not self.stepping_ok:
             return 0.0
-        return float(getattr(self, name))
+        v = float(getattr(self, name))
+        return v if math.isfinite(v) else 0.0
 
     @classmethod
     def diverged(cls) -> "Metrics":
@@ -93,6 +95,14 @@ def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
         if den < 0:
             v = b - (a - c) ** 2 / (8 * den)
     return float(sign * v)
+
+
+MIN_MOTION_M = 1e-9  # below this the tub did not move: 1/span would rank float noise
+
+
+def _inverse(length_m: float) -> float:
+    """1/length for the fitness values; NaN when there is no motion to measure."""
+    return 1.0 / length_m if length_m > MIN_MOTION_M else float("nan")
 
 
 def stepping_margin(f_hor: np.ndarray, f_ver: np.ndarray, machine_mass_kg: float, friction: float) -> np.ndarray:
@@ -127,7 +137,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         x_ss_amp_mm=1e3 * (ext["x", "st"][0] - ext["x", "st"][1]) / 2,
         z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
-        f1=1.0 / radial, f2=1.0 / span_st, f3=1.0 / span_st + 1.0 / span_tr,
+        f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
         stepping_ok=bool(margin > 0), stepping_margin_N=margin, extra=extra,
     )
 

@@ -19,6 +19,7 @@ import scipy.linalg
 import scipy.signal
 
 from twin.design import Design
+from twin.errors import DivergedError
 from twin.machine import Machine
 from twin.model import GRAVITY, TwinModel
 from twin.profiles import RPM, SpinProfile
@@ -215,6 +216,9 @@ def sweep_resonances(twin: TwinModel, design: Design | None = None, machine: Mac
     design = design or twin.design
     machine = machine or twin.machine
     tr_up, tr_down = simulate(twin, [design, design], [machine, machine], [up, down], options)
+    for tr, which in ((tr_up, "run-up"), (tr_down, "run-down")):
+        if not tr.ok:
+            raise DivergedError(f"the slow {which} sweep diverged ({tr.message}); no resonance to report")
     out = {}
     for axis in ("x", "z"):
         # Skip the ends: the Hilbert transform's edge effects and the down run's fast spin-up.

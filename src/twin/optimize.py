@@ -93,7 +93,8 @@ class GASettings:
 
 @dataclasses.dataclass(frozen=True)
 class Generation:
-    """One generation's record (generation 0 is the initial population)."""
+    """One generation's record (generation 0 is the initial population). For NSGA-II runs the
+    fitness columns are sums of the (differently scaled) objectives: a progress signal only."""
 
     generation: int
     best_fitness: float
@@ -122,6 +123,8 @@ class GAResult:
     machine: Machine
     profile: SpinProfile | None = None
     windows: Windows | None = None
+    options: SimOptions | None = None
+    twin: TwinModel | None = None  # the model the run used (on resume: the checkpoint's)
     pareto: list[dict] | None = None
     populations: list[tuple[np.ndarray, np.ndarray]] | None = None  # gene rows and fitness, per generation
     fronts: list[np.ndarray] | None = None  # NSGA-II: objective values of each generation's front
@@ -310,7 +313,7 @@ class _Run:
         return GAResult(best_design=best, best_metrics=self.metrics_of([best])[0], best_fitness=best_fit,
                         history=list(self.history), termination=termination, evaluations=len(self.cache),
                         settings=s, space=self.space, machine=self.machine, profile=self.profile,
-                        windows=self.windows, pareto=pareto, populations=list(self.populations),
+                        windows=self.windows, options=self.options, twin=self.twin, pareto=pareto, populations=list(self.populations),
                         fronts=list(self.fronts) if s.multi_objective else None)
 
     def pareto(self) -> list[dict]:

@@ -65,6 +65,8 @@ class SpinProfile:
                 raise InputError("table profile times must increase strictly")
             if np.any(w < 0):
                 raise InputError("table profile rpm must be >= 0")
+            if w[0] != 0:
+                raise InputError(f"table profile must start at 0 rpm (the drum starts at rest), got {w[0]:g} rpm")
 
     def omega(self, t) -> np.ndarray:
         """Commanded drum speed in rad/s at times t (s)."""
@@ -116,6 +118,8 @@ class SpinProfile:
                 rows = list(csv.reader(fh))
         except OSError as e:
             raise InputError(f"cannot read profile CSV {str(p)!r}: {e.strerror}") from None
+        except (UnicodeDecodeError, csv.Error) as e:
+            raise InputError(f"profile CSV {str(p)!r} is not a readable text CSV: {e}") from None
         if not rows:
             raise InputError(f"profile CSV {str(p)!r} is empty")
         header = [h.strip() for h in rows[0]]

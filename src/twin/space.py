@@ -129,6 +129,8 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
         data = tomllib.loads(p.read_text())
     except OSError as e:
         raise InputError(f"cannot read design-space file {str(p)!r}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"design-space file {str(p)!r} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"design-space file {str(p)!r} does not parse: {e}") from None
     genes = []

@@ -11,7 +11,7 @@ import importlib
 import pkgutil
 import sys
 
-from twin.errors import TwinError
+from twin.errors import DivergedError, TwinError
 
 
 class Parser(argparse.ArgumentParser):
@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
+    except DivergedError as e:
+        print(f"twin {args.command}: diverged: {e}", file=sys.stderr)
+        return 3
     except TwinError as e:
         print(f"twin {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -82,7 +82,7 @@ def _record(args, result, twin) -> None:
     from twin.recording import record_optimization
     from twin.simulation import simulate
 
-    best = simulate(twin, result.best_design, result.machine, result.profile)[0]
+    best = simulate(twin, result.best_design, result.machine, result.profile, result.options)[0]
     population = [(np.array([d.as_tuple() for d in result.space.designs(rows)]), fit)
                   for rows, fit in result.populations]
     objectives = result.settings.objectives
@@ -140,9 +140,18 @@ def run(args) -> int:
         check_path(args.record, "--record")
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
+    if args.resume:
+        from twin.optimize import _load_checkpoint
+
+        state = _load_checkpoint(args.resume)["state"]
+        if args.pareto and not state["settings"].multi_objective:
+            raise InputError("--pareto needs a multi-objective run; the checkpoint is a single-objective one")
+        total = state["settings"].generations
+    else:
+        total = None
     settings = None if args.resume else _settings(args)
     space = None if args.resume else space_mod.resolve(args.space, base=design)
-    total = settings.generations if settings else 100
+    total = settings.generations if settings else total
     label = "GA " + (",".join(settings.objectives) if settings and settings.objectives else
                      settings.fitness if settings else "resume")
     options = backend_mod.options_with_chunk(options, args)
@@ -162,14 +171,14 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
             print("twin optimize: interrupted before the first generation finished; nothing to write",
                   file=sys.stderr)
             return 130
-        _write(args, stop.result, twin)
+        _write(args, stop.result, stop.result.twin or twin)
         print(_summary(stop.result))
         print("twin optimize: interrupted; wrote what was found so far" +
               (f" (resume with --resume {args.checkpoint})" if args.checkpoint else ""), file=sys.stderr)
         return 130
     if bar:
         bar.close()
-    _write(args, result, twin)
+    _write(args, result, result.twin or twin)
     print(_summary(result))
     return 0
 

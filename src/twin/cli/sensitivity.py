@@ -74,9 +74,7 @@ def format_table(study: sens.Study, label: str) -> str:
 
 
 def _default_path(suffix: str, label: str) -> Path:
-    d = Path("recordings")
-    d.mkdir(exist_ok=True)
-    return d / f"sensitivity_{label}.{suffix}"
+    return Path("recordings") / f"sensitivity_{label}.{suffix}"
 
 
 def run(args) -> int:
@@ -90,10 +88,16 @@ def run(args) -> int:
     label = args.design + ("-set" if any(s.split("=")[0].strip() in FIELDS for s in args.set) else "")
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    for path, what in ((args.csv, "--csv"), (args.png, "--png"), (args.json, "--json")):
-        check_writable(path, what)
     csv_path = args.csv or _default_path("csv", label)
     png_path = args.png or _default_path("png", label)
+    if not (args.csv and args.png):  # a default path: its folder is made here, in the working directory
+        try:
+            Path("recordings").mkdir(exist_ok=True)
+        except OSError as e:
+            raise InputError(f"cannot create the default output folder 'recordings': {e.strerror}; "
+                             "give --csv and --png") from None
+    for path, what in ((csv_path, "--csv"), (png_path, "--png"), (args.json, "--json")):
+        check_writable(path, what)
     from tqdm import tqdm
     n = 1 + len(variables) * (2 * len(steps) + 2)
     with tqdm(total=n, desc="sensitivity", unit="sim", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
