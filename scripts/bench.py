@@ -84,6 +84,10 @@ def main(argv=None) -> int:
         add(f"batched rollout, local, {threads} thread{'s' if threads > 1 else ''}", len(designs),
             best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, opts)),
             f"chunks of {opts.chunk}")
+    fast = SimOptions(nthread=2, timestep_s=0.00625)  # scripts/convergence.py: worst error 0.34 %, not 0.17 %
+    add("batched rollout, local, 2 threads, dt = 6.25 ms", len(designs),
+        best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, fast)),
+        "--dt 0.00625: worst error 0.34 % (convergence study)")
     opts = SimOptions(nthread=1)
     single = designs[:args.single]
     add("one design at a time (simulate per design)", len(single),
