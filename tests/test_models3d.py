@@ -129,3 +129,17 @@ def test_a_model_written_only_in_xml_optimises_its_declared_variables():
     assert (best.xs, best.zs, best.xd) == (user.design.xs, user.design.zs, user.design.xd)  # not declared
     assert result.best_metrics.status == "ok" and result.best_fitness > 0
     assert np.isfinite(result.best_metrics.x_ss_amp_mm)
+
+
+def test_twin_optimize_searches_the_variables_the_model_declares(tmp_path):
+    import json
+
+    from twin.cli import main
+
+    model, j = tmp_path / "user.xml", tmp_path / "ga.json"
+    model.write_text(USER_XML)
+    assert main(["optimize", "--model", str(model), "--population", "6", "--generations", "2", "--quiet",
+                 "--json", str(j)]) == 0
+    r = json.loads(j.read_text())
+    assert set(r["space"]["genes"]) == {"k", "c", "zd"} and r["space"]["genes"]["k"] == [5000, 6000, 7000, 8000]
+    assert r["best"]["design"]["xs"] == pytest.approx(0.1)  # not declared: kept from the XML

@@ -21,7 +21,9 @@ def add_parser(sub):
     g.add_argument("--fitness", default="f3", help=f"criterion: {', '.join(FITNESS)} (default f3)")
     g.add_argument("--objectives", default=None,
                    help=f"comma list of two or more of {', '.join(OBJECTIVES)}: NSGA-II Pareto run instead")
-    g.add_argument("--space", default="paper", help="paper (8 levels/gene), continuous, or a TOML file")
+    g.add_argument("--space", default="model",
+                   help="model (the variables the MJCF declares; the paper's 8 levels per gene unless it says "
+                        "otherwise), paper, continuous, or a TOML file")
     g.add_argument("--population", type=int, default=50)
     g.add_argument("--generations", type=int, default=100, help="generation cap (default 100, the paper's)")
     g.add_argument("--seed", type=int, default=0)
@@ -150,7 +152,14 @@ def run(args) -> int:
     else:
         total = None
     settings = None if args.resume else _settings(args)
-    space = None if args.resume else space_mod.resolve(args.space, base=design)
+    if args.resume:
+        space = None
+    elif args.space == "model":
+        import dataclasses
+
+        space = dataclasses.replace(twin.space(), base=design)
+    else:
+        space = space_mod.resolve(args.space, base=design)
     total = settings.generations if settings else total
     label = "GA " + (",".join(settings.objectives) if settings and settings.objectives else
                      settings.fitness if settings else "resume")
