@@ -59,7 +59,7 @@ def inspect_model(path: str | Path | None) -> Report:
         twin = load_model(p)
     except ModelError as e:
         return Report(str(p), False, e.problems, {})
-    from twin.modes import modes, tub_dofs
+    from twin.modes import modes
 
     c = twin.contract
     model = twin.compile()
@@ -86,8 +86,8 @@ def inspect_model(path: str | Path | None) -> Report:
                   else "paper levels (not declared)")
         variables[g.name] = ({"levels": list(g.levels)} if g.discrete else {"low": g.low, "high": g.high}) | {
             "source": source}
-    _, labels = tub_dofs(twin, model)
     modal = modes(twin)
+    labels = modal.modes[0].labels if modal.modes else ()
     facts = {
         "model": twin.name, "parts": {"tub": c.tub, "drum joint": c.drum_joint, "spin actuator": c.spin_actuator,
                                       "unbalance": c.unbalance, "cabinet": c.cabinet},

@@ -84,7 +84,10 @@ def tub_dofs(twin: TwinModel, model: mujoco.MjModel) -> tuple[list[int], tuple[s
 def tub_matrices(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
                  gravity: bool = False, step: float = FD_STEP_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M, K, C of the tub's DOFs about equilibrium, from MuJoCo, with the drum (and cabinet) held."""
-    model = twin.compile(design, machine, gravity=gravity)
+    return _matrices(twin, twin.compile(design, machine, gravity=gravity), step)
+
+
+def _matrices(twin: TwinModel, model: mujoco.MjModel, step: float = FD_STEP_M):
     data = mujoco.MjData(model)
     dofs, _ = tub_dofs(twin, model)
 
@@ -167,8 +170,9 @@ def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
 def modes(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
           gravity: bool = False) -> Modal:
     """The suspension's modes about equilibrium, linearised from the MuJoCo model."""
-    _, labels = tub_dofs(twin, twin.compile(design, machine, gravity=gravity))
-    return modes_of(*tub_matrices(twin, design, machine, gravity), labels=labels)
+    model = twin.compile(design, machine, gravity=gravity)
+    _, labels = tub_dofs(twin, model)
+    return modes_of(*_matrices(twin, model), labels=labels)
 
 
 # -- cross-check: the resonance of a slow spin sweep ----------------------------------------------
