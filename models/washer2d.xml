@@ -25,6 +25,17 @@
     <numeric name="friction" data="0.2"/>
     <!-- k c xs zs xd zd: the design the sites and tendons below were laid out from (full precision). -->
     <numeric name="design" data="6155 308.6 0.075 0.19 0.075 0.205"/>
+    <!-- The paper's six design variables (PAPER.md section 3), declared by what each one drives. -->
+    <text name="twin:variables" data="k c xs zs xd zd"/>
+    <text name="twin:var:k" data="spring1.stiffness spring2.stiffness"/>
+    <text name="twin:var:c" data="damper1.damping damper2.damping"/>
+    <text name="twin:var:xs" data="spring1.anchor_x spring2.anchor_x*-1"/>
+    <text name="twin:var:zs" data="spring1.anchor_z spring2.anchor_z"/>
+    <text name="twin:var:xd" data="damper1.anchor_x damper2.anchor_x*-1"/>
+    <text name="twin:var:zd" data="damper1.anchor_z*-1 damper2.anchor_z*-1"/>
+    <!-- The drawn pose is the static equilibrium: twin sets the springs' rest lengths (with gravity
+         on they carry the group's weight), as the paper measures motion from equilibrium. -->
+    <text name="twin:rest_length" data="equilibrium"/>
   </custom>
 
   <visual>
@@ -80,11 +91,11 @@
   </worldbody>
 
   <tendon>
-    <spatial name="spring1" stiffness="6155" damping="0" springlength="0.20430" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring1" stiffness="6155" damping="0" rgba="0.2 0.7 0.2 1">
       <site site="spring1_cabinet"/>
       <site site="spring1_tub"/>
     </spatial>
-    <spatial name="spring2" stiffness="6155" damping="0" springlength="0.20430" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring2" stiffness="6155" damping="0" rgba="0.2 0.7 0.2 1">
       <site site="spring2_cabinet"/>
       <site site="spring2_tub"/>
     </spatial>

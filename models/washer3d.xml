@@ -14,12 +14,21 @@
 -->
 <mujoco model="washer3d">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="0.005" integrator="RK4" gravity="0 0 0"/>
+  <option timestep="0.005" integrator="RK4" gravity="0 0 -9.81"/>
 
   <custom>
     <numeric name="machine_mass_kg" data="70"/>
     <numeric name="friction" data="0.2"/>
     <numeric name="design" data="6155 308.6 0.075 0.19 0.075 0.205"/>
+    <!-- The paper's six, on front/rear pairs: each element carries half of a side's k and c. -->
+    <text name="twin:variables" data="k c xs zs xd zd"/>
+    <text name="twin:var:k" data="spring1_front.stiffness*0.5 spring1_rear.stiffness*0.5 spring2_front.stiffness*0.5 spring2_rear.stiffness*0.5"/>
+    <text name="twin:var:c" data="damper1_front.damping*0.5 damper1_rear.damping*0.5 damper2_front.damping*0.5 damper2_rear.damping*0.5"/>
+    <text name="twin:var:xs" data="spring1_front.anchor_x spring1_rear.anchor_x spring2_front.anchor_x*-1 spring2_rear.anchor_x*-1"/>
+    <text name="twin:var:zs" data="spring1_front.anchor_z spring1_rear.anchor_z spring2_front.anchor_z spring2_rear.anchor_z"/>
+    <text name="twin:var:xd" data="damper1_front.anchor_x damper1_rear.anchor_x damper2_front.anchor_x*-1 damper2_rear.anchor_x*-1"/>
+    <text name="twin:var:zd" data="damper1_front.anchor_z*-1 damper1_rear.anchor_z*-1 damper2_front.anchor_z*-1 damper2_rear.anchor_z*-1"/>
+    <text name="twin:rest_length" data="equilibrium"/>
     <text name="twin:springs" data="spring1_front spring2_front spring1_rear spring2_rear"/>
     <text name="twin:dampers" data="damper1_front damper2_front damper1_rear damper2_rear"/>
     <!-- Two springs per plane cannot hold x, z and the roll about the drum axis: like a real tub,
@@ -82,35 +91,35 @@
   </worldbody>
 
   <tendon>
-    <spatial name="spring1_front" stiffness="3077.5" springlength="0.20426698215815497" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring1_front" stiffness="3077.5" rgba="0.2 0.7 0.2 1">
       <site site="spring1_front_cabinet"/>
       <site site="spring1_front_tub"/>
     </spatial>
-    <spatial name="damper1_front" damping="154.3" springlength="0.21828879952943073" rgba="0.8 0.5 0.1 1">
+    <spatial name="damper1_front" damping="154.3" rgba="0.8 0.5 0.1 1">
       <site site="damper1_front_cabinet"/>
       <site site="damper1_front_tub"/>
     </spatial>
-    <spatial name="spring2_front" stiffness="3077.5" springlength="0.20426698215815497" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring2_front" stiffness="3077.5" rgba="0.2 0.7 0.2 1">
       <site site="spring2_front_cabinet"/>
       <site site="spring2_front_tub"/>
     </spatial>
-    <spatial name="damper2_front" damping="154.3" springlength="0.21828879952943073" rgba="0.8 0.5 0.1 1">
+    <spatial name="damper2_front" damping="154.3" rgba="0.8 0.5 0.1 1">
       <site site="damper2_front_cabinet"/>
       <site site="damper2_front_tub"/>
     </spatial>
-    <spatial name="spring1_rear" stiffness="3077.5" springlength="0.20426698215815497" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring1_rear" stiffness="3077.5" rgba="0.2 0.7 0.2 1">
       <site site="spring1_rear_cabinet"/>
       <site site="spring1_rear_tub"/>
     </spatial>
-    <spatial name="damper1_rear" damping="154.3" springlength="0.21828879952943073" rgba="0.8 0.5 0.1 1">
+    <spatial name="damper1_rear" damping="154.3" rgba="0.8 0.5 0.1 1">
       <site site="damper1_rear_cabinet"/>
       <site site="damper1_rear_tub"/>
     </spatial>
-    <spatial name="spring2_rear" stiffness="3077.5" springlength="0.20426698215815497" rgba="0.2 0.7 0.2 1">
+    <spatial name="spring2_rear" stiffness="3077.5" rgba="0.2 0.7 0.2 1">
       <site site="spring2_rear_cabinet"/>
       <site site="spring2_rear_tub"/>
     </spatial>
-    <spatial name="damper2_rear" damping="154.3" springlength="0.21828879952943073" rgba="0.8 0.5 0.1 1">
+    <spatial name="damper2_rear" damping="154.3" rgba="0.8 0.5 0.1 1">
       <site site="damper2_rear_cabinet"/>
       <site site="damper2_rear_tub"/>
     </spatial>

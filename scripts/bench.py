@@ -29,7 +29,7 @@ from reference_ode import reference, reference_metrics  # noqa: E402
 from twin import load_model  # noqa: E402
 from twin import space as space_mod  # noqa: E402
 from twin.backend import DaskBackend, LocalBackend  # noqa: E402
-from twin.design import Design  # noqa: E402
+from twin.design import FIELDS, Design  # noqa: E402
 from twin.metrics import Windows, compute_metrics  # noqa: E402
 from twin.profiles import SpinProfile  # noqa: E402
 from twin.simulation import SimOptions, Trajectory, simulate  # noqa: E402
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     machine = twin.machine
     profile = SpinProfile(duration_s=12.0)
     windows = Windows()
-    designs = [Design(*row) for row in space_mod.continuous().lhs(args.designs, 0)]
+    designs = [Design.of(FIELDS, row) for row in space_mod.continuous().lhs(args.designs, 0)]
     rows = []  # (method, n, seconds, note)
 
     def add(method, n, seconds, note=""):

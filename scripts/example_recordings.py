@@ -85,8 +85,8 @@ def nsga2(twin, out: Path, repeat: int) -> str:
     objectives = ("transient", "steady")
     res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives))
     # Each generation's front among its living members (one batched evaluation for all of them).
-    from twin.design import Design
-    designs = [Design(*row) for d, _ in population for row in d]
+    from twin.design import FIELDS, Design
+    designs = [Design.of(FIELDS, row) for d, _ in population for row in d]
     metrics = evaluate(twin, designs, profile=GA_PROFILE, windows=GA_WINDOWS)
     fronts, i = [], 0
     for d, _ in population:

@@ -12,7 +12,7 @@ import pytest
 
 from twin import backend as backend_mod
 from twin.backend import DaskBackend, LocalBackend, backend_from_args
-from twin.design import Design
+from twin.design import FIELDS, Design
 from twin.errors import InputError, TwinError
 from twin.evaluate import evaluate
 from twin.metrics import Windows
@@ -28,7 +28,7 @@ def designs(n, seed=1):
     rng = np.random.default_rng(seed)
     lo = np.array([5000, 150, 0.03, 0.09, 0.03, 0.10])
     hi = np.array([7500, 400, 0.13, 0.233, 0.13, 0.207])
-    out = [Design(*(lo + rng.random(6) * (hi - lo))) for _ in range(n)]
+    out = [Design.of(FIELDS, lo + rng.random(6) * (hi - lo)) for _ in range(n)]
     # Far too stiff for RK4 at 5 ms (omega dt > 2.8): diverges, so NaN rows are compared too.
     out[3] = out[3].replace(k=2e7)
     return out

@@ -135,7 +135,7 @@ def test_bad_target_is_one_line_exit_2(tmp_path, capsys, content, text):
     (["--target", "lab"], "--target 'lab' is neither rig nor paper-sim nor an existing JSON file"),
     (["--target", "rig", "--starts", "0"], "--starts must be >= 1"),
     (["--target", "rig", "--set", "unbalance_radius_m=-0.2"], "unbalance_radius_m must be > 0"),
-    (["--target", "rig", "--fit-tau", "--tau", "30"], "--tau 30.0 is outside the fitted range"),
+    (["--target", "rig", "--fit-tau", "--tau", "30", "--steady", "10:12"], "--tau 30.0 is outside the fitted range"),
     (["--target", "rig", "--out", "/nonexistent-dir/m.json"], "does not exist"),
 ])
 def test_bad_options_are_one_line_exit_2(capsys, argv, text):

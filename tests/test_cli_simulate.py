@@ -50,7 +50,7 @@ def test_diverged_simulation_is_reported(tmp_path, capsys):
 @pytest.mark.parametrize("argv, text", [
     (["--set", "foo=1"], "unknown --set name 'foo'"),
     (["--set", "k=abc"], "--set k must be a number"),
-    (["--set", "c=-3"], "c (damping) must be >= 0"),
+    (["--set", "c=-3"], "design c = -3 makes damper1.damping negative"),
     (["--set", "group_mass_kg=0"], "group_mass_kg must be > 0"),
     (["--duration", "-1"], "--duration must be > 0"),
     (["--design", "best"], "unknown design preset 'best'"),

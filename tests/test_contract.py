@@ -8,7 +8,11 @@ from twin import evaluate, load_model
 from twin.errors import ModelError
 from twin.model import TwinModel, default_model_path
 
-XML = default_model_path().read_text()
+SHIPPED = default_model_path().read_text()
+# The shipped model without its variable declarations: a model written for the paper's implied six.
+XML = "\n".join(line for line in SHIPPED.splitlines()
+                if not any(k in line for k in ("twin:var", "twin:rest_length", "declared by what", "The drawn pose",
+                                               "on they carry")))
 
 
 def rename(xml: str, old: str, new: str) -> str:
@@ -48,8 +52,8 @@ def test_renamed_parts_are_accepted_when_declared():
                   '<text name="twin:cabinet" data="housing"/>', '<text name="twin:springs" data="coil1 coil2"/>',
                   '<text name="twin:dampers" data="shock1 shock2"/>')
     renamed = TwinModel(xml, where="renamed.xml")
-    original = load_model()
-    assert renamed.design == original.design and renamed.machine == original.machine
+    original = TwinModel(XML, where="legacy.xml")
+    assert renamed.design == original.design == load_model().design and renamed.machine == original.machine
     a = evaluate(original, [original.design])[0]
     b = evaluate(renamed, [renamed.design])[0]
     assert a == b  # same physics, bit for bit
@@ -59,7 +63,7 @@ def test_sensors_twin_reads_are_added_when_the_model_has_none():
     bare = re.sub(r"<sensor>.*</sensor>", "", XML, flags=re.S)
     twin = TwinModel(bare, where="bare.xml")
     m = evaluate(twin, [twin.design])[0]
-    ref = evaluate(load_model(), [twin.design])[0]
+    ref = evaluate(TwinModel(XML, where="legacy.xml"), [twin.design])[0]
     assert m.x_ss_amp_mm == pytest.approx(ref.x_ss_amp_mm, rel=1e-12)
 
 

@@ -17,9 +17,10 @@ def test_inspect_describes_each_shipped_model(model, tmp_path, capsys):
     j = tmp_path / "r.json"
     assert main(["inspect", model, "--json", str(j)]) == 0
     out = capsys.readouterr().out
-    assert "meets the twin contract" in out and "design variables:" in out and "critical rpm" in out
+    assert "meets the twin contract" in out and "design variables (" in out and "critical rpm" in out
     r = json.loads(j.read_text())
-    assert r["ok"] and len(r["elements"]) in (4, 8) and r["modes"] and r["masses_kg"]["group"] == pytest.approx(40)
+    assert r["ok"] and len(r["elements"]) in (4, 8) and r["modes"]
+    assert r["masses_kg"]["group"] == pytest.approx(45 if model == "washer2d_sidemotor" else 40)
     assert all(m["natural_hz"] >= 0 for m in r["modes"])
 
 

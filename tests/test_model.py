@@ -63,9 +63,13 @@ def test_malformed_xml_is_one_line_error():
         TwinModel("<mujoco><worldbody><body></mujoco>", where="bad.xml")
 
 
-def test_bad_values_are_refused():
-    with pytest.raises(InputError, match="k .* must be > 0"):
-        Design(k=-1, c=1, xs=0.1, zs=0.1, xd=0.1, zd=0.1)
+def test_bad_values_are_refused(twin_model):
+    with pytest.raises(InputError, match="design k = -1 makes spring1.stiffness negative"):
+        twin_model.check_design(twin_model.design.replace(k=-1))
+    with pytest.raises(InputError, match="design k must be a finite number"):
+        Design(k=float("nan"))
+    with pytest.raises(InputError, match="machine_mass_kg .* must exceed group_mass_kg"):
+        Machine(machine_mass_kg=30.0)
     with pytest.raises(InputError, match="group_mass_kg"):
         Machine(group_mass_kg=0)
     with pytest.raises(InputError, match="unknown design preset"):

@@ -120,13 +120,15 @@ USER_XML = """
 
 def test_a_model_written_only_in_xml_optimises_its_declared_variables():
     user = TwinModel(USER_XML, "user.xml")
-    assert user.design.k == 7000 and user.design.xs == pytest.approx(0.1)
+    assert user.design.k == 7000 and user.design.names == ("k", "c", "zd")
     s = user.space()
     assert s.names == ("k", "c", "zd")
     result = optimize(user, s, GASettings(fitness="f3", population=8, generations=3, seed=1))
     best = result.best_design
     assert best.k in (5000, 6000, 7000, 8000) and 150 <= best.c <= 400 and best.zd in (0.10, 0.14, 0.18)
-    assert (best.xs, best.zs, best.xd) == (user.design.xs, user.design.zs, user.design.xd)  # not declared
+    # What is not declared stays as drawn: the spring anchors of the best design are the XML's.
+    model = user.compile(best)
+    assert np.allclose(model.site("a_r").pos, [0.3, 0, 1.0]) and np.allclose(model.site("a_l").pos, [-0.3, 0, 1.0])
     assert result.best_metrics.status == "ok" and result.best_fitness > 0
     assert np.isfinite(result.best_metrics.x_ss_amp_mm)
 
@@ -142,4 +144,4 @@ def test_twin_optimize_searches_the_variables_the_model_declares(tmp_path):
                  "--json", str(j)]) == 0
     r = json.loads(j.read_text())
     assert set(r["space"]["genes"]) == {"k", "c", "zd"} and r["space"]["genes"]["k"] == [5000, 6000, 7000, 8000]
-    assert r["best"]["design"]["xs"] == pytest.approx(0.1)  # not declared: kept from the XML
+    assert set(r["best"]["design"]) == {"k", "c", "zd"}  # not declared: kept from the XML

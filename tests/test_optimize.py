@@ -84,7 +84,7 @@ def test_dead_members_score_zero_and_have_no_offspring():
 
 
 def test_a_stepping_design_is_dead_in_the_real_twin(twin_model):
-    light = Machine(machine_mass_kg=10.0)  # a 10 kg machine walks with any design
+    light = Machine(machine_mass_kg=41.0, friction=0.05)  # a light machine on a slippery floor walks
     m = evaluate(twin_model, [PRESETS["paper"]], light)[0]
     assert not m.stepping_ok and m.stepping_margin_N < 0 and m.fitness("f3") == 0.0
 

@@ -302,7 +302,8 @@ def test_spawn_opens_the_finished_file(tmp_path, monkeypatch):
 
 def test_cli_simulate_record(tmp_path, capsys):
     rec, j = tmp_path / "s.rrd", tmp_path / "s.json"
-    assert main(["simulate", "--duration", "3", "--transient", "0:1", "--record", str(rec), "--json", str(j)]) == 0
+    assert main(["simulate", "--duration", "3", "--transient", "0:1", "--steady", "2:3", "--record", str(rec),
+                 "--json", str(j)]) == 0
     assert "recording written to" in capsys.readouterr().out
     assert verify(rec)[0] == 0
     result = json.loads(j.read_text())
@@ -312,7 +313,7 @@ def test_cli_simulate_record(tmp_path, capsys):
 
 
 def _cli(args, cwd):
-    return subprocess.run([sys.executable, "-m", "twin", "simulate", "--duration", "2", "--transient", "0:1",
+    return subprocess.run([sys.executable, "-m", "twin", "simulate", "--duration", "2", "--transient", "0:1", "--steady", "1:2",
                            *args], capture_output=True, text=True, cwd=cwd)
 
 

@@ -82,7 +82,7 @@ def test_cli_writes_csv_png_json(tmp_path, capsys):
     (["--steps", "0"], "step 0 % must be > 0"),
     (["--steps", "nan"], "is not a finite number"),
     (["--variables", "k,spring"], "--variables takes some of"),
-    (["--set", "k=-5"], "k (spring stiffness) must be > 0"),
+    (["--set", "k=-5"], "design k = -5 makes spring1.stiffness negative"),
     (["--design", "best"], "unknown design preset 'best'"),
     (["--png", "/nonexistent-dir/s.png"], "does not exist"),
 ])

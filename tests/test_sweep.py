@@ -105,35 +105,35 @@ def test_sweep_file_grid_over_designs_and_machine(tmp_path, twin_model):
     ("[k]\nlow = 5\n", "needs levels"),
     ("[k]\nlow = 7000\nhigh = 5000\n", "low < high"),
     ("[c]\nlow = 150\nhigh = 400\n", "a grid needs levels"),
-    ("[k]\nlevels = [-5, 5]\n", "must be > 0"),
+    ("[k]\nlevels = [-5, 5]\n", "design k = -5 makes spring1.stiffness negative"),
     ("", "declares no variable"),
 ])
 def test_bad_sweep_files_are_one_line_errors(tmp_path, twin_model, text, msg):
     f = tmp_path / "bad.toml"
     f.write_text(text)
     with pytest.raises(InputError, match=msg) as e:
-        sw.grid_plan(*sw.load_sweep_space(f, twin_model.design), twin_model.machine)
+        sw.check_plan(twin_model, sw.grid_plan(*sw.load_sweep_space(f, twin_model.design), twin_model.machine))
     assert "\n" not in str(e.value)
 
 
 def test_designs_csv_reads_machine_columns_and_names_bad_rows(tmp_path, twin_model):
     good = tmp_path / "d.csv"
     good.write_text("k,c,xs,zs,xd,zd,mu\n6155,308.6,0.075,0.19,0.075,0.205,0.5\n\n7000,200,0.05,0.2,0.05,0.15,0.9\n")
-    plan = sw.read_designs_csv(good, twin_model.machine)
+    plan = sw.read_designs_csv(good, twin_model.machine, twin_model)
     assert plan.machine_names == ("unbalance_mass_kg",) and list(plan.machine_values[:, 0]) == [0.5, 0.9]
-    assert plan.design_list([0])[0] == Design(6155, 308.6, 0.075, 0.19, 0.075, 0.205)
+    assert plan.design_list([0])[0] == Design.of(FIELDS, (6155, 308.6, 0.075, 0.19, 0.075, 0.205))
     cases = [("k,c,xs,zs,xd\n1,2,3,4,5\n", "missing column\\(s\\) zd"),
              ("k,c,xs,zs,xd,zd,f9\n1,2,3,4,5,6,7\n", "unknown column\\(s\\) f9"),
              ("k,c,xs,zs,xd,zd\n6155,308.6,0.075,0.19,0.075,0.205\n6155,abc,0.075,0.19,0.075,0.205\n",
               "row 1 \\(line 3\\): c must be a number, got 'abc'"),
-             ("k,c,xs,zs,xd,zd\n-1,308.6,0.075,0.19,0.075,0.205\n", "row 0 \\(line 2\\): design k"),
+             ("k,c,xs,zs,xd,zd\n-1,308.6,0.075,0.19,0.075,0.205\n", "row 0 \\(line 2\\): design k = -1 makes"),
              ("k,c,xs,zs,xd,zd\n6155,nan,0.075,0.19,0.075,0.205\n", "row 0 \\(line 2\\): c must be finite"),
              ("k,c,xs,zs,xd,zd\n6155,308.6,0.075\n", "row 0 \\(line 2\\): 3 values for 6 columns"),
              ("k,c,xs,zs,xd,zd\n", "no design rows")]
     for text, msg in cases:
         good.write_text(text)
         with pytest.raises(InputError, match=msg):
-            sw.read_designs_csv(good, twin_model.machine)
+            sw.read_designs_csv(good, twin_model.machine, twin_model)
 
 
 def test_cli_bad_input_exit_2_one_line(tmp_path, capsys):
@@ -144,7 +144,7 @@ def test_cli_bad_input_exit_2_one_line(tmp_path, capsys):
     out = tmp_path / "r.csv"
     for argv, msg in ((["--designs", str(bad_csv)], "row 0 (line 2): zd must be a number"),
                       (["--grid", str(bad_toml)], "does not parse as TOML"),
-                      (["--lhs", "5", "--grid", "paper"], "--lhs already samples"),
+                      (["--lhs", "5", "--grid", "paper"], "--lhs samples the model's ranges itself"),
                       (["--grid", "paper", "--seed", "3"], "--seed only applies to --lhs"),
                       (["--lhs", "0"], "N >= 1"),
                       ([], "give the designs")):
@@ -259,8 +259,8 @@ def test_top_ranks_feasible_rows_only():
 def test_cli_sweep_designs_csv_top(tmp_path, capsys):
     d = tmp_path / "d.csv"
     d.write_text("k,c,xs,zs,xd,zd\n" + "\n".join(",".join(repr(v) for v in p.as_tuple()) for p in (
-        Design(6155, 308.6, 0.075, 0.19, 0.075, 0.205), Design(5000, 364.29, 0.0729, 0.1717, 0.0871, 0.1459),
-        Design(7142.9, 150, 0.0729, 0.2126, 0.0871, 0.1))) + "\n")
+        Design.of(FIELDS, (6155, 308.6, 0.075, 0.19, 0.075, 0.205)), Design.of(FIELDS, (5000, 364.29, 0.0729, 0.1717, 0.0871, 0.1459)),
+        Design.of(FIELDS, (7142.9, 150, 0.0729, 0.2126, 0.0871, 0.1)))) + "\n")
     out = tmp_path / "r.csv"
     assert main(["sweep", "--designs", str(d), "--out", str(out), "--top", "2", "--fitness", "f2", *SHORT]) == 0
     text = capsys.readouterr().out

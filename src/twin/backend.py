@@ -63,7 +63,8 @@ def _prepare(twin: TwinModel, designs, machines, profile, windows, options):
     designs, machines = _broadcast(designs, machines)
     profile = _profiles(profile, len(designs))
     if designs:
-        windows.check((profile if isinstance(profile, SpinProfile) else profile[0]).duration_s)
+        for p in dict.fromkeys([profile] if isinstance(profile, SpinProfile) else profile):
+            windows.check(p)
     return designs, machines, profile, windows, options
 
 
@@ -133,7 +134,7 @@ class LocalBackend(Backend):
 
 
 def _design_array(designs: Sequence[Design]) -> np.ndarray:
-    return np.array([d.as_tuple() for d in designs], dtype=float).reshape(-1, 6)
+    return np.array([d.as_tuple() for d in designs], dtype=float).reshape(len(designs), -1)
 
 
 def _machine_array(machines: Sequence[Machine]) -> np.ndarray:
@@ -144,13 +145,13 @@ def evaluate_chunk(xml: str, where: str, designs: np.ndarray, machines: np.ndarr
                    windows: Windows, options: SimOptions) -> list[Metrics]:
     """Worker side of a task: rebuild the model from MJCF text and evaluate one chunk.
 
-    designs: (n, 6) in design.FIELDS order; machines: (n, len(machine.FIELDS)) in that order; profile: one
-    SpinProfile or a list, one per row.
+    designs: (n, nvariable) in the model's variable order; machines: (n, len(machine.FIELDS)) in that
+    order; profile: one SpinProfile or a list, one per row.
     """
     from twin.evaluate import evaluate
 
     twin = TwinModel(xml, where)
-    return evaluate(twin, [Design(*row) for row in designs], [Machine(*row) for row in machines],
+    return evaluate(twin, [Design.of(twin.variable_names, row) for row in designs], [Machine(*row) for row in machines],
                     profile, windows, options)
 
 

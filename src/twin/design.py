@@ -1,67 +1,114 @@
-"""Suspension design: the paper's six variables (PAPER.md section 3), SI units."""
+"""A suspension design: values for the variables a model declares (twin.variables), SI units.
+
+The paper's six (PAPER.md section 3: k, c, xs, zs, xd, zd) are one such set of variables; the
+presets below are designs of them. Which values are physical (a stiffness >= 0, ...) depends on
+what each variable drives, so the model checks a design (TwinModel.check_design), not this class.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from collections.abc import Iterable, Mapping
 
 from twin.errors import InputError
 
-FIELDS = ("k", "c", "xs", "zs", "xd", "zd")
+PAPER_VARIABLES = ("k", "c", "xs", "zs", "xd", "zd")
+FIELDS = PAPER_VARIABLES  # the paper's design vector, in its order
 UNITS = {"k": "N/m", "c": "N s/m", "xs": "m", "zs": "m", "xd": "m", "zd": "m"}
 
 
-@dataclasses.dataclass(frozen=True)
-class Design:
-    """Spring stiffness k, damping c and the element vectors (xs, zs), (xd, zd) at equilibrium.
+class Design(Mapping):
+    """An immutable, ordered mapping of variable name -> value (float).
 
-    The block is symmetric: spring i runs from its tub attachment by (+-xs, +zs) to the cabinet
-    top, damper i by (+-xd, -zd) to the cabinet base.
+    Design(k=6155, c=308.6, ...) or Design({"k_r": 7000, ...}) or Design.of(names, values).
+    Values are also attributes (design.k). Two designs are equal when they have the same names
+    in the same order and bit-identical values; a design is hashable (a cache key).
     """
 
-    k: float  # N/m, each spring
-    c: float  # N s/m, each damper
-    xs: float  # m
-    zs: float  # m
-    xd: float  # m
-    zd: float  # m
+    __slots__ = ("_names", "_values")
 
-    def __post_init__(self):
-        for name in FIELDS:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    def __init__(self, values: Mapping | Iterable | None = None, /, **kw: float):
+        items = list(dict(values).items()) if values is not None else []
+        items += list(kw.items())
+        names = tuple(str(k) for k, _ in items)
+        if len(set(names)) != len(names):
+            raise InputError(f"design gives a variable twice: {', '.join(names)}")
+        vals = []
+        for name, v in items:
+            try:
+                x = float(v) if not isinstance(v, (bool, str)) else math.nan
+            except (TypeError, ValueError):
+                x = math.nan
+            if not math.isfinite(x):
                 raise InputError(f"design {name} must be a finite number, got {v!r}")
-            object.__setattr__(self, name, float(v))
-        if self.k <= 0:
-            raise InputError(f"design k (spring stiffness) must be > 0 N/m, got {self.k!r}")
-        if self.c < 0:
-            raise InputError(f"design c (damping) must be >= 0 N s/m, got {self.c!r}")
-        for name in ("zs", "zd"):
-            if getattr(self, name) <= 0:
-                raise InputError(f"design {name} must be > 0 m, got {getattr(self, name)!r}")
-        for name in ("xs", "xd"):
-            if getattr(self, name) < 0:
-                raise InputError(f"design {name} must be >= 0 m, got {getattr(self, name)!r}")
-
-    def as_dict(self) -> dict[str, float]:
-        return {f: getattr(self, f) for f in FIELDS}
-
-    def as_tuple(self) -> tuple[float, ...]:
-        return tuple(getattr(self, f) for f in FIELDS)
+            vals.append(x)
+        object.__setattr__(self, "_names", names)
+        object.__setattr__(self, "_values", tuple(vals))
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Design":
-        unknown = sorted(set(d) - set(FIELDS))
-        missing = [f for f in FIELDS if f not in d]
-        if unknown or missing:
-            raise InputError(f"design needs keys {', '.join(FIELDS)}; unknown {unknown}, missing {missing}")
-        return cls(**{f: d[f] for f in FIELDS})
+    def of(cls, names: Iterable[str], values: Iterable[float]) -> "Design":
+        names, values = tuple(names), tuple(values)
+        if len(names) != len(values):
+            raise InputError(f"design needs {len(names)} values ({', '.join(names)}), got {len(values)}")
+        return cls(zip(names, values))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("Design is immutable; use design.replace(...)")
+
+    def __getattr__(self, name: str) -> float:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        try:
+            return self._values[self._names.index(name)]
+        except ValueError:
+            raise AttributeError(f"design has no variable {name!r} (it has {', '.join(self._names)})") from None
+
+    def __getitem__(self, name: str) -> float:
+        try:
+            return self._values[self._names.index(name)]
+        except ValueError:
+            raise KeyError(name) from None
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Design):
+            return NotImplemented
+        return self._names == other._names and self._values == other._values
+
+    def __hash__(self) -> int:
+        return hash((self._names, self._values))
+
+    def __repr__(self) -> str:
+        return "Design(" + ", ".join(f"{n}={v!r}" for n, v in zip(self._names, self._values)) + ")"
+
+    def __reduce__(self):
+        return (Design.of, (self._names, self._values))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self._names
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(zip(self._names, self._values))
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return self._values
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "Design":
+        return cls(d)
 
     def replace(self, **changes: float) -> "Design":
-        unknown = sorted(set(changes) - set(FIELDS))
+        """A copy with some values changed; only variables the design has may change."""
+        unknown = [k for k in changes if k not in self._names]
         if unknown:
-            raise InputError(f"unknown design variable {unknown[0]!r}; expected one of {', '.join(FIELDS)}")
-        return dataclasses.replace(self, **changes)
+            raise InputError(f"unknown design variable {unknown[0]!r}; expected one of {', '.join(self._names)}")
+        return Design.of(self._names, (changes.get(n, v) for n, v in zip(self._names, self._values)))
 
 
 # PAPER.md section 2 (original) and Table 5 (the paper's GA optima).

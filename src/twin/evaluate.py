@@ -29,7 +29,8 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     designs, machines, profiles = broadcast_runs(list(designs), machines, profile)
     if not profiles:
         return []
-    windows.check(profiles[0].duration_s)
+    for p in dict.fromkeys(profiles):
+        windows.check(p)
     same = all(p is profiles[0] for p in profiles)
     out: list[Metrics] = []
     for start in range(0, len(designs), options.chunk):

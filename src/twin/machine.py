@@ -52,6 +52,10 @@ class Machine:
                 raise InputError(f"machine {name} must be > 0, got {getattr(self, name)!r}")
         if self.friction < 0:
             raise InputError(f"machine friction must be >= 0, got {self.friction!r}")
+        if self.machine_mass_kg <= self.group_mass_kg:
+            raise InputError(
+                f"machine machine_mass_kg ({self.machine_mass_kg}) must exceed group_mass_kg ({self.group_mass_kg}): "
+                "the machine is the cabinet plus the oscillation group")
         if self.unbalance_mass_kg >= self.group_mass_kg:
             raise InputError(
                 f"machine unbalance_mass_kg ({self.unbalance_mass_kg}) must be less than "

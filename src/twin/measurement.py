@@ -170,12 +170,12 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     if top_hz >= sensor.fs_hz / 2:
         raise InputError(f"sample rate {sensor.fs_hz:g} Hz is too low for the spin frequency {top_hz:.3g} Hz "
                          f"(Nyquist: fs must exceed {2 * top_hz:.3g} Hz)")
-    dt, n = sim_step(sensor.fs_hz, min(MAX_SIM_STEP_S, options.timestep_s))
+    dt, n = sim_step(sensor.fs_hz, min(MAX_SIM_STEP_S, options.timestep(twin)))
     options = dataclasses.replace(options, timestep_s=dt)
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     idx = np.arange(0, traj.t.size, n)
     t = traj.t[idx]  # every n-th simulation sample: sample k of the record is at k / fs
-    acc, clipped = sensor.read(traj.acc[idx], gravity_in_acc=options.gravity)
+    acc, clipped = sensor.read(traj.acc[idx], gravity_in_acc=bool(np.any(twin.gravity_vector(options.gravity))))
     rec = Record(t=t, acc=acc, fs_hz=sensor.fs_hz, source="synthetic")
     return Synthetic(record=rec, x_m=traj.x[idx], z_m=traj.z[idx], rpm=traj.spin[idx] / RPM,
                      clipped=clipped, trajectory=traj)

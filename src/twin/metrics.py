@@ -13,7 +13,11 @@ from twin.simulation import Trajectory
 GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
 
 METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
-               "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N")
+               "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N",
+               "spin_rpm_steady", "spin_error_max_rpm")
+MIN_WINDOW_SAMPLES = 10
+MIN_STEADY_PERIODS = 2.0  # the steady window must hold this many turns of the drum
+STEADY_SPEED_TOLERANCE = 0.02  # ... at a commanded speed that varies less than this (relative) over it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,11 +33,28 @@ class Windows:
             if not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= a:
                 raise InputError(f"{name} window must be A:B with 0 <= A < B, got {a}:{b}")
 
-    def check(self, duration_s: float) -> None:
+    def check(self, profile_or_duration, require_steady: bool = False) -> None:
+        """InputError unless both windows lie inside the run and, given the profile, the steady
+        window holds at least MIN_STEADY_PERIODS turns of the drum. require_steady (for a window
+        placed by default, not by the user): the commanded speed must also be steady over it."""
+        profile = None if isinstance(profile_or_duration, (int, float)) else profile_or_duration
+        duration_s = float(profile_or_duration) if profile is None else profile.duration_s
         for name in ("transient", "steady"):
             a, b = getattr(self, name)
             if b > duration_s + 1e-9:
                 raise InputError(f"{name} window {a}:{b} s ends after the run ({duration_s} s)")
+        if profile is None:
+            return
+        a, b = self.steady
+        w = np.abs(profile.omega(np.linspace(a, b, 401)))
+        top = float(w.max())
+        if require_steady and top > 0 and float(w.max() - w.min()) > STEADY_SPEED_TOLERANCE * top:
+            raise InputError(f"steady window {a:g}:{b:g} s does not lie at a steady spin speed: the command runs from "
+                             f"{w.min() / (2 * math.pi) * 60:.0f} to {top / (2 * math.pi) * 60:.0f} rpm over it "
+                             f"(more than {100 * STEADY_SPEED_TOLERANCE:g} %); give --steady A:B or move --down-at")
+        if top > 0 and (b - a) * float(w.mean()) / (2 * math.pi) < MIN_STEADY_PERIODS:
+            raise InputError(f"steady window {a:g}:{b:g} s holds only {(b - a) * w.mean() / (2 * math.pi):.2g} turns "
+                             f"of the drum; it needs at least {MIN_STEADY_PERIODS:g} to measure an amplitude")
 
     def as_dict(self) -> dict:
         return {"transient_s": list(self.transient), "steady_s": list(self.steady)}
@@ -63,6 +84,8 @@ class Metrics:
     f3: float
     stepping_ok: bool
     stepping_margin_N: float
+    spin_rpm_steady: float = math.nan  # the drum's mean speed over the steady window, as it ran
+    spin_error_max_rpm: float = math.nan  # its worst distance from the spin profile over the run
     status: str = "ok"
     extra: dict = dataclasses.field(default_factory=dict)  # 3D and floor measures (extra_metrics)
 
@@ -78,9 +101,12 @@ class Metrics:
         return v if math.isfinite(v) else 0.0
 
     @classmethod
-    def diverged(cls) -> "Metrics":
+    def failed(cls, status: str = "diverged") -> "Metrics":
+        """The measures of a run that is not ok (diverged, speed not reached, ...): all NaN."""
         nan = float("nan")
-        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status="diverged")
+        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status=status)
+
+    diverged = failed
 
 
 def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
@@ -114,13 +140,14 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     """The paper's measures of one trajectory, with the transient/steady windows given."""
     windows = windows or Windows()
     if not traj.ok:
-        return Metrics.diverged()
+        return Metrics.failed(traj.status)
     t = traj.t
     eps = 1e-9
     tr = (t >= windows.transient[0] - eps) & (t < windows.transient[1] - eps)
     st = (t >= windows.steady[0] - eps) & (t <= windows.steady[1] + eps)
-    if tr.sum() < 3 or st.sum() < 3:
-        raise InputError("transient and steady windows must each hold at least 3 samples")
+    if tr.sum() < MIN_WINDOW_SAMPLES or st.sum() < MIN_WINDOW_SAMPLES:
+        raise InputError(f"transient and steady windows must each hold at least {MIN_WINDOW_SAMPLES} samples "
+                         f"(they hold {int(tr.sum())} and {int(st.sum())} at dt = {t[1] - t[0]:g} s)")
     ext = {}
     for name, y in (("x", traj.x), ("z", traj.z)):
         for wname, mask in (("tr", tr), ("st", st)):
@@ -128,9 +155,9 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
     radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
-    extra = extra_metrics(traj, st)
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
+    extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))
     return Metrics(
         x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
         z_tr_max_mm=1e3 * ext["z", "tr"][0], z_tr_min_mm=1e3 * ext["z", "tr"][1],
@@ -138,7 +165,9 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
         f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
-        stepping_ok=bool(margin > 0), stepping_margin_N=margin, extra=extra,
+        stepping_ok=bool(margin > 0), stepping_margin_N=margin,
+        spin_rpm_steady=float(np.mean(traj.spin[st])) * 60 / (2 * math.pi),
+        spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi), extra=extra,
     )
 
 
@@ -158,11 +187,13 @@ def _rotation_vectors(q: np.ndarray) -> np.ndarray:
     return rv * np.where(n > 0, angle / np.where(n > 0, n, 1.0), 2.0)[:, None]
 
 
-def extra_metrics(traj: Trajectory, steady: np.ndarray) -> dict:
+def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None = None) -> dict:
     """Measures of 3D models (tub rotations, front/rear motion) and of cabinets on feet (walking).
 
     rock_x: rotation about x (front-back rocking); roll_y: about the drum axis; yaw_z: about the
     vertical; tilt: angle of the drum axis from its rest direction (the wobble). Angles in degrees.
+    On feet, criterion_agrees says whether the paper's force criterion (stepping_ok) and the feet
+    (walked) tell the same story.
     """
     out: dict = {}
     q = traj.extra.get("tub_quat")
@@ -184,7 +215,9 @@ def extra_metrics(traj: Trajectory, steady: np.ndarray) -> dict:
         slide = np.hypot(cab[:, 0] - cab[0, 0], cab[:, 1] - cab[0, 1])
         feet = [v for k, v in traj.extra.items() if k.startswith("foot_")]
         lift = max(float((f[:, 2] - f[0, 2]).max()) for f in feet) if feet else float((cab[:, 2] - cab[0, 2]).max())
+        walked = bool(1e3 * slide.max() > WALK_THRESHOLD_MM)
         out.update(cabinet_slide_mm=float(1e3 * slide.max()), cabinet_final_slide_mm=float(1e3 * slide[-1]),
-                   foot_lift_mm=1e3 * lift, walked=bool(1e3 * slide.max() > WALK_THRESHOLD_MM),
-                   lifted=bool(1e3 * lift > LIFT_THRESHOLD_MM))
+                   foot_lift_mm=1e3 * lift, walked=walked, lifted=bool(1e3 * lift > LIFT_THRESHOLD_MM))
+        if stepping_ok is not None:
+            out["criterion_agrees"] = bool(stepping_ok != walked)
     return out

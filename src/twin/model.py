@@ -11,14 +11,20 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from twin import names
+from twin import names, statics
+from twin import variables as variables_mod
 from twin.contract import Contract, add_sensors, resolve
-from twin.design import Design
-from twin.errors import ModelError
+from twin.design import PAPER_VARIABLES, Design
+from twin.errors import InputError, ModelError
 from twin.machine import Machine
 
-GRAVITY = 9.81  # m/s^2, used when a simulation asks for gravity
-MODELS = ("washer2d", "washer3d", "washer2d_floor")
+GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <option> has none
+MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
+INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
+REST_TOL = 1e-4  # an XML springlength this close to the drawn length means "no preload" (rounded text)
 
 
 def models_dir() -> Path:
@@ -40,7 +46,7 @@ def resolve_model_path(name_or_path: str | Path | None) -> Path:
     return p
 
 
-def _one_line(msg: str) -> str:
+def _one_line(msg) -> str:
     return " ".join(str(msg).split())
 
 
@@ -51,6 +57,13 @@ def _spec_from(xml: str, where: str) -> mujoco.MjSpec:
         raise ModelError(f"{where}: cannot parse MJCF: {_one_line(e)}") from None
 
 
+def integrator_name(value: int) -> str:
+    for name, v in INTEGRATORS.items():
+        if int(v) == int(value):
+            return name
+    return str(value)
+
+
 @dataclasses.dataclass(frozen=True)
 class Geometry:
     """World positions at qpos0 that a design is laid out from."""
@@ -59,6 +72,23 @@ class Geometry:
     cabinet_sites: dict[str, np.ndarray]
     cabinet_pos: np.ndarray
     cabinet_mat: np.ndarray
+
+    def vectors(self) -> dict[str, np.ndarray]:
+        """Each element's vector from its tub site to its cabinet anchor, as drawn."""
+        return {e: self.cabinet_sites[e] - self.tub_sites[e] for e in self.tub_sites}
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelOptions:
+    """The model's own <option> values a run uses unless SimOptions overrides them."""
+
+    timestep_s: float
+    integrator: str
+    gravity: tuple[float, float, float]
+
+    @property
+    def gravity_on(self) -> bool:
+        return any(g != 0 for g in self.gravity)
 
 
 def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
@@ -85,23 +115,82 @@ class TwinModel:
         self.xml = xml
         self.where = where
         spec = _spec_from(xml, where)
-        self.contract = resolve(spec, where)
-        add_sensors(spec, self.contract)
+        contract = resolve(spec, where)
+        add_sensors(spec, contract)
         try:
             base = spec.compile()
         except Exception as e:
             raise ModelError(f"{where}: cannot compile MJCF: {_one_line(e)}") from None
+        self.geometry = _geometry(base, contract)
+        if contract.rest_length == "equilibrium":
+            self._check_rest_lengths(contract)
+        self.contract = self._settle_variables(spec, contract)
         c = self.contract
-        self.geometry = _geometry(base, c)
         tub, ub = base.body(c.tub).id, base.body(c.unbalance).id
-        # Group bodies other than the tub and the unbalance (drum, motor, ...): fixed by the XML.
+        # Group bodies other than the tub and the unbalance (drum, motor, ...): their mass comes from
+        # the XML (or a mass variable); the tub body takes what the machine's group mass leaves.
         self._fixed_group_mass = float(base.body_subtreemass[tub] - base.body_mass[tub] - base.body_mass[ub])
-        self.design = self._read_design(spec)
+        self._base_masses = {b.name: float(spec.body(b.name).mass) for b in spec.bodies if b.name}
         self.machine = self._read_machine(spec, base)
+        o = spec.option
+        self.options = ModelOptions(float(o.timestep), integrator_name(o.integrator),
+                                    tuple(float(g) for g in o.gravity))
+
+    def _check_rest_lengths(self, c: Contract) -> None:
+        """In equilibrium mode twin sets the rest lengths: one written in the XML must mean the same
+        (the drawn length, rounded), else it would be silently replaced."""
+        plain = _spec_from(self.xml, self.where)
+        vectors = self.geometry.vectors()
+        bad = []
+        for e in c.elements:
+            lo, hi = (float(x) for x in plain.tendon(e.name).springlength)
+            drawn = statics.length_of(vectors[e.name])
+            if lo >= 0 and (abs(lo - drawn) > REST_TOL * drawn or abs(hi - drawn) > REST_TOL * drawn):
+                bad.append(f"{e.name} springlength {lo:g} (drawn length {drawn:.6g} m)")
+        if bad:
+            raise ModelError(f"{self.where}: twin:rest_length equilibrium sets the springs' rest lengths from the drawn "
+                             f"pose, but the XML gives others: {'; '.join(bad)}; remove springlength, or declare "
+                             "<text name=\"twin:rest_length\" data=\"xml\"/> to run the XML's preload")
+
+    # -- variables and the model's own design -------------------------------------------------------------
+    def _settle_variables(self, spec: mujoco.MjSpec, c: Contract) -> Contract:
+        """Read the model's own design; an implied paper variable the layout does not support is
+        dropped with a note (a declared or listed one whose targets disagree is an error)."""
+        vectors = self.geometry.vectors()
+        exact = None
+        declared = spec.numeric(names.NUMERIC_DESIGN)
+        if declared is not None and len(declared.data) == len(c.variables):
+            exact = dict(zip(c.variable_names, (float(x) for x in declared.data)))
+        keep, notes, problems = [], list(c.notes), []
+        for v in c.variables:
+            _, bad = variables_mod.read_values(spec, (v,), vectors)
+            if bad and v.optional:
+                notes.append(f"{v.name} not implied: " + bad[0].split(": ", 1)[1])
+            elif bad:
+                problems += bad
+            else:
+                keep.append(v)
+        if problems:
+            raise ModelError(f"{self.where}: " + "; ".join(problems), problems)
+        c = dataclasses.replace(c, variables=tuple(keep), notes=tuple(notes))
+        self.design, _ = variables_mod.read_values(spec, c.variables, vectors, exact)
+        for v in c.variables:
+            bad = variables_mod.check_value(v, self.design[v.name])
+            if bad:
+                raise ModelError(f"{self.where}: variable {v.name!r} = {self.design[v.name]:g} in the XML {bad}")
+        return c
 
     @property
     def name(self) -> str:
         return _spec_from(self.xml, self.where).modelname
+
+    @property
+    def variables(self) -> tuple[variables_mod.Variable, ...]:
+        return self.contract.variables
+
+    @property
+    def variable_names(self) -> tuple[str, ...]:
+        return self.contract.variable_names
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
@@ -109,59 +198,63 @@ class TwinModel:
         add_sensors(spec, self.contract)
         return spec
 
+    def check_design(self, design: Design) -> Design:
+        """The design if it gives exactly this model's variables with physical values, else InputError."""
+        if not isinstance(design, Design):
+            raise InputError(f"a design must be a twin.Design, got {type(design).__name__}")
+        want = self.variable_names
+        if design.names != want:
+            missing = [n for n in want if n not in design.names]
+            extra = [n for n in design.names if n not in want]
+            detail = "; ".join(([f"missing {', '.join(missing)}"] if missing else [])
+                               + ([f"unknown {', '.join(extra)}"] if extra else [])) or "in another order"
+            raise InputError(f"the design's variables ({', '.join(design.names) or 'none'}) are not this model's "
+                             f"({', '.join(want) or 'none'}): {detail}")
+        for v in self.variables:
+            bad = variables_mod.check_value(v, design[v.name])
+            if bad:
+                raise InputError(f"design {v.name} = {design[v.name]:g} {bad}")
+        return design
+
+    def design_from(self, values) -> Design:
+        """This model's design from a mapping or a vector in variable order (missing keys: the model's)."""
+        if isinstance(values, Design) and values.names == self.variable_names:
+            return values
+        if isinstance(values, dict) or isinstance(values, Design):
+            unknown = [k for k in values if k not in self.variable_names]
+            if unknown:
+                raise InputError(f"unknown design variable {unknown[0]!r}; this model's are "
+                                 f"{', '.join(self.variable_names)}")
+            return self.design.replace(**dict(values))
+        return Design.of(self.variable_names, values)
+
     def space(self):
-        """The design space the model declares (default: the paper's 8 levels per gene)."""
+        """The design space the model declares: each variable's levels or bounds (the paper's 8
+        levels for k c xs zs xd zd that declare neither). InputError if a variable has no range."""
         from twin.space import PAPER_LEVELS, DesignSpace, Gene
 
-        c = self.contract
-        genes = []
-        for v in (f for f in names_fields() if f in c.variables):
-            if v in c.levels:
-                lv = c.levels[v]
-                genes.append(Gene(v, lv[0], lv[-1], lv))
-            elif v in c.bounds:
-                genes.append(Gene(v, *c.bounds[v]))
+        genes, loose = [], []
+        for v in self.variables:
+            if v.levels is not None:
+                genes.append(Gene(v.name, v.levels[0], v.levels[-1], v.levels))
+            elif v.bounds is not None:
+                genes.append(Gene(v.name, *v.bounds))
+            elif v.name in PAPER_VARIABLES:
+                lv = PAPER_LEVELS[v.name]
+                genes.append(Gene(v.name, lv[0], lv[-1], lv))
             else:
-                lv = PAPER_LEVELS[v]
-                genes.append(Gene(v, lv[0], lv[-1], lv))
+                loose.append(v.name)
+        if loose:
+            raise InputError(f"variable(s) {', '.join(loose)} of {self.where} have no range: declare "
+                             f"<numeric name=\"twin:levels:{loose[0]}\" .../> or twin:bounds:{loose[0]}, or give "
+                             "--space FILE.toml")
         return DesignSpace(tuple(genes), self.design, f"model:{self.name}")
-
-    # -- reading the model's own design and machine ------------------------------------------------
-    def _vector(self, element: str) -> np.ndarray:
-        return self.geometry.cabinet_sites[element] - self.geometry.tub_sites[element]
-
-    def _read_design(self, spec: mujoco.MjSpec) -> Design:
-        c = self.contract
-        s1, d1 = c.springs[0], c.dampers[0]
-        vs, vd = self._vector(s1.name), self._vector(d1.name)
-        derived = [float(spec.tendon(s1.name).stiffness[0]) / s1.share,
-                   float(spec.tendon(d1.name).damping[0]) / d1.share,
-                   abs(float(vs[0])), abs(float(vs[2])), abs(float(vd[0])), abs(float(vd[2]))]
-        # The design numeric keeps the exact values the sites were laid out from (a site position
-        # minus a tub position is off in the last bit); the geometry wins wherever they disagree.
-        declared = spec.numeric(names.NUMERIC_DESIGN)
-        if declared is not None and len(declared.data) == len(derived):
-            derived = [float(n) if math.isclose(n, v, rel_tol=1e-9, abs_tol=1e-12) else v
-                       for n, v in zip(declared.data, derived)]
-        design = Design(*derived)
-        for e in c.elements:
-            x, z = (design.xs, design.zs) if e.kind == "spring" else (design.xd, design.zd)
-            v = self._vector(e.name)
-            if not np.allclose(np.abs(v[[0, 2]]), [x, z], atol=1e-9, rtol=1e-9):
-                raise ModelError(f"{self.where}: {e.kind} {e.name} vector (x, z) = {v[[0, 2]].tolist()} differs from "
-                                 f"the first {e.kind}'s ({x}, {z}); the design variables need a symmetric block")
-            t = spec.tendon(e.name)
-            value = t.stiffness[0] if e.kind == "spring" else t.damping[0]
-            expected = (design.k if e.kind == "spring" else design.c) * e.share
-            if not math.isclose(value, expected, rel_tol=1e-9, abs_tol=1e-12):
-                raise ModelError(f"{self.where}: {e.kind} {e.name} has {'stiffness' if e.kind == 'spring' else 'damping'}"
-                                 f" {value}, expected {expected} (the elements of a side share k and c equally)")
-        return design
 
     def _read_machine(self, spec: mujoco.MjSpec, model: mujoco.MjModel) -> Machine:
         c = self.contract
-        ub = spec.body(c.unbalance)
-        x, y, z = (float(v) for v in ub.pos)
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        x, y, z = self._unbalance_in_drum(model, data)
         return Machine(
             group_mass_kg=float(model.body_subtreemass[model.body(c.tub).id]),
             unbalance_mass_kg=float(model.body_mass[model.body(c.unbalance).id]),
@@ -172,58 +265,88 @@ class TwinModel:
             unbalance_offset_m=y,
         )
 
-    # -- writing a design and machine into a spec --------------------------------------------------
-    def build_spec(self, design: Design, machine: Machine, gravity: bool = False) -> mujoco.MjSpec:
-        """The model's spec with the design and machine written in (the single editing path)."""
+    def _unbalance_in_drum(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """The unbalance's centre of mass in the drum body's frame (its hinge runs along y), from the
+        body tree's local poses (exact for an unbalance body placed directly on the drum)."""
+        drum = model.jnt_bodyid[model.joint(self.contract.drum_joint).id]
+        b = model.body(self.contract.unbalance).id
+        point = model.body_ipos[b].copy()
+        if np.any(point):
+            point = _rotate(model.body_quat[b], point)
+        point = model.body_pos[b] + point
+        while model.body_parentid[b] != drum:
+            b = int(model.body_parentid[b])
+            if b == 0:  # not below the drum (the contract checks it turns with it): world frame
+                return data.xmat[drum].reshape(3, 3).T @ (data.xipos[model.body(self.contract.unbalance).id]
+                                                          - data.xpos[drum])
+            point = model.body_pos[b] + _rotate(model.body_quat[b], point)
+        return point
+
+    # -- writing a design and machine into a spec ---------------------------------------------------------
+    def gravity_vector(self, gravity: bool | None = None) -> np.ndarray:
+        """The gravity a run uses: the model's own (None), or on (the model's vector, else -9.81 z) / off."""
+        own = np.array(self.options.gravity, float)
+        if gravity is None:
+            g = own
+        elif gravity:
+            g = own if self.options.gravity_on else np.array([0.0, 0.0, -GRAVITY])
+        else:
+            g = np.zeros(3)
+        if self.contract.needs_gravity and not np.any(g):
+            why = "its cabinet stands on feet" if self.contract.cabinet_free else "it declares twin:gravity"
+            raise InputError(f"{self.where} cannot run without gravity ({why})")
+        return g
+
+    def build_spec(self, design: Design, machine: Machine, gravity: bool | None = None,
+                   timestep_s: float | None = None, integrator: str | None = None) -> mujoco.MjSpec:
+        """The model's spec with the design, machine and run options written in (the single editing path).
+
+        Rest lengths of equilibrium-mode springs under gravity need the compiled model; use
+        compile() / export_xml(), which finish them.
+        """
+        self.check_design(design)
         spec = self.spec()
         g, c = self.geometry, self.contract
         ub = spec.body(c.unbalance)
         ub.mass = machine.unbalance_mass_kg
         ub.pos = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad), machine.unbalance_offset_m,
                   machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
+        vectors = variables_mod.write(spec, c.variables, design, g.vectors())
+        moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+        for e in c.elements:
+            if e.name in moved:
+                anchor_world = g.tub_sites[e.name] + vectors[e.name]
+                spec.site(e.cabinet_site).pos = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
         # The tub body takes whatever group mass the other group bodies leave.
-        others = self._fixed_group_mass + machine.unbalance_mass_kg
+        shifted = sum(float(spec.body(t.element).mass) - self._base_masses[t.element]
+                      for v in c.variables for t in v.targets if t.kind == "body")
+        others = self._fixed_group_mass + shifted + machine.unbalance_mass_kg
         tub_mass = machine.group_mass_kg - others
         if tub_mass <= 0:
-            raise ModelError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "
+            raise InputError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "
                              f"masses it includes ({others:.4g} kg)")
         spec.body(c.tub).mass = tub_mass
         if c.cabinet_free:
-            cabinet = machine.machine_mass_kg - machine.group_mass_kg
-            if cabinet <= 0:
-                raise ModelError(f"machine_mass_kg {machine.machine_mass_kg} must exceed group_mass_kg "
-                                 f"{machine.group_mass_kg} (the cabinet's mass is the difference)")
-            spec.body(c.cabinet).mass = cabinet
+            spec.body(c.cabinet).mass = machine.machine_mass_kg - machine.group_mass_kg
             for geom in c.feet + ((c.floor,) if c.floor else ()):
                 spec.geom(geom).friction[0] = machine.friction
-
-        gravity = gravity or c.needs_gravity  # a hanging 3D tub or a cabinet on feet needs its weight
-        # Preload that keeps the same equilibrium under gravity: spring e carries tension
-        # T_e = W share_e L_e / (zs sum(share sz)), whose x (and y) parts cancel by symmetry.
-        weight = machine.group_mass_kg * GRAVITY if gravity else 0.0
-        lift = design.zs * sum(e.share * e.sign_z for e in c.springs)
-        if weight and lift == 0:
-            raise ModelError("the springs cannot carry the group's weight (no vertical component)")
-        for e in c.elements:
-            is_spring = e.kind == "spring"
-            x, z = (design.xs, design.zs) if is_spring else (design.xd, design.zd)
-            v0 = self._vector(e.name)
-            anchor_world = g.tub_sites[e.name] + np.array([e.sign_x * x, float(v0[1]), e.sign_z * z])
-            spec.site(e.cabinet_site).pos = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
-            t = spec.tendon(e.name)
-            length = math.sqrt(x * x + float(v0[1]) ** 2 + z * z)
-            if is_spring:
-                t.stiffness[0] = design.k * e.share
-                tension = weight * e.share * length / lift if weight else 0.0
-                rest = length - tension / (design.k * e.share)
-                if rest <= 0:
-                    raise ModelError(f"spring {e.name} cannot carry the group weight at k = {design.k} N/m "
-                                     f"(rest length would be {rest:.4g} m)")
-                t.springlength = [rest, rest]
-            else:
-                t.damping[0] = design.c * e.share
-                t.springlength = [length, length]
-        spec.option.gravity = [0.0, 0.0, -GRAVITY if gravity else 0.0]
+        if c.rest_length == "equilibrium":  # the drawn pose, preload added in compile() under gravity
+            for e in c.elements:
+                length = statics.length_of(vectors[e.name])
+                if not length > 1e-9:
+                    raise InputError(f"element {e.name} has zero length in this design")
+                spec.tendon(e.name).springlength = [length, length]
+        else:
+            for e in c.elements:
+                if not statics.length_of(vectors[e.name]) > 1e-9:
+                    raise InputError(f"element {e.name} has zero length in this design")
+        spec.option.gravity = self.gravity_vector(gravity)
+        if timestep_s is not None:
+            spec.option.timestep = timestep_s
+        if integrator is not None:
+            if integrator not in INTEGRATORS:
+                raise InputError(f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}")
+            spec.option.integrator = INTEGRATORS[integrator]
         for name, value in ((names.NUMERIC_MACHINE_MASS, [machine.machine_mass_kg]),
                             (names.NUMERIC_FRICTION, [machine.friction]),
                             (names.NUMERIC_DESIGN, list(design.as_tuple()))):
@@ -233,22 +356,101 @@ class TwinModel:
             n.data = value
         return spec
 
+    def _built(self, design: Design | None, machine: Machine | None, gravity: bool | None,
+               timestep_s: float | None = None, integrator: str | None = None):
+        design = self.design if design is None else design
+        machine = machine or self.machine
+        spec = self.build_spec(design, machine, gravity, timestep_s, integrator)
+        try:
+            model = spec.compile()
+        except Exception as e:
+            raise ModelError(f"{self.where}: cannot compile MJCF with this design: {_one_line(e)}") from None
+        if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
+            self._carry_weight(spec, model)
+        self._check_compiled(spec, model, machine)
+        return spec, model
+
+    def _ids(self, model: mujoco.MjModel):
+        c = self.contract
+        tub = model.body(c.tub).id
+        group = [model.body(b).id for b in c.group_bodies]
+        drum = int(model.jnt_bodyid[model.joint(c.drum_joint).id])
+        return tub, group, model.body(c.unbalance).id, drum
+
+    def _carry_weight(self, spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
+        """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode)."""
+        tub, group, ub, drum = self._ids(model)
+        springs = [model.tendon(e.name).id for e in self.contract.elements
+                   if model.tendon_stiffness[model.tendon(e.name).id] > 0]
+        if not springs:
+            raise ModelError(f"{self.where}: no spring to carry the group's weight")
+        tensions = statics.weight_tensions(model, springs, statics.tub_dofs(model, tub), group, ub, drum,
+                                           np.asarray(model.opt.gravity))
+        for i, tension in zip(springs, tensions):
+            length = float(model.tendon_lengthspring[i][1])
+            k2, k3 = (float(x) for x in model.tendon_stiffnesspoly[i])
+            rest = statics.rest_length(length, float(tension), float(model.tendon_stiffness[i]), k2, k3)
+            if not rest > 0:
+                raise InputError(f"spring {model.tendon(i).name} cannot carry the group's weight at this stiffness "
+                                 f"(its rest length would be {rest:.4g} m)")
+            model.tendon_lengthspring[i] = [rest, rest]
+            spec.tendon(model.tendon(i).name).springlength = [rest, rest]
+
+    def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine) -> None:
+        """The masses and unbalance that run must be the machine's, or a ModelError that says why not."""
+        c = self.contract
+        tub, _, ub, _ = self._ids(model)
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        x, y, z = self._unbalance_in_drum(model, data)
+        got = {"group_mass_kg": float(model.body_subtreemass[tub]), "unbalance_mass_kg": float(model.body_mass[ub]),
+               "unbalance_radius_m": math.hypot(x, z), "unbalance_offset_m": float(y)}
+        want = {k: getattr(machine, k) for k in got}
+        if c.cabinet_free:
+            cab = model.body(c.cabinet).id
+            got["machine_mass_kg"] = float(model.body_subtreemass[cab])
+            want["machine_mass_kg"] = machine.machine_mass_kg
+        bad = [k for k in got if not math.isclose(got[k], want[k], rel_tol=MASS_REL_TOL, abs_tol=1e-12)]
+        if got["unbalance_radius_m"] > 0 and not bad:
+            err = math.remainder(math.atan2(z, x) - machine.unbalance_angle_rad, 2 * math.pi)
+            if abs(err) > 1e-9:
+                bad.append("unbalance_angle_rad")
+                got["unbalance_angle_rad"], want["unbalance_angle_rad"] = math.atan2(z, x), machine.unbalance_angle_rad
+        if bad:
+            listing = ", ".join(f"{k} {got[k]:.6g} instead of {want[k]:.6g}" for k in bad)
+            why = ("<compiler inertiafromgeom=\"true\"> makes MuJoCo compute every mass from the geoms; use "
+                   "inertiafromgeom=\"auto\" or \"false\" with <inertial> elements"
+                   if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
+                   else "check the unbalance body's <inertial pos> and the compiler's mass settings")
+            raise ModelError(f"{self.where}: the compiled model does not run the requested machine ({listing}): {why}")
+
     def compile(self, design: Design | None = None, machine: Machine | None = None,
-                gravity: bool = False) -> mujoco.MjModel:
-        spec = self.build_spec(design or self.design, machine or self.machine, gravity)
-        return spec.compile()
+                gravity: bool | None = None, timestep_s: float | None = None,
+                integrator: str | None = None) -> mujoco.MjModel:
+        """The MjModel of a design and machine (None: the model's own), checked after compiling."""
+        return self._built(design, machine, gravity, timestep_s, integrator)[1]
+
+    def rest_pose(self, model: mujoco.MjModel) -> np.ndarray | None:
+        """qpos where the group rests in a compiled model, or None when the drawn pose already does
+        (always in equilibrium mode). twin.statics explains how it is found."""
+        if self.contract.rest_length == "equilibrium":
+            return None
+        tub, group, ub, drum = self._ids(model)
+        return statics.rest_pose(model, tub, group, ub, drum, np.asarray(model.opt.gravity))
 
     def export_xml(self, design: Design | None = None, machine: Machine | None = None,
-                   gravity: bool = False) -> str:
-        """MJCF text of the model with the design and machine; reloading it reproduces them exactly."""
-        spec = self.build_spec(design or self.design, machine or self.machine, gravity)
+                   gravity: bool | None = None, timestep_s: float | None = None,
+                   integrator: str | None = None) -> str:
+        """MJCF text of the model as it runs with the design, machine and options; reloading it
+        reproduces them exactly."""
+        spec, _ = self._built(design, machine, gravity, timestep_s, integrator)
         return exact_xml(spec)
 
 
-def names_fields():
-    from twin.design import FIELDS
-
-    return FIELDS
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(quat, float))
+    return out
 
 
 def _fmt(values) -> str:
@@ -282,13 +484,27 @@ def exact_xml(spec: mujoco.MjSpec) -> str:
             v = np.asarray(getattr(t, attr))
             el.set(attr, _fmt(v[:1] if not v[1:].any() else v))
         el.set("springlength", _fmt(t.springlength))
+        el.set("frictionloss", _fmt(t.frictionloss))
+    for el in root.iter("joint"):
+        j = spec.joint(el.get("name", ""))
+        if j is None:
+            continue
+        for attr in ("stiffness", "damping"):
+            v = np.asarray(getattr(j, attr))
+            if v.any():
+                el.set(attr, _fmt(v[:1] if not v[1:].any() else v))
+        if j.frictionloss:
+            el.set("frictionloss", _fmt(j.frictionloss))
     for el in root.iter("numeric"):
         n = spec.numeric(el.get("name", ""))
         if n is not None:
             el.set("data", _fmt(n.data))
     opt = root.find("option")
-    if opt is not None:
-        opt.set("gravity", _fmt(spec.option.gravity))
+    if opt is None:
+        opt = ET.Element("option")
+        root.insert(1, opt)
+    opt.set("gravity", _fmt(spec.option.gravity))
+    opt.set("timestep", _fmt(spec.option.timestep))
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="unicode") + "\n"
 
@@ -299,7 +515,7 @@ def load_model(path: str | Path | None = None) -> TwinModel:
     if p.is_dir():
         raise ModelError(f"model path {str(p)!r} is a directory, not an MJCF file")
     try:
-        xml = p.read_text()
+        xml = p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ModelError(f"model file {str(p)!r} not found") from None
     except (OSError, UnicodeDecodeError) as e:

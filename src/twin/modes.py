@@ -77,12 +77,13 @@ def tub_dofs(twin: TwinModel, model: mujoco.MjModel) -> tuple[list[int], tuple[s
             labels += ["x", "y", "z", "rx", "ry", "rz"]
         else:
             dofs.append(adr)
-            labels.append("xyz"[int(np.argmax(np.abs(model.jnt_axis[j])))])
+            axis = "xyz"[int(np.argmax(np.abs(model.jnt_axis[j])))]
+            labels.append(axis if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_SLIDE) else "r" + axis)
     return dofs, tuple(labels)
 
 
 def tub_matrices(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
-                 gravity: bool = False, step: float = FD_STEP_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 gravity: bool | None = None, step: float = FD_STEP_M) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M, K, C of the tub's DOFs about equilibrium, from MuJoCo, with the drum (and cabinet) held."""
     return _matrices(twin, twin.compile(design, machine, gravity=gravity), step)
 
@@ -90,9 +91,12 @@ def tub_matrices(twin: TwinModel, design: Design | None = None, machine: Machine
 def _matrices(twin: TwinModel, model: mujoco.MjModel, step: float = FD_STEP_M):
     data = mujoco.MjData(model)
     dofs, _ = tub_dofs(twin, model)
+    rest = twin.rest_pose(model)
+    rest = model.qpos0.copy() if rest is None else rest
 
     def force(dq: np.ndarray, dv: np.ndarray) -> np.ndarray:
         mujoco.mj_resetData(model, data)
+        data.qpos[:] = rest
         full = np.zeros(model.nv)
         full[dofs] = dq
         mujoco.mj_integratePos(model, data.qpos, full, 1.0)  # handles the free joint's quaternion
@@ -102,6 +106,7 @@ def _matrices(twin: TwinModel, model: mujoco.MjModel, step: float = FD_STEP_M):
 
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_resetData(model, data)
+    data.qpos[:] = rest
     mujoco.mj_forward(model, data)
     mujoco.mj_fullM(model, data, full)  # mujoco 4 signature (API_NOTES 1.2)
     mass = full[np.ix_(dofs, dofs)]
@@ -168,7 +173,7 @@ def modes_of(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
 
 
 def modes(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
-          gravity: bool = False) -> Modal:
+          gravity: bool | None = None) -> Modal:
     """The suspension's modes about equilibrium, linearised from the MuJoCo model."""
     model = twin.compile(design, machine, gravity=gravity)
     _, labels = tub_dofs(twin, model)

@@ -190,7 +190,7 @@ class _Run:
     def metrics_of(self, designs: list[Design]) -> list[Metrics]:
         todo = list(dict.fromkeys(d.as_tuple() for d in designs if d.as_tuple() not in self.cache))
         if todo:
-            new = [Design(*t) for t in todo]
+            new = [Design.of(self.space.base.names, t) for t in todo]
             if self.evaluator is not None:
                 got = self.evaluator(new)
             else:
@@ -318,7 +318,8 @@ class _Run:
 
     def pareto(self) -> list[dict]:
         """Non-dominated feasible designs among everything evaluated."""
-        items = [(Design(*k), m) for k, m in self.cache.items() if m.status == "ok" and m.stepping_ok]
+        names = self.space.base.names
+        items = [(Design.of(names, k), m) for k, m in self.cache.items() if m.status == "ok" and m.stepping_ok]
         if not items:
             return []
         obj = np.array([self.score(m) for _, m in items])
@@ -370,7 +371,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         settings = settings or GASettings()
         profile = profile or SpinProfile()
         windows = windows or Windows()
-        windows.check(profile.duration_s)
+        windows.check(profile)
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
                    options or SimOptions(), evaluator, backend)
         run.attach(run.build())

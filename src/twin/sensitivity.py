@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable, Sequence
 
 
-from twin.design import FIELDS, Design
+from twin.design import Design
 from twin.errors import InputError
 from twin.evaluate import evaluate
 from twin.machine import Machine
@@ -66,7 +66,7 @@ class Study:
     design: Design
     machine: Machine
     base: Metrics
-    rows: tuple[Row, ...]  # per variable: -steps..., 0, +steps..., in FIELDS order
+    rows: tuple[Row, ...]  # per variable: -steps..., 0, +steps..., in the design's variable order
     # variable -> output -> (d output / d variable) * variable / |output|: +1 = output grows 1 % per %
     elasticities: dict[str, dict[str, float]]
     elasticity_step: float
@@ -99,9 +99,13 @@ class Study:
 def study_designs(design: Design, steps: Sequence[float], variables: Sequence[str],
                   h: float) -> tuple[list[tuple[str, float, Design]], list[tuple[str, Design, Design]]]:
     """The one-at-a-time designs (variable, step %, design) and the elasticity pairs (+h, -h)."""
-    unknown = [v for v in variables if v not in FIELDS]
+    unknown = [v for v in variables if v not in design.names]
     if unknown:
-        raise InputError(f"unknown design variable {unknown[0]!r}; expected some of {', '.join(FIELDS)}")
+        raise InputError(f"unknown design variable {unknown[0]!r}; expected some of {', '.join(design.names)}")
+    zero = [v for v in variables if design[v] == 0]
+    if zero:
+        raise InputError(f"design variable(s) {', '.join(zero)} are 0 in this design: a change in % of them is "
+                         "none; leave them out with --variables")
     oat, pairs = [], []
     signed = sorted([-s for s in steps] + list(steps))
     for v in variables:
@@ -115,7 +119,7 @@ def study_designs(design: Design, steps: Sequence[float], variables: Sequence[st
 def sensitivity(twin: TwinModel, design: Design, machine: Machine | None = None,
                 profile: SpinProfile | None = None, windows: Windows | None = None,
                 options: SimOptions | None = None, steps: Sequence[float] = DEFAULT_STEPS,
-                variables: Sequence[str] = FIELDS, elasticity_step: float = ELASTICITY_STEP,
+                variables: Sequence[str] | None = None, elasticity_step: float = ELASTICITY_STEP,
                 progress: Callable[[int], None] | None = None) -> Study:
     """The paper's one-at-a-time study around design, plus elasticities, in one batched evaluation.
 
@@ -126,6 +130,7 @@ def sensitivity(twin: TwinModel, design: Design, machine: Machine | None = None,
     if not 0 < elasticity_step < 0.5:
         raise InputError(f"elasticity step must be in (0, 0.5), got {elasticity_step!r}")
     machine = machine or twin.machine
+    variables = design.names if variables is None else tuple(variables)
     oat, pairs = study_designs(design, steps, variables, elasticity_step)
     designs = [design] + [d for _, _, d in oat] + [d for _, dp, dm in pairs for d in (dp, dm)]
     got = evaluate(twin, designs, machine, profile, windows, options, progress)

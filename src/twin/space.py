@@ -1,4 +1,5 @@
-"""Design spaces: the paper's 8 levels per gene (PAPER.md section 3), continuous ranges, or a TOML file."""
+"""Design spaces: a model's declared variables, the paper's 8 levels per gene (PAPER.md section 3),
+continuous ranges, or a TOML file."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.design import FIELDS, Design
+from twin.design import PAPER_VARIABLES, Design
 from twin.errors import InputError
 
 # PAPER.md section 3: level i = 0..7 of each gene.
@@ -34,8 +35,6 @@ class Gene:
     levels: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        if self.name not in FIELDS:
-            raise InputError(f"unknown design variable {self.name!r}; expected one of {', '.join(FIELDS)}")
         if not (math.isfinite(self.low) and math.isfinite(self.high)) or self.low >= self.high:
             raise InputError(f"gene {self.name}: bounds need low < high, got low={self.low} high={self.high}")
         if self.levels is not None:
@@ -50,7 +49,7 @@ class Gene:
 
 @dataclasses.dataclass(frozen=True)
 class DesignSpace:
-    """The genes an optimiser or sweep may vary, in Design field order; the rest stay at `base`."""
+    """The genes an optimiser or sweep may vary, in the base design's variable order; the rest stay at `base`."""
 
     genes: tuple[Gene, ...]
     base: Design
@@ -59,6 +58,14 @@ class DesignSpace:
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(g.name for g in self.genes)
+
+    def __post_init__(self):
+        unknown = [g.name for g in self.genes if g.name not in self.base.names]
+        if unknown:
+            raise InputError(f"unknown design variable(s) {', '.join(unknown)}; the model's are "
+                             f"{', '.join(self.base.names)}")
+        if len(set(self.names)) != len(self.names):
+            raise InputError(f"a design space names a variable twice: {', '.join(self.names)}")
 
     def design(self, values) -> Design:
         """Design from one vector of gene values (in self.names order)."""
@@ -96,20 +103,26 @@ class DesignSpace:
         return x
 
 
-def paper(base: Design | None = None) -> DesignSpace:
-    """The paper's genotype: 3 bits per gene, 8 levels each (262,144 designs)."""
+def _paper_base(base: Design | None, what: str) -> Design:
     from twin.design import PRESETS
 
+    base = base or PRESETS["paper"]
+    if base.names != PAPER_VARIABLES:
+        raise InputError(f"--space {what} is the paper's genotype over {' '.join(PAPER_VARIABLES)}; this model's "
+                         f"variables are {' '.join(base.names)} (use --space model or a TOML file)")
+    return base
+
+
+def paper(base: Design | None = None) -> DesignSpace:
+    """The paper's genotype: 3 bits per gene, 8 levels each (262,144 designs)."""
     return DesignSpace(tuple(Gene(n, lv[0], lv[-1], lv) for n, lv in PAPER_LEVELS.items()),
-                       base or PRESETS["paper"], "paper")
+                       _paper_base(base, "paper"), "paper")
 
 
 def continuous(base: Design | None = None) -> DesignSpace:
     """The paper's ranges as real intervals."""
-    from twin.design import PRESETS
-
     return DesignSpace(tuple(Gene(n, lv[0], lv[-1]) for n, lv in PAPER_LEVELS.items()),
-                       base or PRESETS["paper"], "continuous")
+                       _paper_base(base, "continuous"), "continuous")
 
 
 def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
@@ -124,9 +137,10 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
     """
     from twin.design import PRESETS
 
+    base = base or PRESETS["paper"]
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))
     except OSError as e:
         raise InputError(f"cannot read design-space file {str(p)!r}: {e.strerror}") from None
     except UnicodeDecodeError:
@@ -134,7 +148,7 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"design-space file {str(p)!r} does not parse: {e}") from None
     genes = []
-    for name in FIELDS:
+    for name in base.names:
         if name not in data:
             continue
         spec = data[name]
@@ -158,12 +172,12 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
                     genes.append(Gene(name, lo, hi))
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(f"{str(p)!r}: [{name}] needs numeric levels or low and high ({e})") from None
-    unknown = sorted(set(data) - set(FIELDS))
+    unknown = sorted(set(data) - set(base.names))
     if unknown:
-        raise InputError(f"{str(p)!r}: unknown design variable(s) {unknown}; expected {', '.join(FIELDS)}")
+        raise InputError(f"{str(p)!r}: unknown design variable(s) {unknown}; the model's are {', '.join(base.names)}")
     if not genes:
         raise InputError(f"{str(p)!r} declares no design variable")
-    return DesignSpace(tuple(genes), base or PRESETS["paper"], p.stem)
+    return DesignSpace(tuple(genes), base, p.stem)
 
 
 def resolve(name_or_path: str, base: Design | None = None) -> DesignSpace:

@@ -39,7 +39,7 @@ from twin.output import atomic_write_bytes, check_writable, write_json
 from twin.profiles import SpinProfile
 from twin.simulation import SimOptions
 
-DESIGN_FIELDS = design_mod.FIELDS
+DESIGN_FIELDS = design_mod.PAPER_VARIABLES  # the paper's design columns (a model may declare others)
 FITNESS = ("f1", "f2", "f3")
 RESULT_KEYS = (*METRIC_KEYS, "status")  # the simulate schema's metrics, then the run status
 
@@ -47,9 +47,10 @@ RESULT_KEYS = (*METRIC_KEYS, "status")  # the simulate schema's metrics, then th
 # -- the rows of a sweep ----------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True, eq=False)
 class Plan:
-    """Rows to evaluate: index (n,) strictly increasing ints, designs (n, 6) in design.FIELDS order,
-    and the machine parameters that vary, machine_values (n, len(machine_names)), written into
-    base_machine row by row (None: the model's own machine, filled in by run_sweep)."""
+    """Rows to evaluate: index (n,) strictly increasing ints, designs (n, len(design_names)) in the
+    model's variable order, and the machine parameters that vary, machine_values (n,
+    len(machine_names)), written into base_machine row by row (None: the model's own machine,
+    filled in by run_sweep)."""
 
     index: np.ndarray
     designs: np.ndarray
@@ -57,10 +58,12 @@ class Plan:
     machine_values: np.ndarray | None = None
     base_machine: Machine | None = None
     label: str = ""
+    design_names: tuple[str, ...] = DESIGN_FIELDS
 
     def __post_init__(self):
         index = np.asarray(self.index, dtype=np.int64).reshape(-1)
-        designs = np.asarray(self.designs, dtype=float).reshape(-1, len(DESIGN_FIELDS))
+        object.__setattr__(self, "design_names", tuple(self.design_names))
+        designs = np.asarray(self.designs, dtype=float).reshape(-1, len(self.design_names))
         values = np.zeros((len(index), 0)) if self.machine_values is None else np.asarray(self.machine_values, float)
         values = values.reshape(len(index), len(self.machine_names))
         if len(designs) != len(index):
@@ -79,10 +82,10 @@ class Plan:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        return ("index", *DESIGN_FIELDS, *self.machine_names)
+        return ("index", *self.design_names, *self.machine_names)
 
     def design_list(self, rows) -> list[Design]:
-        return [Design(*r) for r in self.designs[rows]]
+        return [Design.of(self.design_names, r) for r in self.designs[rows]]
 
     def machine_list(self, rows) -> list[Machine]:
         base = self.base_machine or Machine()
@@ -94,7 +97,8 @@ class Plan:
         """The rows at these positions (sorted), keeping their indices: a piece of a bigger sweep."""
         rows = np.unique(np.asarray(rows, dtype=np.int64))
         return Plan(self.index[rows], self.designs[rows], self.machine_names,
-                    self.machine_values[rows], self.base_machine, f"{self.label} (subset of {len(rows)})")
+                    self.machine_values[rows], self.base_machine, f"{self.label} (subset of {len(rows)})",
+                    self.design_names)
 
     def fingerprint(self) -> str:
         """Hash of every row and the base machine: two plans with the same hash compute the same rows."""
@@ -102,6 +106,8 @@ class Plan:
         for a in (self.index, self.designs, self.machine_values):
             h.update(np.ascontiguousarray(a).tobytes())
         h.update(json.dumps([self.machine_names, (self.base_machine or Machine()).as_dict()]).encode())
+        if self.design_names != DESIGN_FIELDS:  # the paper's plans keep their earlier fingerprints
+            h.update(json.dumps(list(self.design_names)).encode())
         return h.hexdigest()
 
     def check_machines(self) -> None:
@@ -126,10 +132,10 @@ class MachineAxis:
 
 
 def _full_designs(space: space_mod.DesignSpace, values: np.ndarray) -> np.ndarray:
-    """(n, 6) designs: the space's base with the gene columns written in."""
+    """(n, nvariable) designs: the space's base with the gene columns written in."""
     out = np.tile(np.array(space.base.as_tuple()), (len(values), 1))
     for j, g in enumerate(space.genes):
-        out[:, DESIGN_FIELDS.index(g.name)] = values[:, j]
+        out[:, space.base.names.index(g.name)] = values[:, j]
     return out
 
 
@@ -145,8 +151,8 @@ def _check_values(space: space_mod.DesignSpace, axes: Sequence[MachineAxis], bas
 
 def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] = (),
               base_machine: Machine | None = None, label: str = "grid") -> Plan:
-    """Every level combination, in itertools.product order: genes in design.FIELDS order (the first
-    varies slowest), then the machine axes (fastest)."""
+    """Every level combination, in itertools.product order: genes in the model's variable order (the
+    first varies slowest), then the machine axes (fastest)."""
     names = [g.name for g in space.genes] + [a.name for a in machine_axes]
     levels = [g.levels for g in space.genes] + [a.levels for a in machine_axes]
     loose = [n for n, lv in zip(names, levels) if lv is None]
@@ -158,14 +164,14 @@ def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] 
     values = np.stack([m.reshape(-1) for m in mesh], axis=1)
     ng = len(space.genes)
     plan = Plan(np.arange(len(values)), _full_designs(space, values[:, :ng]), tuple(a.name for a in machine_axes),
-                values[:, ng:], base_machine, label)
+                values[:, ng:], base_machine, label, space.base.names)
     plan.check_machines()
     return plan
 
 
-def paper_grid(base_machine: Machine | None = None) -> Plan:
+def paper_grid(base_machine: Machine | None = None, base: Design | None = None) -> Plan:
     """All 8^6 = 262,144 level combinations of the paper's genes (twin.space.paper())."""
-    return grid_plan(space_mod.paper(), (), base_machine, label="paper grid")
+    return grid_plan(space_mod.paper(base), (), base_machine, label="paper grid")
 
 
 def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
@@ -195,7 +201,7 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
             x[:, j] = lv[np.abs(x[:, j, None] - lv[None, :]).argmin(axis=1)]
     ng = len(space.genes)
     plan = Plan(np.arange(n), _full_designs(space, x[:, :ng]), tuple(a.name for a in machine_axes), x[:, ng:],
-                base_machine, f"Latin hypercube of {n} (seed {seed})")
+                base_machine, f"Latin hypercube of {n} (seed {seed})", space.base.names)
     plan.check_machines()
     return plan
 
@@ -254,15 +260,16 @@ def load_sweep_space(path: str | Path, base: Design | None = None
     p = Path(path)
     where = f"sweep file {str(p)!r}"
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{where} does not parse as TOML: {' '.join(str(e).split())}") from None
+    base = base or design_mod.PRESETS["paper"]
     genes, axes = [], []
     for key, spec in data.items():
         name = machine_mod.ALIASES.get(key, key)
-        if key in DESIGN_FIELDS:
+        if key in base.names:
             low, high, levels = _table_axis(key, spec, where)
             genes.append(space_mod.Gene(key, low, high, levels))
         elif name in machine_mod.FIELDS:
@@ -271,23 +278,26 @@ def load_sweep_space(path: str | Path, base: Design | None = None
             low, high, levels = _table_axis(key, spec, where)
             axes.append(MachineAxis(name, low, high, levels))
         else:
-            raise InputError(f"{where}: unknown variable {key!r}; expected design genes {', '.join(DESIGN_FIELDS)} "
+            raise InputError(f"{where}: unknown variable {key!r}; expected design genes {', '.join(base.names)} "
                              f"or machine parameters {', '.join(machine_mod.FIELDS)}")
     if not genes and not axes:
         raise InputError(f"{where} declares no variable")
-    genes.sort(key=lambda g: DESIGN_FIELDS.index(g.name))
+    genes.sort(key=lambda g: base.names.index(g.name))
     axes.sort(key=lambda a: machine_mod.FIELDS.index(a.name))
-    return space_mod.DesignSpace(tuple(genes), base or design_mod.PRESETS["paper"], p.stem), tuple(axes)
+    return space_mod.DesignSpace(tuple(genes), base, p.stem), tuple(axes)
 
 
-def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> Plan:
-    """Designs from a CSV with header columns k, c, xs, zs, xd, zd (SI units), and optionally machine
-    parameters (machine.FIELDS or aliases) that vary per row. Row indices count data rows from 0.
-    A missing column or a bad value raises InputError naming the row and its line."""
+def read_designs_csv(path: str | Path, base_machine: Machine | None = None, twin: TwinModel | None = None) -> Plan:
+    """Designs from a CSV whose header names the model's variables (the paper's k, c, xs, zs, xd,
+    zd without a model; SI units), and optionally machine parameters (machine.FIELDS or aliases)
+    that vary per row. Row indices count data rows from 0. A missing column or a bad value
+    (non-physical for the model's targets too, given the model) raises InputError naming the row
+    and its line."""
+    design_names = twin.variable_names if twin is not None else DESIGN_FIELDS
     p = Path(path)
     where = f"designs CSV {str(p)!r}"
     try:
-        with p.open(newline="") as fh:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
             lines = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
@@ -297,13 +307,14 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
         raise InputError(f"{where} is empty")
     header = [h.strip() for h in lines[0]]
     canon = [machine_mod.ALIASES.get(h, h) for h in header]
-    missing = [f for f in DESIGN_FIELDS if f not in canon]
-    unknown = [h for h, c in zip(header, canon) if c not in DESIGN_FIELDS and c not in machine_mod.FIELDS]
+    missing = [f for f in design_names if f not in canon]
+    unknown = [h for h, c in zip(header, canon) if c not in design_names and c not in machine_mod.FIELDS]
     if missing or unknown:
         raise InputError(f"{where}: " + "; ".join(
             ([f"missing column(s) {', '.join(missing)}"] if missing else [])
             + ([f"unknown column(s) {', '.join(unknown)}"] if unknown else []))
-            + f" (needs {', '.join(DESIGN_FIELDS)}, optionally machine parameters {', '.join(machine_mod.FIELDS)})")
+            + f" (needs the model's variables {', '.join(design_names)}, optionally machine parameters "
+              f"{', '.join(machine_mod.FIELDS)})")
     if len(set(canon)) != len(canon):
         raise InputError(f"{where}: a column appears twice in the header {header}")
     mnames = tuple(f for f in machine_mod.FIELDS if f in canon)
@@ -319,7 +330,9 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
         for name, cell in zip(canon, cells):
             values[name] = parse_number(cell, f"{here}: {name}")
         try:
-            d = Design(**{f: values[f] for f in DESIGN_FIELDS})
+            d = Design({f: values[f] for f in design_names})
+            if twin is not None:
+                twin.check_design(d)
             if mnames:
                 (base_machine or Machine()).replace(**{f: values[f] for f in mnames})
         except InputError as e:
@@ -329,7 +342,7 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None) -> P
     if not designs:
         raise InputError(f"{where} has no design rows")
     return Plan(np.arange(len(designs)), np.array(designs), mnames, np.array(mvalues).reshape(len(designs), -1),
-                base_machine, f"designs from {p.name}")
+                base_machine, f"designs from {p.name}", design_names)
 
 
 # -- result files ------------------------------------------------------------------------------------------
@@ -339,9 +352,9 @@ def extra_metric_keys(twin: TwinModel, options: SimOptions | None = None) -> tup
     from twin.metrics import extra_metrics
     from twin.simulation import simulate
 
-    options = dataclasses.replace(options or SimOptions(), nthread=1, chunk=1)
-    traj = simulate(twin, twin.design, twin.machine, SpinProfile(duration_s=4 * options.timestep_s), options)[0]
-    return tuple(extra_metrics(traj, np.ones(len(traj.t), bool)))
+    options = dataclasses.replace(options or SimOptions(), nthread=1, chunk=1, check_step="never")
+    traj = simulate(twin, twin.design, twin.machine, SpinProfile(duration_s=4 * options.timestep(twin)), options)[0]
+    return tuple(extra_metrics(traj, np.ones(len(traj.t), bool), stepping_ok=True))
 
 
 def result_columns(plan: Plan, extra: Sequence[str] = ()) -> tuple[str, ...]:
@@ -497,8 +510,26 @@ def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: Spin
         "profile": profile.as_dict(),
         "profile_sha256": hashlib.sha256(prof.encode()).hexdigest(),
         "windows": windows.as_dict(),
-        "integrator": {"name": options.integrator, "timestep_s": options.timestep_s, "gravity": options.gravity},
+        "integrator": _integration(twin, options),
     }
+
+
+def _integration(twin: TwinModel, options: SimOptions) -> dict:
+    d = options.describe(twin)
+    out = {"name": d["name"], "timestep_s": d["timestep_s"], "gravity": d["gravity"]}
+    if options.check_step != "auto":
+        out["check_step"] = options.check_step
+    return out
+
+
+def check_plan(twin: TwinModel, plan: Plan) -> None:
+    """InputError unless the plan's design columns are the model's variables, with physical values."""
+    if plan.design_names != twin.variable_names:
+        raise InputError(f"the sweep's design columns ({', '.join(plan.design_names)}) are not the model's variables "
+                         f"({', '.join(twin.variable_names)})")
+    for j, name in enumerate(plan.design_names):
+        for value in np.unique(plan.designs[:, j]):
+            twin.check_design(twin.design.replace(**{name: float(value)}))
 
 
 _CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator")
@@ -535,7 +566,7 @@ def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict
         raise InputError(f"{str(source)!r} has row index {int(idx[~ok][0])}, which this sweep does not have")
     if len(np.unique(idx)) != len(idx):
         raise InputError(f"{str(source)!r} holds a row index twice; it was not written by one twin sweep")
-    stored = np.column_stack([cols[f] for f in DESIGN_FIELDS])
+    stored = np.column_stack([cols[f] for f in plan.design_names])
     if not np.array_equal(stored, plan.designs[pos]):
         raise InputError(f"{str(source)!r} holds other designs than this sweep at the same indices; use --overwrite")
     for j, name in enumerate(plan.machine_names):
@@ -576,7 +607,7 @@ def _dtype(column: str):
 def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics],
                     extra: Sequence[str]) -> None:
     cols["index"].append(plan.index[rows])
-    for j, f in enumerate(DESIGN_FIELDS):
+    for j, f in enumerate(plan.design_names):
         cols[f].append(plan.designs[rows, j])
     for j, n in enumerate(plan.machine_names):
         cols[n].append(plan.machine_values[rows, j])
@@ -616,11 +647,12 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     backend = backend or LocalBackend()
     profile = profile or SpinProfile()
     windows = windows or Windows()
-    windows.check(profile.duration_s)
+    windows.check(profile)
     options = options or SimOptions()
     if plan.base_machine is None:
         plan = dataclasses.replace(plan, base_machine=twin.machine)
     plan.check_machines()
+    check_plan(twin, plan)
     files = SweepFiles.for_output(out) if out is not None else None
     extra = extra_metric_keys(twin, options)
     names = result_columns(plan, extra)

@@ -9,7 +9,6 @@ from twin import calibrate as cal
 from twin.cli import common
 from twin.errors import InputError
 from twin.output import check_writable, write_json
-from twin.profiles import SpinProfile
 
 ORDER = 30
 
@@ -45,18 +44,18 @@ def command_line(args) -> str:
         parts += ["--set", item]
     if args.profile != "ramp":
         parts += ["--profile", args.profile]
-    defaults = {"rpm": 900.0, "tau": SpinProfile.tau_s, "duration": None, "down_at": None, "dt": 0.005,
-                "integrator": "rk4", "threads": None}
-    for opt, default in defaults.items():
+    for opt in ("rpm", "tau", "duration", "down_at", "dt", "integrator"):
         v = getattr(args, opt)
-        if v != default and opt != "threads":
+        if v is not None:
             parts += [f"--{opt.replace('_', '-')}", str(v)]
     if tuple(args.transient) != (0.0, 5.0):
         parts += ["--transient", ":".join(f"{v:g}" for v in args.transient)]
     if args.steady is not None:
         parts += ["--steady", ":".join(f"{v:g}" for v in args.steady)]
-    if args.gravity:
-        parts.append("--gravity")
+    if args.gravity is not None:
+        parts.append("--gravity" if args.gravity else "--no-gravity")
+    if args.check_step != "auto":
+        parts += ["--check-step", args.check_step]
     if args.fit_tau:
         parts.append("--fit-tau")
     parts += ["--starts", str(args.starts)]

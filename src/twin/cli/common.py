@@ -28,15 +28,16 @@ def window(text: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"expected A:B in seconds, got {text!r}") from None
 
 
-def add_model_args(p: argparse.ArgumentParser, design: bool = True) -> None:
+def add_model_args(p: argparse.ArgumentParser, design: bool = True, design_default: str = "the model's own") -> None:
     g = p.add_argument_group("model")
     g.add_argument("--model", help="MJCF file or shipped model name (default: washer2d)")
     if design:
-        g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: the model's own)")
+        g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: {design_default})")
     g.add_argument("--machine", help="machine JSON file, a shipped machine (rig, paper-sim), or 'model' for the "
                                      "model file's own (default: rig for the shipped models, else the model's own)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help=f"override a design variable ({' '.join(design_mod.FIELDS)}) or machine parameter "
+                   help=f"override a design variable (the model's own: `twin inspect` lists them; the shipped "
+                        f"models have {' '.join(design_mod.PAPER_VARIABLES)}) or machine parameter "
                         f"({' '.join(machine_mod.FIELDS)}); repeatable")
 
 
@@ -44,19 +45,39 @@ def add_profile_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("spin profile and windows")
     g.add_argument("--profile", default="ramp",
                    help="ramp (paper eq. 3), updown (ramp, hold, stop) or a CSV file with columns t,rpm")
-    g.add_argument("--rpm", type=float, default=900.0, help="top spin speed (default 900)")
-    g.add_argument("--tau", type=float, default=1.8, help="ramp time constant in s (default 1.8)")
+    g.add_argument("--rpm", type=float, default=None, help="ramp/updown: top spin speed (default 900)")
+    g.add_argument("--tau", type=float, default=None, help="ramp/updown: time constant in s (default 1.8)")
     g.add_argument("--duration", type=float, default=None, help="simulated time in s (default 12, or the CSV's)")
     g.add_argument("--down-at", type=float, default=None, help="updown: time the drum starts to stop (s)")
     g.add_argument("--transient", type=window, default=(0.0, 5.0), metavar="A:B",
                    help="transient window in s (default 0:5)")
     g.add_argument("--steady", type=window, default=None, metavar="A:B",
                    help="steady window in s (default 10:12 of a 12 s run)")
-    g = p.add_argument_group("integration")
-    g.add_argument("--dt", type=float, default=SimOptions.timestep_s, help="timestep in s (default %(default)s)")
-    g.add_argument("--integrator", default=SimOptions.integrator, choices=sorted(INTEGRATORS))
-    g.add_argument("--gravity", action="store_true", help="simulate with gravity and spring preload")
+    add_integration_args(p)
+
+
+def add_integration_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("integration (default: the model's own <option>; the shipped models: RK4 at 5 ms)")
+    g.add_argument("--dt", type=float, default=None, help="timestep in s, overriding the model's")
+    g.add_argument("--integrator", default=None, choices=sorted(INTEGRATORS), help="overriding the model's")
+    g.add_argument("--gravity", dest="gravity", action="store_const", const=True, default=None,
+                   help="simulate with gravity (-9.81 z unless the model's <option gravity> gives another)")
+    g.add_argument("--no-gravity", dest="gravity", action="store_const", const=False,
+                   help="simulate without gravity, whatever the model's <option> says")
+    g.add_argument("--check-step", default="auto", choices=("auto", "always", "never"),
+                   help="repeat runs at half the step to check it: auto (outside the validated envelope), always, "
+                        "never (default auto)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+
+
+def sim_options(args) -> SimOptions:
+    """The integration options on the command line (None: the model's own)."""
+    if args.threads is not None and args.threads < 1:
+        raise InputError(f"--threads must be >= 1, got {args.threads}")
+    if args.dt is not None and not (args.dt > 0):
+        raise InputError(f"--dt must be > 0 s, got {args.dt}")
+    return SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads,
+                      check_step=args.check_step)
 
 
 def resolve_machine_path(name: str) -> Path:
@@ -80,33 +101,51 @@ def default_machine(twin: TwinModel, name: str | None) -> Machine:
     return Machine.load(resolve_machine_path(name), base=twin.machine)
 
 
+def model_preset(twin: TwinModel, name: str) -> Design:
+    """A design preset, if it sets exactly this model's variables."""
+    design = preset(name)
+    if design.names != twin.variable_names:
+        raise InputError(f"--design {name} sets {' '.join(design.names)}; this model's variables are "
+                         f"{' '.join(twin.variable_names) or 'none'} (give them with --set NAME=VALUE)")
+    return design
+
+
 def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
     twin = load_model(args.model)
-    design = preset(args.design) if getattr(args, "design", None) else twin.design
+    design = model_preset(twin, args.design) if getattr(args, "design", None) else twin.design
     machine = default_machine(twin, args.machine)
     d_changes, m_changes = {}, {}
     for item in args.set:
         if "=" not in item:
             raise InputError(f"--set expects NAME=VALUE, got {item!r}")
         name, value = (s.strip() for s in item.split("=", 1))
-        if name in design_mod.FIELDS:
+        if name in twin.variable_names:
             d_changes[name] = number(value, f"--set {name}")
         elif name in machine_mod.FIELDS or name in machine_mod.ALIASES:
             m_changes[name] = number(value, f"--set {name}")
         else:
-            raise InputError(f"unknown --set name {name!r}; expected a design variable "
-                             f"({', '.join(design_mod.FIELDS)}) or machine parameter ({', '.join(machine_mod.FIELDS)})")
-    return twin, design.replace(**d_changes), machine.replace(**m_changes)
+            raise InputError(f"unknown --set name {name!r}; expected a design variable of this model "
+                             f"({', '.join(twin.variable_names) or 'none'}) or machine parameter "
+                             f"({', '.join(machine_mod.FIELDS)})")
+    design = twin.check_design(design.replace(**d_changes))
+    return twin, design, machine.replace(**m_changes)
 
 
 def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
+    if args.profile != "updown" and args.down_at is not None:
+        raise InputError(f"--down-at applies to --profile updown only, not {args.profile}")
     if args.profile in ("ramp", "updown"):
-        profile = SpinProfile(kind=args.profile, rpm=args.rpm, tau_s=args.tau,
+        profile = SpinProfile(kind=args.profile, rpm=900.0 if args.rpm is None else args.rpm,
+                              tau_s=SpinProfile.tau_s if args.tau is None else args.tau,
                               duration_s=args.duration or (20.0 if args.profile == "updown" else 12.0),
                               down_at_s=args.down_at)
     else:
+        given = [o for o, v in (("--rpm", args.rpm), ("--tau", args.tau)) if v is not None]
+        if given:
+            raise InputError(f"{' and '.join(given)} shape a ramp or updown profile; a CSV profile's speeds come "
+                             f"from the file ({args.profile})")
         if not Path(args.profile).exists():
             raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
         profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
@@ -115,10 +154,5 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         end = profile.down_at_s
         steady = (max(0.0, end - 2.0), end)
     windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
-    windows.check(profile.duration_s)
-    if args.threads is not None and args.threads < 1:
-        raise InputError(f"--threads must be >= 1, got {args.threads}")
-    if not (args.dt > 0):
-        raise InputError(f"--dt must be > 0 s, got {args.dt}")
-    options = SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads)
-    return profile, windows, options
+    windows.check(profile, require_steady=args.steady is None)
+    return profile, windows, sim_options(args)

@@ -22,8 +22,10 @@ def add_parser(sub):
                     "its modes and the spin speeds that excite them; --sweep cross-checks them against "
                     "the resonance of a slow run-up and run-down.")
     common.add_model_args(p)
-    p.add_argument("--gravity", action="store_true",
-                   help="with gravity: the springs' preload adds transverse stiffness T/l")
+    p.add_argument("--gravity", dest="gravity", action="store_const", const=True, default=None,
+                   help="with gravity (default: the model's <option>): the springs' preload adds transverse "
+                        "stiffness T/l")
+    p.add_argument("--no-gravity", dest="gravity", action="store_const", const=False, help="without gravity")
     g = p.add_argument_group("cross-check")
     g.add_argument("--sweep", action="store_true", help="also simulate a slow sweep and find its resonances")
     g.add_argument("--sweep-rpm", type=float, default=400.0, help="top speed of the sweep (default %(default)s)")
@@ -83,7 +85,8 @@ def run(args) -> int:
                                            SimOptions(gravity=args.gravity))
     if args.json:
         write_json(args.json, {
-            "design": design.as_dict(), "machine": machine.as_dict(), "gravity": args.gravity,
+            "design": design.as_dict(), "machine": machine.as_dict(),
+            "gravity": bool(twin.gravity_vector(args.gravity).any()),
             "mass_kg": modal.mass, "stiffness_N_m": modal.stiffness, "damping_N_s_m": modal.damping,
             "modes": [m.as_dict() for m in modal.modes],
             "poles_real": modal.poles.real, "poles_imag": modal.poles.imag,

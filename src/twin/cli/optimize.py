@@ -103,7 +103,7 @@ def _write(args, result, twin) -> None:
         atomic_write_text(args.export, twin.export_xml(result.best_design, result.machine))
     if args.pareto and result.pareto is not None:
         rows = result.pareto
-        cols = {k: [r["design"][k] for r in rows] for k in ("k", "c", "xs", "zs", "xd", "zd")}
+        cols = {k: [r["design"][k] for r in rows] for k in result.space.base.names}
         cols |= {f"obj_{k}": [r["objectives"][k] for r in rows] for k in result.settings.objectives}
         cols |= {k: [r[k] for r in rows] for k in ("span_tr_m", "span_st_m", "radial_max_mm", "stepping_margin_N")}
         write_csv(args.pareto, cols)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from twin import sensitivity as sens
 from twin.cli import common
-from twin.design import FIELDS
+from twin.design import PAPER_VARIABLES
 from twin.errors import InputError
 from twin.output import atomic_write_text, check_writable, write_json
 
@@ -23,13 +23,14 @@ def add_parser(sub):
         description="Change each design variable alone by +-each step (%%) around a design (default: "
                     "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (PAPER.md section 4), "
                     "and compute the normalised local sensitivities (elasticities). One batched evaluation.")
-    common.add_model_args(p)
+    common.add_model_args(p, design_default=f"{DEFAULT_DESIGN} on a model with the paper's variables, else the "
+                                            "model's own")
     common.add_profile_args(p)
     g = p.add_argument_group("study")
     g.add_argument("--steps", default=",".join(f"{s:g}" for s in sens.DEFAULT_STEPS),
                    help="step sizes in %%, each used with both signs (default %(default)s)")
-    g.add_argument("--variables", default=",".join(FIELDS),
-                   help="design variables to vary (default %(default)s)")
+    g.add_argument("--variables", default=None,
+                   help="comma list of design variables to vary (default: all of the model's)")
     g.add_argument("--elasticity-step", type=float, default=sens.ELASTICITY_STEP,
                    help="relative step of the central differences (default %(default)s)")
     g = p.add_argument_group("output")
@@ -79,14 +80,18 @@ def _default_path(suffix: str, label: str) -> Path:
 
 def run(args) -> int:
     steps = sens.parse_steps(args.steps)
-    variables = [v.strip() for v in args.variables.split(",") if v.strip()]
-    unknown = [v for v in variables if v not in FIELDS]
-    if unknown or not variables:
-        raise InputError(f"--variables takes some of {', '.join(FIELDS)}; got {args.variables!r}")
     if args.design is None:
-        args.design = DEFAULT_DESIGN
-    label = args.design + ("-set" if any(s.split("=")[0].strip() in FIELDS for s in args.set) else "")
+        from twin.model import load_model
+
+        own = load_model(args.model).variable_names
+        args.design = DEFAULT_DESIGN if own == PAPER_VARIABLES else None
     twin, design, machine = common.model_design_machine(args)
+    names = twin.variable_names
+    variables = names if args.variables is None else tuple(v.strip() for v in args.variables.split(",") if v.strip())
+    unknown = [v for v in variables if v not in names]
+    if unknown or not variables:
+        raise InputError(f"--variables takes some of {', '.join(names)}; got {args.variables!r}")
+    label = (args.design or "model") + ("-set" if any(s.split("=")[0].strip() in names for s in args.set) else "")
     profile, windows, options = common.profile_windows_options(args)
     csv_path = args.csv or _default_path("csv", label)
     png_path = args.png or _default_path("png", label)

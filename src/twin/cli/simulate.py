@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from twin.cli import common
@@ -20,6 +22,7 @@ LABELS = {
     "radial_max_mm": "radial max (mm)", "span_st_m": "Span_st (m)", "span_tr_m": "Span_tr (m)",
     "f1": "f1 (1/m)", "f2": "f2 (1/m)", "f3": "f3 (1/m)",
     "stepping_margin_N": "stepping margin (N)", "stepping_ok": "stepping check",
+    "spin_rpm_steady": "steady spin, as run (rpm)", "spin_error_max_rpm": "worst spin error (rpm)",
 }
 
 
@@ -45,10 +48,12 @@ def result_dict(twin, traj, metrics, windows, options) -> dict:
         "machine": traj.machine.as_dict(),
         "profile": traj.profile.as_dict(),
         "windows": windows.as_dict(),
-        "integrator": {"name": options.integrator, "timestep_s": options.timestep_s, "gravity": options.gravity},
+        "integrator": options.describe(twin),
         "metrics": metrics.as_dict(),
         "status": traj.status,
         "message": traj.message,
+        "run": {"rest_offset": list(traj.rest_offset), "spin_error_max_rpm": traj.spin_error_max / RPM,
+                "step_check": traj.step_check, "tension": traj.tension_note},
     }
 
 
@@ -95,8 +100,14 @@ def run(args) -> int:
         write_csv(args.csv, trajectory_columns(traj))
     if args.export:
         from twin.output import atomic_write_text
-        atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity))
+        atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity,
+                                                       timestep_s=options.timestep_s, integrator=options.integrator))
     print(format_table(result))
+    agree = metrics.extra.get("criterion_agrees")
+    if agree is False:
+        print("warning: the paper's stepping criterion and the cabinet's feet disagree on this run "
+              f"(criterion {'passes' if metrics.stepping_ok else 'fails'}, the cabinet "
+              f"{'walked' if metrics.extra.get('walked') else 'did not walk'})", file=sys.stderr)
     if record_problem:  # the results asked for are written; now say why there is no recording (status 2)
         raise record_problem
     if args.record:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ from twin import backend as backend_mod
 from twin import space as space_mod
 from twin import sweep as sweep_mod
 from twin.cli import common
+from twin.design import PAPER_VARIABLES
 from twin.errors import InputError
 from twin.output import check_writable
 
@@ -22,11 +24,14 @@ def add_parser(sub):
                     "every metric of twin simulate, status). Rows stream to --out as chunks finish; running the "
                     "same command again resumes an interrupted sweep.")
     g = p.add_argument_group("designs (one source)")
-    g.add_argument("--designs", metavar="CSV", help="CSV with columns k,c,xs,zs,xd,zd (+ optional machine columns)")
-    g.add_argument("--grid", metavar="paper|FILE.toml",
-                   help="paper: all 8^6 = 262,144 level combinations; or a TOML file of levels per variable")
+    g.add_argument("--designs", metavar="CSV", help="CSV whose columns are the model's variables (k,c,xs,zs,xd,zd on "
+                                                    "the shipped models) (+ optional machine columns)")
+    g.add_argument("--grid", metavar="paper|model|FILE.toml",
+                   help="paper: all 8^6 = 262,144 level combinations; model: every combination of the levels the "
+                        "model declares; or a TOML file of levels per variable")
     g.add_argument("--lhs", type=int, metavar="N",
-                   help="N Latin-hypercube samples over the paper's ranges, or over --grid FILE.toml's bounds")
+                   help="N Latin-hypercube samples over the paper's ranges (a model with other variables: over its "
+                        "declared levels and bounds), or over --grid FILE.toml's bounds")
     g.add_argument("--seed", type=int, default=None, help="--lhs random seed (default 0)")
     g = p.add_argument_group("output")
     g.add_argument("--out", help="results file: .csv, or .parquet (streamed to OUT.partial.csv until complete)")
@@ -43,29 +48,35 @@ def add_parser(sub):
     p.set_defaults(run=run)
 
 
-def plan_from_args(args, design, machine) -> sweep_mod.Plan:
+def plan_from_args(args, twin, design, machine) -> sweep_mod.Plan:
     """The rows the options ask for (InputError for none, several or a bad file)."""
     sources = [s for s in ("designs", "grid", "lhs") if getattr(args, s) is not None]
     if not sources:
-        raise InputError("give the designs: --designs CSV, --grid paper|FILE.toml or --lhs N")
+        raise InputError("give the designs: --designs CSV, --grid paper|model|FILE.toml or --lhs N")
     if args.seed is not None and args.lhs is None:
         raise InputError("--seed only applies to --lhs")
     if args.lhs is not None:
         if args.designs is not None:
             raise InputError("--lhs samples a space; it cannot be combined with --designs")
-        if args.grid == "paper":
-            raise InputError("--lhs already samples the paper's ranges; give --grid only with a TOML file of bounds")
+        if args.grid in ("paper", "model"):
+            raise InputError(f"--lhs samples the model's ranges itself; give --grid only with a TOML file of bounds, "
+                             f"not {args.grid}")
         seed = 0 if args.seed is None else args.seed
         if args.grid is None:
-            return sweep_mod.lhs_plan(args.lhs, seed, space_mod.continuous(design), (), machine)
+            space = (space_mod.continuous(design) if design.names == PAPER_VARIABLES
+                     else dataclasses.replace(twin.space(), base=design))
+            return sweep_mod.lhs_plan(args.lhs, seed, space, (), machine)
         space, axes = sweep_mod.load_sweep_space(_existing(args.grid, "--grid"), design)
         return sweep_mod.lhs_plan(args.lhs, seed, space, axes, machine)
     if len(sources) > 1:
         raise InputError("give one of --designs CSV or --grid paper|FILE.toml")
     if args.designs is not None:
-        return sweep_mod.read_designs_csv(_existing(args.designs, "--designs"), machine)
+        return sweep_mod.read_designs_csv(_existing(args.designs, "--designs"), machine, twin)
     if args.grid == "paper":
-        return sweep_mod.paper_grid(machine)
+        return sweep_mod.paper_grid(machine, design)
+    if args.grid == "model":
+        return sweep_mod.grid_plan(dataclasses.replace(twin.space(), base=design), (), machine,
+                                   label=f"grid of {twin.name}'s declared levels")
     space, axes = sweep_mod.load_sweep_space(_existing(args.grid, "--grid"), design)
     return sweep_mod.grid_plan(space, axes, machine, label=f"grid {Path(args.grid).name}")
 
@@ -76,13 +87,13 @@ def _existing(path: str, what: str) -> str:
     return path
 
 
-def format_top(columns, rows, machine_names) -> str:
-    head = ["rank", "index", "k", "c", "xs", "zs", "xd", "zd", *machine_names, "f1", "f2", "f3", "margin_N"]
+def format_top(columns, rows, machine_names, design_names=("k", "c", "xs", "zs", "xd", "zd")) -> str:
+    head = ["rank", "index", *design_names, *machine_names, "f1", "f2", "f3", "margin_N"]
     width = [max(10, len(h)) for h in head]
     lines = ["  ".join(f"{h:>{w}}" for h, w in zip(head, width))]
     for rank, r in enumerate(rows, start=1):
         cells = [f"{rank:d}", f"{int(columns['index'][r]):d}"]
-        cells += [f"{columns[c][r]:.5g}" for c in ("k", "c", "xs", "zs", "xd", "zd", *machine_names)]
+        cells += [f"{columns[c][r]:.5g}" for c in (*design_names, *machine_names)]
         cells += [f"{columns[c][r]:.4f}" for c in ("f1", "f2", "f3", "stepping_margin_N")]
         lines.append("  ".join(f"{c:>{w}}" for c, w in zip(cells, width)))
     return "\n".join(lines)
@@ -96,7 +107,7 @@ def run(args) -> int:
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     options = backend_mod.options_with_chunk(options, args)
-    plan = plan_from_args(args, design, machine)
+    plan = plan_from_args(args, twin, design, machine)
     check_writable(args.out, "--out")
     if args.spawn and not args.record:
         raise InputError("--spawn needs --record")
@@ -122,7 +133,7 @@ def run(args) -> int:
     if args.top is not None:
         rows = sweep_mod.top(c, args.fitness, args.top)
         print(f"\nbest {len(rows)} feasible by {args.fitness}:")
-        print(format_top(c, rows, plan.machine_names) if len(rows) else "  (no feasible design)")
+        print(format_top(c, rows, plan.machine_names, plan.design_names) if len(rows) else "  (no feasible design)")
     if args.record:
         record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn)
     return 0
@@ -133,21 +144,22 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
     design in design space coloured by its fitness (infeasible ones grey), plus the best run."""
     import numpy as np
 
-    from twin.design import FIELDS, Design
+    from twin.design import Design
     from twin.recording import record_optimization
     from twin.simulation import simulate
 
     c = result.columns
-    designs = np.column_stack([c[f] for f in FIELDS])
+    names = plan.design_names
+    designs = np.column_stack([c[f] for f in names])
     fit = np.where(result.feasible(), c[fitness], 0.0)
     rows = sweep_mod.top(c, fitness, 1)
     best_traj = best_metrics = None
-    best_design = dict(zip(FIELDS, designs[0]))
+    best_design = dict(zip(names, designs[0]))
     if len(rows):
         i = int(rows[0])
-        best_design = dict(zip(FIELDS, designs[i]))
+        best_design = dict(zip(names, designs[i]))
         row_machine = machine.replace(**{n: float(c[n][i]) for n in plan.machine_names})
-        best_traj = simulate(twin, Design(**best_design), row_machine, profile, options)[0]
+        best_traj = simulate(twin, Design(best_design), row_machine, profile, options)[0]
     history = [{"generation": 0, "best_fitness": float(fit.max()), "mean_fitness": float(fit.mean()),
                 "total_fitness": float(fit.sum()), "dead": int((fit == 0).sum()), "evaluations": len(fit),
                 "best_design": best_design}]

@@ -39,7 +39,8 @@ def add_parser(sub):
     g.add_argument("--fs", type=float, default=s.fs_hz, help="sample rate in Hz (default %(default)s)")
     g.add_argument("--range", type=float, default=s.range_g, dest="range_g",
                    help="full scale in g, readings clip at +-range (default %(default)s)")
-    g.add_argument("--no-gravity", action="store_true", help="leave gravity out of az (default: az feels +1 g)")
+    g.add_argument("--sensor-no-gravity", action="store_true",
+                   help="the sensor does not feel gravity: leave it out of az (default: az feels +1 g)")
     g.add_argument("--bias", type=str, default="0,0,0", metavar="AX,AY,AZ", help="DC bias per axis in m/s^2")
     g.add_argument("--noise", type=float, default=s.noise_m_s2,
                    help="white-noise RMS per axis in m/s^2 (default %(default)s)")
@@ -61,7 +62,7 @@ def truth_path(record_csv: str, truth: str | None) -> Path:
 def run(args) -> int:
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    sensor = SensorModel(fs_hz=args.fs, range_g=args.range_g, gravity=not args.no_gravity, bias_m_s2=_bias(args.bias),
+    sensor = SensorModel(fs_hz=args.fs, range_g=args.range_g, gravity=not args.sensor_no_gravity, bias_m_s2=_bias(args.bias),
                          noise_m_s2=args.noise, bits=args.bits, seed=args.seed)
     truth = truth_path(args.record_csv, args.truth)
     if Path(args.record_csv).resolve() == truth.resolve():

@@ -8,11 +8,9 @@ import io
 from twin.cli import common
 from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
 from twin.cli.simulate import LABELS
-from twin.errors import InputError
 from twin.measurement import validate_estimate
 from twin.output import atomic_write_text, check_writable, write_json
 from twin.profiles import RPM
-from twin.simulation import INTEGRATORS, SimOptions
 
 ORDER = 42
 
@@ -24,11 +22,7 @@ def add_parser(sub):
                                    "measure over the same windows.")
     add_record_args(p)
     common.add_model_args(p)
-    g = p.add_argument_group("integration")
-    g.add_argument("--dt", type=float, default=SimOptions.timestep_s, help="timestep in s (default %(default)s)")
-    g.add_argument("--integrator", default=SimOptions.integrator, choices=sorted(INTEGRATORS))
-    g.add_argument("--gravity", action="store_true", help="simulate with gravity and spring preload")
-    g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    common.add_integration_args(p)
     g = p.add_argument_group("output")
     g.add_argument("--json", help="write the measurement, the estimated profile, the twin's metrics and the table")
     g.add_argument("--csv", help="write the table (measure, twin, measurement, abs_error) as CSV")
@@ -58,11 +52,7 @@ def table_csv(v) -> str:
 
 def run(args) -> int:
     twin, design, machine = common.model_design_machine(args)
-    if args.threads is not None and args.threads < 1:
-        raise InputError(f"--threads must be >= 1, got {args.threads}")
-    if not (args.dt > 0):
-        raise InputError(f"--dt must be > 0 s, got {args.dt}")
-    options = SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads)
+    options = common.sim_options(args)
     check_writable(args.json, "--json")
     check_writable(args.csv, "--csv")
     if args.record:
