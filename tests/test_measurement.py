@@ -256,6 +256,18 @@ def test_record_without_t_uses_fs(tmp_path, mems, capsys):
     assert "no t column; give the sample rate with --fs" in capsys.readouterr().err
 
 
+def test_a_byte_order_mark_does_not_hide_the_t_column(tmp_path, record_csv, capsys):
+    # Excel's "CSV UTF-8" starts the file with a BOM; read as plain UTF-8 the first column is named
+    # "\ufefft", the record seems to have no t column, and --fs 250 on a 300 Hz record was accepted.
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + record_csv.read_bytes())
+    rec = read_record(path)
+    assert rec.fs_hz == pytest.approx(300.0) and rec.t[1] == pytest.approx(1 / 300)
+    assert main(["estimate", str(path), "--fs", "250"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--fs 250 Hz disagrees with the time stamps (300 Hz)" in err and len(err.splitlines()) == 1
+
+
 def _variant(tmp_path, record_csv, name, edit):
     lines = record_csv.read_text().splitlines()
     p = tmp_path / name

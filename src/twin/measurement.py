@@ -237,7 +237,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
     if p.is_dir():
         raise InputError(f"{where} is a directory, not a CSV file")
     try:
-        with p.open(newline="") as fh:
+        with p.open(newline="", encoding="utf-8-sig") as fh:  # a byte-order mark (Excel's "CSV UTF-8") is dropped
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
