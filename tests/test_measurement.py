@@ -1,6 +1,7 @@
 """Sensor model, record reader, estimate and validate end to end against known truth (twin.measurement)."""
 
 import csv
+import itertools
 import json
 import math
 import subprocess
@@ -11,8 +12,8 @@ import pytest
 
 from twin import SpinProfile, preset
 from twin.cli import main
-from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, profile_from_estimate, read_record,
-                              sim_step, steady_window, synthesize, validate)
+from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, inspect_samples, profile_from_estimate,
+                              read_record, sim_step, steady_window, synthesize, validate)
 from twin.model import GRAVITY
 from twin.signals import TABLE2_KEYS, table2_measures
 
@@ -349,3 +350,102 @@ def test_synthetic_record_times_are_the_simulation_times_when_it_steps_finer():
     t = syn.record.t
     assert t[-1] == pytest.approx(2.0) and np.allclose(np.diff(t), 0.01)
     np.testing.assert_array_equal(t, syn.trajectory.t[::2])
+
+
+# -- damaged records: clipping, spikes, unit mistakes, spin above the low-pass, short windows ----
+
+def _one_line_refusal(capsys, argv, *texts):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for text in texts:
+        assert text in err, err
+    return err
+
+
+def _reread(mems, **sensor):
+    """The mems record's true accelerations read again through another sensor."""
+    return SensorModel(**{"noise_m_s2": 0.05, "bits": 12, "bias_m_s2": (0.4, -0.3, 0.5), "seed": 3, **sensor}).read(
+        mems.trajectory.acc)[0]
+
+
+def test_a_clipped_record_is_refused_naming_axis_samples_and_level(tmp_path, mems, capsys):
+    # A +-2 g sensor on a 4 g vibration: the steady x read 2.71 mm against 4.47 true, and validate
+    # then blamed the twin (63 % off). Refused by estimate and validate, with and without --range.
+    path = write_record(tmp_path / "clip.csv", mems.record.t, _reread(mems, range_g=2.0))
+    err = _one_line_refusal(capsys, ["estimate", str(path)], "is clipped", "ax: ", "flat tops at +19.61 m/s^2 (+2 g)",
+                            "-19.61 m/s^2 (-2 g)", "az: ", "record with a wider sensor range")
+    assert int(err.split("ax: ")[1].split(" samples")[0]) > 500
+    _one_line_refusal(capsys, ["validate", str(path)], "is clipped")
+    _one_line_refusal(capsys, ["estimate", str(path), "--range", "2"], "at +19.61 m/s^2 (+2 g), the full scale")
+    _one_line_refusal(capsys, ["estimate", str(path), "--range", "1.5"], "beyond the sensor's +-1.5 g full scale")
+    # Light clipping: the record's largest reading is 5.1 g (az, with gravity); a 4.6 g sensor cuts
+    # 10 % off its crests (z steady amplitude +3.8 %) and is still caught.
+    t = mems.record.t
+    with pytest.raises(Exception, match=r"az: \d+ samples in flat tops at \+45.11 m/s\^2"):
+        inspect_samples(t, _reread(mems, range_g=4.6))
+
+
+def test_a_clean_record_whose_peaks_repeat_is_not_clipped(mems, record_csv):
+    t = np.arange(0, 20, 1 / 300)
+    q = 2 * 10 * STANDARD_G / 2 ** 12  # a 12-bit +-10 g DAQ
+    quant = lambda a: np.round(a / q) * q  # noqa: E731
+    # 15 Hz locked to a 300 Hz clock: every crest is the same single sample, 300 times over.
+    locked = np.column_stack([quant(40 * np.sin(2 * np.pi * 15 * t)), 0 * t, quant(GRAVITY + 40 * np.cos(2 * np.pi * 15 * t))])
+    # 1 Hz at 2 m/s^2: the quantisation flattens each crest over a dozen samples (one quantum in).
+    slow = np.column_stack([quant(2 * np.sin(2 * np.pi * t)), 0 * t, quant(GRAVITY + 0 * t)])
+    for acc in (locked, slow):
+        assert inspect_samples(t, acc)[1]["clipping"] == "no flat tops at the extremes"
+    assert read_record(record_csv, range_g=10.0).checks["clipping"] == "none at the +-10 g full scale"
+
+
+def test_single_sample_spikes_are_refused_or_mended(tmp_path, mems, capsys):
+    # One glitch sample at 10 g in the steady hold read 11.22 mm instead of 4.36 and 1165 rpm.
+    acc = mems.record.acc.copy()
+    i = int(round(9.5 * 300))
+    acc[i, 0] = 10 * STANDARD_G
+    path = write_record(tmp_path / "glitch.csv", mems.record.t, acc)
+    _one_line_refusal(capsys, ["estimate", str(path)], "1 single-sample spike(s) (ax 1)", "on ax at t = 9.5 s",
+                      "+98.07 m/s^2 (+10 g)", "pass --despike")
+    j = tmp_path / "d.json"
+    assert main(["estimate", str(path), "--despike", "--json", str(j)]) == 0
+    assert "despiked" in capsys.readouterr().out
+    d = json.loads(j.read_text())
+    assert [m["t_s"] for m in d["record"]["checks"]["despiked"]] == [pytest.approx(9.5)]
+    clean = estimate(mems.record)
+    for k in TABLE2_KEYS:
+        assert d["metrics"][k] == pytest.approx(clean.metrics[k], rel=1e-3), k
+    assert d["spin"]["rpm_max"] == pytest.approx(clean.spin["rpm_max"], rel=1e-3)
+    # Three bad samples in a row are no isolated spike: refused even with --despike.
+    acc[i:i + 3, 0] = np.array([5.0, 6.0, 4.5]) * STANDARD_G
+    path = write_record(tmp_path / "burst.csv", mems.record.t, acc)
+    _one_line_refusal(capsys, ["estimate", str(path), "--despike"], "ax has outliers from t = 9.49", "not single samples")
+
+
+def test_clean_records_pass_the_spike_and_clipping_checks(mems):
+    # The false-positive check, in small (scripts/measurement_accuracy.py --checks measures it on
+    # 1,350 records): noise from none to 0.2 m/s^2 RMS, 0 to 16 bits, three seeds.
+    t = mems.record.t
+    for (noise, bits), seed in itertools.product([(0.0, 0), (0.005, 16), (0.02, 16), (0.05, 12), (0.2, 12)], range(3)):
+        checks = inspect_samples(t, _reread(mems, noise_m_s2=noise, bits=bits, seed=seed))[1]
+        assert checks["spikes"] == "none" and checks["clipping"] == "no flat tops at the extremes", (noise, seed)
+    # A force that changes at once (a motor switched off) steps the acceleration: not a spike; kept, and said.
+    acc = _reread(mems, noise_m_s2=0.005, bits=16)
+    acc[t >= 12.0, 0] += 3.0
+    checks = inspect_samples(t, acc)[1]
+    assert checks["spikes"] == "none" and "on ax at t = 12 s" in checks["steps"]
+
+
+def test_unit_mistakes_are_refused(tmp_path, mems, capsys):
+    t, acc = mems.record.t, mems.record.acc
+    in_g = write_record(tmp_path / "g.csv", t, acc / STANDARD_G)
+    _one_line_refusal(capsys, ["estimate", str(in_g)], "looks like it is in g, not m/s^2: gravity reads 1.0",
+                      "pass --units g")
+    assert main(["estimate", str(in_g), "--units", "g"]) == 0
+    assert "units g consistent" in capsys.readouterr().out
+    _one_line_refusal(capsys, ["estimate", str(write_record(tmp_path / "ms2.csv", t, acc)), "--units", "g"],
+                      "looks like it is in m/s^2, not g: gravity reads 10.3", "leave out --units g")
+    # Gravity removed (mean 0): nothing to judge the units by; accepted, and said.
+    flat = write_record(tmp_path / "flat.csv", t, acc - acc.mean(axis=0))
+    assert main(["estimate", str(flat)]) == 0
+    assert "no gravity in the record" in capsys.readouterr().out and "units not checked" in read_record(flat).checks["units"]

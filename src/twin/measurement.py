@@ -40,6 +40,17 @@ EDGE_PROBE_S = 0.5  # the stretch at each end whose signal decides whether that 
 STRONG_EDGE = 0.1  # ... when its RMS exceeds this fraction of the record's largest (see _usable_span)
 MAX_SIM_STEP_S = 0.005  # the twin's converged default step (scripts/convergence.py)
 PROFILE_STEP_S = 0.05  # spacing of the table profile built from an estimated rpm(t)
+# Record checks (check_record; the README's "Damaged records" gives the measurements behind them)
+GRAVITY_BAND = 0.15  # |mean a| within 15 % of 1 g expressed in the other unit: a unit mistake
+SPIKE_K = 8.0  # a spike departs from its neighbours by more than 8 local noise scales
+SPIKE_WINDOW_S = 1.0  # ... the local scale: a moving MAD over 1 s
+SPIKE_FLOOR_QUANTA = 0.5  # ... at least half a quantisation step (so 4 steps at SPIKE_K = 8)
+SPIKE_FLOOR_REL = 1e-3  # ... and 1e-3 of the axis's spread (a noiseless record has a scale of 0)
+MAX_SPIKE_FRACTION = 0.01  # --despike mends at most 1 % of the samples; more is not a glitch
+FLOAT_REL = 1e-8  # differences below 1e-8 of the largest |value| are the CSV's decimal rounding
+CLIP_MIN_SAMPLES = 3  # flat-top samples at one extreme that make a record clipped
+CLIP_MIN_LEVELS = 10  # ... when that extreme lies at least 10 quanta from the axis's median
+RANGE_TOLERANCE = 1e-3  # --range: a sample within 0.1 % of full scale (or a quantum) sits at it
 
 
 # ---------------------------------------------------------------------------------------------
@@ -55,6 +66,8 @@ class Record:
     fs_hz: float
     source: str = "<memory>"
     note: str = ""
+    units: str = "m/s2"  # the units the file was read in (acc is always m/s^2)
+    checks: dict | None = None  # what check_record saw; None: not checked yet (estimate checks it)
 
     @property
     def duration_s(self) -> float:
@@ -62,7 +75,8 @@ class Record:
 
     def as_dict(self) -> dict:
         return {"source": self.source, "samples": int(self.t.size), "fs_hz": self.fs_hz,
-                "t_start_s": float(self.t[0]), "duration_s": self.duration_s, "note": self.note}
+                "t_start_s": float(self.t[0]), "duration_s": self.duration_s, "units": self.units,
+                "note": self.note, "checks": self.checks}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,6 +196,166 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
 
 
 # ---------------------------------------------------------------------------------------------
+# Checking a record: unit mistakes, clipping, spikes
+# ---------------------------------------------------------------------------------------------
+
+def _levels(v_m_s2: float) -> str:
+    return f"{v_m_s2:+.4g} m/s^2 ({v_m_s2 / STANDARD_G:+.4g} g)"
+
+
+def _quantum(x: np.ndarray) -> float:
+    """The smallest gap between distinct values of x (its quantisation step when it has one),
+    ignoring gaps below FLOAT_REL of its largest |value| (the decimal rounding of a CSV)."""
+    u = np.unique(x)
+    d = np.diff(u)
+    d = d[d > FLOAT_REL * max(1.0, float(np.max(np.abs(u))))]
+    return float(d.min()) if d.size else 0.0
+
+
+def _units_check(acc: np.ndarray, units: str, where: str) -> str:
+    """Gravity as a yardstick: the mean of the raw acceleration over a record is gravity plus the
+    sensor's bias (the tub's own acceleration averages to nearly 0 over a record: its velocity
+    starts and ends near 0), so its magnitude is 9.81 m/s^2 when the sensor feels gravity."""
+    g = float(np.linalg.norm(acc.mean(axis=0)))
+    read = g / UNITS[units]  # the magnitude in the file's own numbers
+    seen = f"|mean a| = {g:.4g} m/s^2 = {g / STANDARD_G:.3f} g"
+    if units == "m/s2" and abs(read - 1.0) <= GRAVITY_BAND:
+        raise InputError(f"{where} looks like it is in g, not m/s^2: gravity reads {read:.3f} (|mean a| over the "
+                         f"record; 9.81 in m/s^2); pass --units g")
+    if units == "g" and abs(read / STANDARD_G - 1.0) <= GRAVITY_BAND:
+        raise InputError(f"{where} looks like it is in m/s^2, not g: gravity reads {read:.3f} (|mean a| over the "
+                         f"record; 1.00 in g); leave out --units g (the default is m/s2)")
+    if abs(g / STANDARD_G - 1.0) <= GRAVITY_BAND:
+        return f"gravity seen ({seen}): units {units} consistent"
+    if g < GRAVITY_BAND * STANDARD_G:
+        return f"no gravity in the record ({seen}): units not checked"
+    return f"{seen} is neither about 0 nor 1 g: units not confirmed"
+
+
+def spike_floor(x: np.ndarray) -> float:
+    """The smallest noise scale the spike check assumes on an axis (see SPIKE_FLOOR_*)."""
+    lo, hi = np.percentile(x, [0.1, 99.9])
+    return max(SPIKE_FLOOR_QUANTA * _quantum(x), SPIKE_FLOOR_REL * float(hi - lo),
+               FLOAT_REL * max(1.0, float(np.max(np.abs(x)))))
+
+
+def _axis_spikes(t: np.ndarray, x: np.ndarray) -> signals.Spikes:
+    return signals.find_spikes(t, x, SPIKE_K, SPIKE_WINDOW_S, spike_floor(x))
+
+
+def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | None, name: str,
+              where: str) -> list[str]:
+    """Where x sits at a saturated extreme: [] or descriptions such as '812 samples in flat tops at
+    +19.61 m/s^2 (+2 g) from t = 2.29 s'."""
+    q = _quantum(x)
+    scale = max(1.0, float(np.max(np.abs(x))))
+    tol = max(q / 2, FLOAT_REL * scale)
+    found = []
+    if range_g is not None:
+        full = range_g * STANDARD_G
+        tol_r = max(q, RANGE_TOLERANCE * full)
+        out = np.flatnonzero(np.abs(x) > full + tol_r)
+        if out.size:
+            i = int(out[np.argmax(np.abs(x[out]))])
+            raise InputError(f"{where}: {name} reaches {_levels(x[i])} at t = {t[i]:.6g} s, beyond the sensor's "
+                             f"+-{range_g:g} g full scale (--range): check --range and --units")
+        for sign in (1, -1):
+            at = np.flatnonzero(keep & (sign * x >= full - tol_r))
+            if at.size:
+                found.append(f"{at.size} sample(s) at {_levels(sign * full)}, the full scale, from t = {t[at[0]]:.6g} s")
+        return found
+    med = float(np.median(x[keep]))
+    for sign in (1, -1):
+        level = sign * float(np.max(sign * x[keep]))
+        if sign * (level - med) <= max(CLIP_MIN_LEVELS * q, FLOAT_REL * scale):
+            continue  # the axis barely moves: a repeated extreme there is quantisation, not saturation
+        idx = signals.flat_tops(x, level, tol, max(q, 2 * tol))
+        if idx.size >= CLIP_MIN_SAMPLES:
+            found.append(f"{idx.size} samples in flat tops at {_levels(level)}, from t = {t[idx[0]]:.6g} s")
+    return found
+
+
+def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g: float | None = None,
+                    despike: bool = False, where: str = "record") -> tuple[np.ndarray, dict]:
+    """Check raw samples (t, acc in m/s^2 as read in `units`) for the damage that the chain would
+    turn into a plausible wrong number, in this order:
+
+    units    gravity seen as |mean a| of about 1 in a record read as m/s^2 (a file in g), or of about
+             9.81 in one read as g, is refused (within GRAVITY_BAND); a record without gravity is
+             not checked (said in the result);
+    clipping a saturated sensor: flat tops (signals.flat_tops) of CLIP_MIN_SAMPLES or more samples at
+             an axis's extreme, or with range_g (the sensor's full scale, g) any sample at it
+             (within RANGE_TOLERANCE) and none beyond it; refused;
+    spikes   single samples far from their neighbours (signals.find_spikes, SPIKE_K local noise
+             scales): refused, or with despike replaced by their neighbours' cubic prediction (and
+             listed); stretches of outliers that are not single samples are refused either way.
+
+    Returns (acc, checks): acc with any spikes mended, checks what each check saw (for the output).
+    Raises InputError with one line naming the problem and what to do.
+    """
+    if range_g is not None and not (math.isfinite(range_g) and range_g > 0):
+        raise InputError(f"--range must be > 0 g, got {range_g!r}")
+    checks = {"units": _units_check(acc, units, where)}
+    if t.size < 5:
+        return acc, {**checks, "clipping": "not checked (too few samples)", "spikes": "not checked"}
+    spikes = [_axis_spikes(t, acc[:, j]) for j in range(3)]
+    clipped = []
+    for j, name in enumerate(COLUMNS):
+        keep = np.ones(t.size, bool)
+        keep[spikes[j].index] = False  # a glitch is not the sensor's extreme
+        found = _clipping(t, acc[:, j], keep, range_g, name, where)
+        clipped += [f"{name}: {' and '.join(found)}"] if found else []
+    if clipped:
+        raise InputError(f"{where} is clipped (the sensor saturated): {'; '.join(clipped)}; the cut-off wave "
+                         f"reads low and distorted: record with a wider sensor range")
+    checks["clipping"] = (f"none at the +-{range_g:g} g full scale" if range_g is not None
+                          else "no flat tops at the extremes")
+    for j, name in enumerate(COLUMNS):
+        if spikes[j].bursts:
+            a, b = spikes[j].bursts[0]
+            raise InputError(f"{where}: {name} has outliers from t = {t[a]:.6g} to {t[b]:.6g} s that are not "
+                             f"single samples nor a step (a burst; {len(spikes[j].bursts)} such stretch(es)); "
+                             f"--despike mends only isolated spikes: repair or cut the record")
+    steps = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.steps)
+    if steps:
+        checks["steps"] = (f"{len(steps)} sudden change(s) of level kept as they are (a force changing at once, "
+                           f"such as the motor switched off), the first on {steps[0][1]} at t = {t[steps[0][0]]:.6g} s")
+    n = sum(sp.index.size for sp in spikes)
+    if not n:
+        checks["spikes"] = "none"
+        return acc, checks
+    first = min(((sp.index[0], j) for j, sp in enumerate(spikes) if sp.index.size), key=lambda p: p[0])
+    i, j = int(first[0]), first[1]
+    k = int(np.flatnonzero(spikes[j].index == i)[0])
+    per = ", ".join(f"{COLUMNS[j]} {sp.index.size}" for j, sp in enumerate(spikes) if sp.index.size)
+    what = (f"{n} single-sample spike(s) ({per}); the first on {COLUMNS[j]} at t = {t[i]:.6g} s: "
+            f"{_levels(spikes[j].value[k])} where its neighbours give {_levels(spikes[j].predicted[k])}")
+    if not despike:
+        raise InputError(f"{where} has {what}; pass --despike to replace isolated spikes by their neighbours' "
+                         f"cubic prediction, or repair the record")
+    if n > MAX_SPIKE_FRACTION * t.size:
+        raise InputError(f"{where} has {what}: more than {100 * MAX_SPIKE_FRACTION:g} % of its samples, too many "
+                         f"to be glitches; --despike refuses: repair the record")
+    acc = acc.copy()
+    mended = []
+    for j, sp in enumerate(spikes):
+        acc[sp.index, j] = sp.predicted
+        mended += [{"axis": COLUMNS[j], "t_s": float(t[i]), "value_m_s2": float(v), "replaced_by_m_s2": float(p)}
+                   for i, v, p in zip(sp.index, sp.value, sp.predicted)]
+    checks["spikes"] = f"despiked: {what}, replaced"
+    checks["despiked"] = sorted(mended, key=lambda m: m["t_s"])
+    return acc, checks
+
+
+def check_record(record: Record, range_g: float | None = None, despike: bool = False) -> Record:
+    """The record after :func:`inspect_samples` (spikes mended with despike), with what the checks
+    saw in record.checks; estimate() checks an unchecked record with the defaults."""
+    acc, checks = inspect_samples(record.t, record.acc, record.units, range_g, despike, f"record {record.source!r}")
+    note = "; ".join(x for x in (record.note, checks["spikes"] if "despiked" in checks else "") if x)
+    return dataclasses.replace(record, acc=acc, checks=checks, note=note)
+
+
+# ---------------------------------------------------------------------------------------------
 # Reading a record
 # ---------------------------------------------------------------------------------------------
 
@@ -219,12 +393,14 @@ def _uniform(t: np.ndarray, where: str, resample: bool) -> tuple[np.ndarray | No
 
 
 def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2",
-                resample: bool = False) -> Record:
+                resample: bool = False, range_g: float | None = None, despike: bool = False) -> Record:
     """Read a record CSV (header t?, ax, ay, az), checking everything a bad file can get wrong.
 
     fs_hz: the sample rate; needed when there is no t column, checked against t when there is
     one. units: 'm/s2' or 'g'. resample: put uneven time stamps on a uniform grid (cubic spline)
-    instead of refusing them. Raises InputError with one line naming the problem.
+    instead of refusing them. range_g, despike: see :func:`inspect_samples`, which checks the
+    samples as read (before any resampling, which would smear a flat top or a spike).
+    Raises InputError with one line naming the problem.
     """
     p = Path(path)
     where = f"record {str(p)!r}"
@@ -279,17 +455,21 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
             raise InputError(f"{where}: time stamps must increase: line {k + 3} (t = {t[k + 1]:.6g} s) is not "
                              f"after line {k + 2} (t = {t[k]:.6g} s)")
         grid, note = _uniform(t, where, resample)
-        if grid is not None:
-            acc = interpolate.CubicSpline(t, acc, axis=0)(grid)
-            t = grid
         fs_t = (t.size - 1) / float(t[-1] - t[0])  # the mean step: exact for rounded time stamps
         if fs_hz is not None and abs(fs_t - fs_hz) > UNEVEN_TOLERANCE * fs_hz:
             raise InputError(f"{where}: --fs {fs_hz:g} Hz disagrees with the time stamps ({fs_t:.6g} Hz)")
+        acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
+        if grid is not None:
+            acc = interpolate.CubicSpline(t, acc, axis=0)(grid)
+            t = grid
+            fs_t = (t.size - 1) / float(t[-1] - t[0])
         fs = fs_hz if fs_hz is not None else fs_t
     else:
         fs = float(fs_hz)
         t = np.arange(acc.shape[0]) / fs
-    return Record(t=t, acc=acc, fs_hz=float(fs), source=str(p), note=note)
+        acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
+    note = "; ".join(x for x in (note, checks["spikes"] if "despiked" in checks else "") if x)
+    return Record(t=t, acc=acc, fs_hz=float(fs), source=str(p), note=note, units=units, checks=checks)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -426,6 +606,8 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     if speed_axis not in ("x", "z"):
         raise InputError(f"speed axis must be 'x' or 'z', got {speed_axis!r}")
     _check_rate(record, chain)
+    if record.checks is None:
+        record = check_record(record)
     fs, t = record.fs_hz, record.t
     try:
         x = signals.acceleration_to_displacement(record.acc[:, 0], fs, chain)

@@ -7,7 +7,9 @@ Pure functions of arrays with an explicit sample rate ``fs`` (Hz), in the style 
 * :func:`instantaneous_frequency` -- high-pass, Hilbert analytic signal, unwrapped phase, time
   derivative, Savitzky-Golay smoothing, with unreliable samples marked invalid;
 * :func:`table2_measures` -- the Table-2 measures of a displacement record, with the key names and
-  definitions of ``twin simulate``'s metrics.
+  definitions of ``twin simulate``'s metrics;
+* :func:`find_spikes` and :func:`flat_tops` -- the damage a record can carry (single-sample glitches,
+  a saturated sensor), found before the chain turns it into a plausible wrong number.
 
 Zero-phase filtering and its amplitude correction
 -------------------------------------------------
@@ -38,7 +40,7 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import integrate, signal
+from scipy import integrate, ndimage, signal
 
 from twin.metrics import METRIC_KEYS, _peak
 
@@ -347,3 +349,149 @@ def table2_measures(t, x_m, z_m, transient: tuple[float, float], steady: tuple[f
         out[f"{name}_tr_min_mm"] = 1e3 * _peak(t, y, tr, -1)
         out[f"{name}_ss_amp_mm"] = 1e3 * (_peak(t, y, st, +1) - _peak(t, y, st, -1)) / 2
     return {k: out[k] for k in TABLE2_KEYS}
+
+
+# ---------------------------------------------------------------------------------------------
+# Damage: single-sample spikes and flat tops
+# ---------------------------------------------------------------------------------------------
+
+def neighbour_prediction(t, x) -> tuple[np.ndarray, np.ndarray]:
+    """Each sample predicted from its four nearest neighbours (i-2, i-1, i+1, i+2; the four nearest
+    others at the two first and last samples) by the cubic through them, at the actual times t.
+
+    Returns (prediction, gain): x - prediction is the sample's departure from its neighbours, and
+    gain = sqrt(1 + sum of the weights squared) is how much white noise that residual carries
+    relative to the noise on one sample (sqrt(1 + 2 (4/6)^2 + 2 (1/6)^2) = 1.394 on a uniform grid).
+    On a uniform grid the weights are (-1, 4, 4, -1) / 6: a sine of 20 samples per period leaves
+    0.16 % of its amplitude (at its crest), a sine of 12 samples per period 1.2 %.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    n = t.size
+    if n < 5:
+        raise ValueError(f"need at least 5 samples to compare each with its neighbours, got {n}")
+    k = np.arange(n)[:, None] + np.array([-2, -1, 1, 2])[None, :]
+    k[0], k[1], k[-2], k[-1] = [1, 2, 3, 4], [0, 2, 3, 4], [n - 1, n - 3, n - 4, n - 5], [n - 2, n - 3, n - 4, n - 5]
+    tk = t[k]
+    w = np.ones((n, 4))
+    for j in range(4):
+        for m in range(4):
+            if m != j:
+                w[:, j] *= (t - tk[:, m]) / (tk[:, j] - tk[:, m])
+    xk = x[k] if x.ndim == 1 else x[k].transpose(0, 2, 1)  # (n, 4) or (n, axes, 4)
+    pred = np.einsum("nj,nj->n", w, xk) if x.ndim == 1 else np.einsum("nj,naj->na", w, xk)
+    return pred, np.sqrt(1.0 + np.sum(w ** 2, axis=1))
+
+
+SPIKE_SHAPE = np.array([1, -4, 6, -4, 1]) / 6.0  # the departure a unit spike leaves at i-2 .. i+2
+STEP_SHAPE = np.array([1, -3, 3, -1]) / 6.0  # ... a unit step between i-1 and i, at i-2 .. i+1
+
+
+@dataclasses.dataclass(frozen=True)
+class Spikes:
+    """Samples far from their neighbours on one signal, sorted by the shape of the departure.
+
+    index: isolated spikes (one bad sample: the departures around it are a spike's, SPIKE_SHAPE);
+    value, predicted: the sample and its neighbours' cubic prediction; ratio: its departure over the
+    detection threshold (> 1); steps: the first sample after each sudden change of level (STEP_SHAPE,
+    a force that changes at once, such as a motor switched off: real, not damage); bursts: (first,
+    last) index of each flagged stretch that is neither (several bad samples in a row, and the like).
+    """
+
+    index: np.ndarray
+    value: np.ndarray
+    predicted: np.ndarray
+    ratio: np.ndarray
+    steps: tuple[int, ...]
+    bursts: tuple[tuple[int, int], ...]
+
+
+def spike_ratio(t, x, k: float, window_s: float, floor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each sample's departure from its neighbours' cubic prediction (:func:`neighbour_prediction`,
+    divided by its noise gain) over the detection threshold: k times the local robust noise scale,
+    1.4826 times the median |departure| over window_s (at least 25 samples) around the sample, a
+    moving MAD that a few spikes do not move; or k times floor where that is larger (a noiseless or
+    coarsely quantised stretch has a local scale of 0). A smooth signal's own departure (0.16 % of
+    the amplitude at 20 samples per period) is part of the local scale, so a strong steady spin
+    does not trigger it. The two first and last samples, with neighbours on one side only, are not
+    judged (ratio 0). Returns (ratio, threshold, prediction); a ratio above 1 flags the sample.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    pred, gain = neighbour_prediction(t, x)
+    fs = (t.size - 1) / float(t[-1] - t[0])
+    w = max(25, int(round(window_s * fs)) | 1)
+    a = np.abs(x - pred) / gain
+    # One-sided at the two first and last samples: a cubic extrapolation is too poor to judge by.
+    a[:2], a[-2:] = np.median(a[2:2 + w]), np.median(a[-2 - w:-2])
+    thr = k * np.maximum(1.4826 * ndimage.median_filter(a, size=w, mode="reflect"), floor) * gain
+    ratio = a * gain / thr
+    ratio[:2] = ratio[-2:] = 0.0
+    return ratio, thr, pred
+
+
+def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
+    """The samples :func:`spike_ratio` flags, sorted into isolated spikes, steps and bursts.
+
+    Each stretch of flagged samples (no more than 4 apart) is fitted, by least squares on the
+    departures within 5 samples of its largest, with a single spike there or a step on either side
+    of it; the better fit names it when what it leaves is below the threshold everywhere, else the
+    stretch is a burst. (On a uniform grid a spike departs as SPIKE_SHAPE and a step as STEP_SHAPE;
+    the two correlate at 0.93, so a departure near the threshold may be named wrongly.)
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    ratio, thr, pred = spike_ratio(t, x, k, window_s, floor)
+    d = x - pred
+    flagged = np.flatnonzero(ratio > 1.0)
+    iso, steps, bursts = [], [], []
+    groups = np.split(flagged, np.flatnonzero(np.diff(flagged) > 4) + 1) if flagged.size else []
+    for g in groups:
+        c = int(g[np.argmax(ratio[g])])
+        lo, hi = max(2, c - 5), min(x.size - 2, c + 6)
+        best = None
+        for kind, shape, start in (("spike", SPIKE_SHAPE, c - 2), ("step", STEP_SHAPE, c - 1),
+                                   ("step", STEP_SHAPE, c - 2)):
+            tmpl = np.zeros(hi - lo)
+            i0, i1 = max(start, lo), min(start + shape.size, hi)
+            tmpl[i0 - lo:i1 - lo] = shape[i0 - start:i1 - start]
+            h = float(d[lo:hi] @ tmpl / (tmpl @ tmpl))
+            left = d[lo:hi] - h * tmpl
+            fit = (float(left @ left), kind, start, bool(np.all(np.abs(left) <= thr[lo:hi])))
+            best = fit if best is None or fit[0] < best[0] else best
+        _, kind, start, explained = best
+        if not explained:
+            bursts.append((int(g[0]), int(g[-1])))
+        elif kind == "spike":
+            iso.append(c)
+        else:
+            steps.append(start + 2)
+    iso = np.asarray(iso, int)
+    return Spikes(iso, x[iso], pred[iso], ratio[iso], tuple(steps), tuple(bursts))
+
+
+def flat_tops(x, level: float, tol: float, quantum: float) -> np.ndarray:
+    """Samples of x in flat tops at level: runs of n >= 2 consecutive samples within tol of level
+    whose entry and exit steps are both steeper than a smooth crest flattened by the quantisation
+    could be. A crest y = top - c k^2 / 2 (k in samples) rounds n samples to one level only when
+    c (n - 1)^2 / 8 <= quantum, and is then entered by a step c n / 2 <= 4 n quantum / (n - 1)^2;
+    a step above that plus one quantum (the rounding) is a wave cut off by a saturated sensor
+    (8 quanta for n = 2, 3 for n = 3, 1.25 for n = 5). So clipping that removes less than about two
+    quanta from a crest is not told from a flat crest, and need not be. A run at the record's
+    first or last sample counts as entered there. Returns their indices.
+    """
+    x = np.asarray(x, float)
+    at = np.abs(x - level) <= tol
+    edges = np.diff(np.concatenate(([0], at.astype(np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # [start, end)
+    keep = []
+    for a, b in zip(starts, ends):
+        n = b - a
+        if n < 2:
+            continue
+        smooth = quantum * (1.0 + 4.0 * n / (n - 1) ** 2)
+        steep_in = a == 0 or abs(x[a - 1] - level) > smooth
+        steep_out = b == x.size or abs(x[b] - level) > smooth
+        if steep_in and steep_out:
+            keep.append(np.arange(a, b))
+    return np.concatenate(keep) if keep else np.zeros(0, int)

@@ -24,6 +24,12 @@ def add_record_args(p) -> None:
     g.add_argument("--units", default="m/s2", choices=sorted(UNITS), help="acceleration units (default m/s2)")
     g.add_argument("--resample", action="store_true",
                    help="interpolate uneven time stamps onto a uniform grid (default: refuse them)")
+    g.add_argument("--range", type=float, default=None, dest="range_g", metavar="G",
+                   help="the sensor's full scale in g: any sample at it is clipping (default: clipping is found "
+                        "from flat tops at the record's extremes)")
+    g.add_argument("--despike", action="store_true",
+                   help="replace isolated single-sample spikes by their neighbours' cubic prediction and list "
+                        "them (default: refuse a record with spikes)")
     g.add_argument("--transient", type=common.window, default=None, metavar="A:B",
                    help="transient window in s of the record's time (default: start to the steady window)")
     g.add_argument("--steady", type=common.window, default=None, metavar="A:B",
@@ -56,7 +62,8 @@ def estimate_from_args(args):
         _positive(v, what)
     if args.order < 1:
         raise InputError(f"--order must be >= 1, got {args.order}")
-    record = read_record(args.record_csv, fs_hz=args.fs, units=args.units, resample=args.resample)
+    record = read_record(args.record_csv, fs_hz=args.fs, units=args.units, resample=args.resample,
+                         range_g=args.range_g, despike=args.despike)
     chain = signals.DisplacementChain(lowpass_hz=args.lowpass, lowpass_order=args.order,
                                       highpass_hz=args.highpass, highpass_order=args.order)
     freq = signals.FrequencyChain(min_hz=args.min_freq, smooth_s=args.smooth)
@@ -88,6 +95,8 @@ def format_summary(est) -> str:
         f"{est.steady_s[1]:.3f} s" + (" (automatic: speed within 3 % of its max)" if est.steady_auto else ""),
         f"chain   gain at the steady speed {est.chain_gain:.4f} (1 = exact)",
     ]
+    if r.checks:
+        lines.append("checks  " + "; ".join(f"{k}: {v}" for k, v in r.checks.items() if isinstance(v, str)))
     a, b = est.displacement_s
     if a > r.t[0] + 1e-9 or b < r.t[-1] - 1e-9:
         lines.append(f"note    the record starts or ends with the drum turning: displacement is reliable only "
