@@ -449,3 +449,28 @@ def test_unit_mistakes_are_refused(tmp_path, mems, capsys):
     flat = write_record(tmp_path / "flat.csv", t, acc - acc.mean(axis=0))
     assert main(["estimate", str(flat)]) == 0
     assert "no gravity in the record" in capsys.readouterr().out and "units not checked" in read_record(flat).checks["units"]
+
+
+def test_spin_above_the_lowpass_is_refused_with_the_cutoff_that_would_do(tmp_path, capsys):
+    # At 1500 rpm (25 Hz) the 20 Hz low-pass cut the measured steady x to 1.04 mm (4.46 true).
+    rec = tmp_path / "fast.csv"
+    assert main(["synth", str(rec), "--rpm", "1500", "--range", "20", "--machine", "model"]) == 0
+    out = capsys.readouterr().out
+    true_x = float(out.split("x steady amplitude (mm)")[1].split()[0])
+    _one_line_refusal(capsys, ["estimate", str(rec)], "spin frequency 24.8 Hz (1487 rpm)", "below 0.95",
+                      "too close to the 20 Hz low-pass; raise --lowpass to at least 37 Hz")
+    j = tmp_path / "e.json"
+    assert main(["estimate", str(rec), "--lowpass", "40", "--json", str(j)]) == 0
+    e = json.loads(j.read_text())
+    assert e["chain"]["gain_at_steady_speed"] >= 0.95
+    assert e["metrics"]["x_ss_amp_mm"] == pytest.approx(true_x, rel=0.05)
+
+
+def test_steady_windows_shorter_than_five_periods_and_half_a_second_are_refused(mems, tmp_path, record_csv, capsys):
+    with pytest.raises(Exception, match=r"steady window 10:10.0067 s is too short: 0.00667 s \(3 samples\)"):
+        estimate(mems.record, steady=(10.0, 10.0 + 2 / 300))
+    _one_line_refusal(capsys, ["validate", str(record_csv), "--steady", "10:10.4"], "steady window 10:10.4 s is too short",
+                      "at least 0.5 s (the longer of 5 spin periods at 89")
+    assert estimate(mems.record, steady=(10.0, 10.5)).steady_s == (10.0, 10.5)
+    with pytest.raises(Exception, match="holds no valid spin-speed estimate"):
+        estimate(mems.record, steady=(18.0, 19.0))  # the drum has stopped

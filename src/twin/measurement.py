@@ -35,7 +35,10 @@ UNEVEN_TOLERANCE = 0.01  # a time step more than 1 % off the median one makes th
 MAX_RESAMPLE_GAP = 2.0  # resampling bridges steps of up to 2 median steps, not missing stretches
 NYQUIST_MARGIN = 0.8  # a spin estimate above 0.8 fs/2 is too close to Nyquist to trust (aliasing)
 STEADY_TOLERANCE = 0.03  # the automatic steady window: speed within 3 % of its maximum
-MIN_STEADY_S = 0.5
+MIN_STEADY_S = 0.5  # a steady window: at least 0.5 s (the speed estimate's smoothing window) ...
+MIN_STEADY_PERIODS = 5  # ... and 5 spin periods (_check_steady_length)
+MIN_STEADY_SAMPLES = 20  # ... and 20 samples (0.5 s at 40 Hz, the slowest rate the 20 Hz low-pass allows)
+MIN_CHAIN_GAIN = 0.95  # the chain may read a steady amplitude at most 5 % low (the accuracy target)
 EDGE_PROBE_S = 0.5  # the stretch at each end whose signal decides whether that end cuts a turning drum
 STRONG_EDGE = 0.1  # ... when its RMS exceeds this fraction of the record's largest (see _usable_span)
 MAX_SIM_STEP_S = 0.005  # the twin's converged default step (scripts/convergence.py)
@@ -557,6 +560,47 @@ def _check_rate(record: Record, chain: signals.DisplacementChain) -> None:
                          f"{chain.highpass_hz:g} Hz high-pass needs at least {need} samples ({need / fs:.3g} s)")
 
 
+def _check_steady_length(st: tuple[float, float], samples: int, rpm_steady: float, auto: bool) -> None:
+    """A steady amplitude is (max - min) / 2 over the window: it needs whole spin periods (a 3-sample
+    window at 900 rpm reads 70-97 % low) and a steady speed needs a smoothing window of estimate."""
+    periods = MIN_STEADY_PERIODS * 60.0 / rpm_steady
+    need = max(MIN_STEADY_S, periods)
+    length = st[1] - st[0]
+    if length >= need - 1e-9 and samples >= MIN_STEADY_SAMPLES:
+        return
+    rule = (f"at least {need:.3g} s (the longer of {MIN_STEADY_PERIODS} spin periods at {rpm_steady:.4g} rpm, "
+            f"{periods:.3g} s, and {MIN_STEADY_S:g} s) and {MIN_STEADY_SAMPLES} samples")
+    if auto:
+        raise InputError(f"no steady spin found: the speed stays within {100 * STEADY_TOLERANCE:g} % of its maximum "
+                         f"for only {length:.3g} s ({samples} samples), and a steady window needs {rule}; "
+                         f"give --steady A:B")
+    raise InputError(f"steady window {st[0]:g}:{st[1]:g} s is too short: {length:.3g} s ({samples} samples), where "
+                     f"a steady amplitude needs {rule}")
+
+
+def _attenuation_message(chain: signals.DisplacementChain, f_hz: float, fs: float, gain: float) -> str:
+    """Why the chain cannot measure a steady spin at f_hz, and which setting would."""
+    head = (f"the chain reads the steady amplitude at the spin frequency {f_hz:.3g} Hz ({60 * f_hz:.4g} rpm) "
+            f"{100 * (1 - gain):.0f} % low (gain {gain:.3f}, below {MIN_CHAIN_GAIN:g})")
+    if f_hz > chain.highpass_hz * 3:  # the low-pass (and the trapezoid, which only a faster record helps)
+        for lp in range(math.ceil(chain.lowpass_hz) + 1, math.ceil(fs / 2)):
+            try:
+                ok = dataclasses.replace(chain, lowpass_hz=float(lp)).gain(f_hz, fs)[0] >= MIN_CHAIN_GAIN
+            except ValueError:
+                break
+            if ok:
+                return (f"{head}: the spin is too close to the {chain.lowpass_hz:g} Hz low-pass; raise --lowpass to "
+                        f"at least {lp} Hz")
+        return (f"{head}: no low-pass below the Nyquist frequency {fs / 2:g} Hz passes it, and the trapezoidal "
+                f"integration loses {100 * (1 - signals.trapezoid_gain(f_hz, fs) ** 2):.1f} % at this sample rate; "
+                f"record faster")
+    hp = math.floor(10 * chain.highpass_hz) / 10
+    while hp > 0.1 and dataclasses.replace(chain, highpass_hz=hp).gain(f_hz, fs)[0] < MIN_CHAIN_GAIN:
+        hp = round(hp - 0.1, 1)
+    return (f"{head}: the spin is too close to the {chain.highpass_hz:g} Hz high-pass; lower --highpass to at most "
+            f"{hp:g} Hz (a lower cut-off lets more drift through)")
+
+
 def _usable_span(t: np.ndarray, acc_filtered: np.ndarray, fs: float, settle_s: float) -> tuple[float, float]:
     """The part of the record whose displacement the filters' edge transients leave reliable.
 
@@ -633,13 +677,17 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
                          f"cuts a turning drum); record from rest to rest, or longer")
     x, z = np.where(inside, x, np.nan), np.where(inside, z, np.nan)
     steady_auto = steady is None
-    if steady_auto:
-        st = steady_window(t, np.where(inside, rpm, np.nan))
-        if st[1] - st[0] < MIN_STEADY_S:
-            raise InputError(f"no steady spin found: the speed stays within {100 * STEADY_TOLERANCE:g} % of its "
-                             f"maximum for only {st[1] - st[0]:.3g} s; give --steady A:B")
-    else:
-        st = _window("steady", steady, t, usable, chain.settle_s)
+    st = steady_window(t, np.where(inside, rpm, np.nan)) if steady_auto else _window("steady", steady, t, usable,
+                                                                                      chain.settle_s)
+    in_st = (t >= st[0] - 1e-9) & (t <= st[1] + 1e-9)
+    if not np.isfinite(rpm[in_st]).any():
+        raise InputError(f"steady window {st[0]:g}:{st[1]:g} s holds no valid spin-speed estimate (the drum below "
+                         f"{freq_chain.min_hz:g} Hz, or too weak a signal): a steady amplitude needs a turning drum")
+    rpm_steady = float(np.nanmean(rpm[in_st]))
+    _check_steady_length(st, int(np.count_nonzero(in_st)), rpm_steady, steady_auto)
+    gain = float(chain.gain(rpm_steady / 60.0, fs)[0])
+    if gain < MIN_CHAIN_GAIN:
+        raise InputError(_attenuation_message(chain, rpm_steady / 60.0, fs, gain))
     if transient is None:
         tr = (usable[0], st[0])
         if np.count_nonzero((t >= tr[0]) & (t < tr[1])) < 3:
@@ -647,13 +695,10 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     else:
         tr = _window("transient", transient, t, usable, chain.settle_s)
     metrics = signals.table2_measures(t, x, z, tr, st)
-    in_st = (t >= st[0] - 1e-9) & (t <= st[1] + 1e-9)
-    rpm_steady = float(np.nanmean(rpm[in_st])) if np.isfinite(rpm[in_st]).any() else float("nan")
     idx = np.flatnonzero(f.valid)
     spin = {"rpm_max": float(np.nanmax(rpm)), "rpm_steady": rpm_steady,
             "valid_from_s": float(t[idx[0]]), "valid_to_s": float(t[idx[-1]]),
             "valid_fraction": float(f.valid.mean())}
-    gain = float(chain.gain(rpm_steady / 60.0, fs)[0]) if math.isfinite(rpm_steady) else float("nan")
     return Estimate(record=record, t=t, x_m=x, z_m=z, rpm=rpm, valid=f.valid, acc_filtered=acc_filtered,
                     displacement_s=usable, transient_s=tr, steady_s=st,
                     steady_auto=steady_auto, metrics=metrics, spin=spin, chain_gain=gain, chain=chain,
