@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from twin import SpinProfile, preset
+from twin import SpinProfile, preset, simulate
 from twin.cli import main
 from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, inspect_samples, profile_from_estimate,
-                              read_record, sim_step, steady_window, synthesize, validate)
+                              read_record, sim_step, steady_window, synthesize, twin_through_chain, validate)
 from twin.model import GRAVITY
 from twin.signals import TABLE2_KEYS, table2_measures
 
@@ -161,16 +161,21 @@ def test_validate_drives_the_twin_like_the_record(twin_model, mems):
     p = v.profile
     assert p.kind == "table" and p.times_s[0] == 0.0 and p.rpms[0] == 0.0 and p.rpms[-1] == 0.0
     # Driven by the estimated speed, the twin's drum follows the record's: steady speed within 0.1 %.
-    rows = {k: (a, b, e) for k, a, b, e in v.rows}
+    rows = {k: (a, b, e, c) for k, a, b, e, c in v.rows}
     assert rows["rpm_steady"][0] == pytest.approx(rows["rpm_steady"][1], rel=1e-3)
-    # Same design and machine as the record: the steady amplitudes differ by the chain's error only
-    # (the 5 % target), while the transients differ by what the 1.5 Hz high-pass removes.
-    for k in ("x_ss_amp_mm", "z_ss_amp_mm"):
-        a, b, e = rows[k]
-        assert e == pytest.approx(abs(a - b)) and e < 0.05 * a, k
+    assert rows["rpm_steady"][3] == pytest.approx(rows["rpm_steady"][1], rel=1e-3)  # the twin's true drum speed
+    # Like with like: the twin's accelerometer through the same chain and windows. Same design and
+    # machine as the record, so every measure agrees within the record's noise (measured: 1.6 % at
+    # most, on z_ss), transients included; the twin's exact x transient is 2.6 mm off, because the
+    # chain's 1.5 Hz high-passes remove the 1 Hz x mode (compared with it, the twin looked wrong).
+    for k in TABLE2_KEYS:
+        a, b, e, c = rows[k]
+        assert e == pytest.approx(abs(a - b)) and e < 0.02 * abs(b), k
+    assert abs(rows["x_tr_min_mm"][3] - rows["x_tr_min_mm"][1]) > 2.0
     # The twin's run follows the true one: its true steady amplitude is the record's truth within 1 %.
     truth, _, _ = accuracy(mems, v.estimate)
-    assert rows["x_ss_amp_mm"][0] == pytest.approx(truth["x_ss_amp_mm"], rel=0.01)
+    assert rows["x_ss_amp_mm"][3] == pytest.approx(truth["x_ss_amp_mm"], rel=0.01)
+    assert v.trajectory.t[1] == pytest.approx(1 / 300)  # simulated at a step dividing the record's
 
 
 def test_profile_fill_ramps_from_rest_to_the_first_valid_estimate(mems):
@@ -214,7 +219,8 @@ def test_cli_synth_estimate_validate(tmp_path, capsys):
     table = {r["measure"]: r for r in v["table"]}
     assert set(table) == set(TABLE2_KEYS) | {"rpm_steady"} and v["status"] == "ok"
     assert table["z_ss_amp_mm"]["abs_error"] < 0.05 * table["z_ss_amp_mm"]["twin"]
-    assert vc.read_text().splitlines()[0] == "measure,twin,measurement,abs_error"
+    assert vc.read_text().splitlines()[0] == "measure,twin,measurement,abs_error,twin_true"
+    assert "twin (true)" in out and set(v["twin_through_chain"]["metrics"]) == set(TABLE2_KEYS)
     # A record written in g reads back the same with --units g.
     rg = tmp_path / "g.csv"
     assert main(["synth", str(rg), "--design", "paper-f2", "--noise", "0.05", "--bias", "0.4,-0.3,0.5",
@@ -459,11 +465,15 @@ def test_spin_above_the_lowpass_is_refused_with_the_cutoff_that_would_do(tmp_pat
     true_x = float(out.split("x steady amplitude (mm)")[1].split()[0])
     _one_line_refusal(capsys, ["estimate", str(rec)], "spin frequency 24.8 Hz (1487 rpm)", "below 0.95",
                       "too close to the 20 Hz low-pass; raise --lowpass to at least 37 Hz")
-    j = tmp_path / "e.json"
-    assert main(["estimate", str(rec), "--lowpass", "40", "--json", str(j)]) == 0
-    e = json.loads(j.read_text())
-    assert e["chain"]["gain_at_steady_speed"] >= 0.95
-    assert e["metrics"]["x_ss_amp_mm"] == pytest.approx(true_x, rel=0.05)
+    j = tmp_path / "v.json"
+    assert main(["validate", str(rec), "--lowpass", "40", "--machine", "model", "--json", str(j)]) == 0
+    v = json.loads(j.read_text())
+    table = {r["measure"]: r for r in v["table"]}
+    assert v["measurement"]["chain"]["gain_at_steady_speed"] >= 0.95
+    assert table["x_ss_amp_mm"]["measurement"] == pytest.approx(true_x, rel=0.05)
+    # Like with like: the twin through the same 40 Hz chain, against the record through it.
+    assert table["x_ss_amp_mm"]["abs_error"] < 0.005 * true_x
+    assert table["x_ss_amp_mm"]["twin_true"] == pytest.approx(true_x, rel=0.01)
 
 
 def test_steady_windows_shorter_than_five_periods_and_half_a_second_are_refused(mems, tmp_path, record_csv, capsys):
@@ -474,3 +484,10 @@ def test_steady_windows_shorter_than_five_periods_and_half_a_second_are_refused(
     assert estimate(mems.record, steady=(10.0, 10.5)).steady_s == (10.0, 10.5)
     with pytest.raises(Exception, match="holds no valid spin-speed estimate"):
         estimate(mems.record, steady=(18.0, 19.0))  # the drum has stopped
+
+
+def test_the_twin_is_refused_where_it_cannot_be_put_through_the_chain(twin_model, mems):
+    est = estimate(mems.record)
+    short = simulate(twin_model, preset("paper"), profile=SpinProfile(duration_s=10.0))[0]
+    with pytest.raises(Exception, match="cannot be put through the chain like the record: its run ends at 10 s"):
+        twin_through_chain(est, short)

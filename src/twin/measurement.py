@@ -759,13 +759,18 @@ def profile_from_estimate(est: Estimate, step_s: float = PROFILE_STEP_S, fill_s:
 
 @dataclasses.dataclass(frozen=True)
 class Validation:
-    """The twin beside the measurement: rows of (key, twin, measurement, |twin - measurement|)."""
+    """The twin beside the measurement, like with like: rows of (key, twin, measurement,
+    |twin - measurement|, twin_true), where twin is the twin's simulated accelerometer put through
+    the same chain and windows as the record (twin_estimate) and twin_true its exact measures
+    (twin_metrics, for reference: what the chain cannot see, such as the x mode, shows as the
+    difference between the two twin columns)."""
 
     estimate: Estimate
     profile: SpinProfile
     trajectory: Trajectory
     twin_metrics: Metrics
-    rows: tuple[tuple[str, float, float, float], ...]
+    twin_estimate: Estimate | None  # None when the twin diverged
+    rows: tuple[tuple[str, float, float, float, float], ...]
     twin_rpm_steady: float
 
     @property
@@ -773,6 +778,7 @@ class Validation:
         return self.trajectory.ok
 
     def as_dict(self) -> dict:
+        te = self.twin_estimate
         return {
             "measurement": self.estimate.as_dict(),
             "profile": {**self.profile.as_dict(), "t_s": list(self.profile.times_s), "rpm": list(self.profile.rpms)},
@@ -780,34 +786,71 @@ class Validation:
             "machine": self.trajectory.machine.as_dict(),
             "status": self.trajectory.status,
             "message": self.trajectory.message,
+            "simulation_step_s": float(self.trajectory.t[1] - self.trajectory.t[0]),
             "twin_metrics": self.twin_metrics.as_dict(),
-            "table": [{"measure": k, "twin": a, "measurement": b, "abs_error": e} for k, a, b, e in self.rows],
+            "twin_through_chain": None if te is None else {"metrics": te.metrics, "spin": te.spin,
+                                                           "gain_at_steady_speed": te.chain_gain},
+            "table": [{"measure": k, "twin": a, "measurement": b, "abs_error": e, "twin_true": c}
+                      for k, a, b, e, c in self.rows],
         }
 
 
 def validate(record: Record, twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
              options: SimOptions | None = None, **estimate_kwargs) -> Validation:
-    """Estimate the record, simulate the twin driven by the estimated spin profile, and compare
-    the Table-2 measures over the same windows (twin time = record time - record start).
+    """Estimate the record, simulate the twin driven by the estimated spin profile, put the twin's
+    accelerometer through the same chain and windows, and compare the Table-2 measures (twin time =
+    record time - record start).
 
     estimate_kwargs go to :func:`estimate` (windows, chains, speed axis).
     """
     return validate_estimate(estimate(record, **estimate_kwargs), twin, design, machine, options)
 
 
+def twin_through_chain(est: Estimate, traj: Trajectory) -> Estimate:
+    """The twin's run measured like the record: its accelerometer (Trajectory.acc, no gravity and no
+    noise: the chain's high-pass removes the one, and the other is the record's) at the record's
+    sample instants, through est's chain, frequency chain, speed axis and windows. The twin is to
+    be simulated at a step dividing the record's (see validate_estimate), so the instants are
+    simulation samples; a cubic spline takes them (exactly, at shared instants) and bridges a
+    record whose stamps are slightly uneven. Raises InputError where the twin cannot be measured so.
+    """
+    rec = est.record
+    t = rec.t - rec.t[0]
+    dt = float(traj.t[1] - traj.t[0])
+    if traj.t[-1] < t[-1] - dt / 2:
+        raise InputError(f"the twin cannot be put through the chain like the record: its run ends at "
+                         f"{traj.t[-1]:.6g} s, before the record's {t[-1]:.6g} s")
+    acc = interpolate.CubicSpline(traj.t, traj.acc, axis=0)(np.minimum(t, traj.t[-1]))
+    twin_rec = Record(t=rec.t, acc=acc, fs_hz=rec.fs_hz, source="twin (simulated accelerometer)",
+                      checks={"note": "simulated, not checked"})
+    try:
+        return estimate(twin_rec, transient=est.transient_s, steady=est.steady_s, chain=est.chain,
+                        freq_chain=est.freq_chain, speed_axis=est.speed_axis)
+    except InputError as e:
+        raise InputError(f"the twin cannot be put through the chain like the record: {e}") from None
+
+
 def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = None,
                       machine: Machine | None = None, options: SimOptions | None = None) -> Validation:
-    """:func:`validate` for a record already estimated."""
+    """:func:`validate` for a record already estimated. The twin is simulated at 1/(n fs), the
+    largest such step no longer than options.timestep_s (and 5 ms), as synthesize does."""
+    options = options or SimOptions()
     profile = profile_from_estimate(est)
-    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options or SimOptions())[0]
+    options = dataclasses.replace(options, timestep_s=sim_step(est.record.fs_hz,
+                                                               min(MAX_SIM_STEP_S, options.timestep_s))[0])
+    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     t0 = float(est.t[0])
     windows = Windows(transient=tuple(w - t0 for w in est.transient_s),
                       steady=tuple(min(w - t0, profile.duration_s) for w in est.steady_s))
     tm = compute_metrics(traj, windows)
     in_st = (traj.t >= windows.steady[0] - 1e-9) & (traj.t <= windows.steady[1] + 1e-9)
-    twin_rpm = float(np.mean(traj.spin[in_st]) / RPM) if traj.ok else float("nan")
-    rows = [(k, float(getattr(tm, k)), float(est.metrics[k]), abs(float(getattr(tm, k)) - float(est.metrics[k])))
-            for k in signals.TABLE2_KEYS]
-    rows.append(("rpm_steady", twin_rpm, est.spin["rpm_steady"], abs(twin_rpm - est.spin["rpm_steady"])))
-    return Validation(estimate=est, profile=profile, trajectory=traj, twin_metrics=tm, rows=tuple(rows),
-                      twin_rpm_steady=twin_rpm)
+    nan = float("nan")
+    twin_rpm = float(np.mean(traj.spin[in_st]) / RPM) if traj.ok else nan
+    te = twin_through_chain(est, traj) if traj.ok else None
+    chain_m = te.metrics if te is not None else dict.fromkeys(signals.TABLE2_KEYS, nan)
+    rows = [(k, float(chain_m[k]), float(est.metrics[k]), abs(float(chain_m[k]) - float(est.metrics[k])),
+             float(getattr(tm, k))) for k in signals.TABLE2_KEYS]
+    rpm_chain = te.spin["rpm_steady"] if te is not None else nan
+    rows.append(("rpm_steady", rpm_chain, est.spin["rpm_steady"], abs(rpm_chain - est.spin["rpm_steady"]), twin_rpm))
+    return Validation(estimate=est, profile=profile, trajectory=traj, twin_metrics=tm, twin_estimate=te,
+                      rows=tuple(rows), twin_rpm_steady=twin_rpm)

@@ -20,8 +20,9 @@ ORDER = 42
 def add_parser(sub):
     p = sub.add_parser("validate", help="compare the twin with an accelerometer record (the paper's Table 2)",
                        description="Estimate a record, simulate the twin driven by the spin profile estimated "
-                                   "from it, and print twin, measurement and absolute error of each Table-2 "
-                                   "measure over the same windows.")
+                                   "from it, put the twin's accelerometer through the same chain and windows, and "
+                                   "print twin, measurement and absolute error of each Table-2 measure, with the "
+                                   "twin's exact (unfiltered) measures beside them.")
     add_record_args(p)
     common.add_model_args(p)
     g = p.add_argument_group("integration")
@@ -37,22 +38,25 @@ def add_parser(sub):
 
 
 def format_table(v) -> str:
-    head = f"  {'':<26} {'twin':>10} {'measurement':>12} {'abs. error':>11}"
+    head = f"  {'':<26} {'twin':>10} {'measurement':>12} {'abs. error':>11} {'twin (true)':>12}"
+    dt = v.trajectory.t[1] - v.trajectory.t[0]
     lines = [format_summary(v.estimate),
              f"twin    {v.trajectory.status}" + (f" ({v.trajectory.message})" if v.trajectory.message else "")
-             + f", driven by the estimated speed ({len(v.profile.times_s)} points)", "", head]
-    for k, a, b, e in v.rows:
+             + f", driven by the estimated speed ({len(v.profile.times_s)} points), simulated at {1e3 * dt:.4g} ms; "
+               f"its accelerometer put through the same chain and windows (twin); its exact measures: twin (true)",
+             "", head]
+    for k, a, b, e, c in v.rows:
         label = "steady spin (rpm)" if k == "rpm_steady" else LABELS[k]
-        lines.append(f"  {label:<26} {a:10.4f} {b:12.4f} {e:11.4f}")
+        lines.append(f"  {label:<26} {a:10.4f} {b:12.4f} {e:11.4f} {c:12.4f}")
     return "\n".join(lines)
 
 
 def table_csv(v) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["measure", "twin", "measurement", "abs_error"])
-    for k, a, b, e in v.rows:
-        w.writerow([k, f"{a:.9g}", f"{b:.9g}", f"{e:.9g}"])
+    w.writerow(["measure", "twin", "measurement", "abs_error", "twin_true"])
+    for row in v.rows:
+        w.writerow([row[0], *(f"{x:.9g}" for x in row[1:])])
     return buf.getvalue()
 
 
