@@ -385,6 +385,7 @@ def neighbour_prediction(t, x) -> tuple[np.ndarray, np.ndarray]:
 
 SPIKE_SHAPE = np.array([1, -4, 6, -4, 1]) / 6.0  # the departure a unit spike leaves at i-2 .. i+2
 STEP_SHAPE = np.array([1, -3, 3, -1]) / 6.0  # ... a unit step between i-1 and i, at i-2 .. i+1
+SPIKE_OVER_STEP = 2.0  # a spike must fit the departures at least twice as well as a step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -435,9 +436,11 @@ def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
 
     Each stretch of flagged samples (no more than 4 apart) is fitted, by least squares on the
     departures within 5 samples of its largest, with a single spike there or a step on either side
-    of it; the better fit names it when what it leaves is below the threshold everywhere, else the
-    stretch is a burst. (On a uniform grid a spike departs as SPIKE_SHAPE and a step as STEP_SHAPE;
-    the two correlate at 0.93, so a departure near the threshold may be named wrongly.)
+    of it, and named by the fit that leaves nothing above the threshold: a spike only when it also
+    leaves less than 1/SPIKE_OVER_STEP of what the best step leaves (on a uniform grid a spike
+    departs as SPIKE_SHAPE and a step as STEP_SHAPE, which correlate at 0.93: near the threshold,
+    noise can make a step look like a spike, and a doubtful one is kept as a step); a stretch that
+    neither explains is a burst.
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
@@ -449,23 +452,20 @@ def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
     for g in groups:
         c = int(g[np.argmax(ratio[g])])
         lo, hi = max(2, c - 5), min(x.size - 2, c + 6)
-        best = None
-        for kind, shape, start in (("spike", SPIKE_SHAPE, c - 2), ("step", STEP_SHAPE, c - 1),
-                                   ("step", STEP_SHAPE, c - 2)):
+        fits = []
+        for shape, start in ((SPIKE_SHAPE, c - 2), (STEP_SHAPE, c - 1), (STEP_SHAPE, c - 2)):
             tmpl = np.zeros(hi - lo)
             i0, i1 = max(start, lo), min(start + shape.size, hi)
             tmpl[i0 - lo:i1 - lo] = shape[i0 - start:i1 - start]
-            h = float(d[lo:hi] @ tmpl / (tmpl @ tmpl))
-            left = d[lo:hi] - h * tmpl
-            fit = (float(left @ left), kind, start, bool(np.all(np.abs(left) <= thr[lo:hi])))
-            best = fit if best is None or fit[0] < best[0] else best
-        _, kind, start, explained = best
-        if not explained:
-            bursts.append((int(g[0]), int(g[-1])))
-        elif kind == "spike":
+            left = d[lo:hi] - float(d[lo:hi] @ tmpl / (tmpl @ tmpl)) * tmpl
+            fits.append((float(left @ left), bool(np.all(np.abs(left) <= thr[lo:hi])), start + 2))
+        spike, step = fits[0], min(fits[1:])
+        if spike[1] and (not step[1] or SPIKE_OVER_STEP * spike[0] < step[0]):
             iso.append(c)
+        elif step[1]:
+            steps.append(step[2])
         else:
-            steps.append(start + 2)
+            bursts.append((int(g[0]), int(g[-1])))
     iso = np.asarray(iso, int)
     return Spikes(iso, x[iso], pred[iso], ratio[iso], tuple(steps), tuple(bursts))
 
