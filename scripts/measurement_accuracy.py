@@ -1,6 +1,7 @@
 """Accuracy of the measurement chain on synthetic records with known truth (issue 5).
 
     python scripts/measurement_accuracy.py [--out recordings/measurement_accuracy] [--full]
+    python scripts/measurement_accuracy.py --checks [--seeds 3]
 
 Synthesises records of the twin (twin.measurement.synthesize: 300 Hz, +-10 g, gravity on az) for
 4 designs x 3 machines x 3 profiles (two run-up/hold/stop, one run-up cut at speed) x 4 sensor grades, estimates each with the
@@ -14,11 +15,17 @@ speed tracked through the ramps above 3 Hz. "Tracked" is measured here as: the e
 on at least 98 % of the samples whose true speed is above 3 Hz (outside the first and last 0.5 s,
 the Hilbert edge zone, invalid by construction), and within 2 % of the truth on 95 % of them (the
 worst single sample is reported too).
+
+--checks measures the record checks (twin.measurement.inspect_samples) instead: how often they
+refuse clean records (5 profiles, 900 and 1500 rpm among them, x 3 machines x 4 designs x 10
+sensor grades x seeds), and what they catch on damaged ones (clipped at several ranges, one
+spike of several heights, a unit mistake), with the error each damage leaves when it passes.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -27,9 +34,12 @@ from tqdm import tqdm
 
 from twin import Machine, SpinProfile, load_model
 from twin.design import PRESETS
-from twin.measurement import SensorModel, estimate, synthesize
+from twin.errors import InputError
+from twin.measurement import (SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel, estimate, inspect_samples,
+                              sim_step, spike_floor, synthesize)
+from twin.simulation import SimOptions, simulate
 from twin.output import write_json
-from twin.signals import TABLE2_KEYS, acceleration_to_displacement, table2_measures
+from twin.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
 
 DESIGNS = ("paper", "paper-f1", "paper-f2", "paper-f3")
 MACHINES = {
@@ -149,12 +159,102 @@ def figure(path: Path, syn, est, title: str) -> None:
     plt.close(fig)
 
 
+CHECK_PROFILES = {**PROFILES,
+                  "1500rpm": SpinProfile(kind="updown", rpm=1500.0, tau_s=2.0, duration_s=20.0, down_at_s=12.0),
+                  "120rpm": SpinProfile(kind="updown", rpm=120.0, tau_s=1.0, duration_s=20.0, down_at_s=12.0)}
+CHECK_SENSORS = [(0.0, 0), (0.002, 16), (0.005, 16), (0.02, 16), (0.02, 12), (0.05, 12), (0.05, 10), (0.1, 12),
+                 (0.2, 12), (0.5, 12)]  # (noise RMS m/s^2, bits)
+
+
+def _verdict(t, acc, range_g=None) -> str:
+    try:
+        inspect_samples(t, acc, range_g=range_g)
+        return "passed"
+    except InputError as e:
+        text = str(e)
+        return next(k for k in ("clipped", "spike", "looks like", "outliers", "beyond") if k in text)
+
+
+def _ss_err(t, acc, truth) -> str:
+    """The steady x and z amplitude errors (%) of the record estimated without its checks."""
+    est = estimate(Record(t=t, acc=acc, fs_hz=300.0, checks={}), transient=(0.0, 5.0), steady=(8.0, 11.5))
+    tru = table2_measures(t, truth.x, truth.z, est.transient_s, est.steady_s)
+    return ", ".join(f"{100 * (est.metrics[k] / tru[k] - 1):+.1f}" for k in ("x_ss_amp_mm", "z_ss_amp_mm"))
+
+
+def checks_study(twin, seeds: int) -> None:
+    dt, n = sim_step(300.0)
+    refused, worst, total = {}, {}, 0
+    for d, m, p in tqdm([(d, m, p) for d in DESIGNS for m in MACHINES for p in CHECK_PROFILES], file=sys.stderr,
+                        desc="clean"):
+        tr = simulate(twin, PRESETS[d], MACHINES[m], CHECK_PROFILES[p], SimOptions(timestep_s=dt))[0]
+        t = tr.t[::n]
+        for (noise, bits), seed in itertools.product(CHECK_SENSORS, range(seeds)):
+            sensor = SensorModel(range_g=20.0 if p == "1500rpm" else 10.0, noise_m_s2=noise, bits=bits, seed=seed,
+                                 bias_m_s2=BIAS if noise else (0.0, 0.0, 0.0))
+            acc = sensor.read(tr.acc[::n])[0]
+            total += 1
+            v = _verdict(t, acc)
+            if v != "passed":
+                refused.setdefault((noise, bits), []).append(f"{d}/{m}/{p}/seed {seed}: {v}")
+            r = max(spike_ratio(t, acc[:, j], SPIKE_K, SPIKE_WINDOW_S, spike_floor(acc[:, j]))[0].max() for j in range(3))
+            worst[noise, bits] = max(worst.get((noise, bits), 0.0), float(r))
+    print(f"Clean records: {total} ({len(DESIGNS)} designs x {len(MACHINES)} machines x {len(CHECK_PROFILES)} profiles "
+          f"x {len(CHECK_SENSORS)} sensor grades x {seeds} seeds), refused: {sum(map(len, refused.values()))}\n")
+    print("| noise (m/s2 RMS), bits | records | refused | largest departure / spike threshold |")
+    print("|---|---|---|---|")
+    for g in CHECK_SENSORS:
+        print(f"| {g[0]:g}, {g[1] or 'none'} | {total // len(CHECK_SENSORS)} | {len(refused.get(g, []))} "
+              f"| {worst[g]:.2f} |")
+    for g, why in refused.items():
+        print(f"refused at {g}: " + "; ".join(why))
+    tr = simulate(twin, PRESETS["paper"], MACHINES["default"], PROFILES["900rpm"], SimOptions(timestep_s=dt))[0]
+    t, a = tr.t[::n], tr.acc[::n]
+    truth = argparse.Namespace(x=tr.x[::n], z=tr.z[::n])
+    grades = [(0.0, 0), (0.02, 16), (0.05, 12), (0.2, 12)]
+    print(f"\nDamaged records (paper design, default machine, 900 rpm; largest reading "
+          f"{np.abs(a + [0, 0, 9.80665]).max() / STANDARD_G:.2f} g): verdict per sensor grade "
+          f"{', '.join(f'{g[0]:g}/{g[1]}' for g in grades)}; steady x, z amplitude error (%) had it passed\n")
+    print("| damage | verdicts | --range | error if passed (x, z %) |")
+    print("|---|---|---|---|")
+    for rg in (2.0, 4.0, 4.6, 5.0, 5.05, 5.5):
+        accs = [SensorModel(range_g=rg, noise_m_s2=nz, bits=b, seed=1, bias_m_s2=BIAS if nz else (0, 0, 0)).read(a)[0]
+                for nz, b in grades]
+        print(f"| clipped at +-{rg:g} g | {', '.join(_verdict(t, x) for x in accs)} "
+              f"| {', '.join(_verdict(t, x, rg) for x in accs)} | {_ss_err(t, accs[2], truth)} |")
+    i = int(round(9.5 * 300))
+    for h in (0.3, 0.5, 1.0, 2.0, 5.0, 10 * STANDARD_G - 20):
+        accs = []
+        for nz, b in grades:
+            x = SensorModel(noise_m_s2=nz, bits=b, seed=1, bias_m_s2=BIAS if nz else (0, 0, 0)).read(a)[0]
+            x[i, 0] += h
+            accs.append(x)
+        print(f"| one spike of {h:.3g} m/s^2 on ax at 9.5 s | {', '.join(_verdict(t, x) for x in accs)} | | "
+              f"{_ss_err(t, accs[2], truth)} |")
+    for file_scale, units, what in ((1 / STANDARD_G, "m/s2", "a record in g read as m/s2"),
+                                    (1.0, "g", "a record in m/s2 read as g")):
+        vs = []
+        for nz, b in grades:  # the file's numbers, then read in the wrong units
+            x = SensorModel(noise_m_s2=nz, bits=b, seed=1).read(a)[0] * file_scale * UNITS[units]
+            try:
+                inspect_samples(t, x, units=units)
+                vs.append("passed")
+            except InputError:
+                vs.append("refused")
+        print(f"| {what} | {', '.join(vs)} | | |")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/measurement_accuracy", help="output stem (.json, .png)")
     ap.add_argument("--full", action="store_true", help="also print every record")
+    ap.add_argument("--checks", action="store_true", help="measure the record checks instead (see above)")
+    ap.add_argument("--seeds", type=int, default=3, help="--checks: noise seeds per clean record (default 3)")
     args = ap.parse_args()
     twin = load_model()
+    if args.checks:
+        checks_study(twin, args.seeds)
+        return 0
     cases = [(d, m, p, s) for d in DESIGNS for m in MACHINES for p in PROFILES for s in SENSORS]
     rows, fig_data = [], None
     for seed, (d, m, p, s) in enumerate(tqdm(cases, desc="records", file=sys.stderr)):
