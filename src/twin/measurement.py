@@ -169,6 +169,14 @@ def sim_step(fs_hz: float, max_step_s: float = MAX_SIM_STEP_S) -> tuple[float, i
     return 1.0 / (n * fs_hz), n
 
 
+def record_step(options: SimOptions, fs_hz: float) -> tuple[SimOptions, int]:
+    """options at the simulation step for a record at fs_hz (:func:`sim_step` no longer than
+    options' own step and 5 ms), and n, the simulation steps per record sample. synthesize and
+    validate both simulate so: every record sample is a simulation sample."""
+    dt, n = sim_step(fs_hz, min(MAX_SIM_STEP_S, options.timestep_s))
+    return dataclasses.replace(options, timestep_s=dt), n
+
+
 def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
                profile: SpinProfile | None = None, sensor: SensorModel | None = None,
                options: SimOptions | None = None) -> Synthetic:
@@ -187,8 +195,7 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     if top_hz >= sensor.fs_hz / 2:
         raise InputError(f"sample rate {sensor.fs_hz:g} Hz is too low for the spin frequency {top_hz:.3g} Hz "
                          f"(Nyquist: fs must exceed {2 * top_hz:.3g} Hz)")
-    dt, n = sim_step(sensor.fs_hz, min(MAX_SIM_STEP_S, options.timestep_s))
-    options = dataclasses.replace(options, timestep_s=dt)
+    options, n = record_step(options, sensor.fs_hz)
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     idx = np.arange(0, traj.t.size, n)
     t = traj.t[idx]  # every n-th simulation sample: sample k of the record is at k / fs
@@ -834,10 +841,8 @@ def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = No
                       machine: Machine | None = None, options: SimOptions | None = None) -> Validation:
     """:func:`validate` for a record already estimated. The twin is simulated at 1/(n fs), the
     largest such step no longer than options.timestep_s (and 5 ms), as synthesize does."""
-    options = options or SimOptions()
     profile = profile_from_estimate(est)
-    options = dataclasses.replace(options, timestep_s=sim_step(est.record.fs_hz,
-                                                               min(MAX_SIM_STEP_S, options.timestep_s))[0])
+    options = record_step(options or SimOptions(), est.record.fs_hz)[0]
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     t0 = float(est.t[0])
     windows = Windows(transient=tuple(w - t0 for w in est.transient_s),
