@@ -1,6 +1,7 @@
 """Sensor model, record reader, estimate and validate end to end against known truth (twin.measurement)."""
 
 import csv
+import itertools
 import json
 import math
 import subprocess
@@ -9,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from twin import SpinProfile, preset
+from twin import SpinProfile, preset, simulate
 from twin.cli import main
-from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, profile_from_estimate, read_record,
-                              sim_step, steady_window, synthesize, validate)
+from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, inspect_samples, profile_from_estimate,
+                              read_record, sim_step, steady_window, synthesize, twin_through_chain, validate)
 from twin.model import GRAVITY
 from twin.signals import TABLE2_KEYS, table2_measures
 
@@ -160,16 +161,21 @@ def test_validate_drives_the_twin_like_the_record(twin_model, mems):
     p = v.profile
     assert p.kind == "table" and p.times_s[0] == 0.0 and p.rpms[0] == 0.0 and p.rpms[-1] == 0.0
     # Driven by the estimated speed, the twin's drum follows the record's: steady speed within 0.1 %.
-    rows = {k: (a, b, e) for k, a, b, e in v.rows}
+    rows = {k: (a, b, e, c) for k, a, b, e, c in v.rows}
     assert rows["rpm_steady"][0] == pytest.approx(rows["rpm_steady"][1], rel=1e-3)
-    # Same design and machine as the record: the steady amplitudes differ by the chain's error only
-    # (the 5 % target), while the transients differ by what the 1.5 Hz high-pass removes.
-    for k in ("x_ss_amp_mm", "z_ss_amp_mm"):
-        a, b, e = rows[k]
-        assert e == pytest.approx(abs(a - b)) and e < 0.05 * a, k
+    assert rows["rpm_steady"][3] == pytest.approx(rows["rpm_steady"][1], rel=1e-3)  # the twin's true drum speed
+    # Like with like: the twin's accelerometer through the same chain and windows. Same design and
+    # machine as the record, so every measure agrees within the record's noise (measured: 1.6 % at
+    # most, on z_ss), transients included; the twin's exact x transient is 2.6 mm off, because the
+    # chain's 1.5 Hz high-passes remove the 1 Hz x mode (compared with it, the twin looked wrong).
+    for k in TABLE2_KEYS:
+        a, b, e, c = rows[k]
+        assert e == pytest.approx(abs(a - b)) and e < 0.02 * abs(b), k
+    assert abs(rows["x_tr_min_mm"][3] - rows["x_tr_min_mm"][1]) > 2.0
     # The twin's run follows the true one: its true steady amplitude is the record's truth within 1 %.
     truth, _, _ = accuracy(mems, v.estimate)
-    assert rows["x_ss_amp_mm"][0] == pytest.approx(truth["x_ss_amp_mm"], rel=0.01)
+    assert rows["x_ss_amp_mm"][3] == pytest.approx(truth["x_ss_amp_mm"], rel=0.01)
+    assert v.trajectory.t[1] == pytest.approx(1 / 300)  # simulated at a step dividing the record's
 
 
 def test_profile_fill_ramps_from_rest_to_the_first_valid_estimate(mems):
@@ -213,7 +219,8 @@ def test_cli_synth_estimate_validate(tmp_path, capsys):
     table = {r["measure"]: r for r in v["table"]}
     assert set(table) == set(TABLE2_KEYS) | {"rpm_steady"} and v["status"] == "ok"
     assert table["z_ss_amp_mm"]["abs_error"] < 0.05 * table["z_ss_amp_mm"]["twin"]
-    assert vc.read_text().splitlines()[0] == "measure,twin,measurement,abs_error"
+    assert vc.read_text().splitlines()[0] == "measure,twin,measurement,abs_error,twin_true"
+    assert "twin (true)" in out and set(v["twin_through_chain"]["metrics"]) == set(TABLE2_KEYS)
     # A record written in g reads back the same with --units g.
     rg = tmp_path / "g.csv"
     assert main(["synth", str(rg), "--design", "paper-f2", "--noise", "0.05", "--bias", "0.4,-0.3,0.5",
@@ -254,6 +261,18 @@ def test_record_without_t_uses_fs(tmp_path, mems, capsys):
     assert rec.t[1] == pytest.approx(1 / 300) and rec.acc.shape == mems.record.acc.shape
     assert main(["estimate", str(path)]) == 2
     assert "no t column; give the sample rate with --fs" in capsys.readouterr().err
+
+
+def test_a_byte_order_mark_does_not_hide_the_t_column(tmp_path, record_csv, capsys):
+    # Excel's "CSV UTF-8" starts the file with a BOM; read as plain UTF-8 the first column is named
+    # "\ufefft", the record seems to have no t column, and --fs 250 on a 300 Hz record was accepted.
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + record_csv.read_bytes())
+    rec = read_record(path)
+    assert rec.fs_hz == pytest.approx(300.0) and rec.t[1] == pytest.approx(1 / 300)
+    assert main(["estimate", str(path), "--fs", "250"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--fs 250 Hz disagrees with the time stamps (300 Hz)" in err and len(err.splitlines()) == 1
 
 
 def _variant(tmp_path, record_csv, name, edit):
@@ -337,3 +356,138 @@ def test_synthetic_record_times_are_the_simulation_times_when_it_steps_finer():
     t = syn.record.t
     assert t[-1] == pytest.approx(2.0) and np.allclose(np.diff(t), 0.01)
     np.testing.assert_array_equal(t, syn.trajectory.t[::2])
+
+
+# -- damaged records: clipping, spikes, unit mistakes, spin above the low-pass, short windows ----
+
+def _one_line_refusal(capsys, argv, *texts):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for text in texts:
+        assert text in err, err
+    return err
+
+
+def _reread(mems, **sensor):
+    """The mems record's true accelerations read again through another sensor."""
+    return SensorModel(**{"noise_m_s2": 0.05, "bits": 12, "bias_m_s2": (0.4, -0.3, 0.5), "seed": 3, **sensor}).read(
+        mems.trajectory.acc)[0]
+
+
+def test_a_clipped_record_is_refused_naming_axis_samples_and_level(tmp_path, mems, capsys):
+    # A +-2 g sensor on a 4 g vibration: the steady x read 2.71 mm against 4.47 true, and validate
+    # then blamed the twin (63 % off). Refused by estimate and validate, with and without --range.
+    path = write_record(tmp_path / "clip.csv", mems.record.t, _reread(mems, range_g=2.0))
+    err = _one_line_refusal(capsys, ["estimate", str(path)], "is clipped", "ax: ", "flat tops at +19.61 m/s^2 (+2 g)",
+                            "-19.61 m/s^2 (-2 g)", "az: ", "record with a wider sensor range")
+    assert int(err.split("ax: ")[1].split(" samples")[0]) > 500
+    _one_line_refusal(capsys, ["validate", str(path)], "is clipped")
+    _one_line_refusal(capsys, ["estimate", str(path), "--range", "2"], "at +19.61 m/s^2 (+2 g), the full scale")
+    _one_line_refusal(capsys, ["estimate", str(path), "--range", "1.5"], "beyond the sensor's +-1.5 g full scale")
+    # Light clipping: the record's largest reading is 5.1 g (az, with gravity); a 4.6 g sensor cuts
+    # 10 % off its crests (z steady amplitude +3.8 %) and is still caught.
+    t = mems.record.t
+    with pytest.raises(Exception, match=r"az: \d+ samples in flat tops at \+45.11 m/s\^2"):
+        inspect_samples(t, _reread(mems, range_g=4.6))
+
+
+def test_a_clean_record_whose_peaks_repeat_is_not_clipped(mems, record_csv):
+    t = np.arange(0, 20, 1 / 300)
+    q = 2 * 10 * STANDARD_G / 2 ** 12  # a 12-bit +-10 g DAQ
+    quant = lambda a: np.round(a / q) * q  # noqa: E731
+    # 15 Hz locked to a 300 Hz clock: every crest is the same single sample, 300 times over.
+    locked = np.column_stack([quant(40 * np.sin(2 * np.pi * 15 * t)), 0 * t, quant(GRAVITY + 40 * np.cos(2 * np.pi * 15 * t))])
+    # 1 Hz at 2 m/s^2: the quantisation flattens each crest over a dozen samples (one quantum in).
+    slow = np.column_stack([quant(2 * np.sin(2 * np.pi * t)), 0 * t, quant(GRAVITY + 0 * t)])
+    for acc in (locked, slow):
+        assert inspect_samples(t, acc)[1]["clipping"] == "no flat tops at the extremes"
+    assert read_record(record_csv, range_g=10.0).checks["clipping"] == "none at the +-10 g full scale"
+
+
+def test_single_sample_spikes_are_refused_or_mended(tmp_path, mems, capsys):
+    # One glitch sample at 10 g in the steady hold read 11.22 mm instead of 4.36 and 1165 rpm.
+    acc = mems.record.acc.copy()
+    i = int(round(9.5 * 300))
+    acc[i, 0] = 10 * STANDARD_G
+    path = write_record(tmp_path / "glitch.csv", mems.record.t, acc)
+    _one_line_refusal(capsys, ["estimate", str(path)], "1 single-sample spike(s) (ax 1)", "on ax at t = 9.5 s",
+                      "+98.07 m/s^2 (+10 g)", "pass --despike")
+    j = tmp_path / "d.json"
+    assert main(["estimate", str(path), "--despike", "--json", str(j)]) == 0
+    assert "despiked" in capsys.readouterr().out
+    d = json.loads(j.read_text())
+    assert [m["t_s"] for m in d["record"]["checks"]["despiked"]] == [pytest.approx(9.5)]
+    clean = estimate(mems.record)
+    for k in TABLE2_KEYS:
+        assert d["metrics"][k] == pytest.approx(clean.metrics[k], rel=1e-3), k
+    assert d["spin"]["rpm_max"] == pytest.approx(clean.spin["rpm_max"], rel=1e-3)
+    # Three bad samples in a row are no isolated spike: refused even with --despike.
+    acc[i:i + 3, 0] = np.array([5.0, 6.0, 4.5]) * STANDARD_G
+    path = write_record(tmp_path / "burst.csv", mems.record.t, acc)
+    _one_line_refusal(capsys, ["estimate", str(path), "--despike"], "ax has outliers from t = 9.49", "not single samples")
+
+
+def test_clean_records_pass_the_spike_and_clipping_checks(mems):
+    # The false-positive check, in small (scripts/measurement_accuracy.py --checks measures it on
+    # 1,350 records): noise from none to 0.2 m/s^2 RMS, 0 to 16 bits, three seeds.
+    t = mems.record.t
+    for (noise, bits), seed in itertools.product([(0.0, 0), (0.005, 16), (0.02, 16), (0.05, 12), (0.2, 12)], range(3)):
+        checks = inspect_samples(t, _reread(mems, noise_m_s2=noise, bits=bits, seed=seed))[1]
+        assert checks["spikes"] == "none" and checks["clipping"] == "no flat tops at the extremes", (noise, seed)
+    # A force that changes at once (a motor switched off) steps the acceleration: not a spike; kept, and said.
+    acc = _reread(mems, noise_m_s2=0.005, bits=16)
+    acc[t >= 12.0, 0] += 3.0
+    checks = inspect_samples(t, acc)[1]
+    assert checks["spikes"] == "none" and "on ax at t = 12 s" in checks["steps"]
+
+
+def test_unit_mistakes_are_refused(tmp_path, mems, capsys):
+    t, acc = mems.record.t, mems.record.acc
+    in_g = write_record(tmp_path / "g.csv", t, acc / STANDARD_G)
+    _one_line_refusal(capsys, ["estimate", str(in_g)], "looks like it is in g, not m/s^2: gravity reads 1.0",
+                      "pass --units g")
+    assert main(["estimate", str(in_g), "--units", "g"]) == 0
+    assert "units g consistent" in capsys.readouterr().out
+    _one_line_refusal(capsys, ["estimate", str(write_record(tmp_path / "ms2.csv", t, acc)), "--units", "g"],
+                      "looks like it is in m/s^2, not g: gravity reads 10.3", "leave out --units g")
+    # Gravity removed (mean 0): nothing to judge the units by; accepted, and said.
+    flat = write_record(tmp_path / "flat.csv", t, acc - acc.mean(axis=0))
+    assert main(["estimate", str(flat)]) == 0
+    assert "no gravity in the record" in capsys.readouterr().out and "units not checked" in read_record(flat).checks["units"]
+
+
+def test_spin_above_the_lowpass_is_refused_with_the_cutoff_that_would_do(tmp_path, capsys):
+    # At 1500 rpm (25 Hz) the 20 Hz low-pass cut the measured steady x to 1.04 mm (4.46 true).
+    rec = tmp_path / "fast.csv"
+    assert main(["synth", str(rec), "--rpm", "1500", "--range", "20", "--machine", "model"]) == 0
+    out = capsys.readouterr().out
+    true_x = float(out.split("x steady amplitude (mm)")[1].split()[0])
+    _one_line_refusal(capsys, ["estimate", str(rec)], "spin frequency 24.8 Hz (1487 rpm)", "below 0.95",
+                      "too close to the 20 Hz low-pass; raise --lowpass to at least 37 Hz")
+    j = tmp_path / "v.json"
+    assert main(["validate", str(rec), "--lowpass", "40", "--machine", "model", "--json", str(j)]) == 0
+    v = json.loads(j.read_text())
+    table = {r["measure"]: r for r in v["table"]}
+    assert v["measurement"]["chain"]["gain_at_steady_speed"] >= 0.95
+    assert table["x_ss_amp_mm"]["measurement"] == pytest.approx(true_x, rel=0.05)
+    # Like with like: the twin through the same 40 Hz chain, against the record through it.
+    assert table["x_ss_amp_mm"]["abs_error"] < 0.005 * true_x
+    assert table["x_ss_amp_mm"]["twin_true"] == pytest.approx(true_x, rel=0.01)
+
+
+def test_steady_windows_shorter_than_five_periods_and_half_a_second_are_refused(mems, tmp_path, record_csv, capsys):
+    with pytest.raises(Exception, match=r"steady window 10:10.0067 s is too short: 0.00667 s \(3 samples\)"):
+        estimate(mems.record, steady=(10.0, 10.0 + 2 / 300))
+    _one_line_refusal(capsys, ["validate", str(record_csv), "--steady", "10:10.4"], "steady window 10:10.4 s is too short",
+                      "at least 0.5 s (the longer of 5 spin periods at 89")
+    assert estimate(mems.record, steady=(10.0, 10.5)).steady_s == (10.0, 10.5)
+    with pytest.raises(Exception, match="holds no valid spin-speed estimate"):
+        estimate(mems.record, steady=(18.0, 19.0))  # the drum has stopped
+
+
+def test_the_twin_is_refused_where_it_cannot_be_put_through_the_chain(twin_model, mems):
+    est = estimate(mems.record)
+    short = simulate(twin_model, preset("paper"), profile=SpinProfile(duration_s=10.0))[0]
+    with pytest.raises(Exception, match="cannot be put through the chain like the record: its run ends at 10 s"):
+        twin_through_chain(est, short)

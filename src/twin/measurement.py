@@ -35,11 +35,25 @@ UNEVEN_TOLERANCE = 0.01  # a time step more than 1 % off the median one makes th
 MAX_RESAMPLE_GAP = 2.0  # resampling bridges steps of up to 2 median steps, not missing stretches
 NYQUIST_MARGIN = 0.8  # a spin estimate above 0.8 fs/2 is too close to Nyquist to trust (aliasing)
 STEADY_TOLERANCE = 0.03  # the automatic steady window: speed within 3 % of its maximum
-MIN_STEADY_S = 0.5
+MIN_STEADY_S = 0.5  # a steady window: at least 0.5 s (the speed estimate's smoothing window) ...
+MIN_STEADY_PERIODS = 5  # ... and 5 spin periods (_check_steady_length)
+MIN_STEADY_SAMPLES = 20  # ... and 20 samples (0.5 s at 40 Hz, the slowest rate the 20 Hz low-pass allows)
+MIN_CHAIN_GAIN = 0.95  # the chain may read a steady amplitude at most 5 % low (the accuracy target)
 EDGE_PROBE_S = 0.5  # the stretch at each end whose signal decides whether that end cuts a turning drum
 STRONG_EDGE = 0.1  # ... when its RMS exceeds this fraction of the record's largest (see _usable_span)
 MAX_SIM_STEP_S = 0.005  # the twin's converged default step (scripts/convergence.py)
 PROFILE_STEP_S = 0.05  # spacing of the table profile built from an estimated rpm(t)
+# Record checks (check_record; the README's "Damaged records" gives the measurements behind them)
+GRAVITY_BAND = 0.15  # |mean a| within 15 % of 1 g expressed in the other unit: a unit mistake
+SPIKE_K = 8.0  # a spike departs from its neighbours by more than 8 local noise scales
+SPIKE_WINDOW_S = 1.0  # ... the local scale: a moving MAD over 1 s
+SPIKE_FLOOR_QUANTA = 0.5  # ... at least half a quantisation step (so 4 steps at SPIKE_K = 8)
+SPIKE_FLOOR_REL = 1e-3  # ... and 1e-3 of the axis's spread (a noiseless record has a scale of 0)
+MAX_SPIKE_FRACTION = 0.01  # --despike mends at most 1 % of the samples; more is not a glitch
+FLOAT_REL = 1e-8  # differences below 1e-8 of the largest |value| are the CSV's decimal rounding
+CLIP_MIN_SAMPLES = 3  # flat-top samples at one extreme that make a record clipped
+CLIP_MIN_LEVELS = 10  # ... when that extreme lies at least 10 quanta from the axis's median
+RANGE_TOLERANCE = 1e-3  # --range: a sample within 0.1 % of full scale (or a quantum) sits at it
 
 
 # ---------------------------------------------------------------------------------------------
@@ -55,6 +69,8 @@ class Record:
     fs_hz: float
     source: str = "<memory>"
     note: str = ""
+    units: str = "m/s2"  # the units the file was read in (acc is always m/s^2)
+    checks: dict | None = None  # what check_record saw; None: not checked yet (estimate checks it)
 
     @property
     def duration_s(self) -> float:
@@ -62,7 +78,8 @@ class Record:
 
     def as_dict(self) -> dict:
         return {"source": self.source, "samples": int(self.t.size), "fs_hz": self.fs_hz,
-                "t_start_s": float(self.t[0]), "duration_s": self.duration_s, "note": self.note}
+                "t_start_s": float(self.t[0]), "duration_s": self.duration_s, "units": self.units,
+                "note": self.note, "checks": self.checks}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,6 +169,14 @@ def sim_step(fs_hz: float, max_step_s: float = MAX_SIM_STEP_S) -> tuple[float, i
     return 1.0 / (n * fs_hz), n
 
 
+def record_step(twin: TwinModel, options: SimOptions, fs_hz: float) -> tuple[SimOptions, int]:
+    """options at the simulation step for a record at fs_hz (:func:`sim_step` no longer than
+    options' own step and 5 ms), and n, the simulation steps per record sample. synthesize and
+    validate both simulate so: every record sample is a simulation sample."""
+    dt, n = sim_step(fs_hz, min(MAX_SIM_STEP_S, options.timestep(twin)))
+    return dataclasses.replace(options, timestep_s=dt), n
+
+
 def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
                profile: SpinProfile | None = None, sensor: SensorModel | None = None,
                options: SimOptions | None = None) -> Synthetic:
@@ -170,8 +195,7 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     if top_hz >= sensor.fs_hz / 2:
         raise InputError(f"sample rate {sensor.fs_hz:g} Hz is too low for the spin frequency {top_hz:.3g} Hz "
                          f"(Nyquist: fs must exceed {2 * top_hz:.3g} Hz)")
-    dt, n = sim_step(sensor.fs_hz, min(MAX_SIM_STEP_S, options.timestep(twin)))
-    options = dataclasses.replace(options, timestep_s=dt)
+    options, n = record_step(twin, options, sensor.fs_hz)
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     idx = np.arange(0, traj.t.size, n)
     t = traj.t[idx]  # every n-th simulation sample: sample k of the record is at k / fs
@@ -179,6 +203,166 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     rec = Record(t=t, acc=acc, fs_hz=sensor.fs_hz, source="synthetic")
     return Synthetic(record=rec, x_m=traj.x[idx], z_m=traj.z[idx], rpm=traj.spin[idx] / RPM,
                      clipped=clipped, trajectory=traj)
+
+
+# ---------------------------------------------------------------------------------------------
+# Checking a record: unit mistakes, clipping, spikes
+# ---------------------------------------------------------------------------------------------
+
+def _levels(v_m_s2: float) -> str:
+    return f"{v_m_s2:+.4g} m/s^2 ({v_m_s2 / STANDARD_G:+.4g} g)"
+
+
+def _quantum(x: np.ndarray) -> float:
+    """The smallest gap between distinct values of x (its quantisation step when it has one),
+    ignoring gaps below FLOAT_REL of its largest |value| (the decimal rounding of a CSV)."""
+    u = np.unique(x)
+    d = np.diff(u)
+    d = d[d > FLOAT_REL * max(1.0, float(np.max(np.abs(u))))]
+    return float(d.min()) if d.size else 0.0
+
+
+def _units_check(acc: np.ndarray, units: str, where: str) -> str:
+    """Gravity as a yardstick: the mean of the raw acceleration over a record is gravity plus the
+    sensor's bias (the tub's own acceleration averages to nearly 0 over a record: its velocity
+    starts and ends near 0), so its magnitude is 9.81 m/s^2 when the sensor feels gravity."""
+    g = float(np.linalg.norm(acc.mean(axis=0)))
+    read = g / UNITS[units]  # the magnitude in the file's own numbers
+    seen = f"|mean a| = {g:.4g} m/s^2 = {g / STANDARD_G:.3f} g"
+    if units == "m/s2" and abs(read - 1.0) <= GRAVITY_BAND:
+        raise InputError(f"{where} looks like it is in g, not m/s^2: gravity reads {read:.3f} (|mean a| over the "
+                         f"record; 9.81 in m/s^2); pass --units g")
+    if units == "g" and abs(read / STANDARD_G - 1.0) <= GRAVITY_BAND:
+        raise InputError(f"{where} looks like it is in m/s^2, not g: gravity reads {read:.3f} (|mean a| over the "
+                         f"record; 1.00 in g); leave out --units g (the default is m/s2)")
+    if abs(g / STANDARD_G - 1.0) <= GRAVITY_BAND:
+        return f"gravity seen ({seen}): units {units} consistent"
+    if g < GRAVITY_BAND * STANDARD_G:
+        return f"no gravity in the record ({seen}): units not checked"
+    return f"{seen} is neither about 0 nor 1 g: units not confirmed"
+
+
+def spike_floor(x: np.ndarray) -> float:
+    """The smallest noise scale the spike check assumes on an axis (see SPIKE_FLOOR_*)."""
+    lo, hi = np.percentile(x, [0.1, 99.9])
+    return max(SPIKE_FLOOR_QUANTA * _quantum(x), SPIKE_FLOOR_REL * float(hi - lo),
+               FLOAT_REL * max(1.0, float(np.max(np.abs(x)))))
+
+
+def _axis_spikes(t: np.ndarray, x: np.ndarray) -> signals.Spikes:
+    return signals.find_spikes(t, x, SPIKE_K, SPIKE_WINDOW_S, spike_floor(x))
+
+
+def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | None, name: str,
+              where: str) -> list[str]:
+    """Where x sits at a saturated extreme: [] or descriptions such as '812 samples in flat tops at
+    +19.61 m/s^2 (+2 g) from t = 2.29 s'."""
+    q = _quantum(x)
+    scale = max(1.0, float(np.max(np.abs(x))))
+    tol = max(q / 2, FLOAT_REL * scale)
+    found = []
+    if range_g is not None:
+        full = range_g * STANDARD_G
+        tol_r = max(q, RANGE_TOLERANCE * full)
+        out = np.flatnonzero(np.abs(x) > full + tol_r)
+        if out.size:
+            i = int(out[np.argmax(np.abs(x[out]))])
+            raise InputError(f"{where}: {name} reaches {_levels(x[i])} at t = {t[i]:.6g} s, beyond the sensor's "
+                             f"+-{range_g:g} g full scale (--range): check --range and --units")
+        for sign in (1, -1):
+            at = np.flatnonzero(keep & (sign * x >= full - tol_r))
+            if at.size:
+                found.append(f"{at.size} sample(s) at {_levels(sign * full)}, the full scale, from t = {t[at[0]]:.6g} s")
+        return found
+    med = float(np.median(x[keep]))
+    for sign in (1, -1):
+        level = sign * float(np.max(sign * x[keep]))
+        if sign * (level - med) <= max(CLIP_MIN_LEVELS * q, FLOAT_REL * scale):
+            continue  # the axis barely moves: a repeated extreme there is quantisation, not saturation
+        idx = signals.flat_tops(x, level, tol, max(q, 2 * tol))
+        if idx.size >= CLIP_MIN_SAMPLES:
+            found.append(f"{idx.size} samples in flat tops at {_levels(level)}, from t = {t[idx[0]]:.6g} s")
+    return found
+
+
+def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g: float | None = None,
+                    despike: bool = False, where: str = "record") -> tuple[np.ndarray, dict]:
+    """Check raw samples (t, acc in m/s^2 as read in `units`) for the damage that the chain would
+    turn into a plausible wrong number, in this order:
+
+    units    gravity seen as |mean a| of about 1 in a record read as m/s^2 (a file in g), or of about
+             9.81 in one read as g, is refused (within GRAVITY_BAND); a record without gravity is
+             not checked (said in the result);
+    clipping a saturated sensor: flat tops (signals.flat_tops) of CLIP_MIN_SAMPLES or more samples at
+             an axis's extreme, or with range_g (the sensor's full scale, g) any sample at it
+             (within RANGE_TOLERANCE) and none beyond it; refused;
+    spikes   single samples far from their neighbours (signals.find_spikes, SPIKE_K local noise
+             scales): refused, or with despike replaced by their neighbours' cubic prediction (and
+             listed); stretches of outliers that are not single samples are refused either way.
+
+    Returns (acc, checks): acc with any spikes mended, checks what each check saw (for the output).
+    Raises InputError with one line naming the problem and what to do.
+    """
+    if range_g is not None and not (math.isfinite(range_g) and range_g > 0):
+        raise InputError(f"--range must be > 0 g, got {range_g!r}")
+    checks = {"units": _units_check(acc, units, where)}
+    if t.size < 5:
+        return acc, {**checks, "clipping": "not checked (too few samples)", "spikes": "not checked"}
+    spikes = [_axis_spikes(t, acc[:, j]) for j in range(3)]
+    clipped = []
+    for j, name in enumerate(COLUMNS):
+        keep = np.ones(t.size, bool)
+        keep[spikes[j].index] = False  # a glitch is not the sensor's extreme
+        found = _clipping(t, acc[:, j], keep, range_g, name, where)
+        clipped += [f"{name}: {' and '.join(found)}"] if found else []
+    if clipped:
+        raise InputError(f"{where} is clipped (the sensor saturated): {'; '.join(clipped)}; the cut-off wave "
+                         f"reads low and distorted: record with a wider sensor range")
+    checks["clipping"] = (f"none at the +-{range_g:g} g full scale" if range_g is not None
+                          else "no flat tops at the extremes")
+    for j, name in enumerate(COLUMNS):
+        if spikes[j].bursts:
+            a, b = spikes[j].bursts[0]
+            raise InputError(f"{where}: {name} has outliers from t = {t[a]:.6g} to {t[b]:.6g} s that are not "
+                             f"single samples nor a step (a burst; {len(spikes[j].bursts)} such stretch(es)); "
+                             f"--despike mends only isolated spikes: repair or cut the record")
+    steps = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.steps)
+    if steps:
+        checks["steps"] = (f"{len(steps)} sudden change(s) of level kept as they are (a force changing at once, "
+                           f"such as the motor switched off), the first on {steps[0][1]} at t = {t[steps[0][0]]:.6g} s")
+    n = sum(sp.index.size for sp in spikes)
+    if not n:
+        checks["spikes"] = "none"
+        return acc, checks
+    first = min(((sp.index[0], j) for j, sp in enumerate(spikes) if sp.index.size), key=lambda p: p[0])
+    i, j = int(first[0]), first[1]
+    k = int(np.flatnonzero(spikes[j].index == i)[0])
+    per = ", ".join(f"{COLUMNS[j]} {sp.index.size}" for j, sp in enumerate(spikes) if sp.index.size)
+    what = (f"{n} single-sample spike(s) ({per}); the first on {COLUMNS[j]} at t = {t[i]:.6g} s: "
+            f"{_levels(spikes[j].value[k])} where its neighbours give {_levels(spikes[j].predicted[k])}")
+    if not despike:
+        raise InputError(f"{where} has {what}; pass --despike to replace isolated spikes by their neighbours' "
+                         f"cubic prediction, or repair the record")
+    if n > MAX_SPIKE_FRACTION * t.size:
+        raise InputError(f"{where} has {what}: more than {100 * MAX_SPIKE_FRACTION:g} % of its samples, too many "
+                         f"to be glitches; --despike refuses: repair the record")
+    acc = acc.copy()
+    mended = []
+    for j, sp in enumerate(spikes):
+        acc[sp.index, j] = sp.predicted
+        mended += [{"axis": COLUMNS[j], "t_s": float(t[i]), "value_m_s2": float(v), "replaced_by_m_s2": float(p)}
+                   for i, v, p in zip(sp.index, sp.value, sp.predicted)]
+    checks["spikes"] = f"despiked: {what}, replaced"
+    checks["despiked"] = sorted(mended, key=lambda m: m["t_s"])
+    return acc, checks
+
+
+def check_record(record: Record, range_g: float | None = None, despike: bool = False) -> Record:
+    """The record after :func:`inspect_samples` (spikes mended with despike), with what the checks
+    saw in record.checks; estimate() checks an unchecked record with the defaults."""
+    acc, checks = inspect_samples(record.t, record.acc, record.units, range_g, despike, f"record {record.source!r}")
+    note = "; ".join(x for x in (record.note, checks["spikes"] if "despiked" in checks else "") if x)
+    return dataclasses.replace(record, acc=acc, checks=checks, note=note)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -219,12 +403,14 @@ def _uniform(t: np.ndarray, where: str, resample: bool) -> tuple[np.ndarray | No
 
 
 def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2",
-                resample: bool = False) -> Record:
+                resample: bool = False, range_g: float | None = None, despike: bool = False) -> Record:
     """Read a record CSV (header t?, ax, ay, az), checking everything a bad file can get wrong.
 
     fs_hz: the sample rate; needed when there is no t column, checked against t when there is
     one. units: 'm/s2' or 'g'. resample: put uneven time stamps on a uniform grid (cubic spline)
-    instead of refusing them. Raises InputError with one line naming the problem.
+    instead of refusing them. range_g, despike: see :func:`inspect_samples`, which checks the
+    samples as read (before any resampling, which would smear a flat top or a spike).
+    Raises InputError with one line naming the problem.
     """
     p = Path(path)
     where = f"record {str(p)!r}"
@@ -237,7 +423,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
     if p.is_dir():
         raise InputError(f"{where} is a directory, not a CSV file")
     try:
-        with p.open(newline="") as fh:
+        with p.open(newline="", encoding="utf-8-sig") as fh:  # a byte-order mark (Excel's "CSV UTF-8") is dropped
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
@@ -279,17 +465,21 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
             raise InputError(f"{where}: time stamps must increase: line {k + 3} (t = {t[k + 1]:.6g} s) is not "
                              f"after line {k + 2} (t = {t[k]:.6g} s)")
         grid, note = _uniform(t, where, resample)
-        if grid is not None:
-            acc = interpolate.CubicSpline(t, acc, axis=0)(grid)
-            t = grid
         fs_t = (t.size - 1) / float(t[-1] - t[0])  # the mean step: exact for rounded time stamps
         if fs_hz is not None and abs(fs_t - fs_hz) > UNEVEN_TOLERANCE * fs_hz:
             raise InputError(f"{where}: --fs {fs_hz:g} Hz disagrees with the time stamps ({fs_t:.6g} Hz)")
+        acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
+        if grid is not None:
+            acc = interpolate.CubicSpline(t, acc, axis=0)(grid)
+            t = grid
+            fs_t = (t.size - 1) / float(t[-1] - t[0])
         fs = fs_hz if fs_hz is not None else fs_t
     else:
         fs = float(fs_hz)
         t = np.arange(acc.shape[0]) / fs
-    return Record(t=t, acc=acc, fs_hz=float(fs), source=str(p), note=note)
+        acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
+    note = "; ".join(x for x in (note, checks["spikes"] if "despiked" in checks else "") if x)
+    return Record(t=t, acc=acc, fs_hz=float(fs), source=str(p), note=note, units=units, checks=checks)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,6 +567,47 @@ def _check_rate(record: Record, chain: signals.DisplacementChain) -> None:
                          f"{chain.highpass_hz:g} Hz high-pass needs at least {need} samples ({need / fs:.3g} s)")
 
 
+def _check_steady_length(st: tuple[float, float], samples: int, rpm_steady: float, auto: bool) -> None:
+    """A steady amplitude is (max - min) / 2 over the window: it needs whole spin periods (a 3-sample
+    window at 900 rpm reads 70-97 % low) and a steady speed needs a smoothing window of estimate."""
+    periods = MIN_STEADY_PERIODS * 60.0 / rpm_steady
+    need = max(MIN_STEADY_S, periods)
+    length = st[1] - st[0]
+    if length >= need - 1e-9 and samples >= MIN_STEADY_SAMPLES:
+        return
+    rule = (f"at least {need:.3g} s (the longer of {MIN_STEADY_PERIODS} spin periods at {rpm_steady:.4g} rpm, "
+            f"{periods:.3g} s, and {MIN_STEADY_S:g} s) and {MIN_STEADY_SAMPLES} samples")
+    if auto:
+        raise InputError(f"no steady spin found: the speed stays within {100 * STEADY_TOLERANCE:g} % of its maximum "
+                         f"for only {length:.3g} s ({samples} samples), and a steady window needs {rule}; "
+                         f"give --steady A:B")
+    raise InputError(f"steady window {st[0]:g}:{st[1]:g} s is too short: {length:.3g} s ({samples} samples), where "
+                     f"a steady amplitude needs {rule}")
+
+
+def _attenuation_message(chain: signals.DisplacementChain, f_hz: float, fs: float, gain: float) -> str:
+    """Why the chain cannot measure a steady spin at f_hz, and which setting would."""
+    head = (f"the chain reads the steady amplitude at the spin frequency {f_hz:.3g} Hz ({60 * f_hz:.4g} rpm) "
+            f"{100 * (1 - gain):.0f} % low (gain {gain:.3f}, below {MIN_CHAIN_GAIN:g})")
+    if f_hz > chain.highpass_hz * 3:  # the low-pass (and the trapezoid, which only a faster record helps)
+        for lp in range(math.ceil(chain.lowpass_hz) + 1, math.ceil(fs / 2)):
+            try:
+                ok = dataclasses.replace(chain, lowpass_hz=float(lp)).gain(f_hz, fs)[0] >= MIN_CHAIN_GAIN
+            except ValueError:
+                break
+            if ok:
+                return (f"{head}: the spin is too close to the {chain.lowpass_hz:g} Hz low-pass; raise --lowpass to "
+                        f"at least {lp} Hz")
+        return (f"{head}: no low-pass below the Nyquist frequency {fs / 2:g} Hz passes it, and the trapezoidal "
+                f"integration loses {100 * (1 - signals.trapezoid_gain(f_hz, fs) ** 2):.1f} % at this sample rate; "
+                f"record faster")
+    hp = math.floor(10 * chain.highpass_hz) / 10
+    while hp > 0.1 and dataclasses.replace(chain, highpass_hz=hp).gain(f_hz, fs)[0] < MIN_CHAIN_GAIN:
+        hp = round(hp - 0.1, 1)
+    return (f"{head}: the spin is too close to the {chain.highpass_hz:g} Hz high-pass; lower --highpass to at most "
+            f"{hp:g} Hz (a lower cut-off lets more drift through)")
+
+
 def _usable_span(t: np.ndarray, acc_filtered: np.ndarray, fs: float, settle_s: float) -> tuple[float, float]:
     """The part of the record whose displacement the filters' edge transients leave reliable.
 
@@ -426,6 +657,8 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     if speed_axis not in ("x", "z"):
         raise InputError(f"speed axis must be 'x' or 'z', got {speed_axis!r}")
     _check_rate(record, chain)
+    if record.checks is None:
+        record = check_record(record)
     fs, t = record.fs_hz, record.t
     try:
         x = signals.acceleration_to_displacement(record.acc[:, 0], fs, chain)
@@ -451,13 +684,17 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
                          f"cuts a turning drum); record from rest to rest, or longer")
     x, z = np.where(inside, x, np.nan), np.where(inside, z, np.nan)
     steady_auto = steady is None
-    if steady_auto:
-        st = steady_window(t, np.where(inside, rpm, np.nan))
-        if st[1] - st[0] < MIN_STEADY_S:
-            raise InputError(f"no steady spin found: the speed stays within {100 * STEADY_TOLERANCE:g} % of its "
-                             f"maximum for only {st[1] - st[0]:.3g} s; give --steady A:B")
-    else:
-        st = _window("steady", steady, t, usable, chain.settle_s)
+    st = steady_window(t, np.where(inside, rpm, np.nan)) if steady_auto else _window("steady", steady, t, usable,
+                                                                                      chain.settle_s)
+    in_st = (t >= st[0] - 1e-9) & (t <= st[1] + 1e-9)
+    if not np.isfinite(rpm[in_st]).any():
+        raise InputError(f"steady window {st[0]:g}:{st[1]:g} s holds no valid spin-speed estimate (the drum below "
+                         f"{freq_chain.min_hz:g} Hz, or too weak a signal): a steady amplitude needs a turning drum")
+    rpm_steady = float(np.nanmean(rpm[in_st]))
+    _check_steady_length(st, int(np.count_nonzero(in_st)), rpm_steady, steady_auto)
+    gain = float(chain.gain(rpm_steady / 60.0, fs)[0])
+    if gain < MIN_CHAIN_GAIN:
+        raise InputError(_attenuation_message(chain, rpm_steady / 60.0, fs, gain))
     if transient is None:
         tr = (usable[0], st[0])
         if np.count_nonzero((t >= tr[0]) & (t < tr[1])) < 3:
@@ -465,13 +702,10 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     else:
         tr = _window("transient", transient, t, usable, chain.settle_s)
     metrics = signals.table2_measures(t, x, z, tr, st)
-    in_st = (t >= st[0] - 1e-9) & (t <= st[1] + 1e-9)
-    rpm_steady = float(np.nanmean(rpm[in_st])) if np.isfinite(rpm[in_st]).any() else float("nan")
     idx = np.flatnonzero(f.valid)
     spin = {"rpm_max": float(np.nanmax(rpm)), "rpm_steady": rpm_steady,
             "valid_from_s": float(t[idx[0]]), "valid_to_s": float(t[idx[-1]]),
             "valid_fraction": float(f.valid.mean())}
-    gain = float(chain.gain(rpm_steady / 60.0, fs)[0]) if math.isfinite(rpm_steady) else float("nan")
     return Estimate(record=record, t=t, x_m=x, z_m=z, rpm=rpm, valid=f.valid, acc_filtered=acc_filtered,
                     displacement_s=usable, transient_s=tr, steady_s=st,
                     steady_auto=steady_auto, metrics=metrics, spin=spin, chain_gain=gain, chain=chain,
@@ -532,13 +766,18 @@ def profile_from_estimate(est: Estimate, step_s: float = PROFILE_STEP_S, fill_s:
 
 @dataclasses.dataclass(frozen=True)
 class Validation:
-    """The twin beside the measurement: rows of (key, twin, measurement, |twin - measurement|)."""
+    """The twin beside the measurement, like with like: rows of (key, twin, measurement,
+    |twin - measurement|, twin_true), where twin is the twin's simulated accelerometer put through
+    the same chain and windows as the record (twin_estimate) and twin_true its exact measures
+    (twin_metrics, for reference: what the chain cannot see, such as the x mode, shows as the
+    difference between the two twin columns)."""
 
     estimate: Estimate
     profile: SpinProfile
     trajectory: Trajectory
     twin_metrics: Metrics
-    rows: tuple[tuple[str, float, float, float], ...]
+    twin_estimate: Estimate | None  # None when the twin diverged
+    rows: tuple[tuple[str, float, float, float, float], ...]
     twin_rpm_steady: float
 
     @property
@@ -546,6 +785,7 @@ class Validation:
         return self.trajectory.ok
 
     def as_dict(self) -> dict:
+        te = self.twin_estimate
         return {
             "measurement": self.estimate.as_dict(),
             "profile": {**self.profile.as_dict(), "t_s": list(self.profile.times_s), "rpm": list(self.profile.rpms)},
@@ -553,34 +793,69 @@ class Validation:
             "machine": self.trajectory.machine.as_dict(),
             "status": self.trajectory.status,
             "message": self.trajectory.message,
+            "simulation_step_s": float(self.trajectory.t[1] - self.trajectory.t[0]),
             "twin_metrics": self.twin_metrics.as_dict(),
-            "table": [{"measure": k, "twin": a, "measurement": b, "abs_error": e} for k, a, b, e in self.rows],
+            "twin_through_chain": None if te is None else {"metrics": te.metrics, "spin": te.spin,
+                                                           "gain_at_steady_speed": te.chain_gain},
+            "table": [{"measure": k, "twin": a, "measurement": b, "abs_error": e, "twin_true": c}
+                      for k, a, b, e, c in self.rows],
         }
 
 
 def validate(record: Record, twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
              options: SimOptions | None = None, **estimate_kwargs) -> Validation:
-    """Estimate the record, simulate the twin driven by the estimated spin profile, and compare
-    the Table-2 measures over the same windows (twin time = record time - record start).
+    """Estimate the record, simulate the twin driven by the estimated spin profile, put the twin's
+    accelerometer through the same chain and windows, and compare the Table-2 measures (twin time =
+    record time - record start).
 
     estimate_kwargs go to :func:`estimate` (windows, chains, speed axis).
     """
     return validate_estimate(estimate(record, **estimate_kwargs), twin, design, machine, options)
 
 
+def twin_through_chain(est: Estimate, traj: Trajectory) -> Estimate:
+    """The twin's run measured like the record: its accelerometer (Trajectory.acc, no gravity and no
+    noise: the chain's high-pass removes the one, and the other is the record's) at the record's
+    sample instants, through est's chain, frequency chain, speed axis and windows. The twin is to
+    be simulated at a step dividing the record's (see validate_estimate), so the instants are
+    simulation samples; a cubic spline takes them (exactly, at shared instants) and bridges a
+    record whose stamps are slightly uneven. Raises InputError where the twin cannot be measured so.
+    """
+    rec = est.record
+    t = rec.t - rec.t[0]
+    dt = float(traj.t[1] - traj.t[0])
+    if traj.t[-1] < t[-1] - dt / 2:
+        raise InputError(f"the twin cannot be put through the chain like the record: its run ends at "
+                         f"{traj.t[-1]:.6g} s, before the record's {t[-1]:.6g} s")
+    acc = interpolate.CubicSpline(traj.t, traj.acc, axis=0)(np.minimum(t, traj.t[-1]))
+    twin_rec = Record(t=rec.t, acc=acc, fs_hz=rec.fs_hz, source="twin (simulated accelerometer)",
+                      checks={"note": "simulated, not checked"})
+    try:
+        return estimate(twin_rec, transient=est.transient_s, steady=est.steady_s, chain=est.chain,
+                        freq_chain=est.freq_chain, speed_axis=est.speed_axis)
+    except InputError as e:
+        raise InputError(f"the twin cannot be put through the chain like the record: {e}") from None
+
+
 def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = None,
                       machine: Machine | None = None, options: SimOptions | None = None) -> Validation:
-    """:func:`validate` for a record already estimated."""
+    """:func:`validate` for a record already estimated. The twin is simulated at 1/(n fs), the
+    largest such step no longer than options.timestep_s (and 5 ms), as synthesize does."""
     profile = profile_from_estimate(est)
-    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options or SimOptions())[0]
+    options = record_step(twin, options or SimOptions(), est.record.fs_hz)[0]
+    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
     t0 = float(est.t[0])
     windows = Windows(transient=tuple(w - t0 for w in est.transient_s),
                       steady=tuple(min(w - t0, profile.duration_s) for w in est.steady_s))
     tm = compute_metrics(traj, windows)
     in_st = (traj.t >= windows.steady[0] - 1e-9) & (traj.t <= windows.steady[1] + 1e-9)
-    twin_rpm = float(np.mean(traj.spin[in_st]) / RPM) if traj.ok else float("nan")
-    rows = [(k, float(getattr(tm, k)), float(est.metrics[k]), abs(float(getattr(tm, k)) - float(est.metrics[k])))
-            for k in signals.TABLE2_KEYS]
-    rows.append(("rpm_steady", twin_rpm, est.spin["rpm_steady"], abs(twin_rpm - est.spin["rpm_steady"])))
-    return Validation(estimate=est, profile=profile, trajectory=traj, twin_metrics=tm, rows=tuple(rows),
-                      twin_rpm_steady=twin_rpm)
+    nan = float("nan")
+    twin_rpm = float(np.mean(traj.spin[in_st]) / RPM) if traj.ok else nan
+    te = twin_through_chain(est, traj) if traj.ok else None
+    chain_m = te.metrics if te is not None else dict.fromkeys(signals.TABLE2_KEYS, nan)
+    rows = [(k, float(chain_m[k]), float(est.metrics[k]), abs(float(chain_m[k]) - float(est.metrics[k])),
+             float(getattr(tm, k))) for k in signals.TABLE2_KEYS]
+    rpm_chain = te.spin["rpm_steady"] if te is not None else nan
+    rows.append(("rpm_steady", rpm_chain, est.spin["rpm_steady"], abs(rpm_chain - est.spin["rpm_steady"]), twin_rpm))
+    return Validation(estimate=est, profile=profile, trajectory=traj, twin_metrics=tm, twin_estimate=te,
+                      rows=tuple(rows), twin_rpm_steady=twin_rpm)
