@@ -149,7 +149,7 @@ class Calibration:
     machine: Machine
     tau_s: float
     fit_tau: bool
-    design: Design
+    design: Design  # with the fitted design variables (fit_design) at their fitted values
     target: Target
     metrics: Metrics
     cost: float
@@ -157,6 +157,7 @@ class Calibration:
     rounds: int
     simulations: int
     sensitivity: dict[str, float]  # norm of each parameter's Jacobian column (scaled), at the fit
+    fit_design: tuple[str, ...] = ()  # the model's design variables fitted beside the machine
 
     def twin_values(self) -> dict[str, float]:
         return {k: float(getattr(self.metrics, k)) for k in TABLE2_KEYS}
@@ -182,6 +183,7 @@ class Calibration:
                "unbalance_angle_rad": m.unbalance_angle_rad,
                "unbalance_angle_deg": math.degrees(m.unbalance_angle_rad),
                "machine_mass_kg": m.machine_mass_kg, "tau_s": self.tau_s}
+        out.update({v: self.design[v] for v in self.fit_design})
         return out
 
     def poorly_determined(self, ratio: float = 1e-2) -> list[str]:
@@ -195,7 +197,8 @@ class Calibration:
         d = self.machine.as_dict()
         d["_source"] = source
         d["_fit"] = {"target": self.target.source, "design": self.design.as_dict(), "tau_s": self.tau_s,
-                     "fit_tau": self.fit_tau, "cost": self.cost, "target_mm": self.target.values,
+                     "fit_tau": self.fit_tau, "fit_design": list(self.fit_design), "cost": self.cost,
+                     "target_mm": self.target.values,
                      "twin_mm": {k: self.twin_values()[k] for k in self.target.keys},
                      "relative_residual": self.residuals()}
         if self.fit_tau:
@@ -327,38 +330,66 @@ def _wrap(angle: float) -> float:
     return math.remainder(angle, 2 * math.pi)
 
 
+def design_bounds(twin: TwinModel, name: str) -> tuple[float, float]:
+    """The range a fitted design variable may take: its declared bounds, else its levels' span."""
+    try:
+        v = twin.contract.variable(name)
+    except KeyError:
+        raise InputError(f"--fit-design {name!r} is not a variable of this model "
+                         f"({', '.join(twin.variable_names) or 'none'})") from None
+    if v.bounds is not None:
+        return v.bounds
+    if v.levels is not None:
+        return v.levels[0], v.levels[-1]
+    raise InputError(f"--fit-design {name}: the variable declares no twin:bounds or twin:levels to fit within")
+
+
 def calibrate(twin: TwinModel, target: Target, design: Design | None = None, machine: Machine | None = None,
               profile: SpinProfile | None = None, windows: Windows | None = None,
               options: SimOptions | None = None, fit_tau: bool = False, starts: int | Sequence[dict] = 6,
-              max_nfev: int = 60, progress: Callable[[int], None] | None = None) -> Calibration:
+              max_nfev: int = 60, progress: Callable[[int], None] | None = None,
+              fit_design: Sequence[str] = ()) -> Calibration:
     """Fit m, m_u (at the base machine's radius), beta0 and optionally tau to target.
+
+    fit_design: design variables of the model fitted as well (within their declared bounds, from
+    the design's value), e.g. a friction damper's friction.
 
     design defaults to the paper's original (PAPER.md section 2); machine is the base whose other
     fields (radius, friction, cabinet mass = machine_mass - group_mass) are kept; profile gives the
     drive (tau is its start value when fit_tau). starts is a count (picked from a batched scan: scan_points, pick_starts) or a list
     of dicts of start values. progress(n) is called after each round with the simulations run.
     """
-    design = design or preset("paper")
+    design = design or (preset("paper") if twin.variable_names == preset("paper").names else twin.design)
     base = machine or twin.machine
     profile = profile or SpinProfile()
     windows = windows or Windows()
-    windows.check(profile.duration_s)
+    windows.check(profile)
     options = options or SimOptions()
     if fit_tau and profile.kind == "table":
         raise InputError("--fit-tau needs a ramp or updown profile (a table profile has no tau)")
-    names = [p for p in PARAMS if p != "tau_s" or fit_tau]
+    fit_design = tuple(dict.fromkeys(fit_design))
+    bounds = dict(BOUNDS)
+    scales = dict(SCALES)
+    for v in fit_design:
+        lo_v, hi_v = design_bounds(twin, v)
+        bounds[v] = (lo_v, hi_v)
+        scales[v] = (hi_v - lo_v) / 10
+        if not lo_v <= design[v] <= hi_v:
+            raise InputError(f"--fit-design {v}: the design's {v} = {design[v]:g} lies outside its bounds "
+                             f"{lo_v:g} .. {hi_v:g}")
+    names = [p for p in PARAMS if p != "tau_s" or fit_tau] + list(fit_design)
     if isinstance(starts, int) and starts < 1:
         raise InputError(f"--starts must be >= 1, got {starts}")
-    lo = np.array([BOUNDS[n][0] for n in names])
-    hi = np.array([BOUNDS[n][1] for n in names])
+    lo = np.array([bounds[n][0] for n in names])
+    hi = np.array([bounds[n][1] for n in names])
     x0s = [dict(s) for s in starts] if not isinstance(starts, int) else []
     for s in x0s:
         if sorted(s) != sorted(names):
             raise InputError(f"a start must give exactly {', '.join(names)}; got {', '.join(sorted(s))}")
         for n in names:
             v = s[n]
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or not (BOUNDS[n][0] <= v <= BOUNDS[n][1]):
-                raise InputError(f"start {n} = {v!r} is outside its physical range {BOUNDS[n][0]:g} .. {BOUNDS[n][1]:g}")
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or not (bounds[n][0] <= v <= bounds[n][1]):
+                raise InputError(f"start {n} = {v!r} is outside its physical range {bounds[n][0]:g} .. {bounds[n][1]:g}")
     cabinet_kg = base.machine_mass_kg - base.group_mass_kg
     tkeys = target.keys
     tvec = target.vector()
@@ -372,9 +403,12 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     def profile_at(x: np.ndarray) -> SpinProfile:
         return profile.replace(tau_s=float(x[names.index("tau_s")])) if fit_tau else profile
 
+    def design_at(x: np.ndarray) -> Design:
+        return design.replace(**{v: float(x[names.index(v)]) for v in fit_design}) if fit_design else design
+
     def run_batch(points: list[np.ndarray]) -> np.ndarray:
-        got = evaluate(twin, [design], [machine_at(x) for x in points], [profile_at(x) for x in points],
-                       windows, options)
+        got = evaluate(twin, [design_at(x) for x in points], [machine_at(x) for x in points],
+                       [profile_at(x) for x in points], windows, options)
         y = np.array([[getattr(g, k) for k in tkeys] for g in got], float)
         r = (y - tvec) / np.abs(tvec)
         return np.where(np.isfinite(r), r, DIVERGED_RESIDUAL)
@@ -382,6 +416,8 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     scanned = 0
     if isinstance(starts, int):  # one batched scan of a coarse grid, then the best distinct points
         grid = scan_points(base, profile.tau_s, fit_tau)
+        for p in grid:
+            p.update({v: design[v] for v in fit_design})
         got = evaluate(twin, [design], [machine_at(np.array([p[n] for n in names])) for p in grid],
                        [profile_at(np.array([p[n] for n in names])) for p in grid], windows, options)
         if progress:
@@ -390,10 +426,9 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
         values = np.array([[getattr(g, k) for k in tkeys] for g in got], float)
         x0s = pick_starts(grid, values, tvec, starts)
 
-    steps = np.array([FD_STEP * SCALES[n] for n in names])
+    steps = np.array([FD_STEP * scales[n] for n in names])
 
-    lo_b = np.array([BOUNDS[n][0] for n in names])
-    hi_b = np.array([BOUNDS[n][1] for n in names])
+    lo_b, hi_b = lo, hi
 
     def fd_points(x: np.ndarray) -> list[np.ndarray]:
         """x +- one step per parameter, kept inside the bounds (one-sided at a bound)."""
@@ -416,7 +451,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
             results[i] = least_squares(
                 lambda x: lock.ask(i, [x])[0], np.array([x0s[i][n] for n in names], float),
                 jac=lambda x: jac_at(x, lock.ask(i, fd_points(x))), bounds=(lo, hi),
-                x_scale=np.array([SCALES[n] for n in names]), max_nfev=max_nfev, method="trf")
+                x_scale=np.array([scales[n] for n in names]), max_nfev=max_nfev, method="trf")
         except _Aborted:
             pass
         except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
@@ -448,10 +483,12 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
         x[k] = _wrap(x[k])
     fitted = machine_at(x)
     tau = float(x[names.index("tau_s")]) if fit_tau else profile.tau_s
-    metrics = evaluate(twin, [design], [fitted], profile.replace(tau_s=tau), windows, options)[0]
+    fitted_design = design_at(x)
+    metrics = evaluate(twin, [fitted_design], [fitted], profile.replace(tau_s=tau), windows, options)[0]
     if metrics.status != "ok":
         raise InputError("the best fit's simulation diverged; check the target and the integrator settings")
-    col = np.linalg.norm(best.jac * np.array([SCALES[n] for n in names]), axis=0)
-    return Calibration(machine=fitted, tau_s=tau, fit_tau=fit_tau, design=design, target=target,
+    col = np.linalg.norm(best.jac * np.array([scales[n] for n in names]), axis=0)
+    return Calibration(machine=fitted, tau_s=tau, fit_tau=fit_tau, design=fitted_design, target=target,
                        metrics=metrics, cost=float(best.cost), starts=tuple(done), rounds=lock.rounds,
-                       simulations=scanned + lock.simulations + 1, sensitivity=dict(zip(names, map(float, col))))
+                       simulations=scanned + lock.simulations + 1, sensitivity=dict(zip(names, map(float, col))),
+                       fit_design=fit_design)

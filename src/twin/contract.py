@@ -180,9 +180,13 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
     for geom in feet + ((opt_names["floor"],) if opt_names["floor"] else ()):
         if spec.geom(geom) is None:
             problems.append(f"missing geom {geom!r} (feet/floor; found: {_found(spec.geoms)})")
-    problems += variables_mod.check_declarations(spec)
-    if problems:
-        _fail(where, problems)
+    declaration_problems = variables_mod.check_declarations(spec)
+    if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE:
+        problems.append('<compiler inertiafromgeom="true"> makes MuJoCo compute every mass from the geoms, so the '
+                        'group and unbalance masses twin sets would be ignored; use inertiafromgeom="auto" or "false" '
+                        'with <inertial> elements on the tub and the unbalance')
+    if problems:  # the parts are missing: their checks, and the declarations' form, are all we can report
+        _fail(where, problems + declaration_problems)
 
     try:
         model = spec.compile()
@@ -290,18 +294,18 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
         if np.any(spec.tendon(e.name).springyield):
             problems.append(f"springyield (plastic spring) on tendon {e.name!r} is not supported")
     if problems:
-        _fail(where, problems)
+        _fail(where, problems + declaration_problems)
     group = {model.body(b).name for b in tub_tree}
     joint_types = {model.joint(j).name: int(model.jnt_type[j]) for j in range(model.njnt) if model.joint(j).name}
     variables, var_problems, notes = variables_mod.declared(
         spec, tuple(elements), group, {role["tub"], role["unbalance"]}, joint_types)
-    problems += var_problems
+    problems += declaration_problems + var_problems
     variables = variables_mod.add_ranges(spec, variables, problems)
     if rest == "equilibrium" and any(t.attr == "springlength" for v in variables for t in v.targets):
         problems.append("twin:rest_length equilibrium sets the springs' rest lengths; a springlength "
                         "variable needs twin:rest_length xml")
     if problems:
-        _fail(where, problems)
+        _fail(where, list(dict.fromkeys(problems)))  # a declaration's form is checked twice: report it once
     return Contract(tub=role["tub"], drum_joint=role["drum_joint"], spin_actuator=role["spin_actuator"],
                     unbalance=role["unbalance"], cabinet=role["cabinet"], elements=tuple(elements),
                     variables=variables, tub_free=free in types, cabinet_free=cabinet_free,

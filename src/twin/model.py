@@ -394,7 +394,6 @@ class TwinModel:
                 raise InputError(f"spring {model.tendon(i).name} cannot carry the group's weight at this stiffness "
                                  f"(its rest length would be {rest:.4g} m)")
             model.tendon_lengthspring[i] = [rest, rest]
-            spec.tendon(model.tendon(i).name).springlength = [rest, rest]
 
     def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine) -> None:
         """The masses and unbalance that run must be the machine's, or a ModelError that says why not."""
@@ -443,8 +442,14 @@ class TwinModel:
                    integrator: str | None = None) -> str:
         """MJCF text of the model as it runs with the design, machine and options; reloading it
         reproduces them exactly."""
-        spec, _ = self._built(design, machine, gravity, timestep_s, integrator)
-        return exact_xml(spec)
+        spec, model = self._built(design, machine, gravity, timestep_s, integrator)
+        note = None
+        if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
+            ran = ", ".join(f"{e.name} {float(model.tendon_lengthspring[model.tendon(e.name).id][0])!r} m"
+                            for e in self.contract.elements if model.tendon_stiffness[model.tendon(e.name).id] > 0)
+            note = (f" exported by twin. twin:rest_length equilibrium: springlength holds the drawn lengths, and the "
+                    f"springs carry the group's weight with the rest lengths twin derives from them; as run: {ran} ")
+        return exact_xml(spec, note)
 
 
 def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -457,13 +462,16 @@ def _fmt(values) -> str:
     return " ".join(repr(float(v)) for v in np.atleast_1d(values))
 
 
-def exact_xml(spec: mujoco.MjSpec) -> str:
+def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
     """spec.to_xml() with every value twin writes restored to full double precision.
 
     MuJoCo's writer keeps 6 significant digits; a design must survive the round trip bit for bit.
+    note: a comment put first in the model.
     """
     spec.compile()  # to_xml wants a compiled spec
     root = ET.fromstring(spec.to_xml())
+    if note:
+        root.insert(0, ET.Comment(note))
     for el in root.iter("site"):
         s = spec.site(el.get("name", ""))
         if s is not None:

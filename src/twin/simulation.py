@@ -39,11 +39,9 @@ STEP_TOLERANCE = 0.005
 # dt / I (the drum's spin inertia), suspension = sqrt(sum k / m) x dt (springs over group mass).
 # Models with friction (frictionloss) are validated separately (scripts/friction_convergence.py):
 # the integrator, the step and the friction's solref time constant.
-ENVELOPE = {
-    "rk4": {"spin": 0.74, "servo": 1.5, "suspension": 0.2},
-    "implicitfast": {"spin": 0.074, "servo": 1e9, "suspension": 0.02},
-    "euler": {"spin": 0.048, "servo": 0.15, "suspension": 0.02},
-}
+# Only RK4 is validated this way: implicitfast and Euler damp numerically in proportion to the step,
+# which a lightly damped suspension feels more than the study's designs, so their runs are checked.
+ENVELOPE = {"rk4": {"spin": 0.74, "servo": 1.5, "suspension": 0.2}}
 FRICTION_ENVELOPE = {"implicitfast": {"timestep_s": 0.0005, "solref_s": 0.002}}
 CHECK_STEP = ("auto", "always", "never")
 
@@ -251,6 +249,7 @@ def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) ->
         if np.any(solref > env["solref_s"] * (1 + 1e-9)) or np.any(solref <= 0):
             return False, (f"friction loss is validated with solreffriction time constants <= {env['solref_s']:g} s, "
                            f"got {', '.join(f'{s:g}' for s in np.unique(solref))}")
+        return True, ""  # within the friction study's 3 % (its own envelope, which covers the run)
     env = ENVELOPE.get(name)
     if env is None:
         return False, f"no convergence study covers the {name} integrator"
@@ -426,6 +425,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                 status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
             elif spin_error[i] > DIVERGED_SPIN_ERROR * top[i] + 10.0:
                 status, message = "diverged", "drum speed left its command (integrator unstable)"
+            elif spin_error[i] > limit and not (envelope := in_envelope(models[i], ps[i], twin))[0]:
+                status = "step_not_converged"
+                message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm, and {envelope[1]}: "
+                           f"the step is too coarse for the spin servo; use a smaller --dt")
             elif spin_error[i] > limit:
                 k = int(np.argmax(np.abs(spin[i] - w_cmd[i])))
                 status = "speed_not_reached"

@@ -22,10 +22,13 @@ def add_parser(sub):
     p.add_argument("--target", required=True,
                    help="rig (the measurement), paper-sim (the paper's simulation), or a JSON file with "
                         f"any of {', '.join(cal.TABLE2_KEYS)} (signed mm) or a `twin estimate --json` output")
-    common.add_model_args(p)
+    common.add_model_args(p, design_default="paper on a model with the paper's variables, else the model's own")
     common.add_profile_args(p)
     g = p.add_argument_group("fit")
     g.add_argument("--fit-tau", action="store_true", help="also fit the ramp time constant (--tau is its start)")
+    g.add_argument("--fit-design", default="", metavar="VAR,VAR",
+                   help="also fit these design variables of the model within their declared bounds or levels "
+                        "(e.g. a friction damper's friction), from the design's values")
     g.add_argument("--starts", type=int, default=6, help="least-squares starts picked from a scan (default 6)")
     g.add_argument("--max-nfev", type=int, default=60, help="residual evaluations per start (default 60)")
     g = p.add_argument_group("output")
@@ -58,6 +61,8 @@ def command_line(args) -> str:
         parts += ["--check-step", args.check_step]
     if args.fit_tau:
         parts.append("--fit-tau")
+    if args.fit_design:
+        parts += ["--fit-design", args.fit_design]
     parts += ["--starts", str(args.starts)]
     if args.max_nfev != 60:
         parts += ["--max-nfev", str(args.max_nfev)]
@@ -98,6 +103,7 @@ def format_table(fit: cal.Calibration) -> str:
              f"  initial angle beta0         {f['unbalance_angle_rad']:10.4f} rad ({f['unbalance_angle_deg']:.2f} deg)",
              f"  ramp tau                    {f['tau_s']:10.4f} s" + ("" if fit.fit_tau else "  (fixed)"),
              f"  machine mass M              {f['machine_mass_kg']:10.4f} kg  (cabinet kept)",
+             *[f"  design {v:<20} {fit.design[v]:10.5g}" for v in fit.fit_design],
              "",
              f"  {'entry':<22}{'target':>9}{'twin':>9}{'error':>9}{'rel.':>8}",
              ]
@@ -114,7 +120,11 @@ def format_table(fit: cal.Calibration) -> str:
 
 def run(args) -> int:
     if args.design is None:
-        args.design = args.design_default
+        from twin.design import PAPER_VARIABLES
+        from twin.model import load_model
+
+        if load_model(args.model).variable_names == PAPER_VARIABLES:
+            args.design = args.design_default
     target = cal.load_target(args.target)
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
@@ -128,7 +138,8 @@ def run(args) -> int:
     from tqdm import tqdm
     with tqdm(desc="calibrate", unit="sim", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
         fit = cal.calibrate(twin, target, design, machine, profile, windows, options, fit_tau=args.fit_tau,
-                            starts=args.starts, max_nfev=args.max_nfev, progress=bar.update)
+                            starts=args.starts, max_nfev=args.max_nfev, progress=bar.update,
+                            fit_design=[v.strip() for v in args.fit_design.split(",") if v.strip()])
     command = command_line(args)
     if args.out:
         write_json(args.out, fit.machine_json(command))

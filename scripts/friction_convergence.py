@@ -1,0 +1,142 @@
+"""Friction dampers: twin's MuJoCo frictionloss against an ideal Coulomb reference, per integrator,
+step and friction solref; the cheapest setting within 3 % is what the friction models ship with.
+
+    python scripts/friction_convergence.py [--out recordings/friction_convergence.json] [--quick]
+
+The reference (tests/reference_ode.py) integrates the planar equations with the damper friction
+F tanh(v / v_eps) by LSODA; v_eps = 3e-5 m/s (its convergence is printed: v_eps = 1e-4 beside it).
+Designs: an asymmetric slide-only layout (tests/planar_models.py) with 20, 40 and 80 N per damper,
+and washer2d_sidemotor (rolling tub, side motor, gravity, xml rest lengths) at three designs.
+Prints a markdown table: integrator, dt, solreffriction time constant, worst relative error over
+the designs and the Table-2 measures and f3, the worst stepping-margin error as % of M g fc, and
+the time per design (one batch per model), then the cheapest setting within 3 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from planar_models import Layout, Link  # noqa: E402
+from reference_ode import Element, Group, Mass, reference_metrics  # noqa: E402
+
+from twin import SimOptions, SpinProfile, TwinModel, evaluate, load_model  # noqa: E402
+from twin.model import models_dir  # noqa: E402
+
+KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3")
+TOLERANCE_PCT = 3.0
+V_EPS = 3e-5
+VARS = '<text name="twin:variables" data="fric"/><text name="twin:var:fric" data="d_r.frictionloss d_l.frictionloss"/>'
+GRID = [("rk4", dt, tc) for dt in (0.001, 0.0005, 0.00025) for tc in (0.02, 0.005, 0.002)]
+GRID += [("implicitfast", dt, tc) for dt in (0.002, 0.001, 0.0005, 0.00025) for tc in (0.005, 0.002, 0.001)]
+
+
+def layout(friction: float = 40.0, solref: float = 0.002) -> Layout:
+    """An asymmetric front-loader on slides: unequal hangers, friction dampers (tests/planar_models)."""
+    links = (Link("s_r", (0.1, 0.26), (0.075, 0.19), k=6000), Link("s_l", (-0.12, 0.25), (-0.09, 0.12), k=8500),
+             Link("d_r", (0.12, -0.26), (0.05, -0.21), c=30, friction=friction),
+             Link("d_l", (-0.1, -0.25), (-0.1, -0.18), c=30, friction=friction))
+    return Layout(tub_m=34.288, links=links, friction_solref=f"{solref!r} 1", custom=VARS)
+
+
+def sidemotor_group(d, mach) -> Group:
+    """washer2d_sidemotor.xml transcribed by hand for the reference (masses, sites, springs)."""
+    cw = d["cw"]
+    tub = mach.group_mass_kg - 5 - 6 - cw - mach.unbalance_mass_kg
+    masses = (Mass(tub, 0, 0, 1.3), Mass(5, 0, 0, 0), Mass(6, 0.22, -0.18, 0.01), Mass(cw, -0.2, 0.2, 0.005))
+    els = (Element((0.1, 0.26), (0.075, 0.19), k=d["k_r"], rest=0.151),
+           Element((-0.19, 0.25), (-d["x_l"], 0.11), k=d["k_l"], rest=0.1215),
+           Element((0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]),
+           Element((-0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]))
+    return Group(masses, els, mach.unbalance_mass_kg, mach.unbalance_radius_m, mach.unbalance_angle_rad,
+                 drum_iyy=0.3, roll=True, gravity=True)
+
+
+def cases():
+    """(label, twin model maker(solref), designs, reference groups)."""
+    lay = layout()
+    lay_twin = TwinModel(lay.xml(), "friction_layout")
+    lay_designs = [lay_twin.design.replace(fric=f) for f in (20.0, 40.0, 80.0)]
+    lay_groups = [dataclasses.replace(lay, links=layout(f).links).group() for f in (20.0, 40.0, 80.0)]
+    sm = load_model("washer2d_sidemotor")
+    sm_designs = [sm.design, sm.design.replace(fric=20.0, k_r=8000.0), sm.design.replace(fric=80.0, cw=3.0)]
+    sm_groups = [sidemotor_group(d, sm.machine) for d in sm_designs]
+    sm_xml = (models_dir() / "washer2d_sidemotor.xml").read_text()
+
+    def lay_model(tc):
+        return TwinModel(layout(solref=tc).xml(), "friction_layout")
+
+    def sm_model(tc):
+        return TwinModel(sm_xml.replace('solreffriction="0.002 1"', f'solreffriction="{tc!r} 1"'), "sidemotor")
+
+    return [("layout", lay_model, lay_designs, lay_groups, lay_twin.machine),
+            ("sidemotor", sm_model, sm_designs, sm_groups, sm.machine)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="recordings/friction_convergence.json")
+    ap.add_argument("--quick", action="store_true", help="only the shipped setting and its neighbours")
+    args = ap.parse_args()
+    profile = SpinProfile()
+    grid = [g for g in GRID if not args.quick or g[0] == "implicitfast" and g[1] >= 0.0005]
+    out = {"v_eps": V_EPS, "reference": [], "grid": []}
+    refs = []
+    print("reference convergence (v_eps 1e-4 against 3e-5), worst relative difference:")
+    for label, make, designs, groups, machine in cases():
+        r = [reference_metrics(d, machine, profile, group=g, v_eps=V_EPS, rtol=1e-8, atol=1e-11)
+             for d, g in zip(designs, groups)]
+        r4 = [reference_metrics(d, machine, profile, group=g, v_eps=1e-4, rtol=1e-8, atol=1e-11)
+              for d, g in zip(designs, groups)]
+        conv = max(abs(getattr(a, k) - getattr(b, k)) / abs(getattr(a, k)) * 100 for a, b in zip(r, r4) for k in KEYS)
+        print(f"  {label}: {conv:.3f} %", flush=True)
+        out["reference"].append({"model": label, "v_eps_1e-4_vs_3e-5_pct": conv})
+        refs.append((label, make, designs, r, machine))
+    print("\n| integrator | dt (ms) | solreffriction (s) | worst error (%) | worst measure | margin error (% of M g fc) "
+          "| ms per design |")
+    print("|---|---|---|---|---|---|---|")
+    for integrator, dt, tc in grid:
+        worst, where, margin, seconds, n = 0.0, "", 0.0, 0.0, 0
+        for label, make, designs, ref, machine in refs:
+            twin = make(tc)
+            opts = SimOptions(timestep_s=dt, integrator=integrator, check_step="never")
+            t0 = time.perf_counter()
+            got = evaluate(twin, designs, machine, profile, options=opts)
+            seconds += time.perf_counter() - t0
+            n += len(designs)
+            mgf = machine.machine_mass_kg * 9.81 * machine.friction
+            for g, r in zip(got, ref):
+                if g.status != "ok":
+                    worst, where = np.inf, f"{label}: {g.status}"
+                    continue
+                margin = max(margin, abs(g.stepping_margin_N - r.stepping_margin_N) / mgf * 100)
+                for k in KEYS:
+                    e = abs(getattr(g, k) - getattr(r, k)) / abs(getattr(r, k)) * 100
+                    if e > worst:
+                        worst, where = e, f"{label} {k}"
+        ms = seconds / n * 1e3
+        out["grid"].append(dict(integrator=integrator, dt_s=dt, solref_s=tc, worst_error_pct=worst,
+                                worst_measure=where, margin_error_pct=margin, ms_per_design=ms))
+        print(f"| {integrator} | {dt * 1e3:g} | {tc:g} | {worst:.2f} | {where} | {margin:.2f} | {ms:.0f} |", flush=True)
+    ok = [g for g in out["grid"] if g["worst_error_pct"] <= TOLERANCE_PCT and g["margin_error_pct"] <= TOLERANCE_PCT]
+    if ok:
+        best = min(ok, key=lambda g: g["ms_per_design"])
+        print(f"\ncheapest within {TOLERANCE_PCT:g} %: {best['integrator']} at dt = {best['dt_s']:g} s, "
+              f"solreffriction {best['solref_s']:g} s: worst {best['worst_error_pct']:.2f} %, "
+              f"{best['ms_per_design']:.0f} ms per design")
+        out["chosen"] = best
+    else:
+        print(f"\nno setting within {TOLERANCE_PCT:g} %")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""Does gravity or damper friction explain the rig? The rig calibration (PAPER.md Table 2) redone on
+the shipped geometry with gravity on, and with friction dampers whose friction is fitted too.
+
+    python scripts/rig_fit_study.py [--starts 6] [--out recordings/rig_fit_study.json]
+
+The rig's steady amplitudes are x 5.8 mm and z 5.1 mm; the planar model without gravity cannot make
+x larger than z (the z mode is stiffer), so today's rig fit leaves x at -8 % and z at +6 %.
+Variants (each fits group mass, unbalance mass and initial angle to all six Table-2 entries):
+  1. washer2d, gravity off (the shipped models/rig.json fit; re-fitted here for like with like);
+  2. washer2d, gravity on: the springs' preload adds a transverse stiffness T/l;
+  3. washer2d with friction dampers (damper frictionloss fitted, viscous c kept), gravity off;
+  4. the same, gravity on.
+Friction runs use the friction models' validated integration (implicitfast, 0.5 ms, solreffriction
+2 ms: scripts/friction_convergence.py). Prints one table (fitted values, every relative residual,
+the cost) and writes the fits as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from twin import SimOptions, TwinModel, load_model
+from twin import calibrate as cal
+from twin.design import PRESETS
+from twin.machine import Machine
+from twin.model import default_model_path, models_dir
+
+FRICTION_START_N = 10.0
+
+
+def friction_variant() -> TwinModel:
+    """washer2d with friction dampers: damper frictionloss as a seventh variable, fric."""
+    xml = default_model_path().read_text()
+    xml = xml.replace('<text name="twin:variables" data="k c xs zs xd zd"/>',
+                      '<text name="twin:variables" data="k c xs zs xd zd fric"/>\n'
+                      '    <text name="twin:var:fric" data="damper1.frictionloss damper2.frictionloss"/>\n'
+                      '    <numeric name="twin:bounds:fric" data="0.5 150"/>')
+    for d in ("damper1", "damper2"):
+        xml = xml.replace(f'<spatial name="{d}" stiffness="0" damping="308.6"',
+                          f'<spatial name="{d}" stiffness="0" damping="308.6" frictionloss="{FRICTION_START_N!r}" '
+                          f'solreffriction="0.002 1"')
+    xml = xml.replace('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integrator="implicitfast"')
+    return TwinModel(xml, "washer2d + friction dampers")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=6)
+    ap.add_argument("--out", default="recordings/rig_fit_study.json")
+    args = ap.parse_args()
+    target = cal.load_target("rig")
+    plain = load_model()
+    rig = Machine.load(models_dir() / "rig.json", base=plain.machine)
+    fric = friction_variant()
+    variants = [
+        ("washer2d, gravity off", plain, PRESETS["paper"], SimOptions(gravity=False), ()),
+        ("washer2d, gravity on", plain, PRESETS["paper"], SimOptions(gravity=True), ()),
+        ("friction dampers, gravity off", fric, fric.design, SimOptions(gravity=False), ("fric",)),
+        ("friction dampers, gravity on", fric, fric.design, SimOptions(gravity=True), ("fric",)),
+    ]
+    rows = []
+    for label, twin, design, options, fit_design in variants:
+        print(f"fitting: {label} ...", file=sys.stderr, flush=True)
+        fit = cal.calibrate(twin, target, design, rig, options=options, starts=args.starts, fit_design=fit_design)
+        rows.append((label, fit))
+    keys = cal.TABLE2_KEYS
+    head = ["variant", "m (kg)", "m_u (kg)", "beta0 (deg)", "friction (N)"] + [cal.TABLE2_LABELS[k] for k in keys] + ["cost"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    out = []
+    for label, fit in rows:
+        f = fit.fitted()
+        res = fit.residuals()
+        cells = [label, f"{f['group_mass_kg']:.2f}", f"{f['unbalance_mass_kg']:.4f}", f"{f['unbalance_angle_deg']:.1f}",
+                 f"{fit.design['fric']:.1f}" if "fric" in fit.design.names else "-"]
+        cells += [f"{100 * res[k]:+.1f} %" for k in keys] + [f"{fit.cost:.5f}"]
+        print("| " + " | ".join(cells) + " |")
+        out.append({"variant": label, "fitted": f, "design": fit.design.as_dict(), "residuals": res, "cost": fit.cost,
+                    "twin_mm": fit.twin_values(), "simulations": fit.simulations})
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
