@@ -279,20 +279,20 @@ def test_measurement_bad_input_writes_nothing(tmp_path):
 
 
 def test_failed_recording_leaves_no_file(tmp_path, monkeypatch, run12, twin_model):
-    import twin.recording as recording
+    import twin.recording.files as files
 
     def broken(tmp, path):
         raise RecordingError("simulated failure")
-    monkeypatch.setattr(recording, "_check_complete", broken)
+    monkeypatch.setattr(files, "_check_complete", broken)
     with pytest.raises(RecordingError):
         record_simulation(tmp_path / "s.rrd", twin_model, *run12)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_spawn_opens_the_finished_file(tmp_path, monkeypatch):
-    import twin.recording as recording
+    import twin.recording.files as files
     calls = []
-    monkeypatch.setattr(recording.subprocess, "Popen", lambda argv, **kw: calls.append(argv))
+    monkeypatch.setattr(files.subprocess, "Popen", lambda argv, **kw: calls.append(argv))
     history, _, _ = _ga_inputs(n_gen=2)
     path = record_optimization(tmp_path / "o.rrd", history, spawn=True)
     assert calls == [[sys.executable, "-m", "rerun", str(path)]] and path.is_file()

@@ -1,0 +1,136 @@
+"""One .rrd file being written (explicit stream, stored blueprint, atomic rename) and the small
+helpers every kind of recording writes with: timelines, colours, series, markdown tables."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import uuid
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
+
+from twin.errors import InputError, TwinError
+from twin.output import check_writable, default_file_mode
+
+APP_ID = "twin"
+SIM_TIMELINE = "sim_time"
+GEN_TIMELINE = "generation"
+MEAS_TIMELINE = "time"
+
+GREY = (150, 150, 150, 255)
+RED = (220, 40, 40, 255)
+BLUE = (40, 90, 220, 255)
+# Viridis, 6 anchors (dark blue = low fitness, yellow = high).
+
+class RecordingError(TwinError):
+    """A recording that could not be written completely (the file is then not created)."""
+
+
+class _Rrd:
+    """One .rrd file being written: explicit stream, blueprint stored, atomic rename on success."""
+
+    def __init__(self, path: str | Path, what: str, blueprint: rrb.Blueprint, name: str):
+        self.path = check_path(path, what)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        except OSError as e:
+            raise RecordingError(f"cannot write recording {str(self.path)!r}: {e.strerror}") from None
+        os.fchmod(fd, default_file_mode())
+        os.close(fd)
+        self.tmp = Path(tmp)
+        self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
+        self.rec.save(self.tmp, default_blueprint=blueprint)
+        self.rec.send_recording_name(name)
+
+    def __enter__(self) -> rr.RecordingStream:
+        return self.rec
+
+    def __exit__(self, kind, value, tb):
+        try:
+            self.rec.flush()
+            self.rec.disconnect()
+            if kind is None:
+                _check_complete(self.tmp, self.path)
+                os.replace(self.tmp, self.path)
+        except OSError as e:
+            raise RecordingError(f"cannot write recording {str(self.path)!r}: {e.strerror or e}") from None
+        finally:
+            self.tmp.unlink(missing_ok=True)
+        return False
+
+
+def _check_complete(tmp: Path, path: Path) -> None:
+    """The rerun file sink reports write errors only in its log: read the file back to be sure."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # RrdReader warns (not raises) about a file without footer
+        try:
+            ok = bool(RrdReader(str(tmp)).recordings())
+        except Exception as e:  # noqa: BLE001 - any failure to read back means an incomplete file
+            raise RecordingError(f"recording {str(path)!r} could not be completed: {' '.join(str(e).split())}") \
+                from None
+    if not ok:
+        raise RecordingError(f"recording {str(path)!r} could not be completed: no recording in the file")
+
+
+def check_path(path: str | Path, what: str = "recording") -> Path:
+    """Fail early (before any simulation) unless path is a writable file name ending in .rrd."""
+    p = check_writable(path, what)
+    if p is None:
+        raise InputError(f"{what}: no path given")
+    if p.suffix != ".rrd":
+        raise InputError(f"{what} path {str(p)!r} must end in .rrd (the rerun viewer opens files by extension)")
+    return p
+
+
+def open_viewer(path: str | Path) -> subprocess.Popen:
+    """Open a finished recording in the rerun viewer, detached (the `rerun` binary from rerun-sdk)."""
+    return subprocess.Popen([sys.executable, "-m", "rerun", str(path)], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+# -- small helpers ---------------------------------------------------------------------------------
+
+def _duration(t: np.ndarray, timeline: str = SIM_TIMELINE) -> rr.TimeColumn:
+    """Time column: seconds on the sim_time/time timelines, integers on the generation timeline."""
+    if timeline == GEN_TIMELINE:
+        return rr.TimeColumn(timeline, sequence=np.asarray(t, np.int64))
+    return rr.TimeColumn(timeline, duration=np.asarray(t, float))
+
+
+def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors=None, timeline=SIM_TIMELINE,
+            width: float = 1.5) -> None:
+    """A whole time series (n,) or (n, k) in one send_columns call, with its styling logged statically."""
+    values = np.asarray(values, float)
+    labels = [names_] if isinstance(names_, str) else list(names_)
+    style = {"names": labels, "widths": [width] * len(labels)}
+    if colors is not None:
+        style["colors"] = colors
+    rec.log(path, rr.SeriesLines(**style), static=True)
+    rec.send_columns(path, indexes=[_duration(t, timeline)], columns=rr.Scalars.columns(scalars=values))
+
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "pass" if v else "FAIL"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return "NaN" if not math.isfinite(v) else f"{v:.6g}"
+    return str(v)
+
+
+def _table(rows: Mapping[str, object], head=("name", "value")) -> str:
+    lines = [f"| {head[0]} | {head[1]} |", "|---|---|"]
+    lines += [f"| {k} | {_fmt(v)} |" for k, v in rows.items()]
+    return "\n".join(lines)
+

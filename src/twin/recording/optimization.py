@@ -1,0 +1,257 @@
+"""Optimisation recordings: fitness history, best genes, populations and Pareto fronts per generation."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from twin.design import FIELDS, UNITS, Design
+from twin.errors import InputError
+from twin.metrics import Metrics, Windows, compute_metrics
+from twin.recording.files import GEN_TIMELINE, GREY, RED, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.simulation import _log_simulation, _simulation_views
+
+HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
+
+VIRIDIS = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]],
+                   float)
+
+
+
+def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """RGBA per fitness: viridis over [lo, hi]; dead (<= 0) or non-finite members grey."""
+    f = np.asarray(f, float)
+    u = np.clip(np.nan_to_num((f - lo) / (hi - lo if hi > lo else 1.0)), 0.0, 1.0)
+    x = u * (len(VIRIDIS) - 1)
+    i = np.minimum(x.astype(int), len(VIRIDIS) - 2)
+    rgb = VIRIDIS[i] + (x - i)[:, None] * (VIRIDIS[i + 1] - VIRIDIS[i])
+    rgb[~(np.isfinite(f) & (f > 0))] = GREY[:3]
+    return np.concatenate([rgb, np.full((len(f), 1), 255.0)], axis=1).astype(np.uint8)
+
+
+
+
+def _check_history(history) -> list[dict]:
+    if not isinstance(history, Sequence) or isinstance(history, (str, bytes)) or not history:
+        raise InputError("optimisation history must be a non-empty list of dicts (one per generation)")
+    out = []
+    for i, h in enumerate(history):
+        h = h.as_dict() if hasattr(h, "as_dict") else h  # twin.optimize.Generation records
+        if not isinstance(h, Mapping):
+            raise InputError(f"optimisation history[{i}] must be a dict, got {type(h).__name__}")
+        missing = [k for k in HISTORY_KEYS if k not in h]
+        if missing:
+            raise InputError(f"optimisation history[{i}] lacks keys {', '.join(missing)}")
+        bd = h["best_design"]
+        bd = bd.as_dict() if isinstance(bd, Design) else bd
+        if not isinstance(bd, Mapping) or any(f not in bd for f in FIELDS):
+            raise InputError(f"optimisation history[{i}]['best_design'] needs keys {' '.join(FIELDS)}")
+        out.append({**h, "best_design": {f: float(bd[f]) for f in FIELDS}})
+    gens = np.array([h["generation"] for h in out])
+    if np.any(np.diff(gens) <= 0):
+        raise InputError("optimisation history generations must increase")
+    return out
+
+
+def _per_generation(items, n: int, what: str) -> list | None:
+    if items is None:
+        return None
+    items = list(items)
+    if len(items) != n:
+        raise InputError(f"{what} has {len(items)} entries but the history has {n} generations")
+    return items
+
+
+PLANES = (("k_c", (0, 1)), ("spring_xs_zs", (2, 3)), ("damper_xd_zd", (4, 5)))
+
+
+def _check_population(population) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    designs, fitness = [], []
+    for i, item in enumerate(population):
+        try:
+            d, f = item
+        except (TypeError, ValueError):
+            raise InputError(f"population[{i}] must be a pair (designs (n, 6), fitness (n,))") from None
+        d, f = np.asarray(d, float), np.asarray(f, float)
+        if d.ndim != 2 or d.shape[1] != len(FIELDS) or f.shape != (len(d),):
+            raise InputError(f"population[{i}]: designs must be (n, 6) and fitness (n,), got {d.shape} and {f.shape}")
+        designs.append(d)
+        fitness.append(f)
+    return designs, fitness
+
+
+def _check_pareto(pareto) -> list[np.ndarray]:
+    fronts = []
+    for i, p in enumerate(pareto):
+        p = np.asarray(p, float)
+        if p.size == 0:
+            p = p.reshape(0, 2)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise InputError(f"pareto[{i}] must be an array (n, 2) of objective values, got shape {p.shape}")
+        fronts.append(p)
+    return fronts
+
+
+def _range(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column finite min and max; a column without spread gets a unit span."""
+    v = values[np.all(np.isfinite(values), axis=1)]
+    if not len(v):
+        return np.zeros(values.shape[1]), np.ones(values.shape[1])
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return lo, np.where(hi > lo, hi, lo + 1.0)
+
+
+def _plane(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Two columns normalised to [0, 1] over [lo, hi]; y flipped because 2D views point y down."""
+    u = (points - lo) / (hi - lo)
+    return np.stack([u[:, 0], 1.0 - u[:, 1]], axis=1)
+
+
+def _unit_box(rec, path: str) -> None:
+    rec.log(path, rr.LineStrips2D([[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]], colors=[GREY], radii=0.003),
+            static=True)
+
+
+def _log_population(rec, gens, designs, fitness, lo, hi, fit_lo, fit_hi) -> None:
+    """Each generation's designs as points in three normalised planes of design space, coloured by fitness."""
+    allv = np.concatenate(designs)
+    counts = [len(d) for d in designs]
+    colors = np.concatenate([_viridis(f, fit_lo, fit_hi) for f in fitness])
+    col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
+    for plane, pair in PLANES:
+        pair = list(pair)
+        _unit_box(rec, f"design_space/{plane}/frame")
+        rec.send_columns(f"design_space/{plane}/members", indexes=[col],
+                         columns=rr.Points2D.columns(positions=_plane(allv[:, pair], lo[pair], hi[pair]),
+                                                     colors=colors, radii=np.full(len(allv), 0.015))
+                         .partition(counts))
+
+
+def _log_pareto(rec, gens, fronts, lo, hi) -> None:
+    col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
+    pos = [_plane(f, lo, hi) for f in fronts]
+    lines = [p[np.argsort(p[:, 0], kind="stable")] for p in pos]
+    red = np.array(RED, np.uint8)
+    n = sum(len(f) for f in fronts)
+    _unit_box(rec, "pareto/frame")
+    rec.send_columns("pareto/front", indexes=[col],
+                     columns=rr.Points2D.columns(positions=np.concatenate(pos), radii=np.full(n, 0.015),
+                                                 colors=np.tile(red, (n, 1))).partition([len(f) for f in fronts]))
+    rec.send_columns("pareto/line", indexes=[col],
+                     columns=rr.LineStrips2D.columns(strips=lines, colors=np.tile(red, (len(lines), 1))))
+
+
+def record_optimization(path: str | Path, history, best_traj=None, best_metrics: Metrics | None = None,
+                        twin=None, windows: Windows | None = None, population=None, pareto=None,
+                        spawn: bool = False, objective_names: Sequence[str] = ("objective 1", "objective 2")) -> Path:
+    """Write a GA run as a rerun recording (.rrd) on the `generation` timeline; return its path.
+
+    Args:
+        path: the .rrd file to write (checked before any work; written atomically).
+        history: list of plain dicts, one per generation, in increasing `generation` order, keys
+            `generation` (int), `best_fitness`, `mean_fitness`, `total_fitness` (floats, this
+            generation's population), `dead` (int, members with fitness 0: diverged or stepping),
+            `evaluations` (int, cumulative simulations so far) and `best_design` (dict with
+            k c xs zs xd zd in SI units, or a `Design`: the best design so far).
+        best_traj, best_metrics, twin, windows: the best design's `Trajectory`, its `Metrics`
+            (computed when None), the `TwinModel` and `Windows`; with best_traj (which needs twin)
+            its full simulation recording (as `record_simulation`) is added under `best/` on the
+            `sim_time` timeline.
+        population: optional list, one entry per history row, of `(designs, fitness)` with
+            designs an array (n, 6) in k c xs zs xd zd order (SI) and fitness an array (n,).
+        pareto: optional list, one entry per history row, of arrays (n, 2): the objective values
+            of that generation's Pareto front (NSGA-II).
+        spawn: open the finished file in the rerun viewer.
+        objective_names: names of the two Pareto objectives, for the view title.
+
+    Entities: `fitness/{best,mean}`, `fitness_total`, `population/{dead,evaluations}`,
+    `best_design/{k,c,lengths}` (N/m, N s/m, mm), `design_space/<plane>/members` (points in the
+    planes k-c, xs-zs, xd-zd normalised to the range the population covered, larger is up,
+    viridis by fitness, dead members grey), `pareto/{front,line}` (normalised the same way),
+    `report`; with best_traj everything of `record_simulation` under `best/`.
+    """
+    hist = _check_history(history)
+    n = len(hist)
+    population = _per_generation(population, n, "population")
+    pareto = _per_generation(pareto, n, "pareto")
+    if best_traj is not None and twin is None:
+        raise InputError("record_optimization: best_traj needs twin (the TwinModel it was simulated with)")
+    objective_names = tuple(objective_names)
+    if len(objective_names) != 2:
+        raise InputError(f"objective_names must name 2 objectives, got {len(objective_names)}")
+    check = check_path(path, "recording")
+    gens = np.array([int(h["generation"]) for h in hist])
+    best = np.array([h["best_fitness"] for h in hist], float)
+    bd = np.array([[h["best_design"][f] for f in FIELDS] for h in hist])
+
+    opt_views = [rrb.Vertical(rrb.TimeSeriesView(origin="/fitness", name="Fitness: best and mean"),
+                              rrb.TimeSeriesView(origin="/fitness_total", name="Total fitness"),
+                              rrb.TimeSeriesView(origin="/population", name="Dead members, evaluations")),
+                 rrb.Vertical(rrb.TimeSeriesView(origin="/best_design/k", name="Best k [N/m]"),
+                              rrb.TimeSeriesView(origin="/best_design/c", name="Best c [N s/m]"),
+                              rrb.TimeSeriesView(origin="/best_design/lengths", name="Best xs zs xd zd [mm]"))]
+    spatial, notes = [], []
+    if population is not None:
+        designs, fitness = _check_population(population)
+        lo, hi = _range(np.concatenate(designs))
+        allf = np.concatenate(fitness)
+        alive = allf[np.isfinite(allf) & (allf > 0)]
+        fit_lo, fit_hi = (float(alive.min()), float(alive.max())) if alive.size else (0.0, 1.0)
+        for plane, pair in PLANES:
+            title = " vs ".join(f"{FIELDS[g]} {lo[g]:.4g}-{hi[g]:.4g} {UNITS[FIELDS[g]]}" for g in pair)
+            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{plane}", name=f"Population: {title}"))
+            notes.append(title)
+    if pareto is not None:
+        fronts = _check_pareto(pareto)
+        p_lo, p_hi = _range(np.concatenate(fronts))
+        title = " vs ".join(f"{nm} {a:.4g}-{b:.4g}" for nm, a, b in zip(objective_names, p_lo, p_hi))
+        spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {title}"))
+    if spatial:
+        opt_views.append(rrb.Vertical(*spatial))
+    tabs = [rrb.Horizontal(*opt_views, name="Optimisation"), rrb.TextDocumentView(origin="/report", name="Report")]
+    if best_traj is not None:
+        tabs.append(_simulation_views("best/", name="Best design"))
+    bp = rrb.Blueprint(rrb.Tabs(*tabs), rrb.SelectionPanel(state="collapsed"))
+
+    with _Rrd(check, "recording", bp, f"optimisation, {n} generations") as rec:
+        def seq(path_, values, labels, colors):
+            _series(rec, path_, gens, values, labels, colors, timeline=GEN_TIMELINE)
+
+        seq("fitness/best", best, "best fitness", [(220, 60, 40)])
+        seq("fitness/mean", [h["mean_fitness"] for h in hist], "mean fitness", [(40, 110, 220)])
+        seq("fitness_total", [h["total_fitness"] for h in hist], "total fitness", [(90, 90, 90)])
+        seq("population/dead", [h["dead"] for h in hist], "dead members", [RED])
+        seq("population/evaluations", [h["evaluations"] for h in hist], "evaluations (cumulative)", [GREY])
+        seq("best_design/k", bd[:, 0], "k [N/m]", [(40, 160, 60)])
+        seq("best_design/c", bd[:, 1], "c [N s/m]", [(200, 120, 20)])
+        seq("best_design/lengths", bd[:, 2:] * 1e3, [f"{f} [mm]" for f in FIELDS[2:]],
+            [(40, 160, 60), (120, 200, 80), (200, 120, 20), (240, 170, 60)])
+        if population is not None:
+            _log_population(rec, gens, designs, fitness, lo, hi, fit_lo, fit_hi)
+        if pareto is not None:
+            _log_pareto(rec, gens, fronts, p_lo, p_hi)
+        last = hist[-1]
+        report = [f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})", "",
+                  _table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
+                          "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
+                          "evaluations": last["evaluations"]}), "",
+                  "## Best design", "",
+                  _table({f"{k} [{UNITS[k]}]": v for k, v in last["best_design"].items()}), ""]
+        if notes:
+            report += ["Population planes are normalised to the range the population covered (larger is up): "
+                       + "; ".join(notes) + f". Colour: viridis by fitness ({fit_lo:.4g} to {fit_hi:.4g}), "
+                       "dead members grey.", ""]
+        if best_traj is not None:
+            w = windows or Windows()
+            m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
+            _log_simulation(rec, twin, best_traj, m, w, prefix="best/")
+            report += ["The best design's full simulation is in the tab *Best design* (timeline `sim_time`)."
+                       + ("" if best_traj.ok else " It DIVERGED."), ""]
+        rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
+    if spawn:
+        open_viewer(check)
+    return check

@@ -1,0 +1,130 @@
+"""Simulation recordings: the 3D scene, the time series and the report of one run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from twin.design import UNITS
+from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
+from twin.profiles import RPM
+from twin.recording.files import RED, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.scene import _log_scene
+
+
+def _window_level(t, y_mm, window, closed: bool) -> float:
+    a, b = window
+    m = (t >= a - 1e-9) & ((t <= b + 1e-9) if closed else (t < b - 1e-9))
+    v = y_mm[m][np.isfinite(y_mm[m])]
+    return float(np.max(np.abs(v))) if v.size and np.max(np.abs(v)) > 0 else 1.0
+
+
+def _log_plots(rec, traj, windows: Windows, prefix: str) -> None:
+    t = traj.t
+    p = f"{prefix}plots"
+    x_mm, z_mm = traj.x * 1e3, traj.z * 1e3
+    radial_mm = np.hypot(traj.x, traj.z) * 1e3
+    _series(rec, f"{p}/displacement/x", t, x_mm, "x [mm]", [(220, 60, 40)])
+    _series(rec, f"{p}/displacement/z", t, z_mm, "z [mm]", [(40, 110, 220)])
+    _series(rec, f"{p}/displacement/radial", t, radial_mm, "radial sqrt(x²+z²) [mm]", [(90, 90, 90)])
+    # Windows: a bracket (top and bottom line) over each window's time span at its largest excursion.
+    t_end = float(t[-1])
+    for wname, win, closed, color in (("transient", windows.transient, False, (230, 150, 0)),
+                                      ("steady", windows.steady, True, (0, 160, 90))):
+        a, b = float(win[0]), min(float(win[1]), t_end)
+        level = _window_level(t, radial_mm, win, closed)
+        _series(rec, f"{p}/displacement/{wname}_window", [a, b], [[level, -level], [level, -level]],
+                [f"{wname} window {a:g}-{b:g} s", f"{wname} window {a:g}-{b:g} s"], [color, color], width=3.0)
+    _series(rec, f"{p}/spin/rpm", t, traj.spin / RPM, "drum speed [rpm]", [(40, 110, 220)])
+    _series(rec, f"{p}/spin/command", t, traj.spin_command / RPM, "command [rpm]", [(150, 150, 150)], width=1.0)
+    _series(rec, f"{p}/force/f_hor", t, traj.f_hor, "f_hor [N]", [(220, 60, 40)])
+    _series(rec, f"{p}/force/f_ver", t, traj.f_ver, "f_ver (down +) [N]", [(40, 110, 220)])
+    margin = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
+    _series(rec, f"{p}/stepping/margin", t, margin, "stepping margin [N]", [(120, 60, 160)])
+    _series(rec, f"{p}/stepping/zero", [float(t[0]), t_end], [0.0, 0.0], "0 = cabinet steps", [RED], width=1.0)
+    colors = [(40, 160, 60), (120, 200, 80), (200, 120, 20), (240, 170, 60), (20, 110, 40), (80, 150, 50),
+              (150, 80, 10), (190, 130, 40)]
+    for j, e in enumerate(traj.elements):
+        _series(rec, f"{p}/tension/{e}", t, traj.tension[:, j], f"{e} [N]", [colors[j % len(colors)]])
+
+
+def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str]) -> str:
+    status = "OK" if traj.ok else "DIVERGED"
+    out = [f"# Simulation: {status}", ""]
+    if not traj.ok:
+        out += [f"**DIVERGED**: {traj.message or 'the integration became unstable'}. The metrics are "
+                "undefined (NaN) and the plots show the integrator's output, not physics.", ""]
+    dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else float("nan")
+    out += [f"Model: `{getattr(twin, 'where', '?')}`, {len(traj.t)} samples every {dt * 1e3:.4g} ms "
+            f"({float(traj.t[-1]):.4g} s).", ""]
+    out += ["## Design", "", _table({f"{k} [{UNITS[k]}]": v for k, v in traj.design.as_dict().items()}), ""]
+    out += ["## Machine", "", _table(traj.machine.as_dict()), ""]
+    out += ["## Spin profile", "", _table(traj.profile.as_dict()), ""]
+    out += ["## Windows", "", _table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
+                                      "steady [s]": f"{windows.steady[0]:g} to {windows.steady[1]:g}"}), ""]
+    out += ["## Metrics", "", _table({k: getattr(metrics, k) for k in METRIC_KEYS}, ("measure", "value")), ""]
+    if notes:
+        out += ["3D scene: " + "; ".join(notes) + ".", ""]
+    out += ["Colours of the springs and dampers: red pulls, blue pushes, grey is zero "
+            "(scale: the largest |tension| of the run)."]
+    return "\n".join(out)
+
+
+def _simulation_views(prefix: str = "", name: str = "Simulation") -> rrb.Container:
+    p = f"/{prefix}plots"
+    eye = rrb.EyeControls3D(position=[0.0, -3.0, 0.8], look_target=[0.0, 0.0, 0.5], eye_up=[0.0, 0.0, 1.0])
+    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye),
+                        rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
+                                 rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")),
+                        row_shares=[3, 2])
+    right = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"),
+                         rrb.TimeSeriesView(origin=f"{p}/spin", name="Drum speed [rpm]"),
+                         rrb.TimeSeriesView(origin=f"{p}/force", name="Cabinet forces [N]"),
+                         rrb.TimeSeriesView(origin=f"{p}/stepping", name="Stepping margin [N]"))
+    return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
+
+
+def _log_simulation(rec, twin, traj, metrics: Metrics, windows: Windows, prefix: str = "") -> None:
+    model = twin.compile(traj.design, traj.machine)
+    notes = _log_scene(rec, model, twin.contract, traj, prefix)
+    _log_plots(rec, traj, windows, prefix)
+    rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes),
+                                               media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(f"{prefix}status", rr.TextLog("ok" if traj.ok else f"DIVERGED: {traj.message}",
+                                          level="INFO" if traj.ok else "ERROR"), static=True)
+
+
+def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = None,
+                      windows: Windows | None = None, spawn: bool = False) -> Path:
+    """Write one simulated run as a rerun recording (.rrd) and return its path.
+
+    Args:
+        path: the .rrd file to write (checked before any work; written atomically).
+        twin: the `twin.model.TwinModel` the run came from; the 3D scene is built from its MJCF
+            compiled with the run's design and machine.
+        traj: the `twin.simulation.Trajectory`.
+        metrics: its `twin.metrics.Metrics` (computed from traj and windows when None).
+        windows: the transient/steady `Windows` (default `Windows()`), marked on the displacement plot.
+        spawn: open the finished file in the rerun viewer.
+
+    Entities (timeline `sim_time`, seconds): `world/...` the body tree of the MJCF (cabinet,
+    tub moving with x, z; drum turning, unbalance marked), `world/suspension/<element>` lines
+    between live anchor points coloured by tension; `plots/displacement/{x,z,radial}` (mm),
+    `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
+    `plots/force/{f_hor,f_ver}` (N, f_ver downward +), `plots/stepping/margin` (N),
+    `plots/tension/<element>` (N); `report` (markdown: design, machine, profile, windows, metrics;
+    a diverged run says DIVERGED), `status` (text log).
+    """
+    p = check_path(path, "recording")
+    windows = windows or Windows()
+    metrics = metrics if metrics is not None else compute_metrics(traj, windows)
+    label = f"simulation k={traj.design.k:g} c={traj.design.c:g}" + ("" if traj.ok else " DIVERGED")
+    bp = rrb.Blueprint(_simulation_views(), rrb.SelectionPanel(state="collapsed"))
+    with _Rrd(p, "recording", bp, label) as rec:
+        _log_simulation(rec, twin, traj, metrics, windows)
+    if spawn:
+        open_viewer(p)
+    return p
