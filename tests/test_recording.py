@@ -210,7 +210,8 @@ def test_optimization_recording(twin_model, tmp_path):
     assert [len(f) for f in fronts] == [2, 3, 4, 5]
     np.testing.assert_array_equal(r.series("best/plots/displacement/x")[1], best.x * 1e3)
     assert "# Optimisation: 4 generations" in r.text() and "# Simulation: OK" in r.text("best/report")
-    assert {"Fitness: best and mean", "Optimisation", "Best design", "Machine (3D)"} <= r.view_names()
+    assert {"Fitness: best and mean", "Optimisation", "Best design (timeline: sim_time)",
+            "Machine (3D)"} <= r.view_names()
     assert any(n.startswith("Pareto front: f1") for n in r.view_names())
 
 

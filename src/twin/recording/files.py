@@ -1,5 +1,9 @@
 """One .rrd file being written (explicit stream, stored blueprint, atomic rename) and the small
-helpers every kind of recording writes with: timelines, colours, series, markdown tables."""
+helpers every kind of recording writes with: timelines, colours, series, markdown tables.
+
+Every recording names the timeline its first views read on; the stored blueprint opens the time
+panel on it. A tab whose views read on another timeline says so in its title (`timeline_tab`).
+"""
 
 from __future__ import annotations
 
@@ -29,17 +33,20 @@ MEAS_TIMELINE = "time"
 GREY = (150, 150, 150, 255)
 RED = (220, 40, 40, 255)
 BLUE = (40, 90, 220, 255)
-# Viridis, 6 anchors (dark blue = low fitness, yellow = high).
+
 
 class RecordingError(TwinError):
     """A recording that could not be written completely (the file is then not created)."""
 
 
 class _Rrd:
-    """One .rrd file being written: explicit stream, blueprint stored, atomic rename on success."""
+    """One .rrd file being written: explicit stream, the blueprint (layout, and the time panel on
+    `timeline`) stored, atomic rename on success."""
 
-    def __init__(self, path: str | Path, what: str, blueprint: rrb.Blueprint, name: str):
+    def __init__(self, path: str | Path, what: str, layout: rrb.Container, timeline: str, name: str):
         self.path = check_path(path, what)
+        blueprint = rrb.Blueprint(layout, rrb.TimePanel(timeline=timeline, state="collapsed"),
+                                  rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         except OSError as e:
@@ -99,24 +106,25 @@ def open_viewer(path: str | Path) -> subprocess.Popen:
 
 # -- small helpers ---------------------------------------------------------------------------------
 
-def _duration(t: np.ndarray, timeline: str = SIM_TIMELINE) -> rr.TimeColumn:
+def timeline_tab(title: str, timeline: str) -> str:
+    """Title of a tab whose views read on `timeline` rather than the one the recording opens on."""
+    return f"{title} (timeline: {timeline})"
+
+
+def _duration(t: np.ndarray, timeline: str) -> rr.TimeColumn:
     """Time column: seconds on the sim_time/time timelines, integers on the generation timeline."""
     if timeline == GEN_TIMELINE:
         return rr.TimeColumn(timeline, sequence=np.asarray(t, np.int64))
     return rr.TimeColumn(timeline, duration=np.asarray(t, float))
 
 
-def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors=None, timeline=SIM_TIMELINE,
+def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors, timeline: str,
             width: float = 1.5) -> None:
     """A whole time series (n,) or (n, k) in one send_columns call, with its styling logged statically."""
     values = np.asarray(values, float)
     labels = [names_] if isinstance(names_, str) else list(names_)
-    style = {"names": labels, "widths": [width] * len(labels)}
-    if colors is not None:
-        style["colors"] = colors
-    rec.log(path, rr.SeriesLines(**style), static=True)
+    rec.log(path, rr.SeriesLines(names=labels, widths=[width] * len(labels), colors=colors), static=True)
     rec.send_columns(path, indexes=[_duration(t, timeline)], columns=rr.Scalars.columns(scalars=values))
-
 
 
 def _fmt(v) -> str:

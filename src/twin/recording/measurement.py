@@ -72,9 +72,9 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
             and the twin's simulated prediction, drawn beside the estimate.
         spawn: open the finished file in the rerun viewer.
 
-    Entities (timeline `time`, s): `acc/{x,y,z}/{raw,filtered}` (m/s^2),
-    `displacement/{x,z}/{estimate,truth,twin}` (mm), `spin/{estimate,truth,twin}` (rpm), `report`
-    (sample counts and RMS errors of the estimate against truth and twin).
+    Entities (timeline `time`, s, which the recording opens on): `acc/{x,y,z}/{raw,filtered}`
+    (m/s^2), `displacement/{x,z}/{estimate,truth,twin}` (mm), `spin/{estimate,truth,twin}` (rpm),
+    `report` (sample counts and RMS errors of the estimate against truth and twin).
     """
     t = _check_times(t, "t")
     n = len(t)
@@ -92,11 +92,10 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
     est_views = [rrb.TimeSeriesView(origin="/displacement/x", name="Displacement x [mm]"),
                  rrb.TimeSeriesView(origin="/displacement/z", name="Displacement z [mm]"),
                  rrb.TimeSeriesView(origin="/spin", name="Drum speed [rpm]")]
-    bp = rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*acc_views, rrb.TextDocumentView(origin="/report", name="Report")),
-                                      rrb.Vertical(*est_views), column_shares=[1, 1]),
-                       rrb.SelectionPanel(state="collapsed"))
+    layout = rrb.Horizontal(rrb.Vertical(*acc_views, rrb.TextDocumentView(origin="/report", name="Report")),
+                            rrb.Vertical(*est_views), column_shares=[1, 1])
     ref_colors = {"estimate": (220, 60, 40), "truth": (40, 40, 40), "twin": (40, 110, 220)}
-    with _Rrd(check, "recording", bp, f"measurement, {n} samples") as rec:
+    with _Rrd(check, "recording", layout, tl, f"measurement, {n} samples") as rec:
         for j, ax in enumerate("xyz"):
             _series(rec, f"acc/{ax}/raw", t, acc["acc_raw"][:, j], f"a{ax} raw", [(170, 170, 170)], tl, width=1.0)
             _series(rec, f"acc/{ax}/filtered", t, acc["acc_filtered"][:, j], f"a{ax} filtered", [(220, 60, 40)], tl)

@@ -12,7 +12,8 @@ import rerun.blueprint as rrb
 from twin.design import FIELDS, UNITS, Design
 from twin.errors import InputError
 from twin.metrics import Metrics, Windows, compute_metrics
-from twin.recording.files import GEN_TIMELINE, GREY, RED, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _Rrd, _series, _table, check_path,
+                                  open_viewer, timeline_tab)
 from twin.recording.simulation import _log_simulation, _simulation_views
 
 HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
@@ -148,7 +149,7 @@ def _log_pareto(rec, gens, fronts, lo, hi) -> None:
 def record_optimization(path: str | Path, history, best_traj=None, best_metrics: Metrics | None = None,
                         twin=None, windows: Windows | None = None, population=None, pareto=None,
                         spawn: bool = False, objective_names: Sequence[str] = ("objective 1", "objective 2")) -> Path:
-    """Write a GA run as a rerun recording (.rrd) on the `generation` timeline; return its path.
+    """Write a GA run as a rerun recording (.rrd) that opens on the `generation` timeline; return its path.
 
     Args:
         path: the .rrd file to write (checked before any work; written atomically).
@@ -160,7 +161,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         best_traj, best_metrics, twin, windows: the best design's `Trajectory`, its `Metrics`
             (computed when None), the `TwinModel` and `Windows`; with best_traj (which needs twin)
             its full simulation recording (as `record_simulation`) is added under `best/` on the
-            `sim_time` timeline.
+            `sim_time` timeline, in its own tab *Best design (timeline: sim_time)*.
         population: optional list, one entry per history row, of `(designs, fitness)` with
             designs an array (n, 6) in k c xs zs xd zd order (SI) and fitness an array (n,).
         pareto: optional list, one entry per history row, of arrays (n, 2): the objective values
@@ -213,13 +214,13 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     if spatial:
         opt_views.append(rrb.Vertical(*spatial))
     tabs = [rrb.Horizontal(*opt_views, name="Optimisation"), rrb.TextDocumentView(origin="/report", name="Report")]
+    best_tab = timeline_tab("Best design", SIM_TIMELINE)
     if best_traj is not None:
-        tabs.append(_simulation_views("best/", name="Best design"))
-    bp = rrb.Blueprint(rrb.Tabs(*tabs), rrb.SelectionPanel(state="collapsed"))
+        tabs.append(_simulation_views("best/", name=best_tab))
 
-    with _Rrd(check, "recording", bp, f"optimisation, {n} generations") as rec:
+    with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         def seq(path_, values, labels, colors):
-            _series(rec, path_, gens, values, labels, colors, timeline=GEN_TIMELINE)
+            _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE)
 
         seq("fitness/best", best, "best fitness", [(220, 60, 40)])
         seq("fitness/mean", [h["mean_fitness"] for h in hist], "mean fitness", [(40, 110, 220)])
@@ -248,8 +249,9 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         if best_traj is not None:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
-            _log_simulation(rec, twin, best_traj, m, w, prefix="best/")
-            report += ["The best design's full simulation is in the tab *Best design* (timeline `sim_time`)."
+            _log_simulation(rec, twin, best_traj, m, w, "best/", SIM_TIMELINE)
+            report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
+                       f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there."
                        + ("" if best_traj.ok else " It DIVERGED."), ""]
         rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:

@@ -188,8 +188,9 @@ class _Poses:
         return p + _rotate(q, np.broadcast_to(self.model.site_pos[site], p.shape))
 
 
-def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str) -> list[str]:
-    """Static shapes from the MJCF, live body transforms and suspension lines; returns notes for the report."""
+def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str) -> list[str]:
+    """Static shapes from the MJCF, live body transforms and suspension lines on `timeline`;
+    returns notes for the report."""
     paths = _body_paths(model, prefix)
     world = paths[0]
     rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -197,7 +198,7 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str) -> list[
     poses = _Poses(model, contract, traj)
     for b in range(1, model.nbody):
         if b in poses.moving:
-            rec.send_columns(paths[b], indexes=[_duration(t)],
+            rec.send_columns(paths[b], indexes=[_duration(t, timeline)],
                              columns=rr.Transform3D.columns(translation=poses.trans[b], quaternion=poses.quat[b]))
         else:
             rec.log(paths[b], rr.Transform3D(translation=poses.trans[b][0], quaternion=poses.quat[b][0]), static=True)
@@ -241,7 +242,7 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str) -> list[
         tension = traj.tension[:, j]
         width = float(model.tendon_width[model.tendon(e).id]) or 0.006
         rec.log(f"{world}/suspension/{e}", rr.LineStrips3D.from_fields(radii=[width], show_labels=True), static=True)
-        rec.send_columns(f"{world}/suspension/{e}", indexes=[_duration(t)],
+        rec.send_columns(f"{world}/suspension/{e}", indexes=[_duration(t, timeline)],
                          columns=rr.LineStrips3D.columns(
                              strips=np.stack([a, b], axis=1), colors=_diverging(tension, scale),
                              labels=[f"{e} {v:+.0f} N" for v in tension.tolist()]).partition(np.ones(len(t), int)))

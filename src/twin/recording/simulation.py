@@ -11,7 +11,7 @@ import rerun.blueprint as rrb
 from twin.design import UNITS
 from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
 from twin.profiles import RPM
-from twin.recording.files import RED, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.files import RED, SIM_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
 from twin.recording.scene import _log_scene
 
 
@@ -22,33 +22,37 @@ def _window_level(t, y_mm, window, closed: bool) -> float:
     return float(np.max(np.abs(v))) if v.size and np.max(np.abs(v)) > 0 else 1.0
 
 
-def _log_plots(rec, traj, windows: Windows, prefix: str) -> None:
+def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
     t = traj.t
-    p = f"{prefix}plots"
+
+    def line(path, values, names_, color, width=1.5, times=t):
+        colors = [color] * (len(names_) if isinstance(names_, list) else 1)
+        _series(rec, f"{prefix}plots/{path}", times, values, names_, colors, timeline, width)
+
     x_mm, z_mm = traj.x * 1e3, traj.z * 1e3
     radial_mm = np.hypot(traj.x, traj.z) * 1e3
-    _series(rec, f"{p}/displacement/x", t, x_mm, "x [mm]", [(220, 60, 40)])
-    _series(rec, f"{p}/displacement/z", t, z_mm, "z [mm]", [(40, 110, 220)])
-    _series(rec, f"{p}/displacement/radial", t, radial_mm, "radial sqrt(x²+z²) [mm]", [(90, 90, 90)])
+    line("displacement/x", x_mm, "x [mm]", (220, 60, 40))
+    line("displacement/z", z_mm, "z [mm]", (40, 110, 220))
+    line("displacement/radial", radial_mm, "radial sqrt(x²+z²) [mm]", (90, 90, 90))
     # Windows: a bracket (top and bottom line) over each window's time span at its largest excursion.
     t_end = float(t[-1])
     for wname, win, closed, color in (("transient", windows.transient, False, (230, 150, 0)),
                                       ("steady", windows.steady, True, (0, 160, 90))):
         a, b = float(win[0]), min(float(win[1]), t_end)
         level = _window_level(t, radial_mm, win, closed)
-        _series(rec, f"{p}/displacement/{wname}_window", [a, b], [[level, -level], [level, -level]],
-                [f"{wname} window {a:g}-{b:g} s", f"{wname} window {a:g}-{b:g} s"], [color, color], width=3.0)
-    _series(rec, f"{p}/spin/rpm", t, traj.spin / RPM, "drum speed [rpm]", [(40, 110, 220)])
-    _series(rec, f"{p}/spin/command", t, traj.spin_command / RPM, "command [rpm]", [(150, 150, 150)], width=1.0)
-    _series(rec, f"{p}/force/f_hor", t, traj.f_hor, "f_hor [N]", [(220, 60, 40)])
-    _series(rec, f"{p}/force/f_ver", t, traj.f_ver, "f_ver (down +) [N]", [(40, 110, 220)])
+        line(f"displacement/{wname}_window", [[level, -level], [level, -level]],
+             [f"{wname} window {a:g}-{b:g} s"] * 2, color, width=3.0, times=[a, b])
+    line("spin/rpm", traj.spin / RPM, "drum speed [rpm]", (40, 110, 220))
+    line("spin/command", traj.spin_command / RPM, "command [rpm]", (150, 150, 150), width=1.0)
+    line("force/f_hor", traj.f_hor, "f_hor [N]", (220, 60, 40))
+    line("force/f_ver", traj.f_ver, "f_ver (down +) [N]", (40, 110, 220))
     margin = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
-    _series(rec, f"{p}/stepping/margin", t, margin, "stepping margin [N]", [(120, 60, 160)])
-    _series(rec, f"{p}/stepping/zero", [float(t[0]), t_end], [0.0, 0.0], "0 = cabinet steps", [RED], width=1.0)
+    line("stepping/margin", margin, "stepping margin [N]", (120, 60, 160))
+    line("stepping/zero", [0.0, 0.0], "0 = cabinet steps", RED, width=1.0, times=[float(t[0]), t_end])
     colors = [(40, 160, 60), (120, 200, 80), (200, 120, 20), (240, 170, 60), (20, 110, 40), (80, 150, 50),
               (150, 80, 10), (190, 130, 40)]
     for j, e in enumerate(traj.elements):
-        _series(rec, f"{p}/tension/{e}", t, traj.tension[:, j], f"{e} [N]", [colors[j % len(colors)]])
+        line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", colors[j % len(colors)])
 
 
 def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str]) -> str:
@@ -87,10 +91,11 @@ def _simulation_views(prefix: str = "", name: str = "Simulation") -> rrb.Contain
     return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
 
 
-def _log_simulation(rec, twin, traj, metrics: Metrics, windows: Windows, prefix: str = "") -> None:
+def _log_simulation(rec, twin, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str) -> None:
+    """Scene, plots, report and status of a run, on `timeline`."""
     model = twin.compile(traj.design, traj.machine)
-    notes = _log_scene(rec, model, twin.contract, traj, prefix)
-    _log_plots(rec, traj, windows, prefix)
+    notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline)
+    _log_plots(rec, traj, windows, prefix, timeline)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes),
                                                media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log(f"{prefix}status", rr.TextLog("ok" if traj.ok else f"DIVERGED: {traj.message}",
@@ -110,7 +115,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
         windows: the transient/steady `Windows` (default `Windows()`), marked on the displacement plot.
         spawn: open the finished file in the rerun viewer.
 
-    Entities (timeline `sim_time`, seconds): `world/...` the body tree of the MJCF (cabinet,
+    Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree of the MJCF (cabinet,
     tub moving with x, z; drum turning, unbalance marked), `world/suspension/<element>` lines
     between live anchor points coloured by tension; `plots/displacement/{x,z,radial}` (mm),
     `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
@@ -122,9 +127,8 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     windows = windows or Windows()
     metrics = metrics if metrics is not None else compute_metrics(traj, windows)
     label = f"simulation k={traj.design.k:g} c={traj.design.c:g}" + ("" if traj.ok else " DIVERGED")
-    bp = rrb.Blueprint(_simulation_views(), rrb.SelectionPanel(state="collapsed"))
-    with _Rrd(p, "recording", bp, label) as rec:
-        _log_simulation(rec, twin, traj, metrics, windows)
+    with _Rrd(p, "recording", _simulation_views(), SIM_TIMELINE, label) as rec:
+        _log_simulation(rec, twin, traj, metrics, windows, "", SIM_TIMELINE)
     if spawn:
         open_viewer(p)
     return p

@@ -1,0 +1,94 @@
+"""Every kind of recording opens ready to read: the stored blueprint names the timeline its views
+read on, and every view shows data on that timeline."""
+
+import pytest
+import rerun as rr
+import rerun.blueprint as rrb
+
+from twin.metrics import Windows
+from twin.profiles import SpinProfile
+from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
+                            record_optimization, record_simulation)
+from twin.recording.files import _Rrd
+from twin.simulation import simulate
+
+from test_recording import _ga_inputs, _measurement
+
+WINDOWS = Windows(transient=(0.0, 1.0), steady=(1.5, 2.0))
+BEST_TAB = "Best design (timeline: sim_time)"
+
+
+@pytest.fixture(scope="module")
+def run2(twin_model):
+    return simulate(twin_model, profile=SpinProfile(duration_s=2.0))[0]
+
+
+@pytest.fixture(scope="module")
+def files(twin_model, run2, tmp_path_factory):
+    """One file of each kind the API writes, and the timeline each should open on."""
+    d = tmp_path_factory.mktemp("bp")
+    history, population, pareto = _ga_inputs()
+    t, acc, x, z, rpm = _measurement(n=200)
+    sweep = [dict(history[0], generation=0)]
+    return {
+        "simulation": (record_simulation(d / "sim.rrd", twin_model, run2, None, WINDOWS), SIM_TIMELINE),
+        "optimisation": (record_optimization(d / "opt.rrd", history, run2, None, twin_model, WINDOWS, population),
+                         GEN_TIMELINE),
+        "nsga2": (record_optimization(d / "nsga2.rrd", history, run2, None, twin_model, WINDOWS, population, pareto,
+                                      objective_names=("f1", "f2")), GEN_TIMELINE),
+        "sweep": (record_optimization(d / "sweep.rrd", sweep, run2, None, twin_model, WINDOWS, population[:1]),
+                  GEN_TIMELINE),
+        "history only": (record_optimization(d / "hist.rrd", history), GEN_TIMELINE),
+        "measurement": (record_measurement(d / "meas.rrd", t, acc, acc, x, z, rpm, truth=dict(t=t, x=x)),
+                        MEAS_TIMELINE),
+    }
+
+
+@pytest.mark.parametrize("kind", ["simulation", "optimisation", "nsga2", "sweep", "history only", "measurement"])
+def test_recording_opens_on_the_timeline_of_its_first_views(files, kind):
+    path, timeline = files[kind]
+    r = RecordingReader(path)
+    assert r.time_panel_timeline == timeline
+    views = r.views()
+    assert views and views[0].timeline == timeline
+    assert r.unreadable_views() == []
+    for v in views:  # what unreadable_views checks, spelled out: data of every view on its timeline
+        timelines = {tl for c in r.chunks if c.entity_path in r.shown(v) and not c.is_static
+                     for tl in c.timeline_names}
+        assert r.shown(v) and (timelines == {v.timeline} or (not timelines and v.kind != "TimeSeries")), v
+
+
+def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
+    r = RecordingReader(files["optimisation"][0])
+    assert BEST_TAB in r.view_names()
+    best = [v for v in r.views() if v.origin.startswith("/best/")]
+    assert {v.name for v in best} >= {"Machine (3D)", "Tub displacement [mm]", "Report"}
+    assert {v.timeline for v in best} == {SIM_TIMELINE}
+    assert {v.timeline for v in r.views()} - {SIM_TIMELINE} == {GEN_TIMELINE}
+    assert "pick `sim_time` in the time panel" in r.text()
+
+
+def test_a_wrong_or_missing_timeline_is_caught(tmp_path):
+    """The check fails where the viewer would open empty charts: the issue's optimisation on sim_time."""
+    layout = rrb.Horizontal(rrb.TimeSeriesView(origin="/fitness", name="Fitness"),
+                            rrb.TimeSeriesView(origin="/nothing", name="Empty"),
+                            rrb.TextDocumentView(origin="/report", name="Report"))
+    for timeline in (SIM_TIMELINE, GEN_TIMELINE):
+        with _Rrd(tmp_path / f"{timeline}.rrd", "recording", layout, timeline, "test") as rec:
+            rec.send_columns("fitness", indexes=[rr.TimeColumn(GEN_TIMELINE, sequence=[0, 1, 2])],
+                             columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]))
+            rec.log("report", rr.TextDocument("static text"), static=True)
+    wrong = RecordingReader(tmp_path / "sim_time.rrd").unreadable_views()
+    assert wrong == ["view 'Fitness' (/fitness) on timeline sim_time: /fitness only on generation",
+                     "view 'Empty' (/nothing): shows no entity of the recording"]
+    assert RecordingReader(tmp_path / "generation.rrd").unreadable_views() == [
+        "view 'Empty' (/nothing): shows no entity of the recording"]
+    # A blueprint without a time panel (as recordings had before): the viewer picks a timeline itself.
+    rec = rr.RecordingStream("twin")
+    rec.save(tmp_path / "none.rrd", default_blueprint=rrb.Blueprint(rrb.TimeSeriesView(origin="/x", name="X")))
+    rec.send_columns("x", indexes=[rr.TimeColumn(GEN_TIMELINE, sequence=[0, 1])],
+                     columns=rr.Scalars.columns(scalars=[1.0, 2.0]))
+    rec.flush()
+    rec.disconnect()
+    assert RecordingReader(tmp_path / "none.rrd").unreadable_views() == [
+        "view 'X' (/x): no timeline named (time panel or tab title)"]
