@@ -1,15 +1,20 @@
 """Every kind of recording opens ready to read: the stored blueprint names the timeline its views
-read on, and every view shows data on that timeline."""
+read on, every view shows data on that timeline, and the 3D view is framed on the machine."""
 
+import math
+
+import numpy as np
 import pytest
 import rerun as rr
 import rerun.blueprint as rrb
 
+from twin import load_model
 from twin.metrics import Windows
 from twin.profiles import SpinProfile
 from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
                             record_optimization, record_simulation)
 from twin.recording.files import _Rrd
+from twin.recording.scene import ELEVATION, FILL, FOV_Y, extent
 from twin.simulation import simulate
 
 from test_recording import _ga_inputs, _measurement
@@ -92,3 +97,37 @@ def test_a_wrong_or_missing_timeline_is_caught(tmp_path):
     rec.disconnect()
     assert RecordingReader(tmp_path / "none.rrd").unreadable_views() == [
         "view 'X' (/x): no timeline named (time panel or tab title)"]
+
+
+def _fill(position, target, lo, hi) -> float:
+    """Largest share of the half field of view any corner of the box [lo, hi] takes, seen from position."""
+    forward = (target - position) / np.linalg.norm(target - position)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])]) - position
+    depth = corners @ forward
+    return float(np.max(np.abs(corners @ np.stack([right, up], axis=1)) / depth[:, None]) / math.tan(FOV_Y / 2))
+
+
+@pytest.mark.parametrize("name", ["washer2d", "washer3d", "washer2d_floor"])
+def test_machine_fills_the_3d_view(name, tmp_path, files):
+    twin = load_model(name)
+    model = twin.compile()
+    lo, hi = extent(model)
+    assert np.all(hi - lo > 0.3) and np.all(hi - lo < 2.0)  # the machine, not the 2 m floor plane
+    if name == "washer2d":
+        r = RecordingReader(files["simulation"][0])
+    else:
+        traj = simulate(twin, profile=SpinProfile(duration_s=0.2))[0]
+        r = RecordingReader(record_simulation(tmp_path / f"{name}.rrd", twin, traj, None, Windows((0, .1), (.1, .2))))
+    (view,) = [v for v in r.views() if v.kind == "3D"]
+    props = r.view_properties(view)
+    position = np.array(props["EyeControls3D:position"][0])
+    target = np.array(props["EyeControls3D:look_target"][0])
+    np.testing.assert_allclose(target, (lo + hi) / 2, atol=1e-6)
+    offset = position - target
+    assert offset[0] == pytest.approx(0.0, abs=1e-6) and offset[1] < 0  # from the front: -y, looking +y
+    assert math.atan2(offset[2], -offset[1]) == pytest.approx(ELEVATION, abs=1e-6)
+    assert props["EyeControls3D:eye_up"][0] == [0.0, 0.0, 1.0]
+    assert 0.7 < _fill(position, target, lo, hi) <= FILL + 0.05  # fills most of the view, all of it inside

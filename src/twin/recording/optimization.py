@@ -216,7 +216,8 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     tabs = [rrb.Horizontal(*opt_views, name="Optimisation"), rrb.TextDocumentView(origin="/report", name="Report")]
     best_tab = timeline_tab("Best design", SIM_TIMELINE)
     if best_traj is not None:
-        tabs.append(_simulation_views("best/", name=best_tab))
+        model = twin.compile(best_traj.design, best_traj.machine)
+        tabs.append(_simulation_views(model, "best/", name=best_tab))
 
     with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         def seq(path_, values, labels, colors):
@@ -249,7 +250,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         if best_traj is not None:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
-            _log_simulation(rec, twin, best_traj, m, w, "best/", SIM_TIMELINE)
+            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE)
             report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
                        f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there."
                        + ("" if best_traj.ok else " It DIVERGED."), ""]

@@ -1,14 +1,22 @@
 """The 3D scene of a run: the MJCF body tree as rerun shapes, bodies moving with the trajectory,
-springs and dampers as lines coloured by their tension."""
+springs and dampers as lines coloured by their tension, and the eye that frames the machine."""
 
 from __future__ import annotations
+
+import itertools
+import math
 
 import mujoco
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 
 from twin import names
 from twin.recording.files import BLUE, GREY, RED, _duration
+
+FOV_Y = math.radians(55.0)  # the vertical field of view of rerun's 3D eye (re_view_spatial DEFAULT_FOV_Y)
+FILL = 0.8  # share of the view's height the machine's extent takes (or of its width, if wider than tall)
+ELEVATION = math.radians(12.0)  # the eye a little above the machine's centre, so the tops show
 
 
 def _diverging(v: np.ndarray, scale: float) -> np.ndarray:
@@ -188,6 +196,32 @@ class _Poses:
         return p + _rotate(q, np.broadcast_to(self.model.site_pos[site], p.shape))
 
 
+def extent(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """World bounding box (lo, hi) of the drawn machine at the model's rest pose: every geom but
+    planes (a floor plane is drawn at its render size, which says nothing about the machine)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    signs = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
+    pts = [data.geom_xpos[g] + (model.geom_aabb[g, :3] + signs * model.geom_aabb[g, 3:])
+           @ data.geom_xmat[g].reshape(3, 3).T
+           for g in range(model.ngeom) if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE]
+    if not pts:  # nothing but planes: the bodies' positions, half a metre around them
+        pts = [data.xpos[1:] - 0.5, data.xpos[1:] + 0.5] if model.nbody > 1 else [np.array([[-0.5] * 3, [0.5] * 3])]
+    p = np.concatenate(pts)
+    return p.min(axis=0), p.max(axis=0)
+
+
+def eye(model: mujoco.MjModel) -> rrb.EyeControls3D:
+    """The 3D view's eye: from the front (-y, looking +y, z up), slightly above, at the distance
+    where the machine's extent fills FILL of the view (its front face counted, not its centre)."""
+    lo, hi = extent(model)
+    centre, size = (lo + hi) / 2, hi - lo
+    half = max(size[0], size[2]) / 2  # seen from the front: width x, height z
+    d = size[1] / 2 + half / (FILL * math.tan(FOV_Y / 2))
+    position = centre + d * np.array([0.0, -math.cos(ELEVATION), math.sin(ELEVATION)])
+    return rrb.EyeControls3D(position=position, look_target=centre, eye_up=[0.0, 0.0, 1.0])
+
+
 def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str) -> list[str]:
     """Static shapes from the MJCF, live body transforms and suspension lines on `timeline`;
     returns notes for the report."""
@@ -233,7 +267,8 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
             rec.log(f"{paths[body]}/{side}", rr.Points3D(model.site_pos[ids], radii=0.012, colors=[(40, 40, 40, 255)],
                                                         labels=[model.site(s).name for s in ids], show_labels=False),
                     static=True)
-    # Springs and dampers: line strips between the live end points, coloured by current tension.
+    # Springs and dampers: line strips between the live end points, coloured by current tension
+    # (the force is each strip's label, shown on hover: drawn, the dampers' labels overlap).
     finite = traj.tension[np.isfinite(traj.tension)]
     scale = float(np.max(np.abs(finite))) if finite.size and np.max(np.abs(finite)) > 0 else 1.0
     for j, e in enumerate(traj.elements):
@@ -241,13 +276,14 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
         b = poses.site(model.site(elements[e].tub_site).id)
         tension = traj.tension[:, j]
         width = float(model.tendon_width[model.tendon(e).id]) or 0.006
-        rec.log(f"{world}/suspension/{e}", rr.LineStrips3D.from_fields(radii=[width], show_labels=True), static=True)
+        rec.log(f"{world}/suspension/{e}", rr.LineStrips3D.from_fields(radii=[width], show_labels=False), static=True)
         rec.send_columns(f"{world}/suspension/{e}", indexes=[_duration(t, timeline)],
                          columns=rr.LineStrips3D.columns(
                              strips=np.stack([a, b], axis=1), colors=_diverging(tension, scale),
                              labels=[f"{e} {v:+.0f} N" for v in tension.tolist()]).partition(np.ones(len(t), int)))
     if not traj.ok:
-        top = float(poses.data.xpos[1:, 2].max()) + 0.6
-        rec.log(f"{world}/status", rr.Points3D([[0.0, 0.0, top]], radii=0.02, colors=[RED],
+        lo, hi = extent(model)
+        top = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 0.05]  # just above the machine, inside the frame
+        rec.log(f"{world}/status", rr.Points3D([top], radii=0.02, colors=[RED],
                                                labels=[f"DIVERGED: {traj.message}"], show_labels=True), static=True)
     return notes

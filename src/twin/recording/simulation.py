@@ -12,7 +12,7 @@ from twin.design import UNITS
 from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
 from twin.profiles import RPM
 from twin.recording.files import RED, SIM_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
-from twin.recording.scene import _log_scene
+from twin.recording.scene import _log_scene, eye
 
 
 def _window_level(t, y_mm, window, closed: bool) -> float:
@@ -77,10 +77,10 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     return "\n".join(out)
 
 
-def _simulation_views(prefix: str = "", name: str = "Simulation") -> rrb.Container:
+def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
+    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right."""
     p = f"/{prefix}plots"
-    eye = rrb.EyeControls3D(position=[0.0, -3.0, 0.8], look_target=[0.0, 0.0, 0.5], eye_up=[0.0, 0.0, 1.0])
-    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye),
+    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
                         rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
                                  rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")),
                         row_shares=[3, 2])
@@ -91,9 +91,8 @@ def _simulation_views(prefix: str = "", name: str = "Simulation") -> rrb.Contain
     return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
 
 
-def _log_simulation(rec, twin, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str) -> None:
-    """Scene, plots, report and status of a run, on `timeline`."""
-    model = twin.compile(traj.design, traj.machine)
+def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str) -> None:
+    """Scene, plots, report and status of a run on `timeline` (`model`: twin's MJCF compiled for the run)."""
     notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline)
     _log_plots(rec, traj, windows, prefix, timeline)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes),
@@ -115,9 +114,10 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
         windows: the transient/steady `Windows` (default `Windows()`), marked on the displacement plot.
         spawn: open the finished file in the rerun viewer.
 
-    Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree of the MJCF (cabinet,
-    tub moving with x, z; drum turning, unbalance marked), `world/suspension/<element>` lines
-    between live anchor points coloured by tension; `plots/displacement/{x,z,radial}` (mm),
+    Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree
+    of the MJCF (cabinet, tub moving with x, z; drum turning, unbalance marked; the 3D view's eye
+    framed on the machine's extent), `world/suspension/<element>` lines between live anchor
+    points coloured by tension (the force in N as hover label); `plots/displacement/{x,z,radial}` (mm),
     `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
     `plots/force/{f_hor,f_ver}` (N, f_ver downward +), `plots/stepping/margin` (N),
     `plots/tension/<element>` (N); `report` (markdown: design, machine, profile, windows, metrics;
@@ -127,8 +127,9 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     windows = windows or Windows()
     metrics = metrics if metrics is not None else compute_metrics(traj, windows)
     label = f"simulation k={traj.design.k:g} c={traj.design.c:g}" + ("" if traj.ok else " DIVERGED")
-    with _Rrd(p, "recording", _simulation_views(), SIM_TIMELINE, label) as rec:
-        _log_simulation(rec, twin, traj, metrics, windows, "", SIM_TIMELINE)
+    model = twin.compile(traj.design, traj.machine)
+    with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
+        _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE)
     if spawn:
         open_viewer(p)
     return p
