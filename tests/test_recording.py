@@ -187,15 +187,15 @@ def test_optimization_recording(twin_model, tmp_path):
     assert verify(path)[0] == 0
     r = RecordingReader(path)
     assert {"/fitness/best", "/fitness/mean", "/fitness_total", "/population/dead", "/population/evaluations",
-            "/best_design/k", "/best_design/c", "/best_design/lengths", "/design_space/k_c/members",
-            "/design_space/spring_xs_zs/members", "/design_space/damper_xd_zd/members", "/pareto/front",
+            "/best_design/k", "/best_design/c", "/best_design/xs", "/best_design/zd", "/design_space/k_c/members",
+            "/design_space/xs_zs/members", "/design_space/xd_zd/members", "/pareto/front",
             "/pareto/line", "/report", "/best/world/tub", "/best/plots/displacement/x", "/best/report"} <= r.entities
     g, best_f = r.series("fitness/best", "generation")
     assert g.tolist() == [0, 1, 2, 3] and best_f.tolist() == [h["best_fitness"] for h in history]
     assert r.series("fitness_total", "generation")[1].tolist() == [h["total_fitness"] for h in history]
     assert r.series("population/dead", "generation")[1].tolist() == [1, 1, 1, 1]
     assert r.series("best_design/k", "generation")[1].tolist() == [h["best_design"]["k"] for h in history]
-    lengths = r.series("best_design/lengths", "generation")[1]
+    lengths = np.column_stack([r.series(f"best_design/{f}", "generation")[1] for f in FIELDS[2:]])
     np.testing.assert_array_equal(lengths, [[h["best_design"][f] * 1e3 for f in FIELDS[2:]] for h in history])
     g, members = r.column("design_space/k_c/members", "Points2D:positions", "generation")
     assert g.tolist() == [0, 1, 2, 3] and [len(m) for m in members] == [6] * 4
@@ -210,8 +210,8 @@ def test_optimization_recording(twin_model, tmp_path):
     assert [len(f) for f in fronts] == [2, 3, 4, 5]
     np.testing.assert_array_equal(r.series("best/plots/displacement/x")[1], best.x * 1e3)
     assert "# Optimisation: 4 generations" in r.text() and "# Simulation: OK" in r.text("best/report")
-    assert {"Fitness: best and mean", "Optimisation", "Best design (timeline: sim_time)",
-            "Machine (3D)"} <= r.view_names()
+    assert {"Fitness: best and mean", "Optimisation", "Best design (timeline: sim_time)", "Machine (3D)",
+            "Best k [N/m]", "Best c [N s/m]", "Best xs zs xd zd [mm]"} <= r.view_names()
     assert any(n.startswith("Pareto front: f1") for n in r.view_names())
 
 

@@ -9,6 +9,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin import load_model
+from twin.errors import InputError
 from twin.metrics import Windows
 from twin.profiles import SpinProfile
 from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
@@ -97,6 +98,25 @@ def test_a_wrong_or_missing_timeline_is_caught(tmp_path):
     rec.disconnect()
     assert RecordingReader(tmp_path / "none.rrd").unreadable_views() == [
         "view 'X' (/x): no timeline named (time panel or tab title)"]
+
+
+def test_genes_are_recorded_by_name_with_their_units(tmp_path):
+    """A model's own variables (not the paper's six): one chart per unit, the population by name."""
+    genes, units = ("k_r", "k_l", "fric", "x_l", "x_r"), {"k_r": "N/m", "k_l": "N/m", "x_l": "m", "x_r": "m"}
+    rng = np.random.default_rng(1)
+    history = [dict(generation=g, best_fitness=1.0 + g, mean_fitness=0.5, total_fitness=3.0, dead=0, evaluations=4,
+                    best_design=dict(zip(genes, rng.uniform(0.1, 1.0, len(genes))))) for g in range(3)]
+    population = [(rng.uniform(0.1, 1.0, (4, len(genes))), rng.uniform(1, 2, 4)) for _ in range(3)]
+    r = RecordingReader(record_optimization(tmp_path / "g.rrd", history, population=population, units=units))
+    assert {"Best k_r k_l [N/m]", "Best fric (no unit)", "Best x_l x_r [mm]"} <= r.view_names()
+    assert {"/design_space/k_r_k_l/members", "/design_space/fric_x_l/members",
+            "/design_space/x_r_k_r/members"} <= r.entities
+    np.testing.assert_array_equal(r.series("best_design/x_l", GEN_TIMELINE)[1],
+                                  [h["best_design"]["x_l"] * 1e3 for h in history])
+    assert "| fric | " in r.text() and "| x_l [m] | " in r.text()
+    assert r.unreadable_views() == []
+    with pytest.raises(InputError, match=r"population\[0\]: designs must be \(n, 5\)"):
+        record_optimization(tmp_path / "bad.rrd", history, population=[(np.zeros((4, 6)), np.ones(4))] * 3)
 
 
 def _fill(position, target, lo, hi) -> float:

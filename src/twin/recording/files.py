@@ -22,6 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
+from twin.design import UNITS
 from twin.errors import InputError, TwinError
 from twin.output import check_writable, default_file_mode
 
@@ -126,6 +127,27 @@ def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors, time
     rec.log(path, rr.SeriesLines(names=labels, widths=[width] * len(labels), colors=colors), static=True)
     rec.send_columns(path, indexes=[_duration(t, timeline)], columns=rr.Scalars.columns(scalars=values))
 
+
+def _values(design, what: str = "design") -> dict[str, float]:
+    """A design as {variable name: value}: a mapping, or anything with `as_dict()` (a `Design`)."""
+    d = design.as_dict() if hasattr(design, "as_dict") else design
+    if not isinstance(d, Mapping) or not d:
+        raise InputError(f"{what} must be a non-empty mapping of variable names to values, got {type(d).__name__}")
+    try:
+        return {str(k): float(v) for k, v in d.items()}
+    except (TypeError, ValueError):
+        raise InputError(f"{what} values must be numbers, got {dict(d)!r}") from None
+
+
+def _unit(name: str, units: Mapping[str, str] | None = None) -> str:
+    """A variable's unit: from `units`, else twin.design.UNITS for the paper's names, else none."""
+    return (units or {}).get(name, UNITS.get(name, ""))
+
+
+def _label(name: str, units: Mapping[str, str] | None = None) -> str:
+    """"name [unit]", or the bare name of a unitless variable."""
+    u = _unit(name, units)
+    return f"{name} [{u}]" if u else name
 
 def _fmt(v) -> str:
     if isinstance(v, (bool, np.bool_)):

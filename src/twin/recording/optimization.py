@@ -1,4 +1,9 @@
-"""Optimisation recordings: fitness history, best genes, populations and Pareto fronts per generation."""
+"""Optimisation recordings: fitness history, best genes, populations and Pareto fronts per generation.
+
+Genes are whatever variables the history's designs hold, by name; their units come from a `units`
+mapping, else twin.design.UNITS for the paper's names, else none. The best genes are plotted one
+chart per unit (lengths in mm), the population in planes of consecutive gene pairs.
+"""
 
 from __future__ import annotations
 
@@ -9,18 +14,21 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.design import FIELDS, UNITS, Design
 from twin.errors import InputError
 from twin.metrics import Metrics, Windows, compute_metrics
-from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _Rrd, _series, _table, check_path,
-                                  open_viewer, timeline_tab)
+from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _unit,
+                                  _values, check_path, open_viewer, timeline_tab)
 from twin.recording.simulation import _log_simulation, _simulation_views
 
 HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
 
+# Viridis, 6 anchors (dark blue = low fitness, yellow = high).
 VIRIDIS = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]],
                    float)
-
+GENE_COLORS = [(40, 160, 60), (200, 120, 20), (40, 110, 220), (150, 60, 170), (120, 200, 80), (240, 170, 60),
+               (20, 150, 160), (200, 60, 110)]
+# Units shown scaled: lengths in mm read better than in m.
+DISPLAY = {"m": (1e3, "mm")}
 
 
 def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -34,12 +42,14 @@ def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.concatenate([rgb, np.full((len(f), 1), 255.0)], axis=1).astype(np.uint8)
 
 
-
-
-def _check_history(history) -> list[dict]:
+def _check_history(history, gene_names: Sequence[str] | None) -> tuple[list[dict], tuple[str, ...]]:
+    """The history as plain dicts with best_design {gene: float}, and the gene names (default: the
+    first best_design's keys, in order)."""
     if not isinstance(history, Sequence) or isinstance(history, (str, bytes)) or not history:
         raise InputError("optimisation history must be a non-empty list of dicts (one per generation)")
-    out = []
+    out, genes = [], tuple(gene_names) if gene_names is not None else None
+    if genes is not None and (not genes or len(set(genes)) != len(genes)):
+        raise InputError(f"gene_names must be distinct names, at least one, got {list(genes)}")
     for i, h in enumerate(history):
         h = h.as_dict() if hasattr(h, "as_dict") else h  # twin.optimize.Generation records
         if not isinstance(h, Mapping):
@@ -47,15 +57,29 @@ def _check_history(history) -> list[dict]:
         missing = [k for k in HISTORY_KEYS if k not in h]
         if missing:
             raise InputError(f"optimisation history[{i}] lacks keys {', '.join(missing)}")
-        bd = h["best_design"]
-        bd = bd.as_dict() if isinstance(bd, Design) else bd
-        if not isinstance(bd, Mapping) or any(f not in bd for f in FIELDS):
-            raise InputError(f"optimisation history[{i}]['best_design'] needs keys {' '.join(FIELDS)}")
-        out.append({**h, "best_design": {f: float(bd[f]) for f in FIELDS}})
+        bd = _values(h["best_design"], f"optimisation history[{i}]['best_design']")
+        genes = genes if genes is not None else tuple(bd)
+        if any(g not in bd for g in genes):
+            raise InputError(f"optimisation history[{i}]['best_design'] needs keys {' '.join(genes)}")
+        out.append({**h, "best_design": {g: bd[g] for g in genes}})
     gens = np.array([h["generation"] for h in out])
     if np.any(np.diff(gens) <= 0):
         raise InputError("optimisation history generations must increase")
-    return out
+    return out, genes
+
+
+def _unit_groups(genes: Sequence[str], units: Mapping[str, str] | None) -> dict[str, list[str]]:
+    """Genes grouped by unit, in order of first appearance: one chart each."""
+    groups: dict[str, list[str]] = {}
+    for g in genes:
+        groups.setdefault(_unit(g, units), []).append(g)
+    return groups
+
+
+def _planes(n: int) -> list[tuple[int, int]]:
+    """Pairs of gene columns for the population planes: consecutive pairs, an odd last gene with the first."""
+    pairs = [(i, i + 1) for i in range(0, n - 1, 2)]
+    return pairs + [(n - 1, 0)] if n % 2 else pairs
 
 
 def _per_generation(items, n: int, what: str) -> list | None:
@@ -67,19 +91,17 @@ def _per_generation(items, n: int, what: str) -> list | None:
     return items
 
 
-PLANES = (("k_c", (0, 1)), ("spring_xs_zs", (2, 3)), ("damper_xd_zd", (4, 5)))
-
-
-def _check_population(population) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _check_population(population, n_genes: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     designs, fitness = [], []
     for i, item in enumerate(population):
         try:
             d, f = item
         except (TypeError, ValueError):
-            raise InputError(f"population[{i}] must be a pair (designs (n, 6), fitness (n,))") from None
+            raise InputError(f"population[{i}] must be a pair (designs (n, {n_genes}), fitness (n,))") from None
         d, f = np.asarray(d, float), np.asarray(f, float)
-        if d.ndim != 2 or d.shape[1] != len(FIELDS) or f.shape != (len(d),):
-            raise InputError(f"population[{i}]: designs must be (n, 6) and fitness (n,), got {d.shape} and {f.shape}")
+        if d.ndim != 2 or d.shape[1] != n_genes or f.shape != (len(d),):
+            raise InputError(f"population[{i}]: designs must be (n, {n_genes}) (one column per gene) and "
+                             f"fitness (n,), got {d.shape} and {f.shape}")
         designs.append(d)
         fitness.append(f)
     return designs, fitness
@@ -112,19 +134,24 @@ def _plane(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.stack([u[:, 0], 1.0 - u[:, 1]], axis=1)
 
 
+def _plane_name(genes, pair) -> str:
+    return rr.escape_entity_path_part("_".join(genes[g] for g in pair))
+
+
 def _unit_box(rec, path: str) -> None:
     rec.log(path, rr.LineStrips2D([[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]], colors=[GREY], radii=0.003),
             static=True)
 
 
-def _log_population(rec, gens, designs, fitness, lo, hi, fit_lo, fit_hi) -> None:
-    """Each generation's designs as points in three normalised planes of design space, coloured by fitness."""
+def _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi) -> None:
+    """Each generation's designs as points in normalised planes of design space, coloured by fitness."""
     allv = np.concatenate(designs)
     counts = [len(d) for d in designs]
     colors = np.concatenate([_viridis(f, fit_lo, fit_hi) for f in fitness])
     col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
-    for plane, pair in PLANES:
+    for pair in _planes(len(genes)):
         pair = list(pair)
+        plane = _plane_name(genes, pair)
         _unit_box(rec, f"design_space/{plane}/frame")
         rec.send_columns(f"design_space/{plane}/members", indexes=[col],
                          columns=rr.Points2D.columns(positions=_plane(allv[:, pair], lo[pair], hi[pair]),
@@ -146,9 +173,26 @@ def _log_pareto(rec, gens, fronts, lo, hi) -> None:
                      columns=rr.LineStrips2D.columns(strips=lines, colors=np.tile(red, (len(lines), 1))))
 
 
+def _gene_views(genes: Sequence[str], units: Mapping[str, str] | None) -> list[rrb.TimeSeriesView]:
+    """One chart of the best genes per unit, titled with the genes' names and the unit shown."""
+    views = []
+    for unit, group in _unit_groups(genes, units).items():
+        shown = DISPLAY.get(unit, (1.0, unit))[1]
+        title = f"Best {' '.join(group)}" + (f" [{shown}]" if shown else " (no unit)")
+        paths = [_gene_path(g) for g in group]
+        views.append(rrb.TimeSeriesView(origin=paths[0], name=title) if len(group) == 1 else
+                     rrb.TimeSeriesView(origin="/best_design", contents=paths, name=title))
+    return views
+
+
+def _gene_path(gene: str) -> str:
+    return f"/best_design/{rr.escape_entity_path_part(gene)}"
+
+
 def record_optimization(path: str | Path, history, best_traj=None, best_metrics: Metrics | None = None,
                         twin=None, windows: Windows | None = None, population=None, pareto=None,
-                        spawn: bool = False, objective_names: Sequence[str] = ("objective 1", "objective 2")) -> Path:
+                        spawn: bool = False, objective_names: Sequence[str] = ("objective 1", "objective 2"),
+                        gene_names: Sequence[str] | None = None, units: Mapping[str, str] | None = None) -> Path:
     """Write a GA run as a rerun recording (.rrd) that opens on the `generation` timeline; return its path.
 
     Args:
@@ -156,26 +200,31 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         history: list of plain dicts, one per generation, in increasing `generation` order, keys
             `generation` (int), `best_fitness`, `mean_fitness`, `total_fitness` (floats, this
             generation's population), `dead` (int, members with fitness 0: diverged or stepping),
-            `evaluations` (int, cumulative simulations so far) and `best_design` (dict with
-            k c xs zs xd zd in SI units, or a `Design`: the best design so far).
+            `evaluations` (int, cumulative simulations so far) and `best_design` (the best design
+            so far: a mapping gene name -> value in SI units, or a `Design`).
         best_traj, best_metrics, twin, windows: the best design's `Trajectory`, its `Metrics`
             (computed when None), the `TwinModel` and `Windows`; with best_traj (which needs twin)
             its full simulation recording (as `record_simulation`) is added under `best/` on the
             `sim_time` timeline, in its own tab *Best design (timeline: sim_time)*.
         population: optional list, one entry per history row, of `(designs, fitness)` with
-            designs an array (n, 6) in k c xs zs xd zd order (SI) and fitness an array (n,).
+            designs an array (n, genes) in `gene_names` order (SI) and fitness an array (n,).
         pareto: optional list, one entry per history row, of arrays (n, 2): the objective values
             of that generation's Pareto front (NSGA-II).
         spawn: open the finished file in the rerun viewer.
         objective_names: names of the two Pareto objectives, for the view title.
+        gene_names: the genes, in population column order (default: the keys of the first
+            history row's `best_design`, in order); every best_design must hold them.
+        units: optional gene name -> unit; default twin.design.UNITS for the paper's names, else
+            no unit. Genes are charted one chart per unit, lengths (m) in mm.
 
-    Entities: `fitness/{best,mean}`, `fitness_total`, `population/{dead,evaluations}`,
-    `best_design/{k,c,lengths}` (N/m, N s/m, mm), `design_space/<plane>/members` (points in the
-    planes k-c, xs-zs, xd-zd normalised to the range the population covered, larger is up,
-    viridis by fitness, dead members grey), `pareto/{front,line}` (normalised the same way),
-    `report`; with best_traj everything of `record_simulation` under `best/`.
+    Entities (timeline `generation`): `fitness/{best,mean}`, `fitness_total`,
+    `population/{dead,evaluations}`, `best_design/<gene>` (its unit, m as mm),
+    `design_space/<gene>_<gene>/members` (points in planes of consecutive gene pairs, normalised
+    to the range the population covered, larger is up, viridis by fitness, dead members grey),
+    `pareto/{front,line}` (normalised the same way), `report`; with best_traj everything of
+    `record_simulation` under `best/` (timeline `sim_time`).
     """
-    hist = _check_history(history)
+    hist, genes = _check_history(history, gene_names)
     n = len(hist)
     population = _per_generation(population, n, "population")
     pareto = _per_generation(pareto, n, "pareto")
@@ -187,24 +236,25 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     check = check_path(path, "recording")
     gens = np.array([int(h["generation"]) for h in hist])
     best = np.array([h["best_fitness"] for h in hist], float)
-    bd = np.array([[h["best_design"][f] for f in FIELDS] for h in hist])
+    bd = np.array([[h["best_design"][g] for g in genes] for h in hist])
 
     opt_views = [rrb.Vertical(rrb.TimeSeriesView(origin="/fitness", name="Fitness: best and mean"),
                               rrb.TimeSeriesView(origin="/fitness_total", name="Total fitness"),
                               rrb.TimeSeriesView(origin="/population", name="Dead members, evaluations")),
-                 rrb.Vertical(rrb.TimeSeriesView(origin="/best_design/k", name="Best k [N/m]"),
-                              rrb.TimeSeriesView(origin="/best_design/c", name="Best c [N s/m]"),
-                              rrb.TimeSeriesView(origin="/best_design/lengths", name="Best xs zs xd zd [mm]"))]
+                 rrb.Vertical(*_gene_views(genes, units))]
     spatial, notes = [], []
     if population is not None:
-        designs, fitness = _check_population(population)
+        designs, fitness = _check_population(population, len(genes))
         lo, hi = _range(np.concatenate(designs))
         allf = np.concatenate(fitness)
         alive = allf[np.isfinite(allf) & (allf > 0)]
         fit_lo, fit_hi = (float(alive.min()), float(alive.max())) if alive.size else (0.0, 1.0)
-        for plane, pair in PLANES:
-            title = " vs ".join(f"{FIELDS[g]} {lo[g]:.4g}-{hi[g]:.4g} {UNITS[FIELDS[g]]}" for g in pair)
-            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{plane}", name=f"Population: {title}"))
+        for pair in _planes(len(genes)):
+            title = " vs ".join(f"{genes[g]} {lo[g]:.4g}-{hi[g]:.4g}" + (f" {_unit(genes[g], units)}"
+                                                                         if _unit(genes[g], units) else "")
+                                for g in pair)
+            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
+                                             name=f"Population: {title}"))
             notes.append(title)
     if pareto is not None:
         fronts = _check_pareto(pareto)
@@ -228,21 +278,22 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         seq("fitness_total", [h["total_fitness"] for h in hist], "total fitness", [(90, 90, 90)])
         seq("population/dead", [h["dead"] for h in hist], "dead members", [RED])
         seq("population/evaluations", [h["evaluations"] for h in hist], "evaluations (cumulative)", [GREY])
-        seq("best_design/k", bd[:, 0], "k [N/m]", [(40, 160, 60)])
-        seq("best_design/c", bd[:, 1], "c [N s/m]", [(200, 120, 20)])
-        seq("best_design/lengths", bd[:, 2:] * 1e3, [f"{f} [mm]" for f in FIELDS[2:]],
-            [(40, 160, 60), (120, 200, 80), (200, 120, 20), (240, 170, 60)])
+        for group in _unit_groups(genes, units).values():
+            for i, g in enumerate(group):
+                scale, shown = DISPLAY.get(_unit(g, units), (1.0, _unit(g, units)))
+                seq(_gene_path(g), bd[:, genes.index(g)] * scale, f"{g} [{shown}]" if shown else g,
+                    [GENE_COLORS[i % len(GENE_COLORS)]])
         if population is not None:
-            _log_population(rec, gens, designs, fitness, lo, hi, fit_lo, fit_hi)
+            _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi)
         if pareto is not None:
             _log_pareto(rec, gens, fronts, p_lo, p_hi)
         last = hist[-1]
-        report = [f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})", "",
+        report = [f"# Optimisation: {n} generation{'s' if n > 1 else ''} ({gens[0]} to {gens[-1]})", "",
                   _table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
                           "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
                           "evaluations": last["evaluations"]}), "",
                   "## Best design", "",
-                  _table({f"{k} [{UNITS[k]}]": v for k, v in last["best_design"].items()}), ""]
+                  _table({_label(k, units): v for k, v in last["best_design"].items()}), ""]
         if notes:
             report += ["Population planes are normalised to the range the population covered (larger is up): "
                        + "; ".join(notes) + f". Colour: viridis by fitness ({fit_lo:.4g} to {fit_hi:.4g}), "

@@ -8,10 +8,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.design import UNITS
 from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
 from twin.profiles import RPM
-from twin.recording.files import RED, SIM_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.files import (RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
+                                  open_viewer)
 from twin.recording.scene import _log_scene, eye
 
 
@@ -64,7 +64,7 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else float("nan")
     out += [f"Model: `{getattr(twin, 'where', '?')}`, {len(traj.t)} samples every {dt * 1e3:.4g} ms "
             f"({float(traj.t[-1]):.4g} s).", ""]
-    out += ["## Design", "", _table({f"{k} [{UNITS[k]}]": v for k, v in traj.design.as_dict().items()}), ""]
+    out += ["## Design", "", _table({_label(k): v for k, v in _values(traj.design).items()}), ""]
     out += ["## Machine", "", _table(traj.machine.as_dict()), ""]
     out += ["## Spin profile", "", _table(traj.profile.as_dict()), ""]
     out += ["## Windows", "", _table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
@@ -126,7 +126,8 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     p = check_path(path, "recording")
     windows = windows or Windows()
     metrics = metrics if metrics is not None else compute_metrics(traj, windows)
-    label = f"simulation k={traj.design.k:g} c={traj.design.c:g}" + ("" if traj.ok else " DIVERGED")
+    values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
+    label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
     with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
         _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE)
