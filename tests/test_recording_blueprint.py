@@ -61,7 +61,7 @@ def test_recording_opens_on_the_timeline_of_its_first_views(files, kind):
     for v in views:  # what unreadable_views checks, spelled out: data of every view on its timeline
         timelines = {tl for c in r.chunks if c.entity_path in r.shown(v) and not c.is_static
                      for tl in c.timeline_names}
-        assert r.shown(v) and (timelines == {v.timeline} or (not timelines and v.kind != "TimeSeries")), v
+        assert r.shown(v) and (v.timeline in timelines or (not timelines and v.kind != "TimeSeries")), v
 
 
 def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
@@ -72,6 +72,19 @@ def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
     assert {v.timeline for v in best} == {SIM_TIMELINE}
     assert {v.timeline for v in r.views()} - {SIM_TIMELINE} == {GEN_TIMELINE}
     assert "pick `sim_time` in the time panel" in r.text()
+    # On the generation timeline the tab's scene stands at rest (the run's first pose), not without its tub.
+    g, rest = r.column("best/world/tub", "Transform3D:translation", GEN_TIMELINE)
+    _, run = r.column("best/world/tub", "Transform3D:translation", SIM_TIMELINE)
+    assert g.tolist() == [0] and rest[0][0].tolist() == run[0][0].tolist() and len(run) == 401
+    assert len(r.column("best/world/suspension/spring1", "LineStrips3D:strips", GEN_TIMELINE)[1]) == 1
+
+
+def test_sweep_opens_on_its_population(files):
+    r = RecordingReader(files["sweep"][0])
+    assert [v.kind for v in r.views()][:4] == ["2D", "2D", "2D", "TextDocument"]
+    assert r.text().startswith("# Population of generation 0: 6 designs")
+    _, members = r.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
+    assert len(members) == 1 and len(members[0]) == 6
 
 
 def test_a_wrong_or_missing_timeline_is_caught(tmp_path):

@@ -120,11 +120,15 @@ def _duration(t: np.ndarray, timeline: str) -> rr.TimeColumn:
 
 
 def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors, timeline: str,
-            width: float = 1.5) -> None:
-    """A whole time series (n,) or (n, k) in one send_columns call, with its styling logged statically."""
+            width: float = 1.5, points: bool = False) -> None:
+    """A whole time series (n,) or (n, k) in one send_columns call, with its styling logged
+    statically; `points` marks every sample too (a series of one sample has no line to draw)."""
     values = np.asarray(values, float)
     labels = [names_] if isinstance(names_, str) else list(names_)
     rec.log(path, rr.SeriesLines(names=labels, widths=[width] * len(labels), colors=colors), static=True)
+    if points:
+        rec.log(path, rr.SeriesPoints(names=labels, colors=colors, marker_sizes=[2.0 * width] * len(labels)),
+                static=True)
     rec.send_columns(path, indexes=[_duration(t, timeline)], columns=rr.Scalars.columns(scalars=values))
 
 

@@ -217,8 +217,10 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         units: optional gene name -> unit; default twin.design.UNITS for the paper's names, else
             no unit. Genes are charted one chart per unit, lengths (m) in mm.
 
-    Entities (timeline `generation`): `fitness/{best,mean}`, `fitness_total`,
-    `population/{dead,evaluations}`, `best_design/<gene>` (its unit, m as mm),
+    The first tab, *Optimisation*, charts the history and shows the population and front of
+    the current generation; a history of one generation (a sweep) opens on the tab *Population*
+    instead: its planes and the report. Entities (timeline `generation`): `fitness/{best,mean}`,
+    `fitness_total`, `population/{dead,evaluations}`, `best_design/<gene>` (its unit, m as mm),
     `design_space/<gene>_<gene>/members` (points in planes of consecutive gene pairs, normalised
     to the range the population covered, larger is up, viridis by fitness, dead members grey),
     `pareto/{front,line}` (normalised the same way), `report`; with best_traj everything of
@@ -261,9 +263,12 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         p_lo, p_hi = _range(np.concatenate(fronts))
         title = " vs ".join(f"{nm} {a:.4g}-{b:.4g}" for nm, a, b in zip(objective_names, p_lo, p_hi))
         spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {title}"))
-    if spatial:
-        opt_views.append(rrb.Vertical(*spatial))
-    tabs = [rrb.Horizontal(*opt_views, name="Optimisation"), rrb.TextDocumentView(origin="/report", name="Report")]
+    report_view = rrb.TextDocumentView(origin="/report", name="Report")
+    if n == 1 and spatial:  # one population (a sweep): one point per chart says little, the planes say it all
+        tabs = [rrb.Grid(*spatial, report_view, name="Population")]
+    else:
+        tabs = [rrb.Horizontal(*opt_views, *([rrb.Vertical(*spatial)] if spatial else []), name="Optimisation"),
+                report_view]
     best_tab = timeline_tab("Best design", SIM_TIMELINE)
     if best_traj is not None:
         model = twin.compile(best_traj.design, best_traj.machine)
@@ -271,7 +276,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
 
     with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         def seq(path_, values, labels, colors):
-            _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE)
+            _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
 
         seq("fitness/best", best, "best fitness", [(220, 60, 40)])
         seq("fitness/mean", [h["mean_fitness"] for h in hist], "mean fitness", [(40, 110, 220)])
@@ -288,7 +293,9 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         if pareto is not None:
             _log_pareto(rec, gens, fronts, p_lo, p_hi)
         last = hist[-1]
-        report = [f"# Optimisation: {n} generation{'s' if n > 1 else ''} ({gens[0]} to {gens[-1]})", "",
+        title = (f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})" if n > 1 else
+                 f"# Population of generation {gens[0]}" + (f": {len(designs[0])} designs" if population else ""))
+        report = [title, "",
                   _table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
                           "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
                           "evaluations": last["evaluations"]}), "",
@@ -301,9 +308,11 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         if best_traj is not None:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
-            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE)
+            # Its scene at rest on the generation timeline too: the tab does not look broken there.
+            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])))
             report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
-                       f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there."
+                       f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there "
+                       f"(on `{GEN_TIMELINE}` it shows the machine at rest and empty charts)."
                        + ("" if best_traj.ok else " It DIVERGED."), ""]
         rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:

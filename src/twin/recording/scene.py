@@ -222,18 +222,26 @@ def eye(model: mujoco.MjModel) -> rrb.EyeControls3D:
     return rrb.EyeControls3D(position=position, look_target=centre, eye_up=[0.0, 0.0, 1.0])
 
 
-def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str) -> list[str]:
+def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str,
+               rest_at: tuple[str, int] | None = None) -> list[str]:
     """Static shapes from the MJCF, live body transforms and suspension lines on `timeline`;
-    returns notes for the report."""
+    returns notes for the report. `rest_at` (a sequence timeline and a value) logs the run's
+    first pose there too, so that a view on that timeline shows the machine in place, at rest."""
     paths = _body_paths(model, prefix)
     world = paths[0]
     rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     t = traj.t
+
+    def send(path: str, columns) -> None:  # columns(rows): the component columns of those samples
+        rec.send_columns(path, indexes=[_duration(t, timeline)], columns=columns(slice(None)))
+        if rest_at is not None:
+            rec.send_columns(path, indexes=[rr.TimeColumn(rest_at[0], sequence=[rest_at[1]])],
+                             columns=columns(slice(0, 1)))
+
     poses = _Poses(model, contract, traj)
     for b in range(1, model.nbody):
         if b in poses.moving:
-            rec.send_columns(paths[b], indexes=[_duration(t, timeline)],
-                             columns=rr.Transform3D.columns(translation=poses.trans[b], quaternion=poses.quat[b]))
+            send(paths[b], lambda s: rr.Transform3D.columns(translation=poses.trans[b][s], quaternion=poses.quat[b][s]))
         else:
             rec.log(paths[b], rr.Transform3D(translation=poses.trans[b][0], quaternion=poses.quat[b][0]), static=True)
     notes = list(poses.notes)
@@ -277,10 +285,10 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
         tension = traj.tension[:, j]
         width = float(model.tendon_width[model.tendon(e).id]) or 0.006
         rec.log(f"{world}/suspension/{e}", rr.LineStrips3D.from_fields(radii=[width], show_labels=False), static=True)
-        rec.send_columns(f"{world}/suspension/{e}", indexes=[_duration(t, timeline)],
-                         columns=rr.LineStrips3D.columns(
-                             strips=np.stack([a, b], axis=1), colors=_diverging(tension, scale),
-                             labels=[f"{e} {v:+.0f} N" for v in tension.tolist()]).partition(np.ones(len(t), int)))
+        strips, colors = np.stack([a, b], axis=1), _diverging(tension, scale)
+        labels = np.array([f"{e} {v:+.0f} N" for v in tension.tolist()])
+        send(f"{world}/suspension/{e}", lambda s: rr.LineStrips3D.columns(
+            strips=strips[s], colors=colors[s], labels=labels[s]).partition(np.ones(len(strips[s]), int)))
     if not traj.ok:
         lo, hi = extent(model)
         top = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 0.05]  # just above the machine, inside the frame

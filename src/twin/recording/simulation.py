@@ -91,9 +91,11 @@ def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.
     return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
 
 
-def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str) -> None:
-    """Scene, plots, report and status of a run on `timeline` (`model`: twin's MJCF compiled for the run)."""
-    notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline)
+def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
+                    rest_at: tuple[str, int] | None = None) -> None:
+    """Scene, plots, report and status of a run (`model`: twin's MJCF compiled for the run;
+    `rest_at`: see scene._log_scene)."""
+    notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
     _log_plots(rec, traj, windows, prefix, timeline)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes),
                                                media_type=rr.MediaType.MARKDOWN), static=True)
