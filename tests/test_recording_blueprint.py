@@ -82,6 +82,8 @@ def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
 def test_sweep_opens_on_its_population(files):
     r = RecordingReader(files["sweep"][0])
     assert [v.kind for v in r.views()][:4] == ["2D", "2D", "2D", "TextDocument"]
+    for v in r.views()[:3]:  # framed on the unit box the planes are normalised to, whatever the points
+        assert r.view_properties(v)["VisualBounds2D:range"] == [{"x_range": [-0.05, 1.05], "y_range": [-0.05, 1.05]}]
     assert r.text().startswith("# Population of generation 0: 6 designs")
     _, members = r.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
     assert len(members) == 1 and len(members[0]) == 6

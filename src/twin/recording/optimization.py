@@ -29,6 +29,8 @@ GENE_COLORS = [(40, 160, 60), (200, 120, 20), (40, 110, 220), (150, 60, 170), (1
                (20, 150, 160), (200, 60, 110)]
 # Units shown scaled: lengths in mm read better than in m.
 DISPLAY = {"m": (1e3, "mm")}
+# The planes' unit box and a margin for the points on its edges, whatever a generation holds.
+UNIT_BOUNDS = rrb.VisualBounds2D(x_range=[-0.05, 1.05], y_range=[-0.05, 1.05])
 
 
 def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -256,13 +258,13 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
                                                                          if _unit(genes[g], units) else "")
                                 for g in pair)
             spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
-                                             name=f"Population: {title}"))
+                                             name=f"Population: {title}", visual_bounds=UNIT_BOUNDS))
             notes.append(title)
     if pareto is not None:
         fronts = _check_pareto(pareto)
         p_lo, p_hi = _range(np.concatenate(fronts))
         title = " vs ".join(f"{nm} {a:.4g}-{b:.4g}" for nm, a, b in zip(objective_names, p_lo, p_hi))
-        spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {title}"))
+        spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {title}", visual_bounds=UNIT_BOUNDS))
     report_view = rrb.TextDocumentView(origin="/report", name="Report")
     if n == 1 and spatial:  # one population (a sweep): one point per chart says little, the planes say it all
         tabs = [rrb.Grid(*spatial, report_view, name="Population")]
