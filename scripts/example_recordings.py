@@ -7,15 +7,19 @@ simulation_1khz.rrd  the same at 1 ms (12001 samples: the issue's "12 s at 1 kHz
 diverged.rrd         k = 1e9 N/m: RK4 at 5 ms blows up; the recording says DIVERGED
 optimization.rrd     a small GA (f3, paper levels) with populations and the best design's run
 nsga2.rrd            a small NSGA-II run (transient, steady) with the Pareto front per generation
+sweep.rrd            `twin sweep --lhs 64 --record`: one population (generation 0) and the best run
 measurement.rrd      a synthetic accelerometer record, its estimate, the truth and the twin's prediction
 
 Open any of them with `rerun recordings/<name>.rrd`. Times printed are for the record_* call
-alone (the simulation before it is not counted); each is the best of --repeat runs.
+alone (the simulation before it is not counted; for sweep.rrd the whole `twin sweep` command);
+each is the best of --repeat runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import time
 from pathlib import Path
 
@@ -29,7 +33,7 @@ from twin.recording import record_measurement, record_optimization, record_simul
 from twin.simulation import SimOptions
 
 ROOT = Path(__file__).resolve().parents[1]
-KINDS = ("simulation", "simulation_1khz", "diverged", "optimization", "nsga2", "measurement")
+KINDS = ("simulation", "simulation_1khz", "diverged", "optimization", "nsga2", "sweep", "measurement")
 GA_PROFILE = SpinProfile(duration_s=6.0)  # a shorter run keeps the example GA quick
 GA_WINDOWS = Windows(transient=(0.0, 4.0), steady=(5.0, 6.0))
 
@@ -101,6 +105,17 @@ def nsga2(twin, out: Path, repeat: int) -> str:
     return f"{'nsga2.rrd':<20} {len(history):6d} generations  {s:.3f} s  last front {len(fronts[-1])} designs"
 
 
+def sweep(out: Path, repeat: int) -> str:
+    from twin.cli import main as twin_cli
+
+    argv = ["sweep", "--lhs", "64", "--seed", "1", "--duration", str(GA_PROFILE.duration_s),
+            "--transient", "%g:%g" % GA_WINDOWS.transient, "--steady", "%g:%g" % GA_WINDOWS.steady,
+            "--out", str(out / "sweep.csv"), "--overwrite", "--no-progress", "--record", str(out / "sweep.rrd")]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        s = timed(repeat, lambda: twin_cli(argv))
+    return f"{'sweep.rrd':<20} {64:6d} designs  {s:.3f} s  (the whole twin sweep command)"
+
+
 def measurement(twin, out: Path, repeat: int) -> str:
     from twin.measurement import synthesize, validate
 
@@ -134,6 +149,7 @@ def main() -> None:
         "diverged": lambda: diverged(twin, out, args.repeat),
         "optimization": lambda: optimization(twin, out, args.repeat),
         "nsga2": lambda: nsga2(twin, out, args.repeat),
+        "sweep": lambda: sweep(out, args.repeat),
         "measurement": lambda: measurement(twin, out, args.repeat),
     }
     for kind in KINDS:

@@ -1,0 +1,183 @@
+"""Screenshots of the example recordings in the real rerun web viewer, saved into docs/ (not part of CI).
+
+    .venv/bin/python scripts/viewer_screenshots.py [--recordings recordings] [--out docs] [--only simulation,...]
+
+Needs Debian's chromium (`apt-get install -y chromium`) and PyPI's playwright driving it
+(`.venv/bin/pip install playwright`, or `-e '.[viewer]'`; no `playwright install`: the browser is
+/usr/bin/chromium), and the example recordings (`scripts/example_recordings.py`). For each file it
+starts `rerun --serve-web` on free ports, opens the viewer in a fresh headless browser context,
+waits until the viewer shows data (the viewer has started streaming the file and two frames in a
+row are the same), saves docs/viewer_<name>.png (palette PNG) and stops the server, also on
+Ctrl-C or SIGTERM. Prints the seconds each file took from opening the page to the screenshot.
+Exit status: 0 done, 1 a viewer showed no data in time, 2 browser tools or recordings missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+RERUN = Path(sys.executable).parent / "rerun"
+NAMES = ("simulation", "optimization", "nsga2", "sweep", "measurement")
+# Software WebGL (no GPU here); the rest keeps a headless chromium quiet and offline.
+CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--headless",
+                 "--disable-gpu", "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync"]
+STREAMING = "Streaming messages from gRPC endpoint"  # the viewer's console line once it reads the file
+POLL_S = 1.5  # between screenshots while waiting for the viewer to settle
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port: int, server: subprocess.Popen, timeout_s: float) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if server.poll() is not None:
+            raise RuntimeError(f"rerun --serve-web exited with status {server.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise TimeoutError(f"rerun --serve-web did not open port {port} in {timeout_s:g} s")
+
+
+def stop(server: subprocess.Popen) -> None:
+    """End the server this script started, with its process group: .venv/bin/rerun is a Python
+    wrapper that runs the real binary as a child, and a server left running burns half a core."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(server.pid, sig)
+        except ProcessLookupError:
+            return
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            server.poll()  # reap the wrapper once it has exited
+            try:
+                os.killpg(server.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.1)
+
+
+def save_png(png: bytes, path: Path) -> None:
+    """Store a screenshot as a 256-colour palette PNG (a UI screenshot loses nothing visible)."""
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(png)).convert("RGB")
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(path, optimize=True)
+
+
+def screenshot(browser, rrd: Path, out: Path, size: tuple[int, int], timeout_s: float) -> float:
+    """Serve one recording, wait until the viewer shows it, save the PNG; seconds from page open to shot."""
+    from playwright.sync_api import Error as PlaywrightError
+
+    web, grpc = free_port(), free_port()
+    server = subprocess.Popen([str(RERUN), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
+                               str(rrd)], env={**os.environ, "CI": "true"}, stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    context = None
+    try:
+        wait_for_port(web, server, 30.0)
+        context = browser.new_context(viewport={"width": size[0], "height": size[1]})  # fresh: no stored layout
+        page = context.new_page()
+        streaming = []
+        page.on("console", lambda m: streaming.append(True) if STREAMING in m.text else None)
+        t0 = time.monotonic()
+        page.goto(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy",
+                  wait_until="commit")
+        prev = None
+        while time.monotonic() - t0 < timeout_s:
+            page.wait_for_timeout(POLL_S * 1000)
+            if not streaming:
+                continue
+            shot = page.screenshot()
+            if shot == prev:
+                elapsed = time.monotonic() - t0
+                save_png(shot, out)
+                return elapsed
+            prev = shot
+        raise TimeoutError(f"the viewer showed no settled data for {rrd.name} within {timeout_s:g} s")
+    finally:
+        stop(server)  # first: a browser that fails to close must not keep the server running
+        if context is not None:
+            with contextlib.suppress(PlaywrightError):  # after Ctrl-C the page may be gone already
+                context.close()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recordings", default=str(ROOT / "recordings"), help="folder of the example .rrd files")
+    ap.add_argument("--out", default=str(ROOT / "docs"), help="folder for viewer_<name>.png")
+    ap.add_argument("--only", default=",".join(NAMES), help=f"comma-separated subset of {','.join(NAMES)}")
+    ap.add_argument("--size", default="1600x1000", help="browser viewport WIDTHxHEIGHT (default 1600x1000)")
+    ap.add_argument("--timeout", type=float, default=90.0, help="seconds to wait for each viewer (default 90)")
+    ap.add_argument("--chromium", default=CHROMIUM, help=f"the browser playwright drives (default {CHROMIUM})")
+    args = ap.parse_args()
+    only = args.only.split(",")
+    unknown = sorted(set(only) - set(NAMES))
+    if unknown:
+        ap.error(f"unknown recordings {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
+    m = re.fullmatch(r"([1-9]\d*)x([1-9]\d*)", args.size.lower())
+    if not m:
+        ap.error(f"--size must be WIDTHxHEIGHT in pixels, got {args.size!r}")
+    size = (int(m.group(1)), int(m.group(2)))
+    try:
+        from playwright.sync_api import Error as PlaywrightError
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        print("viewer_screenshots: playwright is missing (.venv/bin/pip install playwright)", file=sys.stderr)
+        return 2
+    if not shutil.which(args.chromium):
+        print(f"viewer_screenshots: {args.chromium} is missing (apt-get install -y chromium)", file=sys.stderr)
+        return 2
+    files = {n: Path(args.recordings) / f"{n}.rrd" for n in NAMES if n in only}
+    missing = [str(p) for p in files.values() if not p.is_file()]
+    if missing:
+        print(f"viewer_screenshots: no {', '.join(missing)}; run scripts/example_recordings.py first", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    # Ctrl-C and SIGTERM unwind through the finally blocks that stop the servers (SIGINT too when
+    # started in the background, where the shell leaves it ignored).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=args.chromium, args=CHROMIUM_ARGS)
+        try:
+            for name, rrd in files.items():
+                png = out / f"viewer_{name}.png"
+                try:
+                    s = screenshot(browser, rrd, png, size, args.timeout)
+                except TimeoutError as e:
+                    print(f"viewer_screenshots: {e}", file=sys.stderr)
+                    return 1
+                print(f"{png.relative_to(ROOT) if png.is_relative_to(ROOT) else png}  {s:5.1f} s  "
+                      f"{png.stat().st_size / 1e3:.0f} kB", flush=True)
+        finally:
+            with contextlib.suppress(PlaywrightError):  # after Ctrl-C the browser may be gone already
+                browser.close()
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("viewer_screenshots: interrupted (servers stopped)", file=sys.stderr)
+        sys.exit(130)
