@@ -275,8 +275,9 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
             rec.log(f"{paths[body]}/{side}", rr.Points3D(model.site_pos[ids], radii=0.012, colors=[(40, 40, 40, 255)],
                                                         labels=[model.site(s).name for s in ids], show_labels=False),
                     static=True)
-    # Springs and dampers: line strips between the live end points, coloured by current tension
-    # (the force is each strip's label, shown on hover: drawn, the dampers' labels overlap).
+    # Springs and dampers: line strips between the live end points, coloured by current tension.
+    # Each carries its force as a label, not drawn: neighbours' labels overlap (washer3d's front
+    # and rear pairs coincide seen from the front); the tension chart plots them.
     finite = traj.tension[np.isfinite(traj.tension)]
     scale = float(np.max(np.abs(finite))) if finite.size and np.max(np.abs(finite)) > 0 else 1.0
     for j, e in enumerate(traj.elements):

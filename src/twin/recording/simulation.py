@@ -119,7 +119,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree
     of the MJCF (cabinet, tub moving with x, z; drum turning, unbalance marked; the 3D view's eye
     framed on the machine's extent), `world/suspension/<element>` lines between live anchor
-    points coloured by tension (the force in N as hover label); `plots/displacement/{x,z,radial}` (mm),
+    points coloured by tension (the force in N as label, not drawn); `plots/displacement/{x,z,radial}` (mm),
     `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
     `plots/force/{f_hor,f_ver}` (N, f_ver downward +), `plots/stepping/margin` (N),
     `plots/tension/<element>` (N); `report` (markdown: design, machine, profile, windows, metrics;
