@@ -143,13 +143,8 @@ class RecordingReader:
 
     def view_names(self) -> set[str]:
         """Display names of the views and containers in the stored blueprint."""
-        out = set()
-        for c in self.blueprint_chunks():
-            rb = c.to_record_batch()
-            for n in rb.schema.names:
-                if n.endswith("display_name"):
-                    out.update(v for row in rb.column(n).to_pylist() for v in (row or []))
-        return out
+        return {name for components in self._blueprint.values() for key, names_ in components.items()
+                if key.endswith("display_name") for name in names_}
 
     @property
     def entities(self) -> set[str]:
