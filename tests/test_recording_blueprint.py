@@ -134,6 +134,12 @@ def test_genes_are_recorded_by_name_with_their_units(tmp_path):
         record_optimization(tmp_path / "bad.rrd", history, population=[(np.zeros((4, 6)), np.ones(4))] * 3)
 
 
+def test_simulation_report_takes_the_variables_units(twin_model, run2, tmp_path):
+    text = RecordingReader(record_simulation(tmp_path / "u.rrd", twin_model, run2, None, WINDOWS,
+                                             units={"k": "N/mm"})).text()
+    assert "| k [N/mm] | 6155 |" in text and "| c [N s/m] | 308.6 |" in text
+
+
 def _fill(position, target, lo, hi) -> float:
     """Largest share of the half field of view any corner of the box [lo, hi] takes, seen from position."""
     forward = (target - position) / np.linalg.norm(target - position)

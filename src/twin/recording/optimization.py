@@ -311,7 +311,8 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
             # Its scene at rest on the generation timeline too: the tab does not look broken there.
-            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])))
+            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),
+                            units)
             report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
                        f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there "
                        f"(on `{GEN_TIMELINE}` it shows the machine at rest and empty charts)."

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +56,8 @@ def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
         line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", colors[j % len(colors)])
 
 
-def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str]) -> str:
+def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str],
+                       units: Mapping[str, str] | None) -> str:
     status = "OK" if traj.ok else "DIVERGED"
     out = [f"# Simulation: {status}", ""]
     if not traj.ok:
@@ -64,7 +66,7 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else float("nan")
     out += [f"Model: `{getattr(twin, 'where', '?')}`, {len(traj.t)} samples every {dt * 1e3:.4g} ms "
             f"({float(traj.t[-1]):.4g} s).", ""]
-    out += ["## Design", "", _table({_label(k): v for k, v in _values(traj.design).items()}), ""]
+    out += ["## Design", "", _table({_label(k, units): v for k, v in _values(traj.design).items()}), ""]
     out += ["## Machine", "", _table(traj.machine.as_dict()), ""]
     out += ["## Spin profile", "", _table(traj.profile.as_dict()), ""]
     out += ["## Windows", "", _table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
@@ -92,19 +94,20 @@ def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.
 
 
 def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
-                    rest_at: tuple[str, int] | None = None) -> None:
+                    rest_at: tuple[str, int] | None = None, units: Mapping[str, str] | None = None) -> None:
     """Scene, plots, report and status of a run (`model`: twin's MJCF compiled for the run;
-    `rest_at`: see scene._log_scene)."""
+    `rest_at`: see scene._log_scene; `units`: the design variables' units, see files._unit)."""
     notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
     _log_plots(rec, traj, windows, prefix, timeline)
-    rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes),
+    rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes, units),
                                                media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log(f"{prefix}status", rr.TextLog("ok" if traj.ok else f"DIVERGED: {traj.message}",
                                           level="INFO" if traj.ok else "ERROR"), static=True)
 
 
 def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = None,
-                      windows: Windows | None = None, spawn: bool = False) -> Path:
+                      windows: Windows | None = None, spawn: bool = False,
+                      units: Mapping[str, str] | None = None) -> Path:
     """Write one simulated run as a rerun recording (.rrd) and return its path.
 
     Args:
@@ -115,6 +118,8 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
         metrics: its `twin.metrics.Metrics` (computed from traj and windows when None).
         windows: the transient/steady `Windows` (default `Windows()`), marked on the displacement plot.
         spawn: open the finished file in the rerun viewer.
+        units: optional design variable name -> unit for the report (default twin.design.UNITS
+            for the paper's names, else none).
 
     Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree
     of the MJCF (cabinet, tub moving with x, z; drum turning, unbalance marked; the 3D view's eye
@@ -132,7 +137,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
     with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
-        _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE)
+        _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
     if spawn:
         open_viewer(p)
     return p
