@@ -91,8 +91,8 @@ def _record(args, result, twin) -> None:
     two = result.fronts is not None and len(objectives) == 2
     record_optimization(args.record, [g.as_dict() for g in result.history], best, result.best_metrics, twin,
                         result.windows, population=population, pareto=result.fronts if two else None,
-                        spawn=args.spawn, **({"objective_names": [OBJECTIVES[o][0] for o in objectives]}
-                                             if two else {}))
+                        spawn=args.spawn, units={v.name: v.unit for v in twin.variables},
+                        **({"objective_names": [OBJECTIVES[o][0] for o in objectives]} if two else {}))
     print(f"recording written to {args.record} (open it with: rerun {args.record})", file=sys.stderr)
 
 

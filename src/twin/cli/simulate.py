@@ -112,7 +112,8 @@ def run(args) -> int:
         raise record_problem
     if args.record:
         from twin.recording import record_simulation
-        record_simulation(args.record, twin, traj, metrics, windows, spawn=args.spawn)
+        record_simulation(args.record, twin, traj, metrics, windows, spawn=args.spawn,
+                          units={v.name: v.unit for v in twin.variables})
         print(f"recording written to {args.record} (open it with: rerun {args.record})")
     return 0 if traj.ok else 3
 

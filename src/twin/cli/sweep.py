@@ -164,5 +164,6 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
                 "total_fitness": float(fit.sum()), "dead": int((fit == 0).sum()), "evaluations": len(fit),
                 "best_design": best_design}]
     record_optimization(path, history, best_traj, best_metrics, twin if best_traj is not None else None, windows,
-                        population=[(designs, fit)], spawn=spawn)
+                        population=[(designs, fit)], spawn=spawn, gene_names=list(names),
+                        units={v.name: v.unit for v in twin.variables})
     print(f"recording written to {path} (open it with: rerun {path})", file=sys.stderr)

@@ -132,10 +132,19 @@ class _Poses:
             rot = np.empty(9)
             mujoco.mju_quat2Mat(rot, model.body_quat[tub])
             shift = np.zeros((n, 3))
-            for j in range(model.body_jntadr[tub], model.body_jntadr[tub] + model.body_jntnum[tub]):
+            rest = list(getattr(traj, "rest_offset", ()) or ())  # the rest pose, per tub joint (xml rest lengths)
+            for k, j in enumerate(range(model.body_jntadr[tub], model.body_jntadr[tub] + model.body_jntnum[tub])):
+                if int(model.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_SLIDE):
+                    continue
                 axis = rot.reshape(3, 3) @ model.jnt_axis[j]  # parent frame
-                shift += (disp @ axis)[:, None] * axis  # the slide coordinate is the displacement along it
+                offset = rest[k] if k < len(rest) else 0.0
+                shift += (disp @ axis + offset)[:, None] * axis  # the slide coordinate is the displacement along it
             self.trans[tub] = model.body_pos[tub] + shift
+            if contract.tub_rotates:  # a roll hinge: the tub's world orientation, as the run measured it
+                if names.SENSOR_TUB_QUAT in ex:
+                    self.quat[tub] = np.asarray(ex[names.SENSOR_TUB_QUAT], float)[:, [1, 2, 3, 0]]
+                else:
+                    self.notes.append("the tub's roll is not in the trajectory (drawn level)")
             self.moving.add(tub)
         j = model.joint(contract.drum_joint).id
         drum = model.jnt_bodyid[j]
