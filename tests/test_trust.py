@@ -23,9 +23,9 @@ def edit(xml: str, old: str, new: str) -> str:
     return xml.replace(old, new, 1)
 
 
-# Friction is validated with implicitfast at 0.5 ms and solreffriction 2 ms (scripts/friction_convergence.py);
+# Friction is validated with RK4 at 0.5 ms and solreffriction 2 ms (scripts/friction_convergence.py);
 # at RK4 5 ms the step check refuses it (step_not_converged), tested below.
-FRICTION_OPTION = ('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integrator="implicitfast"')
+FRICTION_OPTION = ('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integrator="RK4"')
 
 
 def metrics(xml: str, **kw):
@@ -104,7 +104,7 @@ def test_friction_at_an_unvalidated_step_is_refused_not_returned():
     m = metrics(xml)
     assert m.status == "step_not_converged" and math.isnan(m.x_ss_amp_mm)
     tr = simulate(TwinModel(xml, "f.xml"), profile=PROFILE)[0]
-    assert "friction loss is validated with implicitfast" in tr.message
+    assert "friction loss is validated at dt <= 0.0005 s (rk4), not 0.005 s" in tr.message
 
 
 def test_gear_is_followed_not_mistaken_for_speed(base):

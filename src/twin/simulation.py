@@ -39,10 +39,15 @@ STEP_TOLERANCE = 0.005
 # dt / I (the drum's spin inertia), suspension = sqrt(sum k / m) x dt (springs over group mass).
 # Models with friction (frictionloss) are validated separately (scripts/friction_convergence.py):
 # the integrator, the step and the friction's solref time constant.
-# Only RK4 is validated this way: implicitfast and Euler damp numerically in proportion to the step,
-# which a lightly damped suspension feels more than the study's designs, so their runs are checked.
-ENVELOPE = {"rk4": {"spin": 0.74, "servo": 1.5, "suspension": 0.2}}
-FRICTION_ENVELOPE = {"implicitfast": {"timestep_s": 0.0005, "solref_s": 0.002}}
+# Every study run at or below these numbers was within 0.225 % (270 runs: 9 designs x 2 machines x
+# 900/1200/1400 rpm x 5 steps); the smallest spin number that erred more was 0.502 (1200 rpm at 4 ms,
+# 0.71 %, a lightly damped design). Only RK4 is validated this way: implicitfast and Euler damp
+# numerically in proportion to the step, which a lightly damped suspension feels more than the
+# study's designs, so their runs are checked.
+ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17}}
+# scripts/friction_convergence.py: within 3 % of ideal Coulomb friction (worst 1.9 %) on 6 designs.
+FRICTION_ENVELOPE = {"rk4": {"timestep_s": 0.0005, "solref_s": (0.002, 0.002)},
+                     "implicitfast": {"timestep_s": 0.00025, "solref_s": (0.001, 0.002)}}
 CHECK_STEP = ("auto", "always", "never")
 
 
@@ -246,9 +251,10 @@ def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) ->
             return False, f"friction loss is validated with {', '.join(FRICTION_ENVELOPE)} only, not {name}"
         if dt > env["timestep_s"] * (1 + 1e-9):
             return False, f"friction loss is validated at dt <= {env['timestep_s']:g} s ({name}), not {dt:g} s"
-        if np.any(solref > env["solref_s"] * (1 + 1e-9)) or np.any(solref <= 0):
-            return False, (f"friction loss is validated with solreffriction time constants <= {env['solref_s']:g} s, "
-                           f"got {', '.join(f'{s:g}' for s in np.unique(solref))}")
+        lo, hi = env["solref_s"]
+        if np.any(solref > hi * (1 + 1e-9)) or np.any(solref < lo * (1 - 1e-9)):
+            return False, (f"friction loss is validated with solreffriction time constants of {lo:g} to {hi:g} s "
+                           f"({name}), got {', '.join(f'{s:g}' for s in np.unique(solref))}")
         return True, ""  # within the friction study's 3 % (its own envelope, which covers the run)
     env = ENVELOPE.get(name)
     if env is None:
@@ -260,14 +266,27 @@ def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) ->
     return True, ""
 
 
+def _servo_too_coarse(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> str:
+    """Why the step cannot hold the spin servo (its number above the validated one), or ''."""
+    name = next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
+    limit = ENVELOPE.get(name, {}).get("servo")
+    servo = step_numbers(model, profile, twin)["servo"]
+    return f"the servo number kv gear^2 dt / I = {servo:.3g} exceeds {limit:g} ({name})" \
+        if limit is not None and servo > limit * (1 + 1e-9) else ""
+
+
 def _check_measures(t: np.ndarray, x: np.ndarray, z: np.ndarray, force: np.ndarray) -> np.ndarray:
-    """Extremes of x and z, their amplitude over the last 15 % of the run, and the force peaks:
-    what the step check compares between a run and its half-step repeat."""
+    """Extremes of x and z, their amplitude over the last 15 % of the run, and the force peaks, each
+    refined as the metrics refine them: what the step check compares between a run and its
+    half-step repeat."""
+    from twin.metrics import _peak
+
     late = t >= 0.85 * t[-1]
+    run = np.ones(len(t), bool)
     out = []
     for y in (x, z):
-        out += [y.max(), y.min(), (y[late].max() - y[late].min()) / 2]
-    out += [np.abs(force[:, 0]).max(), np.abs(force[:, 1]).max()]
+        out += [_peak(t, y, run, +1), _peak(t, y, run, -1), (_peak(t, y, late, +1) - _peak(t, y, late, -1)) / 2]
+    out += [_peak(t, np.abs(force[:, 0]), run, +1), _peak(t, np.abs(force[:, 1]), run, +1)]
     return np.array(out)
 
 
@@ -425,9 +444,9 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                 status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
             elif spin_error[i] > DIVERGED_SPIN_ERROR * top[i] + 10.0:
                 status, message = "diverged", "drum speed left its command (integrator unstable)"
-            elif spin_error[i] > limit and not (envelope := in_envelope(models[i], ps[i], twin))[0]:
+            elif spin_error[i] > limit and (servo := _servo_too_coarse(models[i], ps[i], twin)):
                 status = "step_not_converged"
-                message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm, and {envelope[1]}: "
+                message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm, and {servo}: "
                            f"the step is too coarse for the spin servo; use a smaller --dt")
             elif spin_error[i] > limit:
                 k = int(np.argmax(np.abs(spin[i] - w_cmd[i])))
