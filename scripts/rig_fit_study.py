@@ -10,7 +10,7 @@ Variants (each fits group mass, unbalance mass and initial angle to all six Tabl
   2. washer2d, gravity on: the springs' preload adds a transverse stiffness T/l;
   3. washer2d with friction dampers (damper frictionloss fitted, viscous c kept), gravity off;
   4. the same, gravity on.
-Friction runs use the friction models' validated integration (implicitfast, 0.5 ms, solreffriction
+Friction runs use the friction models' validated integration (RK4, 0.5 ms, solreffriction
 2 ms: scripts/friction_convergence.py). Prints one table (fitted values, every relative residual,
 the cost) and writes the fits as JSON.
 """
@@ -42,7 +42,7 @@ def friction_variant() -> TwinModel:
         xml = xml.replace(f'<spatial name="{d}" stiffness="0" damping="308.6"',
                           f'<spatial name="{d}" stiffness="0" damping="308.6" frictionloss="{FRICTION_START_N!r}" '
                           f'solreffriction="0.002 1"')
-    xml = xml.replace('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integrator="implicitfast"')
+    xml = xml.replace('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integrator="RK4"')
     return TwinModel(xml, "washer2d + friction dampers")
 
 

@@ -34,7 +34,8 @@ def add_model_args(p: argparse.ArgumentParser, design: bool = True, design_defau
     if design:
         g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: {design_default})")
     g.add_argument("--machine", help="machine JSON file, a shipped machine (rig, paper-sim), or 'model' for the "
-                                     "model file's own (default: rig for the shipped models, else the model's own)")
+                                     "model file's own (default: rig for the shipped models of the paper's rig, "
+                                     "washer2d, washer3d and washer2d_floor; else the model's own)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help=f"override a design variable (the model's own: `twin inspect` lists them; the shipped "
                         f"models have {' '.join(design_mod.PAPER_VARIABLES)}) or machine parameter "
@@ -92,10 +93,11 @@ DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig
 
 
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
-    """The machine a command runs: the named one, else rig on a shipped model, else the model's own."""
+    """The machine a command runs: the named one, else rig on a shipped model of the paper's rig (its
+    variables are the paper's six), else the model's own."""
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
-        name = DEFAULT_MACHINE if shipped else "model"
+        name = DEFAULT_MACHINE if shipped and twin.variable_names == design_mod.PAPER_VARIABLES else "model"
     if name == "model":
         return twin.machine
     return Machine.load(resolve_machine_path(name), base=twin.machine)

@@ -76,6 +76,10 @@ def format_table(result: dict) -> str:
         "profile " + "  ".join(f"{k}={v}" for k, v in pr.items()),
         f"status  {result['status']}" + (f" ({result['message']})" if result["message"] else ""),
     ]
+    integ = result["integrator"]
+    lines.insert(4, f"run     {integ['name']} at {integ['timestep_s']:g} s, gravity {'on' if integ['gravity'] else 'off'}"
+                 + (f"; rest pose {', '.join(f'{v:+.4g}' for v in result['run']['rest_offset'])} from the drawn one "
+                    "(m, rad)" if any(result["run"]["rest_offset"]) else ""))
     if result["status"] == "ok":
         lines.append("")
         for k in METRIC_KEYS:
