@@ -24,7 +24,7 @@ from pathlib import Path
 
 from twin import SimOptions, TwinModel, load_model
 from twin import calibrate as cal
-from twin.design import PRESETS
+from twin.design import PRESETS, Design
 from twin.machine import Machine
 from twin.model import default_model_path, models_dir
 
@@ -55,17 +55,20 @@ def main() -> None:
     plain = load_model()
     rig = Machine.load(models_dir() / "rig.json", base=plain.machine)
     fric = friction_variant()
+    fric_design = fric.check_design(Design({**PRESETS["paper"].as_dict(), "fric": FRICTION_START_N}))
     variants = [
         ("washer2d, gravity off", plain, PRESETS["paper"], SimOptions(gravity=False), ()),
         ("washer2d, gravity on", plain, PRESETS["paper"], SimOptions(gravity=True), ()),
-        ("friction dampers, gravity off", fric, fric.design, SimOptions(gravity=False), ("fric",)),
-        ("friction dampers, gravity on", fric, fric.design, SimOptions(gravity=True), ("fric",)),
+        ("friction dampers, gravity off", fric, fric_design, SimOptions(gravity=False), ("fric",)),
+        ("friction dampers, gravity on", fric, fric_design, SimOptions(gravity=True), ("fric",)),
     ]
     rows = []
     for label, twin, design, options, fit_design in variants:
         print(f"fitting: {label} ...", file=sys.stderr, flush=True)
         fit = cal.calibrate(twin, target, design, rig, options=options, starts=args.starts, fit_design=fit_design)
         rows.append((label, fit))
+        print(f"  cost {fit.cost:.5f}, residuals " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in fit.residuals().items())
+              + (f", friction {fit.design['fric']:.1f} N" if fit_design else ""), file=sys.stderr, flush=True)
     keys = cal.TABLE2_KEYS
     head = ["variant", "m (kg)", "m_u (kg)", "beta0 (deg)", "friction (N)"] + [cal.TABLE2_LABELS[k] for k in keys] + ["cost"]
     print("| " + " | ".join(head) + " |")

@@ -353,6 +353,7 @@ class TwinModel:
             n = spec.numeric(name)
             if n is None:
                 n = spec.add_numeric(name=name, size=len(value))
+            n.size = len(value)
             n.data = value
         return spec
 
