@@ -22,6 +22,11 @@ class SpinProfile:
     ramp:   omega = N (1 - exp(-t/tau))  (PAPER.md eq. 3; N = rpm, tau = tau_s)
     updown: the ramp up to down_at_s, then exp decay with tau_down_s (the rig's run-up and stop)
     table:  piecewise-linear rpm(t) through (times_s, rpms); constant after the last point
+
+    Plateau (ramp and updown, optional): the drive first holds the setpoint plateau_rpm for
+    plateau_s seconds from the start, then switches it to rpm; the command follows its setpoint
+    as the same first-order lag (tau) throughout, so omega is continuous and domega its exact
+    derivative. plateau_s = 0 (or no plateau_rpm) is the plain ramp, bit for bit.
     """
 
     kind: str = "ramp"
@@ -33,6 +38,8 @@ class SpinProfile:
     times_s: tuple[float, ...] = ()
     rpms: tuple[float, ...] = ()
     source: str | None = None
+    plateau_rpm: float | None = None
+    plateau_s: float = 0.0
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -67,17 +74,65 @@ class SpinProfile:
                 raise InputError("table profile rpm must be >= 0")
             if w[0] != 0:
                 raise InputError(f"table profile must start at 0 rpm (the drum starts at rest), got {w[0]:g} rpm")
+        self._check_plateau()
+
+    def _check_plateau(self) -> None:
+        if self.plateau_rpm is None:
+            if self.plateau_s != 0:
+                raise InputError("a plateau duration needs a plateau speed (plateau_rpm)")
+            return
+        if self.kind == "table":
+            raise InputError("a table profile gives its speeds itself; it takes no plateau")
+        for name in ("plateau_rpm", "plateau_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"profile {name} must be a finite number, got {v!r}")
+        if not 0 <= self.plateau_rpm <= self.rpm:
+            raise InputError(f"profile plateau_rpm must lie in [0, rpm = {self.rpm:g}], got {self.plateau_rpm:g}")
+        end = self.down_at_s if self.kind == "updown" else self.duration_s
+        if not 0 <= self.plateau_s < end:
+            raise InputError(f"profile plateau_s must lie in [0, {end:g}) s (before the "
+                             f"{'stop' if self.kind == 'updown' else 'end of the run'}), got {self.plateau_s:g}")
+
+    @property
+    def has_plateau(self) -> bool:
+        return self.plateau_rpm is not None and self.plateau_s > 0
+
+    def _up(self, t: np.ndarray) -> np.ndarray:
+        """The run-up command (rad/s): the eq. 3 ramp, or plateau then ramp (see the class docstring)."""
+        n, tt = self.rpm * RPM, np.maximum(t, 0.0)
+        if not self.has_plateau:
+            return n * -np.expm1(-tt / self.tau_s)
+        p, end = self.plateau_rpm * RPM, self.plateau_s
+        w_end = p * -math.expm1(-end / self.tau_s)
+        return np.where(tt < end, p * -np.expm1(-tt / self.tau_s),
+                        w_end + (n - w_end) * -np.expm1(-(tt - end) / self.tau_s))
+
+    def _dup(self, t: np.ndarray) -> np.ndarray:
+        """d/dt of _up (rad/s^2); right derivative at the setpoint switch."""
+        n, tt = self.rpm * RPM, np.maximum(t, 0.0)
+        if not self.has_plateau:
+            return n / self.tau_s * np.exp(-tt / self.tau_s)
+        p, end = self.plateau_rpm * RPM, self.plateau_s
+        w_end = p * -math.expm1(-end / self.tau_s)
+        return np.where(tt < end, p / self.tau_s * np.exp(-tt / self.tau_s),
+                        (n - w_end) / self.tau_s * np.exp(-(tt - end) / self.tau_s))
+
+    def _down_from(self) -> float:
+        """The command (rad/s) at down_at_s, where the updown profile starts to stop."""
+        if not self.has_plateau:
+            return self.rpm * RPM * -math.expm1(-self.down_at_s / self.tau_s)
+        return float(self._up(np.array(self.down_at_s)))
 
     def omega(self, t) -> np.ndarray:
         """Commanded drum speed in rad/s at times t (s)."""
         t = np.asarray(t, float)
         if self.kind == "table":
             return np.interp(t, self.times_s, self.rpms) * RPM
-        n = self.rpm * RPM
-        up = n * -np.expm1(-np.maximum(t, 0.0) / self.tau_s)
+        up = self._up(t)
         if self.kind == "ramp":
             return up
-        w_down = n * -math.expm1(-self.down_at_s / self.tau_s)
+        w_down = self._down_from()
         down = w_down * np.exp(-np.maximum(t - self.down_at_s, 0.0) / self.tau_down_s)
         return np.where(t < self.down_at_s, up, down)
 
@@ -90,11 +145,10 @@ class SpinProfile:
             i = np.searchsorted(tt, t, side="right") - 1
             inside = (i >= 0) & (i < slope.size)
             return np.where(inside, slope[np.clip(i, 0, slope.size - 1)], 0.0)
-        n = self.rpm * RPM
-        up = n / self.tau_s * np.exp(-np.maximum(t, 0.0) / self.tau_s)
+        up = self._dup(t)
         if self.kind == "ramp":
             return up
-        w_down = n * -math.expm1(-self.down_at_s / self.tau_s)
+        w_down = self._down_from()
         down = -w_down / self.tau_down_s * np.exp(-np.maximum(t - self.down_at_s, 0.0) / self.tau_down_s)
         return np.where(t < self.down_at_s, up, down)
 
@@ -104,6 +158,8 @@ class SpinProfile:
             d.update(down_at_s=self.down_at_s, tau_down_s=self.tau_down_s)
         if self.kind == "table":
             d.update(source=self.source, points=len(self.times_s), rpm=float(max(self.rpms)))
+        if self.plateau_rpm is not None:
+            d.update(plateau_rpm=self.plateau_rpm, plateau_s=self.plateau_s)
         return d
 
     def replace(self, **changes) -> "SpinProfile":
