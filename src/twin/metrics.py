@@ -8,16 +8,18 @@ import math
 import numpy as np
 
 from twin.errors import InputError
+from twin.profiles import RPM
 from twin.simulation import Trajectory
 
 GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
 
 METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
                "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N",
-               "spin_rpm_steady", "spin_error_max_rpm")
+               "spin_rpm_steady", "spin_error_max_rpm", "spin_up_s", "spin_up_command_s")
 MIN_WINDOW_SAMPLES = 10
 MIN_STEADY_PERIODS = 2.0  # the steady window must hold this many turns of the drum
 STEADY_SPEED_TOLERANCE = 0.02  # ... at a commanded speed that varies less than this (relative) over it
+SPIN_UP_FRACTION = 0.95  # spin-up time: when the drum (and its command) first reach this share of the top speed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +88,8 @@ class Metrics:
     stepping_margin_N: float
     spin_rpm_steady: float = math.nan  # the drum's mean speed over the steady window, as it ran
     spin_error_max_rpm: float = math.nan  # its worst distance from the spin profile over the run
+    spin_up_s: float = math.nan  # when the drum first reached SPIN_UP_FRACTION of the profile's top speed
+    spin_up_command_s: float = math.nan  # ... and when the command itself did
     status: str = "ok"
     extra: dict = dataclasses.field(default_factory=dict)  # 3D and floor measures (extra_metrics)
 
@@ -136,6 +140,21 @@ def stepping_margin(f_hor: np.ndarray, f_ver: np.ndarray, machine_mass_kg: float
     return (f_ver + machine_mass_kg * GRAVITY) * friction - np.abs(f_hor)
 
 
+def spin_up_time(t: np.ndarray, speed: np.ndarray, top: float, fraction: float = SPIN_UP_FRACTION) -> float:
+    """First time |speed| reaches fraction x top (rad/s), linear between samples; NaN if never (or top 0).
+
+    top is the profile's top speed (SpinProfile.top_rpm), so a run too short to get there has none."""
+    level = fraction * top
+    w = np.abs(speed)
+    hit = np.flatnonzero(w >= level)
+    if not top > 0 or not hit.size:
+        return math.nan
+    i = int(hit[0])
+    if i == 0:
+        return float(t[0])
+    return float(t[i - 1] + (t[i] - t[i - 1]) * (level - w[i - 1]) / (w[i] - w[i - 1]))
+
+
 def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics:
     """The paper's measures of one trajectory, with the transient/steady windows given."""
     windows = windows or Windows()
@@ -158,6 +177,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
     extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))
+    top = traj.profile.top_rpm * RPM
     return Metrics(
         x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
         z_tr_max_mm=1e3 * ext["z", "tr"][0], z_tr_min_mm=1e3 * ext["z", "tr"][1],
@@ -167,7 +187,9 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
         stepping_ok=bool(margin > 0), stepping_margin_N=margin,
         spin_rpm_steady=float(np.mean(traj.spin[st])) * 60 / (2 * math.pi),
-        spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi), extra=extra,
+        spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi),
+        spin_up_s=spin_up_time(t, traj.spin, top), spin_up_command_s=spin_up_time(t, traj.spin_command, top),
+        extra=extra,
     )
 
 
@@ -210,6 +232,7 @@ def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None
             p = p - p[0]
             out[f"{end}_x_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 0]) / 2)
             out[f"{end}_z_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 2]) / 2)
+            out[f"{end}_radial_max_mm"] = float(1e3 * np.hypot(p[:, 0], p[:, 2]).max())
     cab = traj.extra.get("cabinet_pos")
     if cab is not None:
         slide = np.hypot(cab[:, 0] - cab[0, 0], cab[:, 1] - cab[0, 1])

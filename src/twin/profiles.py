@@ -95,6 +95,11 @@ class SpinProfile:
                              f"{'stop' if self.kind == 'updown' else 'end of the run'}), got {self.plateau_s:g}")
 
     @property
+    def top_rpm(self) -> float:
+        """The speed the profile drives to: rpm (the ramp's asymptote), or a table's highest point."""
+        return float(max(self.rpms)) if self.kind == "table" else float(self.rpm)
+
+    @property
     def has_plateau(self) -> bool:
         return self.plateau_rpm is not None and self.plateau_s > 0
 

@@ -23,6 +23,7 @@ LABELS = {
     "f1": "f1 (1/m)", "f2": "f2 (1/m)", "f3": "f3 (1/m)",
     "stepping_margin_N": "stepping margin (N)", "stepping_ok": "stepping check",
     "spin_rpm_steady": "steady spin, as run (rpm)", "spin_error_max_rpm": "worst spin error (rpm)",
+    "spin_up_s": "spin-up to 95 % (s)", "spin_up_command_s": "command at 95 % (s)",
 }
 
 
