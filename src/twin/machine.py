@@ -17,11 +17,13 @@ FIELDS = (
     "machine_mass_kg",
     "friction",
     "unbalance_offset_m",
+    "motor_torque_limit_Nm",
 )
 # Short aliases accepted by --set on the command line.
 ALIASES = {"m": "group_mass_kg", "mu": "unbalance_mass_kg", "r": "unbalance_radius_m",
            "beta0": "unbalance_angle_rad", "M": "machine_mass_kg", "fc": "friction",
-           "ey": "unbalance_offset_m"}
+           "ey": "unbalance_offset_m", "torque": "motor_torque_limit_Nm"}
+UNLIMITED = math.inf  # motor_torque_limit_Nm of a drive without a torque limit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,6 +33,8 @@ class Machine:
     group_mass_kg includes tub, drum and unbalance. unbalance_angle_rad is beta at t = 0, measured
     from +x towards +z. machine_mass_kg (cabinet + group) and friction enter the stepping check
     (and, on a model whose cabinet stands on feet, set the cabinet's mass and the feet's friction).
+    motor_torque_limit_Nm bounds the drive's torque on the drum (the spin actuator's forcerange
+    times its gear); inf (the default, and what as_dict leaves out) means no limit.
     """
 
     group_mass_kg: float = 40.0
@@ -40,13 +44,17 @@ class Machine:
     machine_mass_kg: float = 70.0
     friction: float = 0.2
     unbalance_offset_m: float = 0.0  # along the drum axis (+y, towards the rear); 3D models only
+    motor_torque_limit_Nm: float = UNLIMITED
 
     def __post_init__(self):
         for name in FIELDS:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            unlimited = name == "motor_torque_limit_Nm" and v == UNLIMITED
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) or unlimited):
                 raise InputError(f"machine {name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
+        if not self.motor_torque_limit_Nm > 0:
+            raise InputError(f"machine motor_torque_limit_Nm must be > 0 N m, got {self.motor_torque_limit_Nm!r}")
         for name in ("group_mass_kg", "unbalance_mass_kg", "unbalance_radius_m", "machine_mass_kg"):
             if getattr(self, name) <= 0:
                 raise InputError(f"machine {name} must be > 0, got {getattr(self, name)!r}")
@@ -61,8 +69,13 @@ class Machine:
                 f"machine unbalance_mass_kg ({self.unbalance_mass_kg}) must be less than "
                 f"group_mass_kg ({self.group_mass_kg})")
 
+    @property
+    def torque_limited(self) -> bool:
+        return math.isfinite(self.motor_torque_limit_Nm)
+
     def as_dict(self) -> dict[str, float]:
-        return {f: getattr(self, f) for f in FIELDS}
+        """Every parameter; the torque limit only where there is one (JSON has no infinity)."""
+        return {f: getattr(self, f) for f in FIELDS if f != "motor_torque_limit_Nm" or self.torque_limited}
 
     def replace(self, **changes: float) -> "Machine":
         changes = {ALIASES.get(k, k): v for k, v in changes.items()}

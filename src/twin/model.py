@@ -263,6 +263,7 @@ class TwinModel:
             machine_mass_kg=_numeric(spec, names.NUMERIC_MACHINE_MASS, Machine.machine_mass_kg),
             friction=_numeric(spec, names.NUMERIC_FRICTION, Machine.friction),
             unbalance_offset_m=y,
+            motor_torque_limit_Nm=_torque_limit(model, c.spin_actuator),
         )
 
     def _unbalance_in_drum(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
@@ -340,6 +341,11 @@ class TwinModel:
             for e in c.elements:
                 if not statics.length_of(vectors[e.name]) > 1e-9:
                     raise InputError(f"element {e.name} has zero length in this design")
+        if machine.torque_limited:  # MuJoCo clips the drive's force: a profile it cannot follow is reported
+            a = spec.actuator(c.spin_actuator)
+            limit = machine.motor_torque_limit_Nm / abs(float(a.gear[0]))
+            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            a.forcerange = [-limit, limit]
         spec.option.gravity = self.gravity_vector(gravity)
         if timestep_s is not None:
             spec.option.timestep = timestep_s
@@ -447,6 +453,19 @@ class TwinModel:
         return exact_xml(spec)
 
 
+def _torque_limit(model: mujoco.MjModel, actuator: str) -> float:
+    """The drive's torque limit on the drum (N m): the spin actuator's forcerange times its gear
+    (the smaller side of an asymmetric range); inf where the force is not limited."""
+    a = model.actuator(actuator)
+    if not model.actuator_forcelimited[a.id]:
+        return math.inf
+    lo, hi = (float(v) for v in model.actuator_forcerange[a.id])
+    limit = min(-lo, hi) * abs(float(a.gear[0]))
+    if not limit > 0:
+        raise ModelError(f"actuator {actuator!r}: forcerange {lo:g} {hi:g} leaves the drive no torque to turn the drum")
+    return limit
+
+
 def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
     out = np.empty(3)
     mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(quat, float))
@@ -499,6 +518,12 @@ def exact_xml(spec: mujoco.MjSpec) -> str:
         n = spec.numeric(el.get("name", ""))
         if n is not None:
             el.set("data", _fmt(n.data))
+    for group in root.iter("actuator"):
+        for el in group:
+            a = spec.actuator(el.get("name", ""))
+            if a is not None and a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
+                el.set("forcelimited", "true")
+                el.set("forcerange", _fmt(a.forcerange))
     opt = root.find("option")
     if opt is None:
         opt = ET.Element("option")

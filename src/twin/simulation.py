@@ -432,7 +432,9 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                 message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm (at t = {t[k]:.2f} s: "
                            f"{spin[i, k] / RPM:.1f} rpm for {w_cmd[i, k] / RPM:.1f}); it reached "
                            f"{np.max(spin[i]) / RPM:.1f} rpm of {top[i] / RPM:.1f} (bound "
-                           f"{limit / RPM:.1f} rpm; check the spin actuator's ctrlrange, forcerange and gear)")
+                           f"{limit / RPM:.1f} rpm; " + (f"the motor's torque limit is {m.motor_torque_limit_Nm:g} N m)"
+                                                        if m.torque_limited else
+                                                        "check the spin actuator's ctrlrange, forcerange and gear)"))
             out.append(Trajectory(design=d, machine=m, profile=ps[i], t=t, x=pos[i, :, 0], z=pos[i, :, 2],
                                   angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=commands[ps[i]],
                                   acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
