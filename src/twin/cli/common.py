@@ -49,6 +49,10 @@ def add_profile_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tau", type=float, default=None, help="ramp/updown: time constant in s (default 1.8)")
     g.add_argument("--duration", type=float, default=None, help="simulated time in s (default 12, or the CSV's)")
     g.add_argument("--down-at", type=float, default=None, help="updown: time the drum starts to stop (s)")
+    g.add_argument("--plateau-rpm", type=float, default=None,
+                   help="ramp/updown: hold this speed setpoint first (rpm), then ramp on to --rpm")
+    g.add_argument("--plateau-s", type=float, default=None,
+                   help="ramp/updown: how long the plateau setpoint is held, from the start (s)")
     g.add_argument("--transient", type=window, default=(0.0, 5.0), metavar="A:B",
                    help="transient window in s (default 0:5)")
     g.add_argument("--steady", type=window, default=None, metavar="A:B",
@@ -140,9 +144,11 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         profile = SpinProfile(kind=args.profile, rpm=900.0 if args.rpm is None else args.rpm,
                               tau_s=SpinProfile.tau_s if args.tau is None else args.tau,
                               duration_s=args.duration or (20.0 if args.profile == "updown" else 12.0),
-                              down_at_s=args.down_at)
+                              down_at_s=args.down_at, plateau_rpm=args.plateau_rpm,
+                              plateau_s=0.0 if args.plateau_s is None else args.plateau_s)
     else:
-        given = [o for o, v in (("--rpm", args.rpm), ("--tau", args.tau)) if v is not None]
+        given = [o for o, v in (("--rpm", args.rpm), ("--tau", args.tau), ("--plateau-rpm", args.plateau_rpm),
+                                ("--plateau-s", args.plateau_s)) if v is not None]
         if given:
             raise InputError(f"{' and '.join(given)} shape a ramp or updown profile; a CSV profile's speeds come "
                              f"from the file ({args.profile})")
@@ -156,3 +162,26 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
     windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
     windows.check(profile, require_steady=args.steady is None)
     return profile, windows, sim_options(args)
+
+
+def add_loads_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("load set (every design runs every case; twin.loads)")
+    g.add_argument("--loads", metavar="FILE.toml",
+                   help="a load set: [[case]] tables overriding machine parameters (and rpm, tau_s), each with a "
+                        "weight; shipped: loads (planar models), loads3d (washer3d)")
+    g.add_argument("--aggregate", default=None, choices=("worst", "mean"),
+                   help="with --loads: worst (the minimum fitness over the cases, default) or mean (weighted)")
+
+
+def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows):
+    """The --loads set checked against this model, machine, profile and windows, and the aggregate; None
+    without --loads."""
+    from twin import loads as loads_mod
+
+    if args.loads is None:
+        if args.aggregate is not None:
+            raise InputError("--aggregate applies to --loads only")
+        return None, None
+    loads = loads_mod.load(args.loads)
+    loads.check(twin, machine, profile, windows)
+    return loads, args.aggregate or "worst"

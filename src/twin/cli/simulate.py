@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -32,6 +33,7 @@ def add_parser(sub):
                        description="Simulate one design through a spin profile and print the paper's measures.")
     common.add_model_args(p)
     common.add_profile_args(p)
+    common.add_loads_args(p)
     g = p.add_argument_group("output")
     g.add_argument("--json", help="write design, machine, profile, metrics and status as JSON")
     g.add_argument("--csv", help="write the trajectory (t, x, z, spin, cabinet forces) as CSV")
@@ -89,6 +91,9 @@ def format_table(result: dict) -> str:
 def run(args) -> int:
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
+    loads, how = common.load_set(args, twin, machine, profile, windows)
+    if loads is not None:
+        return _run_loads(args, twin, design, machine, profile, windows, options, loads, how)
     for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.export, "--export")):
         check_writable(path, what)
     record_problem = _check_record(args)
@@ -116,6 +121,53 @@ def run(args) -> int:
         record_simulation(args.record, twin, traj, metrics, windows, spawn=args.spawn)
         print(f"recording written to {args.record} (open it with: rerun {args.record})")
     return 0 if traj.ok else 3
+
+
+def _run_loads(args, twin, design, machine, profile, windows, options, loads, how) -> int:
+    """One design in every case of a load set: one batched simulation, a table per case and the aggregate."""
+    from twin.loads import expand, group
+
+    single = [o for o, v in (("--csv", args.csv), ("--export", args.export), ("--record", args.record)) if v]
+    if single:
+        raise InputError(f"{single[0]} writes one run; with --loads give --json, or run a case alone with --set")
+    check_writable(args.json, "--json")
+    designs, machines, profiles = expand(loads, [design], [machine], [profile])
+    trajs = simulate(twin, designs, machines, profiles, options)
+    metrics = [compute_metrics(tr, windows) for tr in trajs]
+    result = group(loads, metrics, how)[0]
+    cases = [{"name": c.name, "weight": c.weight, "machine": tr.machine.as_dict(), "profile": tr.profile.as_dict(),
+              "status": tr.status, "message": tr.message, "metrics": m.as_dict()}
+             for c, tr, m in zip(loads.cases, trajs, metrics)]
+    out = {"model": twin.where, "design": design.as_dict(), "machine": machine.as_dict(), "profile": profile.as_dict(),
+           "windows": windows.as_dict(), "integrator": options.describe(twin), "loads": loads.as_dict(),
+           "aggregate": how, "fitness": {f: result.fitness(f) for f in ("f1", "f2", "f3")},
+           "metrics": result.as_dict(), "cases": cases}
+    if args.json:
+        write_json(args.json, out)
+    print(format_loads_table(out))
+    return 0 if all(tr.ok for tr in trajs) else 3
+
+
+def format_loads_table(result: dict) -> str:
+    """Per case: unbalance, speed, status, f3, stepping margin, radial max, spin-up; then the aggregate."""
+    head = f"{'case':<22} {'weight':>6} {'m_u kg':>7} {'rpm':>6} {'status':<18} {'f3':>8} {'margin N':>9} " \
+           f"{'radial mm':>9} {'spin-up s':>9}"
+    lines = [f"model   {result['model']}", "design  " + "  ".join(f"{k}={v:.6g}" for k, v in result["design"].items()),
+             "", head]
+    for c in result["cases"]:
+        m = c["metrics"]
+        cells = [f"{m[k]:>{w}.{d}f}" if m[k] is not None and math.isfinite(m[k]) else f"{'-':>{w}}"
+                 for k, w, d in (("f3", 8, 3), ("stepping_margin_N", 9, 2), ("radial_max_mm", 9, 3),
+                                 ("spin_up_s", 9, 3))]
+        lines.append(f"{c['name']:<22} {c['weight']:>6.3g} {c['machine']['unbalance_mass_kg']:>7.3f} "
+                     f"{c['profile']['rpm']:>6.0f} {c['status']:<18} " + " ".join(cells))
+    agg = result["metrics"]
+    dead = agg["dead_cases"]
+    lines += ["", f"{result['aggregate']} over {len(result['cases'])} cases: f3 {result['fitness']['f3']:.4f}"
+              f"  (f1 {result['fitness']['f1']:.4f}  f2 {result['fitness']['f2']:.4f}); stepping margin "
+              f"{agg['stepping_margin_N']:.2f} N; " + (f"DEAD in {', '.join(dead)}" if dead else "alive in every case")]
+    lines += [f"  {c['name']}: {c['message']}" for c in result["cases"] if c["message"]]
+    return "\n".join(lines)
 
 
 def _check_record(args) -> InputError | None:
