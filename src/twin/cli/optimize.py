@@ -6,7 +6,7 @@ import sys
 
 from twin import backend as backend_mod
 from twin import space as space_mod
-from twin.cli import common
+from twin.cli import _robust, common
 from twin.errors import InputError
 from twin.optimize import CROSSOVERS, FITNESS, MUTATIONS, OBJECTIVES, SELECTIONS, GASettings, Interrupted, optimize
 from twin.output import atomic_write_text, check_writable, write_csv, write_json
@@ -23,7 +23,8 @@ def add_parser(sub):
                    help=f"comma list of two or more of {', '.join(OBJECTIVES)}: NSGA-II Pareto run instead")
     g.add_argument("--space", default="model",
                    help="model (the variables the MJCF declares; the paper's 8 levels per gene unless it says "
-                        "otherwise), paper, continuous, or a TOML file")
+                        "otherwise), paper, continuous, a TOML file, or fixed (the design as given; with "
+                        "--profile-genes)")
     g.add_argument("--population", type=int, default=50)
     g.add_argument("--generations", type=int, default=100, help="generation cap (default 100, the paper's)")
     g.add_argument("--seed", type=int, default=0)
@@ -38,6 +39,7 @@ def add_parser(sub):
     g.add_argument("--stall-generations", type=int, default=5, help="generations in a row (default 5)")
     common.add_model_args(p)
     common.add_profile_args(p)
+    _robust.add_args(p)
     backend_mod.add_backend_args(p)
     g = p.add_argument_group("output")
     g.add_argument("--json", help="write best design, metrics, history, termination and settings")
@@ -79,17 +81,14 @@ def _progress_bar(total: int, label: str, quiet: bool):
 
 def _record(args, result, twin) -> None:
     """The run as a rerun recording: history, genes, population per generation, the best run."""
-    import numpy as np
-
     from twin.recording import record_optimization
     from twin.simulation import simulate
 
-    best = simulate(twin, result.best_design, result.machine, result.profile, result.options)[0]
-    population = [(np.array([d.as_tuple() for d in result.space.designs(rows)]), fit)
-                  for rows, fit in result.populations]
+    best = simulate(twin, *_robust.best_run(result, args.load_set), result.options)[0]
+    history, population = _robust.recording_inputs(result)
     objectives = result.settings.objectives
     two = result.fronts is not None and len(objectives) == 2
-    record_optimization(args.record, [g.as_dict() for g in result.history], best, result.best_metrics, twin,
+    record_optimization(args.record, history, best, _robust.run_metrics(result), twin,
                         result.windows, population=population, pareto=result.fronts if two else None,
                         spawn=args.spawn, **({"objective_names": [OBJECTIVES[o][0] for o in objectives]}
                                              if two else {}))
@@ -98,9 +97,10 @@ def _record(args, result, twin) -> None:
 
 def _write(args, result, twin) -> None:
     if args.json:
-        write_json(args.json, result.as_dict() | {"model": twin.where})
+        write_json(args.json, result.as_dict() | {"model": twin.where}
+                   | _robust.json_extra(result, args.load_set, args.aggregate_used))
     if args.export:
-        atomic_write_text(args.export, twin.export_xml(result.best_design, result.machine))
+        atomic_write_text(args.export, twin.export_xml(_robust.best_run(result, None)[0], result.machine))
     if args.pareto and result.pareto is not None:
         rows = result.pareto
         cols = {k: [r["design"][k] for r in rows] for k in result.space.base.names}
@@ -112,7 +112,7 @@ def _write(args, result, twin) -> None:
 
 
 def _summary(result) -> str:
-    m, d = result.best_metrics, result.best_design
+    m, d = _robust.run_metrics(result), result.best_design
     t = result.termination
     label = ",".join(result.settings.objectives) if result.settings.multi_objective else result.settings.fitness
     lines = [f"best design ({label}): " + "  ".join(f"{k}={v:.6g}" for k, v in d.as_dict().items()),
@@ -121,6 +121,7 @@ def _summary(result) -> str:
              f"{m.z_tr_min_mm:.3f} mm",
              f"  steady amplitude x {m.x_ss_amp_mm:.3f} mm  z {m.z_ss_amp_mm:.3f} mm   stepping margin "
              f"{m.stepping_margin_N:.2f} N ({'pass' if m.stepping_ok else 'FAIL'})",
+             *_robust.summary_lines(result),
              f"termination: stage {t['stage']} at generation {t['generation']} ({t['reason']}); "
              f"{result.evaluations} designs simulated"]
     if result.pareto is not None:
@@ -158,6 +159,8 @@ def run(args) -> int:
         import dataclasses
 
         space = dataclasses.replace(twin.space(), base=design)
+    elif args.space == "fixed":
+        space = space_mod.DesignSpace((), design, "fixed")
     else:
         space = space_mod.resolve(args.space, base=design)
     total = settings.generations if settings else total
@@ -165,14 +168,25 @@ def run(args) -> int:
                      settings.fitness if settings else "resume")
     options = backend_mod.options_with_chunk(options, args)
     with backend_mod.backend_from_args(args) as backend:
-        return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label)
+        if args.resume:
+            from twin.model import TwinModel
+            from twin.optimize import _load_checkpoint
+
+            data = _load_checkpoint(args.resume)
+            evaluator = _robust.resume_evaluator(args, data["state"], TwinModel(data["xml"], data["where"]), backend)
+            args.load_set, args.aggregate_used = evaluator and evaluator.loads, evaluator and evaluator.how
+        else:
+            space, evaluator, args.load_set, args.aggregate_used = _robust.setup(
+                args, twin, space, machine, profile, windows, options, backend)
+        return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label, evaluator)
 
 
-def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label) -> int:
+def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
+         evaluator=None) -> int:
     bar, update = _progress_bar(total, label, args.quiet)
     try:
-        result = optimize(twin, space, settings, machine, profile, windows, options,
-                          checkpoint=args.checkpoint, resume=args.resume, progress=update, backend=backend)
+        result = optimize(twin, space, settings, machine, profile, windows, options, checkpoint=args.checkpoint,
+                          resume=args.resume, progress=update, evaluator=evaluator, backend=backend)
     except Interrupted as stop:
         if bar:
             bar.close()

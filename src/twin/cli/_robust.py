@@ -1,0 +1,124 @@
+"""twin optimize's robust-design options: --loads / --aggregate and --profile-genes (twin.loads, twin.profile_space).
+
+Kept apart from cli/optimize.py so the GA's own options there stay small: this module turns the
+options into the evaluator the GA calls (twin.loads.Evaluator) and into what is written after it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from twin import profile_space
+from twin.cli import common
+from twin.design import Design
+from twin.errors import InputError
+from twin.loads import Evaluator, LoadResult
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    common.add_loads_args(p)
+    g = p.add_argument_group("the spin profile as a design lever")
+    g.add_argument("--profile-genes", metavar="NAME[=LOW:HIGH],...",
+                   help="search the spin profile beside the suspension: tau_s, plateau_rpm, plateau_s, rpm (default "
+                        "bounds " + ", ".join(f"{k} {lo:g}:{hi:g}" for k, (lo, hi) in
+                                              profile_space.DEFAULT_BOUNDS.items()) + "); --space fixed keeps the "
+                        "suspension as given and searches these alone")
+
+
+def setup(args, twin, space, machine, profile, windows, options, backend):
+    """(the space with any profile genes, the evaluator or None, the load set or None, its aggregate)."""
+    loads, how = common.load_set(args, twin, machine, profile, windows)
+    if loads is not None and args.objectives:
+        raise InputError("--loads ranks by one fitness (--fitness); NSGA-II objectives over a load set are not "
+                         "supported")
+    if args.profile_genes:
+        genes = profile_space.parse_genes(args.profile_genes, profile.duration_s)
+        fields = tuple(f for f in ("rpm", "tau_s") if loads is not None and loads.sets(f))
+        rpms = tuple(c.rpm for c in loads.cases if c.rpm is not None) if loads is not None else ()
+        profile_space.check(genes, profile, rpms, fields)
+        space = profile_space.extend(space, genes, profile)
+    if not space.genes:
+        raise InputError("--space fixed leaves nothing to search: give --profile-genes")
+    if loads is None and not args.profile_genes:
+        return space, None, None, None
+    return space, Evaluator(twin, machine, profile, windows, options, backend, loads, how or "worst"), loads, how
+
+
+def resume_evaluator(args, state: dict, twin, backend):
+    """The evaluator a checkpoint needs (None: the plain one), after checking the options match it."""
+    cached = list(state["cache"].values())
+    made_with = next((m for m in cached if isinstance(m, LoadResult)), None)
+    has_genes = any(profile_space.is_profile(g.name) for g in state["space"].genes)
+    if args.profile_genes:
+        raise InputError("--profile-genes comes from the checkpoint on --resume; leave it out")
+    loads, how = (None, None)
+    if made_with is not None:
+        if args.loads is None:
+            raise InputError("the checkpoint was made with --loads; give the same --loads (and --aggregate) to resume")
+        loads, how = common.load_set(args, twin, state["machine"], state["profile"], state["windows"])
+        if (loads.names, loads.weights, how) != (made_with.names, made_with.weights, made_with.how):
+            raise InputError(f"--loads/--aggregate differ from the checkpoint's (cases {', '.join(made_with.names)}, "
+                             f"{made_with.how})")
+    elif args.loads is not None:
+        raise InputError("the checkpoint was made without --loads; resume it without --loads")
+    if loads is None and not has_genes:
+        return None
+    return Evaluator(twin, state["machine"], state["profile"], state["windows"], state["options"], backend, loads,
+                     how or "worst")
+
+
+def best_run(result, loads):
+    """(the model's design, the machine, the profile) of the best design's run: with a load set, its
+    limiting case (the first it dies in, else the one of lowest fitness)."""
+    design, profile = profile_space.split(result.best_design, result.profile)
+    machine, m = result.machine, result.best_metrics
+    if loads is not None and isinstance(m, LoadResult):
+        case = loads.cases[loads.names.index(m.worst_case(result.settings.fitness))]
+        machine, profile = case.machine_for(machine), case.profile_for(profile)
+    return design, machine, profile
+
+
+def run_metrics(result):
+    """The Metrics of the run best_run gives (a load set's limiting case)."""
+    m = result.best_metrics
+    return m.case(m.worst_case(result.settings.fitness)) if isinstance(m, LoadResult) else m
+
+
+def recording_inputs(result) -> tuple[list[dict], list]:
+    """(history, population) for twin.recording.record_optimization, over the model's variables only
+    (the recording shows the suspension; the profile genes are in the JSON)."""
+    import numpy as np
+
+    md = profile_space.model_design
+    history = [g.as_dict() | {"best_design": md(Design(g.best_design)).as_dict()}
+               for g in result.history]
+    population = [(np.array([md(d).as_tuple() for d in result.space.designs(rows)]), fit)
+                  for rows, fit in result.populations]
+    return history, population
+
+
+def json_extra(result, loads, how) -> dict:
+    """What the result JSON gains: the best profile (with profile genes) and the load set."""
+    out = {}
+    if any(profile_space.is_profile(n) for n in result.best_design.names):
+        out["best_profile"] = profile_space.split(result.best_design, result.profile)[1].as_dict()
+    if loads is not None:
+        out["loads"] = loads.as_dict() | {"aggregate": how}
+    return out
+
+
+def summary_lines(result) -> list[str]:
+    """Per case of a load-set result: status, f3, stepping margin, spin-up."""
+    m = result.best_metrics
+    if not isinstance(m, LoadResult):
+        return []
+    lines = [f"  {m.how} over {len(m.names)} cases; " + (f"dead in {', '.join(m.dead_cases)}" if m.dead_cases
+                                                          else "alive in every case")
+             + f"; the measures above are case {m.worst_case(result.settings.fitness)}'s, the limiting one"]
+    for name, c in zip(m.names, m.metrics):
+        fit = c.fitness(result.settings.fitness)
+        lines.append(f"    {name:<20} {c.status:<18} {result.settings.fitness} {fit:9.4f}   margin "
+                     f"{c.stepping_margin_N:8.2f} N   spin-up {c.spin_up_s:6.3f} s"
+                     if math.isfinite(c.stepping_margin_N) else f"    {name:<20} {c.status}")
+    return lines
