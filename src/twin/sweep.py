@@ -357,10 +357,10 @@ def extra_metric_keys(twin: TwinModel, options: SimOptions | None = None) -> tup
     return tuple(extra_metrics(traj, np.ones(len(traj.t), bool), stepping_ok=True))
 
 
-def result_columns(plan: Plan, extra: Sequence[str] = ()) -> tuple[str, ...]:
+def result_columns(plan: Plan, extra: Sequence[str] = (), keys: Sequence[str] = METRIC_KEYS) -> tuple[str, ...]:
     """index, design, varied machine parameters, the simulate schema's metrics (extra: the model's
-    additional measures), status."""
-    return (*plan.columns, *METRIC_KEYS, *extra, "status")
+    additional measures; keys: a load set's aggregate instead, twin.loads.SWEEP_KEYS), status."""
+    return (*plan.columns, *keys, *extra, "status")
 
 
 def _cell(v) -> str:
@@ -371,12 +371,13 @@ def _cell(v) -> str:
     return repr(float(v))  # shortest text that reads back to the same double
 
 
-def _lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str]) -> str:
+def _lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str],
+           keys: Sequence[str] = METRIC_KEYS) -> str:
     out = []
     for r, m in zip(rows, metrics):
         cells = [str(int(plan.index[r]))] + [repr(float(v)) for v in plan.designs[r]]
         cells += [repr(float(v)) for v in plan.machine_values[r]]
-        cells += [_cell(getattr(m, k)) for k in METRIC_KEYS]
+        cells += [_cell(getattr(m, k)) for k in keys]
         cells += [_cell(m.extra.get(k, math.nan)) for k in extra]  # a diverged run has none: NaN
         cells.append(m.status)
         out.append(",".join(cells))
@@ -532,7 +533,7 @@ def check_plan(twin: TwinModel, plan: Plan) -> None:
             twin.check_design(twin.design.replace(**{name: float(value)}))
 
 
-_CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator")
+_CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator", "loads")
 
 
 def _check_settings(files: SweepFiles, settings: dict) -> None:
@@ -540,7 +541,7 @@ def _check_settings(files: SweepFiles, settings: dict) -> None:
         old = json.loads(files.meta.read_text())
     except (OSError, ValueError) as e:
         raise InputError(f"cannot read {str(files.meta)!r} ({e}); use --overwrite to start the sweep again") from None
-    differ = [k for k in _CHECKED if old.get(k) != json.loads(json.dumps(settings[k]))]
+    differ = [k for k in _CHECKED if old.get(k) != json.loads(json.dumps(settings.get(k)))]
     if differ:
         what = ", ".join(k.replace("_sha256", "") for k in differ)
         raise InputError(f"{str(files.out)!r} holds a sweep with a different {what}; use another --out, "
@@ -605,13 +606,13 @@ def _dtype(column: str):
 
 
 def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics],
-                    extra: Sequence[str]) -> None:
+                    extra: Sequence[str], keys: Sequence[str] = METRIC_KEYS) -> None:
     cols["index"].append(plan.index[rows])
     for j, f in enumerate(plan.design_names):
         cols[f].append(plan.designs[rows, j])
     for j, n in enumerate(plan.machine_names):
         cols[n].append(plan.machine_values[rows, j])
-    for k in RESULT_KEYS:
+    for k in (*keys, "status"):
         cols[k].append(np.array([getattr(m, k) for m in metrics], dtype=_dtype(k)))
     for k in extra:
         cols[k].append(np.array([float(m.extra.get(k, math.nan)) for m in metrics]))
@@ -635,7 +636,8 @@ def _sigterm_as_interrupt():
 
 def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Backend | None = None,
               profile: SpinProfile | None = None, windows: Windows | None = None, options: SimOptions | None = None,
-              progress: bool | Callable[[int], None] = False, overwrite: bool = False) -> SweepResult:
+              progress: bool | Callable[[int], None] = False, overwrite: bool = False,
+              loads=None, aggregate: str = "worst") -> SweepResult:
     """Evaluate every row of the plan on the backend (default: local), streaming rows to out.
 
     out: a .csv (rows appended and fsynced per chunk) or .parquet (rows journalled to
@@ -643,6 +645,8 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     resumed: its rows are kept and only missing indices run. overwrite: start again instead.
     progress: True for a tqdm bar on stderr (rate, ETA), or a callable(n) after each chunk.
     Ctrl-C / SIGTERM raise SweepInterrupted after the finished chunks are safely on disk.
+    loads: a twin.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
+    holds the aggregate (twin.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
     """
     backend = backend or LocalBackend()
     profile = profile or SpinProfile()
@@ -654,9 +658,18 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     plan.check_machines()
     check_plan(twin, plan)
     files = SweepFiles.for_output(out) if out is not None else None
-    extra = extra_metric_keys(twin, options)
-    names = result_columns(plan, extra)
+    if loads is not None:
+        from twin import loads as loads_mod
+
+        loads.check(twin, plan.base_machine, profile, windows)
+        backend = loads_mod.LoadBackend(backend, loads, aggregate)
+        keys, extra = loads_mod.SWEEP_KEYS, loads_mod.sweep_extra_keys(loads)
+    else:
+        keys, extra = METRIC_KEYS, extra_metric_keys(twin, options)
+    names = result_columns(plan, extra, keys)
     settings = _settings(twin, plan, names, profile, windows, options) if files else None
+    if settings is not None and loads is not None:
+        settings["loads"] = loads.as_dict() | {"aggregate": aggregate}
     done_cols, done_pos = None, np.zeros(0, np.int64)
     if files:
         check_writable(files.out, "--out")
@@ -703,10 +716,10 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
                 for n, metrics in results:
                     rows = in_flight.pop(n)
                     if journal is not None:
-                        journal.write(_lines(plan, rows, metrics, extra))
+                        journal.write(_lines(plan, rows, metrics, extra, keys))
                         journal.flush()
                         os.fsync(journal.fileno())
-                    _append_columns(new_cols, plan, rows, metrics, extra)
+                    _append_columns(new_cols, plan, rows, metrics, extra, keys)
                     done += len(rows)
                     if bar is not None:
                         bar.update(len(rows))

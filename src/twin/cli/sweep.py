@@ -44,6 +44,7 @@ def add_parser(sub):
     g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
     common.add_model_args(p)
     common.add_profile_args(p)
+    common.add_loads_args(p)
     backend_mod.add_backend_args(p)
     p.set_defaults(run=run)
 
@@ -108,6 +109,7 @@ def run(args) -> int:
     profile, windows, options = common.profile_windows_options(args)
     options = backend_mod.options_with_chunk(options, args)
     plan = plan_from_args(args, twin, design, machine)
+    loads, how = common.load_set(args, twin, machine, profile, windows)
     check_writable(args.out, "--out")
     if args.spawn and not args.record:
         raise InputError("--spawn needs --record")
@@ -119,7 +121,8 @@ def run(args) -> int:
         print(f"twin sweep: {len(plan):,} designs ({plan.label}) on {backend.describe()}", file=sys.stderr)
         try:
             result = sweep_mod.run_sweep(twin, plan, args.out, backend=backend, profile=profile, windows=windows,
-                                         options=options, progress=not args.no_progress, overwrite=args.overwrite)
+                                         options=options, progress=not args.no_progress, overwrite=args.overwrite,
+                                         loads=loads, aggregate=how or "worst")
         except sweep_mod.SweepInterrupted as e:
             where = f" are in {str(e.out)!r}; run the same command again to resume" if e.out else " (no --out)"
             print(f"twin sweep: interrupted: {e.done:,} of {e.total:,} designs{where}", file=sys.stderr)
@@ -132,16 +135,19 @@ def run(args) -> int:
           + (f"; results in {args.out}" if args.out else ""))
     if args.top is not None:
         rows = sweep_mod.top(c, args.fitness, args.top)
-        print(f"\nbest {len(rows)} feasible by {args.fitness}:")
+        print(f"\nbest {len(rows)} feasible by {args.fitness}" + (f" ({how} over {len(loads)} load cases)" if loads
+                                                                 else "") + ":")
         print(format_top(c, rows, plan.machine_names, plan.design_names) if len(rows) else "  (no feasible design)")
     if args.record:
-        record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn)
+        record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn,
+                     loads)
     return 0
 
 
-def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn) -> None:
+def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn, loads=None) -> None:
     """The sweep as one population on the recording's generation timeline (generation 0): every
-    design in design space coloured by its fitness (infeasible ones grey), plus the best run."""
+    design in design space coloured by its fitness (infeasible ones grey), plus the best run (with a
+    load set: in its case of lowest f3)."""
     import numpy as np
 
     from twin.design import Design
@@ -159,6 +165,9 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
         i = int(rows[0])
         best_design = dict(zip(names, designs[i]))
         row_machine = machine.replace(**{n: float(c[n][i]) for n in plan.machine_names})
+        if loads is not None:
+            case = loads.cases[int(np.argmin([c[f"f3@{n}"][i] for n in loads.names]))]
+            row_machine, profile = case.machine_for(row_machine), case.profile_for(profile)
         best_traj = simulate(twin, Design(best_design), row_machine, profile, options)[0]
     history = [{"generation": 0, "best_fitness": float(fit.max()), "mean_fitness": float(fit.mean()),
                 "total_fitness": float(fit.sum()), "dead": int((fit == 0).sum()), "evaluations": len(fit),
