@@ -951,3 +951,57 @@ class RecordingReader:
 def read_series(path: str | Path, entity: str, timeline: str = SIM_TIMELINE) -> tuple[np.ndarray, np.ndarray]:
     """(t, values) of one Scalars entity of a recording (see `RecordingReader.series`)."""
     return RecordingReader(path).series(entity, timeline)
+
+
+# -- the safe-speed envelope (self-contained: rerun code for twin.envelope) --------------------------
+
+ENVELOPE_TIMELINE = "top_speed_rpm"
+
+
+def record_envelope(path: str | Path, env, spawn: bool = False) -> Path:
+    """Write a twin.envelope.Envelope as a recording on the `top_speed_rpm` timeline; return its path.
+
+    Entities: `envelope/margin` and `envelope/excursion` (one series per unbalance mass over the
+    top speed; N, mm), `envelope/clearance` (mm), `envelope/heatmap` (an image: rows are the
+    unbalance masses, heaviest on top, columns the speeds; blue holds, red steps, unsafe points
+    darkened), `report` (the highest safe speed per mass and the definitions).
+    """
+    check = check_path(path, "recording")
+    masses, rpms = np.asarray(env.masses_kg), np.asarray(env.rpms)
+    labels = [f"{mu:g} kg" for mu in masses]
+    colors = [tuple(int(c) for c in row[:3]) for row in _viridis(np.linspace(1.0, 2.0, len(masses)), 1.0, 2.0)]
+    bp = rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(rrb.TimeSeriesView(origin="/envelope/margin", name="Stepping margin [N] vs rpm"),
+                                    rrb.TimeSeriesView(origin="/envelope/excursion_mm",
+                                                       name="Largest tub excursion [mm] vs rpm")),
+                       rrb.Vertical(rrb.Spatial2DView(origin="/envelope/heatmap", name="Margin: mass (rows) x rpm"),
+                                    rrb.TextDocumentView(origin="/report", name="Safe speeds"))),
+        rrb.TimePanel(timeline=ENVELOPE_TIMELINE), rrb.SelectionPanel(state="collapsed"))
+    speed = [rr.TimeColumn(ENVELOPE_TIMELINE, sequence=np.round(rpms).astype(np.int64))]
+    margin, excursion, safe = env.margin_N, env.excursion_mm, env.safe
+    with _Rrd(check, "recording", bp, f"safe-speed envelope, {len(masses)} x {len(rpms)}") as rec:
+        for entity, grid, extra in (("envelope/margin", margin, None),
+                                    ("envelope/excursion_mm", excursion, env.clearance_mm)):
+            names_ = labels + ([f"clearance {extra:g} mm"] if extra is not None else [])
+            values = grid.T if extra is None else np.column_stack([grid.T, np.full(len(rpms), extra)])
+            rec.log(entity, rr.SeriesLines(names=names_, colors=colors + ([GREY[:3]] if extra is not None else []),
+                                           widths=[1.5] * len(names_)), static=True)
+            rec.send_columns(entity, indexes=speed, columns=rr.Scalars.columns(scalars=values))
+        cell = 16
+        scale = float(np.nanmax(np.abs(margin))) or 1.0
+        rgba = _diverging(-margin[::-1], scale)  # holding (margin > 0) blue, stepping red
+        rgba[..., :3] = np.where(safe[::-1, :, None], rgba[..., :3], rgba[..., :3] * 0.45)
+        image = np.repeat(np.repeat(rgba[..., :3], cell, axis=0), cell, axis=1).astype(np.uint8)
+        rec.log("envelope/heatmap", rr.Image(image), static=True)
+        rows = ["| unbalance (kg) | highest safe speed (rpm) |", "|---|---|"]
+        rows += [f"| {mu:g} | {'none' if top is None else f'{top:.0f}'} |" for mu, top in zip(masses, env.max_safe_rpm)]
+        text = [f"# Safe-speed envelope", "", "Design: " + ", ".join(f"{k} = {v:.6g}" for k, v in env.design.items()),
+                "", *rows, "", f"Clearance {env.clearance_mm:g} mm ({env.clearance_source}). A point is safe when its "
+                "run is ok, the stepping criterion holds (on feet: the cabinet did not walk) and the tub's largest "
+                "excursion stays within the clearance; the highest safe speed is the largest grid speed safe together "
+                "with every lower one. Heat map: rows are the masses (heaviest on top), columns the speeds; blue "
+                "holds, red steps, unsafe points darkened."]
+        rec.log("report", rr.TextDocument("\n".join(text), media_type=rr.MediaType.MARKDOWN), static=True)
+    if spawn:
+        open_viewer(check)
+    return check
