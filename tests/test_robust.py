@@ -91,3 +91,173 @@ def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused
     p = subprocess.run([sys.executable, "-m", "twin", "simulate", "--set", "motor_torque_limit_Nm=0"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "motor_torque_limit_Nm must be > 0" in p.stderr and len(p.stderr.splitlines()) == 1
+
+
+# -- load sets ---------------------------------------------------------------------------------------------------
+from twin import loads as loads_mod  # noqa: E402
+from twin.loads import Evaluator, LoadResult, evaluate_loads  # noqa: E402
+
+SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)  # steady by 4 s: short runs for the tests
+WINDOWS = Windows(transient=(0.0, 3.0), steady=(4.0, 6.0))
+CASES = {"case": [{"name": "nominal", "unbalance_mass_kg": 0.712},
+                  {"name": "fast", "unbalance_mass_kg": 0.712, "rpm": 1200},
+                  {"name": "light", "unbalance_mass_kg": 0.3, "weight": 2.0}]}
+
+
+@pytest.fixture(scope="module")
+def rig(twin2d):
+    from twin.cli.common import default_machine
+
+    return default_machine(twin2d, None)
+
+
+def test_worst_is_the_minimum_of_the_cases_simulated_one_by_one_and_mean_their_weighted_mean(twin2d, rig):
+    ls = loads_mod.from_dict(CASES)
+    design = PRESETS["paper"]
+    worst, mean = (evaluate_loads(twin2d, [design], ls, rig, SHORT, WINDOWS, how=h)[0] for h in ("worst", "mean"))
+    alone = [evaluate(twin2d, [design], c.machine_for(rig), c.profile_for(SHORT), WINDOWS)[0] for c in ls.cases]
+    assert [m.as_dict() for m in worst.metrics] == [m.as_dict() for m in alone]  # batched == one by one
+    for f in ("f1", "f2", "f3"):
+        assert worst.fitness(f) == min(m.fitness(f) for m in alone)
+        assert mean.fitness(f) == pytest.approx((alone[0].fitness(f) + alone[1].fitness(f) + 2 * alone[2].fitness(f))
+                                                / 4, rel=1e-15)
+    assert worst.stepping_margin_N == min(m.stepping_margin_N for m in alone) and worst.worst_case() == "nominal"
+
+
+def test_a_design_that_steps_in_one_case_only_is_dead(twin2d, rig):
+    ls = loads_mod.from_dict(CASES)
+    r = evaluate_loads(twin2d, [PRESETS["paper-f3"]], ls, rig, SHORT, WINDOWS)[0]
+    assert [m.stepping_ok for m in r.metrics] == [True, False, True] and all(m.status == "ok" for m in r.metrics)
+    assert r.dead_cases == ("fast",) and not r.stepping_ok and r.status == "ok"
+    assert r.fitness("f3") == 0.0 and r.metrics[0].fitness("f3") > 80
+    mean = evaluate_loads(twin2d, [PRESETS["paper-f3"]], ls, rig, SHORT, WINDOWS, how="mean")[0]
+    assert mean.fitness("f3") == 0.0
+
+
+def test_a_one_case_load_set_reproduces_todays_optimize_bit_for_bit(twin2d, rig):
+    from twin import space as space_mod
+    from twin.optimize import GASettings, optimize
+
+    settings = GASettings(population=6, generations=3, seed=5)
+    space = space_mod.paper()
+    plain = optimize(twin2d, space, settings, rig, SHORT, WINDOWS)
+    for case in ({"name": "only"}, {"name": "same", "unbalance_mass_kg": rig.unbalance_mass_kg, "weight": 3.0}):
+        ev = Evaluator(twin2d, rig, SHORT, WINDOWS, SimOptions(), loads=loads_mod.from_dict({"case": [case]}))
+        one = optimize(twin2d, space, settings, rig, SHORT, WINDOWS, evaluator=ev)
+        assert one.best_design == plain.best_design and one.best_fitness == plain.best_fitness
+        assert [g.as_dict() for g in one.history] == [g.as_dict() for g in plain.history]
+        assert one.as_dict()["best"]["metrics"]["f3"] == plain.best_metrics.f3
+        assert one.as_dict()["best"]["cases"][0]["metrics"] == plain.best_metrics.as_dict()
+
+
+def test_a_plain_ramp_written_as_profile_genes_reproduces_todays_run(twin2d, rig):
+    from twin import profile_space, space as space_mod
+
+    genes = profile_space.parse_genes("tau_s=0.5:3,plateau_rpm=0:800,plateau_s=0:3,rpm=800:1000", SHORT.duration_s)
+    space = profile_space.extend(space_mod.paper(), genes, SHORT)
+    design = space.base.replace(**{"profile.tau_s": 0.6, "profile.plateau_rpm": 300.0, "profile.plateau_s": 0.0,
+                                   "profile.rpm": 900.0})
+    got = Evaluator(twin2d, rig, SHORT.replace(tau_s=2.0), WINDOWS, SimOptions())([design])[0]
+    want = evaluate(twin2d, [PRESETS["paper"]], rig, SHORT, WINDOWS)[0]
+    assert got.as_dict() == want.as_dict()
+    # a proposed profile still ramping over the steady window is dead, not measured
+    slow = design.replace(**{"profile.tau_s": 3.0})
+    assert Evaluator(twin2d, rig, SHORT, WINDOWS, SimOptions())([slow])[0].status == loads_mod.NOT_STEADY
+
+
+def test_a_load_set_sweep_and_optimize_keep_every_case(twin2d, tmp_path):
+    from twin.cli import main
+    from twin.sweep import read_results
+
+    f = tmp_path / "two.toml"
+    f.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1200\nweight = 0.5\n')
+    short = ["--tau", "0.6", "--duration", "6", "--transient", "0:3", "--steady", "4:6", "--machine", "model"]
+    d = tmp_path / "d.csv"
+    d.write_text("k,c,xs,zs,xd,zd\n6155,308.6,0.075,0.19,0.075,0.205\n5000,364.29,0.0729,0.1717,0.0871,0.1459\n")
+    out = tmp_path / "s.csv"
+    assert main(["sweep", "--designs", str(d), "--loads", str(f), "--out", str(out), "--no-progress", *short]) == 0
+    cols = read_results(out)
+    for i, name in enumerate(("paper", "paper-f3")):
+        per = [cols[f"f3@{n}"][i] for n in ("nominal", "fast")]
+        assert cols["f3"][i] == min(per)
+        assert cols["stepping_margin_N"][i] == min(cols[f"stepping_margin_N@{n}"][i] for n in ("nominal", "fast"))
+    j = tmp_path / "ga.json"
+    assert main(["optimize", "--loads", str(f), "--aggregate", "mean", "--population", "4", "--generations", "1",
+                 "--quiet", "--json", str(j), *short]) == 0
+    best = json.loads(j.read_text())["best"]
+    assert [c["name"] for c in best["cases"]] == ["nominal", "fast"] and best["metrics"]["aggregate"] == "mean"
+    fits = [c["metrics"]["f3"] for c in best["cases"]]
+    assert best["fitness"] == pytest.approx((fits[0] + 0.5 * fits[1]) / 1.5, rel=1e-12)
+
+
+@pytest.mark.parametrize("toml, text", [
+    ('[[case]]\nname = "a"\nunbalance_mas_kg = 0.3\n', "unknown field 'unbalance_mas_kg'"),
+    ('[[case]]\nname = "a"\n\n[[case]]\nname = "a"\nrpm = 1200\n', "case name 'a' is given twice"),
+    ('[[case]]\nname = "a"\nunbalance_mass_kg = -0.3\n', "unbalance_mass_kg must be > 0, got -0.3"),
+    ('[[case]]\nname = "a"\nweight = -1\n', "weight must be >= 0, got -1"),
+    ('description = "nothing"\n', "has no case"),
+    ('[[case]]\nname = "a"\nrpm = "fast"\n', "rpm must be a finite number"),
+    ('[[case]]\nname = "a"\nmotor_torque_limit_Nm = 0\n', "motor_torque_limit_Nm must be > 0"),
+    ('[[case]]\nname = "a"\nunbalance_offset_m = 0.1\n', "does not act on washer2d"),
+    ('[[case\n', "does not parse as TOML"),
+])
+def test_bad_load_sets_are_one_line_exit_2(tmp_path, capsys, toml, text):
+    from twin.cli import main
+
+    f = tmp_path / "bad.toml"
+    f.write_text(toml)
+    assert main(["simulate", "--loads", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert text in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["--profile-genes", "tau_s=-1:3"], "profile gene tau_s: bounds -1:3 s must lie in [0.05, 10] s"),
+    (["--profile-genes", "plateau_s=0:20"], "must lie in [0, 12) s, before the end of the run"),
+    (["--profile-genes", "spin"], "unknown profile gene 'spin'"),
+    (["--profile-genes", "plateau_rpm=100:1000,plateau_s"], "above the lowest top speed"),
+    (["--profile-genes", "rpm", "--loads", "loads"], "both set the profile's rpm"),
+    (["--space", "fixed"], "--space fixed leaves nothing to search"),
+    (["--loads", "loads", "--objectives", "transient,steady"], "NSGA-II objectives over a load set"),
+    (["--aggregate", "mean"], "--aggregate applies to --loads only"),
+    (["--plateau-s", "3"], "needs a plateau speed"),
+])
+def test_bad_profile_genes_and_robust_options_are_one_line_exit_2(capsys, argv, text):
+    from twin.cli import main
+
+    assert main(["optimize", "--quiet", *argv]) == 2
+    err = capsys.readouterr().err
+    assert text in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_load_set_run_resumes_from_its_checkpoint_and_refuses_other_loads(twin2d, tmp_path, capsys):
+    from twin import space as space_mod
+    from twin.cli import main
+    from twin.machine import Machine as M
+    from twin.optimize import GASettings, Interrupted, optimize
+
+    f = tmp_path / "two.toml"
+    f.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1200\n')
+    ls = loads_mod.load(f)
+    machine = M.load(twin2d.where.replace("washer2d.xml", "rig.json"), base=twin2d.machine)
+    settings = GASettings(population=4, generations=3, seed=1, stall_tolerance=0.0)
+    ev = Evaluator(twin2d, machine, SHORT, WINDOWS, SimOptions(), loads=ls)
+    full = optimize(twin2d, space_mod.paper(), settings, machine, SHORT, WINDOWS, evaluator=ev)
+    ckpt = tmp_path / "ga.ckpt"
+
+    def stop_at_1(g):
+        if g.generation == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted):
+        optimize(twin2d, space_mod.paper(), settings, machine, SHORT, WINDOWS, evaluator=ev, checkpoint=ckpt,
+                 progress=stop_at_1)
+    assert main(["optimize", "--resume", str(ckpt), "--quiet"]) == 2
+    assert "made with --loads" in capsys.readouterr().err
+    assert main(["optimize", "--resume", str(ckpt), "--loads", "loads", "--quiet"]) == 2
+    assert "differ from the checkpoint's" in capsys.readouterr().err
+    j = tmp_path / "done.json"
+    assert main(["optimize", "--resume", str(ckpt), "--loads", str(f), "--quiet", "--json", str(j)]) == 0
+    done = json.loads(j.read_text())
+    assert done["history"] == json.loads(json.dumps([g.as_dict() for g in full.history]))
+    assert done["best"]["fitness"] == full.best_fitness and len(done["best"]["cases"]) == 2

@@ -63,9 +63,9 @@ def gene(name: str, low: float, high: float, duration_s: float) -> Gene:
     if name == "plateau_s":
         hi_ok = duration_s
     if low < lo_ok or high > hi_ok or (name == "plateau_s" and high >= duration_s):
-        where = "below the run's duration" if name == "plateau_s" else "its admissible range"
-        raise InputError(f"profile gene {name}: bounds {low:g}:{high:g} {UNITS[name]} lie outside {where} "
-                         f"({lo_ok:g} to {hi_ok:g} {UNITS[name]})")
+        allowed = (f"[0, {duration_s:g}) s, before the end of the run" if name == "plateau_s"
+                   else f"[{lo_ok:g}, {hi_ok:g}] {UNITS[name]}")
+        raise InputError(f"profile gene {name}: bounds {low:g}:{high:g} {UNITS[name]} must lie in {allowed}")
     if not low < high:
         raise InputError(f"profile gene {name}: bounds need LOW < HIGH, got {low:g}:{high:g}")
     return Gene(PREFIX + name, float(low), float(high))
