@@ -221,6 +221,7 @@ def test_bad_load_sets_are_one_line_exit_2(tmp_path, capsys, toml, text):
     (["--loads", "loads", "--objectives", "transient,steady"], "NSGA-II objectives over a load set"),
     (["--aggregate", "mean"], "--aggregate applies to --loads only"),
     (["--plateau-s", "3"], "needs a plateau speed"),
+    (["--profile-genes", "tau_s"], "need the transient window to cover the whole spin-up"),
 ])
 def test_bad_profile_genes_and_robust_options_are_one_line_exit_2(capsys, argv, text):
     from twin.cli import main
@@ -261,3 +262,18 @@ def test_a_load_set_run_resumes_from_its_checkpoint_and_refuses_other_loads(twin
     done = json.loads(j.read_text())
     assert done["history"] == json.loads(json.dumps([g.as_dict() for g in full.history]))
     assert done["best"]["fitness"] == full.best_fitness and len(done["best"]["cases"]) == 2
+
+
+def test_profile_genes_alone_search_the_drive_of_a_fixed_suspension(tmp_path):
+    from twin.cli import main
+
+    j = tmp_path / "p.json"
+    assert main(["optimize", "--space", "fixed", "--design", "paper", "--profile-genes", "tau_s=0.4:0.8",
+                 "--population", "4", "--generations", "1", "--quiet", "--json", str(j), "--machine", "model",
+                 "--tau", "0.6", "--duration", "6", "--transient", "0:4", "--steady", "4:6",
+                 "--set", "motor_torque_limit_Nm=100"]) == 0
+    r = json.loads(j.read_text())
+    assert set(r["best"]["design"]) == {*PRESETS["paper"], "profile.tau_s"}
+    assert {k: r["best"]["design"][k] for k in PRESETS["paper"]} == PRESETS["paper"].as_dict()
+    assert 0.4 <= r["best_profile"]["tau_s"] <= 0.8 == r["space"]["genes"]["profile.tau_s"]["high"]
+    assert r["best"]["metrics"]["spin_up_s"] > 0 and r["machine"]["motor_torque_limit_Nm"] == 100

@@ -78,14 +78,15 @@ class LoadSet:
     source: str = ""
 
     def __post_init__(self):
+        where = f"load set {self.source!r}" if self.source else "load set"
         if not self.cases:
-            raise InputError(f"load set {self.source} has no case; give at least one [[case]] table")
+            raise InputError(f"{where} has no case; give at least one [[case]] table")
         names = [c.name for c in self.cases]
         twice = sorted({n for n in names if names.count(n) > 1})
         if twice:
-            raise InputError(f"load set {self.source}: case name {twice[0]!r} is given twice")
+            raise InputError(f"{where}: case name {twice[0]!r} is given twice")
         if not sum(c.weight for c in self.cases) > 0:
-            raise InputError(f"load set {self.source}: the case weights sum to 0; give at least one weight > 0")
+            raise InputError(f"{where}: the case weights sum to 0; give at least one weight > 0")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -116,8 +117,8 @@ class LoadSet:
                                  "models/loads3d.toml) or drop the offset")
         machines, profiles = self.runs(machine, profile)
         for c, m, p in zip(self.cases, machines, profiles):
-            twin.build_spec(twin.design, m)  # masses the model cannot hold fail here, naming the case below
             try:
+                twin.build_spec(twin.design, m)  # masses the model cannot hold fail before any work
                 windows.check(p, require_steady=True)
             except InputError as e:
                 raise InputError(f"load case {c.name!r}: {e}") from None
@@ -156,7 +157,7 @@ def _case(i: int, table, where: str) -> Case:
 
 def from_dict(data: dict, source: str = "") -> LoadSet:
     """A load set from parsed TOML: {"case": [{name, weight, rpm, tau_s, machine fields...}, ...]}."""
-    where = f"load set {source}" if source else "load set"
+    where = f"load set {source!r}" if source else "load set"
     unknown = [k for k in data if k not in ("case", "description")]
     if unknown:
         raise InputError(f"{where}: unknown field {unknown[0]!r}; a load set holds [[case]] tables (and a description)")

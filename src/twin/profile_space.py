@@ -13,6 +13,7 @@ import math
 
 from twin.design import Design
 from twin.errors import InputError, parse_number
+from twin.metrics import Windows
 from twin.profiles import SpinProfile
 from twin.space import DesignSpace, Gene
 
@@ -101,6 +102,16 @@ def check(genes: tuple[Gene, ...], profile: SpinProfile, case_rpms: tuple[float,
     if profile.kind == "updown" and "plateau_s" in bounds and bounds["plateau_s"][1] >= profile.down_at_s:
         raise InputError(f"profile gene plateau_s reaches {bounds['plateau_s'][1]:g} s, not before the stop at "
                          f"{profile.down_at_s:g} s")
+
+
+def check_windows(windows: Windows) -> None:
+    """InputError unless the transient window runs up to the steady one: a proposed profile must be
+    steady over the steady window (else it is dead), so then every instant of its spin-up is measured
+    and no plateau can push the resonance passage out of the measures (e.g. past the paper's 5 s)."""
+    if windows.transient[0] > 0 or windows.transient[1] < windows.steady[0]:
+        raise InputError(f"profile genes need the transient window to cover the whole spin-up, from 0 s to the "
+                         f"steady window's start ({windows.steady[0]:g} s), so no proposed profile can move its "
+                         f"resonance passage out of the measures; give --transient 0:{windows.steady[0]:g}")
 
 
 def extend(space: DesignSpace, genes: tuple[Gene, ...], profile: SpinProfile) -> DesignSpace:

@@ -37,6 +37,7 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
         fields = tuple(f for f in ("rpm", "tau_s") if loads is not None and loads.sets(f))
         rpms = tuple(c.rpm for c in loads.cases if c.rpm is not None) if loads is not None else ()
         profile_space.check(genes, profile, rpms, fields)
+        profile_space.check_windows(windows)
         space = profile_space.extend(space, genes, profile)
     if not space.genes:
         raise InputError("--space fixed leaves nothing to search: give --profile-genes")
