@@ -7,7 +7,7 @@ import pytest
 
 from twin import SpinProfile, Windows, evaluate, load_model
 from twin.design import PRESETS
-from twin.envelope import envelope, highest_safe, parse_grid
+from twin.envelope import envelope, highest_safe, parse_grid, unsafe_below
 from twin.errors import InputError
 
 SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)
@@ -39,8 +39,9 @@ def test_grid_points_are_the_runs_one_by_one_and_the_safe_speed_follows_its_defi
         assert top == highest_safe(e.rpms, safe)
         for m, ok in zip(row, safe):
             assert ok == (m.status == "ok" and m.stepping_ok and m.radial_max_mm <= e.clearance_mm)
-    assert highest_safe((400, 600, 800, 1000), (True, True, False, True)) == 600  # not 1000: 800 is in the way
-    assert highest_safe((400, 600), (False, True)) is None
+    assert highest_safe((400, 600, 800, 1000), (True, True, False, True)) == 1000  # its own run passes 800
+    assert unsafe_below((400, 600, 800, 1000), (True, True, False, True)) == [800.0]
+    assert highest_safe((400, 600), (False, False)) is None and unsafe_below((400, 600), (False, False)) == []
     assert e.clearance_mm == 25.0 and "estimate" in e.clearance_source
 
 

@@ -4,8 +4,10 @@ The whole grid (every unbalance mass at every top speed; the spin profile otherw
 ONE batched evaluation. A grid point is safe when its run is ok, the cabinet does not walk (the
 paper's stepping criterion holds; on a cabinet on feet the feet must not have walked either) and
 the tub's largest excursion over the run stays within the clearance. The highest safe speed of an
-unbalance mass is the largest grid speed that is safe together with every lower grid speed (the
-drum passes through them to get there); None where even the lowest grid speed is unsafe.
+unbalance mass is the largest grid speed whose run is safe (None: no grid speed is): each grid run
+is a whole spin-up, through every lower speed, so it is the top speed firmware may pick. A lower
+top speed is not always the safer one (the drum passes the suspension's resonance more slowly on
+a gentler ramp), so the unsafe grid speeds below it are reported too (unsafe_below_rpm).
 """
 
 from __future__ import annotations
@@ -62,13 +64,15 @@ def problems(m: Metrics, clearance_mm: float) -> tuple[str, ...]:
 
 
 def highest_safe(rpms: Sequence[float], safe: Sequence[bool]) -> float | None:
-    """The largest speed safe together with every lower one (rpms increasing); None if the first is not."""
-    best = None
-    for r, ok in zip(rpms, safe):
-        if not ok:
-            break
-        best = float(r)
-    return best
+    """The largest speed whose run is safe (rpms increasing); None if none is."""
+    ok = [float(r) for r, s in zip(rpms, safe) if s]
+    return ok[-1] if ok else None
+
+
+def unsafe_below(rpms: Sequence[float], safe: Sequence[bool]) -> list[float]:
+    """The unsafe speeds below the highest safe one (gaps a speed limit alone would not show)."""
+    top = highest_safe(rpms, safe)
+    return [] if top is None else [float(r) for r, s in zip(rpms, safe) if r < top and not s]
 
 
 def _grid(values, what: str, unit: str) -> tuple[float, ...]:
@@ -132,6 +136,10 @@ class Envelope:
     def max_safe_rpm(self) -> list[float | None]:
         return [highest_safe(self.rpms, row) for row in self.safe]
 
+    @property
+    def unsafe_below_rpm(self) -> list[list[float]]:
+        return [unsafe_below(self.rpms, row) for row in self.safe]
+
     def as_dict(self) -> dict:
         grid = [{"unbalance_kg": mu, "rpm": r, "stepping_margin_N": m.stepping_margin_N,
                  "excursion_mm": excursion_mm(m), "status": m.status, "safe": not why, "why_not": list(why),
@@ -141,10 +149,10 @@ class Envelope:
         return {"design": self.design.as_dict(), "machine": self.machine.as_dict(), "profile": self.profile.as_dict(),
                 "clearance_mm": self.clearance_mm, "clearance_source": self.clearance_source,
                 "unbalance_kg": list(self.masses_kg), "rpm": list(self.rpms), "max_safe_rpm": self.max_safe_rpm,
-                "grid": grid,
+                "unsafe_below_rpm": self.unsafe_below_rpm, "grid": grid,
                 "definition": "safe: run ok, stepping criterion holds (and on feet the cabinet did not walk), tub "
-                              "excursion <= clearance; max_safe_rpm: the largest grid speed safe together with every "
-                              "lower grid speed (null: not even the lowest)"}
+                              "excursion <= clearance; max_safe_rpm: the largest grid speed whose run (a whole "
+                              "spin-up to it) is safe (null: none is); unsafe_below_rpm: unsafe grid speeds below it"}
 
 
 def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, profile: SpinProfile | None = None,

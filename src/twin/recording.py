@@ -993,13 +993,14 @@ def record_envelope(path: str | Path, env, spawn: bool = False) -> Path:
         rgba[..., :3] = np.where(safe[::-1, :, None], rgba[..., :3], rgba[..., :3] * 0.45)
         image = np.repeat(np.repeat(rgba[..., :3], cell, axis=0), cell, axis=1).astype(np.uint8)
         rec.log("envelope/heatmap", rr.Image(image), static=True)
-        rows = ["| unbalance (kg) | highest safe speed (rpm) |", "|---|---|"]
-        rows += [f"| {mu:g} | {'none' if top is None else f'{top:.0f}'} |" for mu, top in zip(masses, env.max_safe_rpm)]
+        rows = ["| unbalance (kg) | highest safe speed (rpm) | unsafe below it (rpm) |", "|---|---|---|"]
+        rows += [f"| {mu:g} | {'none' if top is None else f'{top:.0f}'} | {', '.join(f'{r:.0f}' for r in gaps)} |"
+                 for mu, top, gaps in zip(masses, env.max_safe_rpm, env.unsafe_below_rpm)]
         text = [f"# Safe-speed envelope", "", "Design: " + ", ".join(f"{k} = {v:.6g}" for k, v in env.design.items()),
                 "", *rows, "", f"Clearance {env.clearance_mm:g} mm ({env.clearance_source}). A point is safe when its "
                 "run is ok, the stepping criterion holds (on feet: the cabinet did not walk) and the tub's largest "
-                "excursion stays within the clearance; the highest safe speed is the largest grid speed safe together "
-                "with every lower one. Heat map: rows are the masses (heaviest on top), columns the speeds; blue "
+                "excursion stays within the clearance; the highest safe speed is the largest grid speed whose run (a "
+                "whole spin-up to it) is safe. Heat map: rows are the masses (heaviest on top), columns the speeds; blue "
                 "holds, red steps, unsafe points darkened."]
         rec.log("report", rr.TextDocument("\n".join(text), media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:

@@ -87,6 +87,7 @@ def run(args) -> int:
 
 
 def format_summary(env) -> str:
-    tops = ", ".join(f"{mu:g} kg: {'none' if t is None else f'{t:.0f} rpm'}" for mu, t in
-                     zip(env.masses_kg, env.max_safe_rpm))
+    tops = ", ".join(f"{mu:g} kg: {'none' if t is None else f'{t:.0f} rpm'}"
+                     + (f" (not {', '.join(f'{r:.0f}' for r in gaps)})" if gaps else "")
+                     for mu, t, gaps in zip(env.masses_kg, env.max_safe_rpm, env.unsafe_below_rpm))
     return env_mod.format_table(env) + f"\n\nhighest safe speed per unbalance: {tops}"
