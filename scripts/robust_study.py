@@ -1,0 +1,251 @@
+"""Robust design for real laundry: single-case against robust optima, the profile lever, safe-speed envelopes.
+
+    python scripts/robust_study.py [--out recordings/robust] [--population 50] [--generations 100]
+                                   [--profile-population 20] [--profile-generations 20] [--fresh]
+
+Every number of the README's study comes from here. The machine is the CLI's default (rig) with a
+motor torque limit of TORQUE_NM (an estimate), the load set models/loads.toml. Each step is a
+`twin` command (printed before it runs) writing JSON under --out; a step whose JSON exists is
+skipped (the GA runs checkpoint, so an interrupted study resumes where it stopped; --fresh starts
+again). Then it writes OUT/robust_study.{md,json} and docs/robust_envelopes.png.
+
+  1. the twin's single-case f3 optimum (900 rpm, the rig's own unbalance) and the robust optimum
+     (worst f3 over models/loads.toml), same GA settings and seed;
+  2. the paper's original and Table-5 f3 designs and both optima, case by case over the load set;
+  3. the profile lever alone: ramp time constant and plateau searched for a fixed suspension
+     (the original and the robust one), transient window over the whole spin-up (0:10 s);
+  4. the envelopes (unbalance x top speed) of the original and the robust design;
+  5. what the step check costs above the validated step envelope (1200 rpm against 1600 rpm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+import types
+from pathlib import Path
+
+import numpy as np
+
+from twin.cli import main as twin_main
+from twin.design import PRESETS
+from twin.output import atomic_write_text, write_json
+
+TORQUE_NM = 30.0  # estimate of a washer drive's torque at the drum (the paper's ramp needs 18-25 N m here)
+LOADS = "loads"
+GA = ["--fitness", "f3", "--selection", "rws", "--crossover", "single_point", "--crossover-probability", "0.85",
+      "--mutation", "random", "--mutation-probability", "0.05", "--elitism", "0", "--stall-tolerance", "0.01",
+      "--stall-generations", "5", "--seed", "0"]
+MACHINE = ["--set", f"motor_torque_limit_Nm={TORQUE_NM:g}"]
+PROFILE_GENES = "tau_s=0.8:3,plateau_rpm=100:600,plateau_s=0:6"
+WHOLE_SPIN_UP = ["--transient", "0:10"]
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def twin(*argv: str, out: Path | None = None, fresh: bool = False) -> float:
+    """Run one twin command in-process (printed first); skip it when its output exists. Returns seconds."""
+    if out is not None and out.exists() and not fresh:
+        print(f"# have {out}: skipping  twin {' '.join(shlex.quote(a) for a in argv)}", file=sys.stderr)
+        return 0.0
+    print(f"$ twin {' '.join(shlex.quote(a) for a in argv)}", file=sys.stderr)
+    t0 = time.perf_counter()
+    rc = twin_main(list(argv))
+    if rc not in (0, 3):
+        raise SystemExit(f"twin {argv[0]} failed with status {rc}")
+    return time.perf_counter() - t0
+
+
+def design_args(design: dict) -> list[str]:
+    return [a for k, v in design.items() if not k.startswith("profile.") for a in ("--set", f"{k}={v!r}")]
+
+
+def profile_args(profile: dict) -> list[str]:
+    out = ["--tau", repr(profile["tau_s"])]
+    if profile.get("plateau_rpm") is not None:
+        out += ["--plateau-rpm", repr(profile["plateau_rpm"]), "--plateau-s", repr(profile["plateau_s"])]
+    return out
+
+
+def load(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def cell(case: dict) -> str:
+    m = case["metrics"]
+    if case["status"] != "ok":
+        return case["status"]
+    dead = "" if m["stepping_ok"] else " **steps**"
+    return f"{m['f3']:.2f} ({m['stepping_margin_N']:+.1f} N){dead}"
+
+
+def cases_table(columns: list[tuple[str, dict]]) -> str:
+    head = "| case | " + " | ".join(n for n, _ in columns) + " |"
+    lines = [head, "|" + "---|" * (len(columns) + 1)]
+    for i, c in enumerate(columns[0][1]["cases"]):
+        lines.append(f"| {c['name']} | " + " | ".join(cell(r["cases"][i]) for _, r in columns) + " |")
+    for label, key in (("worst f3 (aggregate)", "worst"), ("mean f3", "mean")):
+        row = []
+        for _, r in columns:
+            f3 = [c["metrics"]["f3"] for c in r["cases"]]
+            dead = [c["name"] for c in r["cases"] if c["status"] != "ok" or not c["metrics"]["stepping_ok"]]
+            value = min(f3) if key == "worst" else float(np.mean(f3))
+            row.append(f"0 (dead: steps in {len(dead)})" if dead else f"**{value:.2f}**")
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    worst = [min(c["metrics"]["stepping_margin_N"] for c in r["cases"]) for _, r in columns]
+    lines.append("| worst stepping margin | " + " | ".join(f"{w:+.1f} N" for w in worst) + " |")
+    return "\n".join(lines)
+
+
+def designs_table(rows: list[tuple[str, dict, str]]) -> str:
+    names = [k for k in rows[0][1] if not k.startswith("profile.")]
+    lines = ["| design | " + " | ".join(names) + " | from |", "|" + "---|" * (len(names) + 2)]
+    for label, d, src in rows:
+        lines.append(f"| {label} | " + " | ".join(f"{d[k]:.5g}" for k in names) + f" | {src} |")
+    return "\n".join(lines)
+
+
+def envelope_grid(path: Path):
+    """An envelope JSON as the attributes twin.envelope.heatmap reads."""
+    r = load(path)
+    shape = (len(r["unbalance_kg"]), len(r["rpm"]))
+    grid = r["grid"]
+    margin = np.array([np.nan if g["stepping_margin_N"] is None else g["stepping_margin_N"] for g in grid])
+    return types.SimpleNamespace(masses_kg=tuple(r["unbalance_kg"]), rpms=tuple(r["rpm"]),
+                                 margin_N=margin.reshape(shape), safe=np.array([g["safe"] for g in grid]).reshape(shape),
+                                 max_safe_rpm=r["max_safe_rpm"], clearance_mm=r["clearance_mm"])
+
+
+def step_check_cost(n: int = 12) -> dict:
+    """Seconds for n designs at 1200 rpm (inside the validated step envelope) and at 1600 (outside:
+    every ok run is repeated at half the step), with the statuses that came back."""
+    from twin import SpinProfile, load_model
+    from twin.cli.common import default_machine
+    from twin.evaluate import evaluate
+    from twin.simulation import SimOptions
+    from twin.space import paper
+
+    model = load_model()
+    machine = default_machine(model, None).replace(motor_torque_limit_Nm=TORQUE_NM)
+    designs = paper().designs(paper().lhs(n, seed=0))
+    out = {}
+    for rpm in (1200, 1600):
+        for check in ("auto", "never"):
+            t0 = time.perf_counter()
+            got = evaluate(model, designs, machine, SpinProfile(rpm=rpm), options=SimOptions(check_step=check))
+            out[f"{rpm}_{check}"] = {"seconds": time.perf_counter() - t0, "spin_number": rpm * np.pi / 30 * 0.005,
+                                     "statuses": sorted({m.status for m in got})}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="recordings/robust")
+    ap.add_argument("--population", type=int, default=50)
+    ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--profile-population", type=int, default=20)
+    ap.add_argument("--profile-generations", type=int, default=20)
+    ap.add_argument("--fresh", action="store_true", help="run every step again")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    budget = ["--population", str(a.population), "--generations", str(a.generations)]
+    pbudget = ["--population", str(a.profile_population), "--generations", str(a.profile_generations)]
+    seconds = {}
+
+    # 1. the two optima
+    for name, extra in (("single", []), ("robust", ["--loads", LOADS, "--aggregate", "worst"])):
+        seconds[f"ga_{name}"] = twin("optimize", *GA, *budget, *MACHINE, *extra, "--quiet", "--json",
+                                     str(out / f"ga_{name}.json"), "--checkpoint", str(out / f"ga_{name}.ckpt"),
+                                     out=out / f"ga_{name}.json", fresh=a.fresh)
+    single, robust = (load(out / f"ga_{n}.json") for n in ("single", "robust"))
+    designs = {"original": PRESETS["paper"].as_dict(), "paper-f3": PRESETS["paper-f3"].as_dict(),
+               "single": single["best"]["design"], "robust": robust["best"]["design"]}
+
+    # 2. every design case by case
+    for name, d in designs.items():
+        twin("simulate", *design_args(d), *MACHINE, "--loads", LOADS, "--json", str(out / f"cases_{name}.json"),
+             out=out / f"cases_{name}.json", fresh=a.fresh)
+    cases = {n: load(out / f"cases_{n}.json") for n in designs}
+
+    # 3. the profile lever alone, on the original and on the robust suspension
+    for name in ("original", "robust"):
+        twin("simulate", *design_args(designs[name]), *MACHINE, "--loads", LOADS, *WHOLE_SPIN_UP, "--json",
+             str(out / f"ramp_{name}.json"), out=out / f"ramp_{name}.json", fresh=a.fresh)
+        seconds[f"profile_{name}"] = twin(
+            "optimize", *GA, *pbudget, *MACHINE, "--space", "fixed", *design_args(designs[name]), "--profile-genes",
+            PROFILE_GENES, "--loads", LOADS, *WHOLE_SPIN_UP, "--quiet", "--json", str(out / f"profile_{name}.json"),
+            "--checkpoint", str(out / f"profile_{name}.ckpt"), out=out / f"profile_{name}.json", fresh=a.fresh)
+        best = load(out / f"profile_{name}.json")
+        twin("simulate", *design_args(designs[name]), *profile_args(best["best_profile"]), *MACHINE, "--loads", LOADS,
+             *WHOLE_SPIN_UP, "--json", str(out / f"tuned_{name}.json"), out=out / f"tuned_{name}.json", fresh=a.fresh)
+
+    # 4. the envelopes of the original and the robust design
+    for name in ("original", "robust"):
+        twin("envelope", *design_args(designs[name]), *MACHINE, "--quiet", "--json", str(out / f"envelope_{name}.json"),
+             "--png", str(out / f"envelope_{name}.png"), "--record", str(out / f"envelope_{name}.rrd"),
+             out=out / f"envelope_{name}.json", fresh=a.fresh)
+    from twin.envelope import heatmap
+
+    envs = {n: envelope_grid(out / f"envelope_{n}.json") for n in ("original", "robust")}
+    figure = ROOT / "docs" / "robust_envelopes.png"
+    heatmap([("the paper's original design", envs["original"]), ("the robust optimum (worst f3 over loads.toml)",
+                                                                  envs["robust"])], figure,
+            title=f"Safe spin-speed envelopes on the rig machine ({TORQUE_NM:g} N m drive, clearance "
+                  f"{envs['original'].clearance_mm:g} mm); crosses: unsafe")
+
+    # 5. the step check above the validated envelope
+    cost = step_check_cost()
+
+    # the report
+    md = ["# Robust design study (scripts/robust_study.py)", "",
+          f"Machine: rig with a {TORQUE_NM:g} N m motor torque limit; load set models/loads.toml; GA "
+          f"{a.population} x {a.generations} (profile lever {a.profile_population} x {a.profile_generations}), "
+          "seed 0.", "",
+          designs_table([("original (PAPER.md section 2)", designs["original"], "paper"),
+                         ("paper f3 (Table 5)", designs["paper-f3"], "paper"),
+                         ("twin single-case f3 optimum", designs["single"],
+                          f"GA, {single['evaluations']} designs, {seconds.get('ga_single', 0):.0f} s"),
+                         ("twin robust optimum", designs["robust"],
+                          f"GA worst over 6 cases, {robust['evaluations']} designs, "
+                          f"{seconds.get('ga_robust', 0):.0f} s")]), "",
+          "Case by case (f3 in 1/m, stepping margin in N; windows 0:5 and 10:12 s):", "",
+          cases_table([("original", cases["original"]), ("paper f3", cases["paper-f3"]),
+                       ("single-case optimum", cases["single"]), ("robust optimum", cases["robust"])]), "",
+          "The profile lever alone (suspension fixed; transient window 0:10 s, the whole spin-up):", "",
+          "| suspension | drive | tau (s) | plateau | worst f3 | mean f3 | worst margin (N) | slowest spin-up (s) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for name in ("original", "robust"):
+        for label, key in (("paper ramp", "ramp"), ("tuned profile", "tuned")):
+            r = load(out / f"{key}_{name}.json")
+            p = r["profile"]
+            plateau = (f"{p['plateau_rpm']:.0f} rpm for {p['plateau_s']:.2f} s" if p.get("plateau_rpm") is not None
+                       else "none")
+            f3 = [c["metrics"]["f3"] for c in r["cases"]]
+            md.append(f"| {name} | {label} | {p['tau_s']:.3f} | {plateau} | {r['fitness']['f3']:.2f} | "
+                      f"{np.mean(f3):.2f} | {r['metrics']['stepping_margin_N']:+.1f} | "
+                      f"{r['metrics']['spin_up_s']:.2f} |")
+    md += ["", "Highest safe speed per unbalance (rpm; '-': none):", "",
+           "| unbalance (kg) | " + " | ".join(f"{m:g}" for m in envs["original"].masses_kg) + " |",
+           "|---|" + "---|" * len(envs["original"].masses_kg)]
+    for name in ("original", "robust"):
+        md.append(f"| {name} | " + " | ".join("-" if t is None else f"{t:.0f}" for t in envs[name].max_safe_rpm)
+                  + " |")
+    md += ["", "Step check above the validated envelope (12 designs, 12 s at RK4 5 ms):", "",
+           "| top speed | spin number | check | seconds | statuses |", "|---|---|---|---|---|"]
+    for key, v in cost.items():
+        rpm, check = key.split("_")
+        md.append(f"| {rpm} rpm | {v['spin_number']:.3f} | {check} | {v['seconds']:.2f} | "
+                  f"{', '.join(v['statuses'])} |")
+    text = "\n".join(md) + "\n"
+    atomic_write_text(out / "robust_study.md", text)
+    write_json(out / "robust_study.json", {"designs": designs, "cases": cases, "seconds": seconds,
+                                           "step_check": cost, "torque_limit_Nm": TORQUE_NM})
+    print(text)
+    print(f"figure: {figure}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
