@@ -45,11 +45,11 @@ WHOLE_SPIN_UP = ["--transient", "0:10"]
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def twin(*argv: str, out: Path | None = None, fresh: bool = False) -> float:
-    """Run one twin command in-process (printed first); skip it when its output exists. Returns seconds."""
+def twin(*argv: str, out: Path | None = None, fresh: bool = False) -> float | None:
+    """Run one twin command in-process (printed first); skip it when its output exists (None). Returns seconds."""
     if out is not None and out.exists() and not fresh:
         print(f"# have {out}: skipping  twin {' '.join(shlex.quote(a) for a in argv)}", file=sys.stderr)
-        return 0.0
+        return None
     print(f"$ twin {' '.join(shlex.quote(a) for a in argv)}", file=sys.stderr)
     t0 = time.perf_counter()
     rc = twin_main(list(argv))
@@ -153,13 +153,19 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     budget = ["--population", str(a.population), "--generations", str(a.generations)]
     pbudget = ["--population", str(a.profile_population), "--generations", str(a.profile_generations)]
-    seconds = {}
+    timing = out / "seconds.json"  # wall time of each GA run, kept when a rerun skips it
+    seconds = load(timing) if timing.exists() and not a.fresh else {}
+
+    def timed(key: str, took: float | None) -> None:
+        if took is not None:
+            seconds[key] = took
+            write_json(timing, seconds)
 
     # 1. the two optima
     for name, extra in (("single", []), ("robust", ["--loads", LOADS, "--aggregate", "worst"])):
-        seconds[f"ga_{name}"] = twin("optimize", *GA, *budget, *MACHINE, *extra, "--quiet", "--json",
+        timed(f"ga_{name}", twin("optimize", *GA, *budget, *MACHINE, *extra, "--quiet", "--json",
                                      str(out / f"ga_{name}.json"), "--checkpoint", str(out / f"ga_{name}.ckpt"),
-                                     out=out / f"ga_{name}.json", fresh=a.fresh)
+                                     out=out / f"ga_{name}.json", fresh=a.fresh))
     single, robust = (load(out / f"ga_{n}.json") for n in ("single", "robust"))
     designs = {"original": PRESETS["paper"].as_dict(), "paper-f3": PRESETS["paper-f3"].as_dict(),
                "single": single["best"]["design"], "robust": robust["best"]["design"]}
@@ -174,10 +180,10 @@ def main() -> None:
     for name in ("original", "robust"):
         twin("simulate", *design_args(designs[name]), *MACHINE, "--loads", LOADS, *WHOLE_SPIN_UP, "--json",
              str(out / f"ramp_{name}.json"), out=out / f"ramp_{name}.json", fresh=a.fresh)
-        seconds[f"profile_{name}"] = twin(
+        timed(f"profile_{name}", twin(
             "optimize", *GA, *pbudget, *MACHINE, "--space", "fixed", *design_args(designs[name]), "--profile-genes",
             PROFILE_GENES, "--loads", LOADS, *WHOLE_SPIN_UP, "--quiet", "--json", str(out / f"profile_{name}.json"),
-            "--checkpoint", str(out / f"profile_{name}.ckpt"), out=out / f"profile_{name}.json", fresh=a.fresh)
+            "--checkpoint", str(out / f"profile_{name}.ckpt"), out=out / f"profile_{name}.json", fresh=a.fresh))
         best = load(out / f"profile_{name}.json")
         twin("simulate", *design_args(designs[name]), *profile_args(best["best_profile"]), *MACHINE, "--loads", LOADS,
              *WHOLE_SPIN_UP, "--json", str(out / f"tuned_{name}.json"), out=out / f"tuned_{name}.json", fresh=a.fresh)

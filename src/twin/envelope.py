@@ -240,7 +240,7 @@ def heatmap(envelopes: Sequence[tuple[str, Envelope]], path, title: str | None =
         ax.set_xlabel("top speed (rpm)")
         ax.set_ylabel("unbalance mass (kg)")
         ax.set_title(label, fontsize=10)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="lower left", fontsize=8)
     fig.colorbar(mesh, ax=axes[0].tolist(), label="stepping margin (N)")
     if title:
         fig.suptitle(title, fontsize=11)
