@@ -15,7 +15,7 @@ again). Then it writes OUT/robust_study.{md,json} and docs/robust_envelopes.png.
   3. the profile lever alone: ramp time constant and plateau searched for a fixed suspension
      (the original and the robust one), transient window over the whole spin-up (0:10 s);
   4. the envelopes (unbalance x top speed) of the original and the robust design;
-  5. what the step check costs above the validated step envelope (1200 rpm against 1600 rpm).
+  5. what the step check costs outside the validated step envelope (1600 rpm; the light load).
 """
 
 from __future__ import annotations
@@ -119,8 +119,9 @@ def envelope_grid(path: Path):
 
 
 def step_check_cost(n: int = 12) -> dict:
-    """Seconds for n designs at 1200 rpm (inside the validated step envelope) and at 1600 (outside:
-    every ok run is repeated at half the step), with the statuses that came back."""
+    """Seconds for n designs at 1200 rpm (inside the validated step envelope), at 1600 rpm and with
+    the light case's 0.3 kg at 900 rpm (both outside: the spin number, and the servo number of a
+    drum with less inertia; every ok run is repeated at half the step), with the statuses."""
     from twin import SpinProfile, load_model
     from twin.cli.common import default_machine
     from twin.evaluate import evaluate
@@ -130,13 +131,17 @@ def step_check_cost(n: int = 12) -> dict:
     model = load_model()
     machine = default_machine(model, None).replace(motor_torque_limit_Nm=TORQUE_NM)
     designs = paper().designs(paper().lhs(n, seed=0))
+    from twin.simulation import step_numbers
+
     out = {}
-    for rpm in (1200, 1600):
+    for label, rpm, mu in (("1200 rpm", 1200, None), ("1600 rpm", 1600, None), ("0.3 kg, 900 rpm", 900, 0.3)):
+        m = machine if mu is None else machine.replace(unbalance_mass_kg=mu)
+        numbers = step_numbers(model.compile(designs[0], m), SpinProfile(rpm=rpm), model)
         for check in ("auto", "never"):
             t0 = time.perf_counter()
-            got = evaluate(model, designs, machine, SpinProfile(rpm=rpm), options=SimOptions(check_step=check))
-            out[f"{rpm}_{check}"] = {"seconds": time.perf_counter() - t0, "spin_number": rpm * np.pi / 30 * 0.005,
-                                     "statuses": sorted({m.status for m in got})}
+            got = evaluate(model, designs, m, SpinProfile(rpm=rpm), options=SimOptions(check_step=check))
+            out[f"{label}|{check}"] = {"seconds": time.perf_counter() - t0, "spin_number": numbers["spin"],
+                                       "servo_number": numbers["servo"], "statuses": sorted({x.status for x in got})}
     return out
 
 
@@ -239,11 +244,12 @@ def main() -> None:
     for name in ("original", "robust"):
         md.append(f"| {name} | " + " | ".join("-" if t is None else f"{t:.0f}" for t in envs[name].max_safe_rpm)
                   + " |")
-    md += ["", "Step check above the validated envelope (12 designs, 12 s at RK4 5 ms):", "",
-           "| top speed | spin number | check | seconds | statuses |", "|---|---|---|---|---|"]
+    md += ["", "Step check outside the validated envelope (12 designs, 12 s at RK4 5 ms; envelope: spin <= 0.74, "
+           "servo <= 1.5):", "",
+           "| run | spin number | servo number | check | seconds | statuses |", "|---|---|---|---|---|---|"]
     for key, v in cost.items():
-        rpm, check = key.split("_")
-        md.append(f"| {rpm} rpm | {v['spin_number']:.3f} | {check} | {v['seconds']:.2f} | "
+        label, check = key.split("|")
+        md.append(f"| {label} | {v['spin_number']:.3f} | {v['servo_number']:.3f} | {check} | {v['seconds']:.2f} | "
                   f"{', '.join(v['statuses'])} |")
     text = "\n".join(md) + "\n"
     atomic_write_text(out / "robust_study.md", text)
