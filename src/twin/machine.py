@@ -34,7 +34,8 @@ class Machine:
     from +x towards +z. machine_mass_kg (cabinet + group) and friction enter the stepping check
     (and, on a model whose cabinet stands on feet, set the cabinet's mass and the feet's friction).
     motor_torque_limit_Nm bounds the drive's torque on the drum (the spin actuator's forcerange
-    times its gear); inf (the default, and what as_dict leaves out) means no limit.
+    times its gear); inf (the default, and what as_dict leaves out) writes no limit (a model's own
+    forcerange, which TwinModel.machine reads back as this limit, then stays as the XML has it).
     """
 
     group_mass_kg: float = 40.0
