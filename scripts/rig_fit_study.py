@@ -8,7 +8,8 @@ x larger than z (the z mode is stiffer), so today's rig fit leaves x at -8 % and
 Variants (each fits group mass, unbalance mass and initial angle to all six Table-2 entries):
   1. washer2d, gravity off (the shipped models/rig.json fit; re-fitted here for like with like);
   2. washer2d, gravity on: the springs' preload adds a transverse stiffness T/l;
-  3. washer2d with friction dampers (damper frictionloss fitted, viscous c kept), gravity off;
+  3. washer2d with friction dampers (damper frictionloss fitted from 5, 40 and 150 N, the best
+     kept; viscous c kept), gravity off;
   4. the same, gravity on.
 Friction runs use the friction models' validated integration (RK4, 0.5 ms, solreffriction
 2 ms: scripts/friction_convergence.py). Prints one table (fitted values, every relative residual,
@@ -29,6 +30,7 @@ from twin.machine import Machine
 from twin.model import default_model_path, models_dir
 
 FRICTION_START_N = 10.0
+FRICTION_STARTS_N = (5.0, 40.0, 150.0)  # the fit's friction starts (it has basins; the best is kept)
 
 
 def friction_variant() -> TwinModel:
@@ -37,7 +39,7 @@ def friction_variant() -> TwinModel:
     xml = xml.replace('<text name="twin:variables" data="k c xs zs xd zd"/>',
                       '<text name="twin:variables" data="k c xs zs xd zd fric"/>\n'
                       '    <text name="twin:var:fric" data="damper1.frictionloss damper2.frictionloss"/>\n'
-                      '    <numeric name="twin:bounds:fric" data="0.5 150"/>')
+                      '    <numeric name="twin:bounds:fric" data="0.5 400"/>')
     for d in ("damper1", "damper2"):
         xml = xml.replace(f'<spatial name="{d}" stiffness="0" damping="308.6"',
                           f'<spatial name="{d}" stiffness="0" damping="308.6" frictionloss="{FRICTION_START_N!r}" '
@@ -65,7 +67,14 @@ def main() -> None:
     rows = []
     for label, twin, design, options, fit_design in variants:
         print(f"fitting: {label} ...", file=sys.stderr, flush=True)
-        fit = cal.calibrate(twin, target, design, rig, options=options, starts=args.starts, fit_design=fit_design)
+        starts = [design.replace(fric=f) for f in FRICTION_STARTS_N] if fit_design else [design]
+        fits = [cal.calibrate(twin, target, d, rig, options=options, starts=args.starts, fit_design=fit_design)
+                for d in starts]
+        fit = min(fits, key=lambda f: f.cost)
+        if fit_design:
+            print("  friction starts -> fitted, cost: " + "; ".join(
+                f"{d['fric']:g} -> {f.design['fric']:.1f} N, {f.cost:.5f}" for d, f in zip(starts, fits)),
+                file=sys.stderr, flush=True)
         rows.append((label, fit))
         print(f"  cost {fit.cost:.5f}, residuals " + ", ".join(f"{k} {100 * v:+.1f} %" for k, v in fit.residuals().items())
               + (f", friction {fit.design['fric']:.1f} N" if fit_design else ""), file=sys.stderr, flush=True)
