@@ -1,4 +1,4 @@
-"""The paper's GA: dead members, two-stage termination, determinism, cache, checkpoint/resume."""
+"""The GA (default and paper mode): dead members, two-stage termination, determinism, cache, checkpoint/resume."""
 
 import json
 import subprocess
@@ -14,7 +14,7 @@ from twin.errors import InputError
 from twin.evaluate import evaluate
 from twin.machine import Machine
 from twin.metrics import Metrics
-from twin.optimize import GASettings, Interrupted, optimize, pareto_mask
+from twin.optimize import GASettings, Interrupted, _load_checkpoint, optimize, pareto_mask
 
 SPACE = space_mod.paper()
 
@@ -41,7 +41,7 @@ def smooth(d):
 
 
 def run(evaluator, **kw):
-    settings = GASettings(**({"population": 10, "generations": 8, "seed": 3} | kw))
+    settings = GASettings(**({"population": 10, "generations": 8, "seed": 3, "mode": "paper"} | kw))
     return optimize(None, SPACE, settings, machine=Machine(), evaluator=evaluator)
 
 
@@ -72,9 +72,10 @@ def test_total_fitness_rule_uses_the_relative_change():
     assert result.termination["stage"] == 2
 
 
-def test_dead_members_score_zero_and_have_no_offspring():
+@pytest.mark.parametrize("mode", [{"mode": "paper", "stall_tolerance": 0.0}, {"mode": "default"}])
+def test_dead_members_score_zero_and_have_no_offspring(mode):
     dead = lambda d: d.k > 6000  # noqa: E731
-    result = run(Counting(smooth, dead=dead), generations=6, stall_tolerance=0.0)
+    result = run(Counting(smooth, dead=dead), generations=6, **mode)
     for designs, fit in result.populations:
         for row, f in zip(designs, fit):
             assert (f == 0.0) == dead(SPACE.design(row))
@@ -89,32 +90,42 @@ def test_a_stepping_design_is_dead_in_the_real_twin(twin_model):
     assert not m.stepping_ok and m.stepping_margin_N < 0 and m.fitness("f3") == 0.0
 
 
-def test_same_seed_same_run_and_designs_are_simulated_once():
+@pytest.mark.parametrize("mode", [{"mode": "paper", "stall_tolerance": 0.0}, {"mode": "default", "patience": 0},
+                                  {"method": "de", "mode": "default", "patience": 0}])
+def test_same_seed_same_run_and_designs_are_simulated_once(mode):
     a_eval, b_eval = Counting(smooth), Counting(smooth)
-    a = run(a_eval, stall_tolerance=0.0)
-    b = run(b_eval, stall_tolerance=0.0)
+    a = run(a_eval, **mode)
+    b = run(b_eval, **mode)
     assert [g.as_dict() for g in a.history] == [g.as_dict() for g in b.history]
     assert len(a_eval.seen) == len(set(a_eval.seen)) == a.evaluations  # cache: nothing simulated twice
     assert a.evaluations < 10 * 9  # repeats across generations were not re-simulated
-    c = run(Counting(smooth), stall_tolerance=0.0, seed=4)
+    c = run(Counting(smooth), seed=4, **mode)
     assert [g.best_design for g in c.history] != [g.best_design for g in a.history]
 
 
-def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path):
-    full = run(Counting(smooth), stall_tolerance=0.0, generations=8)
+@pytest.mark.parametrize("mode", [{"mode": "paper", "stall_tolerance": 0.0}, {"mode": "default", "patience": 0},
+                                  {"method": "de", "mode": "default", "patience": 0}])
+def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path, mode):
+    full_eval = Counting(smooth)
+    full = run(full_eval, generations=8, **mode)
     ckpt = tmp_path / "ga.ckpt"
 
     def stop_at_3(g):
         if g.generation == 3:
             raise KeyboardInterrupt
 
+    first = Counting(smooth)
     with pytest.raises(Interrupted) as e:
-        optimize(None, SPACE, GASettings(population=10, generations=8, seed=3, stall_tolerance=0.0),
-                 machine=Machine(), evaluator=Counting(smooth), checkpoint=ckpt, progress=stop_at_3)
+        optimize(None, SPACE, GASettings(**({"population": 10, "generations": 8, "seed": 3} | mode)),
+                 machine=Machine(), evaluator=first, checkpoint=ckpt, progress=stop_at_3)
     assert e.value.result.history[-1].generation == 3
-    resumed = optimize(None, None, resume=ckpt, evaluator=Counting(smooth))
+    saved = set(_load_checkpoint(ckpt)["state"]["cache"])
+    again = Counting(smooth)
+    resumed = optimize(None, None, resume=ckpt, evaluator=again)
     assert [g.as_dict() for g in resumed.history] == [g.as_dict() for g in full.history]
     assert resumed.best_design == full.best_design and resumed.termination == full.termination
+    # only what the checkpoint lacked is simulated (a DE resume replays the run from the cache)
+    assert sorted(again.seen) == sorted(set(full_eval.seen) - saved)
 
 
 def test_pareto_mask():
@@ -131,6 +142,18 @@ def test_bad_settings():
         GASettings(generations=0)
     with pytest.raises(InputError, match="objectives needs two or more"):
         GASettings(objectives=("transient", "wobble"))
+    with pytest.raises(InputError, match="--patience does not apply to --method ga --mode paper"):
+        GASettings(mode="paper", patience=3)
+    with pytest.raises(InputError, match="--stall-tolerance does not apply to --method ga --mode default"):
+        GASettings(stall_tolerance=0.0)
+    with pytest.raises(InputError, match="--selection, --elitism does not apply to --method de"):
+        GASettings(method="de", selection="rws", elitism=1)
+    with pytest.raises(InputError, match="--selection does not apply to .*NSGA-II"):
+        GASettings(objectives=("transient", "steady"), selection="rws")
+    with pytest.raises(InputError, match="--mode paper is the paper's GA"):
+        GASettings(method="de", mode="paper")
+    with pytest.raises(InputError, match="population must be >= 5 for --method de"):
+        GASettings(method="de", population=4)
 
 
 def test_small_real_run_improves_on_the_original_design_and_export_reproduces_it(twin_model, tmp_path):
@@ -163,6 +186,10 @@ def test_nsga2_writes_a_non_dominated_front(tmp_path):
     (["--population", "1"], "--population must be >= 2"),
     (["--generations", "0"], "--generations must be >= 1"),
     (["--space", "nope.toml"], "neither paper, continuous nor an existing TOML file"),
+    (["--patience", "4", "--mode", "paper"], "--patience does not apply to --method ga --mode paper"),
+    (["--method", "de", "--de-mutation", "0.4:x"], "--de-mutation must be F or LOW:HIGH"),
+    (["--method", "de", "--de-mutation", "1.5:0.5"], "--de-mutation must be F or LOW:HIGH with 0 <= LOW <= HIGH"),
+    (["--method", "de", "--crossover", "uniform"], "--crossover does not apply to --method de"),
 ])
 def test_bad_input_exits_2(argv, text):
     p = subprocess.run([sys.executable, "-m", "twin", "optimize", *argv], capture_output=True, text=True)
@@ -186,7 +213,7 @@ def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
     import time
 
     ckpt, j, j2 = tmp_path / "c.ckpt", tmp_path / "part.json", tmp_path / "done.json"
-    args = ["--population", "8", "--generations", "40", "--stall-tolerance", "0", "--seed", "2", "--quiet"]
+    args = ["--population", "8", "--generations", "40", "--patience", "0", "--seed", "2", "--quiet"]
     p = subprocess.Popen([sys.executable, "-m", "twin", "optimize", *args, "--checkpoint", str(ckpt),
                           "--json", str(j)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
@@ -201,20 +228,8 @@ def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
     assert subprocess.run([sys.executable, "-m", "twin", "optimize", "--resume", str(ckpt), "--json", str(j2),
                            "--quiet"], capture_output=True).returncode == 0
     done = json.loads(j2.read_text())
-    assert done["termination"]["generation"] == 40 and len(done["history"]) == 41
+    assert done["termination"]["rule"] == "cap" and len(done["history"]) == 40  # 40 populations
     assert done["history"][:len(part["history"])] == part["history"]
-
-
-def test_small_optimisation_on_a_dask_cluster_equals_local(tmp_path):
-    """The backend only moves work: the GA's every generation must come out bit for bit the same."""
-    pytest.importorskip("distributed")
-    local, dask = tmp_path / "local.json", tmp_path / "dask.json"
-    args = ["optimize", "--population", "6", "--generations", "2", "--seed", "5", "--quiet", "--duration", "6",
-            "--transient", "0:3", "--steady", "4:6"]
-    assert main([*args, "--json", str(local)]) == 0
-    assert main([*args, "--json", str(dask), "--workers", "2"]) == 0
-    a, b = json.loads(local.read_text()), json.loads(dask.read_text())
-    assert a["history"] == b["history"] and a["best"] == b["best"]
 
 
 def test_optimize_and_sweep_record_what_they_found(tmp_path):

@@ -1,9 +1,18 @@
-"""The paper's genetic algorithm (PAPER.md section 3) on PyGAD, one batched evaluation per generation.
+"""Design optimisation on one batched evaluation per generation: PyGAD's GA (the default, tuned by
+scripts/optimizer_benchmark.py; or the paper's GA of PAPER.md section 3, `mode="paper"`), NSGA-II,
+or scipy's differential evolution (`method="de"`).
 
-PyGAD stays inside this module: it proposes gene vectors, twin.evaluate simulates each new design
-once (a cache keyed by the exact design), and the paper's rules are applied here: dead members
-(stepping constraint violated, or a diverged run) score 0 and get no offspring, and the two-stage
-termination picks the result.
+PyGAD and scipy stay inside this module: they propose gene vectors, twin.evaluate simulates each new
+design once (a cache keyed by the exact design), and the rules are applied here: dead members
+(stepping constraint violated, or a diverged run) score 0, the lowest fitness there is.
+
+Two modes:
+- default: tournament selection, uniform crossover, elitism; `generations` populations are
+  evaluated (the initial one included); the run stops early when the best design has not
+  improved for `patience` generations; the result is the best design ever evaluated.
+- paper: roulette wheel, single-point crossover, no elitism, the paper's two-stage termination;
+  `generations` is the cap of the second stage (generations + 1 populations, the initial one
+  included). Bit for bit the GA of twin before issue 13.
 """
 
 from __future__ import annotations
@@ -36,56 +45,158 @@ OBJECTIVES = {
     "steady": ("1/Span_st", lambda m: 1.0 / m.span_st_m),
     "radial": ("1/radial_max", lambda m: 1e3 / m.radial_max_mm),
 }
+METHODS = ("ga", "de")
+MODES = ("default", "paper")
 SELECTIONS = ("rws", "sus", "sss", "rank", "tournament", "random")
 CROSSOVERS = ("single_point", "two_points", "uniform", "scattered")
 MUTATIONS = ("random", "swap", "inversion", "scramble")
+DE_STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "rand2exp", "best2bin", "best2exp",
+                 "currenttobest1bin", "currenttobest1exp", "randtobest1bin", "randtobest1exp")
+
+# The paper's GA (PAPER.md section 3) where it speaks, a classic simple GA where it is silent.
+PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability=0.85, mutation="random",
+                mutation_probability=0.05, elitism=0)
+PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
+# Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, README "Choosing the optimiser".
+DEFAULT_GA = dict(selection="tournament", crossover="uniform", crossover_probability=0.85, mutation="random",
+                  mutation_probability=0.15, elitism=2)
+DEFAULT_STOP = dict(patience=30)
+DEFAULT_DE = dict(de_strategy="best1bin", de_mutation=(0.5, 1.0), de_recombination=0.7)
+GA_KNOBS = tuple(PAPER_GA)
+DE_KNOBS = tuple(DEFAULT_DE)
+FLAGS = {"patience": "--patience", "stall_tolerance": "--stall-tolerance", "stall_generations": "--stall-generations",
+         "de_strategy": "--de-strategy", "de_mutation": "--de-mutation", "de_recombination": "--de-recombination"}
+
+
+def _flag(name: str) -> str:
+    return FLAGS.get(name, "--" + name.replace("_", "-"))
 
 
 @dataclasses.dataclass(frozen=True)
 class GASettings:
-    """GA knobs. Defaults follow the paper where it speaks (rws, crossover + mutation on the genotype,
-    two-stage termination) and a classic simple GA where it is silent (no elitism, Pc 0.85)."""
+    """Optimiser knobs. A knob left None takes the value of the method and mode (DEFAULT_GA, PAPER_GA,
+    DEFAULT_STOP, PAPER_STOP, DEFAULT_DE); a knob that does not apply to them stays None, and giving
+    one is an error (nothing is silently ignored).
+
+    generations: default mode (GA and DE): the number of populations evaluated, the initial one
+    included, at most; paper mode: the cap of the second stage, so generations + 1 populations.
+    patience (default mode): stop when the best design has not improved for this many
+    generations (0: never, run to the cap). stall_tolerance / stall_generations (paper mode): the
+    first stage, relative change of the total fitness a generation for that many generations.
+    de_mutation: DE's differential weight F, a number or (low, high) for dithering per generation;
+    de_recombination: its crossover probability CR.
+    """
 
     fitness: str = "f3"
     population: int = 50
-    generations: int = 100  # the cap of the second stage
+    generations: int = 100
     seed: int = 0
-    selection: str = "rws"
-    crossover: str = "single_point"
-    crossover_probability: float = 0.85
-    mutation: str = "random"
-    mutation_probability: float = 0.05  # per gene
-    elitism: int = 0
-    stall_tolerance: float = 0.01  # a: relative change of the total fitness of a generation
-    stall_generations: int = 5
+    method: str = "ga"
+    mode: str = "default"
+    selection: str | None = None
+    crossover: str | None = None
+    crossover_probability: float | None = None
+    mutation: str | None = None
+    mutation_probability: float | None = None  # per gene
+    elitism: int | None = None
+    patience: int | None = None
+    stall_tolerance: float | None = None  # a: relative change of the total fitness of a generation
+    stall_generations: int | None = None
+    de_strategy: str | None = None
+    de_mutation: float | tuple[float, float] | None = None
+    de_recombination: float | None = None
     objectives: tuple[str, ...] = ()  # non-empty: NSGA-II over these instead of `fitness`
 
     def __post_init__(self):
+        if self.method not in METHODS:
+            raise InputError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        if self.mode not in MODES:
+            raise InputError(f"unknown mode {self.mode!r}; expected one of {', '.join(MODES)}")
         if self.objectives:
             bad = [o for o in self.objectives if o not in OBJECTIVES]
             if bad or len(self.objectives) < 2:
                 raise InputError(f"--objectives needs two or more of {', '.join(OBJECTIVES)}, got "
                                  f"{','.join(self.objectives)}")
+            if self.method != "ga":
+                raise InputError("--objectives (NSGA-II) is a GA run; --method de optimises one fitness")
         elif self.fitness not in FITNESS:
             raise InputError(f"unknown fitness {self.fitness!r}; expected one of {', '.join(FITNESS)}")
-        if self.population < 2:
-            raise InputError(f"--population must be >= 2, got {self.population}")
+        if self.method == "de" and self.mode == "paper":
+            raise InputError("--mode paper is the paper's GA; it does not apply to --method de")
+        self._fill()
+        if self.population < (5 if self.method == "de" else 2):
+            raise InputError(f"--population must be >= {5 if self.method == 'de' else 2}"
+                             f"{' for --method de' if self.method == 'de' else ''}, got {self.population}")
         if self.generations < 1:
             raise InputError(f"--generations must be >= 1, got {self.generations}")
-        for name, choices in (("selection", SELECTIONS), ("crossover", CROSSOVERS), ("mutation", MUTATIONS)):
-            if getattr(self, name) not in choices:
-                raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of {', '.join(choices)}")
+        self._check_ga() if self.method == "ga" else self._check_de()
+        if self.patience is not None and self.patience < 0:
+            raise InputError(f"--patience must be >= 0, got {self.patience}")
+        if self.stall_tolerance is not None and (not self.stall_tolerance >= 0 or self.stall_generations < 1):
+            raise InputError("stall tolerance must be >= 0 and stall generations >= 1")
+
+    def _fill(self) -> None:
+        """Knobs left None from the method and mode; knobs given that do not apply are refused."""
+        preset = dict(PAPER_GA if self.mode == "paper" else DEFAULT_GA) if self.method == "ga" else dict(DEFAULT_DE)
+        if self.objectives:
+            preset.pop("selection")  # NSGA-II selects by non-dominated sorting
+        elif self.mode == "paper":
+            preset |= PAPER_STOP
+        else:
+            preset |= DEFAULT_STOP
+        given = [k for k in (*GA_KNOBS, *DE_KNOBS, *PAPER_STOP, *DEFAULT_STOP)
+                 if k not in preset and getattr(self, k) is not None]
+        if given:
+            what = f"--method {self.method}" + (f" --mode {self.mode}" if self.method == "ga" else "")
+            what += " with --objectives (NSGA-II)" if self.objectives else ""
+            raise InputError(f"{', '.join(_flag(k) for k in given)} does not apply to {what}")
+        for k, v in preset.items():
+            if getattr(self, k) is None:
+                object.__setattr__(self, k, v)
+
+    def _check_ga(self) -> None:
+        choices = [("crossover", CROSSOVERS), ("mutation", MUTATIONS)]
+        if not self.objectives:
+            choices.insert(0, ("selection", SELECTIONS))
+        for name, options in choices:
+            if getattr(self, name) not in options:
+                raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of {', '.join(options)}")
         for name in ("crossover_probability", "mutation_probability"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0 <= self.elitism < self.population:
             raise InputError(f"--elitism must be in [0, population), got {self.elitism}")
-        if not self.stall_tolerance >= 0 or self.stall_generations < 1:
-            raise InputError("stall tolerance must be >= 0 and stall generations >= 1")
+
+    def _check_de(self) -> None:
+        if self.de_strategy not in DE_STRATEGIES:
+            raise InputError(f"unknown DE strategy {self.de_strategy!r}; expected one of {', '.join(DE_STRATEGIES)}")
+        f = self.de_mutation
+        f = tuple(float(v) for v in f) if isinstance(f, (tuple, list)) else (float(f),)
+        if len(f) not in (1, 2) or not all(0 <= v <= 2 for v in f) or (len(f) == 2 and f[0] > f[1]):
+            raise InputError(f"--de-mutation must be F or LOW:HIGH with 0 <= LOW <= HIGH <= 2, got {self.de_mutation}")
+        object.__setattr__(self, "de_mutation", f if len(f) == 2 else f[0])
+        if not 0 <= self.de_recombination <= 1:
+            raise InputError(f"--de-recombination must be in [0, 1], got {self.de_recombination}")
 
     @property
     def multi_objective(self) -> bool:
         return bool(self.objectives)
+
+    @property
+    def paper(self) -> bool:
+        return self.mode == "paper"
+
+    @property
+    def last_generation(self) -> int:
+        """Index of the last generation a run may reach (generation 0 is the initial population)."""
+        return self.generations if self.paper else self.generations - 1
+
+    @property
+    def generations_meaning(self) -> str:
+        if self.paper:
+            return (f"paper mode: the cap of the second stage; up to {self.generations + 1} populations are "
+                    f"evaluated, the initial one included")
+        return f"up to {self.generations} populations are evaluated, the initial one included"
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -128,6 +239,7 @@ class GAResult:
     pareto: list[dict] | None = None
     populations: list[tuple[np.ndarray, np.ndarray]] | None = None  # gene rows and fitness, per generation
     fronts: list[np.ndarray] | None = None  # NSGA-II: objective values of each generation's front
+    best_evaluation: int | None = None  # designs simulated up to and including the returned one's first run
 
     def as_dict(self) -> dict:
         out = {
@@ -136,6 +248,8 @@ class GAResult:
             "history": [g.as_dict() for g in self.history],
             "termination": self.termination,
             "evaluations": self.evaluations,
+            "best_evaluation": self.best_evaluation,
+            "generations_meaning": self.settings.generations_meaning,
             "seed": self.settings.seed,
             "settings": self.settings.as_dict(),
             "machine": self.machine.as_dict(),
@@ -168,7 +282,7 @@ def pareto_mask(objectives: np.ndarray) -> np.ndarray:
 
 
 class _Run:
-    """State of one GA run; everything here goes into the checkpoint."""
+    """State of one run (GA or DE); everything here but the hooks and the engine goes into the checkpoint."""
 
     def __init__(self, twin: TwinModel, space: DesignSpace, settings: GASettings, machine: Machine,
                  profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None, backend=None):
@@ -177,18 +291,31 @@ class _Run:
         self.evaluator = evaluator
         self.backend = backend
         self.cache: dict[tuple[float, ...], Metrics] = {}
+        self.progress: Callable[[Generation], None] | None = None
+        self.ga: pygad.GA | None = None
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the run but not what was simulated: a DE resume replays the run, taking each design from
+        the old cache as the run asks for it (so the history's counts come out as they did) and
+        simulating only the designs the old run had not reached."""
+        self.replay = {**getattr(self, "replay", {}), **getattr(self, "cache", {})}  # a replay may be interrupted too
+        self.cache = {}
         self.history: list[Generation] = []
         self.populations: list[tuple[np.ndarray, np.ndarray]] = []
         self.fronts: list[np.ndarray] = []
         self.best_all: tuple[float, Design] | None = None
+        self.best_gen = 0  # the generation that last improved best_all
         self.stall = 0
         self.stopped_at: int | None = None
-        self.ga: pygad.GA | None = None
-        self.progress: Callable[[Generation], None] | None = None
+        self.converged_at: int | None = None  # DE: scipy found the population converged
 
     # -- evaluation ------------------------------------------------------------------------------
     def metrics_of(self, designs: list[Design]) -> list[Metrics]:
         todo = list(dict.fromkeys(d.as_tuple() for d in designs if d.as_tuple() not in self.cache))
+        if todo and self.replay:
+            self.cache.update((t, self.replay.pop(t)) for t in todo if t in self.replay)
+            todo = [t for t in todo if t not in self.cache]
         if todo:
             new = [Design.of(self.space.base.names, t) for t in todo]
             if self.evaluator is not None:
@@ -217,10 +344,12 @@ class _Run:
 
     # -- bookkeeping per generation ----------------------------------------------------------------
     def record(self, ga) -> None:
-        gen = ga.generations_completed
+        self.record_rows(ga.generations_completed, ga.population)
+
+    def record_rows(self, gen: int, rows) -> None:
         if self.history and self.history[-1].generation >= gen:
             return
-        designs = self.space.designs(ga.population)
+        designs = self.space.designs(rows)
         metrics = self.metrics_of(designs)
         if self.settings.multi_objective:
             obj = np.array([self.score(m) for m in metrics], float)
@@ -234,17 +363,28 @@ class _Run:
         i = int(np.argmax(fit))
         if self.best_all is None or fit[i] > self.best_all[0]:
             self.best_all = (float(fit[i]), designs[i])
+            self.best_gen = gen
         g = Generation(generation=gen, best_fitness=float(fit[i]), mean_fitness=float(fit.mean()),
                        total_fitness=float(fit.sum()), dead=dead, evaluations=len(self.cache),
                        best_design=designs[i].as_dict())
         self.history.append(g)
-        self.populations.append((np.array(ga.population, float), fit))
-        if len(self.history) >= 2:
+        self.populations.append((np.array(rows, float), fit))
+        if len(self.history) >= 2 and self.settings.stall_tolerance is not None:  # the paper's stage 1
             prev = self.history[-2].total_fitness
             rel = abs(g.total_fitness - prev) / abs(prev) if prev else math.inf
             self.stall = self.stall + 1 if rel < self.settings.stall_tolerance else 0
         if self.progress:
             self.progress(g)
+
+    def should_stop(self, gen: int) -> bool:
+        """Paper mode: stage 1 (flat total fitness); default mode: no improvement of the best for `patience`."""
+        s = self.settings
+        if s.multi_objective:
+            return False
+        flat = self.stall >= s.stall_generations if s.paper else s.patience and gen - self.best_gen >= s.patience
+        if flat:
+            self.stopped_at = gen
+        return bool(flat)
 
     def on_fitness(self, ga, fitness):
         if ga.generations_completed == 0:
@@ -252,17 +392,14 @@ class _Run:
 
     def on_generation(self, ga):
         self.record(ga)
-        if not self.settings.multi_objective and self.stall >= self.settings.stall_generations:
-            self.stopped_at = ga.generations_completed
-            return "stop"
-        return None
+        return "stop" if self.should_stop(ga.generations_completed) else None
 
     # -- the PyGAD instance ------------------------------------------------------------------------
     def build(self) -> pygad.GA:
         s = self.settings
         gene_space = [list(g.levels) if g.discrete else {"low": g.low, "high": g.high} for g in self.space.genes]
         ga = pygad.GA(
-            num_generations=s.generations, num_parents_mating=s.population, sol_per_pop=s.population,
+            num_generations=s.last_generation, num_parents_mating=s.population, sol_per_pop=s.population,
             num_genes=len(self.space.genes), gene_space=gene_space, gene_type=float,
             fitness_func=self.fitness_batch, fitness_batch_size=s.population,
             parent_selection_type="nsga2" if s.multi_objective else s.selection,
@@ -278,25 +415,72 @@ class _Run:
         ga.on_generation = self.on_generation
         self.ga = ga
 
+    def run_ga(self) -> None:
+        self.ga.run()
+        self.record(self.ga)  # a one-population run: PyGAD evaluates it without calling on_fitness
+
+    # -- differential evolution (scipy), one batched evaluation per generation --------------------
+    def run_de(self) -> None:
+        """scipy.optimize.differential_evolution, vectorised: level genes are integer level indices
+        (integrality), continuous genes their interval; dead members score 0. Deterministic in the
+        seed, so a resume replays it from the cache."""
+        from scipy.optimize import differential_evolution
+        from scipy.stats import qmc
+
+        s, genes = self.settings, self.space.genes
+        levels = [np.asarray(g.levels, float) if g.discrete else None for g in genes]
+        bounds = [(0, len(lv) - 1) if lv is not None else (g.low, g.high) for g, lv in zip(genes, levels)]
+        u = qmc.LatinHypercube(d=len(genes), seed=s.seed).random(s.population)
+        init = np.column_stack([np.minimum(np.floor(u[:, j] * len(lv)), len(lv) - 1) if lv is not None else
+                                g.low + u[:, j] * (g.high - g.low) for j, (g, lv) in enumerate(zip(genes, levels))])
+
+        def values(x) -> np.ndarray:
+            x = np.atleast_2d(x)
+            return np.column_stack([lv[np.clip(np.rint(x[:, j]).astype(int), 0, len(lv) - 1)] if lv is not None
+                                    else x[:, j] for j, lv in enumerate(levels)])
+
+        def energies(xt):  # (genes, S) -> (S,), minimised
+            rows = values(xt.T)
+            fit = np.array([self.score(m) for m in self.metrics_of(self.space.designs(rows))], float)
+            if not self.history:
+                self.record_rows(0, rows)
+            return -fit
+
+        def callback(intermediate_result) -> bool:
+            gen = self.history[-1].generation + 1
+            self.record_rows(gen, values(intermediate_result.population))
+            return self.should_stop(gen)
+
+        differential_evolution(energies, bounds, strategy=s.de_strategy, maxiter=s.last_generation, tol=0.0,
+                               atol=0.0, mutation=s.de_mutation, recombination=s.de_recombination, rng=s.seed,
+                               callback=callback, polish=False, init=init, updating="deferred", vectorized=True,
+                               integrality=[lv is not None for lv in levels])
+        gen = self.history[-1].generation
+        if self.stopped_at is None and gen < s.last_generation:
+            self.converged_at = gen
+
     # -- checkpoints -------------------------------------------------------------------------------
     def checkpoint(self, path: str | Path) -> None:
         ga = self.ga
-        hooks = (ga.fitness_func, ga.on_fitness, ga.on_generation)
-        ga.fitness_func = ga.on_fitness = ga.on_generation = None
+        hooks = (ga.fitness_func, ga.on_fitness, ga.on_generation) if ga else None
+        if ga:
+            ga.fitness_func = ga.on_fitness = ga.on_generation = None
         try:
             state = {k: v for k, v in self.__dict__.items()
                      if k not in ("ga", "progress", "evaluator", "backend", "twin")}
             twin = self.twin
-            blob = cloudpickle.dumps({"version": 1, "xml": twin.xml if twin else None,
+            blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
                                       "where": twin.where if twin else None, "state": state, "ga": ga})
         finally:
-            ga.fitness_func, ga.on_fitness, ga.on_generation = hooks
+            if ga:
+                ga.fitness_func, ga.on_fitness, ga.on_generation = hooks
         atomic_write_bytes(path, blob)
 
-    def result(self) -> GAResult:
+    # -- the result --------------------------------------------------------------------------------
+    def _paper_best(self) -> tuple[float, Design, dict]:
+        """The paper's two-stage rule: stage 1 -> the best of the last generation; stage 2 -> the best of all."""
         s = self.settings
-        finished = self.stopped_at is not None
-        if finished:
+        if self.stopped_at is not None:
             fit = self.populations[-1][1]
             i = int(np.argmax(fit))
             best_fit, best = float(fit[i]), self.space.design(self.populations[-1][0][i])
@@ -309,12 +493,41 @@ class _Run:
             termination = {"stage": 2, "generation": gen,
                            "reason": ("generation cap reached; best individual of all generations"
                                       if gen >= s.generations else "interrupted; best individual so far")}
+        return best_fit, best, termination
+
+    def _default_best(self) -> tuple[float, Design, dict]:
+        """The best design ever evaluated (the first of equals); NSGA-II: the best sum of objectives."""
+        s = self.settings
+        if s.multi_objective:
+            best_fit, best = self.best_all
+        else:
+            keys = list(self.cache)
+            fit = np.array([self.cache[k].fitness(s.fitness) for k in keys])
+            i = int(np.argmax(fit))
+            best_fit, best = float(fit[i]), Design.of(self.space.base.names, keys[i])
+        gen = self.history[-1].generation if self.history else 0
+        if self.stopped_at is not None:
+            rule, reason = "patience", f"the best design did not improve for {s.patience} generations"
+        elif self.converged_at is not None:
+            rule, reason = "converged", "differential evolution converged: every member has the same fitness"
+        elif gen >= s.last_generation:
+            rule, reason = "cap", "generation cap reached"
+        else:
+            rule, reason = "interrupted", "interrupted"
+        termination = {"rule": rule, "generation": gen, "populations_evaluated": len(self.history),
+                       "reason": reason + "; best design of all evaluated"}
+        return best_fit, best, termination
+
+    def result(self) -> GAResult:
+        s = self.settings
+        best_fit, best, termination = self._paper_best() if s.paper else self._default_best()
         pareto = self.pareto() if s.multi_objective else None
         return GAResult(best_design=best, best_metrics=self.metrics_of([best])[0], best_fitness=best_fit,
                         history=list(self.history), termination=termination, evaluations=len(self.cache),
                         settings=s, space=self.space, machine=self.machine, profile=self.profile,
-                        windows=self.windows, options=self.options, twin=self.twin, pareto=pareto, populations=list(self.populations),
-                        fronts=list(self.fronts) if s.multi_objective else None)
+                        windows=self.windows, options=self.options, twin=self.twin, pareto=pareto,
+                        populations=list(self.populations), fronts=list(self.fronts) if s.multi_objective else None,
+                        best_evaluation=list(self.cache).index(best.as_tuple()) + 1)
 
     def pareto(self) -> list[dict]:
         """Non-dominated feasible designs among everything evaluated."""
@@ -331,6 +544,9 @@ class _Run:
         return sorted(front, key=lambda r: -r["objectives"][self.settings.objectives[0]])
 
 
+CHECKPOINT_VERSION = 2  # 2: issue 13 (modes, DE); a version-1 checkpoint holds settings without them
+
+
 def _load_checkpoint(path: str | Path) -> dict:
     p = Path(path)
     try:
@@ -339,8 +555,11 @@ def _load_checkpoint(path: str | Path) -> dict:
         raise InputError(f"checkpoint {str(p)!r} not found") from None
     except Exception as e:
         raise InputError(f"checkpoint {str(p)!r} cannot be read: {type(e).__name__}") from None
-    if not isinstance(data, dict) or data.get("version") != 1:
+    if not isinstance(data, dict) or "version" not in data:
         raise InputError(f"{str(p)!r} is not a twin optimize checkpoint")
+    if data["version"] != CHECKPOINT_VERSION:
+        raise InputError(f"checkpoint {str(p)!r} was written by an older twin optimize (version {data['version']}); "
+                         f"start the run again")
     return data
 
 
@@ -349,24 +568,28 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              windows: Windows | None = None, options: SimOptions | None = None,
              checkpoint: str | Path | None = None, resume: str | Path | None = None,
              progress: Callable[[Generation], None] | None = None, evaluator=None, backend=None) -> GAResult:
-    """Run the GA; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
+    """Run the optimiser; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
     checkpoint: written atomically after every generation. resume: a checkpoint to continue from
     (its settings, space, machine, profile and cache are used; the run ends where an
-    uninterrupted one would, bit for bit). backend: a twin.backend.Backend (e.g. DaskBackend) that
-    runs each generation's new designs; results are identical to local ones. evaluator: a callable
-    list[Design] -> list[Metrics] that replaces the simulation altogether (tests, surrogates).
+    uninterrupted one would, bit for bit; a DE run is replayed from the cache, nothing simulated
+    twice). backend: a twin.backend.Backend (e.g. DaskBackend) that runs each generation's new
+    designs; results are identical to local ones. evaluator: a callable list[Design] ->
+    list[Metrics] that replaces the simulation altogether (tests, surrogates, twin.truth.Lookup).
     """
     if resume is not None:
         data = _load_checkpoint(resume)
         twin = TwinModel(data["xml"], data["where"]) if data["xml"] is not None else None
         run = _Run.__new__(_Run)
         run.__dict__.update(data["state"])
-        run.twin, run.evaluator, run.backend, run.progress = twin, evaluator, backend, None
-        run.attach(data["ga"])
-        if run.stopped_at is not None or run.ga.generations_completed >= run.settings.generations:
-            return run.result()
-        run.ga.num_generations = run.settings.generations - run.ga.generations_completed
+        run.twin, run.evaluator, run.backend, run.progress, run.ga = twin, evaluator, backend, None, None
+        if run.settings.method == "de":
+            run.restart()
+        else:
+            run.attach(data["ga"])
+            if run.stopped_at is not None or run.ga.generations_completed >= run.settings.last_generation:
+                return run.result()
+            run.ga.num_generations = run.settings.last_generation - run.ga.generations_completed
     else:
         settings = settings or GASettings()
         profile = profile or SpinProfile()
@@ -374,7 +597,8 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         windows.check(profile)
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
                    options or SimOptions(), evaluator, backend)
-        run.attach(run.build())
+        if settings.method == "ga":
+            run.attach(run.build())
     run.progress = progress
     if checkpoint is not None:
         user_progress = run.progress
@@ -391,7 +615,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
 
     old = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
-        run.ga.run()
+        run.run_de() if run.settings.method == "de" else run.run_ga()
     except KeyboardInterrupt:
         raise Interrupted(run.result() if run.history else None) from None
     finally:

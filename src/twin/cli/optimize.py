@@ -1,4 +1,5 @@
-"""twin optimize: the paper's GA (or NSGA-II) over a design space, checkpointed, with the best design exported."""
+"""twin optimize: a GA (measured defaults, or the paper's), NSGA-II or DE over a design space, checkpointed, with
+the best design exported."""
 
 from __future__ import annotations
 
@@ -8,16 +9,25 @@ from twin import backend as backend_mod
 from twin import space as space_mod
 from twin.cli import common
 from twin.errors import InputError
-from twin.optimize import CROSSOVERS, FITNESS, MUTATIONS, OBJECTIVES, SELECTIONS, GASettings, Interrupted, optimize
+from twin.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS, MODES,
+                           MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS, GASettings, Interrupted, optimize)
 from twin.output import atomic_write_text, check_writable, write_csv, write_json
 
 ORDER = 20
 
 
 def add_parser(sub):
-    p = sub.add_parser("optimize", help="optimise the suspension with the paper's genetic algorithm",
-                       description="Genetic-algorithm design optimisation (PAPER.md section 3).")
-    g = p.add_argument_group("GA")
+    p = sub.add_parser("optimize", help="optimise the suspension: a tuned GA (default), the paper's GA, NSGA-II or "
+                                        "differential evolution",
+                       description="Design optimisation over a design space. The default GA's settings were chosen "
+                                   "against exhaustive truth (scripts/optimizer_benchmark.py); --mode paper is the "
+                                   "paper's GA of PAPER.md section 3, bit for bit.")
+    g = p.add_argument_group("optimiser")
+    g.add_argument("--method", default="ga", choices=METHODS,
+                   help="ga: PyGAD's genetic algorithm (default); de: scipy's differential evolution")
+    g.add_argument("--mode", default="default", choices=MODES,
+                   help="default: the measured defaults, best design ever evaluated, stop on --patience; paper: "
+                        "the paper's GA (rws, single point, no elitism, two-stage termination), as before issue 13")
     g.add_argument("--fitness", default="f3", help=f"criterion: {', '.join(FITNESS)} (default f3)")
     g.add_argument("--objectives", default=None,
                    help=f"comma list of two or more of {', '.join(OBJECTIVES)}: NSGA-II Pareto run instead")
@@ -25,17 +35,39 @@ def add_parser(sub):
                    help="model (the variables the MJCF declares; the paper's 8 levels per gene unless it says "
                         "otherwise), paper, continuous, or a TOML file")
     g.add_argument("--population", type=int, default=50)
-    g.add_argument("--generations", type=int, default=100, help="generation cap (default 100, the paper's)")
+    g.add_argument("--generations", type=int, default=100,
+                   help="default mode: the number of populations evaluated, the initial one included, at most "
+                        "(population x generations designs requested); paper mode: the cap of the second stage, "
+                        "so N+1 populations are evaluated including the initial one (default 100)")
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--selection", default="rws", help=f"{', '.join(SELECTIONS)} (default rws, the paper's)")
-    g.add_argument("--crossover", default="single_point", help=", ".join(CROSSOVERS))
-    g.add_argument("--crossover-probability", type=float, default=0.85)
-    g.add_argument("--mutation", default="random", help=", ".join(MUTATIONS))
-    g.add_argument("--mutation-probability", type=float, default=0.05, help="per gene (default 0.05)")
-    g.add_argument("--elitism", type=int, default=0, help="best members copied unchanged (default 0)")
-    g.add_argument("--stall-tolerance", type=float, default=0.01,
-                   help="a: relative change of total fitness counted as no change (default 0.01)")
-    g.add_argument("--stall-generations", type=int, default=5, help="generations in a row (default 5)")
+    g.add_argument("--patience", type=int, default=None,
+                   help=f"default mode: stop when the best design has not improved for N generations; 0 runs to "
+                        f"the cap (default {DEFAULT_STOP['patience']})")
+    g.add_argument("--stall-tolerance", type=float, default=None,
+                   help=f"paper mode: a, relative change of total fitness counted as no change "
+                        f"(default {PAPER_STOP['stall_tolerance']:g})")
+    g.add_argument("--stall-generations", type=int, default=None,
+                   help=f"paper mode: generations in a row (default {PAPER_STOP['stall_generations']})")
+    g = p.add_argument_group("GA (--method ga); defaults: --mode default / --mode paper")
+    ga_defaults = {k: f"{DEFAULT_GA[k]:g} / {PAPER_GA[k]:g}" if not isinstance(DEFAULT_GA[k], str) else
+                   f"{DEFAULT_GA[k]} / {PAPER_GA[k]}" for k in DEFAULT_GA}
+    g.add_argument("--selection", default=None, help=f"{', '.join(SELECTIONS)} ({ga_defaults['selection']})")
+    g.add_argument("--crossover", default=None, help=f"{', '.join(CROSSOVERS)} ({ga_defaults['crossover']})")
+    g.add_argument("--crossover-probability", type=float, default=None,
+                   help=f"({ga_defaults['crossover_probability']})")
+    g.add_argument("--mutation", default=None, help=f"{', '.join(MUTATIONS)} ({ga_defaults['mutation']})")
+    g.add_argument("--mutation-probability", type=float, default=None,
+                   help=f"per gene ({ga_defaults['mutation_probability']})")
+    g.add_argument("--elitism", type=int, default=None,
+                   help=f"best members copied unchanged ({ga_defaults['elitism']})")
+    g = p.add_argument_group("differential evolution (--method de)")
+    g.add_argument("--de-strategy", default=None, help=f"{', '.join(DE_STRATEGIES)} "
+                                                        f"(default {DEFAULT_DE['de_strategy']})")
+    g.add_argument("--de-mutation", default=None, metavar="F|LOW:HIGH",
+                   help="differential weight F, or LOW:HIGH dithered per generation (default "
+                        f"{':'.join(f'{v:g}' for v in DEFAULT_DE['de_mutation'])})")
+    g.add_argument("--de-recombination", type=float, default=None,
+                   help=f"crossover probability CR (default {DEFAULT_DE['de_recombination']:g})")
     common.add_model_args(p)
     common.add_profile_args(p)
     backend_mod.add_backend_args(p)
@@ -52,22 +84,37 @@ def add_parser(sub):
     p.set_defaults(run=run)
 
 
+def _de_mutation(text: str | None):
+    if text is None:
+        return None
+    try:
+        parts = [float(v) for v in text.split(":")]
+    except ValueError:
+        raise InputError(f"--de-mutation must be F or LOW:HIGH, got {text!r}") from None
+    if len(parts) > 2:
+        raise InputError(f"--de-mutation must be F or LOW:HIGH, got {text!r}")
+    return tuple(parts) if len(parts) == 2 else parts[0]
+
+
 def _settings(args) -> GASettings:
     objectives = tuple(o.strip() for o in args.objectives.split(",")) if args.objectives else ()
     return GASettings(fitness=args.fitness, population=args.population, generations=args.generations,
-                      seed=args.seed, selection=args.selection, crossover=args.crossover,
-                      crossover_probability=args.crossover_probability, mutation=args.mutation,
-                      mutation_probability=args.mutation_probability, elitism=args.elitism,
-                      stall_tolerance=args.stall_tolerance, stall_generations=args.stall_generations,
+                      seed=args.seed, method=args.method, mode=args.mode, selection=args.selection,
+                      crossover=args.crossover, crossover_probability=args.crossover_probability,
+                      mutation=args.mutation, mutation_probability=args.mutation_probability, elitism=args.elitism,
+                      patience=args.patience, stall_tolerance=args.stall_tolerance,
+                      stall_generations=args.stall_generations, de_strategy=args.de_strategy,
+                      de_mutation=_de_mutation(args.de_mutation), de_recombination=args.de_recombination,
                       objectives=objectives)
 
 
 def _progress_bar(total: int, label: str, quiet: bool):
+    """A bar over the populations a run may evaluate (total), one step per generation."""
     if quiet:
         return None, lambda g: None
     from tqdm import tqdm
 
-    bar = tqdm(total=total + 1, desc=label, unit="gen", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=total, desc=label, unit="gen", file=sys.stderr, dynamic_ncols=True)
 
     def update(g):
         bar.n = g.generation + 1
@@ -111,6 +158,12 @@ def _write(args, result, twin) -> None:
         _record(args, result, twin)
 
 
+def _termination(t: dict) -> str:
+    if "stage" in t:  # paper mode
+        return f"stage {t['stage']} at generation {t['generation']} ({t['reason']})"
+    return f"{t['rule']} ({t['reason']}) at generation {t['generation']}, {t['populations_evaluated']} populations"
+
+
 def _summary(result) -> str:
     m, d = result.best_metrics, result.best_design
     t = result.termination
@@ -121,8 +174,8 @@ def _summary(result) -> str:
              f"{m.z_tr_min_mm:.3f} mm",
              f"  steady amplitude x {m.x_ss_amp_mm:.3f} mm  z {m.z_ss_amp_mm:.3f} mm   stepping margin "
              f"{m.stepping_margin_N:.2f} N ({'pass' if m.stepping_ok else 'FAIL'})",
-             f"termination: stage {t['stage']} at generation {t['generation']} ({t['reason']}); "
-             f"{result.evaluations} designs simulated"]
+             f"termination: {_termination(t)}; {result.evaluations} designs simulated (the best first at "
+             f"{result.best_evaluation})"]
     if result.pareto is not None:
         lines.append(f"Pareto front: {len(result.pareto)} non-dominated feasible designs")
     return "\n".join(lines)
@@ -148,7 +201,7 @@ def run(args) -> int:
         state = _load_checkpoint(args.resume)["state"]
         if args.pareto and not state["settings"].multi_objective:
             raise InputError("--pareto needs a multi-objective run; the checkpoint is a single-objective one")
-        total = state["settings"].generations
+        total = state["settings"].last_generation + 1
     else:
         total = None
     settings = None if args.resume else _settings(args)
@@ -160,9 +213,9 @@ def run(args) -> int:
         space = dataclasses.replace(twin.space(), base=design)
     else:
         space = space_mod.resolve(args.space, base=design)
-    total = settings.generations if settings else total
-    label = "GA " + (",".join(settings.objectives) if settings and settings.objectives else
-                     settings.fitness if settings else "resume")
+    total = settings.last_generation + 1 if settings else total
+    label = ((settings.method.upper() + " " + (",".join(settings.objectives) if settings.objectives else
+                                                 settings.fitness)) if settings else "resume")
     options = backend_mod.options_with_chunk(options, args)
     with backend_mod.backend_from_args(args) as backend:
         return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label)

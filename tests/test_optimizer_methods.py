@@ -1,0 +1,164 @@
+"""Issue 13: the default GA against random search's exact rank, the paper mode bit for bit as at 1f8e151,
+the best design ever evaluated, generations as users read them, DE, and local = Dask."""
+
+import hashlib
+import itertools
+import json
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_optimize import SPACE, Counting, smooth
+from twin.cli import main
+from twin.machine import Machine
+from twin.metrics import METRIC_KEYS
+from twin.optimize import GASettings, optimize
+from twin.space import PAPER_LEVELS, DesignSpace, Gene
+from twin.truth import Lookup, RandomSearch, Ranking, fitness_column
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "paper_ga_1f8e151.json").read_text())
+
+
+def _population_hash(result) -> str:
+    return hashlib.sha256(b"".join(rows.astype("<f8").tobytes() + fit.astype("<f8").tobytes()
+                                   for rows, fit in result.populations)).hexdigest()
+
+
+@pytest.mark.parametrize("ref", REFERENCE["synthetic"], ids=lambda r: str(r["case"]))
+def test_paper_mode_reproduces_the_ga_of_1f8e151_bit_for_bit(ref):
+    case = ref["case"]
+    kw = {k: v for k, v in case.items() if k not in ("dead", "flat")}
+    fn = (lambda d: 100.0) if case.get("flat") else smooth
+    dead = (lambda d: d.k > 6000) if case.get("dead") else (lambda d: False)
+    r = optimize(None, SPACE, GASettings(mode="paper", **kw), machine=Machine(), evaluator=Counting(fn, dead))
+    assert [g.as_dict() for g in r.history] == ref["history"]
+    assert r.best_design.as_dict() == ref["best_design"] and r.best_fitness == ref["best_fitness"]
+    assert r.termination == ref["termination"] and r.evaluations == ref["evaluations"]
+    assert _population_hash(r) == ref["populations_sha256"]
+
+
+def test_paper_mode_on_the_real_twin_reproduces_1f8e151(tmp_path):
+    ref = REFERENCE["cli"][0]
+    j = tmp_path / "paper.json"
+    assert main([*ref["argv"], "--mode", "paper", "--json", str(j)]) == 0
+    r = json.loads(j.read_text())
+    for key in ("best", "history", "termination", "evaluations"):
+        assert r[key] == ref["result"][key], key
+
+
+# -- a synthetic 4^6 grid shaped like the real one: f compressed into ~50..83, a quarter dead -------------
+GRID = DesignSpace(tuple(Gene(n, lv[0], lv[-1], tuple(np.linspace(lv[0], lv[-1], 4))) for n, lv in
+                         PAPER_LEVELS.items()), SPACE.base, "synthetic4")
+
+
+def synthetic_grid() -> dict[str, np.ndarray]:
+    codes = np.array(list(itertools.product(range(4), repeat=6)), float)
+    u = codes / 3.0
+    rng = np.random.default_rng(7)
+    f3 = (68 + 6 * (1 - u[:, 0]) + 4 * u[:, 1] + 3 * np.sin(2.5 * u[:, 2] + 1.7 * u[:, 3])
+          + 2 * u[:, 4] * u[:, 5] - 3 * (u[:, 3] - 0.6) ** 2 + rng.normal(0, 1.0, len(u)))
+    ok = ~((u[:, 0] > 0.5) & (u[:, 1] < 0.5)) & (rng.random(len(u)) > 0.05)
+    cols = {k: np.ones(len(u)) for k in METRIC_KEYS}
+    cols.update(f1=f3, f2=f3, f3=f3, stepping_ok=ok, status=np.array(["ok"] * len(u), object),
+                index=np.arange(len(u)))
+    for j, g in enumerate(GRID.genes):
+        cols[g.name] = np.asarray(g.levels)[codes[:, j].astype(int)]
+    return cols
+
+
+def test_defaults_beat_random_search_and_the_paper_mode_on_a_small_grid():
+    cols = synthetic_grid()
+    ranking = Ranking(fitness_column(cols, "f3"))
+    random = RandomSearch(ranking)
+    lookup = Lookup(cols, GRID)
+    out = {}
+    for label, kw in (("default", {}), ("paper", {"mode": "paper"}), ("de", {"method": "de"})):
+        ranks, p_random, expected = [], [], []
+        for seed in range(8):
+            lookup.asked = []
+            r = optimize(None, GRID, GASettings(population=20, generations=15, seed=seed, **kw), machine=Machine(),
+                         evaluator=lookup)
+            ranks.append(ranking.of(r.best_fitness))
+            p_random.append(random.at_least_as_good(len(lookup.asked), ranks[-1]))
+            expected.append(random.expected(len(lookup.asked)))  # at the same number of simulations
+        out[label] = (np.mean(ranks), np.mean(p_random), np.mean(expected))
+    mean_rank, p, expected = out["default"]
+    assert mean_rank < expected / 3 and p < 0.25, out
+    assert out["de"][0] < out["de"][2] / 2, out
+    assert mean_rank < out["paper"][0], out
+
+
+def test_random_search_rank_is_exact_against_enumeration():
+    fitness = np.array([0.0, 5.0, 3.0, 3.0, 0.0, 7.0, 1.0, 0.0])  # 5 feasible, one tie; rank 6 = none drawn
+    ranking = Ranking(fitness)
+    assert ranking.rank.tolist() == [6, 2, 3, 3, 6, 1, 5, 6]
+    rs = RandomSearch(ranking)
+    for n in range(len(fitness) + 1):
+        best = [min(ranking.rank[list(s)], default=6) for s in itertools.combinations(range(8), n)]
+        exact = Fraction(sum(best), len(best))
+        assert rs.expected(n) == pytest.approx(float(exact), rel=1e-15, abs=1e-15)
+        for r in range(1, 7):
+            assert rs.at_least_as_good(n, r) == pytest.approx(sum(b <= r for b in best) / len(best), abs=1e-15)
+        cdf = np.cumsum([sum(b == r for b in best) for r in range(1, 7)]) / len(best)
+        assert rs.median(n) == 1 + int(np.flatnonzero(cdf >= 0.5)[0])
+
+
+def rugged(d):
+    return 100.0 + 5 * np.sin(d.k / 300.0) * np.cos(d.c / 40.0) + 30 * d.xs - 20 * abs(d.zd - 0.13)
+
+
+@pytest.mark.parametrize("kw", [{}, {"method": "de"}, {"mutation_probability": 0.6, "elitism": 1}])
+def test_the_returned_design_is_the_best_evaluated(kw):
+    ev = Counting(rugged, dead=lambda d: d.c < 170)
+    r = optimize(None, SPACE, GASettings(population=10, generations=12, seed=1, patience=0, **kw), machine=Machine(),
+                 evaluator=ev)
+    fit = [rugged(SPACE.design(t)) if SPACE.design(t).c >= 170 else 0.0 for t in ev.seen]
+    best_fit = max(fit)
+    best = ev.seen[fit.index(best_fit)]  # the first of equals, in the order they were simulated
+    assert r.best_fitness == best_fit and r.best_design.as_tuple() == best
+    assert r.best_evaluation == ev.seen.index(best) + 1
+    assert r.termination["rule"] == "cap"
+
+
+def test_generations_count_populations_in_the_default_mode_and_the_cap_in_the_paper_mode():
+    ga = optimize(None, SPACE, GASettings(population=6, generations=15, patience=0), machine=Machine(),
+                  evaluator=Counting(smooth))
+    de = optimize(None, SPACE, GASettings(population=6, generations=15, patience=0, method="de"), machine=Machine(),
+                  evaluator=Counting(smooth))
+    paper = optimize(None, SPACE, GASettings(population=6, generations=15, mode="paper", stall_tolerance=0.0),
+                     machine=Machine(), evaluator=Counting(smooth))
+    assert len(ga.history) == len(de.history) == 15 == ga.termination["populations_evaluated"]
+    assert len(paper.history) == 16 and paper.termination == {"stage": 2, "generation": 15, "reason": paper.termination[
+        "reason"]}
+    one = optimize(None, SPACE, GASettings(population=6, generations=1), machine=Machine(), evaluator=Counting(smooth))
+    assert len(one.history) == 1 and one.evaluations == 6
+
+
+def test_patience_stops_once_the_best_has_not_improved():
+    r = optimize(None, SPACE, GASettings(population=8, generations=60, patience=4, seed=2), machine=Machine(),
+                 evaluator=Counting(lambda d: 100.0 + (d.k < 5200)))
+    best = [g.best_fitness for g in r.history]
+    first = best.index(max(best))
+    assert r.termination["rule"] == "patience" and r.termination["generation"] == first + 4 == len(best) - 1
+
+
+def test_the_same_seed_gives_the_same_result_on_local_and_dask_backends():
+    pytest.importorskip("distributed")
+    from twin import load_model
+    from twin.backend import DaskBackend
+    from twin.metrics import Windows
+    from twin.profiles import SpinProfile
+
+    twin = load_model()
+    space = twin.space()
+    kw = dict(profile=SpinProfile(duration_s=6.0), windows=Windows((0.0, 3.0), (4.0, 6.0)))
+    settings = [GASettings(population=6, generations=3, seed=5), GASettings(population=6, generations=3, seed=5,
+                                                                            method="de")]
+    local = [optimize(twin, space, s, **kw) for s in settings]
+    with DaskBackend(workers=2) as backend:
+        dask = [optimize(twin, space, s, backend=backend, **kw) for s in settings]
+    for a, b in zip(local, dask):
+        assert [g.as_dict() for g in a.history] == [g.as_dict() for g in b.history]
+        assert a.best_design == b.best_design and a.best_metrics == b.best_metrics
