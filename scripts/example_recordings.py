@@ -72,7 +72,7 @@ def _ga(twin, settings):
 def optimization(twin, out: Path, repeat: int) -> str:
     from twin.optimize import GASettings
 
-    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1))
+    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1, mode="paper"))  # README numbers
     history = [g.as_dict() for g in res.history]
     s = timed(repeat, lambda: record_optimization(out / "optimization.rrd", history, best, res.best_metrics, twin,
                                                   GA_WINDOWS, population))
@@ -83,7 +83,8 @@ def nsga2(twin, out: Path, repeat: int) -> str:
     from twin.optimize import OBJECTIVES, GASettings, pareto_mask
 
     objectives = ("transient", "steady")
-    res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives))
+    res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives,
+                                                 mode="paper"))
     # Each generation's front among its living members (one batched evaluation for all of them).
     from twin.design import FIELDS, Design
     designs = [Design.of(FIELDS, row) for d, _ in population for row in d]

@@ -10,6 +10,7 @@ with --ga, next to what `twin optimize --json` found. The tables also go to reco
     .venv/bin/python scripts/paper_grid.py --workers 2          # the same on a local Dask cluster
     .venv/bin/python scripts/paper_grid.py --scheduler tcp://HOST:8786
     .venv/bin/python scripts/paper_grid.py --ga f1.json --ga f2.json --ga f3.json   # compare GA runs
+    .venv/bin/python scripts/paper_grid.py --ga recordings/ga_f3.json --ga recordings/ga_default_f3.json
     .venv/bin/python scripts/paper_grid.py --subset 50 --out /tmp/grid.csv          # a quick try
 """
 
@@ -72,8 +73,8 @@ def _design_text(d) -> str:
     return " ".join(f"{f}={v:.6g}" for f, v in zip(FIELDS, d))
 
 
-def _ga_runs(paths: list[str]) -> dict[str, dict]:
-    """fitness -> what a `twin optimize --json` file says (best design/fitness, evaluations)."""
+def _ga_runs(paths: list[str]) -> dict[str, list[dict]]:
+    """fitness -> what each `twin optimize --json` file for it says (best design/fitness, evaluations)."""
     runs = {}
     for p in paths:
         try:
@@ -82,15 +83,19 @@ def _ga_runs(paths: list[str]) -> dict[str, dict]:
             hist = data["history"]
             best = float(data["best"]["fitness"])
             first = next((h["evaluations"] for h in hist if h["best_fitness"] >= best), data["evaluations"])
-            runs[fit] = {"path": p, "design": Design.from_dict(data["best"]["design"]), "fitness": best,
-                         "evaluations": int(data["evaluations"]), "first_reached": int(first),
-                         "generations": len(hist) - 1, "termination": data.get("termination")}
+            s = data["settings"]
+            label = ("GA paper mode" if s.get("mode", "paper") == "paper" else
+                     "DE" if s.get("method") == "de" else "GA default")
+            runs.setdefault(fit, []).append(
+                {"path": p, "label": label, "design": Design.from_dict(data["best"]["design"]), "fitness": best,
+                 "evaluations": int(data["evaluations"]), "first_reached": int(first),
+                 "generations": len(hist) - 1, "termination": data.get("termination")})
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"--ga {p!r}: not a twin optimize --json result ({e})") from None
     return runs
 
 
-def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str, dict]) -> str:
+def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str, list[dict]]) -> str:
     feasible = (columns["status"] == "ok") & columns["stepping_ok"]
     n, nf = len(columns["index"]), int(feasible.sum())
     presets = ("paper", *_table5())
@@ -126,10 +131,9 @@ def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str
             k = pos_of[gi]
             row(fit, f"Table 5 grid point (row {gi})", [columns[f][k] for f in FIELDS],
                 {c: columns[c][k] for c in sweep_mod.RESULT_KEYS}, best)
-        if fit in ga:
-            g = ga[fit]
+        for g in ga.get(fit, []):
             gm = evaluate(twin, [g["design"]], machine, profile, windows, options)[0]
-            row(fit, f"GA ({g['evaluations']} evaluations, best first at {g['first_reached']})",
+            row(fit, f"{g['label']} ({g['evaluations']} evaluations, best first at {g['first_reached']})",
                 g["design"].as_tuple(), {**gm.as_dict(), "status": gm.status}, best)
     m = printed["paper"]
     lines += ["", f"Original design (PAPER.md section 2): f1 {m.f1:.4f}, f2 {m.f2:.4f}, f3 {m.f3:.4f}, "
@@ -147,7 +151,8 @@ def main(argv=None) -> int:
     p.add_argument("--subset", type=int, metavar="N",
                    help="only N evenly spaced grid rows plus the Table 5 grid points (a quick try)")
     p.add_argument("--ga", action="append", default=[], metavar="JSON",
-                   help="a `twin optimize --json` result to compare (repeatable, one per fitness)")
+                   help="a `twin optimize --json` result to compare (repeatable; several per fitness, e.g. "
+                        "the paper mode and the default)")
     p.add_argument("--no-progress", action="store_true")
     common.add_model_args(p, design=False)
     common.add_profile_args(p)

@@ -1,13 +1,15 @@
 """Reproduce the paper's optimisation (PAPER.md section 3) headless and compare with its Table 5.
 
     python scripts/reproduce_paper.py [--population 50] [--generations 100] [--seed 0] [--machine rig]
-                                      [--out recordings]
+                                      [--mode paper,default] [--out recordings]
 
-Runs the GA for f1, f2 and f3 on the paper's 8-level genotype, evaluates the original design and
-the paper's own Table 5 designs in the twin, and writes recordings/reproduce_paper.{md,json}:
+Runs the GA for f1, f2 and f3 on the paper's 8-level genotype, in each --mode (paper: the paper's
+GA, as before issue 13; default: twin optimize's measured defaults), evaluates the original design
+and the paper's own Table 5 designs in the twin, and writes recordings/reproduce_paper.{md,json}:
 transient max/min, steady amplitudes, f1-f3 and the stepping margin of each, with the GA's
-termination stage, generation and number of designs simulated; and each GA run as
-recordings/ga_f1.json ... (the `twin optimize --json` schema, for scripts/paper_grid.py --ga).
+termination, generations and number of designs simulated; and each GA run as
+recordings/ga_f1.json ... (paper mode) and recordings/ga_default_f1.json ... (the `twin optimize
+--json` schema, for scripts/paper_grid.py --ga).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ def main() -> None:
     ap.add_argument("--generations", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--machine", default=None, help="machine JSON or shipped name (default: rig, as the CLI)")
+    ap.add_argument("--mode", default="paper,default", help="comma list of GA modes to run (default paper,default)")
     ap.add_argument("--out", default="recordings")
     args = ap.parse_args()
     twin = load_model()
@@ -58,19 +61,23 @@ def main() -> None:
     names = ["paper", "paper-f1", "paper-f2", "paper-f3"]
     rows = [{"name": f"{n} (Table {'2' if n == 'paper' else '5'})", "design": PRESETS[n].as_dict(),
              "metrics": m.as_dict()} for n, m in zip(names, evaluate(twin, [PRESETS[n] for n in names], machine))]
-    for fitness in ("f1", "f2", "f3"):
-        settings = GASettings(fitness=fitness, population=args.population, generations=args.generations,
-                              seed=args.seed)
-        t0 = time.perf_counter()
-        res = optimize(twin, space, settings, machine=machine)
-        wall = time.perf_counter() - t0
-        t = res.termination
-        run = (f"stage {t['stage']} at gen {t['generation']}, {res.evaluations} designs, {wall:.0f} s")
-        print(f"{fitness}: {run}", file=sys.stderr, flush=True)
-        rows.append({"name": f"twin GA {fitness}", "design": res.best_design.as_dict(),
-                     "metrics": res.best_metrics.as_dict(), "run": run, "termination": t,
-                     "evaluations": res.evaluations, "wall_s": wall})
-        write_json(out / f"ga_{fitness}.json", res.as_dict() | {"model": twin.where, "wall_s": wall})
+    for mode in (m.strip() for m in args.mode.split(",")):
+        for fitness in ("f1", "f2", "f3"):
+            settings = GASettings(fitness=fitness, population=args.population, generations=args.generations,
+                                  seed=args.seed, mode=mode)
+            t0 = time.perf_counter()
+            res = optimize(twin, space, settings, machine=machine)
+            wall = time.perf_counter() - t0
+            t = res.termination
+            stop = f"stage {t['stage']}" if mode == "paper" else t["rule"]
+            run = (f"{stop} at gen {t['generation']}, {res.evaluations} designs (best first at {res.best_evaluation}),"
+                   f" {wall:.0f} s")
+            print(f"{mode} {fitness}: {run}", file=sys.stderr, flush=True)
+            rows.append({"name": f"twin GA {fitness} ({mode} mode)", "design": res.best_design.as_dict(),
+                         "metrics": res.best_metrics.as_dict(), "run": run, "termination": t, "mode": mode,
+                         "evaluations": res.evaluations, "best_evaluation": res.best_evaluation, "wall_s": wall})
+            name = f"ga_{fitness}.json" if mode == "paper" else f"ga_{mode}_{fitness}.json"
+            write_json(out / name, res.as_dict() | {"model": twin.where, "wall_s": wall})
     text = table(rows)
     atomic_write_text(out / "reproduce_paper.md", text + "\n")
     write_json(out / "reproduce_paper.json", {"settings": vars(args), "machine": machine.as_dict(), "rows": rows})
