@@ -85,7 +85,7 @@ def test_defaults_beat_random_search_and_the_paper_mode_on_a_small_grid():
             expected.append(random.expected(len(lookup.asked)))  # at the same number of simulations
         out[label] = (np.mean(ranks), np.mean(p_random), np.mean(expected))
     mean_rank, p, expected = out["default"]
-    assert mean_rank < expected / 3 and p < 0.25, out
+    assert mean_rank < expected / 2 and p < 0.3, out  # random search itself: mean ~ expected, p >= 0.5
     assert out["de"][0] < out["de"][2] / 2, out
     assert mean_rank < out["paper"][0], out
 

@@ -58,8 +58,8 @@ PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability
                 mutation_probability=0.05, elitism=0)
 PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
 # Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, README "Choosing the optimiser".
-DEFAULT_GA = dict(selection="tournament", crossover="uniform", crossover_probability=0.85, mutation="random",
-                  mutation_probability=0.15, elitism=2)
+DEFAULT_GA = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
+                  mutation_probability=0.2, elitism=1)
 DEFAULT_STOP = dict(patience=30)
 DEFAULT_DE = dict(de_strategy="best1bin", de_mutation=(0.5, 1.0), de_recombination=0.7)
 GA_KNOBS = tuple(PAPER_GA)
