@@ -181,18 +181,18 @@ def tuning_configs() -> list[Config]:
     return out
 
 
-def tune_table(tune: dict[str, dict[str, dict]]) -> str:
-    """The settings grid over all grids, best first: most runs in the top 10, then the worst median rank."""
-    grids = list(tune)
-    labels = list(tune[grids[0]])
-    key = {c: (-sum(tune[g][c]["top10"] for g in grids), max(tune[g][c]["median_rank"] for g in grids),
-               sum(tune[g][c]["worst_rank"] for g in grids)) for c in labels}
+def combined_table(results: dict[str, dict[str, dict]], sort: bool) -> str:
+    """Each configuration on every grid: median / worst rank / runs in the top 10 / unique designs. sort:
+    best first (most runs in the top 10 over all grids, then the worst median rank)."""
+    grids = list(results)
+    labels = list(results[grids[0]])
+    key = {c: (-sum(results[g][c]["top10"] for g in grids), max(results[g][c]["median_rank"] for g in grids),
+               sum(results[g][c]["worst_rank"] for g in grids)) for c in labels}
     head = "| configuration | " + " | ".join(f"{g}: median / worst / top 10 / unique" for g in grids) + " |"
-    lines = [f"Settings grid ({len(labels)} configurations, best first: most runs in the top 10, then the worst "
-             f"median):", "", head, "|---|" + "---|" * len(grids)]
-    for c in sorted(labels, key=key.get):
-        cells = [f"{tune[g][c]['median_rank']:g} / {tune[g][c]['worst_rank']} / {tune[g][c]['top10']}/"
-                 f"{tune[g][c]['runs']} / {tune[g][c]['unique_mean']:.0f}" for g in grids]
+    lines = [head, "|---|" + "---|" * len(grids)]
+    for c in sorted(labels, key=key.get) if sort else labels:
+        cells = [f"{results[g][c]['median_rank']:g} / {results[g][c]['worst_rank']} / {results[g][c]['top10']}/"
+                 f"{results[g][c]['runs']} / {results[g][c]['unique_mean']:.0f}" for g in grids]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -279,8 +279,10 @@ def main(argv=None) -> int:
     if args.truth_only:
         return 0
     if tune:
-        report += [tune_table(tune), ""]
+        report += [f"Settings grid ({len(next(iter(tune.values())))} configurations), best first: most runs in the "
+                   f"top 10, then the worst median rank:", "", combined_table(tune, sort=True), ""]
     else:
+        report += ["All grids:", "", combined_table({g: d["table"] for g, d in data.items()}, sort=False), ""]
         n_max = max(len(r["curve"]) for c in curves.values() for runs in c["runs"].values() for r in runs)
         figure(out / f"{stem}.png", curves, n_max)
     text = "\n".join(report)

@@ -4,6 +4,7 @@ the best design ever evaluated, generations as users read them, DE, and local = 
 import hashlib
 import itertools
 import json
+import math
 from fractions import Fraction
 from pathlib import Path
 
@@ -91,6 +92,8 @@ def test_defaults_beat_random_search_and_the_paper_mode_on_a_small_grid():
 
 
 def test_random_search_rank_is_exact_against_enumeration():
+    """The closed form against every possible draw of a small grid; and on a 4,096-design grid, against
+    the exact integer binomials."""
     fitness = np.array([0.0, 5.0, 3.0, 3.0, 0.0, 7.0, 1.0, 0.0])  # 5 feasible, one tie; rank 6 = none drawn
     ranking = Ranking(fitness)
     assert ranking.rank.tolist() == [6, 2, 3, 3, 6, 1, 5, 6]
@@ -98,11 +101,16 @@ def test_random_search_rank_is_exact_against_enumeration():
     for n in range(len(fitness) + 1):
         best = [min(ranking.rank[list(s)], default=6) for s in itertools.combinations(range(8), n)]
         exact = Fraction(sum(best), len(best))
-        assert rs.expected(n) == pytest.approx(float(exact), rel=1e-15, abs=1e-15)
+        assert rs.expected(n) == pytest.approx(float(exact), rel=1e-12)
         for r in range(1, 7):
-            assert rs.at_least_as_good(n, r) == pytest.approx(sum(b <= r for b in best) / len(best), abs=1e-15)
+            assert rs.at_least_as_good(n, r) == pytest.approx(sum(b <= r for b in best) / len(best), abs=1e-12)
         cdf = np.cumsum([sum(b == r for b in best) for r in range(1, 7)]) / len(best)
         assert rs.median(n) == 1 + int(np.flatnonzero(cdf >= 0.5)[0])
+    big = RandomSearch(Ranking(fitness_column(synthetic_grid(), "f3")))
+    m = np.searchsorted(big._ranks, np.arange(1, big.F + 2), side="left")
+    for n in (1, 161, 4000):
+        exact = [math.comb(big.N - int(k), n) / math.comb(big.N, n) for k in m]
+        assert big.survival(n) == pytest.approx(exact, rel=1e-9, abs=1e-300)
 
 
 def rugged(d):

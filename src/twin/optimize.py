@@ -7,7 +7,7 @@ design once (a cache keyed by the exact design), and the rules are applied here:
 (stepping constraint violated, or a diverged run) score 0, the lowest fitness there is.
 
 Two modes:
-- default: tournament selection, uniform crossover, elitism; `generations` populations are
+- default: tournament selection, single-point crossover, mutation 0.2, elitism 1; `generations` populations are
   evaluated (the initial one included); the run stops early when the best design has not
   improved for `patience` generations; the result is the best design ever evaluated.
 - paper: roulette wheel, single-point crossover, no elitism, the paper's two-stage termination;
@@ -308,7 +308,6 @@ class _Run:
         self.best_gen = 0  # the generation that last improved best_all
         self.stall = 0
         self.stopped_at: int | None = None
-        self.converged_at: int | None = None  # DE: scipy found the population converged
 
     # -- evaluation ------------------------------------------------------------------------------
     def metrics_of(self, designs: list[Design]) -> list[Metrics]:
@@ -451,13 +450,12 @@ class _Run:
             self.record_rows(gen, values(intermediate_result.population))
             return self.should_stop(gen)
 
+        # scipy's own stop (std of the energies <= atol + tol |mean|) is off: a wholly dead or collapsed
+        # population has equal energies; the cap and `patience` stop a run, as they do the GA.
         differential_evolution(energies, bounds, strategy=s.de_strategy, maxiter=s.last_generation, tol=0.0,
-                               atol=0.0, mutation=s.de_mutation, recombination=s.de_recombination, rng=s.seed,
+                               atol=-1.0, mutation=s.de_mutation, recombination=s.de_recombination, rng=s.seed,
                                callback=callback, polish=False, init=init, updating="deferred", vectorized=True,
                                integrality=[lv is not None for lv in levels])
-        gen = self.history[-1].generation
-        if self.stopped_at is None and gen < s.last_generation:
-            self.converged_at = gen
 
     # -- checkpoints -------------------------------------------------------------------------------
     def checkpoint(self, path: str | Path) -> None:
@@ -508,8 +506,6 @@ class _Run:
         gen = self.history[-1].generation if self.history else 0
         if self.stopped_at is not None:
             rule, reason = "patience", f"the best design did not improve for {s.patience} generations"
-        elif self.converged_at is not None:
-            rule, reason = "converged", "differential evolution converged: every member has the same fitness"
         elif gen >= s.last_generation:
             rule, reason = "cap", "generation cap reached"
         else:

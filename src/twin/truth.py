@@ -9,9 +9,9 @@ the order in which designs were asked for, so "best after n simulations" can be 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
+from scipy.special import gammaln
 
 from twin.design import Design
 from twin.errors import InputError
@@ -102,8 +102,8 @@ class RandomSearch:
     """Random search's exact rank: n distinct designs drawn uniformly without replacement from the N of
     the grid; its result is the best feasible design drawn (rank F + 1 when none is feasible).
 
-    P(R >= r) = C(N - m_r, n) / C(N, n), m_r = the number of designs ranked better than r; closed
-    form, in exact integer arithmetic, no sampling.
+    P(R >= r) = C(N - m_r, n) / C(N, n), m_r = the number of designs ranked better than r: the
+    closed form (log-gamma, to ~1e-12 relative), no sampling.
     """
 
     def __init__(self, ranking: Ranking):
@@ -115,9 +115,11 @@ class RandomSearch:
         """P(R >= r) for r = 1 .. F + 1 (index r - 1)."""
         if not 0 <= n <= self.N:
             raise InputError(f"random search draws 0..{self.N} designs, got {n}")
-        total = math.comb(self.N, n)
         m = np.searchsorted(self._ranks, np.arange(1, self.F + 2), side="left")  # ranked better than r
-        return np.array([math.comb(self.N - int(k), n) / total for k in m])
+        rest = self.N - m  # designs not ranked better than r; C(rest, n) = 0 when rest < n
+        log_c = gammaln(rest + 1.0) - gammaln(np.maximum(rest - n, 0) + 1.0) - gammaln(n + 1.0)
+        log_total = gammaln(self.N + 1.0) - gammaln(self.N - n + 1.0) - gammaln(n + 1.0)
+        return np.where(rest >= n, np.exp(log_c - log_total), 0.0)
 
     def expected(self, n: int) -> float:
         return float(self.survival(n).sum())
