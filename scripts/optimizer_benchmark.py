@@ -5,6 +5,7 @@ small enough to simulate every design once.
     .venv/bin/python scripts/optimizer_benchmark.py --truth-only        # just the grids' truth
     .venv/bin/python scripts/optimizer_benchmark.py --grid washer2d-rig-900 --seeds 8
     .venv/bin/python scripts/optimizer_benchmark.py --tune --seeds 16 --grid washer2d-rig-900 --grid washer2d-rig-1200
+    .venv/bin/python scripts/optimizer_benchmark.py --patience --generations 100 --seeds 16
 
 Each grid's truth is computed once with twin.sweep.run_sweep (resumable) into
 recordings/optbench_GRID.csv; every optimiser run then uses twin.truth.Lookup as its evaluator,
@@ -12,7 +13,8 @@ so the whole benchmark costs no further simulation. Budget = unique designs simu
 rank is the place of its returned design among the grid's feasible designs (1 = the optimum; a
 dead design ranks last). Random search is the floor, by its exact rank distribution
 (twin.truth.RandomSearch), at each run's own number of simulations. Writes
-recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json}).
+recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json};
+--patience: recordings/optimizer_patience.{md,json}).
 
 Grids: the paper's six genes at 4 levels each over the paper's ranges (4^6 = 4,096 designs) on
 washer2d with the rig machine at 900 rpm (the issue's grid) and at 1200 rpm, which chose the
@@ -159,6 +161,10 @@ TABLE = (
 )
 
 
+# The stop rule: the defaults with several patience values (0: to the cap).
+PATIENCE = tuple(Config(f"{m} defaults, patience {p}", {"patience": p} | ({"method": "de"} if m == "DE" else {}))
+                 for m in ("GA", "DE") for p in (5, 10, 20, 30, 50, 0))
+
 # The figure's methods, run to the cap: the curve is the best design simulated so far.
 CURVES = (("paper GA (to the cap, no stage-1 stop)", {"mode": "paper", "stall_tolerance": 0.0}),
           ("GA defaults", {"patience": 0}), ("DE defaults", {"method": "de", "patience": 0}))
@@ -236,6 +242,9 @@ def main(argv=None) -> int:
     p.add_argument("--tune", action="store_true",
                    help="instead of the table: the settings grid the defaults were chosen from "
                         "(recordings/optimizer_tuning.{md,json})")
+    p.add_argument("--patience", action="store_true",
+                   help="instead of the table: the default GA and DE for several --patience values at "
+                        "--generations (recordings/optimizer_patience.{md,json})")
     p.add_argument("--truth-only", action="store_true", help="compute the grids' truth and stop")
     p.add_argument("--truth-dir", default=str(ROOT / "recordings"), help="folder of the grids' truth (cached)")
     p.add_argument("--out", default=str(ROOT / "recordings"), help="folder for the report")
@@ -243,7 +252,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = range(args.seeds)
-    stem = "optimizer_tuning" if args.tune else "optimizer_benchmark"
+    stem = "optimizer_tuning" if args.tune else "optimizer_patience" if args.patience else "optimizer_benchmark"
     report = [f"`python scripts/optimizer_benchmark.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
               f" — population {args.population}, generations {args.generations} (each mode's meaning), seeds 0-"
               f"{args.seeds - 1}; rank = place of the returned design among the grid's feasible designs.", ""]
@@ -262,8 +271,9 @@ def main(argv=None) -> int:
             return {c.label: run_config(columns, space, machine, ranking, c, args.population, generations, seeds)
                     for c in configs}
 
-        if args.tune:
-            tune[name] = {label: summary(r, rs) for label, r in runs(tuning_configs()).items()}
+        if args.tune or args.patience:
+            configs = tuning_configs() if args.tune else PATIENCE
+            tune[name] = {label: summary(r, rs) for label, r in runs(configs).items()}
             data[name] = tune[name]
         else:
             report += [f"### {name}: {total:,} designs, {ranking.feasible:,} feasible, f3 "
@@ -278,7 +288,9 @@ def main(argv=None) -> int:
         print(f"{name}: benchmark in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     if args.truth_only:
         return 0
-    if tune:
+    if args.patience:
+        report += [combined_table(tune, sort=False), ""]
+    elif tune:
         report += [f"Settings grid ({len(next(iter(tune.values())))} configurations), best first: most runs in the "
                    f"top 10, then the worst median rank:", "", combined_table(tune, sort=True), ""]
     else:

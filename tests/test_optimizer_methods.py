@@ -170,3 +170,14 @@ def test_the_same_seed_gives_the_same_result_on_local_and_dask_backends():
     for a, b in zip(local, dask):
         assert [g.as_dict() for g in a.history] == [g.as_dict() for g in b.history]
         assert a.best_design == b.best_design and a.best_metrics == b.best_metrics
+
+
+@pytest.mark.parametrize("method", ["ga", "de"])
+def test_a_wholly_dead_start_keeps_searching(method):
+    """Dead members score 0 (DE: energy 0, its penalty); equal energies must not end a DE run."""
+    alive = lambda d: d.k > 7000 and d.c > 350  # noqa: E731  (1 in 16 designs)
+    ev = Counting(smooth, dead=lambda d: not alive(d))
+    r = optimize(None, SPACE, GASettings(population=6, generations=40, seed=1, method=method, patience=0),
+                 machine=Machine(), evaluator=ev)
+    assert r.history[0].dead == 6 and len(r.history) == 40
+    assert alive(r.best_design) and r.best_fitness > 0
