@@ -9,9 +9,10 @@ small enough to simulate every design once.
 
 Each grid's truth is computed once with twin.sweep.run_sweep (resumable) into
 recordings/optbench_GRID.csv; every optimiser run then uses twin.truth.Lookup as its evaluator,
-so the whole benchmark costs no further simulation. Budget = unique designs simulated. A run's
-rank is the place of its returned design among the grid's feasible designs (1 = the optimum; a
-dead design ranks last). Random search is the floor, by its exact rank distribution
+so the whole benchmark costs no further simulation. Every run gets the same population x
+generations; what it costs is the unique designs it simulated, reported beside it. A run's rank
+is the place of its returned design among the grid's feasible designs (1 = the optimum; a dead
+design ranks last). Random search is the floor, by its exact rank distribution
 (twin.truth.RandomSearch), at each run's own number of simulations. Writes
 recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json};
 --patience: recordings/optimizer_patience.{md,json}).
@@ -34,12 +35,11 @@ import numpy as np
 from twin import load_model
 from twin import sweep as sweep_mod
 from twin.cli.common import default_machine
-from twin.machine import Machine
 from twin.metrics import Windows
 from twin.optimize import GASettings, optimize
 from twin.output import atomic_write_text, write_json
 from twin.profiles import SpinProfile
-from twin.space import PAPER_LEVELS, DesignSpace, Gene
+from twin.space import DesignSpace, Gene
 from twin.truth import Lookup, RandomSearch, Ranking, fitness_column
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,35 +47,26 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @dataclasses.dataclass(frozen=True)
 class Grid:
-    """A reduced design grid on one model, machine and spin speed."""
+    """A reduced design grid on one model, machine and spin speed: every variable the model declares at
+    `levels` evenly spaced levels over its declared range (washer2d: the paper's ranges)."""
 
     name: str
     model: str
     machine: str | None  # None: the CLI default (rig on the shipped models)
     rpm: float
-    levels: dict[str, int]  # gene -> number of evenly spaced levels over its range (0: the model's own levels)
-    paper_ranges: bool = True  # ranges from the paper's 8 levels (washer2d) or from the model's declaration
+    levels: int = 4
 
     def space(self, twin) -> DesignSpace:
-        base = twin.design
-        genes = []
-        for g in twin.space().genes:
-            n = self.levels.get(g.name)
-            if n is None:
-                continue
-            lo, hi = (PAPER_LEVELS[g.name][0], PAPER_LEVELS[g.name][-1]) if self.paper_ranges else (g.low, g.high)
-            lv = g.levels if n == 0 else tuple(np.linspace(lo, hi, n))
-            genes.append(Gene(g.name, min(lv), max(lv), tuple(lv)))
-        return DesignSpace(tuple(genes), base, self.name)
+        genes = tuple(Gene(g.name, g.low, g.high, tuple(np.linspace(g.low, g.high, self.levels)))
+                      for g in twin.space().genes)
+        return DesignSpace(genes, twin.design, self.name)
 
 
 GRIDS = {
     g.name: g for g in (
-        Grid("washer2d-rig-900", "washer2d", None, 900.0, dict.fromkeys(("k", "c", "xs", "zs", "xd", "zd"), 4)),
-        Grid("washer2d-rig-1200", "washer2d", None, 1200.0, dict.fromkeys(("k", "c", "xs", "zs", "xd", "zd"), 4)),
-        # held out: not used to choose the defaults, only to check them
-        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0,
-             dict.fromkeys(("k", "c", "xs", "zs", "xd", "zd"), 4)),
+        Grid("washer2d-rig-900", "washer2d", None, 900.0),
+        Grid("washer2d-rig-1200", "washer2d", None, 1200.0),
+        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0),  # held out: only checks the defaults
     )
 }
 
@@ -171,7 +162,7 @@ CURVES = (("paper GA (to the cap, no stage-1 stop)", {"mode": "paper", "stall_to
 
 
 def tuning_configs() -> list[Config]:
-    """The GA settings grid the defaults were chosen from."""
+    """The settings grid the defaults were chosen from: GA selection, elitism, crossover, mutation; DE strategy, F, CR."""
     out = []
     for sel in ("tournament", "rank"):
         for elit in (1, 2, 4):

@@ -1,14 +1,16 @@
 """Provenance of paper_ga_1f8e151.json: run once at commit 1f8e151 (before issue 13), when GASettings()
-meant the paper GA. Not a test; kept so the recorded values can be traced (the paper mode must reproduce them)."""
+meant the paper GA (re-run today it would need GASettings(mode="paper", ...) and --mode paper). Not a test;
+kept so the recorded values can be traced: the paper mode must reproduce them (tests/test_optimizer_methods.py)."""
 import hashlib, json, subprocess, sys, tempfile
 from pathlib import Path
-sys.path.insert(0, "/work/wt13/tests")
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tests"))
 from test_optimize import Counting, smooth, SPACE
 from twin.optimize import GASettings, optimize
 from twin.machine import Machine
 from twin.cli import main
 
-commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd="/work/wt13").stdout.strip()
+commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
 out = {"commit": commit, "synthetic": [], "cli": []}
 dead = lambda d: d.k > 6000
 cases = [
@@ -35,5 +37,5 @@ with tempfile.TemporaryDirectory() as d:
     assert main([*args, "--json", str(j)]) == 0
     r = json.loads(j.read_text())
     out["cli"].append({"argv": args, "result": {k: r[k] for k in ("best", "history", "termination", "evaluations", "settings")}})
-Path("/work/wt13/tests/data/paper_ga_1f8e151.json").write_text(json.dumps(out, indent=1) + "\n")
+(ROOT / "tests" / "data" / "paper_ga_1f8e151.json").write_text(json.dumps(out, indent=1) + "\n")
 print("ok", [s["termination"] for s in out["synthetic"]], out["cli"][0]["result"]["termination"])
