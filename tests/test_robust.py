@@ -241,7 +241,7 @@ def test_a_load_set_run_resumes_from_its_checkpoint_and_refuses_other_loads(twin
     f.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1200\n')
     ls = loads_mod.load(f)
     machine = M.load(twin2d.where.replace("washer2d.xml", "rig.json"), base=twin2d.machine)
-    settings = GASettings(population=4, generations=3, seed=1, stall_tolerance=0.0)
+    settings = GASettings(population=4, generations=3, seed=1, mode="paper", stall_tolerance=0.0)
     ev = Evaluator(twin2d, machine, SHORT, WINDOWS, SimOptions(), loads=ls)
     full = optimize(twin2d, space_mod.paper(), settings, machine, SHORT, WINDOWS, evaluator=ev)
     ckpt = tmp_path / "ga.ckpt"
