@@ -15,7 +15,8 @@ again). Then it writes OUT/robust_study.{md,json} and docs/robust_envelopes.png.
   3. the profile lever alone: ramp time constant and plateau searched for a fixed suspension
      (the original and the robust one), transient window over the whole spin-up (0:10 s);
   4. the envelopes (unbalance x top speed) of the original and the robust design;
-  5. what the step check costs outside the validated step envelope (1600 rpm; the light load).
+  5. what the step check costs outside the validated step envelope at the models' 5 ms (1200 rpm;
+     the light load), against 900 rpm inside it.
 """
 
 from __future__ import annotations
@@ -36,10 +37,10 @@ from twin.output import atomic_write_text, write_json
 
 TORQUE_NM = 30.0  # estimate of a washer drive's torque at the drum (the paper's ramp needs 18-25 N m here)
 LOADS = "loads"
-GA = ["--fitness", "f3", "--selection", "rws", "--crossover", "single_point", "--crossover-probability", "0.85",
-      "--mutation", "random", "--mutation-probability", "0.05", "--elitism", "0", "--stall-tolerance", "0.01",
-      "--stall-generations", "5", "--seed", "0"]
-MACHINE = ["--set", f"motor_torque_limit_Nm={TORQUE_NM:g}"]
+GA = ["--fitness", "f3", "--seed", "0"]  # twin optimize's defaults (scripts/optimizer_benchmark.py)
+# 3.5 ms keeps every load case (up to 1360 rpm) inside the validated step envelope (docs/accuracy.md):
+# at the models' 5 ms, 1200 rpm runs would each be repeated at half the step.
+MACHINE = ["--set", f"motor_torque_limit_Nm={TORQUE_NM:g}", "--dt", "0.0035"]
 PROFILE_GENES = "tau_s=0.8:3,plateau_rpm=100:600,plateau_s=0:6"
 WHOLE_SPIN_UP = ["--transient", "0:10"]
 ROOT = Path(__file__).resolve().parent.parent
@@ -119,9 +120,10 @@ def envelope_grid(path: Path):
 
 
 def step_check_cost(n: int = 12) -> dict:
-    """Seconds for n designs at 1200 rpm (inside the validated step envelope), at 1600 rpm and with
-    the light case's 0.3 kg at 900 rpm (both outside: the spin number, and the servo number of a
-    drum with less inertia; every ok run is repeated at half the step), with the statuses."""
+    """Seconds for n designs at the models' own 5 ms: at 900 rpm (inside the validated step
+    envelope), at 1200 rpm and with the light case's 0.3 kg at 900 rpm (outside: the spin number,
+    and the servo number of a drum with less inertia; every ok run is repeated at half the step),
+    with the statuses, checked (auto) and not (never)."""
     from twin import SpinProfile, load_model
     from twin.cli.common import default_machine
     from twin.evaluate import evaluate
@@ -134,7 +136,7 @@ def step_check_cost(n: int = 12) -> dict:
     from twin.simulation import step_numbers
 
     out = {}
-    for label, rpm, mu in (("1200 rpm", 1200, None), ("1600 rpm", 1600, None), ("0.3 kg, 900 rpm", 900, 0.3)):
+    for label, rpm, mu in (("900 rpm", 900, None), ("1200 rpm", 1200, None), ("0.3 kg, 900 rpm", 900, 0.3)):
         m = machine if mu is None else machine.replace(unbalance_mass_kg=mu)
         numbers = step_numbers(model.compile(designs[0], m), SpinProfile(rpm=rpm), model)
         for check in ("auto", "never"):
@@ -244,8 +246,11 @@ def main() -> None:
     for name in ("original", "robust"):
         md.append(f"| {name} | " + " | ".join("-" if t is None else f"{t:.0f}" for t in envs[name].max_safe_rpm)
                   + " |")
-    md += ["", "Step check outside the validated envelope (12 designs, 12 s at RK4 5 ms; envelope: spin <= 0.74, "
-           "servo <= 1.5):", "",
+    from twin.simulation import ENVELOPE
+
+    env = ENVELOPE["rk4"]
+    md += ["", f"Step check outside the validated envelope (12 designs, 12 s at RK4 5 ms; envelope: spin <= "
+           f"{env['spin']:g}, servo <= {env['servo']:g}, suspension <= {env['suspension']:g}):", "",
            "| run | spin number | servo number | check | seconds | statuses |", "|---|---|---|---|---|---|"]
     for key, v in cost.items():
         label, check = key.split("|")
