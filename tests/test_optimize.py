@@ -279,3 +279,11 @@ def test_a_diverged_resonance_sweep_is_an_error_not_a_result(twin_model):
     # A 50 ms step makes the drum servo unstable under RK4 (kv dt / I = 15 > 2.8): the sweep diverges.
     with pytest.raises(DivergedError, match="sweep diverged"):
         sweep_resonances(twin_model, sweep_s=20.0, options=SimOptions(timestep_s=0.05))
+
+
+def test_options_given_with_resume_are_refused_not_ignored(tmp_path, capsys):
+    from twin.cli import main
+
+    assert main(["optimize", "--resume", str(tmp_path / "ga.ckpt"), "--population", "8", "--set", "k=5200"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--population, --set would be ignored" in err[0]

@@ -182,7 +182,28 @@ def _summary(result) -> str:
     return "\n".join(lines)
 
 
+# What a resumed run may still be told: where its results go and where it runs. Everything else
+# (model, design, machine, profile, windows, integration, GA settings) is the checkpoint's.
+RESUME_OPTIONS = {"json", "export", "pareto", "record", "spawn", "checkpoint", "resume", "quiet", "backend",
+                  "scheduler", "workers", "chunk", "threads", "loads", "aggregate", "run", "command"}
+
+
+def _check_resume(args) -> None:
+    """--resume continues the checkpoint's run: an option that would change it is refused, not ignored."""
+    from twin.cli import build_parser
+
+    defaults = vars(build_parser().parse_args(["optimize"]))
+    given = [k for k, v in vars(args).items()
+             if k not in RESUME_OPTIONS and not k.startswith("_") and k in defaults and v != defaults[k]]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise InputError(f"--resume continues the checkpoint's run with its own model, design, machine, profile and "
+                         f"settings; {flags} would be ignored: leave {'it' if len(given) == 1 else 'them'} out")
+
+
 def run(args) -> int:
+    if args.resume:
+        _check_resume(args)
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     for path, what in ((args.json, "--json"), (args.export, "--export"), (args.pareto, "--pareto"),
