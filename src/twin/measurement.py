@@ -50,9 +50,12 @@ SPIKE_WINDOW_S = 1.0  # ... the local scale: a moving MAD over 1 s
 SPIKE_FLOOR_QUANTA = 0.5  # ... at least half a quantisation step (so 4 steps at SPIKE_K = 8)
 SPIKE_FLOOR_REL = 1e-3  # ... and 1e-3 of the axis's spread (a noiseless record has a scale of 0)
 MAX_SPIKE_FRACTION = 0.01  # --despike mends at most 1 % of the samples; more is not a glitch
+PULSE_OVER_STEP = 1.25  # a spike or burst no taller than 1.25 x the record's largest step is the machine's own
+MIN_DAMAGE_M_S2 = 1.0  # ... and one departing by 1 m/s^2 (0.1 g) or less is no damage
 FLOAT_REL = 1e-8  # differences below 1e-8 of the largest |value| are the CSV's decimal rounding
 CLIP_MIN_SAMPLES = 3  # flat-top samples at one extreme that make a record clipped
 CLIP_MIN_LEVELS = 10  # ... when that extreme lies at least 10 quanta from the axis's median
+CLIP_NOISE_K = 4.0  # ... and is entered and left by steps 4 noise RMS beyond what a smooth crest allows
 RANGE_TOLERANCE = 1e-3  # --range: a sample within 0.1 % of full scale (or a quantum) sits at it
 
 
@@ -249,8 +252,17 @@ def spike_floor(x: np.ndarray) -> float:
                FLOAT_REL * max(1.0, float(np.max(np.abs(x)))))
 
 
-def _axis_spikes(t: np.ndarray, x: np.ndarray) -> signals.Spikes:
+def axis_spikes(t: np.ndarray, x: np.ndarray) -> signals.Spikes:
+    """What signals.find_spikes flags on one axis with the record checks' settings."""
     return signals.find_spikes(t, x, SPIKE_K, SPIKE_WINDOW_S, spike_floor(x))
+
+
+def pulse_allowance(spikes: list[signals.Spikes]) -> float:
+    """How far (m/s^2) a spike or burst may depart and still be the machine's own: PULSE_OVER_STEP
+    times the largest step on any axis, at least MIN_DAMAGE_M_S2. A force that changes at once
+    steps the acceleration: a friction damper by 2F/m at each reversal, and one that sticks for
+    a sample or two makes a pulse no taller than that swing (the README's "Damaged records")."""
+    return max(MIN_DAMAGE_M_S2, PULSE_OVER_STEP * max((h for sp in spikes for h in sp.step_heights), default=0.0))
 
 
 def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | None, name: str,
@@ -275,11 +287,12 @@ def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | N
                 found.append(f"{at.size} sample(s) at {_levels(sign * full)}, the full scale, from t = {t[at[0]]:.6g} s")
         return found
     med = float(np.median(x[keep]))
+    noise = signals.noise_scale(t, x)
     for sign in (1, -1):
         level = sign * float(np.max(sign * x[keep]))
         if sign * (level - med) <= max(CLIP_MIN_LEVELS * q, FLOAT_REL * scale):
             continue  # the axis barely moves: a repeated extreme there is quantisation, not saturation
-        idx = signals.flat_tops(x, level, tol, max(q, 2 * tol))
+        idx = signals.flat_tops(x, level, tol, max(q, 2 * tol), CLIP_NOISE_K * noise)
         if idx.size >= CLIP_MIN_SAMPLES:
             found.append(f"{idx.size} samples in flat tops at {_levels(level)}, from t = {t[idx[0]]:.6g} s")
     return found
@@ -299,6 +312,8 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
     spikes   single samples far from their neighbours (signals.find_spikes, SPIKE_K local noise
              scales): refused, or with despike replaced by their neighbours' cubic prediction (and
              listed); stretches of outliers that are not single samples are refused either way.
+             Steps (a force changing at once) are kept, and so are spikes and stretches no taller
+             than :func:`pulse_allowance` (a friction damper sticking); both are listed.
 
     Returns (acc, checks): acc with any spikes mended, checks what each check saw (for the output).
     Raises InputError with one line naming the problem and what to do.
@@ -308,7 +323,9 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
     checks = {"units": _units_check(acc, units, where)}
     if t.size < 5:
         return acc, {**checks, "clipping": "not checked (too few samples)", "spikes": "not checked"}
-    spikes = [_axis_spikes(t, acc[:, j]) for j in range(3)]
+    spikes = [axis_spikes(t, acc[:, j]) for j in range(3)]
+    allowed = pulse_allowance(spikes)
+    spikes = [sp.taller_than(allowed) for sp in spikes]
     clipped = []
     for j, name in enumerate(COLUMNS):
         keep = np.ones(t.size, bool)
@@ -324,12 +341,20 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
         if spikes[j].bursts:
             a, b = spikes[j].bursts[0]
             raise InputError(f"{where}: {name} has outliers from t = {t[a]:.6g} to {t[b]:.6g} s that are not "
-                             f"single samples nor a step (a burst; {len(spikes[j].bursts)} such stretch(es)); "
-                             f"--despike mends only isolated spikes: repair or cut the record")
+                             f"single samples nor a step (a burst departing by {spikes[j].burst_peaks[0]:.4g} m/s^2, "
+                             f"more than the {allowed:.4g} m/s^2 a short pulse of this record may; "
+                             f"{len(spikes[j].bursts)} such stretch(es)); --despike mends only isolated spikes: "
+                             f"repair or cut the record")
     steps = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.steps)
     if steps:
         checks["steps"] = (f"{len(steps)} sudden change(s) of level kept as they are (a force changing at once, "
-                           f"such as the motor switched off), the first on {steps[0][1]} at t = {t[steps[0][0]]:.6g} s")
+                           f"such as the motor switched off or a friction damper reversing), the first on "
+                           f"{steps[0][1]} at t = {t[steps[0][0]]:.6g} s")
+    pulses = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.pulses)
+    if pulses:
+        checks["pulses"] = (f"{len(pulses)} short pulse(s) no taller than {allowed:.4g} m/s^2 ({PULSE_OVER_STEP:g} x the "
+                            f"largest step, at least {MIN_DAMAGE_M_S2:g}) kept as they are (a friction damper sticking "
+                            f"for a sample or two), the first on {pulses[0][1]} at t = {t[pulses[0][0]]:.6g} s")
     n = sum(sp.index.size for sp in spikes)
     if not n:
         checks["spikes"] = "none"

@@ -383,6 +383,14 @@ def neighbour_prediction(t, x) -> tuple[np.ndarray, np.ndarray]:
     return pred, np.sqrt(1.0 + np.sum(w ** 2, axis=1))
 
 
+def noise_scale(t, x) -> float:
+    """A robust RMS of the noise on x's samples: 1.4826 times the median |departure| from the
+    neighbours' cubic over its noise gain (:func:`neighbour_prediction`). A smooth signal's own
+    departure counts in it (0.16 % of a sine's amplitude at 20 samples per period)."""
+    pred, gain = neighbour_prediction(t, x)
+    return float(1.4826 * np.median(np.abs(np.asarray(x, float) - pred) / gain))
+
+
 SPIKE_SHAPE = np.array([1, -4, 6, -4, 1]) / 6.0  # the departure a unit spike leaves at i-2 .. i+2
 STEP_SHAPE = np.array([1, -3, 3, -1]) / 6.0  # ... a unit step between i-1 and i, at i-2 .. i+1
 SPIKE_OVER_STEP = 2.0  # a spike must fit the departures at least twice as well as a step
@@ -395,8 +403,10 @@ class Spikes:
     index: isolated spikes (one bad sample: the departures around it are a spike's, SPIKE_SHAPE);
     value, predicted: the sample and its neighbours' cubic prediction; ratio: its departure over the
     detection threshold (> 1); steps: the first sample after each sudden change of level (STEP_SHAPE,
-    a force that changes at once, such as a motor switched off: real, not damage); bursts: (first,
-    last) index of each flagged stretch that is neither (several bad samples in a row, and the like).
+    a force that changes at once, such as a motor switched off: real, not damage), step_heights
+    their sizes (least squares, > 0); bursts: (first, last) index of each flagged stretch that is
+    neither (several bad samples in a row, and the like), burst_peaks their largest |departure|;
+    pulses: the first flagged index of each spike or burst that :meth:`taller_than` let pass.
     """
 
     index: np.ndarray
@@ -405,6 +415,20 @@ class Spikes:
     ratio: np.ndarray
     steps: tuple[int, ...]
     bursts: tuple[tuple[int, int], ...]
+    step_heights: tuple[float, ...] = ()
+    burst_peaks: tuple[float, ...] = ()
+    pulses: tuple[int, ...] = ()
+
+    def taller_than(self, height: float) -> Spikes:
+        """Only the spikes and bursts departing by more than height; the others become pulses."""
+        tall = np.abs(self.value - self.predicted) > height
+        keep = [i for i, p in enumerate(self.burst_peaks) if p > height]
+        pulses = [int(i) for i in self.index[~tall]] + [self.bursts[i][0] for i in range(len(self.bursts)) if i not in keep]
+        return dataclasses.replace(self, index=self.index[tall], value=self.value[tall],
+                                   predicted=self.predicted[tall], ratio=self.ratio[tall],
+                                   bursts=tuple(self.bursts[i] for i in keep),
+                                   burst_peaks=tuple(self.burst_peaks[i] for i in keep),
+                                   pulses=tuple(sorted(self.pulses + tuple(pulses))))
 
 
 def spike_ratio(t, x, k: float, window_s: float, floor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -447,7 +471,7 @@ def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
     ratio, thr, pred = spike_ratio(t, x, k, window_s, floor)
     d = x - pred
     flagged = np.flatnonzero(ratio > 1.0)
-    iso, steps, bursts = [], [], []
+    iso, steps, heights, bursts, peaks = [], [], [], [], []
     groups = np.split(flagged, np.flatnonzero(np.diff(flagged) > 4) + 1) if flagged.size else []
     for g in groups:
         c = int(g[np.argmax(ratio[g])])
@@ -457,28 +481,31 @@ def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
             tmpl = np.zeros(hi - lo)
             i0, i1 = max(start, lo), min(start + shape.size, hi)
             tmpl[i0 - lo:i1 - lo] = shape[i0 - start:i1 - start]
-            left = d[lo:hi] - float(d[lo:hi] @ tmpl / (tmpl @ tmpl)) * tmpl
-            fits.append((float(left @ left), bool(np.all(np.abs(left) <= thr[lo:hi])), start + 2))
+            size = float(d[lo:hi] @ tmpl / (tmpl @ tmpl))
+            left = d[lo:hi] - size * tmpl
+            fits.append((float(left @ left), bool(np.all(np.abs(left) <= thr[lo:hi])), start + 2, abs(size)))
         spike, step = fits[0], min(fits[1:])
         if spike[1] and (not step[1] or SPIKE_OVER_STEP * spike[0] < step[0]):
             iso.append(c)
         elif step[1]:
             steps.append(step[2])
+            heights.append(step[3])
         else:
             bursts.append((int(g[0]), int(g[-1])))
+            peaks.append(float(np.max(np.abs(d[g[0]:g[-1] + 1]))))
     iso = np.asarray(iso, int)
-    return Spikes(iso, x[iso], pred[iso], ratio[iso], tuple(steps), tuple(bursts))
+    return Spikes(iso, x[iso], pred[iso], ratio[iso], tuple(steps), tuple(bursts), tuple(heights), tuple(peaks))
 
 
-def flat_tops(x, level: float, tol: float, quantum: float) -> np.ndarray:
+def flat_tops(x, level: float, tol: float, quantum: float, slack: float = 0.0) -> np.ndarray:
     """Samples of x in flat tops at level: runs of n >= 2 consecutive samples within tol of level
     whose entry and exit steps are both steeper than a smooth crest flattened by the quantisation
     could be. A crest y = top - c k^2 / 2 (k in samples) rounds n samples to one level only when
     c (n - 1)^2 / 8 <= quantum, and is then entered by a step c n / 2 <= 4 n quantum / (n - 1)^2;
-    a step above that plus one quantum (the rounding) is a wave cut off by a saturated sensor
-    (8 quanta for n = 2, 3 for n = 3, 1.25 for n = 5). So clipping that removes less than about two
-    quanta from a crest is not told from a flat crest, and need not be. A run at the record's
-    first or last sample counts as entered there. Returns their indices.
+    a step above that plus one quantum (the rounding) and slack (what the noise can add) is a wave
+    cut off by a saturated sensor (8 quanta for n = 2, 3 for n = 3, 1.25 for n = 5). So clipping
+    that removes less than about two quanta from a crest is not told from a flat crest, and need
+    not be. A run at the record's first or last sample counts as entered there. Returns their indices.
     """
     x = np.asarray(x, float)
     at = np.abs(x - level) <= tol
@@ -489,7 +516,7 @@ def flat_tops(x, level: float, tol: float, quantum: float) -> np.ndarray:
         n = b - a
         if n < 2:
             continue
-        smooth = quantum * (1.0 + 4.0 * n / (n - 1) ** 2)
+        smooth = quantum * (1.0 + 4.0 * n / (n - 1) ** 2) + slack
         steep_in = a == 0 or abs(x[a - 1] - level) > smooth
         steep_out = b == x.size or abs(x[b] - level) > smooth
         if steep_in and steep_out:
