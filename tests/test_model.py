@@ -92,6 +92,13 @@ def test_profiles(tmp_path):
         SpinProfile.from_csv(tmp_path / "bad.csv")
 
 
+def test_a_profile_csv_with_a_byte_order_mark_reads(tmp_path):
+    # Excel's "CSV UTF-8" starts the file with a BOM; read as text it glued itself to the first column name.
+    (tmp_path / "bom.csv").write_bytes("\ufefft,rpm\r\n0,0\r\n2,600\r\n4,600\r\n".encode("utf-8"))
+    tab = SpinProfile.from_csv(tmp_path / "bom.csv")
+    assert tab.times_s == (0.0, 2.0, 4.0) and tab.rpms == (0.0, 600.0, 600.0)
+
+
 def test_a_table_profile_must_start_at_rest(tmp_path):
     (tmp_path / "p.csv").write_text("t,rpm\n0,900\n12,900\n")
     with pytest.raises(InputError, match="must start at 0 rpm"):

@@ -114,7 +114,7 @@ class SpinProfile:
         """Piecewise-linear profile from a CSV with header columns t (s) and rpm."""
         p = Path(path)
         try:
-            with p.open(newline="") as fh:
+            with p.open(newline="", encoding="utf-8-sig") as fh:  # a byte-order mark (Excel's "CSV UTF-8") is dropped
                 rows = list(csv.reader(fh))
         except OSError as e:
             raise InputError(f"cannot read profile CSV {str(p)!r}: {e.strerror}") from None
