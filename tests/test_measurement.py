@@ -442,6 +442,39 @@ def test_clean_records_pass_the_spike_and_clipping_checks(mems):
     assert checks["spikes"] == "none" and "on ax at t = 12 s" in checks["steps"]
 
 
+def test_a_friction_damped_record_passes_and_a_glitch_in_it_is_still_refused(tmp_path, capsys):
+    # washer2d_sidemotor's friction dampers step az by 4F/m (5.1 m/s^2) at every reversal and stick for a few
+    # samples through the resonance (t = 0.96 s): a real machine's acceleration, not damage.
+    rec, ej, vj = tmp_path / "sm.csv", tmp_path / "e.json", tmp_path / "v.json"
+    m = ["--model", "washer2d_sidemotor"]
+    assert main(["synth", str(rec), *m]) == 0
+    assert main(["estimate", str(rec), "--json", str(ej)]) == 0
+    clean = json.loads(ej.read_text())
+    checks = clean["record"]["checks"]
+    assert checks["spikes"] == "none" and "friction damper reversing" in checks["steps"]
+    assert "short pulse(s)" in checks["pulses"] and "az 6.6" in checks["pulses"]
+    assert main(["validate", str(rec), *m, "--json", str(vj)]) == 0
+    assert json.loads(vj.read_text())["status"] == "ok"
+    capsys.readouterr()
+    # A full-scale glitch on either axis is still refused, by estimate and validate, and --despike mends it.
+    r = read_record(rec)
+    i = int(round(9.5 * 300))
+    for j, name in ((0, "ax"), (2, "az")):
+        acc = r.acc.copy()
+        acc[i, j] = 10 * STANDARD_G
+        path = write_record(tmp_path / f"glitch_{name}.csv", r.t, acc)
+        _one_line_refusal(capsys, ["estimate", str(path)], f"1 single-sample spike(s) ({name} 1)", "pass --despike")
+        _one_line_refusal(capsys, ["validate", str(path), *m], "single-sample spike")
+    assert main(["estimate", str(path), "--despike", "--json", str(ej)]) == 0
+    mended = json.loads(ej.read_text())["metrics"]
+    for k in TABLE2_KEYS:
+        assert mended[k] == pytest.approx(clean["metrics"][k], rel=1e-3), k
+    # Three bad samples in a row on the friction axis: refused even with --despike.
+    acc[i:i + 3, 2] = r.acc[i:i + 3, 2] + np.array([5.0, 6.0, 4.5]) * STANDARD_G
+    path = write_record(tmp_path / "burst.csv", r.t, acc)
+    _one_line_refusal(capsys, ["estimate", str(path), "--despike"], "az has outliers from t = 9.4", "not single samples")
+
+
 def test_unit_mistakes_are_refused(tmp_path, mems, capsys):
     t, acc = mems.record.t, mems.record.acc
     in_g = write_record(tmp_path / "g.csv", t, acc / STANDARD_G)

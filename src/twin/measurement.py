@@ -50,7 +50,7 @@ SPIKE_WINDOW_S = 1.0  # ... the local scale: a moving MAD over 1 s
 SPIKE_FLOOR_QUANTA = 0.5  # ... at least half a quantisation step (so 4 steps at SPIKE_K = 8)
 SPIKE_FLOOR_REL = 1e-3  # ... and 1e-3 of the axis's spread (a noiseless record has a scale of 0)
 MAX_SPIKE_FRACTION = 0.01  # --despike mends at most 1 % of the samples; more is not a glitch
-PULSE_OVER_STEP = 1.25  # a spike or burst no taller than 1.25 x the record's largest step is the machine's own
+PULSE_OVER_STEP = 1.25  # a spike or burst no taller than 1.25 x its axis's largest step is the machine's own
 MIN_DAMAGE_M_S2 = 1.0  # ... and one departing by 1 m/s^2 (0.1 g) or less is no damage
 FLOAT_REL = 1e-8  # differences below 1e-8 of the largest |value| are the CSV's decimal rounding
 CLIP_MIN_SAMPLES = 3  # flat-top samples at one extreme that make a record clipped
@@ -257,12 +257,12 @@ def axis_spikes(t: np.ndarray, x: np.ndarray) -> signals.Spikes:
     return signals.find_spikes(t, x, SPIKE_K, SPIKE_WINDOW_S, spike_floor(x))
 
 
-def pulse_allowance(spikes: list[signals.Spikes]) -> float:
-    """How far (m/s^2) a spike or burst may depart and still be the machine's own: PULSE_OVER_STEP
-    times the largest step on any axis, at least MIN_DAMAGE_M_S2. A force that changes at once
-    steps the acceleration: a friction damper by 2F/m at each reversal, and one that sticks for
-    a sample or two makes a pulse no taller than that swing (the README's "Damaged records")."""
-    return max(MIN_DAMAGE_M_S2, PULSE_OVER_STEP * max((h for sp in spikes for h in sp.step_heights), default=0.0))
+def pulse_allowance(spikes: signals.Spikes) -> float:
+    """How far (m/s^2) a spike or burst on an axis may depart and still be the machine's own:
+    PULSE_OVER_STEP times the largest step on that axis, at least MIN_DAMAGE_M_S2. A friction
+    damper steps the acceleration at each reversal (its force swings by 2F), and one that sticks
+    for a sample or two makes a pulse no taller than that swing (the README's "Damaged records")."""
+    return max(MIN_DAMAGE_M_S2, PULSE_OVER_STEP * max(spikes.step_heights, default=0.0))
 
 
 def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | None, name: str,
@@ -324,8 +324,8 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
     if t.size < 5:
         return acc, {**checks, "clipping": "not checked (too few samples)", "spikes": "not checked"}
     spikes = [axis_spikes(t, acc[:, j]) for j in range(3)]
-    allowed = pulse_allowance(spikes)
-    spikes = [sp.taller_than(allowed) for sp in spikes]
+    allowed = [pulse_allowance(sp) for sp in spikes]
+    spikes = [sp.taller_than(a) for sp, a in zip(spikes, allowed)]
     clipped = []
     for j, name in enumerate(COLUMNS):
         keep = np.ones(t.size, bool)
@@ -342,7 +342,7 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
             a, b = spikes[j].bursts[0]
             raise InputError(f"{where}: {name} has outliers from t = {t[a]:.6g} to {t[b]:.6g} s that are not "
                              f"single samples nor a step (a burst departing by {spikes[j].burst_peaks[0]:.4g} m/s^2, "
-                             f"more than the {allowed:.4g} m/s^2 a short pulse of this record may; "
+                             f"more than the {allowed[j]:.4g} m/s^2 a short pulse on {name} may; "
                              f"{len(spikes[j].bursts)} such stretch(es)); --despike mends only isolated spikes: "
                              f"repair or cut the record")
     steps = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.steps)
@@ -352,9 +352,11 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
                            f"{steps[0][1]} at t = {t[steps[0][0]]:.6g} s")
     pulses = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.pulses)
     if pulses:
-        checks["pulses"] = (f"{len(pulses)} short pulse(s) no taller than {allowed:.4g} m/s^2 ({PULSE_OVER_STEP:g} x the "
-                            f"largest step, at least {MIN_DAMAGE_M_S2:g}) kept as they are (a friction damper sticking "
-                            f"for a sample or two), the first on {pulses[0][1]} at t = {t[pulses[0][0]]:.6g} s")
+        limits = ", ".join(f"{c} {a:.4g}" for c, a in zip(COLUMNS, allowed))
+        checks["pulses"] = (f"{len(pulses)} short pulse(s) kept as they are (a friction damper sticking for a sample "
+                            f"or two: no taller than {PULSE_OVER_STEP:g} x their axis's largest step, at least "
+                            f"{MIN_DAMAGE_M_S2:g} m/s^2: {limits} m/s^2), the first on {pulses[0][1]} at "
+                            f"t = {t[pulses[0][0]]:.6g} s")
     n = sum(sp.index.size for sp in spikes)
     if not n:
         checks["spikes"] = "none"

@@ -37,6 +37,7 @@ Savitzky A., Golay M.J.E., Analytical Chemistry 36 (1964) 1627-1639.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -400,13 +401,18 @@ SPIKE_OVER_STEP = 2.0  # a spike must fit the departures at least twice as well 
 class Spikes:
     """Samples far from their neighbours on one signal, sorted by the shape of the departure.
 
-    index: isolated spikes (one bad sample: the departures around it are a spike's, SPIKE_SHAPE);
-    value, predicted: the sample and its neighbours' cubic prediction; ratio: its departure over the
-    detection threshold (> 1); steps: the first sample after each sudden change of level (STEP_SHAPE,
-    a force that changes at once, such as a motor switched off: real, not damage), step_heights
-    their sizes (least squares, > 0); bursts: (first, last) index of each flagged stretch that is
-    neither (several bad samples in a row, and the like), burst_peaks their largest |departure|;
-    pulses: the first flagged index of each spike or burst that :meth:`taller_than` let pass.
+    index: isolated spikes (one bad sample: the departures around it are a spike's, SPIKE_SHAPE,
+    alone or beside steps); value, predicted: the sample and what it would be without the spike
+    (its neighbours' cubic prediction, or its value less the fitted spike when steps sit beside it);
+    ratio: its departure over the detection threshold (> 1); departure: the largest |departure|
+    around it (that of the spike alone, or of the stretch it sits in with steps beside it); beside:
+    the largest step fitted beside it (0: none); spans: (first, last) flagged index around it.
+    steps: the first sample after each
+    sudden change of level on its own (STEP_SHAPE, a force that changes at once, such as a motor
+    switched off or a friction damper reversing: real, not damage), step_heights their sizes (least
+    squares, > 0); bursts: (first, last) index of each flagged stretch that is none of these
+    (several bad samples in a row, and the like), burst_peaks their largest |departure|; pulses:
+    the first flagged index of each spike or burst that :meth:`taller_than` let pass.
     """
 
     index: np.ndarray
@@ -415,19 +421,28 @@ class Spikes:
     ratio: np.ndarray
     steps: tuple[int, ...]
     bursts: tuple[tuple[int, int], ...]
-    step_heights: tuple[float, ...] = ()
-    burst_peaks: tuple[float, ...] = ()
+    step_heights: tuple[float, ...]
+    burst_peaks: tuple[float, ...]
+    departure: tuple[float, ...]
+    beside: tuple[float, ...]
+    spans: tuple[tuple[int, int], ...]
     pulses: tuple[int, ...] = ()
 
     def taller_than(self, height: float) -> Spikes:
-        """Only the spikes and bursts departing by more than height; the others become pulses."""
-        tall = np.abs(self.value - self.predicted) > height
-        keep = [i for i, p in enumerate(self.burst_peaks) if p > height]
-        pulses = [int(i) for i in self.index[~tall]] + [self.bursts[i][0] for i in range(len(self.bursts)) if i not in keep]
+        """Only what departs by more than height: spikes (a spike with a step taller than height
+        beside it is a burst: mending the spike would leave the steps) and bursts; the rest, pulses."""
+        dep = np.asarray(self.departure, float)
+        low = dep <= height
+        wide = ~low & (np.asarray(self.beside, float) > height)
+        tall = np.flatnonzero(~low & ~wide)
+        bursts = sorted([*zip(self.bursts, self.burst_peaks), *((self.spans[i], dep[i]) for i in np.flatnonzero(wide))])
+        keep = [(span, float(peak)) for span, peak in bursts if peak > height]
+        pulses = [int(i) for i in self.index[low]] + [span[0] for span, peak in bursts if peak <= height]
         return dataclasses.replace(self, index=self.index[tall], value=self.value[tall],
                                    predicted=self.predicted[tall], ratio=self.ratio[tall],
-                                   bursts=tuple(self.bursts[i] for i in keep),
-                                   burst_peaks=tuple(self.burst_peaks[i] for i in keep),
+                                   departure=tuple(dep[tall]), beside=tuple(self.beside[i] for i in tall),
+                                   spans=tuple(self.spans[i] for i in tall),
+                                   bursts=tuple(span for span, _ in keep), burst_peaks=tuple(peak for _, peak in keep),
                                    pulses=tuple(sorted(self.pulses + tuple(pulses))))
 
 
@@ -455,6 +470,18 @@ def spike_ratio(t, x, k: float, window_s: float, floor: float) -> tuple[np.ndarr
     return ratio, thr, pred
 
 
+def _fit_shapes(d: np.ndarray, thr: np.ndarray, lo: int, hi: int, parts) -> tuple[float, bool, np.ndarray]:
+    """Least squares of the departures d[lo:hi] on shapes placed at their start indices, parts
+    [(shape, start), ...]: (sum of squares left, whether nothing left exceeds thr, the sizes)."""
+    a = np.zeros((hi - lo, len(parts)))
+    for j, (shape, start) in enumerate(parts):
+        i0, i1 = max(start, lo), min(start + shape.size, hi)
+        a[i0 - lo:i1 - lo, j] = shape[i0 - start:i1 - start]
+    size = np.linalg.lstsq(a, d[lo:hi], rcond=None)[0]
+    left = d[lo:hi] - a @ size
+    return float(left @ left), bool(np.all(np.abs(left) <= thr[lo:hi])), size
+
+
 def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
     """The samples :func:`spike_ratio` flags, sorted into isolated spikes, steps and bursts.
 
@@ -463,38 +490,62 @@ def find_spikes(t, x, k: float, window_s: float, floor: float) -> Spikes:
     of it, and named by the fit that leaves nothing above the threshold: a spike only when it also
     leaves less than 1/SPIKE_OVER_STEP of what the best step leaves (on a uniform grid a spike
     departs as SPIKE_SHAPE and a step as STEP_SHAPE, which correlate at 0.93: near the threshold,
-    noise can make a step look like a spike, and a doubtful one is kept as a step); a stretch that
-    neither explains is a burst.
+    noise can make a step look like a spike, and a doubtful one is kept as a step). When neither
+    does, the spike with one step, then two, anywhere in the window (a glitch between a friction
+    damper's reversals, which fall a few samples apart on a fast spin) is tried: a spike with the
+    largest step beside it and the stretch's largest departure. A stretch that none explains is a
+    burst.
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
     ratio, thr, pred = spike_ratio(t, x, k, window_s, floor)
     d = x - pred
     flagged = np.flatnonzero(ratio > 1.0)
-    iso, steps, heights, bursts, peaks = [], [], [], [], []
+    iso, iso_pred, departure, beside, spans, steps, heights, bursts, peaks = [], [], [], [], [], [], [], [], []
     groups = np.split(flagged, np.flatnonzero(np.diff(flagged) > 4) + 1) if flagged.size else []
     for g in groups:
         c = int(g[np.argmax(ratio[g])])
         lo, hi = max(2, c - 5), min(x.size - 2, c + 6)
-        fits = []
-        for shape, start in ((SPIKE_SHAPE, c - 2), (STEP_SHAPE, c - 1), (STEP_SHAPE, c - 2)):
-            tmpl = np.zeros(hi - lo)
-            i0, i1 = max(start, lo), min(start + shape.size, hi)
-            tmpl[i0 - lo:i1 - lo] = shape[i0 - start:i1 - start]
-            size = float(d[lo:hi] @ tmpl / (tmpl @ tmpl))
-            left = d[lo:hi] - size * tmpl
-            fits.append((float(left @ left), bool(np.all(np.abs(left) <= thr[lo:hi])), start + 2, abs(size)))
-        spike, step = fits[0], min(fits[1:])
+        spike = _fit_shapes(d, thr, lo, hi, [(SPIKE_SHAPE, c - 2)])
+        step, start = min(((_fit_shapes(d, thr, lo, hi, [(STEP_SHAPE, s)]), s) for s in (c - 1, c - 2)),
+                          key=lambda f: f[0][0])
         if spike[1] and (not step[1] or SPIKE_OVER_STEP * spike[0] < step[0]):
             iso.append(c)
+            iso_pred.append(pred[c])
+            departure.append(abs(float(d[c])))
+            beside.append(0.0)
         elif step[1]:
-            steps.append(step[2])
-            heights.append(step[3])
+            steps.append(start + 2)
+            heights.append(abs(float(step[2][0])))
+            continue
         else:
-            bursts.append((int(g[0]), int(g[-1])))
-            peaks.append(float(np.max(np.abs(d[g[0]:g[-1] + 1]))))
+            both = _spike_beside_steps(d, thr, lo, hi, c)
+            if both is None:
+                bursts.append((int(g[0]), int(g[-1])))
+                peaks.append(float(np.max(np.abs(d[g[0]:g[-1] + 1]))))
+                continue
+            iso.append(c)
+            iso_pred.append(x[c] - float(both[0]))
+            departure.append(float(np.max(np.abs(d[g[0]:g[-1] + 1]))))
+            beside.append(float(np.max(np.abs(both[1:]))))
+        spans.append((int(g[0]), int(g[-1])))
     iso = np.asarray(iso, int)
-    return Spikes(iso, x[iso], pred[iso], ratio[iso], tuple(steps), tuple(bursts), tuple(heights), tuple(peaks))
+    return Spikes(iso, x[iso], np.asarray(iso_pred, float), ratio[iso], tuple(steps), tuple(bursts), tuple(heights),
+                  tuple(peaks), tuple(departure), tuple(beside), tuple(spans))
+
+
+def _spike_beside_steps(d: np.ndarray, thr: np.ndarray, lo: int, hi: int, c: int) -> np.ndarray | None:
+    """Sizes (spike, step, ...) of the fewest steps (one, else two) in d[lo:hi] that with a spike at
+    c leave nothing above thr (the best such fit), or None. Steps on both sides of c itself are
+    left out together: with the spike they are degenerate (SPIKE_SHAPE is their difference)."""
+    starts = range(c - 6, c + 4)
+    for n in (1, 2):
+        fits = [_fit_shapes(d, thr, lo, hi, [(SPIKE_SHAPE, c - 2)] + [(STEP_SHAPE, s) for s in combo])
+                for combo in itertools.combinations(starts, n) if not {c - 2, c - 1} <= set(combo)]
+        good = [f for f in fits if f[1]]
+        if good:
+            return min(good, key=lambda f: f[0])[2]
+    return None
 
 
 def flat_tops(x, level: float, tol: float, quantum: float, slack: float = 0.0) -> np.ndarray:
