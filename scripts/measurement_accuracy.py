@@ -17,15 +17,20 @@ the Hilbert edge zone, invalid by construction), and within 2 % of the truth on 
 worst single sample is reported too).
 
 --checks measures the record checks (twin.measurement.inspect_samples) instead: how often they
-refuse clean records (5 profiles, 900 and 1500 rpm among them, x 3 machines x 4 designs x 10
-sensor grades x seeds), and what they catch on damaged ones (clipped at several ranges, one
-spike of several heights, a unit mistake), with the error each damage leaves when it passes.
+refuse clean records (washer2d: 5 profiles, 900 and 1500 rpm among them, x 3 machines x 4 designs;
+washer2d_sidemotor, whose friction dampers step the acceleration: 5 profiles, 1200 rpm among them,
+x 4 machines x 10 designs, damper friction 10 to 80 N; each x 10 sensor grades x seeds), what they
+catch on damaged ones (clipped at several ranges, one spike of several heights, a unit mistake)
+with the error each damage leaves when it passes, and on both models the smallest glitch and
+3-sample burst refused and what the largest glitch let pass does to the steady amplitude.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
+import math
 import sys
 from pathlib import Path
 
@@ -35,18 +40,17 @@ from tqdm import tqdm
 from twin import Machine, SpinProfile, load_model
 from twin.design import PRESETS
 from twin.errors import InputError
-from twin.measurement import (SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel, estimate, inspect_samples,
-                              sim_step, spike_floor, synthesize)
+from twin.cli.common import default_machine
+from twin.measurement import (SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel, axis_spikes, estimate,
+                              inspect_samples, pulse_allowance, record_step, spike_floor, synthesize)
 from twin.simulation import SimOptions, simulate
 from twin.output import write_json
 from twin.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
 
 DESIGNS = ("paper", "paper-f1", "paper-f2", "paper-f3")
-MACHINES = {
-    "default": Machine(),
-    "heavy": Machine(group_mass_kg=55.0, unbalance_mass_kg=1.2, unbalance_radius_m=0.22, unbalance_angle_rad=1.0),
-    "light": Machine(group_mass_kg=30.0, unbalance_mass_kg=0.4, unbalance_radius_m=0.25, unbalance_angle_rad=2.0),
-}
+HEAVY = dict(group_mass_kg=55.0, unbalance_mass_kg=1.2, unbalance_radius_m=0.22, unbalance_angle_rad=1.0)
+LIGHT = dict(group_mass_kg=30.0, unbalance_mass_kg=0.4, unbalance_radius_m=0.25, unbalance_angle_rad=2.0)
+MACHINES = {"default": Machine(), "heavy": Machine(**HEAVY), "light": Machine(**LIGHT)}
 # The paper's experiment: run up to 900 rpm (eq. 3, tau 1.8 s), hold, switch off and coast down.
 PROFILES = {
     "900rpm": SpinProfile(kind="updown", rpm=900.0, tau_s=1.8, duration_s=20.0, down_at_s=12.0),
@@ -164,6 +168,22 @@ CHECK_PROFILES = {**PROFILES,
                   "120rpm": SpinProfile(kind="updown", rpm=120.0, tau_s=1.0, duration_s=20.0, down_at_s=12.0)}
 CHECK_SENSORS = [(0.0, 0), (0.002, 16), (0.005, 16), (0.02, 16), (0.02, 12), (0.05, 12), (0.05, 10), (0.1, 12),
                  (0.2, 12), (0.5, 12)]  # (noise RMS m/s^2, bits)
+# The friction-damped model: its own design at four damper frictions and three other corners of its space at the
+# friction bounds; the CLI's default machine (rig), its own, heavy and light; the check profiles but 1500 rpm (beyond
+# its validated 0.5 ms step: the step check refuses it), and 1200 rpm.
+SM_MODEL = "washer2d_sidemotor"
+SM_SHAPES = {"own": {}, "stiff": dict(k_r=8000.0, k_l=11000.0, zd=0.23, cw=10.0, x_l=0.14),
+             "soft": dict(k_r=5000.0, k_l=7000.0, zd=0.14, cw=1.0, x_l=0.05),
+             "mixed": dict(k_r=7000.0, k_l=8000.0, zd=0.17, cw=3.0, x_l=0.12)}
+SM_FRICTIONS_N = {"own": (10.0, 20.0, 45.0, 80.0), "stiff": (10.0, 80.0), "soft": (10.0, 80.0), "mixed": (10.0, 80.0)}
+SM_PROFILES = {**{p: CHECK_PROFILES[p] for p in ("900rpm", "600rpm", "900rpm-cut", "120rpm")},
+               "1200rpm": SpinProfile(kind="updown", rpm=1200.0, tau_s=2.0, duration_s=20.0, down_at_s=12.0)}
+DETECT_GRADES = [(0.0, 0), (0.02, 16), (0.05, 12), (0.2, 12)]
+GLITCH_AT_S = 9.5  # in the steady hold of the 900 rpm profile
+
+
+def _sensor(noise, bits, seed, range_g=10.0) -> SensorModel:
+    return SensorModel(range_g=range_g, noise_m_s2=noise, bits=bits, seed=seed, bias_m_s2=BIAS if noise else (0, 0, 0))
 
 
 def _verdict(t, acc, range_g=None) -> str:
@@ -182,54 +202,83 @@ def _ss_err(t, acc, truth) -> str:
     return ", ".join(f"{100 * (est.metrics[k] / tru[k] - 1):+.1f}" for k in ("x_ss_amp_mm", "z_ss_amp_mm"))
 
 
-def checks_study(twin, seeds: int) -> None:
-    dt, n = sim_step(300.0)
-    refused, worst, total = {}, {}, 0
-    for d, m, p in tqdm([(d, m, p) for d in DESIGNS for m in MACHINES for p in CHECK_PROFILES], file=sys.stderr,
-                        desc="clean"):
-        tr = simulate(twin, PRESETS[d], MACHINES[m], CHECK_PROFILES[p], SimOptions(timestep_s=dt))[0]
-        t = tr.t[::n]
-        for (noise, bits), seed in itertools.product(CHECK_SENSORS, range(seeds)):
-            sensor = SensorModel(range_g=20.0 if p == "1500rpm" else 10.0, noise_m_s2=noise, bits=bits, seed=seed,
-                                 bias_m_s2=BIAS if noise else (0.0, 0.0, 0.0))
-            acc = sensor.read(tr.acc[::n])[0]
-            total += 1
-            v = _verdict(t, acc)
-            if v != "passed":
-                refused.setdefault((noise, bits), []).append(f"{d}/{m}/{p}/seed {seed}: {v}")
-            r = max(spike_ratio(t, acc[:, j], SPIKE_K, SPIKE_WINDOW_S, spike_floor(acc[:, j]))[0].max() for j in range(3))
-            worst[noise, bits] = max(worst.get((noise, bits), 0.0), float(r))
-    print(f"Clean records: {total} ({len(DESIGNS)} designs x {len(MACHINES)} machines x {len(CHECK_PROFILES)} profiles "
-          f"x {len(CHECK_SENSORS)} sensor grades x {seeds} seeds), refused: {sum(map(len, refused.values()))}\n")
-    print("| noise (m/s2 RMS), bits | records | refused | largest departure / spike threshold |")
-    print("|---|---|---|---|")
-    for g in CHECK_SENSORS:
-        print(f"| {g[0]:g}, {g[1] or 'none'} | {total // len(CHECK_SENSORS)} | {len(refused.get(g, []))} "
-              f"| {worst[g]:.2f} |")
-    for g, why in refused.items():
-        print(f"refused at {g}: " + "; ".join(why))
-    tr = simulate(twin, PRESETS["paper"], MACHINES["default"], PROFILES["900rpm"], SimOptions(timestep_s=dt))[0]
-    t, a = tr.t[::n], tr.acc[::n]
-    truth = argparse.Namespace(x=tr.x[::n], z=tr.z[::n])
-    grades = [(0.0, 0), (0.02, 16), (0.05, 12), (0.2, 12)]
-    print(f"\nDamaged records (paper design, default machine, 900 rpm; largest reading "
+def _records(twin, designs: dict, machines: dict, profile: SpinProfile):
+    """(design, machine, t, acc, gravity in acc, x, z) of every pair through the profile at 300 Hz (as synthesize)."""
+    options, n = record_step(twin, SimOptions(), 300.0)
+    gravity = bool(np.any(twin.gravity_vector(options.gravity)))
+    pairs = list(itertools.product(designs, machines))
+    runs = simulate(twin, [designs[d] for d, _ in pairs], [machines[m] for _, m in pairs], profile, options)
+    for (d, m), tr in zip(pairs, runs):
+        if not tr.ok:
+            raise SystemExit(f"{twin.name} {d}/{m}: {tr.status} ({tr.message})")
+        yield d, m, tr.t[::n], tr.acc[::n], gravity, tr.x[::n], tr.z[::n]
+
+
+def _largest_departure(sp) -> float:
+    """The largest |departure| among the spikes and bursts find_spikes flagged on an axis (0: none)."""
+    return float(max([*sp.departure, *sp.burst_peaks], default=0.0))
+
+
+def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int) -> None:
+    """How often the record checks refuse clean records, and how near the others came to it."""
+    stats = {g: {"records": 0, "refused": [], "flagged": 0, "noise": 0.0, "pulse": 0.0, "allowed": []}
+             for g in CHECK_SENSORS}
+    for p in tqdm(profiles, file=sys.stderr, desc=f"clean {twin.name}"):
+        for d, m, t, a, gravity, *_ in _records(twin, designs, machines, profiles[p]):
+            for (noise, bits), seed in itertools.product(CHECK_SENSORS, range(seeds)):
+                acc = _sensor(noise, bits, seed, 20.0 if p == "1500rpm" else 10.0).read(a, gravity_in_acc=gravity)[0]
+                s = stats[noise, bits]
+                s["records"] += 1
+                v = _verdict(t, acc)
+                if v != "passed":
+                    s["refused"].append(f"{d}/{m}/{p}/seed {seed}: {v}")
+                spikes = [axis_spikes(t, acc[:, j]) for j in range(3)]
+                s["allowed"].append(pulse_allowance(spikes[2]))
+                s["pulse"] = max(s["pulse"], *(_largest_departure(sp) / pulse_allowance(sp) for sp in spikes))
+                s["flagged"] += any(_largest_departure(sp) > 0 for sp in spikes)
+                s["noise"] = max(s["noise"], max(float(spike_ratio(t, acc[:, j], SPIKE_K, SPIKE_WINDOW_S,
+                                                                   spike_floor(acc[:, j]))[0].max()) for j in range(3)))
+    total = sum(s["records"] for s in stats.values())
+    print(f"Clean records of {twin.name}: {total} ({len(designs)} designs x {len(machines)} machines x {len(profiles)} "
+          f"profiles x {len(CHECK_SENSORS)} sensor grades x {seeds} seeds), "
+          f"refused: {sum(len(s['refused']) for s in stats.values())}\n")
+    print("| noise (m/s2 RMS), bits | records | refused | with a spike or burst flagged (refused without the pulse "
+          "allowance) | largest departure / spike threshold | largest flagged spike or burst / pulse allowance "
+          "| pulse allowance on az (m/s2) |")
+    print("|---|---|---|---|---|---|---|")
+    for g, s in stats.items():
+        print(f"| {g[0]:g}, {g[1] or 'none'} | {s['records']} | {len(s['refused'])} | {s['flagged']} | {s['noise']:.2f} "
+              f"| {s['pulse']:.2f} "
+              f"| {min(s['allowed']):.3g}-{max(s['allowed']):.3g} |")
+    for g, s in stats.items():
+        if s["refused"]:
+            print(f"refused at {g}: " + "; ".join(s["refused"]))
+    print()
+
+
+def damaged_study(twin) -> None:
+    """What the checks catch on the paper design's damaged records, and the error had they passed."""
+    _, _, t, a, _, x, z = next(_records(twin, {"paper": PRESETS["paper"]}, {"default": MACHINES["default"]},
+                                        PROFILES["900rpm"]))
+    truth = argparse.Namespace(x=x, z=z)
+    grades = DETECT_GRADES
+    print(f"Damaged records (paper design, default machine, 900 rpm; largest reading "
           f"{np.abs(a + [0, 0, 9.80665]).max() / STANDARD_G:.2f} g): verdict per sensor grade "
           f"{', '.join(f'{g[0]:g}/{g[1]}' for g in grades)}; steady x, z amplitude error (%) had it passed\n")
     print("| damage | verdicts | --range | error if passed (x, z %) |")
     print("|---|---|---|---|")
     for rg in (2.0, 4.0, 4.6, 5.0, 5.05, 5.5):
-        accs = [SensorModel(range_g=rg, noise_m_s2=nz, bits=b, seed=1, bias_m_s2=BIAS if nz else (0, 0, 0)).read(a)[0]
-                for nz, b in grades]
+        accs = [dataclasses.replace(_sensor(nz, b, 1), range_g=rg).read(a)[0] for nz, b in grades]
         print(f"| clipped at +-{rg:g} g | {', '.join(_verdict(t, x) for x in accs)} "
               f"| {', '.join(_verdict(t, x, rg) for x in accs)} | {_ss_err(t, accs[2], truth)} |")
-    i = int(round(9.5 * 300))
+    i = int(round(GLITCH_AT_S * 300))
     for h in (0.3, 0.5, 1.0, 2.0, 5.0, 10 * STANDARD_G - 20):
         accs = []
         for nz, b in grades:
-            x = SensorModel(noise_m_s2=nz, bits=b, seed=1, bias_m_s2=BIAS if nz else (0, 0, 0)).read(a)[0]
+            x = _sensor(nz, b, 1).read(a)[0]
             x[i, 0] += h
             accs.append(x)
-        print(f"| one spike of {h:.3g} m/s^2 on ax at 9.5 s | {', '.join(_verdict(t, x) for x in accs)} | | "
+        print(f"| one spike of {h:.3g} m/s^2 on ax at {GLITCH_AT_S:g} s | {', '.join(_verdict(t, x) for x in accs)} | | "
               f"{_ss_err(t, accs[2], truth)} |")
     for file_scale, units, what in ((1 / STANDARD_G, "m/s2", "a record in g read as m/s2"),
                                     (1.0, "g", "a record in m/s2 read as g")):
@@ -242,6 +291,91 @@ def checks_study(twin, seeds: int) -> None:
             except InputError:
                 vs.append("refused")
         print(f"| {what} | {', '.join(vs)} | | |")
+    print()
+
+
+def _smallest_caught(t, acc, i: int, axis: int, width: int) -> tuple[float, float]:
+    """(largest passing, smallest refused) h in m/s^2, within 1 %: width samples from i raised by h on the axis."""
+    def caught(h):
+        x = acc.copy()
+        x[i:i + width, axis] += h
+        return _verdict(t, x) != "passed"
+    lo, hi = 0.1, 300.0
+    if caught(lo) or not caught(hi):
+        return (0.0, lo) if caught(lo) else (hi, math.inf)
+    while hi / lo > 1.01:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if caught(mid) else (mid, hi)
+    return lo, hi
+
+
+def _glitch_effect(t, acc, axis: int, h: float) -> tuple[float, float]:
+    """What one sample raised by h on ax (axis 0) or az (2) does to the steady amplitude on its own axis (x, z):
+    the worst change (%) over 20 positions from GLITCH_AT_S (a spin period at 900 rpm), and the bound
+    100 h G / amplitude, G the chain's largest displacement for a unit one-sample glitch (no change exceeds it)."""
+    key = "x_ss_amp_mm" if axis == 0 else "z_ss_amp_mm"
+
+    def amp(x):
+        return estimate(Record(t=t, acc=x, fs_hz=300.0, checks={}), transient=(0.0, 5.0),
+                        steady=(8.0, 11.5)).metrics[key]
+    clean = amp(acc)
+    worst = 0.0
+    for k in range(20):
+        x = acc.copy()
+        x[int(round(GLITCH_AT_S * 300)) + k, axis] += h
+        worst = max(worst, amp(x) / clean - 1, key=abs)
+    unit = np.zeros(t.size)
+    unit[t.size // 2] = 1.0
+    g_mm = 1e3 * float(np.max(np.abs(acceleration_to_displacement(unit, 300.0))))
+    return 100 * worst, 100 * h * g_mm / clean
+
+
+def detection_study(cases: dict) -> None:
+    """The smallest glitch and 3-sample burst the checks catch at GLITCH_AT_S on ax and az, and what the
+    largest glitch they let pass does to the steady amplitude."""
+    print(f"What is caught (900 rpm up-hold-down, damage at {GLITCH_AT_S:g} s in the steady hold; sizes to 1 %): the "
+          "pulse allowance of the clean record on ax and az (1.25 x the axis's largest step, at least 1 m/s^2), the "
+          "smallest glitch (one sample raised) and 3-sample burst (three raised) refused on them, and what the "
+          "largest glitch let pass does to the steady amplitude on its axis (x for ax, z for az): the worst change "
+          "over 20 positions in a spin period, and the bound no position exceeds (its largest displacement through "
+          "the chain over the amplitude)\n")
+    print("| record | sensor | allowance ax, az (m/s2) | smallest caught glitch ax, az (m/s2) | smallest caught burst "
+          "ax, az | one sample at +10 g on ax, az; three raised by 5, 6, 4.5 g on ax, az "
+          "| largest passing glitch: steady x, z change (bound) (%) |")
+    print("|---|---|---|---|---|---|---|")
+    i = int(round(GLITCH_AT_S * 300))
+    for label, (twin, design, machine) in tqdm(cases.items(), file=sys.stderr, desc="detection"):
+        t, a, gravity = next(_records(twin, {"d": design}, {"m": machine}, PROFILES["900rpm"]))[2:5]
+        for nz, b in DETECT_GRADES:
+            acc = _sensor(nz, b, 1).read(a, gravity_in_acc=gravity)[0]
+            allowed = [pulse_allowance(axis_spikes(t, acc[:, j])) for j in (0, 2)]
+            glitch = [_smallest_caught(t, acc, i, j, 1) for j in (0, 2)]
+            burst = [_smallest_caught(t, acc, i, j, 3)[1] for j in (0, 2)]
+            damaged = []
+            for j, rows in ((0, 1), (2, 1), (0, 3), (2, 3)):
+                x = acc.copy()
+                if rows == 1:
+                    x[i, j] = 10 * STANDARD_G  # a full-scale glitch
+                else:
+                    x[i:i + 3, j] += np.array([5.0, 6.0, 4.5]) * STANDARD_G
+                damaged.append(_verdict(t, x))
+            effect = [_glitch_effect(t, acc, j, g[0]) for j, g in zip((0, 2), glitch)]
+            print(f"| {label} | {nz:g}/{b} | {allowed[0]:.3g}, {allowed[1]:.3g} | {glitch[0][1]:.3g}, {glitch[1][1]:.3g} "
+                  f"| {burst[0]:.3g}, {burst[1]:.3g} | {', '.join(damaged)} | "
+                  + ", ".join(f"{e[0]:+.1f} (<= {e[1]:.1f})" for e in effect) + " |")
+    print()
+
+
+def checks_study(twin, seeds: int) -> None:
+    sm = load_model(SM_MODEL)
+    rig = default_machine(sm, None)
+    clean_study(twin, {d: PRESETS[d] for d in DESIGNS}, MACHINES, CHECK_PROFILES, seeds)
+    sm_designs = {f"{s}/fric {f:g}": sm.design.replace(fric=f, **SM_SHAPES[s]) for s in SM_SHAPES for f in SM_FRICTIONS_N[s]}
+    clean_study(sm, sm_designs, {"rig": rig, "model": sm.machine, "heavy": sm.machine.replace(**HEAVY),
+                                 "light": sm.machine.replace(**LIGHT)}, SM_PROFILES, seeds)
+    damaged_study(twin)
+    detection_study({"washer2d paper, default machine": (twin, PRESETS["paper"], MACHINES["default"]),
+                     **{f"sidemotor fric {f:g} N, rig": (sm, sm.design.replace(fric=f), rig) for f in (10.0, 45.0, 80.0)}})
 
 
 def main() -> int:
