@@ -41,8 +41,9 @@ from twin import Machine, SpinProfile, load_model
 from twin.design import PRESETS
 from twin.errors import InputError
 from twin.cli.common import default_machine
-from twin.measurement import (SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel, axis_spikes, estimate,
-                              inspect_samples, pulse_allowance, record_step, spike_floor, synthesize)
+from twin.measurement import (MIN_DAMAGE_M_S2, SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel,
+                              axis_spikes, estimate, inspect_samples, pulse_allowance, record_step, spike_floor,
+                              synthesize)
 from twin.simulation import SimOptions, simulate
 from twin.output import write_json
 from twin.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
@@ -221,8 +222,8 @@ def _largest_departure(sp) -> float:
 
 def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int) -> None:
     """How often the record checks refuse clean records, and how near the others came to it."""
-    stats = {g: {"records": 0, "refused": [], "flagged": 0, "noise": 0.0, "pulse": 0.0, "allowed": []}
-             for g in CHECK_SENSORS}
+    stats = {g: {"records": 0, "refused": [], "flagged": 0, "noise": 0.0, "pulse": (0.0, ""), "over_step": 0.0,
+                 "allowed": []} for g in CHECK_SENSORS}
     for p in tqdm(profiles, file=sys.stderr, desc=f"clean {twin.name}"):
         for d, m, t, a, gravity, *_ in _records(twin, designs, machines, profiles[p]):
             for (noise, bits), seed in itertools.product(CHECK_SENSORS, range(seeds)):
@@ -234,7 +235,12 @@ def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int)
                     s["refused"].append(f"{d}/{m}/{p}/seed {seed}: {v}")
                 spikes = [axis_spikes(t, acc[:, j]) for j in range(3)]
                 s["allowed"].append(pulse_allowance(spikes[2]))
-                s["pulse"] = max(s["pulse"], *(_largest_departure(sp) / pulse_allowance(sp) for sp in spikes))
+                for j, sp in enumerate(spikes):
+                    dep, allowed, step = _largest_departure(sp), pulse_allowance(sp), max(sp.step_heights, default=0.0)
+                    s["pulse"] = max(s["pulse"], (dep / allowed, f"{d}/{m}/{p}/seed {seed}, {'xyz'[j]}: {dep:.3g} m/s2 "
+                                                                f"against {allowed:.3g} (largest step {step:.3g})"))
+                    if step and dep > MIN_DAMAGE_M_S2:  # what the floor alone does not let pass
+                        s["over_step"] = max(s["over_step"], dep / step)
                 s["flagged"] += any(_largest_departure(sp) > 0 for sp in spikes)
                 s["noise"] = max(s["noise"], max(float(spike_ratio(t, acc[:, j], SPIKE_K, SPIKE_WINDOW_S,
                                                                    spike_floor(acc[:, j]))[0].max()) for j in range(3)))
@@ -244,13 +250,15 @@ def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int)
           f"refused: {sum(len(s['refused']) for s in stats.values())}\n")
     print("| noise (m/s2 RMS), bits | records | refused | with a spike or burst flagged (refused without the pulse "
           "allowance) | largest departure / spike threshold | largest flagged spike or burst / pulse allowance "
-          "| pulse allowance on az (m/s2) |")
-    print("|---|---|---|---|---|---|---|")
+          f"| ... / its axis's largest step (those above {MIN_DAMAGE_M_S2:g} m/s2) | pulse allowance on az (m/s2) |")
+    print("|---|---|---|---|---|---|---|---|")
     for g, s in stats.items():
-        print(f"| {g[0]:g}, {g[1] or 'none'} | {s['records']} | {len(s['refused'])} | {s['flagged']} | {s['noise']:.2f} "
-              f"| {s['pulse']:.2f} "
+        print(f"| {g[0]:g}, {g[1] or 'none'} | {s['records']} | {len(s['refused'])} | {s['flagged']} "
+              f"| {s['noise']:.2f} | {s['pulse'][0]:.2f} | {s['over_step']:.2f} "
               f"| {min(s['allowed']):.3g}-{max(s['allowed']):.3g} |")
     for g, s in stats.items():
+        if s["pulse"][0] > 0:
+            print(f"tallest flagged at {g[0]:g}/{g[1]}: {s['pulse'][1]}")
         if s["refused"]:
             print(f"refused at {g}: " + "; ".join(s["refused"]))
     print()
@@ -278,8 +286,8 @@ def damaged_study(twin) -> None:
             x = _sensor(nz, b, 1).read(a)[0]
             x[i, 0] += h
             accs.append(x)
-        print(f"| one spike of {h:.3g} m/s^2 on ax at {GLITCH_AT_S:g} s | {', '.join(_verdict(t, x) for x in accs)} | | "
-              f"{_ss_err(t, accs[2], truth)} |")
+        print(f"| one spike of {h:.3g} m/s^2 on ax at {GLITCH_AT_S:g} s | {', '.join(_verdict(t, x) for x in accs)} "
+              f"| | {_ss_err(t, accs[2], truth)} |")
     for file_scale, units, what in ((1 / STANDARD_G, "m/s2", "a record in g read as m/s2"),
                                     (1.0, "g", "a record in m/s2 read as g")):
         vs = []
@@ -360,8 +368,8 @@ def detection_study(cases: dict) -> None:
                     x[i:i + 3, j] += np.array([5.0, 6.0, 4.5]) * STANDARD_G
                 damaged.append(_verdict(t, x))
             effect = [_glitch_effect(t, acc, j, g[0]) for j, g in zip((0, 2), glitch)]
-            print(f"| {label} | {nz:g}/{b} | {allowed[0]:.3g}, {allowed[1]:.3g} | {glitch[0][1]:.3g}, {glitch[1][1]:.3g} "
-                  f"| {burst[0]:.3g}, {burst[1]:.3g} | {', '.join(damaged)} | "
+            print(f"| {label} | {nz:g}/{b} | {allowed[0]:.3g}, {allowed[1]:.3g} "
+                  f"| {glitch[0][1]:.3g}, {glitch[1][1]:.3g} | {burst[0]:.3g}, {burst[1]:.3g} | {', '.join(damaged)} | "
                   + ", ".join(f"{e[0]:+.1f} (<= {e[1]:.1f})" for e in effect) + " |")
     print()
 
@@ -370,12 +378,14 @@ def checks_study(twin, seeds: int) -> None:
     sm = load_model(SM_MODEL)
     rig = default_machine(sm, None)
     clean_study(twin, {d: PRESETS[d] for d in DESIGNS}, MACHINES, CHECK_PROFILES, seeds)
-    sm_designs = {f"{s}/fric {f:g}": sm.design.replace(fric=f, **SM_SHAPES[s]) for s in SM_SHAPES for f in SM_FRICTIONS_N[s]}
+    sm_designs = {f"{s}/fric {f:g}": sm.design.replace(fric=f, **SM_SHAPES[s])
+                  for s in SM_SHAPES for f in SM_FRICTIONS_N[s]}
     clean_study(sm, sm_designs, {"rig": rig, "model": sm.machine, "heavy": sm.machine.replace(**HEAVY),
                                  "light": sm.machine.replace(**LIGHT)}, SM_PROFILES, seeds)
     damaged_study(twin)
     detection_study({"washer2d paper, default machine": (twin, PRESETS["paper"], MACHINES["default"]),
-                     **{f"sidemotor fric {f:g} N, rig": (sm, sm.design.replace(fric=f), rig) for f in (10.0, 45.0, 80.0)}})
+                     **{f"sidemotor fric {f:g} N, rig": (sm, sm.design.replace(fric=f), rig)
+                        for f in (10.0, 45.0, 80.0)}})
 
 
 def main() -> int:

@@ -472,7 +472,8 @@ def test_a_friction_damped_record_passes_and_a_glitch_in_it_is_still_refused(tmp
     # Three bad samples in a row on the friction axis: refused even with --despike.
     acc[i:i + 3, 2] = r.acc[i:i + 3, 2] + np.array([5.0, 6.0, 4.5]) * STANDARD_G
     path = write_record(tmp_path / "burst.csv", r.t, acc)
-    _one_line_refusal(capsys, ["estimate", str(path), "--despike"], "az has outliers from t = 9.4", "not single samples")
+    _one_line_refusal(capsys, ["estimate", str(path), "--despike"], "az has outliers from t = 9.4",
+                      "not single samples")
 
 
 def test_unit_mistakes_are_refused(tmp_path, mems, capsys):
