@@ -80,10 +80,6 @@ def _rot(a: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def _perp(d: np.ndarray) -> np.ndarray:
-    return np.array([-d[1], d[0]])
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
@@ -93,25 +89,30 @@ class System:
 
     def __init__(self, group: Group, profile, v_eps: float = 1e-3):
         self.g, self.profile, self.v_eps = group, profile, v_eps
-        self.anchors = [np.array(e.site) + np.array(e.vector) for e in group.elements]
-        self.rest = [e.rest if e.rest is not None else math.hypot(*e.vector) for e in group.elements]
+        els = group.elements
+        self.sites = np.array([e.site for e in els], float)  # (n, 2), group frame
+        self.anchors = self.sites + np.array([e.vector for e in els], float)  # world, fixed
+        self.k = np.array([e.k for e in els])
+        self.c = np.array([e.c for e in els])
+        self.friction = np.array([e.friction for e in els])
+        self.rest = np.array([e.rest if e.rest is not None else math.hypot(*e.vector) for e in els])
+        self.pm = np.array([p.m for p in group.masses])
+        self.poff = np.array([[p.x, p.z] for p in group.masses], float)
+        self.inertia = sum(p.iyy for p in group.masses) + group.drum_iyy
 
     def element_forces(self, c, th, v, w, moving=True):
-        """Per element: tension (N), unit vector towards the anchor, attachment point (world)."""
-        out = []
-        R = _rot(th)
-        for e, a, l0 in zip(self.g.elements, self.anchors, self.rest):
-            p = c + R @ np.array(e.site)
-            d = a - p
-            length = float(np.hypot(*d))
-            u = d / length
-            pdot = v + w * _perp(p - c)
-            rate = -float(u @ pdot)
-            t = e.k * (length - l0) + e.c * rate
-            if moving and e.friction:
-                t += e.friction * math.tanh(rate / self.v_eps)
-            out.append((t, u, p))
-        return out
+        """Tensions (N, n), unit vectors towards the anchors (n, 2) and attachment points (world, n, 2)."""
+        p = c + (self.sites if th == 0.0 else self.sites @ _rot(th).T)
+        d = self.anchors - p
+        length = np.hypot(d[:, 0], d[:, 1])
+        u = d / length[:, None]
+        r = p - c
+        pdot = v + w * np.stack([-r[:, 1], r[:, 0]], axis=1)
+        rate = -np.einsum("ij,ij->i", u, pdot)
+        t = self.k * (length - self.rest) + self.c * rate
+        if moving and self.friction.any():
+            t = t + self.friction * np.tanh(rate / self.v_eps)
+        return t, u, p
 
     def accelerations(self, state, t):
         g = self.g
@@ -119,35 +120,33 @@ class System:
         c, v = np.array([x, z]), np.array([vx, vz])
         om, dom = float(self.profile.omega(t)), float(self.profile.domega(t))
         grav = np.array([0.0, -G]) if g.gravity else np.zeros(2)
-        R = _rot(th)
-        # point masses: (m, d = p - c, angular rate, extra angular acceleration beyond theta'')
-        pts = [(p.m, R @ np.array([p.x, p.z]), w, 0.0) for p in g.masses]
         psi = th + beta + g.beta0
-        pts.append((g.mu, _rot(psi) @ np.array([g.r, 0.0]), w + om, dom))
-        force, torque = np.zeros(2), 0.0
-        for tension, u, p in self.element_forces(c, th, v, w):
-            force += tension * u
-            torque += _cross(p - c, tension * u)
+        if not g.roll:  # translation only: the parts fixed to the tub move with c, only the unbalance turns
+            tension, u, _ = self.element_forces(c, 0.0, v, 0.0)
+            du = np.array([g.r * math.cos(psi), g.r * math.sin(psi)])
+            known = dom * np.array([-du[1], du[0]]) - om * om * du
+            acc = (tension @ u + g.total * grav - g.mu * known) / g.total
+            return np.array([acc[0], acc[1], 0.0])
+        # point masses: m, d = p - c, angular rate, extra angular acceleration beyond theta
+        d = np.vstack([self.poff @ _rot(th).T, _rot(psi) @ np.array([g.r, 0.0])])
+        m = np.append(self.pm, g.mu)
+        rate = np.append(np.full(len(self.pm), w), w + om)
+        extra = np.append(np.zeros(len(self.pm)), dom)
+        jd = np.stack([-d[:, 1], d[:, 0]], axis=1)
+        tension, u, p = self.element_forces(c, th, v, w)
+        f = tension[:, None] * u
+        r = p - c
+        known = extra[:, None] * jd - (rate * rate)[:, None] * d  # acceleration terms not multiplied by unknowns
         A = np.zeros((3, 3))
+        A[0, 0] = A[1, 1] = m.sum()
+        A[0:2, 2] = m @ jd
+        A[2, 0], A[2, 1] = -(m @ d[:, 1]), m @ d[:, 0]
+        A[2, 2] = m @ np.einsum("ij,ij->i", d, d) + self.inertia
         b = np.zeros(3)
-        b[:2] = force
-        b[2] = torque
-        inertia = sum(p.iyy for p in g.masses) + g.drum_iyy
-        for m, d, rate, extra in pts:
-            jd = _perp(d)
-            A[0, 0] += m
-            A[1, 1] += m
-            A[0:2, 2] += m * jd
-            A[2, 0] += -m * d[1]
-            A[2, 1] += m * d[0]
-            A[2, 2] += m * float(d @ d)
-            known = extra * jd - rate * rate * d  # the acceleration terms not multiplied by unknowns
-            b[:2] += m * grav - m * known
-            b[2] += _cross(d, m * grav) - _cross(d, m * known)
-        A[2, 2] += inertia
-        b[2] -= g.drum_iyy * dom
-        if not g.roll:
-            return np.append(np.linalg.solve(A[:2, :2], b[:2]), 0.0)
+        b[:2] = f.sum(axis=0) + m.sum() * grav - m @ known
+        mg_minus_known = m[:, None] * (grav - known)
+        b[2] = (np.sum(r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0])
+                + np.sum(d[:, 0] * mg_minus_known[:, 1] - d[:, 1] * mg_minus_known[:, 0]) - g.drum_iyy * dom)
         return np.linalg.solve(A, b)
 
     def rhs(self, t, y):
@@ -166,9 +165,10 @@ class System:
             R = _rot(th)
             force = g.total * grav
             torque = sum(_cross(R @ np.array([p.x, p.z]), p.m * grav) for p in g.masses)
-            for tension, u, p in self.element_forces(c, th, np.zeros(2), 0.0, moving=False):
-                force = force + tension * u
-                torque += _cross(p - c, tension * u)
+            tension, u, p = self.element_forces(c, th, np.zeros(2), 0.0, moving=False)
+            f = tension[:, None] * u
+            force = force + f.sum(axis=0)
+            torque += float(np.sum((p - c)[:, 0] * f[:, 1] - (p - c)[:, 1] * f[:, 0]))
             return [force[0], force[1], torque if g.roll else q[2]]
 
         q, info, ok, msg = fsolve(residual, np.zeros(3), full_output=True, xtol=1e-13)
@@ -188,9 +188,10 @@ def reference(group: Group, profile, t_eval, rtol=1e-10, atol=1e-13, v_eps=1e-3,
     x, z, th, vx, vz, w, _ = sol.y
     f = np.zeros((len(t_eval), 2))
     for i in range(len(t_eval)):
-        els = sys_.element_forces(np.array([x[i], z[i]]), th[i], np.array([vx[i], vz[i]]), w[i])
-        f[i] = -sum(tension * u for tension, u, _ in els)  # on the cabinet: towards the tub
-    static = -sum(tension * u for tension, u, _ in sys_.element_forces(q0[:2], q0[2], np.zeros(2), 0.0, False))
+        tension, u, _ = sys_.element_forces(np.array([x[i], z[i]]), th[i], np.array([vx[i], vz[i]]), w[i])
+        f[i] = -(tension[:, None] * u).sum(axis=0)  # on the cabinet: towards the tub
+    tension, u, _ = sys_.element_forces(q0[:2], q0[2], np.zeros(2), 0.0, False)
+    static = -(tension[:, None] * u).sum(axis=0)
     f = f - static  # the dynamic part (the weight the springs carry at rest is taken out)
     return x - q0[0], z - q0[1], th - q0[2], f[:, 0], -f[:, 1]
 
