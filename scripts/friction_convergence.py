@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from planar_models import Layout, Link  # noqa: E402
-from reference_ode import Element, Group, Mass, reference_metrics  # noqa: E402
+from planar_models import Layout, Link, sidemotor_group  # noqa: E402
+from reference_ode import reference_metrics  # noqa: E402
 
 from twin import SimOptions, SpinProfile, TwinModel, evaluate, load_model  # noqa: E402
 from twin.model import models_dir  # noqa: E402
@@ -44,19 +44,6 @@ def layout(friction: float = 40.0, solref: float = 0.002) -> Layout:
              Link("d_r", (0.12, -0.26), (0.05, -0.21), c=30, friction=friction),
              Link("d_l", (-0.1, -0.25), (-0.1, -0.18), c=30, friction=friction))
     return Layout(tub_m=34.288, links=links, friction_solref=f"{solref!r} 1", custom=VARS)
-
-
-def sidemotor_group(d, mach) -> Group:
-    """washer2d_sidemotor.xml transcribed by hand for the reference (masses, sites, springs)."""
-    cw = d["cw"]
-    tub = mach.group_mass_kg - 5 - 6 - cw - mach.unbalance_mass_kg
-    masses = (Mass(tub, 0, 0, 1.3), Mass(5, 0, 0, 0), Mass(6, 0.22, -0.18, 0.01), Mass(cw, -0.2, 0.2, 0.005))
-    els = (Element((0.1, 0.26), (0.075, 0.19), k=d["k_r"], rest=0.151),
-           Element((-0.19, 0.25), (-d["x_l"], 0.11), k=d["k_l"], rest=0.1215),
-           Element((0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]),
-           Element((-0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]))
-    return Group(masses, els, mach.unbalance_mass_kg, mach.unbalance_radius_m, mach.unbalance_angle_rad,
-                 drum_iyy=0.3, roll=True, gravity=True)
 
 
 def cases():

@@ -13,6 +13,19 @@ import math
 from reference_ode import Element, Group, Mass
 
 
+def sidemotor_group(d, machine) -> Group:
+    """models/washer2d_sidemotor.xml transcribed by hand for the reference: its masses and offsets,
+    sites, springs and their rest lengths, for a design d of its variables and a Machine."""
+    tub = machine.group_mass_kg - 5 - 6 - d["cw"] - machine.unbalance_mass_kg
+    masses = (Mass(tub, 0, 0, 1.3), Mass(5, 0, 0, 0), Mass(6, 0.22, -0.18, 0.01), Mass(d["cw"], -0.2, 0.2, 0.005))
+    els = (Element((0.1, 0.26), (0.075, 0.19), k=d["k_r"], rest=0.151),
+           Element((-0.19, 0.25), (-d["x_l"], 0.11), k=d["k_l"], rest=0.1215),
+           Element((0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]),
+           Element((-0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]))
+    return Group(masses, els, machine.unbalance_mass_kg, machine.unbalance_radius_m, machine.unbalance_angle_rad,
+                 drum_iyy=0.3, roll=True, gravity=True)
+
+
 @dataclasses.dataclass(frozen=True)
 class Part:
     name: str

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-from planar_models import Layout, Link
-from reference_ode import Element, Group, Mass, reference_metrics
+from planar_models import Layout, Link, sidemotor_group
+from reference_ode import reference_metrics
 
 from twin import Machine, SpinProfile, TwinModel, evaluate, load_model
 from twin.cli import main
@@ -95,25 +95,13 @@ def test_an_asymmetric_layout_matches_the_reference_within_1_percent(three, chan
     assert abs(got.stepping_margin_N - ref.stepping_margin_N) < 0.01 * three.machine.machine_mass_kg * 9.81 * 0.2
 
 
-def _sidemotor_group(d, mach) -> Group:
-    """washer2d_sidemotor.xml transcribed by hand (masses, offsets, sites, springs, rest lengths)."""
-    tub = mach.group_mass_kg - 5 - 6 - d["cw"] - mach.unbalance_mass_kg
-    masses = (Mass(tub, 0, 0, 1.3), Mass(5, 0, 0, 0), Mass(6, 0.22, -0.18, 0.01), Mass(d["cw"], -0.2, 0.2, 0.005))
-    els = (Element((0.1, 0.26), (0.075, 0.19), k=d["k_r"], rest=0.151),
-           Element((-0.19, 0.25), (-d["x_l"], 0.11), k=d["k_l"], rest=0.1215),
-           Element((0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]),
-           Element((-0.16, -0.255), (0.0, -d["zd"]), c=30, friction=d["fric"]))
-    return Group(masses, els, mach.unbalance_mass_kg, mach.unbalance_radius_m, mach.unbalance_angle_rad,
-                 drum_iyy=0.3, roll=True, gravity=True)
-
-
 def test_friction_dampers_act_and_match_ideal_coulomb_within_3_percent():
     """washer2d_sidemotor: rolling tub, side motor, gravity, xml rest lengths, 45 N friction dampers."""
     twin = load_model("washer2d_sidemotor")
     d = twin.design
     got, without = evaluate(twin, [d, d.replace(fric=10.0)], twin.machine, SHORT, SHORT_WINDOWS)
     assert got.status == "ok" and got.x_tr_min_mm != without.x_tr_min_mm  # the friction acts
-    ref = reference_metrics(d, twin.machine, SHORT, SHORT_WINDOWS, group=_sidemotor_group(d, twin.machine),
+    ref = reference_metrics(d, twin.machine, SHORT, SHORT_WINDOWS, group=sidemotor_group(d, twin.machine),
                             v_eps=1e-4, rtol=1e-7, atol=1e-10)
     for k in KEYS:
         assert getattr(got, k) == pytest.approx(getattr(ref, k), rel=0.03), k
