@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from twin import Design, Machine, SpinProfile, SimOptions, Windows, compute_metrics, evaluate, load_model, simulate
+from twin import Machine, SpinProfile, SimOptions, Windows, compute_metrics, evaluate, load_model, simulate
 from twin.design import PRESETS
 from twin.errors import InputError
 from twin.profiles import RPM
@@ -95,7 +95,7 @@ def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused
 
 # -- load sets ---------------------------------------------------------------------------------------------------
 from twin import loads as loads_mod  # noqa: E402
-from twin.loads import Evaluator, LoadResult, evaluate_loads  # noqa: E402
+from twin.loads import Evaluator, evaluate_loads  # noqa: E402
 
 SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)  # steady by 4 s: short runs for the tests
 WINDOWS = Windows(transient=(0.0, 3.0), steady=(4.0, 6.0))

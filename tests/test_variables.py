@@ -10,7 +10,6 @@ import dataclasses
 import json
 import math
 
-import numpy as np
 import pytest
 from planar_models import Layout, Link, sidemotor_group
 from reference_ode import reference_metrics

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import mujoco
 
 from twin.errors import ModelError
 from twin.model import _spec_from, integrator_name, load_model, resolve_model_path
