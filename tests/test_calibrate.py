@@ -159,3 +159,31 @@ def test_per_pair_profiles_equal_separate_runs(twin_model):
     assert together[0].x_tr_max_mm != together[1].x_tr_max_mm
     with pytest.raises(InputError, match="must share duration_s"):
         evaluate(twin_model, [preset("paper")] * 2, twin_model.machine, [a, a.replace(duration_s=5.0)], WINDOWS)
+
+
+def test_a_declared_design_variable_is_fitted_beside_the_machine():
+    """A model's own variable (here its dampers' damping, declared with bounds) is recovered with
+    the machine from a target the twin made, within the bounds it declares."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from planar_models import Layout, Link
+
+    from twin import TwinModel
+
+    custom = ('<text name="twin:variables" data="c"/><text name="twin:var:c" data="d_r.damping d_l.damping"/>'
+              '<numeric name="twin:bounds:c" data="150 450"/>')
+    links = (Link("s_r", (0.1, 0.26), (0.075, 0.19), k=6000), Link("s_l", (-0.12, 0.25), (-0.09, 0.12), k=8500),
+             Link("d_r", (0.12, -0.26), (0.05, -0.21), c=300), Link("d_l", (-0.1, -0.25), (-0.1, -0.18), c=300))
+    twin = TwinModel(Layout(tub_m=34.288, links=links, custom=custom).xml(), "asym.xml")
+    truth_design = twin.design.replace(c=240.0)
+    truth = twin.machine.replace(group_mass_kg=38.0, unbalance_mass_kg=0.65, unbalance_angle_rad=1.1)
+    m = evaluate(twin, [truth_design], [truth], PROFILE, WINDOWS)[0]
+    target = cal.Target({k: getattr(m, k) for k in cal.TABLE2_KEYS}, "synthetic")
+    fit = cal.calibrate(twin, target, twin.design, twin.machine, PROFILE, WINDOWS, starts=2, fit_design=("c",))
+    assert fit.fit_design == ("c",) and fit.design["c"] == pytest.approx(240.0, rel=0.01)
+    assert_recovered(fit.machine, truth)
+    assert fit.fitted()["c"] == fit.design["c"]
+    with pytest.raises(InputError, match="--fit-design 'k' is not a variable of this model"):
+        cal.calibrate(twin, target, twin.design, twin.machine, PROFILE, WINDOWS, starts=1, fit_design=("k",))

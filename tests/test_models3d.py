@@ -60,8 +60,9 @@ def test_heavy_unbalance_walks_the_cabinet_and_a_light_one_does_not(floor):
     assert light.status == heavy.status == "ok"
     assert not light.extra["walked"] and light.extra["cabinet_slide_mm"] < 0.1
     assert heavy.extra["walked"] and heavy.extra["cabinet_slide_mm"] > 10 and heavy.extra["lifted"]
-    # The paper's force criterion agrees on both.
+    # The paper's force criterion agrees on both, and the run says so.
     assert light.stepping_ok and not heavy.stepping_ok
+    assert light.extra["criterion_agrees"] and heavy.extra["criterion_agrees"]
 
 
 def test_floor_model_keeps_the_planar_suspension_response(twin_model, floor):
