@@ -17,9 +17,9 @@
   a little rolled from the drawn pose: twin solves that rest pose before each run
   (twin:rest_length xml, the default).
 
-  Integration: friction is a constraint in MuJoCo, soft by its solref; RK4 at 0.5 ms with
+  Integration: friction is a constraint in MuJoCo, soft by its solref; implicitfast at 0.25 ms with
   solreffriction="0.002 1" is the cheapest setting that keeps friction dampers within 3 % of ideal
-  Coulomb friction (worst 1.9 %, scripts/friction_convergence.py).
+  Coulomb friction (worst 1.8 %; RK4 needs 0.5 ms, 10 % dearer: scripts/friction_convergence.py).
 
   Design variables: k_r, k_l (spring rates), fric (both dampers' friction), x_l (the left
   hanger's anchor, x from its tub site, positive outwards), zd (the dampers' depth below their
@@ -27,7 +27,7 @@
 -->
 <mujoco model="washer2d_sidemotor">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="0.0005" integrator="RK4" gravity="0 0 -9.81"/>
+  <option timestep="0.00025" integrator="implicitfast" gravity="0 0 -9.81"/>
 
   <custom>
     <numeric name="machine_mass_kg" data="75"/>

@@ -67,11 +67,42 @@ def cases():
             ("sidemotor", sm_model, sm_designs, sm_groups, sm.machine)]
 
 
+def time_settings(out: Path, repeats: int = 3) -> None:
+    """ms per design of each setting the study found within 3 %, measured in turns so that every
+    setting sees the same load (the study's own timings run one after the other)."""
+    study = json.loads(out.read_text())
+    ok = [g for g in study["grid"] if g["worst_error_pct"] <= TOLERANCE_PCT and g["margin_error_pct"] <= TOLERANCE_PCT]
+    label, make, designs, _, machine = cases()[1]
+    profile = SpinProfile()
+    times: dict[tuple, list[float]] = {}
+    for _ in range(repeats):
+        for g in ok:
+            twin = make(g["solref_s"])
+            opts = SimOptions(timestep_s=g["dt_s"], integrator=g["integrator"], check_step="never")
+            t0 = time.perf_counter()
+            evaluate(twin, designs * 3, machine, profile, options=opts)
+            times.setdefault((g["integrator"], g["dt_s"], g["solref_s"]), []).append(
+                (time.perf_counter() - t0) / (3 * len(designs)) * 1e3)
+    print(f"| integrator | dt (ms) | solreffriction (s) | worst error (%) | ms per design ({label}, median of "
+          f"{repeats}) |\n|---|---|---|---|---|")
+    for g in ok:
+        key = (g["integrator"], g["dt_s"], g["solref_s"])
+        print(f"| {key[0]} | {key[1] * 1e3:g} | {key[2]:g} | {g['worst_error_pct']:.2f} | {np.median(times[key]):.0f} |")
+    best = min(ok, key=lambda g: np.median(times[(g["integrator"], g["dt_s"], g["solref_s"])]))
+    print(f"\ncheapest within {TOLERANCE_PCT:g} %: {best['integrator']} at dt = {best['dt_s']:g} s, solreffriction "
+          f"{best['solref_s']:g} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/friction_convergence.json")
     ap.add_argument("--quick", action="store_true", help="only the shipped setting and its neighbours")
+    ap.add_argument("--time", action="store_true",
+                    help="only time the settings within 3 % (from --out's earlier run): washer2d_sidemotor's "
+                         "designs, the settings alternated three times on the same machine load")
     args = ap.parse_args()
+    if args.time:
+        return time_settings(Path(args.out))
     profile = SpinProfile()
     grid = [g for g in GRID if not args.quick or g[0] == "implicitfast" and g[1] >= 0.0005]
     out = {"v_eps": V_EPS, "reference": [], "grid": []}

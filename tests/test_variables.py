@@ -3,7 +3,7 @@ asymmetric layouts, friction dampers (against the independent reference), and ev
 
 Tolerances: an asymmetric frictionless layout within 1 % of the solve_ivp reference (RK4 at 5 ms
 measures 0.02 %); friction dampers within 3 % (the issue's bar; scripts/friction_convergence.py
-measures RK4 at 0.5 ms with solreffriction 2 ms within 1.9 % of ideal Coulomb friction).
+measures implicitfast at 0.25 ms with solreffriction 2 ms within 1.8 % of ideal Coulomb friction).
 """
 
 import dataclasses
@@ -158,7 +158,7 @@ def test_cli_works_with_the_models_own_variables(tmp_path, capsys):
                  "--json", str(j), "--export", str(x)]) == 0
     r = json.loads(j.read_text())
     assert list(r["design"]) == ["k_r", "k_l", "fric", "x_l", "zd", "cw"] and r["design"]["x_l"] == 0.07
-    assert r["integrator"]["name"] == "rk4" and r["integrator"]["timestep_s"] == 0.0005
+    assert r["integrator"]["name"] == "implicitfast" and r["integrator"]["timestep_s"] == 0.00025
     j2 = tmp_path / "r2.json"
     assert main(["simulate", "--model", str(x), *CLI_SHORT, "--json", str(j2)]) == 0
     assert json.loads(j2.read_text())["metrics"] == r["metrics"]  # the export runs what ran
