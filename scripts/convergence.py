@@ -6,7 +6,7 @@ and the step envelope the twin trusts without a check (twin.simulation.ENVELOPE)
 Prints two markdown tables:
 1. integrator, dt: worst relative error over 14 design/machine pairs at 900 rpm and the Table-2
    measures, radial max and f1-f3; worst error of the stepping margin (N, it crosses zero); time
-   per design in a 64-design batch. The README's table and twin's default come from it.
+   per design in a 64-design batch. docs/accuracy.md's table and twin's default come from it.
 2. the envelope: every (design, machine, top speed, dt) run of RK4 with its dimensionless step
    numbers (spin = top speed x dt, servo = kv gear^2 dt / I_drum, suspension = sqrt(sum k / m) dt)
    and its worst error; the largest numbers for which every run at or below them stays within

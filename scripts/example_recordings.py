@@ -76,7 +76,7 @@ def _ga(twin, settings):
 def optimization(twin, out: Path, repeat: int) -> str:
     from twin.optimize import GASettings
 
-    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1, mode="paper"))  # README numbers
+    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1, mode="paper"))  # docs/recordings.md numbers
     history = [g.as_dict() for g in res.history]
     s = timed(repeat, lambda: record_optimization(out / "optimization.rrd", history, best, res.best_metrics, twin,
                                                   GA_WINDOWS, population))

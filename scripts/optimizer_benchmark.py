@@ -132,7 +132,7 @@ def table(rows: list[tuple[str, dict]]) -> str:
     return "\n".join(lines)
 
 
-# The configurations of the README table (population x generations as each mode reads them).
+# The configurations of the docs/optimisation.md table (population x generations as each mode reads them).
 TABLE = (
     Config("paper GA (--mode paper: rws, single point, no elitism, two-stage stop)", {"mode": "paper"}),
     Config("**defaults** (tournament, single point, mutation 0.2, elitism 1, best ever)", {}),

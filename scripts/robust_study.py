@@ -3,7 +3,7 @@
     python scripts/robust_study.py [--out recordings/robust] [--population 50] [--generations 100]
                                    [--profile-population 20] [--profile-generations 20] [--fresh]
 
-Every number of the README's study comes from here. The machine is the CLI's default (rig) with a
+Every number of the study in docs/robust.md comes from here. The machine is the CLI's default (rig) with a
 motor torque limit of TORQUE_NM (an estimate), the load set models/loads.toml. Each step is a
 `twin` command (printed before it runs) writing JSON under --out; a step whose JSON exists is
 skipped (the GA runs checkpoint, so an interrupted study resumes where it stopped; --fresh starts

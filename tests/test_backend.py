@@ -119,7 +119,7 @@ def test_backend_from_args_combinations():
 
 
 def test_external_scheduler_and_worker(twin_model, tmp_path):
-    """`dask scheduler` + `dask worker` processes, as the README tells a user to start them; twin
+    """`dask scheduler` + `dask worker` processes, as docs/usage.md tells a user to start them; twin
     connects through the scheduler file and gets the local rows (the scheduler must unpickle the
     graph, so this also proves twin.backend.evaluate_chunk is importable there)."""
     bindir = Path(sys.executable).parent

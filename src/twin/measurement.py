@@ -43,7 +43,7 @@ EDGE_PROBE_S = 0.5  # the stretch at each end whose signal decides whether that 
 STRONG_EDGE = 0.1  # ... when its RMS exceeds this fraction of the record's largest (see _usable_span)
 MAX_SIM_STEP_S = 0.005  # the twin's converged default step (scripts/convergence.py)
 PROFILE_STEP_S = 0.05  # spacing of the table profile built from an estimated rpm(t)
-# Record checks (check_record; the README's "Damaged records" gives the measurements behind them)
+# Record checks (check_record; docs/measurement.md, "Damaged records", gives the measurements behind them)
 GRAVITY_BAND = 0.15  # |mean a| within 15 % of 1 g expressed in the other unit: a unit mistake
 SPIKE_K = 8.0  # a spike departs from its neighbours by more than 8 local noise scales
 SPIKE_WINDOW_S = 1.0  # ... the local scale: a moving MAD over 1 s
@@ -261,7 +261,7 @@ def pulse_allowance(spikes: signals.Spikes) -> float:
     """How far (m/s^2) a spike or burst on an axis may depart and still be the machine's own:
     PULSE_OVER_STEP times the largest step on that axis, at least MIN_DAMAGE_M_S2. A friction
     damper steps the acceleration at each reversal (its force swings by 2F), and one that sticks
-    for a sample or two makes a pulse no taller than that swing (the README's "Damaged records")."""
+    for a sample or two makes a pulse no taller than that swing (docs/measurement.md, "Damaged records")."""
     return max(MIN_DAMAGE_M_S2, PULSE_OVER_STEP * max(spikes.step_heights, default=0.0))
 
 
@@ -677,7 +677,7 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     An end of the record that cuts a turning drum leaves chain.settle_s of unreliable displacement
     (NaN in x_m, z_m; windows must stay out of it).
     speed_axis: the acceleration the spin speed is read from, 'x' (ax, default) or 'z' (az); ax is
-    cleaner for the paper's designs, whose x mode lies lower than the z mode (see the README).
+    cleaner for the paper's designs, whose x mode lies lower than the z mode (docs/measurement.md, "The chain").
     """
     chain = chain or signals.DisplacementChain()
     freq_chain = freq_chain or signals.FrequencyChain()

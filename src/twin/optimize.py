@@ -57,7 +57,7 @@ DE_STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "ra
 PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability=0.85, mutation="random",
                 mutation_probability=0.05, elitism=0)
 PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
-# Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, README "Choosing the optimiser".
+# Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, docs/optimisation.md "Choosing the optimiser".
 DEFAULT_GA = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
                   mutation_probability=0.2, elitism=1)
 DEFAULT_STOP = dict(patience=30)
