@@ -1,0 +1,112 @@
+"""The documentation holds together: README.md and docs/*.md link only to files and headings that
+exist, name only scripts that exist, the README stays a short front door, and it shows the test
+command that CI (.ci/run) runs."""
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+README_MAX_LINES = 250
+
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+HEADING = re.compile(r"^(#{1,6})\s+(.+?)\s*#*\s*$")
+SCRIPT = re.compile(r"scripts/[\w./-]*?\.py\b")
+
+
+def prose(text: str) -> str:
+    """The text with fenced code blocks and inline code spans blanked (links there are not links)."""
+    out, fence = [], False
+    for line in text.split("\n"):
+        if line.lstrip().startswith("```"):
+            fence = not fence
+            out.append("")
+            continue
+        out.append("" if fence else re.sub(r"`[^`]*`", "``", line))
+    return "\n".join(out)
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor for a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = heading.strip().lower().replace("`", "")
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    """Every heading anchor of a markdown file, with GitHub's -1, -2 suffixes for repeats."""
+    seen: dict[str, int] = {}
+    out = set()
+    fence = False
+    for line in path.read_text(encoding="utf-8").split("\n"):
+        if line.lstrip().startswith("```"):
+            fence = not fence
+            continue
+        m = None if fence else HEADING.match(line)
+        if m:
+            base = slug(m.group(2))
+            n = seen.get(base, 0)
+            seen[base] = n + 1
+            out.add(base if n == 0 else f"{base}-{n}")
+    return out
+
+
+def link_problems(page: Path, root: Path = ROOT) -> list[str]:
+    problems = []
+    for target in LINK.findall(prose(page.read_text(encoding="utf-8"))):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto:
+            continue
+        path_part, _, anchor = target.partition("#")
+        dest = (page.parent / path_part).resolve() if path_part else page
+        if not dest.exists():
+            problems.append(f"{page.name}: link to {target}: no file {dest.relative_to(root)}")
+        elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            problems.append(f"{page.name}: link to {target}: no heading #{anchor} in {dest.relative_to(root)}")
+    return problems
+
+
+def test_the_pages_exist():
+    names = {p.name for p in PAGES}
+    assert {"README.md", "contract.md", "usage.md", "measurement.md", "recordings.md", "choices.md"} <= names
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_and_image_resolves(page):
+    assert link_problems(page) == []
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_script_named_exists(page):
+    named = set(SCRIPT.findall(page.read_text(encoding="utf-8")))
+    assert sorted(s for s in named if not (ROOT / s).is_file()) == []
+
+
+def test_readme_is_short():
+    n = len((ROOT / "README.md").read_text(encoding="utf-8").splitlines())
+    assert n <= README_MAX_LINES, f"README.md has {n} lines; move detail into docs/"
+
+
+def test_readme_shows_the_command_ci_runs():
+    """.ci/run runs the README's test command. The one difference allowed is pip's -q (quiet), which
+    CI adds to keep its log short; anything else in CI's line must be in the README as written."""
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()
+          if line.startswith("python3 -m venv")]
+    assert len(ci) == 1, ".ci/run no longer has one 'python3 -m venv ...' command line"
+    command = ci[0].replace("pip install -q ", "pip install ")
+    lines = [line.strip() for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines()]
+    assert command in lines, f"README.md has no line '{command}'"
+
+
+def test_the_checks_catch_what_they_check(tmp_path):
+    """The link, anchor and slug rules on a page made to break them."""
+    (tmp_path / "a.md").write_text("# A page: its `title`\n\n## Twice\n\n## Twice\n")
+    page = tmp_path / "b.md"
+    page.write_text("[ok](a.md#a-page-its-title) [ok](a.md#twice-1) [self](#here)\n# Here\n"
+                    "[gone](missing.md) [bad](a.md#nowhere) ![img](no.png)\n"
+                    "`[code](not-a-link.md)`\n```\n[fenced](not-a-link.md)\n```\n[web](https://example.org)\n")
+    problems = link_problems(page, root=tmp_path)
+    assert len(problems) == 3, problems
+    assert any("missing.md" in p for p in problems)
+    assert any("#nowhere" in p for p in problems)
+    assert any("no.png" in p for p in problems)
