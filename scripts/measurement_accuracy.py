@@ -40,10 +40,10 @@ from tqdm import tqdm
 from twin import Machine, SpinProfile, load_model
 from twin.design import PRESETS
 from twin.errors import InputError
-from twin.cli.common import default_machine
 from twin.measurement import (MIN_DAMAGE_M_S2, SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel,
                               axis_spikes, estimate, inspect_samples, pulse_allowance, record_step, spike_floor,
                               synthesize)
+from twin.model import models_dir
 from twin.simulation import SimOptions, simulate
 from twin.output import write_json
 from twin.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
@@ -170,7 +170,7 @@ CHECK_PROFILES = {**PROFILES,
 CHECK_SENSORS = [(0.0, 0), (0.002, 16), (0.005, 16), (0.02, 16), (0.02, 12), (0.05, 12), (0.05, 10), (0.1, 12),
                  (0.2, 12), (0.5, 12)]  # (noise RMS m/s^2, bits)
 # The friction-damped model: its own design at four damper frictions and three other corners of its space at the
-# friction bounds; the CLI's default machine (rig), its own, heavy and light; the check profiles but 1500 rpm (beyond
+# friction bounds; the rig machine (models/rig.json), its own, heavy and light; the check profiles but 1500 rpm (beyond
 # its validated 0.5 ms step: the step check refuses it), and 1200 rpm.
 SM_MODEL = "washer2d_sidemotor"
 SM_SHAPES = {"own": {}, "stiff": dict(k_r=8000.0, k_l=11000.0, zd=0.23, cw=10.0, x_l=0.14),
@@ -376,7 +376,7 @@ def detection_study(cases: dict) -> None:
 
 def checks_study(twin, seeds: int) -> None:
     sm = load_model(SM_MODEL)
-    rig = default_machine(sm, None)
+    rig = Machine.load(models_dir() / "rig.json", base=sm.machine)  # the paper's rig machine, on this geometry
     clean_study(twin, {d: PRESETS[d] for d in DESIGNS}, MACHINES, CHECK_PROFILES, seeds)
     sm_designs = {f"{s}/fric {f:g}": sm.design.replace(fric=f, **SM_SHAPES[s])
                   for s in SM_SHAPES for f in SM_FRICTIONS_N[s]}

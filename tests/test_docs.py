@@ -88,12 +88,11 @@ def test_readme_is_short():
 
 
 def test_readme_shows_the_command_ci_runs():
-    """.ci/run runs the README's test command. The one difference allowed is pip's -q (quiet), which
-    CI adds to keep its log short; anything else in CI's line must be in the README as written."""
+    """.ci/run runs the README's test command verbatim."""
     ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()
           if line.startswith("python3 -m venv")]
     assert len(ci) == 1, ".ci/run no longer has one 'python3 -m venv ...' command line"
-    command = ci[0].replace("pip install -q ", "pip install ")
+    command = ci[0]
     lines = [line.strip() for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines()]
     assert command in lines, f"README.md has no line '{command}'"
 
