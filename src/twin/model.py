@@ -91,6 +91,19 @@ class ModelOptions:
         return any(g != 0 for g in self.gravity)
 
 
+@dataclasses.dataclass
+class Edits:
+    """What a design and machine write into the model, by element name (TwinModel.edits)."""
+
+    tendons: dict[tuple[str, str], float] = dataclasses.field(default_factory=dict)  # (tendon, attr)
+    joints: dict[tuple[str, str], float] = dataclasses.field(default_factory=dict)  # (joint, attr)
+    body_mass: dict[str, float] = dataclasses.field(default_factory=dict)
+    body_pos: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    site_pos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    geom_friction: dict[str, float] = dataclasses.field(default_factory=dict)  # sliding friction
+    numerics: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+
+
 def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
@@ -297,6 +310,53 @@ class TwinModel:
             raise InputError(f"{self.where} cannot run without gravity ({why})")
         return g
 
+    def edits(self, design: Design, machine: Machine) -> Edits:
+        """Every value the design and machine set, checked (InputError for an impossible pair).
+
+        The one source of what a design changes: build_spec writes these into a spec, twin.engine
+        into a compiled model. Equilibrium-mode rest lengths under gravity come later (_carry_weight).
+        """
+        self.check_design(design)
+        g, c = self.geometry, self.contract
+        e = Edits()
+        e.body_mass[c.unbalance] = machine.unbalance_mass_kg
+        e.body_pos[c.unbalance] = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad),
+                                   machine.unbalance_offset_m,
+                                   machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
+        pairs, vectors = variables_mod.assignments(c.variables, design, g.vectors())
+        for t, x in pairs:
+            if t.kind == "body":
+                e.body_mass[t.element] = x
+            else:
+                (e.tendons if t.kind == "tendon" else e.joints)[t.element, t.attr] = x
+        moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+        for el in c.elements:
+            if el.name in moved:
+                anchor_world = g.tub_sites[el.name] + vectors[el.name]
+                e.site_pos[el.cabinet_site] = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
+        # The tub body takes whatever group mass the other group bodies leave.
+        shifted = sum(e.body_mass[t.element] - self._base_masses[t.element]
+                      for v in c.variables for t in v.targets if t.kind == "body")
+        others = self._fixed_group_mass + shifted + machine.unbalance_mass_kg
+        tub_mass = machine.group_mass_kg - others
+        if tub_mass <= 0:
+            raise InputError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "
+                             f"masses it includes ({others:.4g} kg)")
+        e.body_mass[c.tub] = tub_mass
+        if c.cabinet_free:
+            e.body_mass[c.cabinet] = machine.machine_mass_kg - machine.group_mass_kg
+            for geom in c.feet + ((c.floor,) if c.floor else ()):
+                e.geom_friction[geom] = machine.friction
+        for el in c.elements:
+            length = statics.length_of(vectors[el.name])
+            if not length > 1e-9:
+                raise InputError(f"element {el.name} has zero length in this design")
+            if c.rest_length == "equilibrium":  # the drawn pose, preload added in compile() under gravity
+                e.tendons[el.name, "springlength"] = length
+        e.numerics = {names.NUMERIC_MACHINE_MASS: [machine.machine_mass_kg], names.NUMERIC_FRICTION: [machine.friction],
+                      names.NUMERIC_DESIGN: list(design.as_tuple())}
+        return e
+
     def build_spec(self, design: Design, machine: Machine, gravity: bool | None = None,
                    timestep_s: float | None = None, integrator: str | None = None) -> mujoco.MjSpec:
         """The model's spec with the design, machine and run options written in (the single editing path).
@@ -304,42 +364,20 @@ class TwinModel:
         Rest lengths of equilibrium-mode springs under gravity need the compiled model; use
         compile() / export_xml(), which finish them.
         """
-        self.check_design(design)
+        e = self.edits(design, machine)
         spec = self.spec()
-        g, c = self.geometry, self.contract
-        ub = spec.body(c.unbalance)
-        ub.mass = machine.unbalance_mass_kg
-        ub.pos = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad), machine.unbalance_offset_m,
-                  machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
-        vectors = variables_mod.write(spec, c.variables, design, g.vectors())
-        moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
-        for e in c.elements:
-            if e.name in moved:
-                anchor_world = g.tub_sites[e.name] + vectors[e.name]
-                spec.site(e.cabinet_site).pos = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
-        # The tub body takes whatever group mass the other group bodies leave.
-        shifted = sum(float(spec.body(t.element).mass) - self._base_masses[t.element]
-                      for v in c.variables for t in v.targets if t.kind == "body")
-        others = self._fixed_group_mass + shifted + machine.unbalance_mass_kg
-        tub_mass = machine.group_mass_kg - others
-        if tub_mass <= 0:
-            raise InputError(f"group_mass_kg {machine.group_mass_kg} kg is not more than the drum and unbalance "
-                             f"masses it includes ({others:.4g} kg)")
-        spec.body(c.tub).mass = tub_mass
-        if c.cabinet_free:
-            spec.body(c.cabinet).mass = machine.machine_mass_kg - machine.group_mass_kg
-            for geom in c.feet + ((c.floor,) if c.floor else ()):
-                spec.geom(geom).friction[0] = machine.friction
-        if c.rest_length == "equilibrium":  # the drawn pose, preload added in compile() under gravity
-            for e in c.elements:
-                length = statics.length_of(vectors[e.name])
-                if not length > 1e-9:
-                    raise InputError(f"element {e.name} has zero length in this design")
-                spec.tendon(e.name).springlength = [length, length]
-        else:
-            for e in c.elements:
-                if not statics.length_of(vectors[e.name]) > 1e-9:
-                    raise InputError(f"element {e.name} has zero length in this design")
+        for (name, attr), x in e.tendons.items():
+            variables_mod.set_attribute(spec, "tendon", name, attr, x)
+        for (name, attr), x in e.joints.items():
+            variables_mod.set_attribute(spec, "joint", name, attr, x)
+        for name, mass in e.body_mass.items():
+            spec.body(name).mass = mass
+        for name, pos in e.body_pos.items():
+            spec.body(name).pos = pos
+        for name, pos in e.site_pos.items():
+            spec.site(name).pos = pos
+        for name, friction in e.geom_friction.items():
+            spec.geom(name).friction[0] = friction
         spec.option.gravity = self.gravity_vector(gravity)
         if timestep_s is not None:
             spec.option.timestep = timestep_s
@@ -347,9 +385,7 @@ class TwinModel:
             if integrator not in INTEGRATORS:
                 raise InputError(f"unknown integrator {integrator!r}; expected one of {', '.join(INTEGRATORS)}")
             spec.option.integrator = INTEGRATORS[integrator]
-        for name, value in ((names.NUMERIC_MACHINE_MASS, [machine.machine_mass_kg]),
-                            (names.NUMERIC_FRICTION, [machine.friction]),
-                            (names.NUMERIC_DESIGN, list(design.as_tuple()))):
+        for name, value in e.numerics.items():
             n = spec.numeric(name)
             if n is None:
                 n = spec.add_numeric(name=name, size=len(value))
@@ -366,7 +402,8 @@ class TwinModel:
         except Exception as e:
             raise ModelError(f"{self.where}: cannot compile MJCF with this design: {_one_line(e)}") from None
         if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
-            self._carry_weight(spec, model)
+            for name, rest in self._carry_weight(model).items():
+                spec.tendon(name).springlength = rest
         self._check_compiled(spec, model, machine)
         return spec, model
 
@@ -377,15 +414,17 @@ class TwinModel:
         drum = int(model.jnt_bodyid[model.joint(c.drum_joint).id])
         return tub, group, model.body(c.unbalance).id, drum
 
-    def _carry_weight(self, spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
-        """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode)."""
+    def _carry_weight(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> dict[str, list[float]]:
+        """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode);
+        returns the rest lengths written into the model, by tendon name."""
         tub, group, ub, drum = self._ids(model)
         springs = [model.tendon(e.name).id for e in self.contract.elements
                    if model.tendon_stiffness[model.tendon(e.name).id] > 0]
         if not springs:
             raise ModelError(f"{self.where}: no spring to carry the group's weight")
         tensions = statics.weight_tensions(model, springs, statics.tub_dofs(model, tub), group, ub, drum,
-                                           np.asarray(model.opt.gravity))
+                                           np.asarray(model.opt.gravity), data)
+        out = {}
         for i, tension in zip(springs, tensions):
             length = float(model.tendon_lengthspring[i][1])
             k2, k3 = (float(x) for x in model.tendon_stiffnesspoly[i])
@@ -394,13 +433,18 @@ class TwinModel:
                 raise InputError(f"spring {model.tendon(i).name} cannot carry the group's weight at this stiffness "
                                  f"(its rest length would be {rest:.4g} m)")
             model.tendon_lengthspring[i] = [rest, rest]
-            spec.tendon(model.tendon(i).name).springlength = [rest, rest]
+            out[model.tendon(i).name] = [rest, rest]
+        return out
 
-    def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine) -> None:
-        """The masses and unbalance that run must be the machine's, or a ModelError that says why not."""
+    def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine,
+                        data: mujoco.MjData | None = None) -> None:
+        """The masses and unbalance that run must be the machine's, or a ModelError that says why not.
+
+        data: a scratch MjData of the model's sizes to use (reset here), else a new one.
+        """
         c = self.contract
         tub, _, ub, _ = self._ids(model)
-        data = mujoco.MjData(model)
+        data = statics.scratch(model, data)
         mujoco.mj_kinematics(model, data)
         x, y, z = self._unbalance_in_drum(model, data)
         got = {"group_mass_kg": float(model.body_subtreemass[tub]), "unbalance_mass_kg": float(model.body_mass[ub]),
@@ -430,13 +474,13 @@ class TwinModel:
         """The MjModel of a design and machine (None: the model's own), checked after compiling."""
         return self._built(design, machine, gravity, timestep_s, integrator)[1]
 
-    def rest_pose(self, model: mujoco.MjModel) -> np.ndarray | None:
+    def rest_pose(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> np.ndarray | None:
         """qpos where the group rests in a compiled model, or None when the drawn pose already does
-        (always in equilibrium mode). twin.statics explains how it is found."""
+        (always in equilibrium mode). twin.statics explains how it is found; data: a scratch MjData."""
         if self.contract.rest_length == "equilibrium":
             return None
         tub, group, ub, drum = self._ids(model)
-        return statics.rest_pose(model, tub, group, ub, drum, np.asarray(model.opt.gravity))
+        return statics.rest_pose(model, tub, group, ub, drum, np.asarray(model.opt.gravity), data)
 
     def export_xml(self, design: Design | None = None, machine: Machine | None = None,
                    gravity: bool | None = None, timestep_s: float | None = None,

@@ -25,6 +25,15 @@ MAX_NEWTON = 50
 FD_STEP = 1e-7  # m or rad, the equilibrium solve's finite-difference step
 
 
+def scratch(model: mujoco.MjModel, data: mujoco.MjData | None = None) -> mujoco.MjData:
+    """data reset to the model's defaults (as a new MjData would be), or a new MjData (costly:
+    its arena is megabytes)."""
+    if data is None:
+        return mujoco.MjData(model)
+    mujoco.mj_resetData(model, data)
+    return data
+
+
 def tub_dofs(model: mujoco.MjModel, tub: int) -> list[int]:
     """The tub's own DOF indices (slides, hinges or its free joint)."""
     dofs = []
@@ -66,14 +75,14 @@ def gravity_force(model: mujoco.MjModel, data: mujoco.MjData, group: list[int], 
 
 
 def weight_tensions(model: mujoco.MjModel, springs: list[int], dofs: list[int], group: list[int],
-                    unbalance: int, drum: int, gravity: np.ndarray) -> np.ndarray:
+                    unbalance: int, drum: int, gravity: np.ndarray, data: mujoco.MjData | None = None) -> np.ndarray:
     """Tensions (N, > 0 pulls) of the springs (tendon ids) that hold the group still at qpos0.
 
     Each spring carries k_e times its share of the linear sag under the weight, so a symmetric
     layout splits the weight evenly and any layout gets a unique, physical answer. Raises
-    ModelError when the springs cannot hold the weight at the drawn pose.
+    ModelError when the springs cannot hold the weight at the drawn pose. data: a scratch MjData.
     """
-    data = mujoco.MjData(model)
+    data = scratch(model, data)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     mujoco.mj_tendon(model, data)
@@ -115,15 +124,15 @@ def residual(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray, dofs:
 
 
 def rest_pose(model: mujoco.MjModel, tub: int, group: list[int], unbalance: int, drum: int,
-              gravity: np.ndarray) -> np.ndarray | None:
+              gravity: np.ndarray, data: mujoco.MjData | None = None) -> np.ndarray | None:
     """qpos at which the group rests (tub DOFs moved, all else as drawn), or None if qpos0 already is.
 
     Friction is left out (it holds any pose near the equilibrium); springs, joint springs and
     gravity are in. Raises ModelError when Newton's method does not converge (no equilibrium, e.g.
-    springs too weak for the weight).
+    springs too weak for the weight). data: a scratch MjData.
     """
     dofs = tub_dofs(model, tub)
-    data = mujoco.MjData(model)
+    data = scratch(model, data)
     qpos = model.qpos0.copy()
     weight = float(np.linalg.norm(gravity)) * float(sum(model.body_mass[b] for b in group))
     tol = FORCE_TOL_N * (weight + 1.0)

@@ -337,27 +337,32 @@ def read_values(spec: mujoco.MjSpec, variables: tuple[Variable, ...], vectors: d
     return Design(values), problems
 
 
-def write(spec: mujoco.MjSpec, variables: tuple[Variable, ...], design: Design,
-          vectors: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Write a design into the spec; returns each element's vector as it now runs (anchors moved).
-
-    Anchor sites are placed by the caller (it knows the frames); everything else is set here.
-    """
+def assignments(variables: tuple[Variable, ...], design: Design,
+                vectors: dict[str, np.ndarray]) -> tuple[list[tuple[Target, float]], dict[str, np.ndarray]]:
+    """What a design sets: (target, value) for every attribute but the anchors, and each element's
+    vector as it now runs (anchors moved; the caller places the anchor sites, it knows the frames)."""
     out = {name: v.copy() for name, v in vectors.items()}
+    pairs = []
     for v in variables:
         value = design[v.name]
         for t in v.targets:
             x = value * t.factor
             if t.attr in ANCHORS:
                 out[t.element][ANCHORS[t.attr]] = x
-            elif t.kind == "body":
-                spec.body(t.element).mass = x
-            elif t.attr in ("stiffness", "damping"):
-                obj = spec.tendon(t.element) if t.kind == "tendon" else spec.joint(t.element)
-                getattr(obj, t.attr)[0] = x
-            elif t.attr == "springlength":
-                spec.tendon(t.element).springlength = [x, x]
             else:
-                obj = spec.tendon(t.element) if t.kind == "tendon" else spec.joint(t.element)
-                obj.frictionloss = x
-    return out
+                pairs.append((t, x))
+    return pairs, out
+
+
+def set_attribute(spec: mujoco.MjSpec, kind: str, element: str, attr: str, x: float) -> None:
+    """One target's attribute in a spec (kind tendon | joint | body)."""
+    if kind == "body":
+        spec.body(element).mass = x
+    elif attr in ("stiffness", "damping"):
+        obj = spec.tendon(element) if kind == "tendon" else spec.joint(element)
+        getattr(obj, attr)[0] = x
+    elif attr == "springlength":
+        spec.tendon(element).springlength = [x, x]
+    else:
+        obj = spec.tendon(element) if kind == "tendon" else spec.joint(element)
+        obj.frictionloss = x
