@@ -31,8 +31,16 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         return []
     for p in dict.fromkeys(profiles):
         windows.check(p)
-    same = all(p is profiles[0] for p in profiles)
     out: list[Metrics] = []
+    if options.engine == "worlds":  # metrics computed here while the next chunk rolls out
+        from twin import engine
+
+        for trajs in engine.stream(twin, designs, machines, profiles, options, detail="metrics"):
+            out.extend(compute_metrics(tr, windows) for tr in trajs)
+            if progress:
+                progress(len(trajs))
+        return out
+    same = all(p is profiles[0] for p in profiles)
     for start in range(0, len(designs), options.chunk):
         trajs = simulate(twin, designs[start:start + options.chunk], machines[start:start + options.chunk],
                          profiles[0] if same else profiles[start:start + options.chunk], options)

@@ -46,6 +46,7 @@ ENVELOPE = {
 }
 FRICTION_ENVELOPE = {"implicitfast": {"timestep_s": 0.0005, "solref_s": 0.002}}
 CHECK_STEP = ("auto", "always", "never")
+ENGINES = ("worlds", "models")  # twin.engine (many washers per MjModel), or one compiled model per design
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +54,9 @@ class SimOptions:
     """How to integrate. None takes the model's own <option> (timestep, integrator, gravity).
 
     check_step: auto (repeat at half the step only outside the validated envelope), always, never.
+    engine: worlds (twin.engine: designs written into compiled models, many per MjModel) or models
+    (one model compiled from the MJCF per design); both give the same results. worlds: washers per
+    MjModel (None: twin.engine's measured choice).
     """
 
     timestep_s: float | None = None
@@ -61,6 +65,8 @@ class SimOptions:
     nthread: int | None = None  # None: all cores
     chunk: int = 64  # designs per rollout call (bounds memory)
     check_step: str = "auto"
+    engine: str = "worlds"
+    worlds: int | None = None
 
     def __post_init__(self):
         if self.integrator is not None and self.integrator not in INTEGRATORS:
@@ -71,6 +77,10 @@ class SimOptions:
             raise InputError(f"chunk must be >= 1, got {self.chunk!r}")
         if self.check_step not in CHECK_STEP:
             raise InputError(f"check_step must be one of {', '.join(CHECK_STEP)}, got {self.check_step!r}")
+        if self.engine not in ENGINES:
+            raise InputError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.worlds is not None and self.worlds < 1:
+            raise InputError(f"worlds must be >= 1, got {self.worlds!r}")
 
     def threads(self) -> int:
         return max(1, self.nthread or os.cpu_count() or 1)
@@ -277,7 +287,6 @@ SETTLE_S = 1.0  # a cabinet on feet rests this long (drum still) before t = 0
 
 
 def _rollout_chunk(models, profiles, options, nstep, contract, settle: bool, poses):
-    nthread = options.threads()
     m0 = models[0]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty((len(models), mujoco.mj_stateSize(m0, full)))
@@ -293,6 +302,14 @@ def _rollout_chunk(models, profiles, options, nstep, contract, settle: bool, pos
     for i, m in enumerate(models):
         control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
                                                  contract.drum_joint)
+    return _rollout(models, state0, control, options.threads(), settle)
+
+
+def _rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, settle: bool):
+    """One mujoco.rollout over the models on nthread threads (after a settle with the drum still,
+    if asked); (state, sensordata, MuJoCo's warnings)."""
+    m0 = models[0]
+    dt = float(m0.opt.timestep)
     datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
     warnings: list[str] = []
     mujoco.set_mju_user_warning(warnings.append)
@@ -365,6 +382,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     designs, machines, profiles = broadcast_runs(designs, machines, profile)
     if not profiles:
         return []
+    if options.engine == "worlds":
+        from twin import engine
+
+        return engine.simulate(twin, designs, machines, profiles, options, progress)
     dt = options.timestep(twin)
     nstep = int(round(profiles[0].duration_s / dt)) + 1
     t = np.arange(nstep) * dt
@@ -374,75 +395,97 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     for start in range(0, len(designs), options.chunk):
         ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
         ps = profiles[start:start + options.chunk]
-        for p in ps:
-            if p not in commands:
-                commands[p] = p.omega(t)
-        w_cmd = np.array([commands[p] for p in ps])
-        top = np.max(np.abs(w_cmd), axis=1)
         models = build_models(twin, ds, ms, options)
         poses = [twin.rest_pose(m) for m in models]
         state, sens, warnings = _rollout_chunk(models, ps, options, nstep, contract,
                                                settle=contract.cabinet_free, poses=poses)
-        get = forces.Slices(models[0])
-        pos = get(sens, names.SENSOR_TUB_POS)
-        extra = _extra_series(get, sens, models[0])
-        if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet
-            pos = pos - extra[names.SENSOR_CABINET_POS]
-        pos = pos - pos[:, :1]
-        spin = get(sens, names.SENSOR_DRUM_SPEED)
-        angle = get(sens, names.SENSOR_DRUM_ANGLE)
-        acc = get(sens, names.SENSOR_TUB_ACC)
-        force3 = forces.cabinet_force(models, sens, get, contract.group_bodies)
-        tension = forces.passive_tensions(models, sens, get, contract.elements)
-        note = "spring and viscous force"
-        fric = np.array([models[0].tendon_frictionloss[models[0].tendon(e.name).id] > 0 for e in contract.elements])
-        if fric.any():
-            recovered = None
-            if _friction_separable(models[0], twin):
-                units = forces.directions(sens, get, contract.elements)
-                weight = np.array([[sum(m.body_mass[m.body(b).id] for b in contract.group_bodies)] for m in models])
-                on_group = -force3 - weight[:, :, None] * np.array([m.opt.gravity for m in models])[:, None, :]
-                recovered = forces.friction_tensions(on_group, tension, units, fric, _tub_axes(models[0], twin))
-            if recovered is not None:
-                tension = tension.copy()
-                tension[..., fric] += recovered
-                note = "spring, viscous and friction force (friction recovered from the cabinet force)"
-            else:
-                note = "spring and viscous force only: the friction elements' share cannot be told apart here"
-        force = force3[..., [0, 2]]
-        reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
-        finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
-        excursion = np.max(np.abs(pos), axis=(1, 2))
-        spin_error = np.max(np.abs(spin - w_cmd), axis=1)
-        for i, (d, m) in enumerate(zip(ds, ms)):
-            status, message = "ok", ""
-            limit = SPEED_TOLERANCE[0] * top[i] + SPEED_TOLERANCE[1]
-            if reset[i]:
-                status, message = "diverged", "MuJoCo reset an unstable simulation" + (
-                    f" ({warnings[0]})" if warnings else "")
-            elif not finite[i]:
-                status, message = "diverged", "non-finite state"
-            elif excursion[i] > DIVERGED_EXCURSION_M:
-                status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
-            elif spin_error[i] > DIVERGED_SPIN_ERROR * top[i] + 10.0:
-                status, message = "diverged", "drum speed left its command (integrator unstable)"
-            elif spin_error[i] > limit:
-                k = int(np.argmax(np.abs(spin[i] - w_cmd[i])))
-                status = "speed_not_reached"
-                message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm (at t = {t[k]:.2f} s: "
-                           f"{spin[i, k] / RPM:.1f} rpm for {w_cmd[i, k] / RPM:.1f}); it reached "
-                           f"{np.max(spin[i]) / RPM:.1f} rpm of {top[i] / RPM:.1f} (bound "
-                           f"{limit / RPM:.1f} rpm; check the spin actuator's ctrlrange, forcerange and gear)")
-            out.append(Trajectory(design=d, machine=m, profile=ps[i], t=t, x=pos[i, :, 0], z=pos[i, :, 2],
-                                  angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=commands[ps[i]],
-                                  acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
-                                  elements=contract.element_names, extra={k: v[i] for k, v in extra.items()},
-                                  spin_error_max=float(spin_error[i]),
-                                  rest_offset=_offset(twin, models[i], poses[i]), tension_note=note))
+        out += _trajectories(twin, ds, ms, ps, models, poses, state, sens, warnings, t, commands)
         _check_steps(twin, out[start:], models, ps, options)
         if progress:
             progress(len(ds))
     return out
+
+
+def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, sens: np.ndarray,
+                  warnings: list[str], t: np.ndarray, commands: dict, detail: str = "full") -> list[Trajectory]:
+    """The checked trajectories of one chunk from its rollout (state and sensors per design, in the
+    layout of its model). detail "metrics" leaves out what no metric reads: the accelerometer and
+    the tensions (the models then need not have their sensors)."""
+    for p in ps:
+        if p not in commands:
+            commands[p] = p.omega(t)
+    w_cmd = np.array([commands[p] for p in ps])
+    top = np.max(np.abs(w_cmd), axis=1)
+    contract = twin.contract
+    get = forces.Slices(models[0])
+    pos = get(sens, names.SENSOR_TUB_POS)
+    extra = _extra_series(get, sens, models[0])
+    if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet
+        pos = pos - extra[names.SENSOR_CABINET_POS]
+    pos = pos - pos[:, :1]
+    spin = get(sens, names.SENSOR_DRUM_SPEED)
+    angle = get(sens, names.SENSOR_DRUM_ANGLE)
+    force3 = forces.cabinet_force(models, sens, get, contract.group_bodies)
+    if detail == "full":
+        acc = get(sens, names.SENSOR_TUB_ACC)
+        tension, note = _tensions(twin, models, sens, get, force3)
+    else:
+        acc = tension = np.empty(sens.shape[:2] + (0,))
+        note = "not computed (metrics only)"
+    force = force3[..., [0, 2]]
+    reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
+    finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
+    excursion = np.max(np.abs(pos), axis=(1, 2))
+    spin_error = np.max(np.abs(spin - w_cmd), axis=1)
+    out = []
+    for i, (d, m) in enumerate(zip(ds, ms)):
+        status, message = "ok", ""
+        limit = SPEED_TOLERANCE[0] * top[i] + SPEED_TOLERANCE[1]
+        if reset[i]:
+            status, message = "diverged", "MuJoCo reset an unstable simulation" + (
+                f" ({warnings[0]})" if warnings else "")
+        elif not finite[i]:
+            status, message = "diverged", "non-finite state"
+        elif excursion[i] > DIVERGED_EXCURSION_M:
+            status, message = "diverged", f"tub excursion above {DIVERGED_EXCURSION_M} m"
+        elif spin_error[i] > DIVERGED_SPIN_ERROR * top[i] + 10.0:
+            status, message = "diverged", "drum speed left its command (integrator unstable)"
+        elif spin_error[i] > limit:
+            k = int(np.argmax(np.abs(spin[i] - w_cmd[i])))
+            status = "speed_not_reached"
+            message = (f"the drum missed its spin profile by up to {spin_error[i] / RPM:.1f} rpm (at t = {t[k]:.2f} s: "
+                       f"{spin[i, k] / RPM:.1f} rpm for {w_cmd[i, k] / RPM:.1f}); it reached "
+                       f"{np.max(spin[i]) / RPM:.1f} rpm of {top[i] / RPM:.1f} (bound "
+                       f"{limit / RPM:.1f} rpm; check the spin actuator's ctrlrange, forcerange and gear)")
+        out.append(Trajectory(design=d, machine=m, profile=ps[i], t=t, x=pos[i, :, 0], z=pos[i, :, 2],
+                              angle=angle[i] + m.unbalance_angle_rad, spin=spin[i], spin_command=commands[ps[i]],
+                              acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
+                              elements=contract.element_names, extra={k: v[i] for k, v in extra.items()},
+                              spin_error_max=float(spin_error[i]),
+                              rest_offset=_offset(twin, models[i], poses[i]), tension_note=note))
+    return out
+
+
+def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray):
+    """Each element's tension (nbatch, nstep, nelement) and a note of what it includes."""
+    contract = twin.contract
+    tension = forces.passive_tensions(models, sens, get, contract.elements)
+    note = "spring and viscous force"
+    fric = np.array([models[0].tendon_frictionloss[models[0].tendon(e.name).id] > 0 for e in contract.elements])
+    if fric.any():
+        recovered = None
+        if _friction_separable(models[0], twin):
+            units = forces.directions(sens, get, contract.elements)
+            weight = np.array([[sum(m.body_mass[m.body(b).id] for b in contract.group_bodies)] for m in models])
+            on_group = -force3 - weight[:, :, None] * np.array([m.opt.gravity for m in models])[:, None, :]
+            recovered = forces.friction_tensions(on_group, tension, units, fric, _tub_axes(models[0], twin))
+        if recovered is not None:
+            tension = tension.copy()
+            tension[..., fric] += recovered
+            note = "spring, viscous and friction force (friction recovered from the cabinet force)"
+        else:
+            note = "spring and viscous force only: the friction elements' share cannot be told apart here"
+    return tension, note
 
 
 def _offset(twin: TwinModel, model: mujoco.MjModel, pose) -> tuple[float, ...]:
