@@ -149,6 +149,12 @@ class TwinModel:
         self.options = ModelOptions(float(o.timestep), integrator_name(o.integrator),
                                     tuple(float(g) for g in o.gravity))
 
+    def __getstate__(self):
+        """Pickled without the engine's compiled bases (twin.engine keeps them here; they rebuild)."""
+        state = dict(self.__dict__)
+        state.pop("_engine_bases", None)
+        return state
+
     def _check_rest_lengths(self, c: Contract) -> None:
         """In equilibrium mode twin sets the rest lengths: one written in the XML must mean the same
         (the drawn length, rounded), else it would be silently replaced."""

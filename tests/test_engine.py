@@ -1,0 +1,201 @@
+"""twin.engine against the one-model-per-design path: the same compiled models, the same results, and
+one diverging design that spoils nothing but itself."""
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from twin import Design, SimOptions, SpinProfile, engine, evaluate, load_model, simulate
+from twin.design import PRESETS
+from twin.metrics import Windows
+from twin.model import MODELS, TwinModel, models_dir
+from twin.simulation import _options_into
+
+SHORT = SpinProfile(duration_s=2.5)
+SHORT_WINDOWS = Windows(transient=(0.0, 1.5), steady=(1.5, 2.5))
+OLD = SimOptions(engine="models")
+# Worlds of 2 or 3 washers make several models (and a padded one) out of a handful of designs.
+NEW = SimOptions(worlds=3)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return {name: load_model(name) for name in MODELS}
+
+
+def across(twin: TwinModel, n: int = 5, seed: int = 0) -> list[Design]:
+    """Designs over the model's gene ranges: both corners, the middle and random points."""
+    genes = twin.space().genes
+    names = tuple(g.name for g in genes)
+    lo, hi = np.array([g.low for g in genes]), np.array([g.high for g in genes])
+    rng = np.random.default_rng(seed)
+    rows = [lo, hi, (lo + hi) / 2] + [lo + rng.random(len(genes)) * (hi - lo) for _ in range(n - 3)]
+    return [Design.of(names, row) for row in rows]
+
+
+def machines_for(twin: TwinModel):
+    m = twin.machine
+    return [m, m.replace(group_mass_kg=m.group_mass_kg * 1.2, unbalance_mass_kg=1.1, unbalance_radius_m=0.21,
+                         unbalance_angle_rad=2.0, unbalance_offset_m=0.05, machine_mass_kg=m.machine_mass_kg + 8,
+                         friction=0.35)]
+
+
+def gravities(twin: TwinModel):
+    return (None, True) if twin.contract.needs_gravity else (None, True, False)
+
+
+def roll_model_xml() -> str:
+    """washer2d_sidemotor with joint variables on its roll hinge (no shipped model drives a joint)."""
+    xml = (models_dir() / "washer2d_sidemotor.xml").read_text()
+    xml = xml.replace('<joint name="tub_roll" type="hinge" axis="0 -1 0"/>',
+                      '<joint name="tub_roll" type="hinge" axis="0 -1 0" stiffness="40" damping="3" frictionloss="1"/>')
+    xml = xml.replace('data="k_r k_l fric x_l zd cw"/>', 'data="k_r k_l fric x_l zd cw kr cr fr"/>')
+    xml = xml.replace('<numeric name="twin:bounds:cw" data="1 10"/>',
+                      '<numeric name="twin:bounds:cw" data="1 10"/>\n'
+                      '    <text name="twin:var:kr" data="tub_roll.stiffness"/>\n'
+                      '    <text name="twin:var:cr" data="tub_roll.damping"/>\n'
+                      '    <text name="twin:var:fr" data="tub_roll.frictionloss"/>\n'
+                      '    <numeric name="twin:bounds:kr" data="10 80"/>\n'
+                      '    <numeric name="twin:bounds:cr" data="1 6"/>\n'
+                      '    <numeric name="twin:bounds:fr" data="0.5 2"/>')
+    return xml
+
+
+@pytest.mark.parametrize("name", MODELS + ("roll-joint",))
+def test_designs_written_into_the_compiled_model_equal_compiling_them(models, name):
+    """Bit for bit, every MjModel array, across the gene ranges, two machines and the gravities."""
+    twin = models.get(name) or TwinModel(roll_model_xml(), "roll-joint.xml")
+    for gravity in gravities(twin):
+        options = SimOptions(gravity=gravity)
+        for detail in ("full", "metrics"):
+            base = engine._base(twin, options, detail, twin.design, twin.machine)
+            assert base.fast, base.notes
+            for d in across(twin):
+                for m in machines_for(twin):
+                    want = twin._built(d, m, gravity, sensors=base.sensors)[1]
+                    _options_into(want)
+                    assert engine.differences(base.design_model(d, m), want) == [], (gravity, detail, d, m)
+
+
+def compare(a, b, rel: float) -> None:
+    """Two trajectories of the same run: statuses and messages equal, series to rel (0: bit for bit)."""
+    assert (a.status, a.message, a.tension_note, a.rest_offset) == (b.status, b.message, b.tension_note, b.rest_offset)
+    assert a.step_check == b.step_check
+    series = {k: getattr(a, k) for k in ("t", "x", "z", "angle", "spin", "spin_command", "acc", "tension", "force")}
+    series |= {f"extra {k}": v for k, v in a.extra.items()}
+    assert set(a.extra) == set(b.extra)
+    for key, x in series.items():
+        y = getattr(b, key) if not key.startswith("extra") else b.extra[key[6:]]
+        if rel == 0:
+            np.testing.assert_array_equal(x, y, err_msg=key)
+        else:
+            np.testing.assert_allclose(x, y, rtol=0, atol=rel * max(np.abs(y).max(), 1e-30), err_msg=key)
+
+
+def metrics_equal(a, b, rel: float) -> None:
+    assert a.status == b.status
+    for k, x in a.as_dict().items():
+        y = b.as_dict()[k]
+        if isinstance(x, float) and math.isnan(x):
+            assert math.isnan(y), k
+        elif rel == 0 or not isinstance(x, float):
+            assert x == y, k
+        else:
+            assert x == pytest.approx(y, rel=rel, abs=1e-12), k
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_worlds_give_the_one_model_per_design_results(models, name):
+    """simulate (complete trajectories) and evaluate (metrics only) on both engines. A constraint
+    solver (the sidemotor's friction dampers) makes the worlds' results differ in the last digits."""
+    twin = models[name]
+    designs = across(twin, 7, seed=1)
+    machines = [machines_for(twin)[i % 2] for i in range(len(designs))]
+    rel = 1e-9 if engine.plan(twin).kind == "constraints" else 0
+    assert engine.plan(twin, NEW).worlds == 3
+    for a, b in zip(simulate(twin, designs, machines, SHORT, NEW), simulate(twin, designs, machines, SHORT, OLD)):
+        compare(a, b, rel)
+    new = evaluate(twin, designs, machines, SHORT, SHORT_WINDOWS, NEW)
+    old = evaluate(twin, designs, machines, SHORT, SHORT_WINDOWS, OLD)
+    for a, b in zip(new, old):
+        metrics_equal(a, b, rel)
+
+
+def test_the_default_worlds_hold_a_whole_chunk_and_match(twin_model):
+    """The measured default (32 washers per model, two models for 64 designs) on the paper's model."""
+    designs = [PRESETS["paper"]] + across(twin_model, 40, seed=2)
+    assert engine.plan(twin_model).worlds == 32
+    new = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS)
+    old = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS, OLD)
+    for a, b in zip(new, old):
+        metrics_equal(a, b, 0)
+
+
+@pytest.mark.parametrize("name", ["washer2d", "washer2d_floor"])
+def test_a_diverging_design_spoils_only_itself(models, name):
+    """k = 1e9 in the middle of a batch: MuJoCo stops that design's model; only it is reported
+    diverged (with the old path's message), its neighbours are the old path's bit for bit."""
+    twin = models[name]
+    designs = [PRESETS[p] for p in ("paper", "paper-f1", "paper-f2", "paper-f3")] + across(twin, 5, seed=3)
+    designs.insert(4, PRESETS["paper"].replace(k=1e9))
+    new = simulate(twin, designs, None, SHORT, SimOptions(worlds=5))
+    old = simulate(twin, designs, None, SHORT, OLD)
+    assert [t.status for t in new] == ["ok"] * 4 + ["diverged"] + ["ok"] * 5
+    for a, b in zip(new, old):
+        compare(a, b, 0)
+    assert new[4].message.startswith("MuJoCo reset an unstable simulation")
+    m = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, SimOptions(worlds=5))
+    assert [x.status for x in m] == [t.status for t in new]
+
+
+def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly():
+    xml = (models_dir() / "washer2d_floor.xml").read_text()
+    xml = xml.replace('name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="1" conaffinity="1"',
+                      'name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="2" conaffinity="3"')
+    twin = TwinModel(xml, "two-masks.xml")
+    p = engine.plan(twin)
+    assert p.worlds == 1 and p.kind == "contacts" and "mask" in " ".join(p.notes)
+    designs = across(twin, 3)
+    for a, b in zip(simulate(twin, designs, None, SHORT), simulate(twin, designs, None, SHORT, OLD)):
+        compare(a, b, 0)
+
+
+def test_a_writer_that_disagrees_with_the_spec_path_is_not_used(monkeypatch):
+    """The base checks the writer against the spec path once; a wrong writer means the spec path."""
+    def no_sites(self, m, e):
+        e.site_pos.clear()
+        original(self, m, e)
+
+    original = engine.Base._write
+    monkeypatch.setattr(engine.Base, "_write", no_sites)
+    twin = load_model("washer2d")
+    p = engine.plan(twin)
+    assert p.writer == "spec" and p.worlds == 1 and "site_pos" in " ".join(p.notes)
+    designs = across(twin, 3)
+    for a, b in zip(simulate(twin, designs, None, SHORT), simulate(twin, designs, None, SHORT, OLD)):
+        compare(a, b, 0)
+
+
+def test_step_check_repeats_and_progress_run_through_the_engine(twin_model):
+    seen = []
+    opts = SimOptions(check_step="always", chunk=3, worlds=2)
+    new = simulate(twin_model, across(twin_model, 4), None, SHORT, opts, progress=seen.append)
+    old = simulate(twin_model, across(twin_model, 4), None, SHORT, SimOptions(check_step="always", engine="models"))
+    assert seen == [3, 1]
+    for a, b in zip(new, old):
+        assert a.step_check is not None and a.step_check == b.step_check
+        compare(a, b, 0)
+
+
+def test_engine_options_are_checked_and_the_model_still_pickles(twin_model):
+    from twin.errors import InputError
+
+    with pytest.raises(InputError, match="engine must be one of"):
+        SimOptions(engine="gpu")
+    with pytest.raises(InputError, match="worlds must be >= 1"):
+        SimOptions(worlds=0)
+    simulate(twin_model, profile=SHORT)
+    again = pickle.loads(pickle.dumps(twin_model))
+    assert again.xml == twin_model.xml and "_engine_bases" not in again.__dict__
