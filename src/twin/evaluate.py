@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from twin.design import Design
 from twin.machine import Machine
-from twin.metrics import Metrics, Windows, compute_metrics
-from twin.model import TwinModel
-from twin.profiles import SpinProfile
-from twin.simulation import SimOptions, broadcast_runs, simulate
+
+if TYPE_CHECKING:  # numpy and mujoco load when an evaluation runs, not with `import twin`
+    from twin.metrics import Metrics, Windows
+    from twin.model import TwinModel
+    from twin.profiles import SpinProfile
+    from twin.simulation import SimOptions
 
 
 def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine] | Machine | None = None,
@@ -21,6 +24,9 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     profile may be one profile for all pairs or a list, one per pair (simulation.profiles_for).
     backend: a twin.backend.Backend (e.g. DaskBackend) to run the chunks on; None runs them here.
     """
+    from twin.metrics import Windows, compute_metrics
+    from twin.simulation import SimOptions, broadcast_runs, simulate
+
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
     windows = windows or Windows()

@@ -15,6 +15,7 @@ import csv
 import dataclasses
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import interpolate
@@ -24,9 +25,11 @@ from twin.design import Design
 from twin.errors import InputError
 from twin.machine import Machine
 from twin.metrics import Metrics, Windows, compute_metrics
-from twin.model import GRAVITY, TwinModel
 from twin.profiles import RPM, SpinProfile
-from twin.simulation import SimOptions, Trajectory, simulate
+
+if TYPE_CHECKING:  # the twin's simulation (mujoco) is imported where a function runs one
+    from twin.model import TwinModel
+    from twin.simulation import SimOptions, Trajectory
 
 STANDARD_G = 9.80665  # m/s^2 per g: the unit of --units g and of the sensor range
 COLUMNS = ("ax", "ay", "az")
@@ -111,6 +114,8 @@ class SensorModel:
         gravity_in_acc: acc already holds gravity (a simulation run with gravity on); it is kept
         when the sensor sees gravity and taken out when it does not.
         """
+        from twin.model import GRAVITY
+
         acc = np.asarray(acc, float)
         out = acc + np.asarray(self.bias_m_s2)
         if self.gravity != gravity_in_acc:
@@ -163,6 +168,8 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     harmonics and the 1-3 Hz suspension modes, all far below fs/2 at the rates allowed (the spin
     frequency must stay below fs/2), so point sampling is what an ideal anti-aliased DAQ records.
     """
+    from twin.simulation import SimOptions, simulate
+
     sensor = sensor or SensorModel()
     profile = profile or SpinProfile(kind="updown", duration_s=20.0)
     options = options or SimOptions()
@@ -571,6 +578,8 @@ def validate(record: Record, twin: TwinModel, design: Design | None = None, mach
 def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = None,
                       machine: Machine | None = None, options: SimOptions | None = None) -> Validation:
     """:func:`validate` for a record already estimated."""
+    from twin.simulation import SimOptions, simulate
+
     profile = profile_from_estimate(est)
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options or SimOptions())[0]
     t0 = float(est.t[0])

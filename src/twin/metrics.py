@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from twin.errors import InputError
-from twin.simulation import Trajectory
+
+if TYPE_CHECKING:  # twin.simulation imports mujoco; metrics are computed without it
+    from twin.simulation import Trajectory
 
 GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
 

@@ -24,6 +24,9 @@ SENSOR_DRUM_SPEED = "drum_speed"
 SENSOR_TUB_QUAT = "tub_quat"
 SENSOR_CABINET_POS = "cabinet_pos"
 
+# MuJoCo integrators by the name twin's options use (twin.model maps them to mjtIntegrator).
+INTEGRATORS = ("euler", "rk4", "implicit", "implicitfast")
+
 # Machine parameters and the design, stored in the MJCF as <custom><numeric>.
 NUMERIC_MACHINE_MASS = "machine_mass_kg"
 NUMERIC_FRICTION = "friction"

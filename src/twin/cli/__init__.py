@@ -1,6 +1,9 @@
 """The `twin` command line: one subcommand per module in this package (each a thin layer over the API).
 
-A subcommand module defines ORDER (its place in --help), add_parser(subparsers) and run(args) -> int.
+A subcommand module defines add_parser(subparsers) and run(args) -> int, and is listed in COMMANDS
+with its one-line help, so that `twin --help` imports no subcommand and `twin CMD` imports only
+CMD's module (each imports what its run needs inside it: start-up stays fast). A module found here
+but not listed still works: it is imported at start-up and placed by its ORDER.
 Errors caused by the user (TwinError) print one line and exit with status 2.
 """
 
@@ -13,6 +16,20 @@ import sys
 
 from twin.errors import DivergedError, TwinError
 
+# name -> one-line help, in --help's order; the module is twin.cli.<name>.
+COMMANDS = {
+    "inspect": "check a model file against the contract and describe it",
+    "simulate": "simulate one design and print the paper's vibration measures",
+    "optimize": "optimise the suspension with the paper's genetic algorithm",
+    "sweep": "evaluate many designs (CSV, paper grid, TOML grid, Latin hypercube); resumable",
+    "calibrate": "fit the machine (mass, unbalance, angle, tau) to the rig or a measurement",
+    "sensitivity": "one-at-a-time sensitivity of f1, f2, f3 and the stepping margin",
+    "modes": "natural frequencies, mode shapes, damping and critical spin speeds",
+    "synth": "write a synthetic accelerometer record of the twin and its ground truth",
+    "estimate": "estimate displacement and spin speed from an accelerometer record",
+    "validate": "compare the twin with an accelerometer record (the paper's Table 2)",
+}
+
 
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage dump), exit status 2."""
@@ -21,10 +38,11 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _commands():
+def _unlisted():
+    """Subcommand modules of this package that COMMANDS does not list (imported, by ORDER)."""
     mods = []
     for info in pkgutil.iter_modules(__path__):
-        if info.name.startswith("_") or info.name == "common":
+        if info.name.startswith("_") or info.name == "common" or info.name in COMMANDS:
             continue
         mod = importlib.import_module(f"{__name__}.{info.name}")
         if hasattr(mod, "add_parser"):
@@ -32,16 +50,40 @@ def _commands():
     return sorted(mods, key=lambda m: (getattr(m, "ORDER", 100), m.__name__))
 
 
-def build_parser() -> Parser:
+class _Help(argparse._SubParsersAction):
+    """Subparsers whose add_parser takes the one-line help from COMMANDS."""
+
+    def add_parser(self, name, **kwargs):
+        if name in COMMANDS:
+            kwargs.setdefault("help", COMMANDS[name])
+        return super().add_parser(name, **kwargs)
+
+
+def build_parser(command: str | None = None) -> Parser:
+    """The parser; with a command, only that subcommand's module is imported (the others are listed)."""
     parser = Parser(prog="twin", description="Digital twin of a horizontal-axis washing machine suspension.")
+    parser.register("action", "parsers", _Help)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
-    for mod in _commands():
+    for name in COMMANDS:
+        if command is None or name == command:
+            importlib.import_module(f"{__name__}.{name}").add_parser(sub)
+        else:
+            sub.add_parser(name, add_help=False)
+    for mod in _unlisted():
         mod.add_parser(sub)
     return parser
 
 
+def _command(argv: list[str]) -> str | None:
+    """The subcommand asked for: the first word that is not an option (None: none, or not known)."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in COMMANDS else None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = _command(argv)
+    parser = build_parser(command) if command else _listing()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
@@ -54,6 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"twin {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _listing() -> Parser:
+    """The parser for `twin`, `twin --help` or an unknown command: every subcommand listed, none imported."""
+    return build_parser(command="")
 
 
 if __name__ == "__main__":

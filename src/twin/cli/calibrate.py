@@ -4,24 +4,26 @@ from __future__ import annotations
 
 import shlex
 import sys
+from typing import TYPE_CHECKING
 
-from twin import calibrate as cal
 from twin.cli import common
 from twin.errors import InputError
 from twin.output import check_writable, write_json
 
-ORDER = 30
+if TYPE_CHECKING:
+    from twin import calibrate as cal
 
 
 def add_parser(sub):
+    from twin.calibrate import TABLE2_KEYS
+
     p = sub.add_parser(
-        "calibrate", help="fit the machine (mass, unbalance, angle, tau) to the rig or a measurement",
-        description="Fit group mass, unbalance mass (at the machine's fixed radius), initial unbalance "
+        "calibrate", description="Fit group mass, unbalance mass (at the machine's fixed radius), initial unbalance "
                     "angle and optionally the ramp time constant so a design (default: the paper's "
                     "original) reproduces a Table-2 column (PAPER.md section 2).")
     p.add_argument("--target", required=True,
                    help="rig (the measurement), paper-sim (the paper's simulation), or a JSON file with "
-                        f"any of {', '.join(cal.TABLE2_KEYS)} (signed mm) or a `twin estimate --json` output")
+                        f"any of {', '.join(TABLE2_KEYS)} (signed mm) or a `twin estimate --json` output")
     common.add_model_args(p)
     common.add_profile_args(p)
     g = p.add_argument_group("fit")
@@ -85,6 +87,8 @@ def result_dict(fit: cal.Calibration, command: str) -> dict:
 
 
 def format_table(fit: cal.Calibration) -> str:
+    from twin.calibrate import TABLE2_LABELS
+
     f = fit.fitted()
     lines = [f"target  {fit.target.source}",
              "design  " + "  ".join(f"{k}={v:.6g}" for k, v in fit.design.as_dict().items()),
@@ -102,7 +106,7 @@ def format_table(fit: cal.Calibration) -> str:
              f"  {'entry':<22}{'target':>9}{'twin':>9}{'error':>9}{'rel.':>8}",
              ]
     for e in fit.entries():
-        lines.append(f"  {cal.TABLE2_LABELS[e['key']] + ' (mm)':<22}{e['target_mm']:9.3f}{e['twin_mm']:9.3f}"
+        lines.append(f"  {TABLE2_LABELS[e['key']] + ' (mm)':<22}{e['target_mm']:9.3f}{e['twin_mm']:9.3f}"
                      f"{e['error_mm']:+9.3f}{100 * e['relative_error']:+7.1f}%")
     lines.append(f"\ncost 0.5*sum(rel^2) = {fit.cost:.6g}   ({len(fit.starts)} starts, {fit.rounds} batched rounds, "
                  f"{fit.simulations} simulations)")
@@ -113,6 +117,8 @@ def format_table(fit: cal.Calibration) -> str:
 
 
 def run(args) -> int:
+    from twin import calibrate as cal
+
     if args.design is None:
         args.design = args.design_default
     target = cal.load_target(args.target)

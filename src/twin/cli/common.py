@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twin import design as design_mod
 from twin import machine as machine_mod
+from twin import names
 from twin.design import Design, preset
 from twin.errors import InputError, parse_number
 from twin.machine import Machine
-from twin.metrics import Windows
-from twin.model import TwinModel, load_model, models_dir
-from twin.profiles import SpinProfile
-from twin.simulation import INTEGRATORS, SimOptions
+
+if TYPE_CHECKING:  # the model, simulation and profiles (mujoco, numpy) load when a command runs
+    from twin.metrics import Windows
+    from twin.model import TwinModel
+    from twin.profiles import SpinProfile
+    from twin.simulation import SimOptions
 
 
 def number(text: str, what: str) -> float:
@@ -59,7 +63,7 @@ def add_profile_args(p: argparse.ArgumentParser) -> None:
 def add_integration_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("integration (default: the model's own <option>; the shipped models: RK4 at 5 ms)")
     g.add_argument("--dt", type=float, default=None, help="timestep in s, overriding the model's")
-    g.add_argument("--integrator", default=None, choices=sorted(INTEGRATORS), help="overriding the model's")
+    g.add_argument("--integrator", default=None, choices=sorted(names.INTEGRATORS), help="overriding the model's")
     g.add_argument("--gravity", dest="gravity", action="store_const", const=True, default=None,
                    help="simulate with gravity (-9.81 z unless the model's <option gravity> gives another)")
     g.add_argument("--no-gravity", dest="gravity", action="store_const", const=False,
@@ -72,6 +76,8 @@ def add_integration_args(p: argparse.ArgumentParser) -> None:
 
 def sim_options(args) -> SimOptions:
     """The integration options on the command line (None: the model's own)."""
+    from twin.simulation import SimOptions
+
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
     if args.dt is not None and not (args.dt > 0):
@@ -81,6 +87,8 @@ def sim_options(args) -> SimOptions:
 
 
 def resolve_machine_path(name: str) -> Path:
+    from twin.model import models_dir
+
     p = Path(name)
     shipped = models_dir() / f"{name}.json"
     if p.suffix != ".json" and not p.exists() and shipped.exists():
@@ -93,6 +101,8 @@ DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig
 
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
     """The machine a command runs: the named one, else rig on a shipped model, else the model's own."""
+    from twin.model import models_dir
+
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
         name = DEFAULT_MACHINE if shipped else "model"
@@ -111,6 +121,8 @@ def model_preset(twin: TwinModel, name: str) -> Design:
 
 
 def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
+    from twin.model import load_model
+
     twin = load_model(args.model)
     design = model_preset(twin, args.design) if getattr(args, "design", None) else twin.design
     machine = default_machine(twin, args.machine)
@@ -132,6 +144,9 @@ def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
 
 
 def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
+    from twin.metrics import Windows
+    from twin.profiles import SpinProfile
+
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     if args.profile != "updown" and args.down_at is not None:

@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import math
 
-from twin import signals
 from twin.cli import common
 from twin.cli.simulate import LABELS
 from twin.errors import InputError
-from twin.measurement import UNITS, estimate, read_record
 from twin.output import check_writable, write_csv, write_json
-
-ORDER = 41
 
 
 def add_record_args(p) -> None:
     """The record and the chain's settings (shared with twin validate)."""
+    from twin import signals
+    from twin.measurement import UNITS
+
     p.add_argument("record_csv", metavar="RECORD.csv",
                    help="accelerometer record: header t,ax,ay,az (t optional with --fs); ax across the drum "
                         "axis (x), ay along it, az vertical (z)")
@@ -51,6 +50,9 @@ def _positive(v: float, what: str) -> float:
 
 def estimate_from_args(args):
     """Read the record named on the command line and estimate it with the chain's options."""
+    from twin import signals
+    from twin.measurement import estimate, read_record
+
     for v, what in ((args.lowpass, "--lowpass"), (args.highpass, "--highpass"), (args.min_freq, "--min-freq"),
                     (args.smooth, "--smooth")):
         _positive(v, what)
@@ -65,8 +67,7 @@ def estimate_from_args(args):
 
 
 def add_parser(sub):
-    p = sub.add_parser("estimate", help="estimate displacement and spin speed from an accelerometer record",
-                       description="Run the paper's measurement chain on an accelerometer CSV: displacement "
+    p = sub.add_parser("estimate", description="Run the paper's measurement chain on an accelerometer CSV: displacement "
                                    "(filters + double integration), spin speed (Hilbert instantaneous "
                                    "frequency) and the Table-2 measures.")
     add_record_args(p)

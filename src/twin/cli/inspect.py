@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import sys
 
-from twin.inspection import inspect_model
 from twin.output import check_writable, write_json
-
-ORDER = 5
 
 
 def add_parser(sub):
-    p = sub.add_parser("inspect", help="check a model file against the contract and describe it",
-                       description="Validate an MJCF model against twin's contract; list its parts, masses, "
+    p = sub.add_parser("inspect", description="Validate an MJCF model against twin's contract; list its parts, masses, "
                                    "design variables, sensors and modes, or every problem found.")
     p.add_argument("model", nargs="?", default=None, help="MJCF file or shipped model name (default: washer2d)")
     p.add_argument("--json", help="write the report as JSON")
@@ -20,6 +16,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from twin.inspection import inspect_model
+
     check_writable(args.json, "--json")
     report = inspect_model(args.model)
     if args.json:

@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin import modes as modes_mod
 from twin.cli import common
 from twin.errors import InputError
 from twin.output import check_writable, write_json
-from twin.simulation import SimOptions
 
-ORDER = 32
+if TYPE_CHECKING:
+    from twin import modes as modes_mod
 
 
 def add_parser(sub):
     p = sub.add_parser(
-        "modes", help="natural frequencies, mode shapes, damping and critical spin speeds",
-        description="Linearise the tub about equilibrium (drum held) from the MuJoCo model and print "
+        "modes", description="Linearise the tub about equilibrium (drum held) from the MuJoCo model and print "
                     "its modes and the spin speeds that excite them; --sweep cross-checks them against "
                     "the resonance of a slow run-up and run-down.")
     common.add_model_args(p)
@@ -64,6 +63,9 @@ def format_table(modal: modes_mod.Modal, peaks: dict | None) -> str:
 
 
 def run(args) -> int:
+    from twin import modes as modes_mod
+    from twin.simulation import SimOptions
+
     twin, design, machine = common.model_design_machine(args)
     check_writable(args.json, "--json")
     if args.sweep and not (math.isfinite(args.sweep_rpm) and args.sweep_rpm > 0):

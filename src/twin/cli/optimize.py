@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
-from twin import backend as backend_mod
 from twin import space as space_mod
 from twin.cli import common
 from twin.errors import InputError
-from twin.optimize import CROSSOVERS, FITNESS, MUTATIONS, OBJECTIVES, SELECTIONS, GASettings, Interrupted, optimize
 from twin.output import atomic_write_text, check_writable, write_csv, write_json
 
-ORDER = 20
+if TYPE_CHECKING:
+    from twin.optimize import GASettings
 
 
 def add_parser(sub):
-    p = sub.add_parser("optimize", help="optimise the suspension with the paper's genetic algorithm",
-                       description="Genetic-algorithm design optimisation (PAPER.md section 3).")
+    from twin import backend as backend_mod
+    from twin.optimize import CROSSOVERS, FITNESS, MUTATIONS, OBJECTIVES, SELECTIONS
+
+    p = sub.add_parser("optimize", description="Genetic-algorithm design optimisation (PAPER.md section 3).")
     g = p.add_argument_group("GA")
     g.add_argument("--fitness", default="f3", help=f"criterion: {', '.join(FITNESS)} (default f3)")
     g.add_argument("--objectives", default=None,
@@ -53,6 +55,8 @@ def add_parser(sub):
 
 
 def _settings(args) -> GASettings:
+    from twin.optimize import GASettings
+
     objectives = tuple(o.strip() for o in args.objectives.split(",")) if args.objectives else ()
     return GASettings(fitness=args.fitness, population=args.population, generations=args.generations,
                       seed=args.seed, selection=args.selection, crossover=args.crossover,
@@ -81,6 +85,7 @@ def _record(args, result, twin) -> None:
     """The run as a rerun recording: history, genes, population per generation, the best run."""
     import numpy as np
 
+    from twin.optimize import OBJECTIVES
     from twin.recording import record_optimization
     from twin.simulation import simulate
 
@@ -129,6 +134,8 @@ def _summary(result) -> str:
 
 
 def run(args) -> int:
+    from twin import backend as backend_mod
+
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     for path, what in ((args.json, "--json"), (args.export, "--export"), (args.pareto, "--pareto"),
@@ -169,6 +176,8 @@ def run(args) -> int:
 
 
 def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label) -> int:
+    from twin.optimize import Interrupted, optimize
+
     bar, update = _progress_bar(total, label, args.quiet)
     try:
         result = optimize(twin, space, settings, machine, profile, windows, options,

@@ -6,21 +6,23 @@ import csv
 import io
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from twin import sensitivity as sens
 from twin.cli import common
 from twin.design import PAPER_VARIABLES
 from twin.errors import InputError
 from twin.output import atomic_write_text, check_writable, write_json
 
-ORDER = 31
+if TYPE_CHECKING:
+    from twin import sensitivity as sens
 DEFAULT_DESIGN = "paper-f3"  # the paper's study is around its chosen optimum
 
 
 def add_parser(sub):
+    from twin import sensitivity as sens
+
     p = sub.add_parser(
-        "sensitivity", help="one-at-a-time sensitivity of f1, f2, f3 and the stepping margin",
-        description="Change each design variable alone by +-each step (%%) around a design (default: "
+        "sensitivity", description="Change each design variable alone by +-each step (%%) around a design (default: "
                     "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (PAPER.md section 4), "
                     "and compute the normalised local sensitivities (elasticities). One batched evaluation.")
     common.add_model_args(p, design_default=f"{DEFAULT_DESIGN} on a model with the paper's variables, else the "
@@ -52,6 +54,8 @@ def write_table(path, study: sens.Study) -> None:
 
 
 def format_table(study: sens.Study, label: str) -> str:
+    from twin import sensitivity as sens
+
     b = study.base
     lines = [f"design  {label}: " + "  ".join(f"{k}={v:.6g}" for k, v in study.design.as_dict().items()),
              f"base    f1={b.f1:.4f}  f2={b.f2:.4f}  f3={b.f3:.4f} (1/m)  stepping margin={b.stepping_margin_N:.3f} N"
@@ -79,6 +83,8 @@ def _default_path(suffix: str, label: str) -> Path:
 
 
 def run(args) -> int:
+    from twin import sensitivity as sens
+
     steps = sens.parse_steps(args.steps)
     if args.design is None:
         from twin.model import load_model

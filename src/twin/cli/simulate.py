@@ -11,9 +11,6 @@ from twin.errors import InputError
 from twin.metrics import METRIC_KEYS, compute_metrics, stepping_margin
 from twin.output import check_writable, write_csv, write_json
 from twin.profiles import RPM
-from twin.simulation import simulate
-
-ORDER = 10
 
 LABELS = {
     "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
@@ -27,8 +24,7 @@ LABELS = {
 
 
 def add_parser(sub):
-    p = sub.add_parser("simulate", help="simulate one design and print the paper's vibration measures",
-                       description="Simulate one design through a spin profile and print the paper's measures.")
+    p = sub.add_parser("simulate", description="Simulate one design through a spin profile and print the paper's measures.")
     common.add_model_args(p)
     common.add_profile_args(p)
     g = p.add_argument_group("output")
@@ -86,6 +82,8 @@ def format_table(result: dict) -> str:
 
 
 def run(args) -> int:
+    from twin.simulation import simulate
+
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.export, "--export")):

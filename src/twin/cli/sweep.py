@@ -5,22 +5,24 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from twin import backend as backend_mod
 from twin import space as space_mod
-from twin import sweep as sweep_mod
 from twin.cli import common
 from twin.design import PAPER_VARIABLES
 from twin.errors import InputError
 from twin.output import check_writable
 
-ORDER = 25
+if TYPE_CHECKING:
+    from twin import sweep as sweep_mod
 
 
 def add_parser(sub):
+    from twin import backend as backend_mod
+    from twin import sweep as sweep_mod
+
     p = sub.add_parser(
-        "sweep", help="evaluate many designs (CSV, paper grid, TOML grid, Latin hypercube); resumable",
-        description="Evaluate many designs and write one row per design (design, varied machine parameters, "
+        "sweep", description="Evaluate many designs and write one row per design (design, varied machine parameters, "
                     "every metric of twin simulate, status). Rows stream to --out as chunks finish; running the "
                     "same command again resumes an interrupted sweep.")
     g = p.add_argument_group("designs (one source)")
@@ -50,6 +52,8 @@ def add_parser(sub):
 
 def plan_from_args(args, twin, design, machine) -> sweep_mod.Plan:
     """The rows the options ask for (InputError for none, several or a bad file)."""
+    from twin import sweep as sweep_mod
+
     sources = [s for s in ("designs", "grid", "lhs") if getattr(args, s) is not None]
     if not sources:
         raise InputError("give the designs: --designs CSV, --grid paper|model|FILE.toml or --lhs N")
@@ -100,6 +104,9 @@ def format_top(columns, rows, machine_names, design_names=("k", "c", "xs", "zs",
 
 
 def run(args) -> int:
+    from twin import backend as backend_mod
+    from twin import sweep as sweep_mod
+
     if args.out is None and args.top is None:
         raise InputError("nothing to do: give --out PATH and/or --top N")
     if args.top is not None and args.top < 1:
@@ -144,6 +151,7 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
     design in design space coloured by its fitness (infeasible ones grey), plus the best run."""
     import numpy as np
 
+    from twin import sweep as sweep_mod
     from twin.design import Design
     from twin.recording import record_optimization
     from twin.simulation import simulate

@@ -10,11 +10,8 @@ import numpy as np
 from twin.cli import common
 from twin.cli.simulate import LABELS
 from twin.errors import InputError
-from twin.measurement import STANDARD_G, SensorModel, synthesize
 from twin.metrics import compute_metrics
 from twin.output import check_writable, write_csv, write_json
-
-ORDER = 40
 
 
 def _bias(text: str) -> tuple[float, float, float]:
@@ -25,8 +22,9 @@ def _bias(text: str) -> tuple[float, float, float]:
 
 
 def add_parser(sub):
-    p = sub.add_parser("synth", help="write a synthetic accelerometer record of the twin and its ground truth",
-                       description="Simulate the twin and read its accelerometer through a sensor model "
+    from twin.measurement import SensorModel
+
+    p = sub.add_parser("synth", description="Simulate the twin and read its accelerometer through a sensor model "
                                    "(sample rate, range with clipping, gravity, bias, noise, quantisation). "
                                    "Writes the record CSV (t,ax,ay,az) and a ground-truth CSV (t,x_mm,z_mm,rpm).")
     p.add_argument("record_csv", metavar="RECORD.csv", help="the record to write")
@@ -60,6 +58,8 @@ def truth_path(record_csv: str, truth: str | None) -> Path:
 
 
 def run(args) -> int:
+    from twin.measurement import STANDARD_G, SensorModel, synthesize
+
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     sensor = SensorModel(fs_hz=args.fs, range_g=args.range_g, gravity=not args.sensor_no_gravity, bias_m_s2=_bias(args.bias),

@@ -8,16 +8,12 @@ import io
 from twin.cli import common
 from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
 from twin.cli.simulate import LABELS
-from twin.measurement import validate_estimate
 from twin.output import atomic_write_text, check_writable, write_json
 from twin.profiles import RPM
 
-ORDER = 42
-
 
 def add_parser(sub):
-    p = sub.add_parser("validate", help="compare the twin with an accelerometer record (the paper's Table 2)",
-                       description="Estimate a record, simulate the twin driven by the spin profile estimated "
+    p = sub.add_parser("validate", description="Estimate a record, simulate the twin driven by the spin profile estimated "
                                    "from it, and print twin, measurement and absolute error of each Table-2 "
                                    "measure over the same windows.")
     add_record_args(p)
@@ -51,6 +47,8 @@ def table_csv(v) -> str:
 
 
 def run(args) -> int:
+    from twin.measurement import validate_estimate
+
     twin, design, machine = common.model_design_machine(args)
     options = common.sim_options(args)
     check_writable(args.json, "--json")
