@@ -72,11 +72,14 @@ def test_designs_written_into_the_compiled_model_equal_compiling_them(models, na
         for detail in ("full", "metrics"):
             base = engine._base(twin, options, detail, twin.design, twin.machine)
             assert base.fast, base.notes
-            for d in across(twin):
-                for m in machines_for(twin):
+            pairs = [(d, m) for d in across(twin) for m in machines_for(twin)]
+            for rnd in range(2):  # fresh copies of the base, then the same models written over again
+                got = [base.design_model(d, m) for d, m in pairs[rnd:] + pairs[:rnd]]
+                for model, (d, m) in zip(got, pairs[rnd:] + pairs[:rnd]):
                     want = twin._built(d, m, gravity, sensors=base.sensors)[1]
                     _options_into(want)
-                    assert engine.differences(base.design_model(d, m), want) == [], (gravity, detail, d, m)
+                    assert engine.differences(model, want) == [], (gravity, detail, d, m)
+                base.release(got)
 
 
 def compare(a, b, rel: float) -> None:
@@ -150,7 +153,9 @@ def test_a_diverging_design_spoils_only_itself(models, name):
     assert [x.status for x in m] == [t.status for t in new]
 
 
-def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly():
+def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly(models):
+    floor = engine.plan(models["washer2d_floor"])  # one world per model is the measured choice there
+    assert floor.worlds == 1 and floor.kind == "contacts" and "measured" in " ".join(floor.notes)
     xml = (models_dir() / "washer2d_floor.xml").read_text()
     xml = xml.replace('name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="1" conaffinity="1"',
                       'name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="2" conaffinity="3"')

@@ -15,10 +15,11 @@ world that left its bounds) is run alone on the one-model-per-design path, for t
 message, and the other designs of that model run again without it, so one bad design never spoils
 a batch.
 
-Fallbacks (plan() names them): a model whose contacts are filtered with more than one
-contype/conaffinity mask, or whose state holds more than time, qpos, qvel and act, runs one world
-per model; a model the compiled-model writer cannot reproduce (checked against the spec path once
-per base) compiles every design from its spec, one world per model.
+Fallbacks (plan() names them): contact models run one world per model, measured fastest
+(WORLDS; SimOptions(worlds=N) still batches them, each world's contacts on a bit of its own); a
+model whose contacts use more than one contype/conaffinity mask, or whose state holds more than
+time, qpos, qvel and act, runs one world per model; a model the compiled-model writer cannot
+reproduce (checked against the spec path once per base) compiles every design from its spec.
 """
 
 from __future__ import annotations
@@ -43,8 +44,11 @@ from twin.machine import Machine
 from twin.model import Edits, TwinModel
 from twin.profiles import SpinProfile
 
-# Most washers in one MjModel, by what a step involves (scripts/bench.py --worlds measures them).
-WORLDS = {"plain": 32, "constraints": 8, "contacts": 16}
+# Washers per MjModel by what a step involves, from scripts/bench.py --worlds (designs/s per thread,
+# 12 s RK4 runs, 2 cores): plain (washer2d, washer3d) gains ~2x by 16-32 worlds and little beyond;
+# a friction solver (washer2d_sidemotor) ~1.5x by 4-8; contacts (washer2d_floor) none: all worlds
+# share one collision broadphase that grows with their square, so contact models run one per model.
+WORLDS = {"plain": 32, "constraints": 8, "contacts": 1}
 MAX_CONTACT_WORLDS = 31  # each world's colliding geoms get a contype/conaffinity bit of their own
 HUGE_STATE = 1e8  # a world with |qpos| or |qvel| beyond this has blown up, whatever else it shows
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -66,7 +70,8 @@ def plan(twin: TwinModel, options: sim.SimOptions | None = None, detail: str = "
     """What the engine does with this model and these options (it builds the base to find out)."""
     options = options or sim.SimOptions()
     base = _base(twin, options, detail, twin.design, twin.machine)
-    return Plan(base.worlds_max(options), "compiled" if base.fast else "spec", base.kind, tuple(base.notes))
+    return Plan(base.worlds_max(options), "compiled" if base.fast else "spec", base.kind,
+                tuple(base.notes + base.why_one(options)))
 
 
 def metric_sensors(twin: TwinModel) -> set[str]:
@@ -129,6 +134,7 @@ class Base:
         self.carry = twin.contract.rest_length == "equilibrium" and bool(np.any(self.model.opt.gravity))
         self._ids: dict[tuple[str, str], int] = {}
         self._worlds: dict[int, Worlds] = {}
+        self._free: list[mujoco.MjModel] = []  # design models done with: each write overwrites them whole
         # springlength -1 (the length at qpos0) is the compiler's to resolve, not mj_setConst's
         written = {n for (n, a) in twin.edits(design, machine).tendons if a == "springlength"}
         self.auto_length = [self._id("tendon", t.name) for t in self.spec.tendons
@@ -187,7 +193,7 @@ class Base:
             model = self.twin._built(design, machine, sensors=self.sensors, **self.run)[1]
             sim._options_into(model)
             return model
-        m = copy.copy(self.model)
+        m = self._free.pop() if self._free else copy.copy(self.model)
         self._write(m, e)
         mujoco.mj_setConst(m, self.data)
         if self.auto_length:
@@ -201,6 +207,10 @@ class Base:
             self.twin._carry_weight(m, self.data)
         self.twin._check_compiled(self.spec, m, machine, self.data)
         return m
+
+    def release(self, models: Sequence[mujoco.MjModel]) -> None:
+        """Design models no longer needed, to be written over by later designs (a copy costs more)."""
+        self._free.extend(models)
 
     def _writer_agrees(self, design: Design, machine: Machine) -> bool:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
@@ -248,6 +258,13 @@ class Base:
             return 1
         n = options.worlds or WORLDS[self.kind]
         return min(n, MAX_CONTACT_WORLDS) if self.kind == "contacts" else n
+
+    def why_one(self, options: sim.SimOptions) -> list[str]:
+        """Why a model that could batch runs one washer per model (the measured choice), if it does."""
+        if self.can_batch and self.worlds_max(options) == 1 and not options.worlds:
+            return [f"{self.kind}: one world per model, the measured fastest (engine.WORLDS; SimOptions(worlds=N) "
+                    "batches anyway)"]
+        return []
 
     def worlds(self, n: int) -> Worlds | None:
         """The model of n washers (built on first use), or None when it cannot be built (noted)."""
@@ -468,6 +485,10 @@ class _Run:
         self.settle = twin.contract.cabinet_free
         self.wmax = self.base.worlds_max(options)
 
+    def release(self, models) -> None:
+        with self.base.lock:
+            self.base.release(models)
+
     def prepare(self, ds, ms):
         """Design models and rest poses of a chunk (the spec path's InputError/ModelError, in order)."""
         with self.base.lock:
@@ -582,7 +603,9 @@ def stream(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machin
                 ds, ms, ps, models, poses, rolled = pending.result()
                 nxt = next(starts, None)
                 pending = pool.submit(job, nxt) if nxt is not None else None
-                yield run.finish(ds, ms, ps, models, poses, rolled)
+                trajs = run.finish(ds, ms, ps, models, poses, rolled)
+                run.release(models)
+                yield trajs
         finally:
             if pending is not None:
                 pending.cancel()
