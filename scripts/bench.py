@@ -1,21 +1,29 @@
 """Throughput, in designs per second, of every way twin can evaluate designs (12 s spin-up, metrics included).
 
-    .venv/bin/python scripts/bench.py                 # prints a markdown table
+    .venv/bin/python scripts/bench.py                 # prints a markdown table (about 5 min)
     .venv/bin/python scripts/bench.py --designs 256 --repeat 3
+    .venv/bin/python scripts/bench.py --worlds        # designs/s per thread by washers per MjModel
 
-Rows: the batched rollout here (twin.evaluate.evaluate, one mujoco.rollout per chunk) on 2 cores
-and on 1; one design at a time (twin.simulate called per design); the independent scipy
-solve_ivp reference of the same equations (tests/reference_ode.py: at its test tolerances and at
-a looser rtol 1e-6); and a Dask local cluster of 1 and 2 workers (twin.backend.DaskBackend, timed
-after a warm-up task so that worker start-up and imports are reported separately). Each timing is
-the best of --repeat runs. The designs are a Latin hypercube over the paper's ranges (seed 0).
+Rows, the engine of twin.engine (SimOptions(engine="worlds"), the default) beside the one-model-
+per-design path it replaced (engine="models"), in one run on one machine: twin.evaluate on 2 and
+1 rollout threads; one design at a time; the independent scipy solve_ivp reference of the same
+equations (tests/reference_ode.py, at its test tolerance and at rtol 1e-6); a Dask local cluster of
+2 workers (timed after a warm-up task, so worker start-up is reported apart); whole-process
+`twin sweep --designs CSV` of 200 and 1000 designs (start-up, CSV in and out included, peak
+resident memory from /usr/bin/time); the paper's 262,144-design grid projected from an evenly
+spread subset run through twin.sweep.run_sweep; and the start-up of `twin --help` and
+`twin simulate --help`. In-process timings are the best of --repeat runs; designs are a Latin
+hypercube over the paper's ranges (seed 0).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,13 +34,19 @@ sys.path.insert(0, str(ROOT / "tests"))  # reference_ode lives with the tests
 
 from reference_ode import reference, reference_metrics  # noqa: E402
 
-from twin import load_model  # noqa: E402
+from twin import engine, load_model  # noqa: E402
 from twin import space as space_mod  # noqa: E402
+from twin import sweep as sweep_mod  # noqa: E402
 from twin.backend import DaskBackend, LocalBackend  # noqa: E402
 from twin.design import FIELDS, Design  # noqa: E402
 from twin.metrics import Windows, compute_metrics  # noqa: E402
+from twin.model import MODELS  # noqa: E402
 from twin.profiles import SpinProfile  # noqa: E402
 from twin.simulation import SimOptions, Trajectory, simulate  # noqa: E402
+
+TWIN = [str(Path(sys.executable).parent / "twin")]
+GRID = 8 ** 6
+ENGINES = {"worlds": "engine (worlds)", "models": "one model per design"}
 
 
 def best_of(repeat: int, fn) -> float:
@@ -55,14 +69,53 @@ def loose_reference_metrics(design, machine, profile, windows, dt=0.005, rtol=1e
     return compute_metrics(traj, windows)
 
 
+def timed_process(cmd: list[str]) -> tuple[float, float]:
+    """(wall s, peak resident MB) of a whole process."""
+    t = time.perf_counter()
+    out = subprocess.run(["/usr/bin/time", "-f", "%M", *cmd], capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    if out.returncode:
+        raise SystemExit(f"bench: {' '.join(cmd)} failed:\n{out.stderr}")
+    return wall, int(out.stderr.strip().splitlines()[-1]) / 1024
+
+
+def worlds_scan(args) -> int:
+    """designs/s of one rollout thread by washers per MjModel, per shipped model (engine.WORLDS)."""
+    counts = [int(n) for n in args.counts.split(",")]
+    print(f"bench --worlds: load average {os.getloadavg()[0]:.2f} at start; one thread; best of {args.repeat}\n")
+    print("| model | duration (s) | " + " | ".join(f"{n} worlds" for n in counts) + " |")
+    print("|---|---:|" + "---:|" * len(counts))
+    for name in MODELS:
+        twin = load_model(name)
+        space = twin.space()
+        designs = [Design.of(tuple(g.name for g in space.genes), r) for r in space.lhs(2 * max(counts), 0)]
+        duration = {"washer2d_sidemotor": 3.0}.get(name, 6.0)  # 0.5 ms steps: keep the scan short
+        profile = SpinProfile(duration_s=duration)
+        cells = []
+        for n in counts:
+            opts = SimOptions(nthread=1, worlds=n, chunk=len(designs))
+            evaluate_fn = lambda: LocalBackend().evaluate(twin, designs, None, profile, Windows(  # noqa: E731
+                transient=(0.0, duration / 2), steady=(duration / 2, duration)), opts)
+            evaluate_fn()  # compiles the n-world model
+            cells.append(f"{len(designs) / best_of(args.repeat, evaluate_fn):.0f}")
+        print(f"| {name} | {duration:g} | " + " | ".join(cells) + " |", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="designs/s of each evaluation path for a 12 s spin-up")
-    p.add_argument("--designs", type=int, default=128, help="designs for the batched and Dask rows (default 128)")
-    p.add_argument("--single", type=int, default=16, help="designs for the one-at-a-time row (default 16)")
+    p.add_argument("--designs", type=int, default=256, help="designs for the in-process and Dask rows (default 256)")
+    p.add_argument("--single", type=int, default=16, help="designs for the one-at-a-time rows (default 16)")
     p.add_argument("--reference", type=int, default=3, help="designs for the solve_ivp rows (default 3)")
     p.add_argument("--repeat", type=int, default=3, help="best of this many runs (default 3)")
+    p.add_argument("--sweeps", default="200,1000", help="whole-process twin sweep sizes (default 200,1000)")
+    p.add_argument("--grid-subset", type=int, default=1000, help="paper-grid rows the projection runs (default 1000)")
     p.add_argument("--no-dask", action="store_true", help="skip the Dask rows")
+    p.add_argument("--worlds", action="store_true", help="instead: designs/s per thread by washers per model")
+    p.add_argument("--counts", default="1,4,8,16,32,64", help="with --worlds: the washers per model to try")
     args = p.parse_args(argv)
+    if args.worlds:
+        return worlds_scan(args)
 
     twin = load_model()
     machine = twin.machine
@@ -73,47 +126,89 @@ def main(argv=None) -> int:
 
     def add(method, n, seconds, note=""):
         rows.append((method, n, seconds, note))
-        print(f"  {method}: {n / seconds:.1f} designs/s", file=sys.stderr)
+        print(f"  {method}: {n / seconds:.1f} designs/s", file=sys.stderr, flush=True)
 
     load = os.getloadavg()[0]
     print(f"bench: {os.cpu_count()} cores, load average {load:.2f} at start", file=sys.stderr)
+    plan = engine.plan(twin)
     evaluate = LocalBackend().evaluate
-    evaluate(twin, designs[:4], machine, profile, windows, SimOptions(nthread=2))  # warm-up (pool, caches)
-    for threads in (2, 1):
-        opts = SimOptions(nthread=threads)
-        add(f"batched rollout, local, {threads} thread{'s' if threads > 1 else ''}", len(designs),
-            best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, opts)),
-            f"chunks of {opts.chunk}")
-    fast = SimOptions(nthread=2, timestep_s=0.00625)  # scripts/convergence.py: worst error 0.34 %, not 0.17 %
-    add("batched rollout, local, 2 threads, dt = 6.25 ms", len(designs),
+    for kind, label in ENGINES.items():
+        evaluate(twin, designs[:64], machine, profile, windows, SimOptions(engine=kind))  # warm-up
+        for threads in (2, 1):
+            opts = SimOptions(nthread=threads, engine=kind)
+            note = (f"{plan.worlds} washers per model, chunks of {opts.chunk}" if kind == "worlds"
+                    else f"chunks of {opts.chunk}")
+            add(f"{label}, {threads} thread{'s' if threads > 1 else ''}", len(designs),
+                best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, opts)), note)
+    fast = SimOptions(timestep_s=0.00625)  # scripts/convergence.py: worst error 0.34 %
+    evaluate(twin, designs[:64], machine, profile, windows, fast)  # warm-up: the base of this step
+    add("engine (worlds), 2 threads, dt = 6.25 ms", len(designs),
         best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, fast)),
         "--dt 0.00625: worst error 0.34 % (convergence study)")
-    opts = SimOptions(nthread=1)
     single = designs[:args.single]
-    add("one design at a time (simulate per design)", len(single),
-        best_of(args.repeat, lambda: [compute_metrics(simulate(twin, d, machine, profile, opts)[0], windows)
-                                      for d in single]), "1 thread")
+    for kind, label in ENGINES.items():
+        opts = SimOptions(nthread=1, engine=kind)
+        add(f"one design at a time, {label}", len(single),
+            best_of(args.repeat, lambda: [compute_metrics(simulate(twin, d, machine, profile, opts)[0], windows)
+                                          for d in single]), "simulate per design, 1 thread")
     ref = designs[:args.reference]
     add("scipy solve_ivp reference (DOP853, rtol 1e-10)", len(ref),
         best_of(1, lambda: [reference_metrics(d, machine, profile, windows) for d in ref]), "tests/reference_ode.py")
     add("scipy solve_ivp reference (DOP853, rtol 1e-6)", len(ref),
         best_of(1, lambda: [loose_reference_metrics(d, machine, profile, windows) for d in ref]), "sampled every 5 ms")
     if not args.no_dask:
-        for workers in (1, 2):
+        for kind, label in ENGINES.items():
             t = time.perf_counter()
-            with DaskBackend(workers=workers) as b:
-                b.evaluate(twin, designs[:2], machine, profile, windows)  # workers import twin and mujoco
+            with DaskBackend(workers=2) as b:
+                opts = SimOptions(engine=kind)
+                b.evaluate(twin, designs[:16], machine, profile, windows, opts)  # workers import twin, build bases
                 start = time.perf_counter() - t
-                add(f"Dask local cluster, {workers} worker{'s' if workers > 1 else ''}", len(designs),
-                    best_of(args.repeat, lambda: b.evaluate(twin, designs, machine, profile, windows)),
-                    f"{b.threads_per_task} rollout thread(s) per task; start-up {start:.1f} s")
+                add(f"Dask local cluster, 2 workers, {label}", len(designs),
+                    best_of(args.repeat, lambda: b.evaluate(twin, designs, machine, profile, windows, opts)),
+                    f"{b.threads_per_task} rollout thread per task; start-up {start:.1f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        memory = {}
+        for n in (int(x) for x in args.sweeps.split(",")):
+            source = Path(tmp) / f"designs{n}.csv"
+            with source.open("w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(FIELDS)
+                w.writerows(space_mod.continuous().lhs(n, 1).tolist())
+            for kind, label in ENGINES.items():
+                out = Path(tmp) / f"out_{kind}_{n}.csv"
+                wall, mb = timed_process(TWIN + ["sweep", "--designs", str(source), "--out", str(out), "--overwrite",
+                                                 "--no-progress", "--engine", kind])
+                memory[kind, n] = mb
+                add(f"`twin sweep --designs` {n}, {label}", n, wall, f"whole process; peak RSS {mb:.0f} MB")
+        grid = sweep_mod.paper_grid(machine)
+        sub = grid.subset(np.linspace(0, GRID - 1, args.grid_subset).round().astype(np.int64))
+        projected = {}
+        for kind, label in ENGINES.items():
+            out = Path(tmp) / f"grid_{kind}.csv"
+            t = time.perf_counter()
+            sweep_mod.run_sweep(twin, sub, out, profile=profile, windows=windows, options=SimOptions(engine=kind),
+                                overwrite=True)
+            sec = time.perf_counter() - t
+            projected[kind] = GRID * sec / len(sub) / 60
+            add(f"paper grid, {len(sub)} of {GRID:,} rows, {label}", len(sub), sec,
+                f"projects the whole grid at {projected[kind]:.0f} min")
+    startup = {}
+    for cmd in (["--help"], ["simulate", "--help"]):
+        times = [timed_process(TWIN + cmd)[0] for _ in range(5)]
+        startup[" ".join(cmd)] = min(times)
+
     base = rows[0][1] / rows[0][2]
-    print(f"\n12 s spin-up (RK4, dt = {SimOptions.timestep_s * 1e3:g} ms, metrics included); {os.cpu_count()} cores, "
-          f"load average {load:.2f} at start; best of {args.repeat}.\n")
-    print("| method | designs | wall (s) | designs/s | vs batched 2 threads | note |")
+    print(f"\n12 s spin-up (RK4, dt = 5 ms, metrics included); {os.cpu_count()} cores, load average {load:.2f} at "
+          f"start; best of {args.repeat} in process.\n")
+    print("| method | designs | wall (s) | designs/s | vs engine 2 threads | note |")
     print("|---|---:|---:|---:|---:|---|")
     for method, n, sec, note in rows:
         print(f"| {method} | {n} | {sec:.2f} | {n / sec:.1f} | {n / sec / base:.3g}x | {note} |")
+    print(f"\nEngine plan for washer2d: {plan.worlds} washers per model, designs written into the {plan.writer} model.")
+    print("Start-up (best of 5, whole process): " + "; ".join(f"`twin {k}` {v:.2f} s" for k, v in startup.items()))
+    print("Paper grid projected: " + "; ".join(f"{ENGINES[k]} {v:.0f} min" for k, v in projected.items()))
+    print("Peak resident memory of `twin sweep`: " + "; ".join(f"{ENGINES[k]} {n} designs {mb:.0f} MB"
+                                                               for (k, n), mb in memory.items()))
     return 0
 
 

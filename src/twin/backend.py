@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -150,9 +151,15 @@ def evaluate_chunk(xml: str, where: str, designs: np.ndarray, machines: np.ndarr
     """
     from twin.evaluate import evaluate
 
-    twin = TwinModel(xml, where)
+    twin = _worker_model(xml, where)
     return evaluate(twin, [Design.of(twin.variable_names, row) for row in designs], [Machine(*row) for row in machines],
                     profile, windows, options)
+
+
+@functools.lru_cache(maxsize=4)
+def _worker_model(xml: str, where: str) -> TwinModel:
+    """A worker's model, parsed once per MJCF text: it keeps the engine's compiled bases across tasks."""
+    return TwinModel(xml, where)
 
 
 @contextlib.contextmanager

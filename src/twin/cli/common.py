@@ -72,6 +72,9 @@ def add_integration_args(p: argparse.ArgumentParser) -> None:
                    help="repeat runs at half the step to check it: auto (outside the validated envelope), always, "
                         "never (default auto)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    g.add_argument("--engine", default="worlds", choices=("worlds", "models"),
+                   help="worlds: designs written into compiled models, many per MjModel (twin.engine); models: one "
+                        "model compiled from the MJCF per design (same results, slower; default worlds)")
 
 
 def sim_options(args) -> SimOptions:
@@ -83,7 +86,7 @@ def sim_options(args) -> SimOptions:
     if args.dt is not None and not (args.dt > 0):
         raise InputError(f"--dt must be > 0 s, got {args.dt}")
     return SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads,
-                      check_step=args.check_step)
+                      check_step=args.check_step, engine=getattr(args, "engine", "worlds"))
 
 
 def resolve_machine_path(name: str) -> Path:
