@@ -72,7 +72,8 @@ def test_designs_written_into_the_compiled_model_equal_compiling_them(models, na
         for detail in ("full", "metrics"):
             base = engine._base(twin, options, detail, twin.design, twin.machine)
             assert base.fast, base.notes
-            pairs = [(d, m) for d in across(twin) for m in machines_for(twin)]
+            designs = across(twin) + ([twin.design.replace(fric=0.0)] if "fric" in twin.variable_names else [])
+            pairs = [(d, m) for d in designs for m in machines_for(twin)]  # fric 0: no friction solver
             for rnd in range(2):  # fresh copies of the base, then the same models written over again
                 got = [base.design_model(d, m) for d, m in pairs[rnd:] + pairs[:rnd]]
                 for model, (d, m) in zip(got, pairs[rnd:] + pairs[:rnd]):

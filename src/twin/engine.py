@@ -104,7 +104,7 @@ def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
     return out
 
 
-def _perturbed(twin: TwinModel, design: Design, machine: Machine) -> tuple[Design, Machine]:
+def _perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
     """A design and machine near the given ones with every value changed (the writer's self-check)."""
     n = max(1, len(design.names))
     d = Design.of(design.names, [v * (1 + 1e-3 * (k + 1) / n) for k, v in enumerate(design.as_tuple())])
@@ -126,11 +126,13 @@ class Base:
         self.sensors = metric_sensors(twin) if detail == "metrics" else None
         self.lock = threading.Lock()  # the scratch data serves one design at a time
         self.spec, self.model = twin._built(design, machine, sensors=self.sensors, **self.run)
+        self.flags = int(self.model.opt.disableflags)  # before simulation._options_into, which each design gets
         sim._options_into(self.model)
         self.data = mujoco.MjData(self.model)  # scratch: statics and checks of one design at a time
         self.notes: list[str] = []
+        friction = any(t.attr == "frictionloss" for v in twin.contract.variables for t in v.targets)
         self.kind = ("contacts" if _can_touch(self.model) else
-                     "constraints" if sim._has_constraints(self.model) else "plain")
+                     "constraints" if friction or sim._has_constraints(self.model) else "plain")
         self.carry = twin.contract.rest_length == "equilibrium" and bool(np.any(self.model.opt.gravity))
         self._ids: dict[tuple[str, str], int] = {}
         self._worlds: dict[int, Worlds] = {}
@@ -139,7 +141,7 @@ class Base:
         written = {n for (n, a) in twin.edits(design, machine).tendons if a == "springlength"}
         self.auto_length = [self._id("tendon", t.name) for t in self.spec.tendons
                             if t.springlength[0] == -1 and t.name not in written]
-        self.fast = True
+        self.fast = True  # until the check below
         self.fast = self._writer_agrees(design, machine)
         self.can_batch = self.fast and self._batchable()
 
@@ -206,16 +208,19 @@ class Base:
         if self.carry:
             self.twin._carry_weight(m, self.data)
         self.twin._check_compiled(self.spec, m, machine, self.data)
+        m.opt.disableflags = self.flags  # a design with friction keeps the solver the base may not need
+        sim._options_into(m)
         return m
 
     def release(self, models: Sequence[mujoco.MjModel]) -> None:
         """Design models no longer needed, to be written over by later designs (a copy costs more)."""
-        self._free.extend(models)
+        if self.fast:
+            self._free.extend(models)
 
     def _writer_agrees(self, design: Design, machine: Machine) -> bool:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
         try:
-            d, m = _perturbed(self.twin, design, machine)
+            d, m = _perturbed(design, machine)
             want = self.twin._built(d, m, sensors=self.sensors, **self.run)[1]
         except TwinError as e:
             self.notes.append(f"the compiled-model writer could not be checked ({e}); designs are compiled "
@@ -317,7 +322,7 @@ class Worlds:
             parent.attach(child, prefix=f"w{i}_", frame=parent.worldbody.add_frame())
         self.n, self.base = n, base
         self.model = m = parent.compile()
-        m.opt.disableflags = base.model.opt.disableflags | int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        self._flags(m)
         self.data = mujoco.MjData(m)  # scratch for setConst and initial states (under lock)
         self.lock = threading.Lock()
         self._map(base.model, m, n)
@@ -386,7 +391,15 @@ class Worlds:
                            ("dof_damping", self.dof), ("dof_frictionloss", self.dof)):
             getattr(m, field)[ids] = np.array([getattr(x, field) for x in models])
         mujoco.mj_setConst(m, self.data)
+        self._flags(m)
         return m
+
+    def _flags(self, m: mujoco.MjModel) -> None:
+        """The base's options (the solver skipped where nothing can make a constraint), and MuJoCo's
+        auto-reset off: a world that blows up stops its model instead of resetting its neighbours."""
+        m.opt.disableflags = self.base.flags
+        sim._options_into(m)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
     def initial_state(self, model: mujoco.MjModel, poses) -> np.ndarray:
         """The full physics state at rest: qpos0, each world moved to its rest pose where it has one."""
@@ -542,6 +555,8 @@ class _Run:
         todo = [rolled]
         while todo:
             batches, state, sens, warnings = todo.pop(0)
+            stalls = [not np.all(np.diff(state[b][:, 0]) > 0) for b in range(len(batches))]
+            unexplained = bool(warnings) and not any(stalls)  # MuJoCo warned and no model shows where
             for b, batch in enumerate(batches):
                 n = len(batch.index)
                 if batch.worlds is None:
@@ -552,15 +567,14 @@ class _Run:
                 w = batch.worlds
                 st = np.ascontiguousarray(np.transpose(state[b][:, w.state[:n]], (1, 0, 2)))
                 se = w.sensors(sens[b], n)
-                stalled = not np.all(np.diff(state[b][:, 0]) > 0)
                 st[:, :, 0] = self.t + self.dt  # the model's clock; a stall is the model's, judged here
                 trajs = self._trajectories(ds, ms, ps, batch, poses, st, se, [])
                 huge = np.max(np.abs(st[:, :, 1:]), axis=(1, 2), initial=0.0) > HUGE_STATE
                 culprits = {slot for slot, tr in enumerate(trajs) if tr.status == "diverged" or huge[slot]}
-                if stalled:
+                if stalls[b] or unexplained:
                     culprits |= w.named(warnings, n)
                     culprits = culprits or set(range(n))  # no culprit to be seen: every design alone
-                elif not culprits or self.base.kind == "plain":  # worlds that share nothing stand as they ran
+                elif not culprits or self.base.kind == "plain":  # worlds that share nothing stand as run
                     for i, tr in zip(batch.index, trajs):
                         out[i] = tr
                     continue
