@@ -125,10 +125,9 @@ class LocalBackend(Backend):
     name = "local"
 
     def run_chunks(self, twin, chunks, windows, options):
-        from twin.evaluate import evaluate
+        from twin.evaluate import evaluate_chunks
 
-        for i, (designs, machines, profile) in enumerate(chunks):
-            yield i, evaluate(twin, list(designs), list(machines), profile, windows, options)
+        yield from enumerate(evaluate_chunks(twin, chunks, windows, options))
 
     def describe(self) -> str:
         return f"local ({os.cpu_count()} cores)"

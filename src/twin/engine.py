@@ -30,7 +30,7 @@ import dataclasses
 import re
 import threading
 from collections import defaultdict
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import mujoco
 import numpy as np
@@ -592,30 +592,44 @@ class _Run:
                                  self.commands, self.detail)
 
 
-def stream(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine], profiles: Sequence[SpinProfile],
-           options: sim.SimOptions, detail: str = "full") -> Iterator[list[sim.Trajectory]]:
-    """Trajectories chunk by chunk (options.chunk designs each), in order; designs, machines and
-    profiles of equal length (simulation.broadcast_runs). While a chunk is post-processed here the
-    next one is prepared and rolled out on a worker thread (the rollout releases the GIL)."""
-    if not designs:
-        return
-    dt = options.timestep(twin)
-    nstep = int(round(profiles[0].duration_s / dt)) + 1
-    run = _Run(twin, options, detail, nstep, dt, designs[0], machines[0])
+Chunk = tuple[Sequence[Design], Sequence[Machine], Sequence[SpinProfile]]
 
-    def job(start):
-        ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
-        ps = profiles[start:start + options.chunk]
+
+def chunks_of(designs, machines, profiles, size: int) -> Iterator[Chunk]:
+    """Consecutive slices of size designs (with their machines and profiles)."""
+    for start in range(0, len(designs), size):
+        yield designs[start:start + size], machines[start:start + size], profiles[start:start + size]
+
+
+def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
+           detail: str = "full") -> Iterator[list[sim.Trajectory]]:
+    """Each chunk's trajectories, in order. A chunk is (designs, machines, profiles) of one length
+    (simulation.broadcast_runs), at most options.chunk designs; chunks are taken one at a time, so a
+    sweep of any size stays in bounded memory. While a chunk is post-processed here (and whatever the
+    caller does with it before asking for the next), the next one is prepared and rolled out on a
+    worker thread: the rollout releases the GIL."""
+    runs: dict[int, _Run] = {}  # by steps per run: one time base each
+
+    def job(chunk):
+        ds, ms, ps = (list(x) for x in chunk)
+        dt = options.timestep(twin)
+        nstep = int(round(ps[0].duration_s / dt)) + 1
+        if nstep not in runs:
+            runs[nstep] = _Run(twin, options, detail, nstep, dt, ds[0], ms[0])
+        run = runs[nstep]
         models, poses = run.prepare(ds, ms)
-        return ds, ms, ps, models, poses, run.roll(ps, models, poses)
+        return run, ds, ms, ps, models, poses, run.roll(ps, models, poses)
 
-    starts = iter(range(0, len(designs), options.chunk))
+    chunks = (c for c in chunks if len(c[0]))
+    first = next(chunks, None)
+    if first is None:
+        return
     with concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="twin-rollout") as pool:
-        pending = pool.submit(job, next(starts))
+        pending = pool.submit(job, first)
         try:
             while pending is not None:
-                ds, ms, ps, models, poses, rolled = pending.result()
-                nxt = next(starts, None)
+                run, ds, ms, ps, models, poses, rolled = pending.result()
+                nxt = next(chunks, None)
                 pending = pool.submit(job, nxt) if nxt is not None else None
                 trajs = run.finish(ds, ms, ps, models, poses, rolled)
                 run.release(models)
@@ -629,7 +643,7 @@ def simulate(twin: TwinModel, designs, machines, profiles, options: sim.SimOptio
              progress: Callable[[int], None] | None = None) -> list[sim.Trajectory]:
     """simulation.simulate on this engine (inputs already broadcast): every trajectory, complete."""
     out: list[sim.Trajectory] = []
-    for trajs in stream(twin, designs, machines, profiles, options, "full"):
+    for trajs in stream(twin, chunks_of(designs, machines, profiles, options.chunk), options, "full"):
         out += trajs
         if progress:
             progress(len(trajs))

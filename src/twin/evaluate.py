@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING
 
 from twin.design import Design
@@ -24,8 +24,9 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     profile may be one profile for all pairs or a list, one per pair (simulation.profiles_for).
     backend: a twin.backend.Backend (e.g. DaskBackend) to run the chunks on; None runs them here.
     """
-    from twin.metrics import Windows, compute_metrics
-    from twin.simulation import SimOptions, broadcast_runs, simulate
+    from twin.engine import chunks_of
+    from twin.metrics import Windows
+    from twin.simulation import SimOptions, broadcast_runs
 
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
@@ -38,19 +39,27 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     for p in dict.fromkeys(profiles):
         windows.check(p)
     out: list[Metrics] = []
-    if options.engine == "worlds":  # metrics computed here while the next chunk rolls out
+    for metrics in evaluate_chunks(twin, chunks_of(designs, machines, profiles, options.chunk), windows, options):
+        out.extend(metrics)
+        if progress:
+            progress(len(metrics))
+    return out
+
+
+def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options: SimOptions) -> Iterator[list[Metrics]]:
+    """The metrics of each (designs, machines, profile) chunk, in order, taking chunks one at a time
+    (profile: one for the chunk or one per pair; windows already checked against them). On the
+    worlds engine the next chunk rolls out while this one's metrics are computed and used."""
+    from twin.metrics import compute_metrics
+    from twin.simulation import broadcast_runs, simulate
+
+    runs = (broadcast_runs(list(d), list(m), p) for d, m, p in chunks)
+    if options.engine == "worlds":
         from twin import engine
 
-        for trajs in engine.stream(twin, designs, machines, profiles, options, detail="metrics"):
-            out.extend(compute_metrics(tr, windows) for tr in trajs)
-            if progress:
-                progress(len(trajs))
-        return out
-    same = all(p is profiles[0] for p in profiles)
-    for start in range(0, len(designs), options.chunk):
-        trajs = simulate(twin, designs[start:start + options.chunk], machines[start:start + options.chunk],
-                         profiles[0] if same else profiles[start:start + options.chunk], options)
-        out.extend(compute_metrics(tr, windows) for tr in trajs)
-        if progress:
-            progress(len(trajs))
-    return out
+        for trajs in engine.stream(twin, runs, options, detail="metrics"):
+            yield [compute_metrics(tr, windows) for tr in trajs]
+        return
+    for ds, ms, ps in runs:
+        same = all(p is ps[0] for p in ps)
+        yield [compute_metrics(tr, windows) for tr in simulate(twin, ds, ms, ps[0] if same else ps, options)]
