@@ -140,11 +140,6 @@ def main(argv=None) -> int:
                     else f"chunks of {opts.chunk}")
             add(f"{label}, {threads} thread{'s' if threads > 1 else ''}", len(designs),
                 best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, opts)), note)
-    fast = SimOptions(timestep_s=0.00625)  # scripts/convergence.py: worst error 0.34 %
-    evaluate(twin, designs[:64], machine, profile, windows, fast)  # warm-up: the base of this step
-    add("engine (worlds), 2 threads, dt = 6.25 ms", len(designs),
-        best_of(args.repeat, lambda: evaluate(twin, designs, machine, profile, windows, fast)),
-        "--dt 0.00625: worst error 0.34 % (convergence study)")
     single = designs[:args.single]
     for kind, label in ENGINES.items():
         opts = SimOptions(nthread=1, engine=kind)
