@@ -49,13 +49,14 @@ GRID = 8 ** 6
 ENGINES = {"worlds": "engine (worlds)", "models": "one model per design"}
 
 
-def best_of(repeat: int, fn) -> float:
-    times = []
+def best_of(repeat: int, fn) -> tuple[float, float]:
+    """(wall s, CPU s of this process's threads) of the fastest of repeat runs."""
+    runs = []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+    return min(runs)
 
 
 def loose_reference_metrics(design, machine, profile, windows, dt=0.005, rtol=1e-6, atol=1e-9):
@@ -69,14 +70,15 @@ def loose_reference_metrics(design, machine, profile, windows, dt=0.005, rtol=1e
     return compute_metrics(traj, windows)
 
 
-def timed_process(cmd: list[str]) -> tuple[float, float]:
-    """(wall s, peak resident MB) of a whole process."""
+def timed_process(cmd: list[str]) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak resident MB) of a whole process."""
     t = time.perf_counter()
-    out = subprocess.run(["/usr/bin/time", "-f", "%M", *cmd], capture_output=True, text=True)
+    out = subprocess.run(["/usr/bin/time", "-f", "%U %S %M", *cmd], capture_output=True, text=True)
     wall = time.perf_counter() - t
     if out.returncode:
         raise SystemExit(f"bench: {' '.join(cmd)} failed:\n{out.stderr}")
-    return wall, int(out.stderr.strip().splitlines()[-1]) / 1024
+    user, system, kb = out.stderr.strip().splitlines()[-1].split()
+    return wall, float(user) + float(system), int(kb) / 1024
 
 
 def worlds_scan(args) -> int:
@@ -97,7 +99,7 @@ def worlds_scan(args) -> int:
             evaluate_fn = lambda: LocalBackend().evaluate(twin, designs, None, profile, Windows(  # noqa: E731
                 transient=(0.0, duration / 2), steady=(duration / 2, duration)), opts)
             evaluate_fn()  # compiles the n-world model
-            cells.append(f"{len(designs) / best_of(args.repeat, evaluate_fn):.0f}")
+            cells.append(f"{len(designs) / best_of(args.repeat, evaluate_fn)[0]:.0f}")
         print(f"| {name} | {duration:g} | " + " | ".join(cells) + " |", flush=True)
     return 0
 
@@ -124,8 +126,9 @@ def main(argv=None) -> int:
     designs = [Design.of(FIELDS, row) for row in space_mod.continuous().lhs(args.designs, 0)]
     rows = []  # (method, n, seconds, note)
 
-    def add(method, n, seconds, note=""):
-        rows.append((method, n, seconds, note))
+    def add(method, n, timing, note=""):
+        seconds, cpu = timing if isinstance(timing, tuple) else (timing, None)
+        rows.append((method, n, seconds, cpu, note))
         print(f"  {method}: {n / seconds:.1f} designs/s", file=sys.stderr, flush=True)
 
     load = os.getloadavg()[0]
@@ -171,21 +174,19 @@ def main(argv=None) -> int:
                 w.writerows(space_mod.continuous().lhs(n, 1).tolist())
             for kind, label in ENGINES.items():
                 out = Path(tmp) / f"out_{kind}_{n}.csv"
-                wall, mb = timed_process(TWIN + ["sweep", "--designs", str(source), "--out", str(out), "--overwrite",
-                                                 "--no-progress", "--engine", kind])
+                wall, cpu, mb = timed_process(TWIN + ["sweep", "--designs", str(source), "--out", str(out),
+                                                      "--overwrite", "--no-progress", "--engine", kind])
                 memory[kind, n] = mb
-                add(f"`twin sweep --designs` {n}, {label}", n, wall, f"whole process; peak RSS {mb:.0f} MB")
+                add(f"`twin sweep --designs` {n}, {label}", n, (wall, cpu), f"whole process; peak RSS {mb:.0f} MB")
         grid = sweep_mod.paper_grid(machine)
         sub = grid.subset(np.linspace(0, GRID - 1, args.grid_subset).round().astype(np.int64))
         projected = {}
         for kind, label in ENGINES.items():
             out = Path(tmp) / f"grid_{kind}.csv"
-            t = time.perf_counter()
-            sweep_mod.run_sweep(twin, sub, out, profile=profile, windows=windows, options=SimOptions(engine=kind),
-                                overwrite=True)
-            sec = time.perf_counter() - t
+            sec, cpu = best_of(1, lambda: sweep_mod.run_sweep(twin, sub, out, profile=profile, windows=windows,
+                                                              options=SimOptions(engine=kind), overwrite=True))
             projected[kind] = GRID * sec / len(sub) / 60
-            add(f"paper grid, {len(sub)} of {GRID:,} rows, {label}", len(sub), sec,
+            add(f"paper grid, {len(sub)} of {GRID:,} rows, {label}", len(sub), (sec, cpu),
                 f"projects the whole grid at {projected[kind]:.0f} min")
     startup = {}
     for cmd in (["--help"], ["simulate", "--help"]):
@@ -194,11 +195,13 @@ def main(argv=None) -> int:
 
     base = rows[0][1] / rows[0][2]
     print(f"\n12 s spin-up (RK4, dt = 5 ms, metrics included); {os.cpu_count()} cores, load average {load:.2f} at "
-          f"start; best of {args.repeat} in process.\n")
-    print("| method | designs | wall (s) | designs/s | vs engine 2 threads | note |")
-    print("|---|---:|---:|---:|---:|---|")
-    for method, n, sec, note in rows:
-        print(f"| {method} | {n} | {sec:.2f} | {n / sec:.1f} | {n / sec / base:.3g}x | {note} |")
+          f"start; best of {args.repeat} in process. CPU: this process's threads (Dask: its workers are not "
+          "counted), per design; 2 idle cores give at most 2000 / CPU designs/s.\n")
+    print("| method | designs | wall (s) | designs/s | vs engine 2 threads | CPU (ms/design) | note |")
+    print("|---|---:|---:|---:|---:|---:|---|")
+    for method, n, sec, cpu, note in rows:
+        cpu_text = f"{1e3 * cpu / n:.1f}" if cpu is not None and "Dask" not in method else "-"
+        print(f"| {method} | {n} | {sec:.2f} | {n / sec:.1f} | {n / sec / base:.3g}x | {cpu_text} | {note} |")
     print(f"\nEngine plan for washer2d: {plan.worlds} washers per model, designs written into the {plan.writer} model.")
     print("Start-up (best of 5, whole process): " + "; ".join(f"`twin {k}` {v:.2f} s" for k, v in startup.items()))
     print("Paper grid projected: " + "; ".join(f"{ENGINES[k]} {v:.0f} min" for k, v in projected.items()))

@@ -24,9 +24,11 @@ reproduce (checked against the spec path once per base) compiles every design fr
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import copy
 import dataclasses
+import itertools
 import re
 import threading
 from collections import defaultdict
@@ -52,6 +54,7 @@ WORLDS = {"plain": 32, "constraints": 8, "contacts": 1}
 MAX_CONTACT_WORLDS = 31  # each world's colliding geoms get a contype/conaffinity bit of their own
 HUGE_STATE = 1e8  # a world with |qpos| or |qvel| beyond this has blown up, whatever else it shows
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+IN_FLIGHT = 2  # chunks prepared or rolling out while one is post-processed
 _ROLLOUTS = threading.Lock()  # one rollout at a time: MuJoCo's warning handler is process-wide
 _AT_DOF = re.compile(r"at DOF (\d+)")
 
@@ -604,39 +607,60 @@ def chunks_of(designs, machines, profiles, size: int) -> Iterator[Chunk]:
 def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
            detail: str = "full") -> Iterator[list[sim.Trajectory]]:
     """Each chunk's trajectories, in order. A chunk is (designs, machines, profiles) of one length
-    (simulation.broadcast_runs), at most options.chunk designs; chunks are taken one at a time, so a
-    sweep of any size stays in bounded memory. While a chunk is post-processed here (and whatever the
-    caller does with it before asking for the next), the next one is prepared and rolled out on a
-    worker thread: the rollout releases the GIL."""
+    (simulation.broadcast_runs), at most options.chunk designs; chunks are taken as needed, so a
+    sweep of any size stays in bounded memory (IN_FLIGHT chunks at a time).
+
+    Three stages overlap: a worker thread prepares the chunk after next (its design models: Python),
+    another rolls out the next one (the rollout releases the GIL), and this thread post-processes
+    the current one (and the caller uses it), so the rollout threads run back to back."""
     runs: dict[int, _Run] = {}  # by steps per run: one time base each
 
-    def job(chunk):
+    def prepare(chunk):
         ds, ms, ps = (list(x) for x in chunk)
         dt = options.timestep(twin)
         nstep = int(round(ps[0].duration_s / dt)) + 1
         if nstep not in runs:
             runs[nstep] = _Run(twin, options, detail, nstep, dt, ds[0], ms[0])
         run = runs[nstep]
-        models, poses = run.prepare(ds, ms)
+        return (run, ds, ms, ps) + run.prepare(ds, ms)
+
+    def roll(prepared):
+        run, ds, ms, ps, models, poses = prepared
         return run, ds, ms, ps, models, poses, run.roll(ps, models, poses)
 
-    chunks = (c for c in chunks if len(c[0]))
-    first = next(chunks, None)
-    if first is None:
+    def finish(rolled):
+        run, ds, ms, ps, models, poses, results = rolled
+        trajs = run.finish(ds, ms, ps, models, poses, results)
+        run.release(models)
+        return trajs
+
+    chunks = iter(c for c in chunks if len(c[0]))
+    ahead = [c for c in (next(chunks, None), next(chunks, None)) if c is not None]
+    if len(ahead) < 2:  # one chunk: nothing to overlap, no threads to start
+        for chunk in ahead:
+            yield finish(roll(prepare(chunk)))
         return
-    with concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="twin-rollout") as pool:
-        pending = pool.submit(job, first)
+    chunks = itertools.chain(ahead, chunks)
+    with (concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-prepare") as preparing,
+          concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-rollout") as rolling):
+        queue: collections.deque = collections.deque()
+
+        def feed() -> None:
+            chunk = next(chunks, None)
+            if chunk is not None:
+                prepared = preparing.submit(prepare, chunk)
+                queue.append(rolling.submit(lambda: roll(prepared.result())))
+
         try:
-            while pending is not None:
-                run, ds, ms, ps, models, poses, rolled = pending.result()
-                nxt = next(chunks, None)
-                pending = pool.submit(job, nxt) if nxt is not None else None
-                trajs = run.finish(ds, ms, ps, models, poses, rolled)
-                run.release(models)
-                yield trajs
+            for _ in range(IN_FLIGHT):
+                feed()
+            while queue:
+                rolled = queue.popleft().result()
+                feed()
+                yield finish(rolled)
         finally:
-            if pending is not None:
-                pending.cancel()
+            for future in queue:
+                future.cancel()
 
 
 def simulate(twin: TwinModel, designs, machines, profiles, options: sim.SimOptions,
