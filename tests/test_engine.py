@@ -77,7 +77,7 @@ def test_designs_written_into_the_compiled_model_equal_compiling_them(models, na
             for rnd in range(2):  # fresh copies of the base, then the same models written over again
                 got = [base.design_model(d, m) for d, m in pairs[rnd:] + pairs[:rnd]]
                 for model, (d, m) in zip(got, pairs[rnd:] + pairs[:rnd]):
-                    want = twin._built(d, m, gravity, sensors=base.sensors)[1]
+                    want = twin._built(d, m, gravity, trim=base.trim)[1]
                     _options_into(want)
                     assert engine.differences(model, want) == [], (gravity, detail, d, m)
                 base.release(got)
@@ -131,6 +131,8 @@ def test_the_default_worlds_hold_a_whole_chunk_and_match(twin_model):
     """The measured default (32 washers per model, two models for 64 designs) on the paper's model."""
     designs = [PRESETS["paper"]] + across(twin_model, 40, seed=2)
     assert engine.plan(twin_model).worlds == 32
+    base = engine._base(twin_model, SimOptions(), "metrics", twin_model.design, twin_model.machine)
+    assert base.model.ngeom == 0 and base.model.nlight == 0  # they take no part in its runs: left out
     new = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS)
     old = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS, OLD)
     for a, b in zip(new, old):
@@ -157,6 +159,8 @@ def test_a_diverging_design_spoils_only_itself(models, name):
 def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly(models):
     floor = engine.plan(models["washer2d_floor"])  # one world per model is the measured choice there
     assert floor.worlds == 1 and floor.kind == "contacts" and "measured" in " ".join(floor.notes)
+    assert engine._base(models["washer2d_floor"], SimOptions(), "metrics", models["washer2d_floor"].design,
+                        models["washer2d_floor"].machine).model.ngeom == 9  # its feet and floor touch: kept
     xml = (models_dir() / "washer2d_floor.xml").read_text()
     xml = xml.replace('name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="1" conaffinity="1"',
                       'name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="2" conaffinity="3"')

@@ -28,6 +28,7 @@ import collections
 import concurrent.futures
 import copy
 import dataclasses
+import functools
 import itertools
 import re
 import threading
@@ -87,6 +88,37 @@ def metric_sensors(twin: TwinModel) -> set[str]:
     return keep
 
 
+def trim(spec: mujoco.MjSpec, sensors: set[str] | None = None, geoms: bool = False) -> None:
+    """Leave out of an engine model what its runs never read: the sensors not in `sensors` (None:
+    keep all), the lights, and with geoms=True every geom (base_trim decides when that is safe)."""
+    if sensors is not None:
+        for s in [s for s in spec.sensors if s.name not in sensors]:
+            spec.delete(s)
+    for item in list(spec.lights) + (list(spec.geoms) if geoms else []):
+        spec.delete(item)
+
+
+# Sensors that read geoms (directly, or rays and contacts against them): a model with one keeps its geoms.
+_GEOM_SENSORS = {int(getattr(mujoco.mjtSensor, f"mjSENS_{n}")) for n in
+                 ("RANGEFINDER", "TOUCH", "CONTACT", "GEOMDIST", "GEOMNORMAL", "GEOMFROMTO")
+                 if hasattr(mujoco.mjtSensor, f"mjSENS_{n}")}
+
+
+def _geoms_idle(model: mujoco.MjModel) -> bool:
+    """Whether the geoms take no part in a run: nothing can touch, no fluid, no sensor or tendon
+    reads them (their masses were folded into the bodies' when it compiled; base_trim checks that)."""
+    geom = int(mujoco.mjtObj.mjOBJ_GEOM)
+    wraps = {int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER)}
+    return not (_can_touch(model) or model.opt.density or model.opt.viscosity or np.any(model.opt.wind)
+                or np.any(model.sensor_objtype == geom) or np.any(model.sensor_reftype == geom)
+                or any(int(t) in _GEOM_SENSORS for t in model.sensor_type)
+                or any(int(w) in wraps for w in model.wrap_type) or model.nflex)
+
+
+_INERTIAL = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass", "dof_M0",
+             "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0", "tendon_length0")
+
+
 def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
     return {f: getattr(model, f) for f in dir(model)
             if not f.startswith("_") and isinstance(getattr(model, f, None), np.ndarray)}
@@ -126,9 +158,15 @@ class Base:
     def __init__(self, twin: TwinModel, options: sim.SimOptions, detail: str, design: Design, machine: Machine):
         self.twin, self.detail = twin, detail
         self.run = dict(gravity=options.gravity, timestep_s=options.timestep_s, integrator=options.integrator)
-        self.sensors = metric_sensors(twin) if detail == "metrics" else None
         self.lock = threading.Lock()  # the scratch data serves one design at a time
-        self.spec, self.model = twin._built(design, machine, sensors=self.sensors, **self.run)
+        sensors = metric_sensors(twin) if detail == "metrics" else None
+        self.trim = functools.partial(trim, sensors=sensors)
+        self.spec, self.model = twin._built(design, machine, trim=self.trim, **self.run)
+        if _geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
+            bare = functools.partial(trim, sensors=sensors, geoms=True)
+            spec, model = twin._built(design, machine, trim=bare, **self.run)
+            if all(np.array_equal(getattr(model, f), getattr(self.model, f)) for f in _INERTIAL):
+                self.trim, self.spec, self.model = bare, spec, model
         self.flags = int(self.model.opt.disableflags)  # before simulation._options_into, which each design gets
         sim._options_into(self.model)
         self.data = mujoco.MjData(self.model)  # scratch: statics and checks of one design at a time
@@ -195,7 +233,7 @@ class Base:
                                                           if self.twin.contract.cabinet_free else set())
         if not self.fast or any(e.body_mass[b] < mujoco.mjMINVAL for b in e.body_mass if b in moving):
             # what the compiler would refuse, it refuses with its own message
-            model = self.twin._built(design, machine, sensors=self.sensors, **self.run)[1]
+            model = self.twin._built(design, machine, trim=self.trim, **self.run)[1]
             sim._options_into(model)
             return model
         m = self._free.pop() if self._free else copy.copy(self.model)
@@ -224,7 +262,7 @@ class Base:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
         try:
             d, m = _perturbed(design, machine)
-            want = self.twin._built(d, m, sensors=self.sensors, **self.run)[1]
+            want = self.twin._built(d, m, trim=self.trim, **self.run)[1]
         except TwinError as e:
             self.notes.append(f"the compiled-model writer could not be checked ({e}); designs are compiled "
                               "from the MJCF")
@@ -500,6 +538,21 @@ class _Run:
         self.commands: dict[SpinProfile, np.ndarray] = {}
         self.settle = twin.contract.cabinet_free
         self.wmax = self.base.worlds_max(options)
+        self._buffers: dict[tuple, list[np.ndarray]] = {}  # rollout outputs done with, by shape
+        self._lock = threading.Lock()
+
+    def buffer(self, shape: tuple) -> np.ndarray:
+        """An array to roll out into: one given back (a fresh one costs its page faults), else new."""
+        with self._lock:
+            free = self._buffers.get(shape)
+            return free.pop() if free else np.empty(shape)
+
+    def give_back(self, rolled) -> None:
+        """A chunk's rollout outputs, post-processed: free for the next chunk's rollout."""
+        with self._lock:
+            for array in rolled[1:3]:
+                if array is not None:
+                    self._buffers.setdefault(array.shape, []).append(array)
 
     def release(self, models) -> None:
         with self.base.lock:
@@ -539,8 +592,10 @@ class _Run:
                                                               self.twin.contract.drum_joint)
             wmodels.append(wm)
             batches.append(_Batch(mine, [models[i] for i in mine], worlds))
+        m = worlds.model
+        out = (self.buffer((k, self.nstep, mujoco.mj_stateSize(m, FULL))), self.buffer((k, self.nstep, m.nsensordata)))
         with _ROLLOUTS:
-            state, sens, warnings = sim._rollout(wmodels, np.array(states), controls, threads, self.settle)
+            state, sens, warnings = sim._rollout(wmodels, np.array(states), controls, threads, self.settle, out)
         return batches, state, sens, warnings
 
     def _alone(self, index, models, ps, poses):
@@ -632,6 +687,8 @@ def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
         run, ds, ms, ps, models, poses, results = rolled
         trajs = run.finish(ds, ms, ps, models, poses, results)
         run.release(models)
+        if results[0] and results[0][0].worlds is not None:  # trajectories hold copies, not these
+            run.give_back(results)
         return trajs
 
     chunks = iter(c for c in chunks if len(c[0]))

@@ -397,14 +397,14 @@ class TwinModel:
         return spec
 
     def _built(self, design: Design | None, machine: Machine | None, gravity: bool | None,
-               timestep_s: float | None = None, integrator: str | None = None, sensors=None):
-        """(spec, model) of a design and machine, checked; sensors: the only sensors to keep (None: all)."""
+               timestep_s: float | None = None, integrator: str | None = None, trim=None):
+        """(spec, model) of a design and machine, checked; trim(spec), if given, edits the spec before it
+        compiles (twin.engine leaves out parts its runs do not need)."""
         design = self.design if design is None else design
         machine = machine or self.machine
         spec = self.build_spec(design, machine, gravity, timestep_s, integrator)
-        if sensors is not None:
-            for s in [s for s in spec.sensors if s.name not in sensors]:
-                spec.delete(s)
+        if trim is not None:
+            trim(spec)
         try:
             model = spec.compile()
         except Exception as e:

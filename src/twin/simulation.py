@@ -305,9 +305,10 @@ def _rollout_chunk(models, profiles, options, nstep, contract, settle: bool, pos
     return _rollout(models, state0, control, options.threads(), settle)
 
 
-def _rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, settle: bool):
+def _rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, settle: bool, out=(None, None)):
     """One mujoco.rollout over the models on nthread threads (after a settle with the drum still,
-    if asked); (state, sensordata, MuJoCo's warnings)."""
+    if asked); (state, sensordata, MuJoCo's warnings). out: arrays to write state and sensordata
+    into (None: new ones)."""
     m0 = models[0]
     dt = float(m0.opt.timestep)
     datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
@@ -320,7 +321,7 @@ def _rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, sett
                 settled, _ = r.rollout(models, datas, state0, np.zeros((len(models), nsettle, m0.nu)))
                 state0 = settled[:, -1].copy()
                 state0[:, 0] = 0.0  # time
-            state, sens = r.rollout(models, datas, state0, control)
+            state, sens = r.rollout(models, datas, state0, control, state=out[0], sensordata=out[1])
     finally:
         mujoco.set_mju_user_warning(None)
     return state, sens, warnings
