@@ -452,13 +452,20 @@ class Worlds:
         mujoco.mj_getState(model, self.data, out, FULL)
         return out
 
-    def sensors(self, sens: np.ndarray, n: int) -> np.ndarray:
-        """(n, nstep, nsensordata) of the first n worlds from one model's (nstep, all) sensordata."""
+    def sensors(self, sens: np.ndarray, n: int, out: np.ndarray) -> np.ndarray:
+        """out (n, nstep, nsensordata): the first n worlds' sensors from one model's (nstep, all)
+        sensordata, world by world (contiguous: the post-processing's speed)."""
         if self.blocks:  # worlds' sensors lie in blocks, in order
             worlds = sens.reshape(sens.shape[0], self.n, -1)[:, :n]
         else:
             worlds = sens[:, self.sensordata[:n]]
-        return np.ascontiguousarray(np.transpose(worlds, (1, 0, 2)))  # contiguous: the post-processing's speed
+        np.copyto(out, np.transpose(worlds, (1, 0, 2)))
+        return out
+
+    def states(self, state: np.ndarray, n: int, out: np.ndarray) -> np.ndarray:
+        """out (n, nstep, nstate of one washer): the first n worlds' states, world by world."""
+        np.copyto(out, np.transpose(state[:, self.state[:n]], (1, 0, 2)))
+        return out
 
     def named(self, warnings: list[str], n: int) -> set[int]:
         """The worlds (of the first n) whose DOFs MuJoCo's instability warnings name."""
@@ -547,12 +554,11 @@ class _Run:
             free = self._buffers.get(shape)
             return free.pop() if free else np.empty(shape)
 
-    def give_back(self, rolled) -> None:
-        """A chunk's rollout outputs, post-processed: free for the next chunk's rollout."""
+    def give_back(self, arrays) -> None:
+        """Arrays done with (a chunk's rollout outputs, or its trajectories' series): free for the next."""
         with self._lock:
-            for array in rolled[1:3]:
-                if array is not None:
-                    self._buffers.setdefault(array.shape, []).append(array)
+            for array in arrays:
+                self._buffers.setdefault(array.shape, []).append(array)
 
     def release(self, models) -> None:
         with self.base.lock:
@@ -568,6 +574,11 @@ class _Run:
     def roll(self, ps, models, poses, index=None):
         """Roll designs of a chunk (index: which; None: all), as many washers per model as pays;
         (batches, state, sensordata, warnings) of the one rollout call."""
+        return self.stage(ps, models, poses, index)()
+
+    def stage(self, ps, models, poses, index=None) -> Callable[[], tuple]:
+        """Everything of roll but the rollout itself (models loaded, initial states, controls): what
+        is left, a call that only rolls out (so another thread's Python does not hold it up)."""
         index = list(range(len(models))) if index is None else list(index)
         n, threads = len(index), self.options.threads()
         k = min(n, threads * -(-n // (threads * self.wmax)))  # models: a multiple of the threads
@@ -575,7 +586,7 @@ class _Run:
         with self.base.lock:
             worlds = self.base.worlds(per) if per > 1 and self.base.can_batch else None
         if worlds is None:
-            return self._alone(index, models, ps, poses)
+            return functools.partial(self._alone, index, models, ps, poses)
         k = -(-n // per)
         spin = worlds.actuator[:, self.base.model.actuator(self.twin.contract.spin_actuator).id]
         batches, wmodels, states = [], [], []
@@ -594,9 +605,14 @@ class _Run:
             batches.append(_Batch(mine, [models[i] for i in mine], worlds))
         m = worlds.model
         out = (self.buffer((k, self.nstep, mujoco.mj_stateSize(m, FULL))), self.buffer((k, self.nstep, m.nsensordata)))
-        with _ROLLOUTS:
-            state, sens, warnings = sim._rollout(wmodels, np.array(states), controls, threads, self.settle, out)
-        return batches, state, sens, warnings
+        state0 = np.array(states)
+
+        def launch():
+            with _ROLLOUTS:
+                state, sens, warnings = sim._rollout(wmodels, state0, controls, threads, self.settle, out)
+            return batches, state, sens, warnings
+
+        return launch
 
     def _alone(self, index, models, ps, poses):
         """The designs each in its own model: the one-model-per-design rollout (MuJoCo's auto-reset on)."""
@@ -606,9 +622,17 @@ class _Run:
                                                        self.twin.contract, self.settle, [poses[i] for i in index])
         return [_Batch(index, mine)], state, sens, warnings
 
-    def finish(self, ds, ms, ps, models, poses, rolled) -> list[sim.Trajectory]:
+    def _array(self, shape: tuple, lend: list | None) -> np.ndarray:
+        """An array for the trajectories to be views of: reused (and listed in lend) when the caller
+        gives them up before the next chunk, else new."""
+        if lend is None:
+            return np.empty(shape)
+        lend.append(self.buffer(shape))
+        return lend[-1]
+
+    def finish(self, ds, ms, ps, models, poses, rolled, lend: list | None = None) -> list[sim.Trajectory]:
         """The chunk's trajectories in order: world batches split per design; a model in which a world
-        blew up has its culprits run alone and its other designs run again."""
+        blew up has its culprits run alone and its other designs run again. lend: see _array."""
         out: list[sim.Trajectory | None] = [None] * len(ds)
         todo = [rolled]
         while todo:
@@ -623,8 +647,8 @@ class _Run:
                         out[i] = tr
                     continue
                 w = batch.worlds
-                st = np.ascontiguousarray(np.transpose(state[b][:, w.state[:n]], (1, 0, 2)))
-                se = w.sensors(sens[b], n)
+                st = w.states(state[b], n, self._array((n, self.nstep, w.state.shape[1]), lend))
+                se = w.sensors(sens[b], n, self._array((n, self.nstep, w.sensordata.shape[1]), lend))
                 st[:, :, 0] = self.t + self.dt  # the model's clock; a stall is the model's, judged here
                 trajs = self._trajectories(ds, ms, ps, batch, poses, st, se, [])
                 huge = np.max(np.abs(st[:, :, 1:]), axis=(1, 2), initial=0.0) > HUGE_STATE
@@ -659,15 +683,18 @@ def chunks_of(designs, machines, profiles, size: int) -> Iterator[Chunk]:
         yield designs[start:start + size], machines[start:start + size], profiles[start:start + size]
 
 
-def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
-           detail: str = "full") -> Iterator[list[sim.Trajectory]]:
+def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions, detail: str = "full",
+           reuse: bool = False) -> Iterator[list[sim.Trajectory]]:
     """Each chunk's trajectories, in order. A chunk is (designs, machines, profiles) of one length
     (simulation.broadcast_runs), at most options.chunk designs; chunks are taken as needed, so a
     sweep of any size stays in bounded memory (IN_FLIGHT chunks at a time).
 
     Three stages overlap: a worker thread prepares the chunk after next (its design models: Python),
     another rolls out the next one (the rollout releases the GIL), and this thread post-processes
-    the current one (and the caller uses it), so the rollout threads run back to back."""
+    the current one (and the caller uses it), so the rollout threads run back to back.
+
+    reuse: the caller is done with a chunk's trajectories when it asks for the next one, so their
+    arrays serve again (fresh ones would cost page faults every chunk)."""
     runs: dict[int, _Run] = {}  # by steps per run: one time base each
 
     def prepare(chunk):
@@ -677,25 +704,33 @@ def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
         if nstep not in runs:
             runs[nstep] = _Run(twin, options, detail, nstep, dt, ds[0], ms[0])
         run = runs[nstep]
-        return (run, ds, ms, ps) + run.prepare(ds, ms)
+        models, poses = run.prepare(ds, ms)
+        return run, ds, ms, ps, models, poses, run.stage(ps, models, poses)
 
     def roll(prepared):
-        run, ds, ms, ps, models, poses = prepared
-        return run, ds, ms, ps, models, poses, run.roll(ps, models, poses)
+        run, ds, ms, ps, models, poses, launch = prepared
+        return run, ds, ms, ps, models, poses, launch()
 
     def finish(rolled):
         run, ds, ms, ps, models, poses, results = rolled
-        trajs = run.finish(ds, ms, ps, models, poses, results)
+        lend = [] if reuse else None
+        trajs = run.finish(ds, ms, ps, models, poses, results, lend)
         run.release(models)
-        if results[0] and results[0][0].worlds is not None:  # trajectories hold copies, not these
-            run.give_back(results)
-        return trajs
+        if results[0][0].worlds is not None:  # the trajectories hold copies of these, not views
+            run.give_back(results[1:3])
+        return trajs, run, lend
+
+    def finished(rolled):
+        trajs, run, lend = finish(rolled)
+        yield trajs
+        if lend:
+            run.give_back(lend)
 
     chunks = iter(c for c in chunks if len(c[0]))
     ahead = [c for c in (next(chunks, None), next(chunks, None)) if c is not None]
     if len(ahead) < 2:  # one chunk: nothing to overlap, no threads to start
         for chunk in ahead:
-            yield finish(roll(prepare(chunk)))
+            yield from finished(roll(prepare(chunk)))
         return
     chunks = itertools.chain(ahead, chunks)
     with (concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-prepare") as preparing,
@@ -714,7 +749,7 @@ def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions,
             while queue:
                 rolled = queue.popleft().result()
                 feed()
-                yield finish(rolled)
+                yield from finished(rolled)
         finally:
             for future in queue:
                 future.cancel()

@@ -57,8 +57,10 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options
     if options.engine == "worlds":
         from twin import engine
 
-        for trajs in engine.stream(twin, runs, options, detail="metrics"):
-            yield [compute_metrics(tr, windows) for tr in trajs]
+        for trajs in engine.stream(twin, runs, options, detail="metrics", reuse=True):
+            metrics = [compute_metrics(tr, windows) for tr in trajs]
+            del trajs  # given up before the next chunk (stream reuses their arrays)
+            yield metrics
         return
     for ds, ms, ps in runs:
         same = all(p is ps[0] for p in ps)
