@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -124,10 +125,9 @@ class LocalBackend(Backend):
     name = "local"
 
     def run_chunks(self, twin, chunks, windows, options):
-        from twin.evaluate import evaluate
+        from twin.evaluate import evaluate_chunks
 
-        for i, (designs, machines, profile) in enumerate(chunks):
-            yield i, evaluate(twin, list(designs), list(machines), profile, windows, options)
+        yield from enumerate(evaluate_chunks(twin, chunks, windows, options))
 
     def describe(self) -> str:
         return f"local ({os.cpu_count()} cores)"
@@ -150,9 +150,15 @@ def evaluate_chunk(xml: str, where: str, designs: np.ndarray, machines: np.ndarr
     """
     from twin.evaluate import evaluate
 
-    twin = TwinModel(xml, where)
+    twin = _worker_model(xml, where)
     return evaluate(twin, [Design.of(twin.variable_names, row) for row in designs], [Machine(*row) for row in machines],
                     profile, windows, options)
+
+
+@functools.lru_cache(maxsize=4)
+def _worker_model(xml: str, where: str) -> TwinModel:
+    """A worker's model, parsed once per MJCF text: it keeps the engine's compiled bases across tasks."""
+    return TwinModel(xml, where)
 
 
 @contextlib.contextmanager

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING
 
 from twin.design import Design
 from twin.machine import Machine
-from twin.metrics import Metrics, Windows, compute_metrics
-from twin.model import TwinModel
-from twin.profiles import SpinProfile
-from twin.simulation import SimOptions, broadcast_runs, simulate
+
+if TYPE_CHECKING:  # numpy and mujoco load when an evaluation runs, not with `import twin`
+    from twin.metrics import Metrics, Windows
+    from twin.model import TwinModel
+    from twin.profiles import SpinProfile
+    from twin.simulation import SimOptions
 
 
 def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine] | Machine | None = None,
@@ -21,6 +24,10 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     profile may be one profile for all pairs or a list, one per pair (simulation.profiles_for).
     backend: a twin.backend.Backend (e.g. DaskBackend) to run the chunks on; None runs them here.
     """
+    from twin.engine import chunks_of
+    from twin.metrics import Windows
+    from twin.simulation import SimOptions, broadcast_runs
+
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
     windows = windows or Windows()
@@ -31,12 +38,30 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         return []
     for p in dict.fromkeys(profiles):
         windows.check(p)
-    same = all(p is profiles[0] for p in profiles)
     out: list[Metrics] = []
-    for start in range(0, len(designs), options.chunk):
-        trajs = simulate(twin, designs[start:start + options.chunk], machines[start:start + options.chunk],
-                         profiles[0] if same else profiles[start:start + options.chunk], options)
-        out.extend(compute_metrics(tr, windows) for tr in trajs)
+    for metrics in evaluate_chunks(twin, chunks_of(designs, machines, profiles, options.chunk), windows, options):
+        out.extend(metrics)
         if progress:
-            progress(len(trajs))
+            progress(len(metrics))
     return out
+
+
+def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options: SimOptions) -> Iterator[list[Metrics]]:
+    """The metrics of each (designs, machines, profile) chunk, in order, taking chunks one at a time
+    (profile: one for the chunk or one per pair; windows already checked against them). On the
+    worlds engine the next chunk rolls out while this one's metrics are computed and used."""
+    from twin.metrics import compute_metrics
+    from twin.simulation import broadcast_runs, simulate
+
+    runs = (broadcast_runs(list(d), list(m), p) for d, m, p in chunks)
+    if options.engine == "worlds":
+        from twin import engine
+
+        for trajs in engine.stream(twin, runs, options, detail="metrics", reuse=True):
+            metrics = [compute_metrics(tr, windows) for tr in trajs]
+            del trajs  # given up before the next chunk (stream reuses their arrays)
+            yield metrics
+        return
+    for ds, ms, ps in runs:
+        same = all(p is ps[0] for p in ps)
+        yield [compute_metrics(tr, windows) for tr in simulate(twin, ds, ms, ps[0] if same else ps, options)]

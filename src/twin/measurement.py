@@ -15,6 +15,7 @@ import csv
 import dataclasses
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import interpolate
@@ -24,9 +25,11 @@ from twin.design import Design
 from twin.errors import InputError
 from twin.machine import Machine
 from twin.metrics import Metrics, Windows, compute_metrics
-from twin.model import GRAVITY, TwinModel
 from twin.profiles import RPM, SpinProfile
-from twin.simulation import SimOptions, Trajectory, simulate
+
+if TYPE_CHECKING:  # the twin's simulation (mujoco) is imported where a function runs one
+    from twin.model import TwinModel
+    from twin.simulation import SimOptions, Trajectory
 
 STANDARD_G = 9.80665  # m/s^2 per g: the unit of --units g and of the sensor range
 COLUMNS = ("ax", "ay", "az")
@@ -131,6 +134,8 @@ class SensorModel:
         gravity_in_acc: acc already holds gravity (a simulation run with gravity on); it is kept
         when the sensor sees gravity and taken out when it does not.
         """
+        from twin.model import GRAVITY
+
         acc = np.asarray(acc, float)
         out = acc + np.asarray(self.bias_m_s2)
         if self.gravity != gravity_in_acc:
@@ -191,6 +196,8 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
     harmonics and the 1-3 Hz suspension modes, all far below fs/2 at the rates allowed (the spin
     frequency must stay below fs/2), so point sampling is what an ideal anti-aliased DAQ records.
     """
+    from twin.simulation import SimOptions, simulate
+
     sensor = sensor or SensorModel()
     profile = profile or SpinProfile(kind="updown", duration_s=20.0)
     options = options or SimOptions()
@@ -868,6 +875,8 @@ def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = No
                       machine: Machine | None = None, options: SimOptions | None = None) -> Validation:
     """:func:`validate` for a record already estimated. The twin is simulated at 1/(n fs), the
     largest such step no longer than options.timestep_s (and 5 ms), as synthesize does."""
+    from twin.simulation import SimOptions, simulate
+
     profile = profile_from_estimate(est)
     options = record_step(twin, options or SimOptions(), est.record.fs_hz)[0]
     traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]

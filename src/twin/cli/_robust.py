@@ -13,7 +13,6 @@ from twin import profile_space
 from twin.cli import common
 from twin.design import Design
 from twin.errors import InputError
-from twin.loads import Evaluator, LoadResult
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -28,6 +27,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 def setup(args, twin, space, machine, profile, windows, options, backend):
     """(the space with any profile genes, the evaluator or None, the load set or None, its aggregate)."""
+    from twin.loads import Evaluator
+
     loads, how = common.load_set(args, twin, machine, profile, windows)
     if loads is not None and args.objectives:
         raise InputError("--loads ranks by one fitness (--fitness); NSGA-II objectives over a load set are not "
@@ -48,6 +49,8 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
 
 def resume_evaluator(args, state: dict, twin, backend):
     """The evaluator a checkpoint needs (None: the plain one), after checking the options match it."""
+    from twin.loads import Evaluator, LoadResult
+
     cached = list(state["cache"].values())
     made_with = next((m for m in cached if isinstance(m, LoadResult)), None)
     has_genes = any(profile_space.is_profile(g.name) for g in state["space"].genes)
@@ -72,6 +75,8 @@ def resume_evaluator(args, state: dict, twin, backend):
 def best_run(result, loads):
     """(the model's design, the machine, the profile) of the best design's run: with a load set, its
     limiting case (the first it dies in, else the one of lowest fitness)."""
+    from twin.loads import LoadResult
+
     design, profile = profile_space.split(result.best_design, result.profile)
     machine, m = result.machine, result.best_metrics
     if loads is not None and isinstance(m, LoadResult):
@@ -82,6 +87,8 @@ def best_run(result, loads):
 
 def run_metrics(result):
     """The Metrics of the run best_run gives (a load set's limiting case)."""
+    from twin.loads import LoadResult
+
     m = result.best_metrics
     return m.case(m.worst_case(result.settings.fitness)) if isinstance(m, LoadResult) else m
 
@@ -111,6 +118,8 @@ def json_extra(result, loads, how) -> dict:
 
 def summary_lines(result) -> list[str]:
     """Per case of a load-set result: status, f3, stepping margin, spin-up."""
+    from twin.loads import LoadResult
+
     m = result.best_metrics
     if not isinstance(m, LoadResult):
         return []

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import sys
 
-from twin import backend as backend_mod
-from twin import envelope as env_mod
 from twin.cli import common
 from twin.errors import InputError
 from twin.output import check_writable, write_json
@@ -14,6 +12,9 @@ ORDER = 28
 
 
 def add_parser(sub):
+    from twin import backend as backend_mod
+    from twin import envelope as env_mod
+
     p = sub.add_parser("envelope", help="the safe spin-speed envelope: margin and excursion over unbalance x rpm",
                        description="Simulate one design over a grid of unbalance mass x top speed (one batched "
                                    "evaluation) and report the stepping margin, the largest tub excursion and the "
@@ -39,6 +40,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from twin import backend as backend_mod
+    from twin import envelope as env_mod
+
     if args.rpm is not None:
         raise InputError("--rpm: the envelope's top speeds come from --rpms")
     twin, design, machine = common.model_design_machine(args)
@@ -87,6 +91,8 @@ def run(args) -> int:
 
 
 def format_summary(env) -> str:
+    from twin import envelope as env_mod
+
     tops = ", ".join(f"{mu:g} kg: {'none' if t is None else f'{t:.0f} rpm'}"
                      + (f" (not {', '.join(f'{r:.0f}' for r in gaps)})" if gaps else "")
                      for mu, t, gaps in zip(env.masses_kg, env.max_safe_rpm, env.unsafe_below_rpm))

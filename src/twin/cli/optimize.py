@@ -4,19 +4,22 @@ the best design exported."""
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
-from twin import backend as backend_mod
 from twin import space as space_mod
 from twin.cli import _robust, common
 from twin.errors import InputError
-from twin.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS, MODES,
-                           MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS, GASettings, Interrupted, optimize)
 from twin.output import atomic_write_text, check_writable, write_csv, write_json
 
-ORDER = 20
+if TYPE_CHECKING:
+    from twin.optimize import GASettings
 
 
 def add_parser(sub):
+    from twin import backend as backend_mod
+    from twin.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS,
+                               MODES, MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS)
+
     p = sub.add_parser("optimize", help="optimise the suspension: a tuned GA (default), the paper's GA, NSGA-II or "
                                         "differential evolution",
                        description="Design optimisation over a design space. The default GA's settings were chosen "
@@ -99,6 +102,8 @@ def _de_mutation(text: str | None):
 
 
 def _settings(args) -> GASettings:
+    from twin.optimize import GASettings
+
     objectives = tuple(o.strip() for o in args.objectives.split(",")) if args.objectives else ()
     return GASettings(fitness=args.fitness, population=args.population, generations=args.generations,
                       seed=args.seed, method=args.method, mode=args.mode, selection=args.selection,
@@ -128,6 +133,7 @@ def _progress_bar(total: int, label: str, quiet: bool):
 
 def _record(args, result, twin) -> None:
     """The run as a rerun recording: history, genes, population per generation, the best run."""
+    from twin.optimize import OBJECTIVES
     from twin.recording import record_optimization
     from twin.simulation import simulate
 
@@ -202,6 +208,8 @@ def _check_resume(args) -> None:
 
 
 def run(args) -> int:
+    from twin import backend as backend_mod
+
     if args.resume:
         _check_resume(args)
     twin, design, machine = common.model_design_machine(args)
@@ -257,6 +265,8 @@ def run(args) -> int:
 
 def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
          evaluator=None) -> int:
+    from twin.optimize import Interrupted, optimize
+
     bar, update = _progress_bar(total, label, args.quiet)
     try:
         result = optimize(twin, space, settings, machine, profile, windows, options, checkpoint=args.checkpoint,

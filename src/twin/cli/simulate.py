@@ -12,9 +12,6 @@ from twin.errors import InputError
 from twin.metrics import METRIC_KEYS, compute_metrics, stepping_margin
 from twin.output import check_writable, write_csv, write_json
 from twin.profiles import RPM
-from twin.simulation import simulate
-
-ORDER = 10
 
 LABELS = {
     "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
@@ -29,8 +26,7 @@ LABELS = {
 
 
 def add_parser(sub):
-    p = sub.add_parser("simulate", help="simulate one design and print the paper's vibration measures",
-                       description="Simulate one design through a spin profile and print the paper's measures.")
+    p = sub.add_parser("simulate", description="Simulate one design through a spin profile and print the paper's measures.")
     common.add_model_args(p)
     common.add_profile_args(p)
     common.add_loads_args(p)
@@ -93,6 +89,8 @@ def format_table(result: dict) -> str:
 
 
 def run(args) -> int:
+    from twin.simulation import simulate
+
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
     loads, how = common.load_set(args, twin, machine, profile, windows)
@@ -131,6 +129,7 @@ def run(args) -> int:
 def _run_loads(args, twin, design, machine, profile, windows, options, loads, how) -> int:
     """One design in every case of a load set: one batched simulation, a table per case and the aggregate."""
     from twin.loads import expand, group
+    from twin.simulation import simulate
 
     single = [o for o, v in (("--csv", args.csv), ("--export", args.export), ("--record", args.record)) if v]
     if single:
