@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))  # reference_ode lives with the tests
 
-from reference_ode import reference, reference_metrics  # noqa: E402
+from reference_ode import reference_metrics  # noqa: E402
 
 from twin import engine, load_model  # noqa: E402
 from twin import space as space_mod  # noqa: E402
@@ -42,7 +42,7 @@ from twin.design import FIELDS, Design  # noqa: E402
 from twin.metrics import Windows, compute_metrics  # noqa: E402
 from twin.model import MODELS  # noqa: E402
 from twin.profiles import SpinProfile  # noqa: E402
-from twin.simulation import SimOptions, Trajectory, simulate  # noqa: E402
+from twin.simulation import SimOptions, simulate  # noqa: E402
 
 TWIN = [str(Path(sys.executable).parent / "twin")]
 GRID = 8 ** 6
@@ -61,13 +61,7 @@ def best_of(repeat: int, fn) -> tuple[float, float]:
 
 def loose_reference_metrics(design, machine, profile, windows, dt=0.005, rtol=1e-6, atol=1e-9):
     """The reference ODE at a tolerance comparable to the twin's accuracy, sampled like the twin."""
-    t = np.arange(int(round(profile.duration_s / dt)) + 1) * dt
-    x, z, f_hor, f_ver = reference(design, machine, profile, t, rtol=rtol, atol=atol)
-    zeros = np.zeros_like(t)
-    traj = Trajectory(design=design, machine=machine, profile=profile, t=t, x=x, z=z, angle=zeros, spin=zeros,
-                      spin_command=zeros, acc=np.zeros((t.size, 3)), tension=np.zeros((t.size, 4)),
-                      force=np.stack([f_hor, -f_ver], axis=1))
-    return compute_metrics(traj, windows)
+    return reference_metrics(design, machine, profile, windows, dt=dt, rtol=rtol, atol=atol)
 
 
 def timed_process(cmd: list[str]) -> tuple[float, float, float]:
