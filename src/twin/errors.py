@@ -35,3 +35,20 @@ def parse_number(text: str, what: str) -> float:
     if not math.isfinite(v):
         raise InputError(f"{what} must be finite, got {str(text).strip()!r}")
     return v
+
+
+def read_toml(path, what: str) -> dict:
+    """A TOML file's tables (UTF-8, a byte-order mark allowed), or InputError naming `what` and the file."""
+    import tomllib
+    from pathlib import Path
+
+    p = Path(path)
+    where = f"{what} {str(p)!r}"
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8-sig"))
+    except OSError as e:
+        raise InputError(f"cannot read {where}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{where} is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{where} does not parse as TOML: {' '.join(str(e).split())}") from None

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import numpy as np
 
 from twin import machine as machine_mod
 from twin.design import Design
-from twin.errors import InputError
+from twin.errors import InputError, read_toml
 from twin.machine import Machine
 from twin.metrics import Metrics, Windows
 from twin.model import TwinModel, models_dir
@@ -177,14 +176,7 @@ def resolve_path(name_or_path: str) -> Path:
 
 def load(name_or_path: str | Path) -> LoadSet:
     p = resolve_path(str(name_or_path))
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))
-    except OSError as e:
-        raise InputError(f"cannot read load set {str(p)!r}: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"load set {str(p)!r} is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"load set {str(p)!r} does not parse as TOML: {' '.join(str(e).split())}") from None
+    data = read_toml(p, "load set")
     return from_dict(data, str(p))
 
 

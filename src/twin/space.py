@@ -6,13 +6,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from twin.design import PAPER_VARIABLES, Design
-from twin.errors import InputError
+from twin.errors import InputError, read_toml
 
 # PAPER.md section 3: level i = 0..7 of each gene.
 PAPER_LEVELS: dict[str, tuple[float, ...]] = {
@@ -139,14 +138,7 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
 
     base = base or PRESETS["paper"]
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))
-    except OSError as e:
-        raise InputError(f"cannot read design-space file {str(p)!r}: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"design-space file {str(p)!r} is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"design-space file {str(p)!r} does not parse: {e}") from None
+    data = read_toml(p, "design-space file")
     genes = []
     for name in base.names:
         if name not in data:

@@ -20,7 +20,6 @@ import os
 import signal
 import sys
 import threading
-import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -31,7 +30,7 @@ from twin import machine as machine_mod
 from twin import space as space_mod
 from twin.backend import Backend, LocalBackend
 from twin.design import Design
-from twin.errors import InputError, parse_number
+from twin.errors import InputError, parse_number, read_toml
 from twin.machine import Machine
 from twin.metrics import METRIC_KEYS, Metrics, Windows
 from twin.model import TwinModel
@@ -259,12 +258,7 @@ def load_sweep_space(path: str | Path, base: Design | None = None
     """
     p = Path(path)
     where = f"sweep file {str(p)!r}"
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{where} does not parse as TOML: {' '.join(str(e).split())}") from None
+    data = read_toml(p, "sweep file")
     base = base or design_mod.PRESETS["paper"]
     genes, axes = [], []
     for key, spec in data.items():
