@@ -6,7 +6,7 @@ feasible designs (stepping check passed, not diverged) next to the paper's Table
 criterion (twin.design.PRESETS['paper-f1'..'paper-f3']: as printed, and at its grid point) and,
 with --ga, next to what `twin optimize --json` found. The tables also go to recordings/paper_grid.md.
 
-    .venv/bin/python scripts/paper_grid.py                      # the full grid: ~1 h of both cores
+    .venv/bin/python scripts/paper_grid.py                      # the full grid: ~25 min of both cores
     .venv/bin/python scripts/paper_grid.py --workers 2          # the same on a local Dask cluster
     .venv/bin/python scripts/paper_grid.py --scheduler tcp://HOST:8786
     .venv/bin/python scripts/paper_grid.py --ga f1.json --ga f2.json --ga f3.json   # compare GA runs
