@@ -212,3 +212,17 @@ def test_engine_options_are_checked_and_the_model_still_pickles(twin_model):
     simulate(twin_model, profile=SHORT)
     again = pickle.loads(pickle.dumps(twin_model))
     assert again.xml == twin_model.xml and "_engine_bases" not in again.__dict__
+
+
+@pytest.mark.parametrize("name", ["washer2d", "washer3d"])
+def test_springs_carrying_the_weight_still_batch(models, name):
+    """Under gravity the equilibrium-mode springs are shortened after compiling; the worlds, compiled
+    from the base's spec, must hold those rest lengths, or they would not match and fall back."""
+    twin = models[name]
+    options = SimOptions(gravity=True, worlds=3)
+    designs = across(twin, 4, seed=4)
+    new = simulate(twin, designs, None, SHORT, options)
+    base = engine._base(twin, options, "full", twin.design, twin.machine)
+    assert base.carry and base.can_batch and base.notes == []
+    for a, b in zip(new, simulate(twin, designs, None, SHORT, SimOptions(gravity=True, engine="models"))):
+        compare(a, b, 0)

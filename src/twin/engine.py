@@ -162,10 +162,10 @@ class Base:
         self.lock = threading.Lock()  # the scratch data serves one design at a time
         sensors = metric_sensors(twin) if detail == "metrics" else None
         self.trim = functools.partial(trim, sensors=sensors)
-        self.spec, self.model = twin._built(design, machine, trim=self.trim, rest_into_spec=True, **self.run)
+        self.spec, self.model = twin._built(design, machine, trim=self.trim, **self.run)
         if _geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
             bare = functools.partial(trim, sensors=sensors, geoms=True)
-            spec, model = twin._built(design, machine, trim=bare, rest_into_spec=True, **self.run)
+            spec, model = twin._built(design, machine, trim=bare, **self.run)
             if all(np.array_equal(getattr(model, f), getattr(self.model, f)) for f in _INERTIAL):
                 self.trim, self.spec, self.model = bare, spec, model
         self.flags = int(self.model.opt.disableflags)  # before simulation._options_into, which each design gets
@@ -176,6 +176,9 @@ class Base:
         self.kind = ("contacts" if _can_touch(self.model) else
                      "constraints" if friction or sim._has_constraints(self.model) else "plain")
         self.carry = twin.contract.rest_length == "equilibrium" and bool(np.any(self.model.opt.gravity))
+        if self.carry:  # the worlds compile from this spec: it must hold the rest lengths that ran
+            for e in twin.contract.elements:
+                self.spec.tendon(e.name).springlength = list(self.model.tendon_lengthspring[self.model.tendon(e.name).id])
         self._ids: dict[tuple[str, str], int] = {}
         self._worlds: dict[int, Worlds] = {}
         self._free: list[mujoco.MjModel] = []  # design models done with: each write overwrites them whole

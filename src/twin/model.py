@@ -237,18 +237,6 @@ class TwinModel:
                 raise InputError(f"design {v.name} = {design[v.name]:g} {bad}")
         return design
 
-    def design_from(self, values) -> Design:
-        """This model's design from a mapping or a vector in variable order (missing keys: the model's)."""
-        if isinstance(values, Design) and values.names == self.variable_names:
-            return values
-        if isinstance(values, dict) or isinstance(values, Design):
-            unknown = [k for k in values if k not in self.variable_names]
-            if unknown:
-                raise InputError(f"unknown design variable {unknown[0]!r}; this model's are "
-                                 f"{', '.join(self.variable_names)}")
-            return self.design.replace(**dict(values))
-        return Design.of(self.variable_names, values)
-
     def space(self):
         """The design space the model declares: each variable's levels or bounds (the paper's 8
         levels for k c xs zs xd zd that declare neither). InputError if a variable has no range."""
@@ -412,11 +400,10 @@ class TwinModel:
         return spec
 
     def _built(self, design: Design | None, machine: Machine | None, gravity: bool | None,
-               timestep_s: float | None = None, integrator: str | None = None, trim=None, rest_into_spec=False):
+               timestep_s: float | None = None, integrator: str | None = None, trim=None):
         """(spec, model) of a design and machine, checked; trim(spec), if given, edits the spec before it
         compiles (twin.engine leaves out parts its runs do not need). The spec keeps the drawn lengths of
-        equilibrium-mode springs (export_xml notes what ran) unless rest_into_spec: then it holds the rest
-        lengths that ran, so that it compiles to the same model (twin.engine's worlds are built from it)."""
+        equilibrium-mode springs (export_xml notes the rest lengths that ran)."""
         design = self.design if design is None else design
         machine = machine or self.machine
         spec = self.build_spec(design, machine, gravity, timestep_s, integrator)
@@ -427,9 +414,7 @@ class TwinModel:
         except Exception as e:
             raise ModelError(f"{self.where}: cannot compile MJCF with this design: {_one_line(e)}") from None
         if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
-            for name, rest in self._carry_weight(model).items():
-                if rest_into_spec:
-                    spec.tendon(name).springlength = rest
+            self._carry_weight(model)
         self._check_compiled(spec, model, machine)
         return spec, model
 
@@ -440,9 +425,8 @@ class TwinModel:
         drum = int(model.jnt_bodyid[model.joint(c.drum_joint).id])
         return tub, group, model.body(c.unbalance).id, drum
 
-    def _carry_weight(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> dict[str, list[float]]:
-        """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode);
-        returns the rest lengths written into the model, by tendon name."""
+    def _carry_weight(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> None:
+        """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode)."""
         tub, group, ub, drum = self._ids(model)
         springs = [model.tendon(e.name).id for e in self.contract.elements
                    if model.tendon_stiffness[model.tendon(e.name).id] > 0]
@@ -450,7 +434,6 @@ class TwinModel:
             raise ModelError(f"{self.where}: no spring to carry the group's weight")
         tensions = statics.weight_tensions(model, springs, statics.tub_dofs(model, tub), group, ub, drum,
                                            np.asarray(model.opt.gravity), data)
-        out = {}
         for i, tension in zip(springs, tensions):
             length = float(model.tendon_lengthspring[i][1])
             k2, k3 = (float(x) for x in model.tendon_stiffnesspoly[i])
@@ -459,8 +442,6 @@ class TwinModel:
                 raise InputError(f"spring {model.tendon(i).name} cannot carry the group's weight at this stiffness "
                                  f"(its rest length would be {rest:.4g} m)")
             model.tendon_lengthspring[i] = [rest, rest]
-            out[model.tendon(i).name] = [rest, rest]
-        return out
 
     def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine,
                         data: mujoco.MjData | None = None) -> None:

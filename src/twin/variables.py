@@ -355,10 +355,8 @@ def assignments(variables: tuple[Variable, ...], design: Design,
 
 
 def set_attribute(spec: mujoco.MjSpec, kind: str, element: str, attr: str, x: float) -> None:
-    """One target's attribute in a spec (kind tendon | joint | body)."""
-    if kind == "body":
-        spec.body(element).mass = x
-    elif attr in ("stiffness", "damping"):
+    """One tendon's or joint's attribute in a spec (a body's mass is set by the caller)."""
+    if attr in ("stiffness", "damping"):
         obj = spec.tendon(element) if kind == "tendon" else spec.joint(element)
         getattr(obj, attr)[0] = x
     elif attr == "springlength":
