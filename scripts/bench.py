@@ -4,8 +4,8 @@
     .venv/bin/python scripts/bench.py --designs 256 --repeat 3
     .venv/bin/python scripts/bench.py --worlds        # designs/s per thread by washers per MjModel
 
-Rows, the engine of twin.engine (SimOptions(engine="worlds"), the default) beside the one-model-
-per-design path it replaced (engine="models"), in one run on one machine: twin.evaluate on 2 and
+Rows, the engine of twin.sim.engine (SimOptions(engine="worlds"), the default) beside the one-model-
+per-design path it replaced (engine="models"), in one run on one machine: twin.evaluation.local on 2 and
 1 rollout threads; one design at a time; the independent scipy solve_ivp reference of the same
 equations (tests/reference_ode.py, at its test tolerance and at rtol 1e-6); a Dask local cluster of
 2 workers (timed after a warm-up task, so worker start-up is reported apart); whole-process
@@ -34,15 +34,17 @@ sys.path.insert(0, str(ROOT / "tests"))  # reference_ode lives with the tests
 
 from reference_ode import reference_metrics  # noqa: E402
 
-from twin import engine, load_model  # noqa: E402
-from twin import space as space_mod  # noqa: E402
-from twin import sweep as sweep_mod  # noqa: E402
-from twin.backend import DaskBackend, LocalBackend  # noqa: E402
-from twin.design import FIELDS, Design  # noqa: E402
-from twin.metrics import Windows, compute_metrics  # noqa: E402
-from twin.model import MODELS  # noqa: E402
-from twin.profiles import SpinProfile  # noqa: E402
-from twin.simulation import SimOptions, simulate  # noqa: E402
+from twin import load_model  # noqa: E402
+
+from twin.sim import engine  # noqa: E402
+from twin.core import space as space_mod  # noqa: E402
+from twin.studies import sweep as sweep_mod  # noqa: E402
+from twin.evaluation.backend import DaskBackend, LocalBackend  # noqa: E402
+from twin.core.design import FIELDS, Design  # noqa: E402
+from twin.core.metrics import Windows, compute_metrics  # noqa: E402
+from twin.model.twin_model import MODELS  # noqa: E402
+from twin.core.profiles import SpinProfile  # noqa: E402
+from twin.sim.simulation import SimOptions, simulate  # noqa: E402
 
 TWIN = [str(Path(sys.executable).parent / "twin")]
 GRID = 8 ** 6

@@ -33,9 +33,9 @@ def fit(argv: list[str]) -> str:
 
 def comparison() -> str:
     from twin import evaluate, load_model
-    from twin.calibrate import TABLE2, TABLE2_KEYS, TABLE2_LABELS
-    from twin.design import preset
-    from twin.machine import Machine
+    from twin.studies.calibrate import TABLE2, TABLE2_KEYS, TABLE2_LABELS
+    from twin.core.design import preset
+    from twin.core.machine import Machine
 
     twin = load_model()
     rig = Machine.load(ROOT / "models" / "rig.json")

@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference_ode import reference_metrics  # noqa: E402
 
 from twin import Design, Machine, SimOptions, SpinProfile, evaluate, load_model  # noqa: E402
-from twin.design import PRESETS  # noqa: E402
-from twin.simulation import ENVELOPE, build_models, step_numbers  # noqa: E402
+from twin.core.design import PRESETS  # noqa: E402
+from twin.sim.simulation import ENVELOPE, build_models, step_numbers  # noqa: E402
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
         "radial_max_mm", "f1", "f2", "f3")

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from twin import load_model, preset, simulate
-from twin.evaluate import evaluate
-from twin.metrics import Windows, compute_metrics
-from twin.profiles import RPM, SpinProfile
+from twin.evaluation.local import evaluate
+from twin.core.metrics import Windows, compute_metrics
+from twin.core.profiles import RPM, SpinProfile
 from twin.recording import record_measurement, record_optimization, record_simulation
-from twin.simulation import SimOptions
+from twin.sim.simulation import SimOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("simulation", "simulation_1khz", "diverged", "optimization", "nsga2", "sweep", "measurement")
@@ -62,8 +62,8 @@ def diverged(twin, out: Path, repeat: int) -> str:
 
 
 def _ga(twin, settings):
-    from twin import space
-    from twin.optimize import optimize
+    from twin.core import space
+    from twin.studies.optimize import optimize
 
     sp = space.paper()
     res = optimize(twin, sp, settings, profile=GA_PROFILE, windows=GA_WINDOWS)
@@ -74,7 +74,7 @@ def _ga(twin, settings):
 
 
 def optimization(twin, out: Path, repeat: int) -> str:
-    from twin.optimize import GASettings
+    from twin.studies.optimize import GASettings
 
     res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1, mode="paper"))  # docs/recordings.md numbers
     history = [g.as_dict() for g in res.history]
@@ -84,13 +84,13 @@ def optimization(twin, out: Path, repeat: int) -> str:
 
 
 def nsga2(twin, out: Path, repeat: int) -> str:
-    from twin.optimize import OBJECTIVES, GASettings, pareto_mask
+    from twin.studies.optimize import OBJECTIVES, GASettings, pareto_mask
 
     objectives = ("transient", "steady")
     res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives,
                                                  mode="paper"))
     # Each generation's front among its living members (one batched evaluation for all of them).
-    from twin.design import FIELDS, Design
+    from twin.core.design import FIELDS, Design
     designs = [Design.of(FIELDS, row) for d, _ in population for row in d]
     metrics = evaluate(twin, designs, profile=GA_PROFILE, windows=GA_WINDOWS)
     fronts, i = [], 0
@@ -118,7 +118,8 @@ def sweep(out: Path, repeat: int) -> str:
 
 
 def measurement(twin, out: Path, repeat: int) -> str:
-    from twin.measurement import synthesize, validate
+    from twin.measurement.sensor import synthesize
+    from twin.measurement.validate import validate
 
     syn = synthesize(twin, profile=SpinProfile(kind="updown", duration_s=20.0))  # the paper's rig, 300 Hz
     val = validate(syn.record, twin)  # estimate, then the twin driven by the estimated speed profile

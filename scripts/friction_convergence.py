@@ -28,7 +28,7 @@ from planar_models import Layout, Link, sidemotor_group  # noqa: E402
 from reference_ode import reference_metrics  # noqa: E402
 
 from twin import SimOptions, SpinProfile, TwinModel, evaluate, load_model  # noqa: E402
-from twin.model import models_dir  # noqa: E402
+from twin.model.twin_model import models_dir  # noqa: E402
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3")
 TOLERANCE_PCT = 3.0

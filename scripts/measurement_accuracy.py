@@ -38,15 +38,16 @@ import numpy as np
 from tqdm import tqdm
 
 from twin import Machine, SpinProfile, load_model
-from twin.design import PRESETS
-from twin.errors import InputError
-from twin.measurement import (MIN_DAMAGE_M_S2, SPIKE_K, SPIKE_WINDOW_S, STANDARD_G, UNITS, Record, SensorModel,
-                              axis_spikes, estimate, inspect_samples, pulse_allowance, record_step, spike_floor,
-                              synthesize)
-from twin.model import models_dir
-from twin.simulation import SimOptions, simulate
-from twin.output import write_json
-from twin.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
+from twin.core.design import PRESETS
+from twin.core.errors import InputError
+from twin.measurement.damage import MIN_DAMAGE_M_S2, SPIKE_K, SPIKE_WINDOW_S, axis_spikes, inspect_samples, pulse_allowance, spike_floor  # noqa: E402
+from twin.measurement.estimate import estimate  # noqa: E402
+from twin.measurement.record import STANDARD_G, UNITS, Record  # noqa: E402
+from twin.measurement.sensor import SensorModel, record_step, synthesize  # noqa: E402
+from twin.model.twin_model import models_dir
+from twin.sim.simulation import SimOptions, simulate
+from twin.core.output import write_json
+from twin.measurement.signals import TABLE2_KEYS, acceleration_to_displacement, spike_ratio, table2_measures
 
 DESIGNS = ("paper", "paper-f1", "paper-f2", "paper-f3")
 HEAVY = dict(group_mass_kg=55.0, unbalance_mass_kg=1.2, unbalance_radius_m=0.22, unbalance_angle_rad=1.0)

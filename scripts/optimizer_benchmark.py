@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from twin import load_model
-from twin import sweep as sweep_mod
+from twin.studies import sweep as sweep_mod
 from twin.cli.common import default_machine
-from twin.metrics import Windows
-from twin.optimize import GASettings, optimize
-from twin.output import atomic_write_text, write_json
-from twin.profiles import SpinProfile
-from twin.space import DesignSpace, Gene
-from twin.truth import Lookup, RandomSearch, Ranking, fitness_column
+from twin.core.metrics import Windows
+from twin.studies.optimize import GASettings, optimize
+from twin.core.output import atomic_write_text, write_json
+from twin.core.profiles import SpinProfile
+from twin.core.space import DesignSpace, Gene
+from twin.studies.truth import Lookup, RandomSearch, Ranking, fitness_column
 
 ROOT = Path(__file__).resolve().parent.parent
 

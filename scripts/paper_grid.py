@@ -23,14 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from twin import backend as backend_mod
-from twin import space as space_mod
-from twin import sweep as sweep_mod
+from twin.evaluation import backend as backend_mod
+from twin.core import space as space_mod
+from twin.studies import sweep as sweep_mod
 from twin.cli import common
-from twin.design import FIELDS, PRESETS, Design
-from twin.errors import InputError, TwinError
-from twin.evaluate import evaluate
-from twin.output import atomic_write_text, check_writable
+from twin.core.design import FIELDS, PRESETS, Design
+from twin.core.errors import InputError, TwinError
+from twin.evaluation.local import evaluate
+from twin.core.output import atomic_write_text, check_writable
 
 ROOT = Path(__file__).resolve().parent.parent
 CRITERIA = ("f1", "f2", "f3")

@@ -20,12 +20,12 @@ import time
 from pathlib import Path
 
 from twin import load_model
-from twin import space as space_mod
+from twin.core import space as space_mod
 from twin.cli.common import default_machine
-from twin.design import PRESETS
-from twin.evaluate import evaluate
-from twin.optimize import GASettings, optimize
-from twin.output import atomic_write_text, write_json
+from twin.core.design import PRESETS
+from twin.evaluation.local import evaluate
+from twin.studies.optimize import GASettings, optimize
+from twin.core.output import atomic_write_text, write_json
 
 COLUMNS = [("x_tr_max_mm", "x tr max (mm)"), ("x_tr_min_mm", "x tr min (mm)"), ("z_tr_max_mm", "z tr max (mm)"),
            ("z_tr_min_mm", "z tr min (mm)"), ("x_ss_amp_mm", "x ss amp (mm)"), ("z_ss_amp_mm", "z ss amp (mm)"),

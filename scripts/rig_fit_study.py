@@ -24,10 +24,10 @@ import sys
 from pathlib import Path
 
 from twin import SimOptions, TwinModel, load_model
-from twin import calibrate as cal
-from twin.design import PRESETS, Design
-from twin.machine import Machine
-from twin.model import default_model_path, models_dir
+from twin.studies import calibrate as cal
+from twin.core.design import PRESETS, Design
+from twin.core.machine import Machine
+from twin.model.twin_model import default_model_path, models_dir
 
 FRICTION_START_N = 10.0
 FRICTION_STARTS_N = (5.0, 40.0, 150.0)  # the fit's friction starts (it has basins; the best is kept)

@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from twin.cli import main as twin_main
-from twin.design import PRESETS
-from twin.output import atomic_write_text, write_json
+from twin.core.design import PRESETS
+from twin.core.output import atomic_write_text, write_json
 
 TORQUE_NM = 30.0  # estimate of a washer drive's torque at the drum (the paper's ramp needs 18-25 N m here)
 LOADS = "loads"
@@ -126,14 +126,14 @@ def step_check_cost(n: int = 12) -> dict:
     with the statuses, checked (auto) and not (never)."""
     from twin import SpinProfile, load_model
     from twin.cli.common import default_machine
-    from twin.evaluate import evaluate
-    from twin.simulation import SimOptions
-    from twin.space import paper
+    from twin.evaluation.local import evaluate
+    from twin.sim.simulation import SimOptions
+    from twin.core.space import paper
 
     model = load_model()
     machine = default_machine(model, None).replace(motor_torque_limit_Nm=TORQUE_NM)
     designs = paper().designs(paper().lhs(n, seed=0))
-    from twin.simulation import step_numbers
+    from twin.sim.simulation import step_numbers
 
     out = {}
     for label, rpm, mu in (("900 rpm", 900, None), ("1200 rpm", 1200, None), ("0.3 kg, 900 rpm", 900, 0.3)):
@@ -200,7 +200,7 @@ def main() -> None:
         twin("envelope", *design_args(designs[name]), *MACHINE, "--quiet", "--json", str(out / f"envelope_{name}.json"),
              "--png", str(out / f"envelope_{name}.png"), "--record", str(out / f"envelope_{name}.rrd"),
              out=out / f"envelope_{name}.json", fresh=a.fresh)
-    from twin.envelope import heatmap
+    from twin.studies.envelope import heatmap
 
     envs = {n: envelope_grid(out / f"envelope_{n}.json") for n in ("original", "robust")}
     figure = ROOT / "docs" / "robust_envelopes.png"
@@ -246,7 +246,7 @@ def main() -> None:
     for name in ("original", "robust"):
         md.append(f"| {name} | " + " | ".join("-" if t is None else f"{t:.0f}" for t in envs[name].max_safe_rpm)
                   + " |")
-    from twin.simulation import ENVELOPE
+    from twin.sim.simulation import ENVELOPE
 
     env = ENVELOPE["rk4"]
     md += ["", f"Step check outside the validated envelope (12 designs, 12 s at RK4 5 ms; envelope: spin <= "

@@ -16,8 +16,8 @@ import itertools
 from pathlib import Path
 
 from twin import evaluate, load_model
-from twin.design import preset
-from twin.output import atomic_write_text
+from twin.core.design import preset
+from twin.core.output import atomic_write_text
 
 MASSES = (0.4, 0.712, 1.0, 1.2, 1.4, 1.6, 2.0, 2.5, 3.0)  # kg at 0.25 m
 FRICTIONS = (0.15, 0.2, 0.3)

@@ -198,8 +198,8 @@ def reference(group: Group, profile, t_eval, rtol=1e-10, atol=1e-13, v_eps=1e-3,
 
 def reference_metrics(design, machine, profile, windows=None, dt=0.0005, group: Group | None = None, **kw):
     """The twin's metric definitions applied to the reference trajectory (sampled at dt)."""
-    from twin.metrics import compute_metrics
-    from twin.simulation import Trajectory
+    from twin.core.metrics import compute_metrics
+    from twin.sim.simulation import Trajectory
 
     group = group or paper_group(design, machine)
     t = np.arange(int(round(profile.duration_s / dt)) + 1) * dt

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin import backend as backend_mod
-from twin.backend import DaskBackend, LocalBackend, backend_from_args
-from twin.design import FIELDS, Design
-from twin.errors import InputError, TwinError
-from twin.evaluate import evaluate
-from twin.metrics import Windows
-from twin.profiles import SpinProfile
-from twin.simulation import SimOptions
+from twin.evaluation import backend as backend_mod
+from twin.evaluation.backend import DaskBackend, LocalBackend, backend_from_args
+from twin.core.design import FIELDS, Design
+from twin.core.errors import InputError, TwinError
+from twin.evaluation.local import evaluate
+from twin.core.metrics import Windows
+from twin.core.profiles import SpinProfile
+from twin.sim.simulation import SimOptions
 
 # A 3 s spin-up keeps every test fast; the windows fit inside it.
 PROFILE = SpinProfile(duration_s=3.0)

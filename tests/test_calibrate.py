@@ -6,12 +6,12 @@ import json
 import pytest
 
 from twin import SpinProfile, Windows, evaluate
-from twin import calibrate as cal
+from twin.studies import calibrate as cal
 from twin.cli import main
-from twin.design import preset
-from twin.errors import InputError
-from twin.machine import Machine
-from twin.model import models_dir
+from twin.core.design import preset
+from twin.core.errors import InputError
+from twin.core.machine import Machine
+from twin.model.twin_model import models_dir
 
 # A short run keeps the tests fast; any windows work for a synthetic target made the same way.
 PROFILE = SpinProfile(duration_s=6.0)

@@ -81,8 +81,8 @@ def test_model_lacking_parts_names_them(tmp_path):
 
 
 def test_shipped_models_default_to_the_rig_machine_and_user_models_to_their_own(tmp_path):
-    from twin.machine import Machine
-    from twin.model import default_model_path, models_dir
+    from twin.core.machine import Machine
+    from twin.model.twin_model import default_model_path, models_dir
 
     rig = json.loads((models_dir() / "rig.json").read_text())
     j = tmp_path / "r.json"

@@ -5,8 +5,8 @@ import re
 import pytest
 
 from twin import evaluate, load_model
-from twin.errors import ModelError
-from twin.model import TwinModel, default_model_path
+from twin.core.errors import ModelError
+from twin.model.twin_model import TwinModel, default_model_path
 
 SHIPPED = default_model_path().read_text()
 # The shipped model without its variable declarations: a model written for the paper's implied six.

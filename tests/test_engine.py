@@ -1,4 +1,4 @@
-"""twin.engine against the one-model-per-design path: the same compiled models, the same results, and
+"""twin.sim.engine against the one-model-per-design path: the same compiled models, the same results, and
 one diverging design that spoils nothing but itself."""
 
 import math
@@ -7,11 +7,13 @@ import pickle
 import numpy as np
 import pytest
 
-from twin import Design, SimOptions, SpinProfile, engine, evaluate, load_model, simulate
-from twin.design import PRESETS
-from twin.metrics import Windows
-from twin.model import MODELS, TwinModel, models_dir
-from twin.simulation import _options_into
+from twin import Design, SimOptions, SpinProfile, evaluate, load_model, simulate
+
+from twin.sim import engine
+from twin.core.design import PRESETS
+from twin.core.metrics import Windows
+from twin.model.twin_model import MODELS, TwinModel, models_dir
+from twin.sim.simulation import _options_into
 
 SHORT = SpinProfile(duration_s=2.5)
 SHORT_WINDOWS = Windows(transient=(0.0, 1.5), steady=(1.5, 2.5))
@@ -203,7 +205,7 @@ def test_step_check_repeats_and_progress_run_through_the_engine(twin_model):
 
 
 def test_engine_options_are_checked_and_the_model_still_pickles(twin_model):
-    from twin.errors import InputError
+    from twin.core.errors import InputError
 
     with pytest.raises(InputError, match="engine must be one of"):
         SimOptions(engine="gpu")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from twin import SpinProfile, Windows, evaluate, load_model
-from twin.design import PRESETS
-from twin.envelope import envelope, highest_safe, parse_grid, unsafe_below
-from twin.errors import InputError
+from twin.core.design import PRESETS
+from twin.studies.envelope import envelope, highest_safe, parse_grid, unsafe_below
+from twin.core.errors import InputError
 
 SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)
 WINDOWS = Windows(transient=(0.0, 3.0), steady=(4.0, 6.0))

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from twin.cli import main
-from twin.model import MODELS
+from twin.model.twin_model import MODELS
 
 SHORT = ["--duration", "6", "--transient", "0:3", "--steady", "4:6"]
 

@@ -13,10 +13,14 @@ import pytest
 
 from twin import SpinProfile, preset, simulate
 from twin.cli import main
-from twin.measurement import (STANDARD_G, Record, SensorModel, estimate, inspect_samples, profile_from_estimate,
-                              read_record, sim_step, steady_window, synthesize, twin_through_chain, validate)
-from twin.model import GRAVITY
-from twin.signals import TABLE2_KEYS, table2_measures
+from twin.measurement.damage import inspect_samples
+from twin.measurement.estimate import estimate, steady_window
+from twin.measurement.reading import read_record
+from twin.measurement.record import Record, STANDARD_G
+from twin.measurement.sensor import SensorModel, sim_step, synthesize
+from twin.measurement.validate import profile_from_estimate, twin_through_chain, validate
+from twin.model.twin_model import GRAVITY
+from twin.measurement.signals import TABLE2_KEYS, table2_measures
 
 UPDOWN = SpinProfile(kind="updown", duration_s=20.0, down_at_s=12.0)  # the paper's run-up, hold, stop
 MEMS = SensorModel(noise_m_s2=0.05, bits=12, bias_m_s2=(0.4, -0.3, 0.5), seed=3)
@@ -350,8 +354,8 @@ def test_record_api_rejects_directories_and_units(tmp_path):
 def test_synthetic_record_times_are_the_simulation_times_when_it_steps_finer():
     """At 100 Hz the twin steps at 5 ms (n = 2): sample k of the record is at k / fs, not k n / fs."""
     from twin import load_model
-    from twin.measurement import SensorModel, synthesize
-    from twin.profiles import SpinProfile
+    from twin.measurement.sensor import SensorModel, synthesize
+    from twin.core.profiles import SpinProfile
 
     syn = synthesize(load_model(), profile=SpinProfile(rpm=300, duration_s=2.0), sensor=SensorModel(fs_hz=100))
     t = syn.record.t

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from twin import Design, Machine, SpinProfile, evaluate, load_model, preset
-from twin.errors import InputError, ModelError
-from twin.model import TwinModel, default_model_path
+from twin.core.errors import InputError, ModelError
+from twin.model.twin_model import TwinModel, default_model_path
 
 
 def test_shipped_model_reads_the_paper_design_and_default_machine(twin_model):

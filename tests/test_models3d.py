@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from twin import SimOptions, evaluate, load_model
-from twin.model import TwinModel, models_dir
-from twin.optimize import GASettings, optimize
+from twin.model.twin_model import TwinModel, models_dir
+from twin.studies.optimize import GASettings, optimize
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
         "radial_max_mm", "f1", "f2", "f3")

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from twin import modes as md
+from twin.studies import modes as md
 from twin.cli import main
-from twin.design import Design, preset
-from twin.machine import Machine
-from twin.model import GRAVITY
+from twin.core.design import Design, preset
+from twin.core.machine import Machine
+from twin.model.twin_model import GRAVITY
 
 VERTICAL = Design(k=6000.0, c=300.0, xs=0.0, zs=0.2, xd=0.0, zd=0.2)  # no inclination
 

@@ -7,14 +7,14 @@ import sys
 import numpy as np
 import pytest
 
-from twin import space as space_mod
+from twin.core import space as space_mod
 from twin.cli import main
-from twin.design import PRESETS
-from twin.errors import InputError
-from twin.evaluate import evaluate
-from twin.machine import Machine
-from twin.metrics import Metrics
-from twin.optimize import GASettings, Interrupted, _load_checkpoint, optimize, pareto_mask
+from twin.core.design import PRESETS
+from twin.core.errors import InputError
+from twin.evaluation.local import evaluate
+from twin.core.machine import Machine
+from twin.core.metrics import Metrics
+from twin.studies.optimize import GASettings, Interrupted, load_checkpoint, optimize, pareto_mask
 
 SPACE = space_mod.paper()
 
@@ -119,7 +119,7 @@ def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path, mode):
         optimize(None, SPACE, GASettings(**({"population": 10, "generations": 8, "seed": 3} | mode)),
                  machine=Machine(), evaluator=first, checkpoint=ckpt, progress=stop_at_3)
     assert e.value.result.history[-1].generation == 3
-    saved = set(_load_checkpoint(ckpt)["state"]["cache"])
+    saved = set(load_checkpoint(ckpt)["state"]["cache"])
     again = Counting(smooth)
     resumed = optimize(None, None, resume=ckpt, evaluator=again)
     assert [g.as_dict() for g in resumed.history] == [g.as_dict() for g in full.history]
@@ -250,7 +250,7 @@ def test_optimize_and_sweep_record_what_they_found(tmp_path):
                  "--duration", "6", "--transient", "0:3", "--steady", "4:6"]) == 0
     rec = RecordingReader(srrd)
     _, best = rec.series("fitness/best", "generation")
-    from twin import sweep as sweep_mod
+    from twin.studies import sweep as sweep_mod
     rows = sweep_mod.read_results(sw)
     feasible = (rows["status"] == "ok") & rows["stepping_ok"]
     assert best[0] == pytest.approx(rows["f3"][feasible].max(), rel=1e-12)
@@ -272,9 +272,9 @@ def test_resume_writes_the_checkpointed_model_not_the_default(tmp_path):
 
 
 def test_a_diverged_resonance_sweep_is_an_error_not_a_result(twin_model):
-    from twin.errors import DivergedError
-    from twin.modes import sweep_resonances
-    from twin.simulation import SimOptions
+    from twin.core.errors import DivergedError
+    from twin.studies.modes import sweep_resonances
+    from twin.sim.simulation import SimOptions
 
     # A 50 ms step makes the drum servo unstable under RK4 (kv dt / I = 15 > 2.8): the sweep diverges.
     with pytest.raises(DivergedError, match="sweep diverged"):

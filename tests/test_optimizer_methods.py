@@ -13,11 +13,11 @@ import pytest
 
 from test_optimize import SPACE, Counting, smooth
 from twin.cli import main
-from twin.machine import Machine
-from twin.metrics import METRIC_KEYS
-from twin.optimize import GASettings, optimize
-from twin.space import PAPER_LEVELS, DesignSpace, Gene
-from twin.truth import Lookup, RandomSearch, Ranking, fitness_column
+from twin.core.machine import Machine
+from twin.core.metrics import METRIC_KEYS
+from twin.studies.optimize import GASettings, optimize
+from twin.core.space import PAPER_LEVELS, DesignSpace, Gene
+from twin.studies.truth import Lookup, RandomSearch, Ranking, fitness_column
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "paper_ga_1f8e151.json").read_text())
 
@@ -40,17 +40,32 @@ def test_paper_mode_reproduces_the_ga_of_1f8e151_bit_for_bit(ref):
     assert _population_hash(r) == ref["populations_sha256"]
 
 
+def _same(a, b, rel: float = 1e-12) -> bool:
+    """Equal, floats to `rel`: MuJoCo releases may reorder a sum (4.0.1 -> 4.1.0 moved fitness values
+    by ~3e-15 relative); every decision the GA takes from them must still come out the same."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], rel) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y, rel) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=rel, abs_tol=1e-300)
+    return a == b
+
+
 def test_paper_mode_on_the_real_twin_reproduces_1f8e151(tmp_path):
+    """The paper mode's GA on the real twin: every design, generation, evaluation count and the
+    termination exactly as recorded; the physics' floats to 1e-12 (see _same)."""
     ref = REFERENCE["cli"][0]
     j = tmp_path / "paper.json"
     assert main([*ref["argv"], "--mode", "paper", "--json", str(j)]) == 0
     r = json.loads(j.read_text())
-    for key in ("history", "termination", "evaluations"):
-        assert r[key] == ref["result"][key], key
+    assert r["termination"] == ref["result"]["termination"] and r["evaluations"] == ref["result"]["evaluations"]
+    assert [g["best_design"] for g in r["history"]] == [g["best_design"] for g in ref["result"]["history"]]
+    assert _same(r["history"], ref["result"]["history"]), "history"
     best, want = r["best"], ref["result"]["best"]
-    assert best["design"] == want["design"] and best["fitness"] == want["fitness"]
+    assert best["design"] == want["design"] and _same(best["fitness"], want["fitness"])
     # Measures added since (spin-up time, ...) are new keys; every measure recorded then is unchanged.
-    assert {k: best["metrics"][k] for k in want["metrics"]} == want["metrics"]
+    assert _same({k: best["metrics"][k] for k in want["metrics"]}, want["metrics"])
 
 
 # -- a synthetic 4^6 grid shaped like the real one: f compressed into ~50..83, a quarter dead -------------
@@ -159,9 +174,9 @@ def test_patience_stops_once_the_best_has_not_improved():
 def test_the_same_seed_gives_the_same_result_on_local_and_dask_backends():
     pytest.importorskip("distributed")
     from twin import load_model
-    from twin.backend import DaskBackend
-    from twin.metrics import Windows
-    from twin.profiles import SpinProfile
+    from twin.evaluation.backend import DaskBackend
+    from twin.core.metrics import Windows
+    from twin.core.profiles import SpinProfile
 
     twin = load_model()
     space = twin.space()

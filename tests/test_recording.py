@@ -11,16 +11,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import names
+from twin.core import names
 from twin.cli import main
 from twin import load_model
-from twin.design import FIELDS, preset
-from twin.errors import InputError
-from twin.metrics import Windows, compute_metrics, stepping_margin
-from twin.profiles import RPM, SpinProfile
+from twin.core.design import FIELDS, preset
+from twin.core.errors import InputError
+from twin.core.metrics import Windows, compute_metrics, stepping_margin
+from twin.core.profiles import RPM, SpinProfile
 from twin.recording import (RecordingError, RecordingReader, read_series, record_measurement, record_optimization,
                             record_simulation)
-from twin.simulation import SimOptions, simulate
+from twin.sim.simulation import SimOptions, simulate
 
 RERUN = Path(sys.executable).parent / "rerun"
 # Durations are stored as integer nanoseconds: times read back agree to half a nanosecond.

@@ -9,14 +9,14 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin import load_model
-from twin.errors import InputError
-from twin.metrics import Windows
-from twin.profiles import SpinProfile
+from twin.core.errors import InputError
+from twin.core.metrics import Windows
+from twin.core.profiles import SpinProfile
 from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
                             record_optimization, record_simulation)
 from twin.recording.files import _Rrd
 from twin.recording.scene import ELEVATION, FILL, FOV_Y, extent
-from twin.simulation import simulate
+from twin.sim.simulation import simulate
 
 from test_recording import _ga_inputs, _measurement
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from twin import Machine, SpinProfile, SimOptions, Windows, compute_metrics, evaluate, load_model, simulate
-from twin.design import PRESETS
-from twin.errors import InputError
-from twin.profiles import RPM
+from twin.core.design import PRESETS
+from twin.core.errors import InputError
+from twin.core.profiles import RPM
 
 T = np.linspace(-0.1, 12.0, 4001)
 
@@ -79,7 +79,7 @@ def test_a_profile_the_motor_cannot_follow_is_reported_not_tracked(twin2d):
 
 
 def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused(twin2d, tmp_path):
-    from twin.model import TwinModel
+    from twin.model.twin_model import TwinModel
 
     weak = twin2d.machine.replace(motor_torque_limit_Nm=12.345678901234)
     again = TwinModel(twin2d.export_xml(twin2d.design, weak), "exported")
@@ -94,8 +94,8 @@ def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused
 
 
 # -- load sets ---------------------------------------------------------------------------------------------------
-from twin import loads as loads_mod  # noqa: E402
-from twin.loads import Evaluator, evaluate_loads  # noqa: E402
+from twin.evaluation import loads as loads_mod  # noqa: E402
+from twin.evaluation.loads import Evaluator, evaluate_loads  # noqa: E402
 
 SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)  # steady by 4 s: short runs for the tests
 WINDOWS = Windows(transient=(0.0, 3.0), steady=(4.0, 6.0))
@@ -135,8 +135,8 @@ def test_a_design_that_steps_in_one_case_only_is_dead(twin2d, rig):
 
 
 def test_a_one_case_load_set_reproduces_todays_optimize_bit_for_bit(twin2d, rig):
-    from twin import space as space_mod
-    from twin.optimize import GASettings, optimize
+    from twin.core import space as space_mod
+    from twin.studies.optimize import GASettings, optimize
 
     settings = GASettings(population=6, generations=3, seed=5)
     space = space_mod.paper()
@@ -151,7 +151,8 @@ def test_a_one_case_load_set_reproduces_todays_optimize_bit_for_bit(twin2d, rig)
 
 
 def test_a_plain_ramp_written_as_profile_genes_reproduces_todays_run(twin2d, rig):
-    from twin import profile_space, space as space_mod
+    from twin.core import profile_space
+    from twin.core import space as space_mod
 
     genes = profile_space.parse_genes("tau_s=0.5:3,plateau_rpm=0:800,plateau_s=0:3,rpm=800:1000", SHORT.duration_s)
     space = profile_space.extend(space_mod.paper(), genes, SHORT)
@@ -167,7 +168,7 @@ def test_a_plain_ramp_written_as_profile_genes_reproduces_todays_run(twin2d, rig
 
 def test_a_load_set_sweep_and_optimize_keep_every_case(twin2d, tmp_path):
     from twin.cli import main
-    from twin.sweep import read_results
+    from twin.studies.sweep import read_results
 
     f = tmp_path / "two.toml"
     f.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1200\nweight = 0.5\n')
@@ -232,10 +233,10 @@ def test_bad_profile_genes_and_robust_options_are_one_line_exit_2(capsys, argv, 
 
 
 def test_a_load_set_run_resumes_from_its_checkpoint_and_refuses_other_loads(twin2d, tmp_path, capsys):
-    from twin import space as space_mod
+    from twin.core import space as space_mod
     from twin.cli import main
-    from twin.machine import Machine as M
-    from twin.optimize import GASettings, Interrupted, optimize
+    from twin.core.machine import Machine as M
+    from twin.studies.optimize import GASettings, Interrupted, optimize
 
     f = tmp_path / "two.toml"
     f.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1200\n')

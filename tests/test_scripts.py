@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from twin import Machine, SpinProfile
-from twin.design import PRESETS
-from twin.metrics import Windows
+from twin.core.design import PRESETS
+from twin.core.metrics import Windows
 
 SCRIPTS = sorted((Path(__file__).resolve().parent.parent / "scripts").glob("*.py"))
 

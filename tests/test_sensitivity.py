@@ -6,9 +6,9 @@ import csv
 import pytest
 
 from twin import SpinProfile, Windows, evaluate
-from twin import sensitivity as sens
+from twin.studies import sensitivity as sens
 from twin.cli import main
-from twin.design import FIELDS, preset
+from twin.core.design import FIELDS, preset
 
 PROFILE = SpinProfile(duration_s=4.0)  # short: the bookkeeping, not the physics, is under test
 WINDOWS = Windows(transient=(0.0, 2.0), steady=(3.0, 4.0))

@@ -1,4 +1,4 @@
-"""The measurement chain's signal steps on signals with known answers (twin.signals)."""
+"""The measurement chain's signal steps on signals with known answers (twin.measurement.signals)."""
 
 import math
 
@@ -7,7 +7,7 @@ import pytest
 from scipy import signal as sps
 
 from twin import SpinProfile, Windows, compute_metrics, simulate
-from twin.signals import (TABLE2_KEYS, DisplacementChain, FrequencyChain, acceleration_to_displacement,
+from twin.measurement.signals import (TABLE2_KEYS, DisplacementChain, FrequencyChain, acceleration_to_displacement,
                           double_pass_cutoff, instantaneous_frequency, integrate_trapezoid, table2_measures,
                           trapezoid_gain, zero_phase_filter, zero_phase_gain)
 

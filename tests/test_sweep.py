@@ -10,16 +10,16 @@ import time
 import numpy as np
 import pytest
 
-from twin import space as space_mod
-from twin import sweep as sw
-from twin.backend import Backend, DaskBackend, LocalBackend
+from twin.core import space as space_mod
+from twin.studies import sweep as sw
+from twin.evaluation.backend import Backend, DaskBackend, LocalBackend
 from twin.cli import main
-from twin.design import FIELDS, Design
-from twin.errors import InputError
-from twin.evaluate import evaluate
-from twin.metrics import Windows
-from twin.profiles import SpinProfile
-from twin.simulation import SimOptions
+from twin.core.design import FIELDS, Design
+from twin.core.errors import InputError
+from twin.evaluation.local import evaluate
+from twin.core.metrics import Windows
+from twin.core.profiles import SpinProfile
+from twin.sim.simulation import SimOptions
 
 # A 3 s spin-up keeps the tests fast; the windows fit inside it.
 PROFILE = SpinProfile(duration_s=3.0)

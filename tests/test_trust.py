@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from twin import Machine, SimOptions, SpinProfile, TwinModel, evaluate, simulate
-from twin.errors import ModelError
-from twin.model import default_model_path, models_dir
-from twin.simulation import spin_control
+from twin.core.errors import ModelError
+from twin.model.twin_model import default_model_path, models_dir
+from twin.sim.simulation import spin_control
 
 XML = default_model_path().read_text()
 PROFILE = SpinProfile(duration_s=6.0)
@@ -29,7 +29,7 @@ FRICTION_OPTION = ('timestep="0.005" integrator="RK4"', 'timestep="0.0005" integ
 
 
 def metrics(xml: str, **kw):
-    from twin.metrics import Windows
+    from twin.core.metrics import Windows
 
     twin = TwinModel(xml, "edited.xml")
     return evaluate(twin, [twin.design], twin.machine, PROFILE, Windows((0.0, 3.0), (4.5, 6.0)), **kw)[0]
@@ -147,7 +147,7 @@ def test_the_cabinet_force_counts_every_coupling(label, old, new):
     xml = edit(XML, old, new)
     machine = Machine()
     twin = TwinModel(xml, "stops.xml")
-    from twin.metrics import Windows
+    from twin.core.metrics import Windows
 
     got = evaluate(twin, [twin.design], machine, PROFILE, Windows((0.0, 3.0), (4.5, 6.0)),
                    options=SimOptions(check_step="never"))[0]

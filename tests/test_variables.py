@@ -16,9 +16,9 @@ from reference_ode import reference_metrics
 
 from twin import Machine, SpinProfile, TwinModel, evaluate, load_model
 from twin.cli import main
-from twin.errors import InputError, ModelError
-from twin.metrics import Windows
-from twin.optimize import GASettings, optimize
+from twin.core.errors import InputError, ModelError
+from twin.core.metrics import Windows
+from twin.studies.optimize import GASettings, optimize
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3")
 SHORT = SpinProfile(duration_s=6.0, tau_s=0.9)
@@ -48,14 +48,16 @@ def three():
     return TwinModel(three_springs().xml(), "three.xml")
 
 
-def test_washer2d_results_are_unchanged_bit_for_bit(twin_model):
+def test_washer2d_results_are_unchanged(twin_model):
     """The paper's six are now one declaration in washer2d.xml; the numbers stay those of before
-    (commit 77f456f), bit for bit for the displacements (the margin is sum(m a) now: 1e-13 N)."""
-    from twin.design import PRESETS
+    (commit 77f456f): bit for bit on MuJoCo 4.0.1; MuJoCo 4.1.0 reorders a few sums (the largest
+    change 1.4e-15 relative), so the displacements are held to 1e-13 relative, far below any
+    physics (the margin is sum(m a) now: 1e-13 N)."""
+    from twin.core.design import PRESETS
 
     got = evaluate(twin_model, [PRESETS["paper"]], Machine())[0]
-    assert (got.x_tr_max_mm, got.x_tr_min_mm, got.z_tr_max_mm, got.z_ss_amp_mm, got.f3) == (
-        6.138547136448166, -8.519965973154301, 6.9808869479081865, 4.541362795298995, 91.48201304333539)
+    assert (got.x_tr_max_mm, got.x_tr_min_mm, got.z_tr_max_mm, got.z_ss_amp_mm, got.f3) == pytest.approx((
+        6.138547136448166, -8.519965973154301, 6.9808869479081865, 4.541362795298995, 91.48201304333539), rel=1e-13)
     assert got.stepping_margin_N == pytest.approx(76.1878271961012, abs=1e-9)
 
 

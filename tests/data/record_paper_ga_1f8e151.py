@@ -6,8 +6,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))
 from test_optimize import Counting, smooth, SPACE
-from twin.optimize import GASettings, optimize
-from twin.machine import Machine
+from twin.studies.optimize import GASettings, optimize
+from twin.core.machine import Machine
 from twin.cli import main
 
 commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()

@@ -14,7 +14,7 @@ import importlib
 import pkgutil
 import sys
 
-from twin.errors import DivergedError, TwinError
+from twin.core.errors import DivergedError, TwinError
 
 # name -> one-line help, in --help's order; the module is twin.cli.<name>.
 COMMANDS = {

@@ -1,4 +1,4 @@
-"""twin optimize's robust-design options: --loads / --aggregate and --profile-genes (twin.loads, twin.profile_space).
+"""twin optimize's robust-design options: --loads / --aggregate and --profile-genes (twin.evaluation.loads, twin.core.profile_space).
 
 Kept apart from cli/optimize.py so the GA's own options there stay small: this module turns the
 options into the evaluator the GA calls (twin.loads.Evaluator) and into what is written after it.
@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 import math
 
-from twin import profile_space
+from twin.core import profile_space
 from twin.cli import common
-from twin.design import Design
-from twin.errors import InputError
+from twin.core.design import Design
+from twin.core.errors import InputError
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -27,7 +27,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 def setup(args, twin, space, machine, profile, windows, options, backend):
     """(the space with any profile genes, the evaluator or None, the load set or None, its aggregate)."""
-    from twin.loads import Evaluator
+    from twin.evaluation.loads import Evaluator
 
     loads, how = common.load_set(args, twin, machine, profile, windows)
     if loads is not None and args.objectives:
@@ -49,7 +49,7 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
 
 def resume_evaluator(args, state: dict, twin, backend):
     """The evaluator a checkpoint needs (None: the plain one), after checking the options match it."""
-    from twin.loads import Evaluator, LoadResult
+    from twin.evaluation.loads import Evaluator, LoadResult
 
     cached = list(state["cache"].values())
     made_with = next((m for m in cached if isinstance(m, LoadResult)), None)
@@ -75,7 +75,7 @@ def resume_evaluator(args, state: dict, twin, backend):
 def best_run(result, loads):
     """(the model's design, the machine, the profile) of the best design's run: with a load set, its
     limiting case (the first it dies in, else the one of lowest fitness)."""
-    from twin.loads import LoadResult
+    from twin.evaluation.loads import LoadResult
 
     design, profile = profile_space.split(result.best_design, result.profile)
     machine, m = result.machine, result.best_metrics
@@ -87,7 +87,7 @@ def best_run(result, loads):
 
 def run_metrics(result):
     """The Metrics of the run best_run gives (a load set's limiting case)."""
-    from twin.loads import LoadResult
+    from twin.evaluation.loads import LoadResult
 
     m = result.best_metrics
     return m.case(m.worst_case(result.settings.fitness)) if isinstance(m, LoadResult) else m
@@ -118,7 +118,7 @@ def json_extra(result, loads, how) -> dict:
 
 def summary_lines(result) -> list[str]:
     """Per case of a load-set result: status, f3, stepping margin, spin-up."""
-    from twin.loads import LoadResult
+    from twin.evaluation.loads import LoadResult
 
     m = result.best_metrics
     if not isinstance(m, LoadResult):

@@ -7,15 +7,15 @@ import sys
 from typing import TYPE_CHECKING
 
 from twin.cli import common
-from twin.errors import InputError
-from twin.output import check_writable, write_json
+from twin.core.errors import InputError
+from twin.core.output import check_writable, write_json
 
 if TYPE_CHECKING:
-    from twin import calibrate as cal
+    from twin.studies import calibrate as cal
 
 
 def add_parser(sub):
-    from twin.calibrate import TABLE2_KEYS
+    from twin.studies.calibrate import TABLE2_KEYS
 
     p = sub.add_parser(
         "calibrate", description="Fit group mass, unbalance mass (at the machine's fixed radius), initial unbalance "
@@ -92,7 +92,7 @@ def result_dict(fit: cal.Calibration, command: str) -> dict:
 
 
 def format_table(fit: cal.Calibration) -> str:
-    from twin.calibrate import TABLE2_LABELS
+    from twin.studies.calibrate import TABLE2_LABELS
 
     f = fit.fitted()
     lines = [f"target  {fit.target.source}",
@@ -123,11 +123,11 @@ def format_table(fit: cal.Calibration) -> str:
 
 
 def run(args) -> int:
-    from twin import calibrate as cal
+    from twin.studies import calibrate as cal
 
     if args.design is None:
-        from twin.design import PAPER_VARIABLES
-        from twin.model import load_model
+        from twin.core.design import PAPER_VARIABLES
+        from twin.model.twin_model import load_model
 
         if load_model(args.model).variable_names == PAPER_VARIABLES:
             args.design = args.design_default

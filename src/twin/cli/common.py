@@ -6,18 +6,18 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from twin import design as design_mod
-from twin import machine as machine_mod
-from twin import names
-from twin.design import Design, preset
-from twin.errors import InputError, parse_number
-from twin.machine import Machine
+from twin.core import design as design_mod
+from twin.core import machine as machine_mod
+from twin.core import names
+from twin.core.design import Design, preset
+from twin.core.errors import InputError, parse_number
+from twin.core.machine import Machine
 
 if TYPE_CHECKING:  # the model, simulation and profiles (mujoco, numpy) load when a command runs
-    from twin.metrics import Windows
-    from twin.model import TwinModel
-    from twin.profiles import SpinProfile
-    from twin.simulation import SimOptions
+    from twin.core.metrics import Windows
+    from twin.model.twin_model import TwinModel
+    from twin.core.profiles import SpinProfile
+    from twin.sim.simulation import SimOptions
 
 
 def number(text: str, what: str) -> float:
@@ -78,13 +78,13 @@ def add_integration_args(p: argparse.ArgumentParser) -> None:
                         "never (default auto)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     g.add_argument("--engine", default="worlds", choices=("worlds", "models"),
-                   help="worlds: designs written into compiled models, many per MjModel (twin.engine); models: one "
+                   help="worlds: designs written into compiled models, many per MjModel (twin.sim.engine); models: one "
                         "model compiled from the MJCF per design (same results, slower; default worlds)")
 
 
 def sim_options(args) -> SimOptions:
     """The integration options on the command line (None: the model's own)."""
-    from twin.simulation import SimOptions
+    from twin.sim.simulation import SimOptions
 
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
@@ -95,7 +95,7 @@ def sim_options(args) -> SimOptions:
 
 
 def resolve_machine_path(name: str) -> Path:
-    from twin.model import models_dir
+    from twin.model.twin_model import models_dir
 
     p = Path(name)
     shipped = models_dir() / f"{name}.json"
@@ -110,7 +110,7 @@ DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
     """The machine a command runs: the named one, else rig on a shipped model of the paper's rig (its
     variables are the paper's six), else the model's own."""
-    from twin.model import models_dir
+    from twin.model.twin_model import models_dir
 
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
@@ -130,7 +130,7 @@ def model_preset(twin: TwinModel, name: str) -> Design:
 
 
 def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
-    from twin.model import load_model
+    from twin.model.twin_model import load_model
 
     twin = load_model(args.model)
     design = model_preset(twin, args.design) if getattr(args, "design", None) else twin.design
@@ -153,8 +153,8 @@ def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
 
 
 def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
-    from twin.metrics import Windows
-    from twin.profiles import SpinProfile
+    from twin.core.metrics import Windows
+    from twin.core.profiles import SpinProfile
 
     if args.duration is not None and args.duration <= 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
@@ -185,7 +185,7 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
 
 
 def add_loads_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("load set (every design runs every case; twin.loads)")
+    g = p.add_argument_group("load set (every design runs every case; twin.evaluation.loads)")
     g.add_argument("--loads", metavar="FILE.toml",
                    help="a load set: [[case]] tables overriding machine parameters (and rpm, tau_s), each with a "
                         "weight; shipped: loads (planar models), loads3d (washer3d)")
@@ -196,7 +196,7 @@ def add_loads_args(p: argparse.ArgumentParser) -> None:
 def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows):
     """The --loads set checked against this model, machine, profile and windows, and the aggregate; None
     without --loads."""
-    from twin import loads as loads_mod
+    from twin.evaluation import loads as loads_mod
 
     if args.loads is None:
         if args.aggregate is not None:

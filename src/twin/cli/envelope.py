@@ -5,15 +5,15 @@ from __future__ import annotations
 import sys
 
 from twin.cli import common
-from twin.errors import InputError
-from twin.output import check_writable, write_json
+from twin.core.errors import InputError
+from twin.core.output import check_writable, write_json
 
 ORDER = 28
 
 
 def add_parser(sub):
-    from twin import backend as backend_mod
-    from twin import envelope as env_mod
+    from twin.evaluation import backend as backend_mod
+    from twin.studies import envelope as env_mod
 
     p = sub.add_parser("envelope", help="the safe spin-speed envelope: margin and excursion over unbalance x rpm",
                        description="Simulate one design over a grid of unbalance mass x top speed (one batched "
@@ -40,8 +40,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from twin import backend as backend_mod
-    from twin import envelope as env_mod
+    from twin.evaluation import backend as backend_mod
+    from twin.studies import envelope as env_mod
 
     if args.rpm is not None:
         raise InputError("--rpm: the envelope's top speeds come from --rpms")
@@ -91,7 +91,7 @@ def run(args) -> int:
 
 
 def format_summary(env) -> str:
-    from twin import envelope as env_mod
+    from twin.studies import envelope as env_mod
 
     tops = ", ".join(f"{mu:g} kg: {'none' if t is None else f'{t:.0f} rpm'}"
                      + (f" (not {', '.join(f'{r:.0f}' for r in gaps)})" if gaps else "")

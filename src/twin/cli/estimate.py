@@ -6,14 +6,14 @@ import math
 
 from twin.cli import common
 from twin.cli.simulate import LABELS
-from twin.errors import InputError
-from twin.output import check_writable, write_csv, write_json
+from twin.core.errors import InputError
+from twin.core.output import check_writable, write_csv, write_json
 
 
 def add_record_args(p) -> None:
     """The record and the chain's settings (shared with twin validate)."""
-    from twin import signals
-    from twin.measurement import UNITS
+    from twin.measurement import signals
+    from twin.measurement.record import UNITS
 
     p.add_argument("record_csv", metavar="RECORD.csv",
                    help="accelerometer record: header t,ax,ay,az (t optional with --fs); ax across the drum "
@@ -56,8 +56,9 @@ def _positive(v: float, what: str) -> float:
 
 def estimate_from_args(args):
     """Read the record named on the command line and estimate it with the chain's options."""
-    from twin import signals
-    from twin.measurement import estimate, read_record
+    from twin.measurement import signals
+    from twin.measurement.estimate import estimate
+    from twin.measurement.reading import read_record
 
     for v, what in ((args.lowpass, "--lowpass"), (args.highpass, "--highpass"), (args.min_freq, "--min-freq"),
                     (args.smooth, "--smooth")):

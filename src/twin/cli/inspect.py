@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from twin.output import check_writable, write_json
+from twin.core.output import check_writable, write_json
 
 
 def add_parser(sub):
@@ -16,7 +16,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from twin.inspection import inspect_model
+    from twin.studies.inspection import inspect_model
 
     check_writable(args.json, "--json")
     report = inspect_model(args.model)

@@ -8,11 +8,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from twin.cli import common
-from twin.errors import InputError
-from twin.output import check_writable, write_json
+from twin.core.errors import InputError
+from twin.core.output import check_writable, write_json
 
 if TYPE_CHECKING:
-    from twin import modes as modes_mod
+    from twin.studies import modes as modes_mod
 
 
 def add_parser(sub):
@@ -63,8 +63,8 @@ def format_table(modal: modes_mod.Modal, peaks: dict | None) -> str:
 
 
 def run(args) -> int:
-    from twin import modes as modes_mod
-    from twin.simulation import SimOptions
+    from twin.studies import modes as modes_mod
+    from twin.sim.simulation import SimOptions
 
     twin, design, machine = common.model_design_machine(args)
     check_writable(args.json, "--json")

@@ -6,18 +6,18 @@ from __future__ import annotations
 import sys
 from typing import TYPE_CHECKING
 
-from twin import space as space_mod
+from twin.core import space as space_mod
 from twin.cli import _robust, common
-from twin.errors import InputError
-from twin.output import atomic_write_text, check_writable, write_csv, write_json
+from twin.core.errors import InputError
+from twin.core.output import atomic_write_text, check_writable, write_csv, write_json
 
 if TYPE_CHECKING:
-    from twin.optimize import GASettings
+    from twin.studies.optimize import GASettings
 
 
 def add_parser(sub):
-    from twin import backend as backend_mod
-    from twin.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS,
+    from twin.evaluation import backend as backend_mod
+    from twin.studies.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS,
                                MODES, MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS)
 
     p = sub.add_parser("optimize", help="optimise the suspension: a tuned GA (default), the paper's GA, NSGA-II or "
@@ -102,7 +102,7 @@ def _de_mutation(text: str | None):
 
 
 def _settings(args) -> GASettings:
-    from twin.optimize import GASettings
+    from twin.studies.optimize import GASettings
 
     objectives = tuple(o.strip() for o in args.objectives.split(",")) if args.objectives else ()
     return GASettings(fitness=args.fitness, population=args.population, generations=args.generations,
@@ -133,9 +133,9 @@ def _progress_bar(total: int, label: str, quiet: bool):
 
 def _record(args, result, twin) -> None:
     """The run as a rerun recording: history, genes, population per generation, the best run."""
-    from twin.optimize import OBJECTIVES
+    from twin.studies.optimize import OBJECTIVES
     from twin.recording import record_optimization
-    from twin.simulation import simulate
+    from twin.sim.simulation import simulate
 
     best = simulate(twin, *_robust.best_run(result, args.load_set), result.options)[0]
     history, population = _robust.recording_inputs(result)
@@ -208,7 +208,7 @@ def _check_resume(args) -> None:
 
 
 def run(args) -> int:
-    from twin import backend as backend_mod
+    from twin.evaluation import backend as backend_mod
 
     if args.resume:
         _check_resume(args)
@@ -226,9 +226,9 @@ def run(args) -> int:
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
     if args.resume:
-        from twin.optimize import _load_checkpoint
+        from twin.studies.optimize import load_checkpoint
 
-        state = _load_checkpoint(args.resume)["state"]
+        state = load_checkpoint(args.resume)["state"]
         if args.pareto and not state["settings"].multi_objective:
             raise InputError("--pareto needs a multi-objective run; the checkpoint is a single-objective one")
         total = state["settings"].last_generation + 1
@@ -251,10 +251,10 @@ def run(args) -> int:
     options = backend_mod.options_with_chunk(options, args)
     with backend_mod.backend_from_args(args) as backend:
         if args.resume:
-            from twin.model import TwinModel
-            from twin.optimize import _load_checkpoint
+            from twin.model.twin_model import TwinModel
+            from twin.studies.optimize import load_checkpoint
 
-            data = _load_checkpoint(args.resume)
+            data = load_checkpoint(args.resume)
             evaluator = _robust.resume_evaluator(args, data["state"], TwinModel(data["xml"], data["where"]), backend)
             args.load_set, args.aggregate_used = evaluator and evaluator.loads, evaluator and evaluator.how
         else:
@@ -265,7 +265,7 @@ def run(args) -> int:
 
 def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
          evaluator=None) -> int:
-    from twin.optimize import Interrupted, optimize
+    from twin.studies.optimize import Interrupted, optimize
 
     bar, update = _progress_bar(total, label, args.quiet)
     try:

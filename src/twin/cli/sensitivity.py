@@ -9,17 +9,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from twin.cli import common
-from twin.design import PAPER_VARIABLES
-from twin.errors import InputError
-from twin.output import atomic_write_text, check_writable, write_json
+from twin.core.design import PAPER_VARIABLES
+from twin.core.errors import InputError
+from twin.core.output import atomic_write_text, check_writable, write_json
 
 if TYPE_CHECKING:
-    from twin import sensitivity as sens
+    from twin.studies import sensitivity as sens
 DEFAULT_DESIGN = "paper-f3"  # the paper's study is around its chosen optimum
 
 
 def add_parser(sub):
-    from twin import sensitivity as sens
+    from twin.studies import sensitivity as sens
 
     p = sub.add_parser(
         "sensitivity", description="Change each design variable alone by +-each step (%%) around a design (default: "
@@ -54,7 +54,7 @@ def write_table(path, study: sens.Study) -> None:
 
 
 def format_table(study: sens.Study, label: str) -> str:
-    from twin import sensitivity as sens
+    from twin.studies import sensitivity as sens
 
     b = study.base
     lines = [f"design  {label}: " + "  ".join(f"{k}={v:.6g}" for k, v in study.design.as_dict().items()),
@@ -83,11 +83,11 @@ def _default_path(suffix: str, label: str) -> Path:
 
 
 def run(args) -> int:
-    from twin import sensitivity as sens
+    from twin.studies import sensitivity as sens
 
     steps = sens.parse_steps(args.steps)
     if args.design is None:
-        from twin.model import load_model
+        from twin.model.twin_model import load_model
 
         own = load_model(args.model).variable_names
         args.design = DEFAULT_DESIGN if own == PAPER_VARIABLES else None

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 
 from twin.cli import common
-from twin.errors import InputError
-from twin.metrics import METRIC_KEYS, compute_metrics, stepping_margin
-from twin.output import check_writable, write_csv, write_json
-from twin.profiles import RPM
+from twin.core.errors import InputError
+from twin.core.metrics import METRIC_KEYS, compute_metrics, stepping_margin
+from twin.core.output import check_writable, write_csv, write_json
+from twin.core.profiles import RPM
 
 LABELS = {
     "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
@@ -89,7 +89,7 @@ def format_table(result: dict) -> str:
 
 
 def run(args) -> int:
-    from twin.simulation import simulate
+    from twin.sim.simulation import simulate
 
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
@@ -107,7 +107,7 @@ def run(args) -> int:
     if args.csv:
         write_csv(args.csv, trajectory_columns(traj))
     if args.export:
-        from twin.output import atomic_write_text
+        from twin.core.output import atomic_write_text
         atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity,
                                                        timestep_s=options.timestep_s, integrator=options.integrator))
     print(format_table(result))
@@ -128,8 +128,8 @@ def run(args) -> int:
 
 def _run_loads(args, twin, design, machine, profile, windows, options, loads, how) -> int:
     """One design in every case of a load set: one batched simulation, a table per case and the aggregate."""
-    from twin.loads import expand, group
-    from twin.simulation import simulate
+    from twin.evaluation.loads import expand, group
+    from twin.sim.simulation import simulate
 
     single = [o for o, v in (("--csv", args.csv), ("--export", args.export), ("--record", args.record)) if v]
     if single:

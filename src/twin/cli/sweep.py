@@ -7,19 +7,19 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from twin import space as space_mod
+from twin.core import space as space_mod
 from twin.cli import common
-from twin.design import PAPER_VARIABLES
-from twin.errors import InputError
-from twin.output import check_writable
+from twin.core.design import PAPER_VARIABLES
+from twin.core.errors import InputError
+from twin.core.output import check_writable
 
 if TYPE_CHECKING:
-    from twin import sweep as sweep_mod
+    from twin.studies import sweep as sweep_mod
 
 
 def add_parser(sub):
-    from twin import backend as backend_mod
-    from twin import sweep as sweep_mod
+    from twin.evaluation import backend as backend_mod
+    from twin.studies import sweep as sweep_mod
 
     p = sub.add_parser(
         "sweep", description="Evaluate many designs and write one row per design (design, varied machine parameters, "
@@ -53,7 +53,7 @@ def add_parser(sub):
 
 def plan_from_args(args, twin, design, machine) -> sweep_mod.Plan:
     """The rows the options ask for (InputError for none, several or a bad file)."""
-    from twin import sweep as sweep_mod
+    from twin.studies import sweep as sweep_mod
 
     sources = [s for s in ("designs", "grid", "lhs") if getattr(args, s) is not None]
     if not sources:
@@ -105,8 +105,8 @@ def format_top(columns, rows, machine_names, design_names=("k", "c", "xs", "zs",
 
 
 def run(args) -> int:
-    from twin import backend as backend_mod
-    from twin import sweep as sweep_mod
+    from twin.evaluation import backend as backend_mod
+    from twin.studies import sweep as sweep_mod
 
     if args.out is None and args.top is None:
         raise InputError("nothing to do: give --out PATH and/or --top N")
@@ -157,10 +157,10 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
     load set: in its case of lowest f3)."""
     import numpy as np
 
-    from twin import sweep as sweep_mod
-    from twin.design import Design
+    from twin.studies import sweep as sweep_mod
+    from twin.core.design import Design
     from twin.recording import record_optimization
-    from twin.simulation import simulate
+    from twin.sim.simulation import simulate
 
     c = result.columns
     names = plan.design_names

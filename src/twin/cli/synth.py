@@ -9,9 +9,9 @@ import numpy as np
 
 from twin.cli import common
 from twin.cli.simulate import LABELS
-from twin.errors import InputError
-from twin.metrics import compute_metrics
-from twin.output import check_writable, write_csv, write_json
+from twin.core.errors import InputError
+from twin.core.metrics import compute_metrics
+from twin.core.output import check_writable, write_csv, write_json
 
 
 def _bias(text: str) -> tuple[float, float, float]:
@@ -22,7 +22,7 @@ def _bias(text: str) -> tuple[float, float, float]:
 
 
 def add_parser(sub):
-    from twin.measurement import SensorModel
+    from twin.measurement.sensor import SensorModel
 
     p = sub.add_parser("synth", description="Simulate the twin and read its accelerometer through a sensor model "
                                    "(sample rate, range with clipping, gravity, bias, noise, quantisation). "
@@ -58,7 +58,8 @@ def truth_path(record_csv: str, truth: str | None) -> Path:
 
 
 def run(args) -> int:
-    from twin.measurement import STANDARD_G, SensorModel, synthesize
+    from twin.measurement.record import STANDARD_G
+    from twin.measurement.sensor import SensorModel, synthesize
 
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)

@@ -8,8 +8,8 @@ import io
 from twin.cli import common
 from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
 from twin.cli.simulate import LABELS
-from twin.output import atomic_write_text, check_writable, write_json
-from twin.profiles import RPM
+from twin.core.output import atomic_write_text, check_writable, write_json
+from twin.core.profiles import RPM
 
 
 def add_parser(sub):
@@ -52,7 +52,7 @@ def table_csv(v) -> str:
 
 
 def run(args) -> int:
-    from twin.measurement import validate_estimate
+    from twin.measurement.validate import validate_estimate
 
     twin, design, machine = common.model_design_machine(args)
     options = common.sim_options(args)

@@ -1,4 +1,4 @@
-"""The safe-speed envelope (twin.envelope) as a recording on the `top_speed_rpm` timeline."""
+"""The safe-speed envelope (twin.studies.envelope) as a recording on the `top_speed_rpm` timeline."""
 
 from __future__ import annotations
 

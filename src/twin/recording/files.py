@@ -22,9 +22,9 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from twin.design import UNITS
-from twin.errors import InputError, TwinError
-from twin.output import check_writable, default_file_mode
+from twin.core.design import UNITS
+from twin.core.errors import InputError, TwinError
+from twin.core.output import check_writable, default_file_mode
 
 APP_ID = "twin"
 SIM_TIMELINE = "sim_time"

@@ -9,7 +9,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.errors import InputError
+from twin.core.errors import InputError
 from twin.recording.files import MEAS_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
 
 

@@ -14,8 +14,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.errors import InputError
-from twin.metrics import Metrics, Windows, compute_metrics
+from twin.core.errors import InputError
+from twin.core.metrics import Metrics, Windows, compute_metrics
 from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _unit,
                                   _values, check_path, open_viewer, timeline_tab)
 from twin.recording.simulation import _log_simulation, _simulation_views

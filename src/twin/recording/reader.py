@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from twin.errors import InputError
+from twin.core.errors import InputError
 from twin.recording.files import SIM_TIMELINE
 
 TIMELINE_IN_NAME = re.compile(r"\(timeline: ([^)]+)\)")  # what files.timeline_tab writes

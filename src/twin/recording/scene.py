@@ -11,7 +11,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin import names
+from twin.core import names
 from twin.recording.files import BLUE, GREY, RED, _duration
 
 FOV_Y = math.radians(55.0)  # the vertical field of view of rerun's 3D eye (re_view_spatial DEFAULT_FOV_Y)

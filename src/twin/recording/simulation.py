@@ -9,8 +9,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
-from twin.profiles import RPM
+from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
+from twin.core.profiles import RPM
 from twin.recording.files import (RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
                                   open_viewer)
 from twin.recording.scene import _log_scene, eye

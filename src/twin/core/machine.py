@@ -1,0 +1,111 @@
+"""Machine parameters the paper does not give (PAPER.md section 1): masses, unbalance, friction."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+from twin.core.errors import InputError
+
+FIELDS = (
+    "group_mass_kg",
+    "unbalance_mass_kg",
+    "unbalance_radius_m",
+    "unbalance_angle_rad",
+    "machine_mass_kg",
+    "friction",
+    "unbalance_offset_m",
+    "motor_torque_limit_Nm",
+)
+# Short aliases accepted by --set on the command line.
+ALIASES = {"m": "group_mass_kg", "mu": "unbalance_mass_kg", "r": "unbalance_radius_m",
+           "beta0": "unbalance_angle_rad", "M": "machine_mass_kg", "fc": "friction",
+           "ey": "unbalance_offset_m", "torque": "motor_torque_limit_Nm"}
+UNLIMITED = math.inf  # motor_torque_limit_Nm of a drive without a torque limit
+
+
+@dataclasses.dataclass(frozen=True)
+class Machine:
+    """Everything that translates with the tub, the unbalance on the drum, and the stepping data.
+
+    group_mass_kg includes tub, drum and unbalance. unbalance_angle_rad is beta at t = 0, measured
+    from +x towards +z. machine_mass_kg (cabinet + group) and friction enter the stepping check
+    (and, on a model whose cabinet stands on feet, set the cabinet's mass and the feet's friction).
+    motor_torque_limit_Nm bounds the drive's torque on the drum (the spin actuator's forcerange
+    times its gear); inf (the default, and what as_dict leaves out) writes no limit (a model's own
+    forcerange, which TwinModel.machine reads back as this limit, then stays as the XML has it).
+    """
+
+    group_mass_kg: float = 40.0
+    unbalance_mass_kg: float = 0.712
+    unbalance_radius_m: float = 0.25
+    unbalance_angle_rad: float = 0.0
+    machine_mass_kg: float = 70.0
+    friction: float = 0.2
+    unbalance_offset_m: float = 0.0  # along the drum axis (+y, towards the rear); 3D models only
+    motor_torque_limit_Nm: float = UNLIMITED
+
+    def __post_init__(self):
+        for name in FIELDS:
+            v = getattr(self, name)
+            unlimited = name == "motor_torque_limit_Nm" and v == UNLIMITED
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) or unlimited):
+                raise InputError(f"machine {name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if not self.motor_torque_limit_Nm > 0:
+            raise InputError(f"machine motor_torque_limit_Nm must be > 0 N m, got {self.motor_torque_limit_Nm!r}")
+        for name in ("group_mass_kg", "unbalance_mass_kg", "unbalance_radius_m", "machine_mass_kg"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"machine {name} must be > 0, got {getattr(self, name)!r}")
+        if self.friction < 0:
+            raise InputError(f"machine friction must be >= 0, got {self.friction!r}")
+        if self.machine_mass_kg <= self.group_mass_kg:
+            raise InputError(
+                f"machine machine_mass_kg ({self.machine_mass_kg}) must exceed group_mass_kg ({self.group_mass_kg}): "
+                "the machine is the cabinet plus the oscillation group")
+        if self.unbalance_mass_kg >= self.group_mass_kg:
+            raise InputError(
+                f"machine unbalance_mass_kg ({self.unbalance_mass_kg}) must be less than "
+                f"group_mass_kg ({self.group_mass_kg})")
+
+    @property
+    def torque_limited(self) -> bool:
+        return math.isfinite(self.motor_torque_limit_Nm)
+
+    def as_dict(self) -> dict[str, float]:
+        """Every parameter; the torque limit only where there is one (JSON has no infinity)."""
+        return {f: getattr(self, f) for f in FIELDS if f != "motor_torque_limit_Nm" or self.torque_limited}
+
+    def replace(self, **changes: float) -> "Machine":
+        changes = {ALIASES.get(k, k): v for k, v in changes.items()}
+        unknown = sorted(set(changes) - set(FIELDS))
+        if unknown:
+            raise InputError(f"unknown machine parameter {unknown[0]!r}; expected one of {', '.join(FIELDS)}")
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, d: dict, base: "Machine | None" = None) -> "Machine":
+        """Machine from a (possibly partial) dict; missing keys come from base (the defaults)."""
+        if not isinstance(d, dict):
+            raise InputError("machine JSON must be an object of parameter names to numbers")
+        d = {k: v for k, v in d.items() if not k.startswith("_")}  # "_comment", "_source" keys
+        if "machine" in d and isinstance(d["machine"], dict):
+            d = d["machine"]
+        return (base or cls()).replace(**d)
+
+    @classmethod
+    def load(cls, path: str | Path, base: "Machine | None" = None) -> "Machine":
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise InputError(f"cannot read machine file {str(p)!r}: {e.strerror}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"machine file {str(p)!r} is not UTF-8 text") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise InputError(f"machine file {str(p)!r} is not valid JSON: {e.msg} at line {e.lineno}") from None
+        return cls.from_dict(data, base)

@@ -1,0 +1,249 @@
+"""Vibration measures of a trajectory (PAPER.md sections 2-3): Table-2 extremes, spans, f1-f3, stepping."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from twin.core.errors import InputError
+from twin.core.profiles import RPM
+
+if TYPE_CHECKING:
+    from twin.core.trajectory import Trajectory
+
+GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
+
+METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
+               "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N",
+               "spin_rpm_steady", "spin_error_max_rpm", "spin_up_s", "spin_up_command_s")
+MIN_WINDOW_SAMPLES = 10
+MIN_STEADY_PERIODS = 2.0  # the steady window must hold this many turns of the drum
+STEADY_SPEED_TOLERANCE = 0.02  # ... at a commanded speed that varies less than this (relative) over it
+SPIN_UP_FRACTION = 0.95  # spin-up time: when the drum (and its command) first reach this share of the top speed
+
+
+@dataclasses.dataclass(frozen=True)
+class Windows:
+    """Transient window [a, b) and steady window [a, b] in seconds."""
+
+    transient: tuple[float, float] = (0.0, 5.0)
+    steady: tuple[float, float] = (10.0, 12.0)
+
+    def __post_init__(self):
+        for name in ("transient", "steady"):
+            a, b = getattr(self, name)
+            if not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= a:
+                raise InputError(f"{name} window must be A:B with 0 <= A < B, got {a}:{b}")
+
+    def check(self, profile_or_duration, require_steady: bool = False) -> None:
+        """InputError unless both windows lie inside the run and, given the profile, the steady
+        window holds at least MIN_STEADY_PERIODS turns of the drum. require_steady (for a window
+        placed by default, not by the user): the commanded speed must also be steady over it."""
+        profile = None if isinstance(profile_or_duration, (int, float)) else profile_or_duration
+        duration_s = float(profile_or_duration) if profile is None else profile.duration_s
+        for name in ("transient", "steady"):
+            a, b = getattr(self, name)
+            if b > duration_s + 1e-9:
+                raise InputError(f"{name} window {a}:{b} s ends after the run ({duration_s} s)")
+        if profile is None:
+            return
+        a, b = self.steady
+        w = np.abs(profile.omega(np.linspace(a, b, 401)))
+        top = float(w.max())
+        if require_steady and top > 0 and float(w.max() - w.min()) > STEADY_SPEED_TOLERANCE * top:
+            raise InputError(f"steady window {a:g}:{b:g} s does not lie at a steady spin speed: the command runs from "
+                             f"{w.min() / (2 * math.pi) * 60:.0f} to {top / (2 * math.pi) * 60:.0f} rpm over it "
+                             f"(more than {100 * STEADY_SPEED_TOLERANCE:g} %); give --steady A:B or move --down-at")
+        if top > 0 and (b - a) * float(w.mean()) / (2 * math.pi) < MIN_STEADY_PERIODS:
+            raise InputError(f"steady window {a:g}:{b:g} s holds only {(b - a) * w.mean() / (2 * math.pi):.2g} turns "
+                             f"of the drum; it needs at least {MIN_STEADY_PERIODS:g} to measure an amplitude")
+
+    def as_dict(self) -> dict:
+        return {"transient_s": list(self.transient), "steady_s": list(self.steady)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Metrics:
+    """PAPER.md Table 2 measures (mm, signed: *_min_mm is below zero when the tub goes negative),
+    spans (m), fitness values f1-f3 (1/m) and the stepping check.
+
+    stepping_margin_N = min over t of (f_ver + M g) fc - |f_hor|, with f_ver the dynamic vertical
+    force of the suspension on the cabinet, positive downward, and f_hor the horizontal one;
+    the design passes (stepping_ok) when the margin stays above zero. Diverged runs hold NaN.
+    """
+
+    x_tr_max_mm: float
+    x_tr_min_mm: float
+    z_tr_max_mm: float
+    z_tr_min_mm: float
+    x_ss_amp_mm: float
+    z_ss_amp_mm: float
+    radial_max_mm: float
+    span_st_m: float
+    span_tr_m: float
+    f1: float
+    f2: float
+    f3: float
+    stepping_ok: bool
+    stepping_margin_N: float
+    spin_rpm_steady: float = math.nan  # the drum's mean speed over the steady window, as it ran
+    spin_error_max_rpm: float = math.nan  # its worst distance from the spin profile over the run
+    spin_up_s: float = math.nan  # when the drum first reached SPIN_UP_FRACTION of the profile's top speed
+    spin_up_command_s: float = math.nan  # ... and when the command itself did
+    status: str = "ok"
+    extra: dict = dataclasses.field(default_factory=dict)  # 3D and floor measures (extra_metrics)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
+
+    def fitness(self, name: str) -> float:
+        """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it,
+        and for a run without measurable motion (its f is NaN)."""
+        if self.status != "ok" or not self.stepping_ok:
+            return 0.0
+        v = float(getattr(self, name))
+        return v if math.isfinite(v) else 0.0
+
+    @classmethod
+    def failed(cls, status: str = "diverged") -> "Metrics":
+        """The measures of a run that is not ok (diverged, speed not reached, ...): all NaN."""
+        nan = float("nan")
+        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status=status)
+
+    diverged = failed
+
+
+def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
+    """Extreme (max for sign +1, min for -1) of y over the mask, refined by a parabola through the
+    three samples around it (a sampled sine's peak would otherwise sit up to a few % low)."""
+    idx = np.flatnonzero(mask)
+    i = idx[np.argmax(sign * y[idx])]
+    v = sign * y[i]
+    if idx[0] < i < idx[-1]:
+        a, b, c = sign * y[i - 1], v, sign * y[i + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            v = b - (a - c) ** 2 / (8 * den)
+    return float(sign * v)
+
+
+MIN_MOTION_M = 1e-9  # below this the tub did not move: 1/span would rank float noise
+
+
+def _inverse(length_m: float) -> float:
+    """1/length for the fitness values; NaN when there is no motion to measure."""
+    return 1.0 / length_m if length_m > MIN_MOTION_M else float("nan")
+
+
+def stepping_margin(f_hor: np.ndarray, f_ver: np.ndarray, machine_mass_kg: float, friction: float) -> np.ndarray:
+    """(f_ver + M g) fc - |f_hor| at each time (N): > 0 means friction holds the cabinet (eq. 21)."""
+    return (f_ver + machine_mass_kg * GRAVITY) * friction - np.abs(f_hor)
+
+
+def spin_up_time(t: np.ndarray, speed: np.ndarray, top: float, fraction: float = SPIN_UP_FRACTION) -> float:
+    """First time |speed| reaches fraction x top (rad/s), linear between samples; NaN if never (or top 0).
+
+    top is the profile's top speed (SpinProfile.top_rpm), so a run too short to get there has none."""
+    level = fraction * top
+    w = np.abs(speed)
+    hit = np.flatnonzero(w >= level)
+    if not top > 0 or not hit.size:
+        return math.nan
+    i = int(hit[0])
+    if i == 0:
+        return float(t[0])
+    return float(t[i - 1] + (t[i] - t[i - 1]) * (level - w[i - 1]) / (w[i] - w[i - 1]))
+
+
+def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics:
+    """The paper's measures of one trajectory, with the transient/steady windows given."""
+    windows = windows or Windows()
+    if not traj.ok:
+        return Metrics.failed(traj.status)
+    t = traj.t
+    eps = 1e-9
+    tr = (t >= windows.transient[0] - eps) & (t < windows.transient[1] - eps)
+    st = (t >= windows.steady[0] - eps) & (t <= windows.steady[1] + eps)
+    if tr.sum() < MIN_WINDOW_SAMPLES or st.sum() < MIN_WINDOW_SAMPLES:
+        raise InputError(f"transient and steady windows must each hold at least {MIN_WINDOW_SAMPLES} samples "
+                         f"(they hold {int(tr.sum())} and {int(st.sum())} at dt = {t[1] - t[0]:g} s)")
+    ext = {}
+    for name, y in (("x", traj.x), ("z", traj.z)):
+        for wname, mask in (("tr", tr), ("st", st)):
+            ext[name, wname] = (_peak(t, y, mask, +1), _peak(t, y, mask, -1))
+    span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
+    span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
+    radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
+    margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
+    margin = float(np.min(margin_t))
+    extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))
+    top = traj.profile.top_rpm * RPM
+    return Metrics(
+        x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
+        z_tr_max_mm=1e3 * ext["z", "tr"][0], z_tr_min_mm=1e3 * ext["z", "tr"][1],
+        x_ss_amp_mm=1e3 * (ext["x", "st"][0] - ext["x", "st"][1]) / 2,
+        z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
+        radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
+        f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
+        stepping_ok=bool(margin > 0), stepping_margin_N=margin,
+        spin_rpm_steady=float(np.mean(traj.spin[st])) * 60 / (2 * math.pi),
+        spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi),
+        spin_up_s=spin_up_time(t, traj.spin, top), spin_up_command_s=spin_up_time(t, traj.spin_command, top),
+        extra=extra,
+    )
+
+
+WALK_THRESHOLD_MM = 1.0  # a cabinet that slides further than this over the run has walked
+LIFT_THRESHOLD_MM = 0.1  # a foot that rises further than this has left the floor
+
+
+def _rotation_vectors(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (rad) of unit quaternions (w, x, y, z) relative to the first one."""
+    w0, v0 = q[0, 0], -q[0, 1:]
+    w, v = q[:, 0], q[:, 1:]
+    rw = w0 * w - v @ v0
+    rv = w0 * v + w[:, None] * v0 + np.cross(v0, v)
+    rv = rv * np.where(rw < 0, -1.0, 1.0)[:, None]
+    n = np.linalg.norm(rv, axis=1)
+    angle = 2.0 * np.arctan2(n, np.abs(rw))
+    return rv * np.where(n > 0, angle / np.where(n > 0, n, 1.0), 2.0)[:, None]
+
+
+def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None = None) -> dict:
+    """Measures of 3D models (tub rotations, front/rear motion) and of cabinets on feet (walking).
+
+    rock_x: rotation about x (front-back rocking); roll_y: about the drum axis; yaw_z: about the
+    vertical; tilt: angle of the drum axis from its rest direction (the wobble). Angles in degrees.
+    On feet, criterion_agrees says whether the paper's force criterion (stepping_ok) and the feet
+    (walked) tell the same story.
+    """
+    out: dict = {}
+    q = traj.extra.get("tub_quat")
+    if q is not None:
+        rv = np.degrees(_rotation_vectors(q))
+        out.update(rock_x_max_deg=float(np.abs(rv[:, 0]).max()), roll_y_max_deg=float(np.abs(rv[:, 1]).max()),
+                   yaw_z_max_deg=float(np.abs(rv[:, 2]).max()))
+        yy = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 3] ** 2)  # y-y entry of the rotation matrix
+        out["tilt_max_deg"] = float(np.degrees(np.arccos(np.clip(yy, -1.0, 1.0))).max())
+        out["rock_x_ss_amp_deg"] = float(np.ptp(rv[steady, 0]) / 2)
+    for end in ("front", "rear"):
+        p = traj.extra.get(f"tub_{end}_pos")
+        if p is not None:
+            p = p - p[0]
+            out[f"{end}_x_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 0]) / 2)
+            out[f"{end}_z_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 2]) / 2)
+            out[f"{end}_radial_max_mm"] = float(1e3 * np.hypot(p[:, 0], p[:, 2]).max())
+    cab = traj.extra.get("cabinet_pos")
+    if cab is not None:
+        slide = np.hypot(cab[:, 0] - cab[0, 0], cab[:, 1] - cab[0, 1])
+        feet = [v for k, v in traj.extra.items() if k.startswith("foot_")]
+        lift = max(float((f[:, 2] - f[0, 2]).max()) for f in feet) if feet else float((cab[:, 2] - cab[0, 2]).max())
+        walked = bool(1e3 * slide.max() > WALK_THRESHOLD_MM)
+        out.update(cabinet_slide_mm=float(1e3 * slide.max()), cabinet_final_slide_mm=float(1e3 * slide[-1]),
+                   foot_lift_mm=1e3 * lift, walked=walked, lifted=bool(1e3 * lift > LIFT_THRESHOLD_MM))
+        if stepping_ok is not None:
+            out["criterion_agrees"] = bool(stepping_ok != walked)
+    return out

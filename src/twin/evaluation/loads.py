@@ -1,0 +1,417 @@
+"""Load sets: one design judged over several laundry cases (unbalance, masses, spin speed) at once.
+
+A LoadSet is a list of Cases read from TOML (`[[case]]` tables). Each case overrides machine
+parameters and, optionally, the top spin speed (rpm) and the ramp time constant (tau_s), and has
+a weight. evaluate_loads runs every (design, case) pair in ONE batched twin.evaluation.local call and
+returns a LoadResult per design: the per-case Metrics and the aggregate the GA ranks by (worst:
+the minimum fitness over the cases; mean: their weighted mean). A design that is dead in any case
+(diverged, drum off its profile, stepping) is dead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from twin.core import machine as machine_mod
+from twin.core.design import Design
+from twin.core.errors import InputError, read_toml
+from twin.core.machine import Machine
+from twin.core.metrics import Metrics, Windows
+from twin.model.twin_model import TwinModel, models_dir
+from twin.core.profiles import SpinProfile
+from twin.sim.simulation import SimOptions
+
+AGGREGATES = ("worst", "mean")
+PROFILE_FIELDS = ("rpm", "tau_s")  # what a case may change in the spin profile
+CASE_KEYS = ("name", "weight", *PROFILE_FIELDS, *machine_mod.FIELDS)
+POSITIVE = ("group_mass_kg", "unbalance_mass_kg", "unbalance_radius_m", "machine_mass_kg", "motor_torque_limit_Nm",
+            "rpm", "tau_s")
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")  # case names become column names (f3@light)
+SHIPPED = ("loads", "loads3d")  # models/loads.toml (planar models), models/loads3d.toml (washer3d)
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One load case: machine parameters it overrides, optional rpm / tau_s, and its weight."""
+
+    name: str
+    machine: tuple[tuple[str, float], ...] = ()  # (machine field, value) pairs
+    rpm: float | None = None
+    tau_s: float | None = None
+    weight: float = 1.0
+
+    def machine_for(self, base: Machine) -> Machine:
+        try:
+            return base.replace(**dict(self.machine))
+        except InputError as e:
+            raise InputError(f"load case {self.name!r}: {e}") from None
+
+    def profile_for(self, base: SpinProfile) -> SpinProfile:
+        changes = {k: getattr(self, k) for k in PROFILE_FIELDS if getattr(self, k) is not None}
+        if not changes:
+            return base
+        if base.kind == "table":
+            raise InputError(f"load case {self.name!r} sets {', '.join(changes)}, which a table (CSV) profile does "
+                             "not have; use a ramp or updown profile")
+        try:
+            return base.replace(**changes)
+        except InputError as e:
+            raise InputError(f"load case {self.name!r}: {e}") from None
+
+    def as_dict(self) -> dict:
+        out = {"name": self.name, "weight": self.weight} | dict(self.machine)
+        return out | {k: getattr(self, k) for k in PROFILE_FIELDS if getattr(self, k) is not None}
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadSet:
+    """The cases a design must survive, in file order; source: where they came from."""
+
+    cases: tuple[Case, ...]
+    source: str = ""
+
+    def __post_init__(self):
+        where = f"load set {self.source!r}" if self.source else "load set"
+        if not self.cases:
+            raise InputError(f"{where} has no case; give at least one [[case]] table")
+        names = [c.name for c in self.cases]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise InputError(f"{where}: case name {twice[0]!r} is given twice")
+        if not sum(c.weight for c in self.cases) > 0:
+            raise InputError(f"{where}: the case weights sum to 0; give at least one weight > 0")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.cases)
+
+    @property
+    def weights(self) -> tuple[float, ...]:
+        return tuple(c.weight for c in self.cases)
+
+    def __len__(self) -> int:
+        return len(self.cases)
+
+    def sets(self, field: str) -> bool:
+        """Whether any case changes this profile field (rpm, tau_s)."""
+        return any(getattr(c, field) is not None for c in self.cases)
+
+    def runs(self, machine: Machine, profile: SpinProfile) -> tuple[list[Machine], list[SpinProfile]]:
+        """Each case's machine and profile, built from these bases (InputError names the case)."""
+        return [c.machine_for(machine) for c in self.cases], [c.profile_for(profile) for c in self.cases]
+
+    def check(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows) -> None:
+        """InputError unless every case makes a valid machine and profile for this model and windows."""
+        if not twin.contract.tub_free:
+            moved = [c.name for c in self.cases if "unbalance_offset_m" in dict(c.machine)]
+            if moved:
+                raise InputError(f"load case {moved[0]!r} sets unbalance_offset_m, which does not act on "
+                                 f"{twin.name} (its tub cannot rock); use a model with a free tub (washer3d, "
+                                 "models/loads3d.toml) or drop the offset")
+        machines, profiles = self.runs(machine, profile)
+        for c, m, p in zip(self.cases, machines, profiles):
+            try:
+                twin.build_spec(twin.design, m)  # masses the model cannot hold fail before any work
+                windows.check(p, require_steady=True)
+            except InputError as e:
+                raise InputError(f"load case {c.name!r}: {e}") from None
+
+    def as_dict(self) -> dict:
+        return {"source": self.source, "cases": [c.as_dict() for c in self.cases]}
+
+
+def _number(v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(f"{what} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _case(i: int, table, where: str) -> Case:
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: each [[case]] must be a table")
+    name = table.get("name")
+    if not isinstance(name, str) or not NAME.match(name):
+        raise InputError(f"{where}: case {i + 1} needs a name of letters, digits, '_', '.' or '-', got {name!r}")
+    here = f"{where}: case {name!r}"
+    unknown = [k for k in table if k not in CASE_KEYS]
+    if unknown:
+        raise InputError(f"{here}: unknown field {unknown[0]!r}; expected name, weight, rpm, tau_s or a machine "
+                         f"parameter ({', '.join(machine_mod.FIELDS)})")
+    values = {k: _number(v, f"{here}: {k}") for k, v in table.items() if k != "name"}
+    for k, v in values.items():
+        if k in POSITIVE and not v > 0:
+            raise InputError(f"{here}: {k} must be > 0, got {v:g}")
+    for k in ("weight", "friction"):
+        if values.get(k, 0.0) < 0:
+            raise InputError(f"{here}: {k} must be >= 0, got {values[k]:g}")
+    machine = tuple((f, values[f]) for f in machine_mod.FIELDS if f in values)
+    return Case(name, machine, values.get("rpm"), values.get("tau_s"), values.get("weight", 1.0))
+
+
+def from_dict(data: dict, source: str = "") -> LoadSet:
+    """A load set from parsed TOML: {"case": [{name, weight, rpm, tau_s, machine fields...}, ...]}."""
+    where = f"load set {source!r}" if source else "load set"
+    unknown = [k for k in data if k not in ("case", "description")]
+    if unknown:
+        raise InputError(f"{where}: unknown field {unknown[0]!r}; a load set holds [[case]] tables (and a description)")
+    cases = data.get("case", [])
+    if not isinstance(cases, list):
+        raise InputError(f"{where}: 'case' must be an array of tables ([[case]])")
+    return LoadSet(tuple(_case(i, t, where) for i, t in enumerate(cases)), source)
+
+
+def resolve_path(name_or_path: str) -> Path:
+    """A load-set file, or a shipped one by name (loads, loads3d)."""
+    p = Path(name_or_path)
+    if name_or_path in SHIPPED and not p.exists():
+        return models_dir() / f"{name_or_path}.toml"
+    return p
+
+
+def load(name_or_path: str | Path) -> LoadSet:
+    p = resolve_path(str(name_or_path))
+    data = read_toml(p, "load set")
+    return from_dict(data, str(p))
+
+
+def check_aggregate(how: str) -> str:
+    if how not in AGGREGATES:
+        raise InputError(f"unknown aggregate {how!r}; expected one of {', '.join(AGGREGATES)}")
+    return how
+
+
+def aggregate(values: Sequence[float], weights: Sequence[float], how: str) -> float:
+    """worst: the minimum; mean: the weighted mean (NaN in, NaN out)."""
+    v = np.asarray(values, float)
+    if how == "worst":
+        return float(v.min()) if not np.isnan(v).any() else math.nan
+    w = np.asarray(weights, float)
+    return float(np.dot(w, v) / w.sum())
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadResult:
+    """One design over a load set: the metrics of each case and their aggregate.
+
+    Exposes what the GA and the sweep read from a Metrics: fitness(name), status, stepping_ok,
+    stepping_margin_N (the worst case's), f1 f2 f3 and spin_up_s (aggregated over the cases, as
+    measured, dead or not), and extra (each case's f3 and stepping margin, keyed f3@NAME).
+    """
+
+    names: tuple[str, ...]
+    weights: tuple[float, ...]
+    metrics: tuple[Metrics, ...]
+    how: str = "worst"
+
+    def _dead(self, m: Metrics) -> bool:
+        return m.status != "ok" or not m.stepping_ok
+
+    @property
+    def status(self) -> str:
+        """ok, or the status of the first case that is not ok."""
+        return next((m.status for m in self.metrics if m.status != "ok"), "ok")
+
+    @property
+    def stepping_ok(self) -> bool:
+        return all(m.stepping_ok for m in self.metrics)
+
+    @property
+    def stepping_margin_N(self) -> float:
+        return aggregate([m.stepping_margin_N for m in self.metrics], self.weights, "worst")
+
+    @property
+    def dead_cases(self) -> tuple[str, ...]:
+        return tuple(n for n, m in zip(self.names, self.metrics) if self._dead(m))
+
+    def fitness(self, name: str) -> float:
+        """The aggregate of the cases' fitness; 0 when the design is dead in any case."""
+        if self.dead_cases:
+            return 0.0
+        return aggregate([m.fitness(name) for m in self.metrics], self.weights, self.how)
+
+    def value(self, key: str) -> float:
+        """The aggregate (worst: minimum) of a measure over the cases, as measured."""
+        return aggregate([getattr(m, key) for m in self.metrics], self.weights, self.how)
+
+    @property
+    def f1(self) -> float:
+        return self.value("f1")
+
+    @property
+    def f2(self) -> float:
+        return self.value("f2")
+
+    @property
+    def f3(self) -> float:
+        return self.value("f3")
+
+    @property
+    def spin_up_s(self) -> float:
+        """The slowest case's spin-up time."""
+        v = [m.spin_up_s for m in self.metrics]
+        return float(max(v)) if not any(math.isnan(x) for x in v) else math.nan
+
+    @property
+    def extra(self) -> dict:
+        out = {}
+        for n, m in zip(self.names, self.metrics):
+            out[f"f3@{n}"] = m.f3
+            out[f"stepping_margin_N@{n}"] = m.stepping_margin_N
+        return out
+
+    def case(self, name: str) -> Metrics:
+        return self.metrics[self.names.index(name)]
+
+    def worst_case(self, fitness: str = "f3") -> str:
+        """The case that limits the design: the first dead one, else the one of lowest fitness."""
+        if self.dead_cases:
+            return self.dead_cases[0]
+        return self.names[int(np.argmin([m.fitness(fitness) for m in self.metrics]))]
+
+    def as_dict(self) -> dict:
+        return {"aggregate": self.how, "status": self.status, "stepping_ok": self.stepping_ok,
+                "stepping_margin_N": self.stepping_margin_N, "f1": self.f1, "f2": self.f2, "f3": self.f3,
+                "spin_up_s": self.spin_up_s, "dead_cases": list(self.dead_cases)}
+
+    def case_list(self) -> list[dict]:
+        """[{name, weight, status, metrics}] in case order (the JSON's best.cases)."""
+        return [{"name": n, "weight": w, "status": m.status, "metrics": m.as_dict()}
+                for n, w, m in zip(self.names, self.weights, self.metrics)]
+
+
+# Columns a load-set sweep writes per design: the aggregate, then each case's f3 and margin.
+SWEEP_KEYS = ("f1", "f2", "f3", "stepping_ok", "stepping_margin_N", "spin_up_s")
+
+
+def sweep_extra_keys(loads: LoadSet) -> tuple[str, ...]:
+    return tuple(k for n in loads.names for k in (f"f3@{n}", f"stepping_margin_N@{n}"))
+
+
+def expand(loads: LoadSet, designs: Sequence[Design], machines: Sequence[Machine],
+           profiles: Sequence[SpinProfile]) -> tuple[list[Design], list[Machine], list[SpinProfile]]:
+    """Every (design, case) pair, design-major: each design's machine and profile overridden by each case."""
+    ds, ms, ps = [], [], []
+    for d, m, p in zip(designs, machines, profiles):
+        cm, cp = loads.runs(m, p)
+        ds += [d] * len(loads)
+        ms += cm
+        ps += cp
+    return ds, ms, ps
+
+
+def group(loads: LoadSet, metrics: Sequence[Metrics], how: str) -> list[LoadResult]:
+    """Design-major per-pair metrics (as expand lays them out) back into one LoadResult per design."""
+    n = len(loads)
+    return [LoadResult(loads.names, loads.weights, tuple(metrics[i:i + n]), how) for i in range(0, len(metrics), n)]
+
+
+def evaluate_loads(twin: TwinModel, designs: Sequence[Design], loads: LoadSet, machine: Machine | None = None,
+                   profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
+                   options: SimOptions | None = None, how: str = "worst", backend=None,
+                   progress=None) -> list[LoadResult]:
+    """Every design in every case, in ONE batched twin.evaluation.local call; one LoadResult per design.
+
+    profile: one for all designs or one per design; each case then overrides its rpm / tau_s.
+    machine: the base every case overrides (None: the model's own).
+    """
+    from twin.evaluation.local import evaluate
+
+    check_aggregate(how)
+    designs = list(designs)
+    machine = machine or twin.machine
+    profiles = ([profile or SpinProfile()] * len(designs) if profile is None or isinstance(profile, SpinProfile)
+                else list(profile))
+    if len(profiles) != len(designs):
+        raise InputError(f"got {len(profiles)} profiles for {len(designs)} designs; give one or the same number")
+    ds, ms, ps = expand(loads, designs, [machine] * len(designs), profiles)
+    return group(loads, evaluate(twin, ds, ms, ps, windows, options, progress=progress, backend=backend), how)
+
+
+def _screen(profile: SpinProfile, windows: Windows) -> str | None:
+    """Why the steady window cannot measure this profile's run (its command still moves there), or None."""
+    try:
+        windows.check(profile, require_steady=True)
+    except InputError as e:
+        return str(e)
+    return None
+
+
+NOT_STEADY = "profile_not_steady"  # a proposed profile that is not at its top speed over the steady window
+
+
+class Evaluator:
+    """twin.studies.optimize's evaluator hook: list[Design] -> one result per design.
+
+    A design may carry profile genes (profile.*, twin.core.profile_space): they make each design's
+    SpinProfile from the base profile. With a load set every design runs every case (LoadResult),
+    else the single case (Metrics). All runs of one call are ONE batched twin.evaluation.local; a
+    proposed profile whose command is not steady over the steady window is not simulated: its run
+    is dead with status profile_not_steady.
+    """
+
+    def __init__(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows,
+                 options: SimOptions, backend=None, loads: LoadSet | None = None, how: str = "worst"):
+        self.twin, self.machine, self.profile, self.windows, self.options = twin, machine, profile, windows, options
+        self.backend, self.loads, self.how = backend, loads, check_aggregate(how)
+
+    def runs(self, designs: Sequence[Design]) -> tuple[list[Design], list[Machine], list[SpinProfile]]:
+        """Every run the designs need, design-major (per design: its cases, or the one run)."""
+        from twin.core.profile_space import split
+
+        pairs = [split(d, self.profile) for d in designs]
+        ds, ps = [d for d, _ in pairs], [p for _, p in pairs]
+        if self.loads is None:
+            return ds, [self.machine] * len(ds), ps
+        return expand(self.loads, ds, [self.machine] * len(ds), ps)
+
+    def __call__(self, designs: Sequence[Design]) -> list:
+        from twin.evaluation.local import evaluate
+
+        ds, ms, ps = self.runs(designs)
+        screened = {p: _screen(p, self.windows) for p in dict.fromkeys(ps)}
+        todo = [i for i, p in enumerate(ps) if screened[p] is None]
+        got = evaluate(self.twin, [ds[i] for i in todo], [ms[i] for i in todo], [ps[i] for i in todo],
+                       self.windows, self.options, backend=self.backend) if todo else []
+        metrics = [Metrics.failed(NOT_STEADY)] * len(ds)
+        for i, m in zip(todo, got):
+            metrics[i] = m
+        return metrics if self.loads is None else group(self.loads, metrics, self.how)
+
+
+class LoadBackend:
+    """A backend (twin.backend.Backend) whose every chunk of designs runs every case of a load set:
+    one evaluation of the chunk's design x case runs on the inner backend, one LoadResult per design.
+
+    This is how sweeps (twin.sweep.run_sweep) run a load set through any backend, local or Dask.
+    """
+
+    def __init__(self, inner, loads: LoadSet, how: str = "worst"):
+        self.inner, self.loads, self.how = inner, loads, check_aggregate(how)
+        self.name = inner.name
+
+    def chunk_size(self, n: int, options: SimOptions) -> int:
+        return max(1, self.inner.chunk_size(n * len(self.loads), options) // len(self.loads))
+
+    def run_chunks(self, twin: TwinModel, chunks, windows: Windows, options: SimOptions):
+        def expanded():
+            for designs, machines, profile in chunks:
+                profiles = [profile] * len(designs) if isinstance(profile, SpinProfile) else list(profile)
+                yield expand(self.loads, designs, machines, profiles)
+
+        results = self.inner.run_chunks(twin, expanded(), windows, options)
+        try:
+            for i, metrics in results:
+                yield i, group(self.loads, metrics, self.how)
+        finally:
+            close = getattr(results, "close", None)
+            if close:
+                close()
+
+    def describe(self) -> str:
+        return f"{self.inner.describe()}, {len(self.loads)} load cases per design"

@@ -1,0 +1,102 @@
+"""Forces from a rollout's sensors: what the group puts on the cabinet, and each element's tension.
+
+The cabinet force counts every coupling the model has (springs, dampers, friction, bump stops,
+joint springs and dampers, equalities): the group's bodies move only under gravity and what the
+cabinet gives them, so the force from the cabinet is sum(m_i a_i) - M g over the group's bodies,
+with a_i the acceleration of body i's centre of mass. MuJoCo's framelinacc reads a_i - g, so the
+force is sum(m_i s_i) for the sensor readings s_i, and the cabinet feels the opposite. The
+dynamic part (what the stepping check adds to the machine's weight) is that minus the group's
+static weight.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from twin.model.contract import com_sensor
+
+
+class Slices:
+    """sensordata column ranges by sensor name, resolved once (all models of a batch share a layout)."""
+
+    def __init__(self, model: mujoco.MjModel):
+        self.model = model
+
+    def has(self, name: str) -> bool:
+        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SENSOR, name) >= 0
+
+    def __call__(self, sens: np.ndarray, name: str) -> np.ndarray:
+        i = self.model.sensor(name).id
+        adr, dim = self.model.sensor_adr[i], self.model.sensor_dim[i]
+        out = sens[..., adr:adr + dim]
+        return out[..., 0] if dim == 1 else out
+
+
+def cabinet_force(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices, group: Sequence[str]) -> np.ndarray:
+    """Dynamic force of the group on the cabinet, world (x, y, z) (N), (nbatch, nstep, 3).
+
+    -(sum m_i s_i) is the whole force on the cabinet; adding back the static weight M g leaves the
+    dynamic part, zero at rest.
+    """
+    ids = [models[0].body(b).id for b in group]
+    masses = np.array([[m.body_mass[i] for i in ids] for m in models])  # (nbatch, nbody)
+    total = np.zeros(sens.shape[:2] + (3,))
+    for j, body in enumerate(group):
+        if not np.any(masses[:, j]):
+            continue
+        total += masses[:, j, None, None] * get(sens, com_sensor(body))
+    weight = masses.sum(axis=1)[:, None] * np.array([m.opt.gravity for m in models])  # M g (vector)
+    return -total - weight[:, None, :]
+
+
+def passive_tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices, elements) -> np.ndarray:
+    """Spring and viscous axial force of each element (N, > 0 pulls), (nbatch, nstep, nelement),
+    from its length and rate sensors (MuJoCo has no passive tendon force output: API_NOTES 1.5)."""
+    ids = [models[0].tendon(e.name).id for e in elements]
+    k = np.array([m.tendon_stiffness[ids] for m in models])[:, None, :]
+    kp = np.array([m.tendon_stiffnesspoly[ids] for m in models])[:, None, :, :]
+    c = np.array([m.tendon_damping[ids] for m in models])[:, None, :]
+    cp = np.array([m.tendon_dampingpoly[ids] for m in models])[:, None, :, :]
+    lo, hi = (np.array([m.tendon_lengthspring[ids, j] for m in models])[:, None, :] for j in (0, 1))
+    length = np.stack([get(sens, e.sensors["length"]) for e in elements], axis=-1)
+    rate = np.stack([get(sens, e.sensors["velocity"]) for e in elements], axis=-1)
+    x = np.where(length > hi, length - hi, np.where(length < lo, length - lo, 0.0))
+    out = k * x + c * rate
+    if kp.any():
+        out += kp[..., 0] * x**2 + kp[..., 1] * x**3
+    if cp.any():
+        out += cp[..., 0] * rate * np.abs(rate) + cp[..., 1] * rate**3
+    return out
+
+
+def directions(sens: np.ndarray, get: Slices, elements) -> np.ndarray:
+    """Unit vector from each element's tub site to its anchor, world, (nbatch, nstep, nelement, 3)."""
+    d = np.stack([get(sens, e.sensors["cabinet_pos"]) - get(sens, e.sensors["tub_pos"]) for e in elements], axis=-2)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def friction_tensions(force_on_group: np.ndarray, passive: np.ndarray, units: np.ndarray,
+                      friction: np.ndarray, axes: np.ndarray) -> np.ndarray | None:
+    """The friction part of each friction element's tension, by least squares, or None.
+
+    force_on_group (nbatch, nstep, 3): the whole force from the cabinet (sum m s); passive: the
+    spring/viscous tensions; units: element directions; friction: bool mask of friction elements;
+    axes (naxis, 3): the directions the tub can translate in. The friction forces are what the
+    passive ones leave of the cabinet's force; they are separable when the friction elements'
+    directions, projected on the tub's axes, are independent (else None).
+    """
+    rest = force_on_group - np.einsum("bne,bnei->bni", passive, units)
+    fu = units[:, :, friction, :] @ axes.T  # (b, n, nf, naxis)
+    r = rest @ axes.T  # (b, n, naxis)
+    a = np.swapaxes(fu, -1, -2)  # (b, n, naxis, nf)
+    if a.shape[-1] > a.shape[-2]:
+        return None
+    s = np.linalg.svd(a, compute_uv=False)
+    if np.any(s[..., -1] < 1e-6 * np.maximum(s[..., 0], 1e-300)):
+        return None
+    ata = np.swapaxes(a, -1, -2) @ a
+    atb = np.swapaxes(a, -1, -2) @ r[..., None]
+    return np.linalg.solve(ata, atb)[..., 0]

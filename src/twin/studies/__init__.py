@@ -1,0 +1,2 @@
+"""What users ask of the twin: optimisation, sweeps, the safe-speed envelope, sensitivity, modes,
+calibration, and exhaustive truth for judging optimisers."""

@@ -1,0 +1,300 @@
+"""Running a sweep, streamed to disk and resumable.
+
+A sweep is a Plan (rows of designs and, optionally, machine parameters, each with a fixed index)
+run through an evaluation backend chunk by chunk. Every finished chunk is appended to the output
+and fsynced, so a sweep that is interrupted (Ctrl-C, SIGTERM, even a kill) resumes where it
+stopped: rows already on disk are skipped by index, none is written twice or lost. A sidecar
+file OUT.sweep.json records what the rows were computed with, so a resume with other settings is
+refused instead of mixing results.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from twin.core.errors import InputError
+from twin.core.metrics import METRIC_KEYS, Metrics, Windows
+from twin.core.output import check_writable, write_json
+from twin.core.profiles import SpinProfile
+from twin.evaluation.backend import Backend, LocalBackend
+from twin.model.twin_model import TwinModel
+from twin.sim.simulation import SimOptions
+from twin.studies.sweep.plan import Plan
+from twin.studies.sweep.results import (SweepFiles, _drop_partial_line, _is_parquet, _lines, _write_csv_sorted,
+    _write_parquet, extra_metric_keys, read_results, result_columns)
+
+
+def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: SpinProfile, windows: Windows,
+              options: SimOptions) -> dict:
+    """What the rows depend on (not where or how fast they ran: threads and chunking change nothing)."""
+    prof = json.dumps(dataclasses.asdict(profile), sort_keys=True, default=str)
+    return {
+        "columns": list(columns),
+        "rows": len(plan),
+        "plan": plan.label,
+        "plan_sha256": plan.fingerprint(),
+        "model_sha256": hashlib.sha256(twin.xml.encode()).hexdigest(),
+        "profile": profile.as_dict(),
+        "profile_sha256": hashlib.sha256(prof.encode()).hexdigest(),
+        "windows": windows.as_dict(),
+        "integrator": _integration(twin, options),
+    }
+
+
+def _integration(twin: TwinModel, options: SimOptions) -> dict:
+    d = options.describe(twin)
+    out = {"name": d["name"], "timestep_s": d["timestep_s"], "gravity": d["gravity"]}
+    if options.check_step != "auto":
+        out["check_step"] = options.check_step
+    return out
+
+
+def check_plan(twin: TwinModel, plan: Plan) -> None:
+    """InputError unless the plan's design columns are the model's variables, with physical values."""
+    if plan.design_names != twin.variable_names:
+        raise InputError(f"the sweep's design columns ({', '.join(plan.design_names)}) are not the model's variables "
+                         f"({', '.join(twin.variable_names)})")
+    for j, name in enumerate(plan.design_names):
+        for value in np.unique(plan.designs[:, j]):
+            twin.check_design(twin.design.replace(**{name: float(value)}))
+
+
+_CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator", "loads")
+
+
+def _check_settings(files: SweepFiles, settings: dict) -> None:
+    try:
+        old = json.loads(files.meta.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"cannot read {str(files.meta)!r} ({e}); use --overwrite to start the sweep again") from None
+    differ = [k for k in _CHECKED if old.get(k) != json.loads(json.dumps(settings.get(k)))]
+    if differ:
+        what = ", ".join(k.replace("_sha256", "") for k in differ)
+        raise InputError(f"{str(files.out)!r} holds a sweep with a different {what}; use another --out, "
+                         f"or --overwrite to replace it")
+
+
+def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict[str, np.ndarray] | None, np.ndarray]:
+    """Rows already on disk (checked against the plan) and their positions in the plan."""
+    source = files.journal if files.journal.exists() else files.out if files.out.exists() else None
+    if source is None:
+        return None, np.zeros(0, np.int64)
+    if source == files.journal and _drop_partial_line(source):
+        print(f"twin sweep: {str(source)!r}: dropped an incomplete last line (an interrupted write)", file=sys.stderr)
+    if source.stat().st_size == 0:
+        return None, np.zeros(0, np.int64)
+    cols = read_results(source)
+    if list(cols) != list(want):
+        raise InputError(f"{str(source)!r} has columns {list(cols)}, not those of this sweep; use --overwrite")
+    idx = cols["index"]
+    pos = np.searchsorted(plan.index, idx)
+    ok = (pos < len(plan)) & (plan.index[np.minimum(pos, len(plan) - 1)] == idx) if len(plan) else pos < 0
+    if not np.all(ok):
+        raise InputError(f"{str(source)!r} has row index {int(idx[~ok][0])}, which this sweep does not have")
+    if len(np.unique(idx)) != len(idx):
+        raise InputError(f"{str(source)!r} holds a row index twice; it was not written by one twin sweep")
+    stored = np.column_stack([cols[f] for f in plan.design_names])
+    if not np.array_equal(stored, plan.designs[pos]):
+        raise InputError(f"{str(source)!r} holds other designs than this sweep at the same indices; use --overwrite")
+    for j, name in enumerate(plan.machine_names):
+        if not np.array_equal(cols[name], plan.machine_values[pos, j]):
+            raise InputError(f"{str(source)!r} holds other {name} values than this sweep; use --overwrite")
+    return cols, pos
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """Columns of every row of the plan, in index order; evaluated: rows computed by this call."""
+
+    columns: dict[str, np.ndarray]
+    evaluated: int
+    resumed: int
+    out: Path | None = None
+
+    def __len__(self) -> int:
+        return len(self.columns["index"])
+
+    def feasible(self) -> np.ndarray:
+        return (self.columns["status"] == "ok") & self.columns["stepping_ok"]
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a sweep; done rows are on disk (done of total)."""
+
+    def __init__(self, done: int, total: int, out: Path | None):
+        super().__init__(f"{done} of {total} designs done")
+        self.done, self.total, self.out = done, total, out
+
+
+def _dtype(column: str):
+    return object if column == "status" else bool if column == "stepping_ok" else np.int64 if column == "index" \
+        else float
+
+
+def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics],
+                    extra: Sequence[str], keys: Sequence[str] = METRIC_KEYS) -> None:
+    cols["index"].append(plan.index[rows])
+    for j, f in enumerate(plan.design_names):
+        cols[f].append(plan.designs[rows, j])
+    for j, n in enumerate(plan.machine_names):
+        cols[n].append(plan.machine_values[rows, j])
+    for k in (*keys, "status"):
+        cols[k].append(np.array([getattr(m, k) for m in metrics], dtype=_dtype(k)))
+    for k in extra:
+        cols[k].append(np.array([float(m.extra.get(k, math.nan)) for m in metrics]))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Backend | None = None,
+              profile: SpinProfile | None = None, windows: Windows | None = None, options: SimOptions | None = None,
+              progress: bool | Callable[[int], None] = False, overwrite: bool = False,
+              loads=None, aggregate: str = "worst") -> SweepResult:
+    """Evaluate every row of the plan on the backend (default: local), streaming rows to out.
+
+    out: a .csv (rows appended and fsynced per chunk) or .parquet (rows journalled to
+    OUT.partial.csv, converted when the sweep completes). An existing out of the same sweep is
+    resumed: its rows are kept and only missing indices run. overwrite: start again instead.
+    progress: True for a tqdm bar on stderr (rate, ETA), or a callable(n) after each chunk.
+    Ctrl-C / SIGTERM raise SweepInterrupted after the finished chunks are safely on disk.
+    loads: a twin.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
+    holds the aggregate (twin.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
+    """
+    backend = backend or LocalBackend()
+    profile = profile or SpinProfile()
+    windows = windows or Windows()
+    windows.check(profile)
+    options = options or SimOptions()
+    if plan.base_machine is None:
+        plan = dataclasses.replace(plan, base_machine=twin.machine)
+    plan.check_machines()
+    check_plan(twin, plan)
+    files = SweepFiles.for_output(out) if out is not None else None
+    if loads is not None:
+        from twin.evaluation import loads as loads_mod
+
+        loads.check(twin, plan.base_machine, profile, windows)
+        backend = loads_mod.LoadBackend(backend, loads, aggregate)
+        keys, extra = loads_mod.SWEEP_KEYS, loads_mod.sweep_extra_keys(loads)
+    else:
+        keys, extra = METRIC_KEYS, extra_metric_keys(twin, options)
+    names = result_columns(plan, extra, keys)
+    settings = _settings(twin, plan, names, profile, windows, options) if files else None
+    if settings is not None and loads is not None:
+        settings["loads"] = loads.as_dict() | {"aggregate": aggregate}
+    done_cols, done_pos = None, np.zeros(0, np.int64)
+    if files:
+        check_writable(files.out, "--out")
+        if overwrite:
+            for f in (files.journal, files.out, files.meta):
+                f.unlink(missing_ok=True)
+        if files.meta.exists():
+            _check_settings(files, settings)
+        elif files.journal.exists() or files.out.exists():
+            raise InputError(f"{str(files.out)!r} exists but was not started by twin sweep (no "
+                             f"{files.meta.name}); use another --out, or --overwrite to replace it")
+        done_cols, done_pos = _done_rows(files, plan, names)
+        if not files.meta.exists():
+            write_json(files.meta, settings)
+    todo = np.setdiff1d(np.arange(len(plan)), done_pos)
+    new_cols = {c: [] for c in names}
+    size = backend.chunk_size(len(todo), options)
+    in_flight: dict[int, np.ndarray] = {}
+
+    def chunks():
+        for n, s in enumerate(range(0, len(todo), size)):
+            rows = todo[s:s + size]
+            in_flight[n] = rows
+            yield plan.design_list(rows), plan.machine_list(rows), profile
+
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(plan), initial=len(done_pos), unit="design", desc="sweep", file=sys.stderr,
+                   dynamic_ncols=True, smoothing=0.05, mininterval=0.5)
+    done = len(done_pos)
+    journal = None
+    try:
+        with _sigterm_as_interrupt():
+            if files and len(todo):
+                fresh = not files.journal.exists() or files.journal.stat().st_size == 0
+                journal = files.journal.open("a", newline="")
+                if fresh:
+                    journal.write(",".join(names) + "\n")
+                    journal.flush()
+                    os.fsync(journal.fileno())
+            with contextlib.closing(backend.run_chunks(twin, chunks(), windows, options)) as results:
+                for n, metrics in results:
+                    rows = in_flight.pop(n)
+                    if journal is not None:
+                        journal.write(_lines(plan, rows, metrics, extra, keys))
+                        journal.flush()
+                        os.fsync(journal.fileno())
+                    _append_columns(new_cols, plan, rows, metrics, extra, keys)
+                    done += len(rows)
+                    if bar is not None:
+                        bar.update(len(rows))
+                    elif callable(progress):
+                        progress(len(rows))
+    except KeyboardInterrupt:
+        raise SweepInterrupted(done, len(plan), files.out if files else None) from None
+    finally:
+        if journal is not None:
+            journal.close()
+        if bar is not None:
+            bar.close()
+    columns = _merge(plan, done_cols, new_cols)
+    if files:
+        _finish(files, names, columns)
+    return SweepResult(columns, evaluated=len(todo), resumed=len(done_pos), out=files.out if files else None)
+
+
+def _merge(plan: Plan, old: dict[str, np.ndarray] | None, new: dict[str, list]) -> dict[str, np.ndarray]:
+    cols = {}
+    for c, parts in new.items():
+        arrays = ([old[c]] if old is not None else []) + parts
+        cols[c] = np.concatenate(arrays).astype(_dtype(c)) if arrays else np.zeros(0, _dtype(c))
+    order = np.argsort(cols["index"], kind="stable")
+    cols = {c: v[order] for c, v in cols.items()}
+    if not np.array_equal(cols["index"], plan.index):
+        raise RuntimeError("sweep rows do not cover the plan exactly")  # a bug, not a user mistake
+    return cols
+
+
+def _finish(files: SweepFiles, names: Sequence[str], columns: dict[str, np.ndarray]) -> None:
+    """Leave the output complete and in index order (Dask finishes chunks out of order)."""
+    if _is_parquet(files.out):
+        if files.journal.exists():
+            _write_parquet(files.out, columns)
+            files.journal.unlink()
+        return
+    on_disk = read_results(files.journal)["index"]
+    if not np.array_equal(on_disk, columns["index"]):
+        _write_csv_sorted(files.out, columns, names)
