@@ -13,7 +13,7 @@ from twin.sim import engine
 from twin.core.design import PRESETS
 from twin.core.metrics import Windows
 from twin.model.twin_model import MODELS, TwinModel, models_dir
-from twin.sim.simulation import _options_into
+from twin.sim.options import options_into
 
 SHORT = SpinProfile(duration_s=2.5)
 SHORT_WINDOWS = Windows(transient=(0.0, 1.5), steady=(1.5, 2.5))
@@ -74,15 +74,15 @@ def test_designs_written_into_the_compiled_model_equal_compiling_them(models, na
     for gravity in gravities(twin):
         options = SimOptions(gravity=gravity)
         for detail in ("full", "metrics"):
-            base = engine._base(twin, options, detail, twin.design, twin.machine)
+            base = engine.base_for(twin, options, detail, twin.design, twin.machine)
             assert base.fast, base.notes
             designs = across(twin) + ([twin.design.replace(fric=0.0)] if "fric" in twin.variable_names else [])
             pairs = [(d, m) for d in designs for m in machines_for(twin)]  # fric 0: no friction solver
             for rnd in range(2):  # fresh copies of the base, then the same models written over again
                 got = [base.design_model(d, m) for d, m in pairs[rnd:] + pairs[:rnd]]
                 for model, (d, m) in zip(got, pairs[rnd:] + pairs[:rnd]):
-                    want = twin._built(d, m, gravity, trim=base.trim)[1]
-                    _options_into(want)
+                    want = twin.build(d, m, gravity, trim=base.trim)[1]
+                    options_into(want)
                     assert engine.differences(model, want) == [], (gravity, detail, d, m)
                 base.release(got)
 
@@ -136,7 +136,7 @@ def test_the_default_worlds_hold_a_whole_chunk_and_match(twin_model):
     """The measured default (32 washers per model, two models for 64 designs) on the paper's model."""
     designs = [PRESETS["paper"]] + across(twin_model, 40, seed=2)
     assert engine.plan(twin_model).worlds == 32
-    base = engine._base(twin_model, SimOptions(), "metrics", twin_model.design, twin_model.machine)
+    base = engine.base_for(twin_model, SimOptions(), "metrics", twin_model.design, twin_model.machine)
     assert base.model.ngeom == 0 and base.model.nlight == 0  # they take no part in its runs: left out
     new = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS)
     old = evaluate(twin_model, designs, None, SHORT, SHORT_WINDOWS, OLD)
@@ -164,7 +164,7 @@ def test_a_diverging_design_spoils_only_itself(models, name):
 def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly(models):
     floor = engine.plan(models["washer2d_floor"])  # one world per model is the measured choice there
     assert floor.worlds == 1 and floor.kind == "contacts" and "measured" in " ".join(floor.notes)
-    assert engine._base(models["washer2d_floor"], SimOptions(), "metrics", models["washer2d_floor"].design,
+    assert engine.base_for(models["washer2d_floor"], SimOptions(), "metrics", models["washer2d_floor"].design,
                         models["washer2d_floor"].machine).model.ngeom == 9  # its feet and floor touch: kept
     xml = (models_dir() / "washer2d_floor.xml").read_text()
     xml = xml.replace('name="foot1" type="sphere" size="0.02" pos="0.27 0.27 0.02" contype="1" conaffinity="1"',
@@ -224,7 +224,21 @@ def test_springs_carrying_the_weight_still_batch(models, name):
     options = SimOptions(gravity=True, worlds=3)
     designs = across(twin, 4, seed=4)
     new = simulate(twin, designs, None, SHORT, options)
-    base = engine._base(twin, options, "full", twin.design, twin.machine)
+    base = engine.base_for(twin, options, "full", twin.design, twin.machine)
     assert base.carry and base.can_batch and base.notes == []
     for a, b in zip(new, simulate(twin, designs, None, SHORT, SimOptions(gravity=True, engine="models"))):
         compare(a, b, 0)
+
+
+def test_the_engines_bases_live_as_long_as_their_model(twin_model):
+    """The cache of compiled bases sits beside the engine, keyed weakly: a dropped model takes its bases."""
+    import gc
+    import weakref
+
+    twin = TwinModel(twin_model.xml, twin_model.where)
+    simulate(twin, profile=SHORT)
+    assert twin in engine.BASES and engine.BASES[twin]
+    gone = weakref.ref(twin)
+    del twin
+    gc.collect()
+    assert gone() is None

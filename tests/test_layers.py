@@ -1,9 +1,22 @@
-"""The package's layers: each module imports only from its own layer or those below it.
+"""The package's layers: each module imports only from its own layer or those below it, no two
+modules import each other (however indirectly), and no module reaches for another's private names.
 
 core (designs, machines, profiles, spaces, metrics; numpy only) → model (MJCF ⇄ TwinModel) →
 sim (runs → trajectories) → evaluation (runs → scored results, anywhere) → studies and
 measurement (what users ask of the twin) → recording → cli. Every import counts, the ones inside
-functions included: a function-local import is still a dependency, only a later one.
+functions and under TYPE_CHECKING included: a function-local import is still a dependency, only a
+later one.
+
+The cycle rule works on modules, not layers: an import of twin.a.b is an edge to the module
+twin.a.b (a package's __init__ when twin.a.b is a package). A package's __init__ importing its own
+parts (its re-exports) is the package depending on its parts; that alone is no cycle. Importing
+twin.a.b runs the __init__ of twin.a first, but that is not counted as an edge (else every part
+would depend on its package's re-exports of itself): a part that needs a sibling imports the
+sibling's module, never the package.
+
+Private names stay in their module: `from twin.x import _name`, or `mod._name` on an imported twin
+module, is refused (dunders excepted). A module whose own name starts with `_` is private to its
+package: its siblings may import it, nothing outside.
 """
 
 import ast
@@ -87,3 +100,146 @@ def test_the_checker_sees_function_local_and_upward_imports(tmp_path, monkeypatc
             test_imports_point_down(fake)
     finally:
         fake.unlink()
+
+
+# -- cycles and private names --------------------------------------------------------------------------------
+NAMES = {_module_name(p): p for p in MODULES}
+
+
+def _is_module(name: str) -> bool:
+    return name in NAMES
+
+
+def _graph() -> dict[str, set[str]]:
+    return {name: {mod for _, mod in _imports(path) if _is_module(mod) and mod != name}
+            for name, path in NAMES.items()}
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every strongly connected component of more than one module (Tarjan), each as a sorted list."""
+    index, low, on, stack, out = {}, {}, set(), [], []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _path_within(graph, comp: list[str]) -> str:
+    """One cycle through the component, for the message: a -> b -> ... -> a."""
+    start, members = comp[0], set(comp)
+    seen, path = {start}, [start]
+    node = start
+    while True:
+        nxt = sorted(w for w in graph[node] if w in members)
+        back = [w for w in nxt if w == start]
+        if back and len(path) > 1:
+            return " -> ".join(path + [start])
+        fresh = [w for w in nxt if w not in seen]
+        if not fresh:
+            return " <-> ".join(comp)
+        node = fresh[0]
+        seen.add(node)
+        path.append(node)
+
+
+def test_no_import_cycle():
+    graph = _graph()
+    found = [_path_within(graph, comp) for comp in _cycles(graph)]
+    assert not found, "import cycles between twin modules:\n" + "\n".join(found)
+
+
+def test_the_cycle_check_can_fail():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"pkg": {"pkg.part"}, "pkg.part": {"other"}, "other": set()}) == []
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _private_uses(path: Path) -> list[str]:
+    """Private names this module takes from other twin modules (imports, or attributes of an imported module)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    here = _module_name(path)
+    package = here if path.name == "__init__.py" else here.rpartition(".")[0]
+    aliases: dict[str, str] = {}  # local name -> twin module it is bound to
+    bad = []
+
+    def private_module(mod: str) -> bool:
+        parts = mod.split(".")
+        return any(_private(p) for p in parts) and mod.rpartition(".")[0] != package
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] != "twin":
+                    continue
+                if private_module(a.name):
+                    bad.append(f"line {node.lineno}: imports the private module {a.name}")
+                if a.asname:
+                    aliases[a.asname] = a.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] != "twin":
+                continue
+            if private_module(mod):
+                bad.append(f"line {node.lineno}: imports from the private module {mod}")
+            for a in node.names:
+                sub = f"{mod}.{a.name}"
+                if _is_module(sub):
+                    if private_module(sub):
+                        bad.append(f"line {node.lineno}: imports the private module {sub}")
+                    aliases[a.asname or a.name] = sub
+                elif _private(a.name) and mod != here:
+                    bad.append(f"line {node.lineno}: imports the private {a.name} from {mod}")
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                and _private(node.attr) and aliases[node.value.id] != here):
+            bad.append(f"line {node.lineno}: uses the private {aliases[node.value.id]}.{node.attr}")
+    return bad
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(SRC)))
+def test_no_private_name_crosses_modules(path):
+    bad = _private_uses(path)
+    assert not bad, "\n".join(bad)
+
+
+def test_the_private_check_sees_imports_and_attributes():
+    fake = SRC / "core" / "_private_probe_tmp.py"
+    assert not fake.exists()
+    fake.write_text("from twin.core.metrics import _peak\nfrom twin.core import metrics\n"
+                    "def f():\n    return metrics._peak\n")
+    try:
+        found = _private_uses(fake)
+    finally:
+        fake.unlink()
+    assert found == ["line 1: imports the private _peak from twin.core.metrics",
+                     "line 4: uses the private twin.core.metrics._peak"]

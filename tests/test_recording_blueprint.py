@@ -14,7 +14,7 @@ from twin.core.metrics import Windows
 from twin.core.profiles import SpinProfile
 from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
                             record_optimization, record_simulation)
-from twin.recording.files import _Rrd
+from twin.recording.files import RrdFile
 from twin.recording.scene import ELEVATION, FILL, FOV_Y, extent
 from twin.sim.simulation import simulate
 
@@ -95,7 +95,7 @@ def test_a_wrong_or_missing_timeline_is_caught(tmp_path):
                             rrb.TimeSeriesView(origin="/nothing", name="Empty"),
                             rrb.TextDocumentView(origin="/report", name="Report"))
     for timeline in (SIM_TIMELINE, GEN_TIMELINE):
-        with _Rrd(tmp_path / f"{timeline}.rrd", "recording", layout, timeline, "test") as rec:
+        with RrdFile(tmp_path / f"{timeline}.rrd", "recording", layout, timeline, "test") as rec:
             rec.send_columns("fitness", indexes=[rr.TimeColumn(GEN_TIMELINE, sequence=[0, 1, 2])],
                              columns=rr.Scalars.columns(scalars=[1.0, 2.0, 3.0]))
             rec.log("report", rr.TextDocument("static text"), static=True)

@@ -197,3 +197,27 @@ def test_the_models_own_options_run_and_export_writes_what_ran(tmp_path):
     assert ran.tendon_lengthspring[i][0] < 0.2042  # the springs carry the weight
     assert np.array_equal(m_on.tendon_lengthspring[i], ran.tendon_lengthspring[i])  # reloaded, the same run
     assert f"spring1 {float(ran.tendon_lengthspring[i][0])!r} m" in text  # and the file says what ran
+
+
+@pytest.mark.parametrize("engine", ["worlds", "models"])
+def test_the_step_check_reruns_on_the_runner_it_is_given(twin_model, engine):
+    """check_steps repeats the runs at half the step with the runner passed in, and judges by it."""
+    import dataclasses
+
+    from twin.sim import checks, rollout
+    from twin.sim.simulation import RUNNERS, simulate
+
+    profile = SpinProfile(duration_s=2.5)
+    options = SimOptions(engine=engine, check_step="always")
+    trajs = simulate(twin_model, profile=profile, options=dataclasses.replace(options, check_step="never"))
+    models = rollout.build_models(twin_model, [twin_model.design], [twin_model.machine], options)
+    calls = []
+
+    def runner(twin, designs, machines, profiles, opts):
+        calls.append(opts)
+        return RUNNERS[engine](twin, designs, machines, profiles, opts)
+
+    checks.check_steps(twin_model, trajs, models, [profile], options, runner)
+    assert [(c.timestep_s, c.check_step, c.engine) for c in calls] == [
+        (twin_model.options.timestep_s / 2, "never", engine)]
+    assert trajs[0].step_check["reason"] == "check_step always" and trajs[0].ok

@@ -116,9 +116,10 @@ class Metrics:
     diverged = failed
 
 
-def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
+def peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
     """Extreme (max for sign +1, min for -1) of y over the mask, refined by a parabola through the
-    three samples around it (a sampled sine's peak would otherwise sit up to a few % low)."""
+    three samples around it (a sampled sine's peak would otherwise sit up to a few % low). The one
+    home of this rule: the metrics, the measurement's signals and the step check all take peaks so."""
     idx = np.flatnonzero(mask)
     i = idx[np.argmax(sign * y[idx])]
     v = sign * y[i]
@@ -173,10 +174,10 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     ext = {}
     for name, y in (("x", traj.x), ("z", traj.z)):
         for wname, mask in (("tr", tr), ("st", st)):
-            ext[name, wname] = (_peak(t, y, mask, +1), _peak(t, y, mask, -1))
+            ext[name, wname] = (peak(t, y, mask, +1), peak(t, y, mask, -1))
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
-    radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
+    radial = peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
     extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))

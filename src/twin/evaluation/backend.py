@@ -33,7 +33,7 @@ from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
 from twin.model.twin_model import TwinModel
 from twin.core.profiles import SpinProfile
-from twin.sim.simulation import SimOptions, _broadcast
+from twin.sim.simulation import SimOptions, broadcast_pairs
 
 CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler fails after this long, never hangs
 WORKER_WAIT_S = 10.0  # a reachable scheduler must show a worker within this long
@@ -61,7 +61,7 @@ def _prepare(twin: TwinModel, designs, machines, profile, windows, options):
     options = options or SimOptions()
     designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else list(designs)
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else list(machines)
-    designs, machines = _broadcast(designs, machines)
+    designs, machines = broadcast_pairs(designs, machines)
     profile = _profiles(profile, len(designs))
     if designs:
         for p in dict.fromkeys([profile] if isinstance(profile, SpinProfile) else profile):

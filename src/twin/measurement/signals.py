@@ -43,7 +43,7 @@ import math
 import numpy as np
 from scipy import integrate, ndimage, signal
 
-from twin.core.metrics import METRIC_KEYS, _peak
+from twin.core.metrics import METRIC_KEYS, peak
 
 TABLE2_KEYS = METRIC_KEYS[:6]  # x_tr_max_mm, x_tr_min_mm, z_tr_max_mm, z_tr_min_mm, x_ss_amp_mm, z_ss_amp_mm
 BTYPES = ("lowpass", "highpass")
@@ -346,9 +346,9 @@ def table2_measures(t, x_m, z_m, transient: tuple[float, float], steady: tuple[f
         raise ValueError("transient and steady windows must each hold at least 3 samples")
     out = {}
     for name, y in (("x", np.asarray(x_m, float)), ("z", np.asarray(z_m, float))):
-        out[f"{name}_tr_max_mm"] = 1e3 * _peak(t, y, tr, +1)
-        out[f"{name}_tr_min_mm"] = 1e3 * _peak(t, y, tr, -1)
-        out[f"{name}_ss_amp_mm"] = 1e3 * (_peak(t, y, st, +1) - _peak(t, y, st, -1)) / 2
+        out[f"{name}_tr_max_mm"] = 1e3 * peak(t, y, tr, +1)
+        out[f"{name}_tr_min_mm"] = 1e3 * peak(t, y, tr, -1)
+        out[f"{name}_ss_amp_mm"] = 1e3 * (peak(t, y, st, +1) - peak(t, y, st, -1)) / 2
     return {k: out[k] for k in TABLE2_KEYS}
 
 

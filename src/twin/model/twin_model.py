@@ -50,7 +50,7 @@ def _one_line(msg) -> str:
     return " ".join(str(msg).split())
 
 
-def _spec_from(xml: str, where: str) -> mujoco.MjSpec:
+def spec_from(xml: str, where: str) -> mujoco.MjSpec:
     try:
         return mujoco.MjSpec.from_string(xml)
     except Exception as e:  # mujoco raises ValueError with the parser's message
@@ -128,7 +128,7 @@ class TwinModel:
     def __init__(self, xml: str, where: str = "<string>"):
         self.xml = xml
         self.where = where
-        spec = _spec_from(xml, where)
+        spec = spec_from(xml, where)
         contract = resolve(spec, where)
         add_sensors(spec, contract)
         try:
@@ -153,16 +153,10 @@ class TwinModel:
         self.options = ModelOptions(float(o.timestep), integrator_name(o.integrator),
                                     tuple(float(g) for g in o.gravity))
 
-    def __getstate__(self):
-        """Pickled without the engine's compiled bases (twin.sim.engine keeps them here; they rebuild)."""
-        state = dict(self.__dict__)
-        state.pop("_engine_bases", None)
-        return state
-
     def _check_rest_lengths(self, c: Contract) -> None:
         """In equilibrium mode twin sets the rest lengths: one written in the XML must mean the same
         (the drawn length, rounded), else it would be silently replaced."""
-        plain = _spec_from(self.xml, self.where)
+        plain = spec_from(self.xml, self.where)
         vectors = self.geometry.vectors()
         bad = []
         for e in c.elements:
@@ -205,7 +199,7 @@ class TwinModel:
 
     @property
     def name(self) -> str:
-        return _spec_from(self.xml, self.where).modelname
+        return spec_from(self.xml, self.where).modelname
 
     @property
     def variables(self) -> tuple[variables_mod.Variable, ...]:
@@ -217,7 +211,7 @@ class TwinModel:
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
-        spec = _spec_from(self.xml, self.where)
+        spec = spec_from(self.xml, self.where)
         add_sensors(spec, self.contract)
         return spec
 
@@ -313,7 +307,7 @@ class TwinModel:
         """Every value the design and machine set, checked (InputError for an impossible pair).
 
         The one source of what a design changes: build_spec writes these into a spec, twin.sim.engine
-        into a compiled model. Equilibrium-mode rest lengths under gravity come later (_carry_weight).
+        into a compiled model. Equilibrium-mode rest lengths under gravity come later (carry_weight).
         """
         self.check_design(design)
         g, c = self.geometry, self.contract
@@ -401,7 +395,7 @@ class TwinModel:
             n.data = value
         return spec
 
-    def _built(self, design: Design | None, machine: Machine | None, gravity: bool | None,
+    def build(self, design: Design | None, machine: Machine | None, gravity: bool | None,
                timestep_s: float | None = None, integrator: str | None = None, trim=None):
         """(spec, model) of a design and machine, checked; trim(spec), if given, edits the spec before it
         compiles (twin.sim.engine leaves out parts its runs do not need). The spec keeps the drawn lengths of
@@ -416,8 +410,8 @@ class TwinModel:
         except Exception as e:
             raise ModelError(f"{self.where}: cannot compile MJCF with this design: {_one_line(e)}") from None
         if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
-            self._carry_weight(model)
-        self._check_compiled(spec, model, machine)
+            self.carry_weight(model)
+        self.check_compiled(spec, model, machine)
         return spec, model
 
     def _ids(self, model: mujoco.MjModel):
@@ -427,7 +421,7 @@ class TwinModel:
         drum = int(model.jnt_bodyid[model.joint(c.drum_joint).id])
         return tub, group, model.body(c.unbalance).id, drum
 
-    def _carry_weight(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> None:
+    def carry_weight(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> None:
         """Shorten the springs so they hold the group's weight at the drawn pose (equilibrium mode)."""
         tub, group, ub, drum = self._ids(model)
         springs = [model.tendon(e.name).id for e in self.contract.elements
@@ -445,7 +439,7 @@ class TwinModel:
                                  f"(its rest length would be {rest:.4g} m)")
             model.tendon_lengthspring[i] = [rest, rest]
 
-    def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine,
+    def check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine,
                         data: mujoco.MjData | None = None) -> None:
         """The masses and unbalance that run must be the machine's, or a ModelError that says why not.
 
@@ -481,7 +475,7 @@ class TwinModel:
                 gravity: bool | None = None, timestep_s: float | None = None,
                 integrator: str | None = None) -> mujoco.MjModel:
         """The MjModel of a design and machine (None: the model's own), checked after compiling."""
-        return self._built(design, machine, gravity, timestep_s, integrator)[1]
+        return self.build(design, machine, gravity, timestep_s, integrator)[1]
 
     def rest_pose(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> np.ndarray | None:
         """qpos where the group rests in a compiled model, or None when the drawn pose already does
@@ -496,7 +490,7 @@ class TwinModel:
                    integrator: str | None = None) -> str:
         """MJCF text of the model as it runs with the design, machine and options; reloading it
         reproduces them exactly."""
-        spec, model = self._built(design, machine, gravity, timestep_s, integrator)
+        spec, model = self.build(design, machine, gravity, timestep_s, integrator)
         note = None
         if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
             ran = ", ".join(f"{e.name} {float(model.tendon_lengthspring[model.tendon(e.name).id][0])!r} m"

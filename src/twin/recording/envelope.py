@@ -8,9 +8,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.recording.files import GREY, _Rrd, check_path, open_viewer
-from twin.recording.optimization import _viridis
-from twin.recording.scene import _diverging
+from twin.recording.files import GREY, RrdFile, check_path, open_viewer
+from twin.recording.optimization import viridis_colors
+from twin.recording.scene import diverging_colors
 
 ENVELOPE_TIMELINE = "top_speed_rpm"
 
@@ -26,7 +26,7 @@ def record_envelope(path: str | Path, env, spawn: bool = False) -> Path:
     check = check_path(path, "recording")
     masses, rpms = np.asarray(env.masses_kg), np.asarray(env.rpms)
     labels = [f"{mu:g} kg" for mu in masses]
-    colors = [tuple(int(c) for c in row[:3]) for row in _viridis(np.linspace(1.0, 2.0, len(masses)), 1.0, 2.0)]
+    colors = [tuple(int(c) for c in row[:3]) for row in viridis_colors(np.linspace(1.0, 2.0, len(masses)), 1.0, 2.0)]
     tab = f"(timeline: {ENVELOPE_TIMELINE})"
     layout = rrb.Horizontal(
         rrb.Vertical(rrb.TimeSeriesView(origin="/envelope/margin", name=f"Stepping margin [N] vs rpm {tab}"),
@@ -35,7 +35,7 @@ def record_envelope(path: str | Path, env, spawn: bool = False) -> Path:
                      rrb.TextDocumentView(origin="/report", name="Safe speeds")))
     speed = [rr.TimeColumn(ENVELOPE_TIMELINE, sequence=np.round(rpms).astype(np.int64))]
     margin, excursion, safe = env.margin_N, env.excursion_mm, env.safe
-    with _Rrd(check, "recording", layout, ENVELOPE_TIMELINE, f"safe-speed envelope, {len(masses)} x {len(rpms)}") as rec:
+    with RrdFile(check, "recording", layout, ENVELOPE_TIMELINE, f"safe-speed envelope, {len(masses)} x {len(rpms)}") as rec:
         for entity, grid, extra in (("envelope/margin", margin, None),
                                     ("envelope/excursion_mm", excursion, env.clearance_mm)):
             names_ = labels + ([f"clearance {extra:g} mm"] if extra is not None else [])
@@ -45,7 +45,7 @@ def record_envelope(path: str | Path, env, spawn: bool = False) -> Path:
             rec.send_columns(entity, indexes=speed, columns=rr.Scalars.columns(scalars=values))
         cell = 16
         scale = float(np.nanmax(np.abs(margin))) or 1.0
-        rgba = _diverging(-margin[::-1], scale)  # holding (margin > 0) blue, stepping red
+        rgba = diverging_colors(-margin[::-1], scale)  # holding (margin > 0) blue, stepping red
         rgba[..., :3] = np.where(safe[::-1, :, None], rgba[..., :3], rgba[..., :3] * 0.45)
         image = np.repeat(np.repeat(rgba[..., :3], cell, axis=0), cell, axis=1).astype(np.uint8)
         rec.log("envelope/heatmap", rr.Image(image), static=True)

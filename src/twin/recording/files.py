@@ -40,7 +40,7 @@ class RecordingError(TwinError):
     """A recording that could not be written completely (the file is then not created)."""
 
 
-class _Rrd:
+class RrdFile:
     """One .rrd file being written: explicit stream, the blueprint (layout, and the time panel on
     `timeline`) stored, atomic rename on success."""
 
@@ -112,15 +112,15 @@ def timeline_tab(title: str, timeline: str) -> str:
     return f"{title} (timeline: {timeline})"
 
 
-def _duration(t: np.ndarray, timeline: str) -> rr.TimeColumn:
+def duration_column(t: np.ndarray, timeline: str) -> rr.TimeColumn:
     """Time column: seconds on the sim_time/time timelines, integers on the generation timeline."""
     if timeline == GEN_TIMELINE:
         return rr.TimeColumn(timeline, sequence=np.asarray(t, np.int64))
     return rr.TimeColumn(timeline, duration=np.asarray(t, float))
 
 
-def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors, timeline: str,
-            width: float = 1.5, points: bool = False) -> None:
+def log_series(rec, path: str, t, values, names_: Sequence[str] | str, colors, timeline: str,
+               width: float = 1.5, points: bool = False) -> None:
     """A whole time series (n,) or (n, k) in one send_columns call, with its styling logged
     statically; `points` marks every sample too (a series of one sample has no line to draw)."""
     values = np.asarray(values, float)
@@ -129,10 +129,10 @@ def _series(rec, path: str, t, values, names_: Sequence[str] | str, colors, time
     if points:
         rec.log(path, rr.SeriesPoints(names=labels, colors=colors, marker_sizes=[2.0 * width] * len(labels)),
                 static=True)
-    rec.send_columns(path, indexes=[_duration(t, timeline)], columns=rr.Scalars.columns(scalars=values))
+    rec.send_columns(path, indexes=[duration_column(t, timeline)], columns=rr.Scalars.columns(scalars=values))
 
 
-def _values(design, what: str = "design") -> dict[str, float]:
+def values_of(design, what: str = "design") -> dict[str, float]:
     """A design as {variable name: value}: a mapping, or anything with `as_dict()` (a `Design`)."""
     d = design.as_dict() if hasattr(design, "as_dict") else design
     if not isinstance(d, Mapping) or not d:
@@ -143,14 +143,14 @@ def _values(design, what: str = "design") -> dict[str, float]:
         raise InputError(f"{what} values must be numbers, got {dict(d)!r}") from None
 
 
-def _unit(name: str, units: Mapping[str, str] | None = None) -> str:
+def unit_of(name: str, units: Mapping[str, str] | None = None) -> str:
     """A variable's unit: from `units`, else twin.design.UNITS for the paper's names, else none."""
     return (units or {}).get(name, UNITS.get(name, ""))
 
 
-def _label(name: str, units: Mapping[str, str] | None = None) -> str:
+def label_of(name: str, units: Mapping[str, str] | None = None) -> str:
     """"name [unit]", or the bare name of a unitless variable."""
-    u = _unit(name, units)
+    u = unit_of(name, units)
     return f"{name} [{u}]" if u else name
 
 def _fmt(v) -> str:
@@ -163,7 +163,7 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _table(rows: Mapping[str, object], head=("name", "value")) -> str:
+def md_table(rows: Mapping[str, object], head=("name", "value")) -> str:
     lines = [f"| {head[0]} | {head[1]} |", "|---|---|"]
     lines += [f"| {k} | {_fmt(v)} |" for k, v in rows.items()]
     return "\n".join(lines)

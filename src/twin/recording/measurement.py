@@ -10,7 +10,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin.core.errors import InputError
-from twin.recording.files import MEAS_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
+from twin.recording.files import MEAS_TIMELINE, RrdFile, log_series, md_table, check_path, open_viewer
 
 
 def _vector(a, n: int | None, what: str, finite: bool = False) -> np.ndarray:
@@ -95,22 +95,22 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
     layout = rrb.Horizontal(rrb.Vertical(*acc_views, rrb.TextDocumentView(origin="/report", name="Report")),
                             rrb.Vertical(*est_views), column_shares=[1, 1])
     ref_colors = {"estimate": (220, 60, 40), "truth": (40, 40, 40), "twin": (40, 110, 220)}
-    with _Rrd(check, "recording", layout, tl, f"measurement, {n} samples") as rec:
+    with RrdFile(check, "recording", layout, tl, f"measurement, {n} samples") as rec:
         for j, ax in enumerate("xyz"):
-            _series(rec, f"acc/{ax}/raw", t, acc["acc_raw"][:, j], f"a{ax} raw", [(170, 170, 170)], tl, width=1.0)
-            _series(rec, f"acc/{ax}/filtered", t, acc["acc_filtered"][:, j], f"a{ax} filtered", [(220, 60, 40)], tl)
+            log_series(rec, f"acc/{ax}/raw", t, acc["acc_raw"][:, j], f"a{ax} raw", [(170, 170, 170)], tl, width=1.0)
+            log_series(rec, f"acc/{ax}/filtered", t, acc["acc_filtered"][:, j], f"a{ax} filtered", [(220, 60, 40)], tl)
         rows = {"samples": n, "duration [s]": float(t[-1] - t[0]),
                 "sample rate [Hz]": float((n - 1) / (t[-1] - t[0])),
                 "valid rpm estimates": int(np.isfinite(est["rpm"]).sum())}
         for q, scale, unit, base in (("x", 1e3, "mm", "displacement/x"), ("z", 1e3, "mm", "displacement/z"),
                                      ("rpm", 1.0, "rpm", "spin")):
-            _series(rec, f"{base}/estimate", t, est[q] * scale, f"{q} estimate [{unit}]", [ref_colors["estimate"]], tl)
+            log_series(rec, f"{base}/estimate", t, est[q] * scale, f"{q} estimate [{unit}]", [ref_colors["estimate"]], tl)
             for rname, ref in refs.items():
                 if ref is not None and q in ref:
-                    _series(rec, f"{base}/{rname}", ref["t"], ref[q] * scale, f"{q} {rname} [{unit}]",
+                    log_series(rec, f"{base}/{rname}", ref["t"], ref[q] * scale, f"{q} {rname} [{unit}]",
                             [ref_colors[rname]], tl, width=1.0)
                     rows[f"RMS {q} estimate - {rname} [{unit}]"] = _rms_against(t, est[q], ref["t"], ref[q]) * scale
-        report = ["# Measurement: estimate from the accelerometer", "", _table(rows), "",
+        report = ["# Measurement: estimate from the accelerometer", "", md_table(rows), "",
                   "Raw acceleration grey, filtered red; estimates red, truth black, twin prediction blue. "
                   "RMS errors use the reference interpolated onto the measurement times, where both are valid."]
         rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)

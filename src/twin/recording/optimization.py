@@ -16,9 +16,9 @@ import rerun.blueprint as rrb
 
 from twin.core.errors import InputError
 from twin.core.metrics import Metrics, Windows, compute_metrics
-from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _unit,
-                                  _values, check_path, open_viewer, timeline_tab)
-from twin.recording.simulation import _log_simulation, _simulation_views
+from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, label_of, RrdFile, log_series, md_table, unit_of,
+                                  values_of, check_path, open_viewer, timeline_tab)
+from twin.recording.simulation import log_simulation, simulation_views
 
 HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
 
@@ -33,7 +33,7 @@ DISPLAY = {"m": (1e3, "mm")}
 UNIT_BOUNDS = rrb.VisualBounds2D(x_range=[-0.05, 1.05], y_range=[-0.05, 1.05])
 
 
-def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def viridis_colors(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """RGBA per fitness: viridis over [lo, hi]; dead (<= 0) or non-finite members grey."""
     f = np.asarray(f, float)
     u = np.clip(np.nan_to_num((f - lo) / (hi - lo if hi > lo else 1.0)), 0.0, 1.0)
@@ -59,7 +59,7 @@ def _check_history(history, gene_names: Sequence[str] | None) -> tuple[list[dict
         missing = [k for k in HISTORY_KEYS if k not in h]
         if missing:
             raise InputError(f"optimisation history[{i}] lacks keys {', '.join(missing)}")
-        bd = _values(h["best_design"], f"optimisation history[{i}]['best_design']")
+        bd = values_of(h["best_design"], f"optimisation history[{i}]['best_design']")
         genes = genes if genes is not None else tuple(bd)
         if any(g not in bd for g in genes):
             raise InputError(f"optimisation history[{i}]['best_design'] needs keys {' '.join(genes)}")
@@ -74,7 +74,7 @@ def _unit_groups(genes: Sequence[str], units: Mapping[str, str] | None) -> dict[
     """Genes grouped by unit, in order of first appearance: one chart each."""
     groups: dict[str, list[str]] = {}
     for g in genes:
-        groups.setdefault(_unit(g, units), []).append(g)
+        groups.setdefault(unit_of(g, units), []).append(g)
     return groups
 
 
@@ -149,7 +149,7 @@ def _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi) 
     """Each generation's designs as points in normalised planes of design space, coloured by fitness."""
     allv = np.concatenate(designs)
     counts = [len(d) for d in designs]
-    colors = np.concatenate([_viridis(f, fit_lo, fit_hi) for f in fitness])
+    colors = np.concatenate([viridis_colors(f, fit_lo, fit_hi) for f in fitness])
     col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
     for pair in _planes(len(genes)):
         pair = list(pair)
@@ -254,8 +254,8 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         alive = allf[np.isfinite(allf) & (allf > 0)]
         fit_lo, fit_hi = (float(alive.min()), float(alive.max())) if alive.size else (0.0, 1.0)
         for pair in _planes(len(genes)):
-            title = " vs ".join(f"{genes[g]} {lo[g]:.4g}-{hi[g]:.4g}" + (f" {_unit(genes[g], units)}"
-                                                                         if _unit(genes[g], units) else "")
+            title = " vs ".join(f"{genes[g]} {lo[g]:.4g}-{hi[g]:.4g}" + (f" {unit_of(genes[g], units)}"
+                                                                         if unit_of(genes[g], units) else "")
                                 for g in pair)
             spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
                                              name=f"Population: {title}", visual_bounds=UNIT_BOUNDS))
@@ -274,11 +274,11 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     best_tab = timeline_tab("Best design", SIM_TIMELINE)
     if best_traj is not None:
         model = twin.compile(best_traj.design, best_traj.machine)
-        tabs.append(_simulation_views(model, "best/", name=best_tab))
+        tabs.append(simulation_views(model, "best/", name=best_tab))
 
-    with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
+    with RrdFile(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         def seq(path_, values, labels, colors):
-            _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
+            log_series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
 
         seq("fitness/best", best, "best fitness", [(220, 60, 40)])
         seq("fitness/mean", [h["mean_fitness"] for h in hist], "mean fitness", [(40, 110, 220)])
@@ -287,7 +287,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         seq("population/evaluations", [h["evaluations"] for h in hist], "evaluations (cumulative)", [GREY])
         for group in _unit_groups(genes, units).values():
             for i, g in enumerate(group):
-                scale, shown = DISPLAY.get(_unit(g, units), (1.0, _unit(g, units)))
+                scale, shown = DISPLAY.get(unit_of(g, units), (1.0, unit_of(g, units)))
                 seq(_gene_path(g), bd[:, genes.index(g)] * scale, f"{g} [{shown}]" if shown else g,
                     [GENE_COLORS[i % len(GENE_COLORS)]])
         if population is not None:
@@ -298,11 +298,11 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         title = (f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})" if n > 1 else
                  f"# Population of generation {gens[0]}" + (f": {len(designs[0])} designs" if population else ""))
         report = [title, "",
-                  _table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
+                  md_table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
                           "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
                           "evaluations": last["evaluations"]}), "",
                   "## Best design", "",
-                  _table({_label(k, units): v for k, v in last["best_design"].items()}), ""]
+                  md_table({label_of(k, units): v for k, v in last["best_design"].items()}), ""]
         if notes:
             report += ["Population planes are normalised to the range the population covered (larger is up): "
                        + "; ".join(notes) + f". Colour: viridis by fitness ({fit_lo:.4g} to {fit_hi:.4g}), "
@@ -311,7 +311,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
             # Its scene at rest on the generation timeline too: the tab does not look broken there.
-            _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),
+            log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),
                             units)
             report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
                        f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there "

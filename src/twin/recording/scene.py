@@ -12,14 +12,14 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin.core import names
-from twin.recording.files import BLUE, GREY, RED, _duration
+from twin.recording.files import BLUE, GREY, RED, duration_column
 
 FOV_Y = math.radians(55.0)  # the vertical field of view of rerun's 3D eye (re_view_spatial DEFAULT_FOV_Y)
 FILL = 0.8  # share of the view's height the machine's extent takes (or of its width, if wider than tall)
 ELEVATION = math.radians(12.0)  # the eye a little above the machine's centre, so the tops show
 
 
-def _diverging(v: np.ndarray, scale: float) -> np.ndarray:
+def diverging_colors(v: np.ndarray, scale: float) -> np.ndarray:
     """RGBA per value: blue (pushing, -scale) through grey (0) to red (pulling, +scale)."""
     s = np.clip(np.nan_to_num(v / scale), -1.0, 1.0)[..., None]
     grey, red, blue = (np.array(c[:3], float) for c in (GREY, RED, BLUE))
@@ -231,8 +231,8 @@ def eye(model: mujoco.MjModel) -> rrb.EyeControls3D:
     return rrb.EyeControls3D(position=position, look_target=centre, eye_up=[0.0, 0.0, 1.0])
 
 
-def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str,
-               rest_at: tuple[str, int] | None = None) -> list[str]:
+def log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str,
+              rest_at: tuple[str, int] | None = None) -> list[str]:
     """Static shapes from the MJCF, live body transforms and suspension lines on `timeline`;
     returns notes for the report. `rest_at` (a sequence timeline and a value) logs the run's
     first pose there too, so that a view on that timeline shows the machine in place, at rest."""
@@ -242,7 +242,7 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
     t = traj.t
 
     def send(path: str, columns) -> None:  # columns(rows): the component columns of those samples
-        rec.send_columns(path, indexes=[_duration(t, timeline)], columns=columns(slice(None)))
+        rec.send_columns(path, indexes=[duration_column(t, timeline)], columns=columns(slice(None)))
         if rest_at is not None:
             rec.send_columns(path, indexes=[rr.TimeColumn(rest_at[0], sequence=[rest_at[1]])],
                              columns=columns(slice(0, 1)))
@@ -295,7 +295,7 @@ def _log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline
         tension = traj.tension[:, j]
         width = float(model.tendon_width[model.tendon(e).id]) or 0.006
         rec.log(f"{world}/suspension/{e}", rr.LineStrips3D.from_fields(radii=[width], show_labels=False), static=True)
-        strips, colors = np.stack([a, b], axis=1), _diverging(tension, scale)
+        strips, colors = np.stack([a, b], axis=1), diverging_colors(tension, scale)
         labels = np.array([f"{e} {v:+.0f} N" for v in tension.tolist()])
         send(f"{world}/suspension/{e}", lambda s: rr.LineStrips3D.columns(
             strips=strips[s], colors=colors[s], labels=labels[s]).partition(np.ones(len(strips[s]), int)))

@@ -11,9 +11,9 @@ import rerun.blueprint as rrb
 
 from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
 from twin.core.profiles import RPM
-from twin.recording.files import (RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
+from twin.recording.files import (RED, SIM_TIMELINE, label_of, RrdFile, log_series, md_table, values_of, check_path,
                                   open_viewer)
-from twin.recording.scene import _log_scene, eye
+from twin.recording.scene import log_scene, eye
 
 
 def _window_level(t, y_mm, window, closed: bool) -> float:
@@ -28,7 +28,7 @@ def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
 
     def line(path, values, names_, color, width=1.5, times=t):
         colors = [color] * (len(names_) if isinstance(names_, list) else 1)
-        _series(rec, f"{prefix}plots/{path}", times, values, names_, colors, timeline, width)
+        log_series(rec, f"{prefix}plots/{path}", times, values, names_, colors, timeline, width)
 
     x_mm, z_mm = traj.x * 1e3, traj.z * 1e3
     radial_mm = np.hypot(traj.x, traj.z) * 1e3
@@ -66,12 +66,12 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else float("nan")
     out += [f"Model: `{getattr(twin, 'where', '?')}`, {len(traj.t)} samples every {dt * 1e3:.4g} ms "
             f"({float(traj.t[-1]):.4g} s).", ""]
-    out += ["## Design", "", _table({_label(k, units): v for k, v in _values(traj.design).items()}), ""]
-    out += ["## Machine", "", _table(traj.machine.as_dict()), ""]
-    out += ["## Spin profile", "", _table(traj.profile.as_dict()), ""]
-    out += ["## Windows", "", _table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
+    out += ["## Design", "", md_table({label_of(k, units): v for k, v in values_of(traj.design).items()}), ""]
+    out += ["## Machine", "", md_table(traj.machine.as_dict()), ""]
+    out += ["## Spin profile", "", md_table(traj.profile.as_dict()), ""]
+    out += ["## Windows", "", md_table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
                                       "steady [s]": f"{windows.steady[0]:g} to {windows.steady[1]:g}"}), ""]
-    out += ["## Metrics", "", _table({k: getattr(metrics, k) for k in METRIC_KEYS}, ("measure", "value")), ""]
+    out += ["## Metrics", "", md_table({k: getattr(metrics, k) for k in METRIC_KEYS}, ("measure", "value")), ""]
     if notes:
         out += ["3D scene: " + "; ".join(notes) + ".", ""]
     out += ["Colours of the springs and dampers: red pulls, blue pushes, grey is zero "
@@ -79,7 +79,7 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     return "\n".join(out)
 
 
-def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
+def simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
     """The layout of a run: the machine framed in 3D, report and tensions below it, plots right."""
     p = f"/{prefix}plots"
     left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
@@ -93,11 +93,11 @@ def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.
     return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
 
 
-def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
-                    rest_at: tuple[str, int] | None = None, units: Mapping[str, str] | None = None) -> None:
+def log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
+                   rest_at: tuple[str, int] | None = None, units: Mapping[str, str] | None = None) -> None:
     """Scene, plots, report and status of a run (`model`: twin's MJCF compiled for the run;
-    `rest_at`: see scene._log_scene; `units`: the design variables' units, see files._unit)."""
-    notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
+    `rest_at`: see scene.log_scene; `units`: the design variables' units, see files.unit_of)."""
+    notes = log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
     _log_plots(rec, traj, windows, prefix, timeline)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes, units),
                                                media_type=rr.MediaType.MARKDOWN), static=True)
@@ -133,11 +133,11 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     p = check_path(path, "recording")
     windows = windows or Windows()
     metrics = metrics if metrics is not None else compute_metrics(traj, windows)
-    values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
+    values = " ".join(f"{k}={v:g}" for k, v in list(values_of(traj.design).items())[:3])
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
-    with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
-        _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
+    with RrdFile(p, "recording", simulation_views(model), SIM_TIMELINE, label) as rec:
+        log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
     if spawn:
         open_viewer(p)
     return p

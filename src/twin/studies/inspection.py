@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 from twin.core.errors import ModelError
-from twin.model.twin_model import _spec_from, integrator_name, load_model, resolve_model_path
+from twin.model.twin_model import spec_from, integrator_name, load_model, resolve_model_path
 
 
 @dataclasses.dataclass
@@ -70,7 +70,7 @@ def inspect_model(path: str | Path | None) -> Report:
 
     c = twin.contract
     model = twin.compile()
-    plain = _spec_from(twin.xml, twin.where)
+    plain = spec_from(twin.xml, twin.where)
     in_xml = sorted(s.name for s in plain.sensors)
     added = sorted(s.name for s in twin.spec().sensors if s.name not in set(in_xml))
     tub, ub, cab = (model.body(n).id for n in (c.tub, c.unbalance, c.cabinet))

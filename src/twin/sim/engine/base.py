@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import functools
 import threading
+import weakref
 from collections.abc import Sequence
 
 import mujoco
@@ -15,9 +16,9 @@ from twin.core.design import Design
 from twin.core.errors import TwinError
 from twin.core.machine import Machine
 from twin.model.twin_model import Edits, TwinModel
-from twin.sim import simulation as sim
-from twin.sim.engine.trim import FULL, MAX_CONTACT_WORLDS, WORLDS, _can_touch, _geoms_idle, metric_sensors, trim
+from twin.sim.engine.trim import FULL, MAX_CONTACT_WORLDS, WORLDS, can_touch, geoms_idle, metric_sensors, trim
 from twin.sim.engine.worlds import ModelMismatch, Worlds
+from twin.sim.options import SimOptions, has_constraints, options_into
 
 
 _INERTIAL = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass", "dof_M0",
@@ -61,25 +62,26 @@ def _perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
 class Base:
     """One model under one set of run options: compiled through the spec path once, then written into."""
 
-    def __init__(self, twin: TwinModel, options: sim.SimOptions, detail: str, design: Design, machine: Machine):
-        self.twin, self.detail = twin, detail
+    def __init__(self, twin: TwinModel, options: SimOptions, detail: str, design: Design, machine: Machine):
+        # a proxy: the cache of bases (BASES) is keyed weakly by the model, so a base must not keep it alive
+        self.twin, self.detail = weakref.proxy(twin), detail
         self.run = dict(gravity=options.gravity, timestep_s=options.timestep_s, integrator=options.integrator)
         self.lock = threading.Lock()  # the scratch data serves one design at a time
         sensors = metric_sensors(twin) if detail == "metrics" else None
         self.trim = functools.partial(trim, sensors=sensors)
-        self.spec, self.model = twin._built(design, machine, trim=self.trim, **self.run)
-        if _geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
+        self.spec, self.model = twin.build(design, machine, trim=self.trim, **self.run)
+        if geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
             bare = functools.partial(trim, sensors=sensors, geoms=True)
-            spec, model = twin._built(design, machine, trim=bare, **self.run)
+            spec, model = twin.build(design, machine, trim=bare, **self.run)
             if all(np.array_equal(getattr(model, f), getattr(self.model, f)) for f in _INERTIAL):
                 self.trim, self.spec, self.model = bare, spec, model
-        self.flags = int(self.model.opt.disableflags)  # before simulation._options_into, which each design gets
-        sim._options_into(self.model)
+        self.flags = int(self.model.opt.disableflags)  # before options_into, which each design gets
+        options_into(self.model)
         self.data = mujoco.MjData(self.model)  # scratch: statics and checks of one design at a time
         self.notes: list[str] = []
         friction = any(t.attr == "frictionloss" for v in twin.contract.variables for t in v.targets)
-        self.kind = ("contacts" if _can_touch(self.model) else
-                     "constraints" if friction or sim._has_constraints(self.model) else "plain")
+        self.kind = ("contacts" if can_touch(self.model) else
+                     "constraints" if friction or has_constraints(self.model) else "plain")
         self.carry = twin.contract.rest_length == "equilibrium" and bool(np.any(self.model.opt.gravity))
         if self.carry:  # the worlds compile from this spec: it must hold the rest lengths that ran
             for e in twin.contract.elements:
@@ -146,8 +148,8 @@ class Base:
                                                           if self.twin.contract.cabinet_free else set())
         if not self.fast or any(e.body_mass[b] < mujoco.mjMINVAL for b in e.body_mass if b in moving):
             # what the compiler would refuse, it refuses with its own message
-            model = self.twin._built(design, machine, trim=self.trim, **self.run)[1]
-            sim._options_into(model)
+            model = self.twin.build(design, machine, trim=self.trim, **self.run)[1]
+            options_into(model)
             return model
         m = self._free.pop() if self._free else copy.copy(self.model)
         self._write(m, e)
@@ -160,10 +162,10 @@ class Base:
             for i in self.auto_length:
                 m.tendon_lengthspring[i] = self.data.ten_length[i]
         if self.carry:
-            self.twin._carry_weight(m, self.data)
-        self.twin._check_compiled(self.spec, m, machine, self.data)
+            self.twin.carry_weight(m, self.data)
+        self.twin.check_compiled(self.spec, m, machine, self.data)
         m.opt.disableflags = self.flags  # a design with friction keeps the solver the base may not need
-        sim._options_into(m)
+        options_into(m)
         return m
 
     def release(self, models: Sequence[mujoco.MjModel]) -> None:
@@ -175,12 +177,12 @@ class Base:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
         try:
             d, m = _perturbed(design, machine)
-            want = self.twin._built(d, m, trim=self.trim, **self.run)[1]
+            want = self.twin.build(d, m, trim=self.trim, **self.run)[1]
         except TwinError as e:
             self.notes.append(f"the compiled-model writer could not be checked ({e}); designs are compiled "
                               "from the MJCF")
             return False
-        sim._options_into(want)
+        options_into(want)
         try:
             diff = differences(self.design_model(d, m), want)
         except (KeyError, ValueError, TwinError) as e:
@@ -212,13 +214,13 @@ class Base:
         a, b = masks.pop()
         return a if a == b else None
 
-    def worlds_max(self, options: sim.SimOptions) -> int:
+    def worlds_max(self, options: SimOptions) -> int:
         if not self.can_batch:
             return 1
         n = options.worlds or WORLDS[self.kind]
         return min(n, MAX_CONTACT_WORLDS) if self.kind == "contacts" else n
 
-    def why_one(self, options: sim.SimOptions) -> list[str]:
+    def why_one(self, options: SimOptions) -> list[str]:
         """Why a model that could batch runs one washer per model (the measured choice), if it does."""
         if self.can_batch and self.worlds_max(options) == 1 and not options.worlds:
             return [f"{self.kind}: one world per model, the measured fastest (engine.WORLDS; SimOptions(worlds=N) "
@@ -237,10 +239,17 @@ class Base:
         return self._worlds[n]
 
 
-def _base(twin: TwinModel, options: sim.SimOptions, detail: str, design: Design, machine: Machine) -> Base:
-    """The model's base for these run options (built on first use, kept on the TwinModel)."""
-    cache = twin.__dict__.setdefault("_engine_bases", {})
+# The engine's compiled bases, per model and run options: they live as long as their TwinModel (a model
+# that is dropped takes its bases with it) and never travel with it (a pickled model rebuilds them).
+BASES: weakref.WeakKeyDictionary[TwinModel, dict[tuple, Base]] = weakref.WeakKeyDictionary()
+_BASES_LOCK = threading.Lock()
+
+
+def base_for(twin: TwinModel, options: SimOptions, detail: str, design: Design, machine: Machine) -> Base:
+    """The model's base for these run options (built on first use, kept in BASES while the model lives)."""
     key = (options.gravity, options.timestep_s, options.integrator, detail)
-    if key not in cache:
-        cache[key] = Base(twin, options, detail, design, machine)
-    return cache[key]
+    with _BASES_LOCK:
+        cache = BASES.setdefault(twin, {})
+        if key not in cache:
+            cache[key] = Base(twin, options, detail, design, machine)
+        return cache[key]

@@ -3,7 +3,7 @@ in one MjModel, and each chunk's rollout running while the chunk before it is po
 
 Why: one mj_step of a 3-DOF washer is mostly fixed cost, and compiling an MJCF per design takes
 about 2 ms. Per model and run options a base is compiled once through the spec path
-(TwinModel._built: the same checks and refusals), then each design's values (TwinModel.edits) are
+(TwinModel.build: the same checks and refusals), then each design's values (TwinModel.edits) are
 written into a copy of it (mj_setConst after), and copied from there into one world's slots of a
 model holding several washers (attached under name prefixes; they share nothing). The results are
 those of one compiled model per design (SimOptions(engine="models")): bit for bit where no constraint
@@ -39,10 +39,14 @@ from twin.core.design import Design
 from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
-from twin.sim import simulation as sim
-from twin.sim.engine.base import _base
-from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, _ROLLOUTS
+from twin.core.trajectory import Trajectory
+from twin.sim.checks import check_steps
+from twin.sim.engine.base import base_for
+from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, ROLLOUTS
 from twin.sim.engine.worlds import Worlds
+from twin.sim.options import SimOptions
+from twin.sim.rollout import rollout, rollout_designs, spin_control
+from twin.sim.trajectories import trajectories
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,10 +59,10 @@ class Plan:
     notes: tuple[str, ...] = ()
 
 
-def plan(twin: TwinModel, options: sim.SimOptions | None = None, detail: str = "metrics") -> Plan:
+def plan(twin: TwinModel, options: SimOptions | None = None, detail: str = "metrics") -> Plan:
     """What the engine does with this model and these options (it builds the base to find out)."""
-    options = options or sim.SimOptions()
-    base = _base(twin, options, detail, twin.design, twin.machine)
+    options = options or SimOptions()
+    base = base_for(twin, options, detail, twin.design, twin.machine)
     return Plan(base.worlds_max(options), "compiled" if base.fast else "spec", base.kind,
                 tuple(base.notes + base.why_one(options)))
 
@@ -77,10 +81,10 @@ class _Batch:
 class _Run:
     """One simulate/evaluate call: its base, time base and options; prepares, rolls and finishes chunks."""
 
-    def __init__(self, twin: TwinModel, options: sim.SimOptions, detail: str, nstep: int, dt: float,
+    def __init__(self, twin: TwinModel, options: SimOptions, detail: str, nstep: int, dt: float,
                  design: Design, machine: Machine):
         self.twin, self.options, self.detail = twin, options, detail
-        self.base = _base(twin, options, detail, design, machine)
+        self.base = base_for(twin, options, detail, design, machine)
         self.nstep, self.dt = nstep, dt
         self.t = np.arange(nstep) * dt
         self.t_mid = (np.arange(nstep) + 0.5) * dt
@@ -140,7 +144,7 @@ class _Run:
                 wm = worlds.load([models[i] for i in fill])
                 states.append(worlds.initial_state(wm, [poses[i] for i in fill]))
             for slot, i in enumerate(fill):
-                controls[b, :, spin[slot]] = sim.spin_control(models[i], ps[i], self.t_mid,
+                controls[b, :, spin[slot]] = spin_control(models[i], ps[i], self.t_mid,
                                                               self.twin.contract.spin_actuator,
                                                               self.twin.contract.drum_joint)
             wmodels.append(wm)
@@ -150,8 +154,8 @@ class _Run:
         state0 = np.array(states)
 
         def launch():
-            with _ROLLOUTS:
-                state, sens, warnings = sim._rollout(wmodels, state0, controls, threads, self.settle, out)
+            with ROLLOUTS:
+                state, sens, warnings = rollout(wmodels, state0, controls, threads, self.settle, out)
             return batches, state, sens, warnings
 
         return launch
@@ -159,8 +163,8 @@ class _Run:
     def _alone(self, index, models, ps, poses):
         """The designs each in its own model: the one-model-per-design rollout (MuJoCo's auto-reset on)."""
         mine = [models[i] for i in index]
-        with _ROLLOUTS:
-            state, sens, warnings = sim._rollout_chunk(mine, [ps[i] for i in index], self.options, self.nstep,
+        with ROLLOUTS:
+            state, sens, warnings = rollout_designs(mine, [ps[i] for i in index], self.options, self.nstep,
                                                        self.twin.contract, self.settle, [poses[i] for i in index])
         return [_Batch(index, mine)], state, sens, warnings
 
@@ -172,10 +176,10 @@ class _Run:
         lend.append(self.buffer(shape))
         return lend[-1]
 
-    def finish(self, ds, ms, ps, models, poses, rolled, lend: list | None = None) -> list[sim.Trajectory]:
+    def finish(self, ds, ms, ps, models, poses, rolled, lend: list | None = None) -> list[Trajectory]:
         """The chunk's trajectories in order: world batches split per design; a model in which a world
         blew up has its culprits run alone and its other designs run again. lend: see _array."""
-        out: list[sim.Trajectory | None] = [None] * len(ds)
+        out: list[Trajectory | None] = [None] * len(ds)
         todo = [rolled]
         while todo:
             batches, state, sens, warnings = todo.pop(0)
@@ -206,12 +210,12 @@ class _Run:
                 rest = [i for slot, i in enumerate(batch.index) if slot not in culprits]
                 if rest:
                     todo.append(self.roll(ps, models, poses, rest))
-        sim._check_steps(self.twin, out, models, ps, self.options)
+        check_steps(self.twin, out, models, ps, self.options, simulate)
         return out
 
     def _trajectories(self, ds, ms, ps, batch, poses, state, sens, warnings):
         index = batch.index
-        return sim._trajectories(self.twin, [ds[i] for i in index], [ms[i] for i in index], [ps[i] for i in index],
+        return trajectories(self.twin, [ds[i] for i in index], [ms[i] for i in index], [ps[i] for i in index],
                                  batch.models, [poses[i] for i in index], state, sens, warnings, self.t,
                                  self.commands, self.detail)
 
@@ -225,8 +229,8 @@ def chunks_of(designs, machines, profiles, size: int) -> Iterator[Chunk]:
         yield designs[start:start + size], machines[start:start + size], profiles[start:start + size]
 
 
-def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions, detail: str = "full",
-           reuse: bool = False) -> Iterator[list[sim.Trajectory]]:
+def stream(twin: TwinModel, chunks: Iterable[Chunk], options: SimOptions, detail: str = "full",
+           reuse: bool = False) -> Iterator[list[Trajectory]]:
     """Each chunk's trajectories, in order. A chunk is (designs, machines, profiles) of one length
     (simulation.broadcast_runs), at most options.chunk designs; chunks are taken as needed, so a
     sweep of any size stays in bounded memory (IN_FLIGHT chunks at a time).
@@ -297,10 +301,11 @@ def stream(twin: TwinModel, chunks: Iterable[Chunk], options: sim.SimOptions, de
                 future.cancel()
 
 
-def simulate(twin: TwinModel, designs, machines, profiles, options: sim.SimOptions,
-             progress: Callable[[int], None] | None = None) -> list[sim.Trajectory]:
-    """simulation.simulate on this engine (inputs already broadcast): every trajectory, complete."""
-    out: list[sim.Trajectory] = []
+def simulate(twin: TwinModel, designs, machines, profiles, options: SimOptions,
+             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
+    """The engine as a runner: every run (inputs already broadcast to one length), each trajectory
+    complete; runs outside the step envelope are checked at half the step on this engine."""
+    out: list[Trajectory] = []
     for trajs in stream(twin, chunks_of(designs, machines, profiles, options.chunk), options, "full"):
         out += trajs
         if progress:

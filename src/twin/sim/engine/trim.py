@@ -23,13 +23,13 @@ MAX_CONTACT_WORLDS = 31  # each world's colliding geoms get a contype/conaffinit
 HUGE_STATE = 1e8  # a world with |qpos| or |qvel| beyond this has blown up, whatever else it shows
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 IN_FLIGHT = 2  # chunks prepared or rolling out while one is post-processed
-_ROLLOUTS = threading.Lock()  # one rollout at a time: MuJoCo's warning handler is process-wide
-_AT_DOF = re.compile(r"at DOF (\d+)")
+ROLLOUTS = threading.Lock()  # one rollout at a time: MuJoCo's warning handler is process-wide
+AT_DOF = re.compile(r"at DOF (\d+)")
 
 
 def metric_sensors(twin: TwinModel) -> set[str]:
     """The sensors some metric reads: tub position, drum speed and angle, the group's centre-of-mass
-    accelerations (the cabinet force), and the 3D and floor series (simulation._extra_series)."""
+    accelerations (the cabinet force), and the 3D and floor series (twin.sim.trajectories.extra_series)."""
     keep = {names.SENSOR_TUB_POS, names.SENSOR_DRUM_SPEED, names.SENSOR_DRUM_ANGLE, names.SENSOR_TUB_QUAT,
             names.SENSOR_CABINET_POS, "tub_front_pos", "tub_rear_pos"}
     keep |= {com_sensor(b) for b in twin.contract.group_bodies}
@@ -53,16 +53,16 @@ _GEOM_SENSORS = {int(getattr(mujoco.mjtSensor, f"mjSENS_{n}")) for n in
                  if hasattr(mujoco.mjtSensor, f"mjSENS_{n}")}
 
 
-def _geoms_idle(model: mujoco.MjModel) -> bool:
+def geoms_idle(model: mujoco.MjModel) -> bool:
     """Whether the geoms take no part in a run: nothing can touch, no fluid, no sensor or tendon
     reads them (their masses were folded into the bodies' when it compiled; base_trim checks that)."""
     geom = int(mujoco.mjtObj.mjOBJ_GEOM)
     wraps = {int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER)}
-    return not (_can_touch(model) or model.opt.density or model.opt.viscosity or np.any(model.opt.wind)
+    return not (can_touch(model) or model.opt.density or model.opt.viscosity or np.any(model.opt.wind)
                 or np.any(model.sensor_objtype == geom) or np.any(model.sensor_reftype == geom)
                 or any(int(t) in _GEOM_SENSORS for t in model.sensor_type)
                 or any(int(w) in wraps for w in model.wrap_type) or model.nflex)
 
 
-def _can_touch(model: mujoco.MjModel) -> bool:
+def can_touch(model: mujoco.MjModel) -> bool:
     return bool(np.any((model.geom_contype[:, None] & model.geom_conaffinity[None, :]) != 0)) or model.npair > 0

@@ -3,21 +3,27 @@ design's compiled values into its world's slots."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import copy
 import threading
 from collections import defaultdict
 from collections.abc import Sequence
+from typing import Protocol
 
 import mujoco
 import numpy as np
 
-from twin.sim import simulation as sim
-from twin.sim.engine.trim import FULL, _AT_DOF
+from twin.sim.engine.trim import AT_DOF, FULL
+from twin.sim.options import options_into
 
-if TYPE_CHECKING:
-    from twin.sim.engine.base import Base
+
+class Source(Protocol):
+    """What the worlds take from a base (twin.sim.engine.base.Base): its spec and compiled model,
+    its kind (plain, constraints, contacts) and the disable flags its designs run with."""
+
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    kind: str
+    flags: int
 
 
 def _copy_settings(src, dst) -> None:
@@ -33,7 +39,7 @@ def _copy_settings(src, dst) -> None:
 class Worlds:
     """n washers of a base in one MjModel (prefixes w0_, w1_, ...), and where each world's parts are."""
 
-    def __init__(self, base: Base, n: int):
+    def __init__(self, base: Source, n: int):
         parent = mujoco.MjSpec()
         _copy_settings(base.spec.compiler, parent.compiler)
         _copy_settings(base.spec.option, parent.option)
@@ -123,7 +129,7 @@ class Worlds:
         """The base's options (the solver skipped where nothing can make a constraint), and MuJoCo's
         auto-reset off: a world that blows up stops its model instead of resetting its neighbours."""
         m.opt.disableflags = self.base.flags
-        sim._options_into(m)
+        options_into(m)
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
 
     def initial_state(self, model: mujoco.MjModel, poses) -> np.ndarray:
@@ -155,7 +161,7 @@ class Worlds:
         """The worlds (of the first n) whose DOFs MuJoCo's instability warnings name."""
         out = set()
         for text in warnings:
-            hit = _AT_DOF.search(text)
+            hit = AT_DOF.search(text)
             if hit:
                 worlds = np.flatnonzero((self.dof == int(hit.group(1))).any(axis=1))
                 out |= {int(w) for w in worlds if w < n}

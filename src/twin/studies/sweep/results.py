@@ -47,8 +47,8 @@ def _cell(v) -> str:
     return repr(float(v))  # shortest text that reads back to the same double
 
 
-def _lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str],
-           keys: Sequence[str] = METRIC_KEYS) -> str:
+def csv_lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str],
+              keys: Sequence[str] = METRIC_KEYS) -> str:
     out = []
     for r, m in zip(rows, metrics):
         cells = [str(int(plan.index[r]))] + [repr(float(v)) for v in plan.designs[r]]
@@ -101,14 +101,14 @@ def read_results(path: str | Path) -> dict[str, np.ndarray]:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"results file {str(p)!r} not found")
-    if _is_parquet(p):
+    if is_parquet(p):
         import pyarrow.parquet as pq
 
         return _columns(pq.read_table(p))
     return _read_csv(p)
 
 
-def _write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:
+def write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:
     import io
 
     import pyarrow as pa
@@ -120,7 +120,7 @@ def _write_parquet(path: Path, columns: dict[str, np.ndarray]) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _write_csv_sorted(path: Path, columns: dict[str, np.ndarray], names: Sequence[str]) -> None:
+def write_csv_sorted(path: Path, columns: dict[str, np.ndarray], names: Sequence[str]) -> None:
     lines = [",".join(names)]
     cols = [columns[n] for n in names]
     for i in range(len(cols[0])):
@@ -128,11 +128,11 @@ def _write_csv_sorted(path: Path, columns: dict[str, np.ndarray], names: Sequenc
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 
-def _is_parquet(p: Path) -> bool:
+def is_parquet(p: Path) -> bool:
     return p.suffix.lower() in (".parquet", ".pq")
 
 
-def _drop_partial_line(path: Path) -> bool:
+def drop_partial_line(path: Path) -> bool:
     """Cut an incomplete last line (a write the process did not finish); True if one was cut."""
     size = path.stat().st_size
     if size == 0:
@@ -170,7 +170,7 @@ class SweepFiles:
     @classmethod
     def for_output(cls, out: str | Path) -> "SweepFiles":
         p = Path(out)
-        journal = p.with_name(p.name + ".partial.csv") if _is_parquet(p) else p
+        journal = p.with_name(p.name + ".partial.csv") if is_parquet(p) else p
         return cls(p, journal, p.with_name(p.name + ".sweep.json"))
 
 

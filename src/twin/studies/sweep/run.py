@@ -32,8 +32,8 @@ from twin.evaluation.backend import Backend, LocalBackend
 from twin.model.twin_model import TwinModel
 from twin.sim.simulation import SimOptions
 from twin.studies.sweep.plan import Plan
-from twin.studies.sweep.results import (SweepFiles, _drop_partial_line, _is_parquet, _lines, _write_csv_sorted,
-    _write_parquet, extra_metric_keys, read_results, result_columns)
+from twin.studies.sweep.results import (SweepFiles, drop_partial_line, is_parquet, csv_lines, write_csv_sorted,
+    write_parquet, extra_metric_keys, read_results, result_columns)
 
 
 def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: SpinProfile, windows: Windows,
@@ -91,7 +91,7 @@ def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict
     source = files.journal if files.journal.exists() else files.out if files.out.exists() else None
     if source is None:
         return None, np.zeros(0, np.int64)
-    if source == files.journal and _drop_partial_line(source):
+    if source == files.journal and drop_partial_line(source):
         print(f"twin sweep: {str(source)!r}: dropped an incomplete last line (an interrupted write)", file=sys.stderr)
     if source.stat().st_size == 0:
         return None, np.zeros(0, np.int64)
@@ -254,7 +254,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
                 for n, metrics in results:
                     rows = in_flight.pop(n)
                     if journal is not None:
-                        journal.write(_lines(plan, rows, metrics, extra, keys))
+                        journal.write(csv_lines(plan, rows, metrics, extra, keys))
                         journal.flush()
                         os.fsync(journal.fileno())
                     _append_columns(new_cols, plan, rows, metrics, extra, keys)
@@ -290,11 +290,11 @@ def _merge(plan: Plan, old: dict[str, np.ndarray] | None, new: dict[str, list]) 
 
 def _finish(files: SweepFiles, names: Sequence[str], columns: dict[str, np.ndarray]) -> None:
     """Leave the output complete and in index order (Dask finishes chunks out of order)."""
-    if _is_parquet(files.out):
+    if is_parquet(files.out):
         if files.journal.exists():
-            _write_parquet(files.out, columns)
+            write_parquet(files.out, columns)
             files.journal.unlink()
         return
     on_disk = read_results(files.journal)["index"]
     if not np.array_equal(on_disk, columns["index"]):
-        _write_csv_sorted(files.out, columns, names)
+        write_csv_sorted(files.out, columns, names)

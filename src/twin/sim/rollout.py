@@ -1,0 +1,94 @@
+"""Rolling compiled models out: the spin servo's command, one mujoco.rollout over many models on
+many threads (after a settle for a cabinet on feet), and the models of designs compiled one each."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from twin.core import names
+from twin.core.design import Design
+from twin.core.errors import InputError
+from twin.core.machine import Machine
+from twin.core.profiles import SpinProfile
+from twin.model.twin_model import TwinModel
+from twin.sim.options import SimOptions, options_into
+
+SETTLE_S = 1.0  # a cabinet on feet rests this long (drum still) before t = 0
+
+
+def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray,
+                 actuator: str = names.SPIN_ACTUATOR, joint: str = names.DRUM_JOINT) -> np.ndarray:
+    """Velocity-servo command with inertia feed-forward, so the drum follows the profile closely.
+
+    A velocity actuator of gear g gives the drum a torque g kv (u - g w); with
+    u = g w_cmd + I w_cmd' / (g kv) the servo supplies the torque the drum's spin inertia I needs
+    and only corrects the small remainder.
+    """
+    a = model.actuator(actuator)
+    kv, gear = float(a.gainprm[0]), float(a.gear[0])
+    if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
+        raise InputError(f"actuator {actuator!r} must be a velocity servo (kv > 0)")
+    dof = model.jnt_dofadr[model.joint(joint).id]
+    inertia = float(model.dof_M0[dof])
+    return gear * profile.omega(t_mid) + inertia * profile.domega(t_mid) / (gear * kv)
+
+
+
+def build_models(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine],
+                 options: SimOptions) -> list[mujoco.MjModel]:
+    models = []
+    for d, m in zip(designs, machines):
+        mm = twin.compile(d, m, gravity=options.gravity, timestep_s=options.timestep_s,
+                          integrator=options.integrator)
+        options_into(mm)
+        models.append(mm)
+    return models
+
+
+
+def rollout_designs(models, profiles: Sequence[SpinProfile], options: SimOptions, nstep: int, contract,
+                    settle: bool, poses):
+    """Each model (one design each) from its rest pose through its own profile: rollout's result."""
+    m0 = models[0]
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty((len(models), mujoco.mj_stateSize(m0, full)))
+    for i, m in enumerate(models):
+        d = mujoco.MjData(m)
+        if poses[i] is not None:
+            d.qpos[:] = poses[i]
+        mujoco.mj_getState(m, d, state0[i], full)
+    dt = float(m0.opt.timestep)
+    t_mid = (np.arange(nstep) + 0.5) * dt
+    spin_index = m0.actuator(contract.spin_actuator).id
+    control = np.zeros((len(models), nstep, m0.nu))
+    for i, m in enumerate(models):
+        control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
+                                                 contract.drum_joint)
+    return rollout(models, state0, control, options.threads(), settle)
+
+
+def rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, settle: bool, out=(None, None)):
+    """One mujoco.rollout over the models on nthread threads (after a settle with the drum still,
+    if asked); (state, sensordata, MuJoCo's warnings). out: arrays to write state and sensordata
+    into (None: new ones)."""
+    m0 = models[0]
+    dt = float(m0.opt.timestep)
+    datas = [mujoco.MjData(m0) for _ in range(min(nthread, len(models)))]
+    warnings: list[str] = []
+    mujoco.set_mju_user_warning(warnings.append)
+    try:
+        with mj_rollout.Rollout(nthread=len(datas) if len(datas) > 1 else 0) as r:
+            if settle:  # let the feet find the floor with the drum still, then start the clock
+                nsettle = int(round(SETTLE_S / dt))
+                settled, _ = r.rollout(models, datas, state0, np.zeros((len(models), nsettle, m0.nu)))
+                state0 = settled[:, -1].copy()
+                state0[:, 0] = 0.0  # time
+            state, sens = r.rollout(models, datas, state0, control, state=out[0], sensordata=out[1])
+    finally:
+        mujoco.set_mju_user_warning(None)
+    return state, sens, warnings
+
