@@ -185,7 +185,7 @@ def test_the_same_seed_gives_the_same_result_on_local_and_dask_backends():
                                                                             method="de")]
     local = [optimize(twin, space, s, **kw) for s in settings]
     with DaskBackend(workers=2) as backend:
-        dask = [optimize(twin, space, s, backend=backend, **kw) for s in settings]
+        dask = [optimize(twin, space, s, evaluator=backend, **kw) for s in settings]
     for a, b in zip(local, dask):
         assert [g.as_dict() for g in a.history] == [g.as_dict() for g in b.history]
         assert a.best_design == b.best_design and a.best_metrics == b.best_metrics

@@ -95,7 +95,8 @@ def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused
 
 # -- load sets ---------------------------------------------------------------------------------------------------
 from twin.evaluation import loads as loads_mod  # noqa: E402
-from twin.evaluation.loads import Evaluator, evaluate_loads  # noqa: E402
+from twin.evaluation.designs import DesignEvaluator as Evaluator  # noqa: E402
+from twin.evaluation.loads import evaluate_loads  # noqa: E402
 
 SHORT = SpinProfile(rpm=900, tau_s=0.6, duration_s=6.0)  # steady by 4 s: short runs for the tests
 WINDOWS = Windows(transient=(0.0, 3.0), steady=(4.0, 6.0))

@@ -319,3 +319,46 @@ def test_sweep_of_a_3d_model_writes_its_extra_measures(tmp_path):
     ref = evaluate(twin3, plan.design_list(slice(None)), twin3.machine, PROFILE, WINDOWS)
     for k in extra:
         assert np.array_equal(rows[k], [m.extra[k] for m in ref]) and np.array_equal(res.columns[k], rows[k])
+
+
+# -- profile genes and load sets, through any evaluator ---------------------------------------------------
+def test_a_sweep_sweeps_profile_genes(twin_model):
+    """Design columns ending in profile.* shape each row's drive; a drive still ramping over the steady
+    window is dead (profile_not_steady), the others are the rows evaluate gives for those drives."""
+    from twin.core import profile_space
+    from twin.evaluation.genes import NOT_STEADY, unsteady
+
+    base = twin_model.design
+    space = space_mod.DesignSpace((space_mod.Gene("k", 4000.0, 6000.0, (4000.0, 6000.0)),), base, "two")
+    taus = (0.3, 3.0)
+    assert unsteady(PROFILE.replace(tau_s=taus[0]), WINDOWS) is None
+    assert unsteady(PROFILE.replace(tau_s=taus[1]), WINDOWS) is not None
+    space = profile_space.extend(space, (space_mod.Gene("profile.tau_s", taus[0], taus[1], taus),), PROFILE)
+    plan = sw.grid_plan(space, base_machine=twin_model.machine)
+    assert plan.design_names[-1] == "profile.tau_s" and len(plan) == 4
+    res = run(twin_model, plan, None)
+    for i, row in enumerate(plan.designs):
+        k, tau = row[plan.design_names.index("k")], row[-1]
+        if tau == taus[1]:
+            assert res.columns["status"][i] == NOT_STEADY and np.isnan(res.columns["f3"][i])
+            continue
+        want = evaluate(twin_model, [base.replace(k=k)], None, PROFILE.replace(tau_s=tau), WINDOWS)[0]
+        assert res.columns["status"][i] == "ok" and res.columns["f3"][i] == want.f3
+        assert res.columns["x_tr_max_mm"][i] == want.x_tr_max_mm
+
+
+def test_a_sweep_runs_a_load_set_through_any_evaluator(twin_model):
+    """A load-set sweep's rows are evaluate_loads' results, here and through a wrapped evaluator."""
+    from twin.evaluation import loads as loads_mod
+
+    ls = loads_mod.from_dict({"case": [{"name": "nominal"}, {"name": "heavy", "unbalance_mass_kg": 1.0}]})
+    designs = [twin_model.design.replace(k=k) for k in (4000.0, 5000.0, 6000.0)]
+    plan = sw.Plan(np.arange(3), np.array([d.as_tuple() for d in designs]), base_machine=twin_model.machine,
+                   design_names=twin_model.variable_names)
+    fast = PROFILE.replace(tau_s=0.3)  # steady over the steady window, as a load set needs
+    want = loads_mod.evaluate_loads(twin_model, plan.design_list(slice(None)), ls, twin_model.machine, fast, WINDOWS)
+    for backend in (None, Interrupting(LocalBackend(), after=99)):
+        res = sw.run_sweep(twin_model, plan, None, profile=fast, windows=WINDOWS, loads=ls, backend=backend)
+        assert list(res.columns["f3"]) == [r.f3 for r in want]
+        assert list(res.columns["f3@heavy"]) == [r.case("heavy").f3 for r in want]
+        assert list(res.columns["stepping_ok"]) == [r.stepping_ok for r in want]

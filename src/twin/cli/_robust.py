@@ -1,7 +1,7 @@
 """twin optimize's robust-design options: --loads / --aggregate and --profile-genes (twin.evaluation.loads, twin.core.profile_space).
 
 Kept apart from cli/optimize.py so the GA's own options there stay small: this module turns the
-options into the evaluator the GA calls (twin.loads.Evaluator) and into what is written after it.
+options into the evaluator the GA calls (twin.evaluation.designs.DesignEvaluator) and into what is written after it.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 def setup(args, twin, space, machine, profile, windows, options, backend):
     """(the space with any profile genes, the evaluator or None, the load set or None, its aggregate)."""
-    from twin.evaluation.loads import Evaluator
+    from twin.evaluation.designs import DesignEvaluator
 
     loads, how = common.load_set(args, twin, machine, profile, windows)
     if loads is not None and args.objectives:
@@ -44,12 +44,13 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
         raise InputError("--space fixed leaves nothing to search: give --profile-genes")
     if loads is None and not args.profile_genes:
         return space, None, None, None
-    return space, Evaluator(twin, machine, profile, windows, options, backend, loads, how or "worst"), loads, how
+    return space, DesignEvaluator(twin, machine, profile, windows, options, backend, loads, how or "worst"), loads, how
 
 
 def resume_evaluator(args, state: dict, twin, backend):
     """The evaluator a checkpoint needs (None: the plain one), after checking the options match it."""
-    from twin.evaluation.loads import Evaluator, LoadResult
+    from twin.evaluation.designs import DesignEvaluator
+    from twin.evaluation.loads import LoadResult
 
     cached = list(state["cache"].values())
     made_with = next((m for m in cached if isinstance(m, LoadResult)), None)
@@ -68,7 +69,7 @@ def resume_evaluator(args, state: dict, twin, backend):
         raise InputError("the checkpoint was made without --loads; resume it without --loads")
     if loads is None and not has_genes:
         return None
-    return Evaluator(twin, state["machine"], state["profile"], state["windows"], state["options"], backend, loads,
+    return DesignEvaluator(twin, state["machine"], state["profile"], state["windows"], state["options"], backend, loads,
                      how or "worst")
 
 

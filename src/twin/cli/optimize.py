@@ -270,7 +270,7 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
     bar, update = _progress_bar(total, label, args.quiet)
     try:
         result = optimize(twin, space, settings, machine, profile, windows, options, checkpoint=args.checkpoint,
-                          resume=args.resume, progress=update, evaluator=evaluator, backend=backend)
+                          resume=args.resume, progress=update, evaluator=evaluator or backend)
     except Interrupted as stop:
         if bar:
             bar.close()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -13,6 +13,21 @@ from twin.core.profiles import RPM
 
 if TYPE_CHECKING:
     from twin.core.trajectory import Trajectory
+
+
+@runtime_checkable
+class Scored(Protocol):
+    """What a study reads of one design's result, whatever scored it: Metrics (one run) or a load
+    set's result (twin.evaluation.loads.LoadResult, many runs aggregated)."""
+
+    status: str
+
+    @property
+    def feasible(self) -> bool: ...
+
+    def fitness(self, name: str) -> float: ...
+
+    def as_dict(self) -> dict: ...
 
 GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
 
@@ -99,10 +114,15 @@ class Metrics:
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
 
+    @property
+    def feasible(self) -> bool:
+        """The run finished cleanly (status ok) and the machine does not step."""
+        return self.status == "ok" and bool(self.stepping_ok)
+
     def fitness(self, name: str) -> float:
         """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it,
         and for a run without measurable motion (its f is NaN)."""
-        if self.status != "ok" or not self.stepping_ok:
+        if not self.feasible:
             return 0.0
         v = float(getattr(self, name))
         return v if math.isfinite(v) else 0.0

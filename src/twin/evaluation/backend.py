@@ -1,6 +1,7 @@
 """Where evaluations run: here (batched rollout over all cores) or on a Dask cluster, same results bit for bit.
 
-Both backends cut the designs into chunks and run every chunk through twin.evaluate.evaluate;
+Both backends are Evaluators: they cut the runs (twin.core.runs.Runs) into chunks and run every
+chunk through twin.evaluation.local;
 a Dask worker first rebuilds the model from its MJCF text (TwinModel.xml), so no engine object is
 ever pickled. Rollouts are independent per model and bit-identical whatever the thread count or
 chunk layout, hence the same metrics from either backend (tests/test_backend.py checks it).
@@ -33,44 +34,18 @@ from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
 from twin.model.twin_model import TwinModel
 from twin.core.profiles import SpinProfile
-from twin.sim.simulation import SimOptions, broadcast_pairs
+from twin.core.runs import Runs
+from twin.evaluation.evaluator import Evaluator  # noqa: F401  (the protocol these backends implement)
+from twin.sim.options import SimOptions
 
 CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler fails after this long, never hangs
 WORKER_WAIT_S = 10.0  # a reachable scheduler must show a worker within this long
 MIN_TASK_DESIGNS = 8  # one task's overhead (~1.5 ms, API_NOTES 4) is < 1 % of 8 designs' rollout
 
-# designs, machines (same length) and the spin profile: one for the chunk, or a list, one per pair
-Chunk = tuple[Sequence[Design], Sequence[Machine], "SpinProfile | Sequence[SpinProfile]"]
-
-
-def _profiles(profile, n: int):
-    """One shared profile (None: the paper's ramp), or a list with one profile per pair."""
-    if profile is None or isinstance(profile, SpinProfile):
-        return profile or SpinProfile()
-    profiles = list(profile)
-    if len(profiles) == 1:
-        return profiles[0]
-    if len(profiles) != n:
-        raise InputError(f"got {len(profiles)} profiles for {n} designs; give one or the same number")
-    return profiles
-
-
-def _prepare(twin: TwinModel, designs, machines, profile, windows, options):
-    """The defaults and broadcasting of twin.evaluate.evaluate, so both backends see the same job."""
-    windows = windows or Windows()
-    options = options or SimOptions()
-    designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else list(designs)
-    machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else list(machines)
-    designs, machines = broadcast_pairs(designs, machines)
-    profile = _profiles(profile, len(designs))
-    if designs:
-        for p in dict.fromkeys([profile] if isinstance(profile, SpinProfile) else profile):
-            windows.check(p)
-    return designs, machines, profile, windows, options
-
 
 class Backend:
-    """Runs chunks of (design, machine) pairs; subclasses say where. Use as a context manager."""
+    """An Evaluator's shared half: evaluate() over run_chunks; subclasses say where chunks run.
+    Use as a context manager."""
 
     name = "backend"
 
@@ -78,28 +53,28 @@ class Backend:
         """Designs per chunk when n designs are to be evaluated."""
         return options.chunk
 
-    def run_chunks(self, twin: TwinModel, chunks: Iterable[Chunk], windows: Windows,
+    def run_chunks(self, twin: TwinModel, chunks: Iterable[Runs], windows: Windows,
                    options: SimOptions) -> Iterator[tuple[int, list[Metrics]]]:
-        """Evaluate each (designs, machines, profile) chunk; yield (chunk number, metrics) as chunks finish.
+        """Evaluate each chunk of runs; yield (chunk number, metrics) as chunks finish.
 
         chunks is consumed lazily (a sweep of any size stays in bounded memory); the order of
-        completion may differ from the order of submission.
+        completion may differ from the order of submission; windows are already checked.
         """
         raise NotImplementedError
 
     def evaluate(self, twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                  machines: Sequence[Machine] | Machine | None = None,
                  profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
-                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None) -> list[Metrics]:
-        """Same call and result as twin.evaluate.evaluate (metrics in input order), run on this backend."""
-        designs, machines, profile, windows, options = _prepare(twin, designs, machines, profile, windows, options)
-        size = self.chunk_size(len(designs), options)
-        starts = range(0, len(designs), size)
-        shared = isinstance(profile, SpinProfile)
-        chunks = ((designs[s:s + size], machines[s:s + size], profile if shared else profile[s:s + size])
-                  for s in starts)
-        out: list[list[Metrics] | None] = [None] * len(starts)
-        with contextlib.closing(self.run_chunks(twin, chunks, windows, options)) as results:
+                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None) -> list:
+        """Same call and result as twin.evaluation.local.evaluate (results in input order), run here."""
+        windows = windows or Windows()
+        options = options or SimOptions()
+        runs = Runs.of(designs, machines, profile, twin.design, twin.machine)
+        for p in runs.distinct_profiles():
+            windows.check(p)
+        size = self.chunk_size(len(runs), options)
+        out: list[list | None] = [None] * len(range(0, len(runs), size))
+        with contextlib.closing(self.run_chunks(twin, runs.chunks(size), windows, options)) as results:
             for i, metrics in results:
                 out[i] = metrics
                 if progress:
@@ -117,6 +92,24 @@ class Backend:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class Wrapper(Backend):
+    """An evaluator made of another (inner): chunks of runs are rewritten on the way in and their
+    results on the way out; where they run, the chunking and closing are the inner one's."""
+
+    def __init__(self, inner: Evaluator):
+        self.inner = inner
+        self.name = inner.name
+
+    def chunk_size(self, n: int, options: SimOptions) -> int:
+        return self.inner.chunk_size(n, options)
+
+    def describe(self) -> str:
+        return self.inner.describe()
+
+    def close(self) -> None:
+        self.inner.close()
 
 
 class LocalBackend(Backend):
@@ -273,11 +266,12 @@ class DaskBackend(Backend):
             limit = 2 * self.total_threads()  # a queued task per thread, no more (memory, Ctrl-C)
             while len(futures) < limit:
                 try:
-                    designs, machines, profile = next(it)
+                    runs = next(it)
                 except StopIteration:
                     return
-                f = self.client.submit(evaluate_chunk, twin.xml, twin.where, _design_array(designs),
-                                       _machine_array(machines), profile, windows, options, pure=False)
+                profile = runs.shared_profile or list(runs.profiles)  # one object to ship when shared
+                f = self.client.submit(evaluate_chunk, twin.xml, twin.where, _design_array(runs.designs),
+                                       _machine_array(runs.machines), profile, windows, options, pure=False)
                 futures[f] = counter
                 pending.add(f)
                 counter += 1

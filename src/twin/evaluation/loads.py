@@ -2,9 +2,10 @@
 
 A LoadSet is a list of Cases read from TOML (`[[case]]` tables). Each case overrides machine
 parameters and, optionally, the top spin speed (rpm) and the ramp time constant (tau_s), and has
-a weight. evaluate_loads runs every (design, case) pair in ONE batched twin.evaluation.local call and
-returns a LoadResult per design: the per-case Metrics and the aggregate the GA ranks by (worst:
-the minimum fitness over the cases; mean: their weighted mean). A design that is dead in any case
+a weight. evaluate_loads runs every (design, case) pair in ONE batched evaluation and returns a
+LoadResult per design (LoadSets does the same through any evaluator, chunk by chunk: optimize,
+sweep): the per-case Metrics and the aggregate the GA ranks by (worst: the minimum fitness over
+the cases; mean: their weighted mean). A design that is dead in any case
 (diverged, drum off its profile, stepping) is dead.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,11 @@ from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
 from twin.model.twin_model import TwinModel, models_dir
 from twin.core.profiles import SpinProfile
-from twin.sim.simulation import SimOptions
+from twin.core.runs import Runs
+from twin.evaluation.backend import Wrapper
+from twin.evaluation.evaluator import Evaluator
+from twin.evaluation.genes import NOT_STEADY  # noqa: F401  (where load-set users look for it)
+from twin.sim.options import SimOptions
 
 AGGREGATES = ("worst", "mean")
 PROFILE_FIELDS = ("rpm", "tau_s")  # what a case may change in the spin profile
@@ -210,7 +215,12 @@ class LoadResult:
     how: str = "worst"
 
     def _dead(self, m: Metrics) -> bool:
-        return m.status != "ok" or not m.stepping_ok
+        return not m.feasible
+
+    @property
+    def feasible(self) -> bool:
+        """Feasible in every case."""
+        return not self.dead_cases
 
     @property
     def status(self) -> str:
@@ -313,98 +323,39 @@ def group(loads: LoadSet, metrics: Sequence[Metrics], how: str) -> list[LoadResu
 
 def evaluate_loads(twin: TwinModel, designs: Sequence[Design], loads: LoadSet, machine: Machine | None = None,
                    profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
-                   options: SimOptions | None = None, how: str = "worst", backend=None,
+                   options: SimOptions | None = None, how: str = "worst", backend: Evaluator | None = None,
                    progress=None) -> list[LoadResult]:
-    """Every design in every case, in ONE batched twin.evaluation.local call; one LoadResult per design.
+    """Every design in every case, in ONE batched evaluation; one LoadResult per design.
 
     profile: one for all designs or one per design; each case then overrides its rpm / tau_s.
-    machine: the base every case overrides (None: the model's own).
+    machine: the base every case overrides (None: the model's own). backend: any evaluator.
     """
     from twin.evaluation.local import evaluate
 
     check_aggregate(how)
     designs = list(designs)
-    machine = machine or twin.machine
-    profiles = ([profile or SpinProfile()] * len(designs) if profile is None or isinstance(profile, SpinProfile)
-                else list(profile))
-    if len(profiles) != len(designs):
-        raise InputError(f"got {len(profiles)} profiles for {len(designs)} designs; give one or the same number")
-    ds, ms, ps = expand(loads, designs, [machine] * len(designs), profiles)
+    runs = Runs.of(designs, machine or twin.machine, profile) if designs else Runs((), (), ())
+    ds, ms, ps = expand(loads, runs.designs, runs.machines, runs.profiles)
     return group(loads, evaluate(twin, ds, ms, ps, windows, options, progress=progress, backend=backend), how)
 
 
-def _screen(profile: SpinProfile, windows: Windows) -> str | None:
-    """Why the steady window cannot measure this profile's run (its command still moves there), or None."""
-    try:
-        windows.check(profile, require_steady=True)
-    except InputError as e:
-        return str(e)
-    return None
+class LoadSets(Wrapper):
+    """The inner evaluator, with every run of a chunk run in every case of a load set (one
+    evaluation of the chunk's runs x cases on the inner evaluator): one LoadResult per run.
 
-
-NOT_STEADY = "profile_not_steady"  # a proposed profile that is not at its top speed over the steady window
-
-
-class Evaluator:
-    """twin.studies.optimize's evaluator hook: list[Design] -> one result per design.
-
-    A design may carry profile genes (profile.*, twin.core.profile_space): they make each design's
-    SpinProfile from the base profile. With a load set every design runs every case (LoadResult),
-    else the single case (Metrics). All runs of one call are ONE batched twin.evaluation.local; a
-    proposed profile whose command is not steady over the steady window is not simulated: its run
-    is dead with status profile_not_steady.
+    This is how optimize and sweep run a load set through any evaluator, local or Dask.
     """
 
-    def __init__(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows,
-                 options: SimOptions, backend=None, loads: LoadSet | None = None, how: str = "worst"):
-        self.twin, self.machine, self.profile, self.windows, self.options = twin, machine, profile, windows, options
-        self.backend, self.loads, self.how = backend, loads, check_aggregate(how)
-
-    def runs(self, designs: Sequence[Design]) -> tuple[list[Design], list[Machine], list[SpinProfile]]:
-        """Every run the designs need, design-major (per design: its cases, or the one run)."""
-        from twin.core.profile_space import split
-
-        pairs = [split(d, self.profile) for d in designs]
-        ds, ps = [d for d, _ in pairs], [p for _, p in pairs]
-        if self.loads is None:
-            return ds, [self.machine] * len(ds), ps
-        return expand(self.loads, ds, [self.machine] * len(ds), ps)
-
-    def __call__(self, designs: Sequence[Design]) -> list:
-        from twin.evaluation.local import evaluate
-
-        ds, ms, ps = self.runs(designs)
-        screened = {p: _screen(p, self.windows) for p in dict.fromkeys(ps)}
-        todo = [i for i, p in enumerate(ps) if screened[p] is None]
-        got = evaluate(self.twin, [ds[i] for i in todo], [ms[i] for i in todo], [ps[i] for i in todo],
-                       self.windows, self.options, backend=self.backend) if todo else []
-        metrics = [Metrics.failed(NOT_STEADY)] * len(ds)
-        for i, m in zip(todo, got):
-            metrics[i] = m
-        return metrics if self.loads is None else group(self.loads, metrics, self.how)
-
-
-class LoadBackend:
-    """A backend (twin.backend.Backend) whose every chunk of designs runs every case of a load set:
-    one evaluation of the chunk's design x case runs on the inner backend, one LoadResult per design.
-
-    This is how sweeps (twin.sweep.run_sweep) run a load set through any backend, local or Dask.
-    """
-
-    def __init__(self, inner, loads: LoadSet, how: str = "worst"):
-        self.inner, self.loads, self.how = inner, loads, check_aggregate(how)
-        self.name = inner.name
+    def __init__(self, inner: Evaluator, loads: LoadSet, how: str = "worst"):
+        super().__init__(inner)
+        self.loads, self.how = loads, check_aggregate(how)
 
     def chunk_size(self, n: int, options: SimOptions) -> int:
         return max(1, self.inner.chunk_size(n * len(self.loads), options) // len(self.loads))
 
-    def run_chunks(self, twin: TwinModel, chunks, windows: Windows, options: SimOptions):
-        def expanded():
-            for designs, machines, profile in chunks:
-                profiles = [profile] * len(designs) if isinstance(profile, SpinProfile) else list(profile)
-                yield expand(self.loads, designs, machines, profiles)
-
-        results = self.inner.run_chunks(twin, expanded(), windows, options)
+    def run_chunks(self, twin: TwinModel, chunks: Iterable[Runs], windows: Windows, options: SimOptions):
+        expanded = (Runs(*expand(self.loads, r.designs, r.machines, r.profiles)) for r in chunks)
+        results = self.inner.run_chunks(twin, expanded, windows, options)
         try:
             for i, metrics in results:
                 yield i, group(self.loads, metrics, self.how)

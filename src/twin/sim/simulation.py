@@ -17,9 +17,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from twin.core.design import Design
-from twin.core.errors import InputError
 from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
+from twin.core.runs import Runs, pairs, profiles_for  # noqa: F401
 from twin.core.trajectory import Trajectory
 from twin.model.twin_model import TwinModel
 from twin.sim import engine, reference
@@ -31,52 +31,18 @@ from twin.sim.rollout import SETTLE_S, build_models, rollout, rollout_designs, s
 from twin.sim.trajectories import trajectories  # noqa: F401
 
 __all__ = ["CHECK_STEP", "DIVERGED_EXCURSION_M", "DIVERGED_SPIN_ERROR", "ENGINES", "ENVELOPE", "FRICTION_ENVELOPE",
-           "RUNNERS", "SETTLE_S", "SPEED_TOLERANCE", "STEP_TOLERANCE", "SimOptions", "Trajectory", "broadcast_runs",
+           "RUNNERS", "Runs", "SETTLE_S", "SPEED_TOLERANCE", "STEP_TOLERANCE", "SimOptions", "Trajectory", "broadcast_runs",
            "build_models", "check_measures", "check_steps", "has_constraints", "has_friction", "in_envelope",
-           "options_into", "profiles_for", "rollout", "rollout_designs", "servo_too_coarse", "simulate", "spin_control",
+           "options_into", "pairs", "profiles_for", "rollout", "rollout_designs", "servo_too_coarse", "simulate", "spin_control",
            "step_numbers", "trajectories"]
 
 # The two runners: (twin, designs, machines, profiles, options, progress), inputs already broadcast.
 RUNNERS = {"worlds": engine.simulate, "models": reference.simulate}
 
 
-def broadcast_pairs(designs, machines):
-    """Designs and machines of equal length: either given once is repeated."""
-    designs = list(designs)
-    machines = list(machines)
-    if len(designs) == 1 and len(machines) > 1:
-        designs = designs * len(machines)
-    if len(machines) == 1 and len(designs) > 1:
-        machines = machines * len(designs)
-    if len(designs) != len(machines):
-        raise InputError(f"got {len(designs)} designs and {len(machines)} machines; give one or the same number")
-    return designs, machines
-
-
-def profiles_for(profile: SpinProfile | Sequence[SpinProfile] | None, n: int) -> list[SpinProfile]:
-    """One profile per (design, machine) pair: a single profile (None: the paper's ramp) is shared.
-
-    A list gives each pair its own drive (e.g. a fitted ramp time constant); all must share
-    duration_s so the batch has one time base.
-    """
-    if profile is None or isinstance(profile, SpinProfile):
-        return [profile or SpinProfile()] * n
-    profiles = list(profile)
-    if len(profiles) == 1:
-        profiles = profiles * n
-    if len(profiles) != n:
-        raise InputError(f"got {len(profiles)} profiles for {n} designs; give one or the same number")
-    if len({p.duration_s for p in profiles}) > 1:
-        raise InputError("profiles simulated together must share duration_s")
-    return profiles
-
-
 def broadcast_runs(designs, machines, profile) -> tuple[list, list, list[SpinProfile]]:
-    """Designs, machines and profiles of equal length: any of them given once is repeated."""
-    designs, machines = broadcast_pairs(designs, machines)
-    if not (profile is None or isinstance(profile, SpinProfile)) and len(designs) == 1 and len(profile) > 1:
-        designs, machines = designs * len(profile), machines * len(profile)
-    return designs, machines, profiles_for(profile, len(designs))
+    """Designs, machines and profiles of equal length: any of them given once is repeated (Runs.of)."""
+    return Runs.of(designs, machines, profile).lists()
 
 
 def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
@@ -88,12 +54,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     A single design or machine is broadcast against a list of the other. Designs run in chunks of
     options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
     each chunk with the number of designs just finished. profile may also be a list, one per pair
-    (see profiles_for).
+    (twin.core.runs: the one broadcast).
     """
     options = options or SimOptions()
-    designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else designs
-    machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
-    designs, machines, profiles = broadcast_runs(designs, machines, profile)
+    designs, machines, profiles = Runs.of(designs, machines, profile, twin.design, twin.machine).lists()
     if not profiles:
         return []
     return RUNNERS[options.engine](twin, designs, machines, profiles, options, progress)

@@ -232,7 +232,7 @@ def chunks_of(designs, machines, profiles, size: int) -> Iterator[Chunk]:
 def stream(twin: TwinModel, chunks: Iterable[Chunk], options: SimOptions, detail: str = "full",
            reuse: bool = False) -> Iterator[list[Trajectory]]:
     """Each chunk's trajectories, in order. A chunk is (designs, machines, profiles) of one length
-    (simulation.broadcast_runs), at most options.chunk designs; chunks are taken as needed, so a
+    (twin.core.runs.Runs), at most options.chunk designs; chunks are taken as needed, so a
     sweep of any size stays in bounded memory (IN_FLIGHT chunks at a time).
 
     Three stages overlap: a worker thread prepares the chunk after next (its design models: Python),

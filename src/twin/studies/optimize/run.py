@@ -28,10 +28,11 @@ import pygad
 
 from twin.core.design import Design
 from twin.core.machine import Machine
-from twin.core.metrics import Metrics, Windows
+from twin.core.metrics import Metrics, Scored, Windows
 from twin.core.output import atomic_write_bytes
 from twin.core.profiles import SpinProfile
 from twin.core.space import DesignSpace
+from twin.evaluation.evaluator import Evaluator
 from twin.evaluation.local import evaluate
 from twin.model.twin_model import TwinModel
 from twin.sim.simulation import SimOptions
@@ -44,11 +45,10 @@ class _Run:
     """State of one run (GA or DE); everything here but the hooks and the engine goes into the checkpoint."""
 
     def __init__(self, twin: TwinModel, space: DesignSpace, settings: GASettings, machine: Machine,
-                 profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None, backend=None):
+                 profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None):
         self.twin, self.space, self.settings = twin, space, settings
         self.machine, self.profile, self.windows, self.options = machine, profile, windows, options
         self.evaluator = evaluator
-        self.backend = backend
         self.cache: dict[tuple[float, ...], Metrics] = {}
         self.progress: Callable[[Generation], None] | None = None
         self.ga: pygad.GA | None = None
@@ -76,11 +76,12 @@ class _Run:
             todo = [t for t in todo if t not in self.cache]
         if todo:
             new = [Design.of(self.space.base.names, t) for t in todo]
-            if self.evaluator is not None:
-                got = self.evaluator(new)
+            if self.evaluator is None:
+                got = evaluate(self.twin, new, self.machine, self.profile, self.windows, self.options)
+            elif isinstance(self.evaluator, Evaluator):
+                got = self.evaluator.evaluate(self.twin, new, self.machine, self.profile, self.windows, self.options)
             else:
-                got = evaluate(self.twin, new, self.machine, self.profile, self.windows, self.options,
-                               backend=self.backend)
+                got = self.evaluator(new)
             self.cache.update(zip(todo, got))
         return [self.cache[d.as_tuple()] for d in designs]
 
@@ -224,7 +225,7 @@ class _Run:
             ga.fitness_func = ga.on_fitness = ga.on_generation = None
         try:
             state = {k: v for k, v in self.__dict__.items()
-                     if k not in ("ga", "progress", "evaluator", "backend", "twin")}
+                     if k not in ("ga", "progress", "evaluator", "twin")}
             twin = self.twin
             blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
                                       "where": twin.where if twin else None, "state": state, "ga": ga})
@@ -303,22 +304,25 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              machine: Machine | None = None, profile: SpinProfile | None = None,
              windows: Windows | None = None, options: SimOptions | None = None,
              checkpoint: str | Path | None = None, resume: str | Path | None = None,
-             progress: Callable[[Generation], None] | None = None, evaluator=None, backend=None) -> GAResult:
+             progress: Callable[[Generation], None] | None = None,
+             evaluator: Evaluator | Callable[[list[Design]], list[Scored]] | None = None) -> GAResult:
     """Run the optimiser; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
     checkpoint: written atomically after every generation. resume: a checkpoint to continue from
     (its settings, space, machine, profile and cache are used; the run ends where an
     uninterrupted one would, bit for bit; a DE run is replayed from the cache, nothing simulated
-    twice). backend: a twin.backend.Backend (e.g. DaskBackend) that runs each generation's new
-    designs; results are identical to local ones. evaluator: a callable list[Design] ->
-    list[Metrics] that replaces the simulation altogether (tests, surrogates, twin.truth.Lookup).
+    twice). evaluator, the one extension point: an Evaluator (twin.evaluation.evaluator: e.g.
+    DaskBackend, or one wrapped for a load set) that runs each generation's new designs, with results
+    identical to local ones; or a callable list[Design] -> one Scored result each, which replaces
+    the simulation altogether (twin.evaluation.designs.DesignEvaluator for profile genes and load
+    sets; tests, surrogates, twin.studies.truth.Lookup). None: this process.
     """
     if resume is not None:
         data = load_checkpoint(resume)
         twin = TwinModel(data["xml"], data["where"]) if data["xml"] is not None else None
         run = _Run.__new__(_Run)
         run.__dict__.update(data["state"])
-        run.twin, run.evaluator, run.backend, run.progress, run.ga = twin, evaluator, backend, None, None
+        run.twin, run.evaluator, run.progress, run.ga = twin, evaluator, None, None
         if run.settings.method == "de":
             run.restart()
         else:
@@ -332,7 +336,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         windows = windows or Windows()
         windows.check(profile)
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
-                   options or SimOptions(), evaluator, backend)
+                   options or SimOptions(), evaluator)
         if settings.method == "ga":
             run.attach(run.build())
     run.progress = progress

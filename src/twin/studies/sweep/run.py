@@ -27,8 +27,12 @@ import numpy as np
 from twin.core.errors import InputError
 from twin.core.metrics import METRIC_KEYS, Metrics, Windows
 from twin.core.output import check_writable, write_json
+from twin.core import profile_space
 from twin.core.profiles import SpinProfile
-from twin.evaluation.backend import Backend, LocalBackend
+from twin.core.runs import Runs
+from twin.evaluation.backend import LocalBackend
+from twin.evaluation.evaluator import Evaluator
+from twin.evaluation.genes import ProfileGenes, Steady
 from twin.model.twin_model import TwinModel
 from twin.sim.simulation import SimOptions
 from twin.studies.sweep.plan import Plan
@@ -61,14 +65,20 @@ def _integration(twin: TwinModel, options: SimOptions) -> dict:
     return out
 
 
-def check_plan(twin: TwinModel, plan: Plan) -> None:
-    """InputError unless the plan's design columns are the model's variables, with physical values."""
-    if plan.design_names != twin.variable_names:
+def check_plan(twin: TwinModel, plan: Plan, profile: SpinProfile | None = None) -> None:
+    """InputError unless the plan's design columns are the model's variables (then any profile genes,
+    profile.*, twin.core.profile_space), with physical values."""
+    model = tuple(n for n in plan.design_names if not profile_space.is_profile(n))
+    genes = plan.design_names[len(model):]
+    if model != twin.variable_names or any(not profile_space.is_profile(n) for n in genes):
         raise InputError(f"the sweep's design columns ({', '.join(plan.design_names)}) are not the model's variables "
                          f"({', '.join(twin.variable_names)})")
     for j, name in enumerate(plan.design_names):
         for value in np.unique(plan.designs[:, j]):
-            twin.check_design(twin.design.replace(**{name: float(value)}))
+            if j < len(model):
+                twin.check_design(twin.design.replace(**{name: float(value)}))
+            else:
+                (profile or SpinProfile()).replace(**{name[len(profile_space.PREFIX):]: float(value)})
 
 
 _CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator", "loads")
@@ -172,7 +182,7 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Backend | None = None,
+def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Evaluator | None = None,
               profile: SpinProfile | None = None, windows: Windows | None = None, options: SimOptions | None = None,
               progress: bool | Callable[[int], None] = False, overwrite: bool = False,
               loads=None, aggregate: str = "worst") -> SweepResult:
@@ -185,6 +195,10 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     Ctrl-C / SIGTERM raise SweepInterrupted after the finished chunks are safely on disk.
     loads: a twin.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
     holds the aggregate (twin.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
+    A plan whose design columns end in profile genes (profile.*, after the model's variables) sweeps
+    the drive too: each row's genes shape its profile from `profile`, and a row whose drive is not
+    steady over the steady window is dead (profile_not_steady), not measured.
+    backend: any twin.evaluation.backend.Evaluator (default: this process).
     """
     backend = backend or LocalBackend()
     profile = profile or SpinProfile()
@@ -194,16 +208,21 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     if plan.base_machine is None:
         plan = dataclasses.replace(plan, base_machine=twin.machine)
     plan.check_machines()
-    check_plan(twin, plan)
+    check_plan(twin, plan, profile)
     files = SweepFiles.for_output(out) if out is not None else None
+    genes = any(profile_space.is_profile(n) for n in plan.design_names)
+    if genes:  # each row's profile genes shape its drive; a drive not steady where it is measured is dead
+        backend = Steady(backend)
     if loads is not None:
         from twin.evaluation import loads as loads_mod
 
         loads.check(twin, plan.base_machine, profile, windows)
-        backend = loads_mod.LoadBackend(backend, loads, aggregate)
+        backend = loads_mod.LoadSets(backend, loads, aggregate)
         keys, extra = loads_mod.SWEEP_KEYS, loads_mod.sweep_extra_keys(loads)
     else:
         keys, extra = METRIC_KEYS, extra_metric_keys(twin, options)
+    if genes:
+        backend = ProfileGenes(backend)
     names = result_columns(plan, extra, keys)
     settings = _settings(twin, plan, names, profile, windows, options) if files else None
     if settings is not None and loads is not None:
@@ -231,7 +250,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
         for n, s in enumerate(range(0, len(todo), size)):
             rows = todo[s:s + size]
             in_flight[n] = rows
-            yield plan.design_list(rows), plan.machine_list(rows), profile
+            yield Runs.of(plan.design_list(rows), plan.machine_list(rows), profile)
 
     bar = None
     if progress is True:
