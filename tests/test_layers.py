@@ -243,3 +243,18 @@ def test_the_private_check_sees_imports_and_attributes():
         fake.unlink()
     assert found == ["line 1: imports the private _peak from twin.core.metrics",
                      "line 4: uses the private twin.core.metrics._peak"]
+
+
+def test_the_cycle_check_sees_function_local_imports_in_files():
+    a, b = SRC / "core" / "cycle_probe_a_tmp.py", SRC / "core" / "cycle_probe_b_tmp.py"
+    assert not a.exists() and not b.exists()
+    a.write_text("from twin.core import cycle_probe_b_tmp\n")
+    b.write_text("def f():\n    from twin.core.cycle_probe_a_tmp import f\n")
+    try:
+        NAMES.update({_module_name(p): p for p in (a, b)})
+        found = _cycles(_graph())
+    finally:
+        for p in (a, b):
+            NAMES.pop(_module_name(p), None)
+            p.unlink()
+    assert ["twin.core.cycle_probe_a_tmp", "twin.core.cycle_probe_b_tmp"] in found
