@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.evaluation import backend as backend_mod
 from twin.core import space as space_mod
 from twin.studies import sweep as sweep_mod
 from twin.cli import common
@@ -156,12 +155,12 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", action="store_true")
     common.add_model_args(p, design=False)
     common.add_profile_args(p)
-    backend_mod.add_backend_args(p)
+    common.add_backend_args(p)
     args = p.parse_args(argv)
     try:
         twin, _, machine = common.model_design_machine(args)
         profile, windows, options = common.profile_windows_options(args)
-        options = backend_mod.options_with_chunk(options, args)
+        options = common.options_with_chunk(options, args)
         ga = _ga_runs(args.ga)
         plan = sweep_mod.paper_grid(machine)
         if args.subset is not None:
@@ -173,7 +172,7 @@ def main(argv=None) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         check_writable(out, "--out")
         check_writable(report_path, "--report")
-        with backend_mod.backend_from_args(args) as backend:
+        with common.backend_from_args(args) as backend:
             print(f"paper grid: {len(plan):,} designs on {backend.describe()} -> {out}", file=sys.stderr)
             try:
                 result = sweep_mod.run_sweep(twin, plan, out, backend=backend, profile=profile, windows=windows,

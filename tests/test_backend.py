@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from twin.evaluation import backend as backend_mod
-from twin.evaluation.backend import DaskBackend, LocalBackend, backend_from_args
+from twin.cli.common import backend_from_args
+from twin.evaluation.backend import DaskBackend, LocalBackend
 from twin.core.design import FIELDS, Design
 from twin.core.errors import InputError, TwinError
 from twin.evaluation.local import evaluate

@@ -35,7 +35,7 @@ def add_parser(sub):
     g.add_argument("--max-nfev", type=int, default=60, help="residual evaluations per start (default 60)")
     g = p.add_argument_group("output")
     g.add_argument("--out", help="write the fitted machine as JSON (usable with --machine)")
-    g.add_argument("--json", help="write the whole fit (values, residuals, starts) as JSON")
+    common.add_output_args(g, json="write the whole fit (values, residuals, starts) as JSON")
     p.set_defaults(run=run, design_default="paper")
 
 

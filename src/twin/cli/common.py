@@ -205,3 +205,71 @@ def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, wind
     loads = loads_mod.load(args.loads)
     loads.check(twin, machine, profile, windows)
     return loads, args.aggregate or "worst"
+
+
+# -- evaluation backend ---------------------------------------------------------------------------------
+def add_backend_args(p: argparse.ArgumentParser) -> None:
+    """--backend local|dask, --scheduler ADDRESS, --workers N, --chunk N (see backend_from_args)."""
+    from twin.sim.simulation import SimOptions
+
+    g = p.add_argument_group("evaluation backend")
+    g.add_argument("--backend", choices=("local", "dask"), default=None,
+                   help="where designs are simulated (default: local, or dask when --scheduler/--workers is given)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler address (tcp://HOST:PORT) or scheduler JSON file")
+    g.add_argument("--workers", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
+    g.add_argument("--chunk", type=int, metavar="N",
+                   help=f"designs per rollout call / Dask task (default {SimOptions.chunk})")
+
+
+def backend_from_args(args):
+    """The backend the options ask for; InputError (one line) for a bad combination or a dead scheduler."""
+    from twin.evaluation.backend import DaskBackend, LocalBackend
+
+    kind = args.backend or ("dask" if (args.scheduler or args.workers is not None) else "local")
+    if args.chunk is not None and args.chunk < 1:
+        raise InputError(f"--chunk must be >= 1, got {args.chunk}")
+    if kind == "local":
+        if args.scheduler or args.workers is not None:
+            raise InputError("--scheduler and --workers need --backend dask")
+        return LocalBackend()
+    if bool(args.scheduler) == (args.workers is not None):
+        raise InputError("--backend dask needs exactly one of --scheduler ADDRESS or --workers N")
+    # --threads (the profile options' rollout threads), when given, is what each task uses.
+    return DaskBackend(scheduler=args.scheduler, workers=args.workers, chunk=args.chunk,
+                       threads_per_task=getattr(args, "threads", None))
+
+
+def options_with_chunk(options: SimOptions, args) -> SimOptions:
+    """options with --chunk applied (designs per rollout call), when it was given."""
+    import dataclasses
+
+    return options if getattr(args, "chunk", None) is None else dataclasses.replace(options, chunk=args.chunk)
+
+
+# -- output options shared by several subcommands ---------------------------------------------------------
+def add_output_args(g, *, json: str | None = None, record: str | None = None, spawn: str | None = None) -> None:
+    """--json PATH, --record PATH.rrd and --spawn, declared here once; each command gives its own help
+    text (None: the command lacks that option). check_outputs checks what they ask for."""
+    if json is not None:
+        g.add_argument("--json", help=json)
+    if record is not None:
+        g.add_argument("--record", metavar="PATH.rrd", help=record)
+    if spawn is not None:
+        g.add_argument("--spawn", action="store_true", help=spawn)
+
+
+def check_outputs(args, *also: tuple[str | None, str], record: bool = True) -> None:
+    """Before the work: --json and the other result paths (also: (path, flag) pairs) are writable,
+    --spawn comes with --record, and --record is a writable .rrd path (record=False: the command
+    checks --record itself)."""
+    from twin.core.output import check_writable
+
+    for path, flag in ((getattr(args, "json", None), "--json"), *also):
+        check_writable(path, flag)
+    if getattr(args, "spawn", False) and not getattr(args, "record", None):
+        raise InputError("--spawn needs --record PATH.rrd")
+    if record and getattr(args, "record", None):
+        from twin.recording import check_path  # check_writable plus the .rrd suffix
+
+        check_path(args.record, "--record")

@@ -6,13 +6,12 @@ import sys
 
 from twin.cli import common
 from twin.core.errors import InputError
-from twin.core.output import check_writable, write_json
+from twin.core.output import write_json
 
 ORDER = 28
 
 
 def add_parser(sub):
-    from twin.evaluation import backend as backend_mod
     from twin.studies import envelope as env_mod
 
     p = sub.add_parser("envelope", help="the safe spin-speed envelope: margin and excursion over unbalance x rpm",
@@ -29,42 +28,34 @@ def add_parser(sub):
                         f"{env_mod.DEFAULT_CLEARANCE_MM:g} mm, an estimate)")
     common.add_model_args(p)
     common.add_profile_args(p)
-    backend_mod.add_backend_args(p)
+    common.add_backend_args(p)
     g = p.add_argument_group("output")
-    g.add_argument("--json", help="write unbalance_kg, max_safe_rpm and the full grid")
+    common.add_output_args(g, json="write unbalance_kg, max_safe_rpm and the full grid")
     g.add_argument("--png", help="write a heat map of the stepping margin with the safe-speed line")
-    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording of the envelope")
-    g.add_argument("--spawn", action="store_true", help="with --record: open it in the rerun viewer")
+    common.add_output_args(g, record="write a rerun recording of the envelope",
+                           spawn="with --record: open it in the rerun viewer")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    from twin.evaluation import backend as backend_mod
     from twin.studies import envelope as env_mod
 
     if args.rpm is not None:
         raise InputError("--rpm: the envelope's top speeds come from --rpms")
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    options = backend_mod.options_with_chunk(options, args)
+    options = common.options_with_chunk(options, args)
     masses = (env_mod.parse_grid(args.masses, "--masses", "kg") if args.masses is not None
               else env_mod.DEFAULT_MASSES_KG)
     rpms = env_mod.parse_grid(args.rpms, "--rpms", "rpm") if args.rpms is not None else env_mod.DEFAULT_RPMS
-    for path, what in ((args.json, "--json"), (args.png, "--png")):
-        check_writable(path, what)
-    if args.spawn and not args.record:
-        raise InputError("--spawn needs --record PATH.rrd")
-    if args.record:
-        from twin.recording import check_path
-
-        check_path(args.record, "--record")
+    common.check_outputs(args, (args.png, "--png"))
     bar = None
     if not args.quiet:
         from tqdm import tqdm
 
         bar = tqdm(total=len(masses) * len(rpms), desc="envelope", unit="run", file=sys.stderr, dynamic_ncols=True)
-    with backend_mod.backend_from_args(args) as backend:
+    with common.backend_from_args(args) as backend:
         try:
             env = env_mod.envelope(twin, design, machine, profile, masses, rpms, args.clearance_mm, windows, options,
                                    backend=backend, progress=bar.update if bar else None)

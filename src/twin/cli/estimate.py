@@ -80,9 +80,9 @@ def add_parser(sub):
                                    "frequency) and the Table-2 measures.")
     add_record_args(p)
     g = p.add_argument_group("output")
-    g.add_argument("--json", help="write record, windows, metrics, spin and chain settings as JSON")
+    common.add_output_args(g, json="write record, windows, metrics, spin and chain settings as JSON")
     g.add_argument("--csv", help="write t, x_mm, z_mm, rpm (rpm nan where invalid) as CSV")
-    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording of the estimate")
+    common.add_output_args(g, record="write a rerun recording of the estimate")
     p.set_defaults(run=run)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from twin.cli import common
 from twin.core.output import check_writable, write_json
 
 
@@ -11,7 +12,7 @@ def add_parser(sub):
     p = sub.add_parser("inspect", description="Validate an MJCF model against twin's contract; list its parts, masses, "
                                    "design variables, sensors and modes, or every problem found.")
     p.add_argument("model", nargs="?", default=None, help="MJCF file or shipped model name (default: washer2d)")
-    p.add_argument("--json", help="write the report as JSON")
+    common.add_output_args(p, json="write the report as JSON")
     p.set_defaults(run=run)
 
 

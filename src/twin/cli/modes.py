@@ -29,7 +29,7 @@ def add_parser(sub):
     g.add_argument("--sweep", action="store_true", help="also simulate a slow sweep and find its resonances")
     g.add_argument("--sweep-rpm", type=float, default=400.0, help="top speed of the sweep (default %(default)s)")
     g.add_argument("--sweep-s", type=float, default=240.0, help="duration of each sweep in s (default %(default)s)")
-    g.add_argument("--json", help="write the matrices, modes (and sweep peaks) as JSON")
+    common.add_output_args(g, json="write the matrices, modes (and sweep peaks) as JSON")
     p.set_defaults(run=run)
 
 

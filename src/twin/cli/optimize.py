@@ -9,14 +9,13 @@ from typing import TYPE_CHECKING
 from twin.core import space as space_mod
 from twin.cli import _robust, common
 from twin.core.errors import InputError
-from twin.core.output import atomic_write_text, check_writable, write_csv, write_json
+from twin.core.output import atomic_write_text, write_csv, write_json
 
 if TYPE_CHECKING:
     from twin.studies.optimize import GASettings
 
 
 def add_parser(sub):
-    from twin.evaluation import backend as backend_mod
     from twin.studies.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS,
                                MODES, MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS)
 
@@ -75,14 +74,14 @@ def add_parser(sub):
     common.add_model_args(p)
     common.add_profile_args(p)
     _robust.add_args(p)
-    backend_mod.add_backend_args(p)
+    common.add_backend_args(p)
     g = p.add_argument_group("output")
-    g.add_argument("--json", help="write best design, metrics, history, termination and settings")
+    common.add_output_args(g, json="write best design, metrics, history, termination and settings")
     g.add_argument("--export", help="write the best design as MJCF (twin simulate --model reproduces it)")
     g.add_argument("--pareto", help="NSGA-II: write the Pareto front as CSV (JSON goes into --json)")
-    g.add_argument("--record", help="write a rerun recording (.rrd): fitness history, genes, population, "
-                                    "the best design's run")
-    g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
+    common.add_output_args(g, record="write a rerun recording (.rrd): fitness history, genes, population, "
+                                     "the best design's run",
+                           spawn="open the recording in the rerun viewer when written")
     g.add_argument("--checkpoint", help="write a checkpoint after every generation")
     g.add_argument("--resume", help="continue from a checkpoint (its settings are used)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -208,21 +207,12 @@ def _check_resume(args) -> None:
 
 
 def run(args) -> int:
-    from twin.evaluation import backend as backend_mod
 
     if args.resume:
         _check_resume(args)
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    for path, what in ((args.json, "--json"), (args.export, "--export"), (args.pareto, "--pareto"),
-                       (args.checkpoint, "--checkpoint")):
-        check_writable(path, what)
-    if args.spawn and not args.record:
-        raise InputError("--spawn needs --record")
-    if args.record:
-        from twin.recording import check_path
-
-        check_path(args.record, "--record")
+    common.check_outputs(args, (args.export, "--export"), (args.pareto, "--pareto"), (args.checkpoint, "--checkpoint"))
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
     if args.resume:
@@ -248,8 +238,8 @@ def run(args) -> int:
     total = settings.last_generation + 1 if settings else total
     label = ((settings.method.upper() + " " + (",".join(settings.objectives) if settings.objectives else
                                                  settings.fitness)) if settings else "resume")
-    options = backend_mod.options_with_chunk(options, args)
-    with backend_mod.backend_from_args(args) as backend:
+    options = common.options_with_chunk(options, args)
+    with common.backend_from_args(args) as backend:
         if args.resume:
             from twin.model.twin_model import TwinModel
             from twin.studies.optimize import load_checkpoint

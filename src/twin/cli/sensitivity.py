@@ -38,7 +38,7 @@ def add_parser(sub):
     g = p.add_argument_group("output")
     g.add_argument("--csv", help="table like the paper's Appendix B (default recordings/sensitivity_<design>.csv)")
     g.add_argument("--png", help="figure like the paper's Fig. 15 (default recordings/sensitivity_<design>.png)")
-    g.add_argument("--json", help="write the whole study, elasticities included, as JSON")
+    common.add_output_args(g, json="write the whole study, elasticities included, as JSON")
     p.set_defaults(run=run)
 
 

@@ -31,12 +31,12 @@ def add_parser(sub):
     common.add_profile_args(p)
     common.add_loads_args(p)
     g = p.add_argument_group("output")
-    g.add_argument("--json", help="write design, machine, profile, metrics and status as JSON")
+    common.add_output_args(g, json="write design, machine, profile, metrics and status as JSON")
     g.add_argument("--csv", help="write the trajectory (t, x, z, spin, cabinet forces) as CSV")
     g.add_argument("--export", help="write the model with this design and machine as MJCF")
-    g.add_argument("--record", metavar="PATH.rrd",
-                   help="write a rerun recording (3D scene, time series, report); open it with `rerun PATH.rrd`")
-    g.add_argument("--spawn", action="store_true", help="with --record: open the recording in the rerun viewer")
+    common.add_output_args(g, record="write a rerun recording (3D scene, time series, report); open it with "
+                                     "`rerun PATH.rrd`",
+                           spawn="with --record: open the recording in the rerun viewer")
     p.set_defaults(run=run)
 
 
@@ -96,8 +96,7 @@ def run(args) -> int:
     loads, how = common.load_set(args, twin, machine, profile, windows)
     if loads is not None:
         return _run_loads(args, twin, design, machine, profile, windows, options, loads, how)
-    for path, what in ((args.json, "--json"), (args.csv, "--csv"), (args.export, "--export")):
-        check_writable(path, what)
+    common.check_outputs(args, (args.csv, "--csv"), (args.export, "--export"), record=False)
     record_problem = _check_record(args)
     traj = simulate(twin, design, machine, profile, options)[0]
     metrics = compute_metrics(traj, windows)
@@ -177,8 +176,6 @@ def format_loads_table(result: dict) -> str:
 def _check_record(args) -> InputError | None:
     """Check --record before simulating. A bad path fails at once unless other results were asked
     for: then those are still written and the error comes after them (exit status 2 either way)."""
-    if args.spawn and not args.record:
-        raise InputError("--spawn needs --record PATH.rrd")
     if not args.record:
         return None
     from twin.recording import check_path  # check_writable plus the .rrd suffix

@@ -11,14 +11,12 @@ from twin.core import space as space_mod
 from twin.cli import common
 from twin.core.design import PAPER_VARIABLES
 from twin.core.errors import InputError
-from twin.core.output import check_writable
 
 if TYPE_CHECKING:
     from twin.studies import sweep as sweep_mod
 
 
 def add_parser(sub):
-    from twin.evaluation import backend as backend_mod
     from twin.studies import sweep as sweep_mod
 
     p = sub.add_parser(
@@ -41,13 +39,13 @@ def add_parser(sub):
     g.add_argument("--top", type=int, metavar="N", help="print the N best feasible designs")
     g.add_argument("--fitness", default="f3", choices=sweep_mod.FITNESS, help="ranking for --top (default f3)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g.add_argument("--record", help="write a rerun recording (.rrd): every design in design space coloured "
-                                    "by --fitness, and the best feasible design's run")
-    g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
+    common.add_output_args(g, record="write a rerun recording (.rrd): every design in design space coloured "
+                                     "by --fitness, and the best feasible design's run",
+                           spawn="open the recording in the rerun viewer when written")
     common.add_model_args(p)
     common.add_profile_args(p)
     common.add_loads_args(p)
-    backend_mod.add_backend_args(p)
+    common.add_backend_args(p)
     p.set_defaults(run=run)
 
 
@@ -105,7 +103,6 @@ def format_top(columns, rows, machine_names, design_names=("k", "c", "xs", "zs",
 
 
 def run(args) -> int:
-    from twin.evaluation import backend as backend_mod
     from twin.studies import sweep as sweep_mod
 
     if args.out is None and args.top is None:
@@ -114,17 +111,11 @@ def run(args) -> int:
         raise InputError(f"--top needs N >= 1, got {args.top}")
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    options = backend_mod.options_with_chunk(options, args)
+    options = common.options_with_chunk(options, args)
     plan = plan_from_args(args, twin, design, machine)
     loads, how = common.load_set(args, twin, machine, profile, windows)
-    check_writable(args.out, "--out")
-    if args.spawn and not args.record:
-        raise InputError("--spawn needs --record")
-    if args.record:
-        from twin.recording import check_path
-
-        check_path(args.record, "--record")
-    with backend_mod.backend_from_args(args) as backend:
+    common.check_outputs(args, (args.out, "--out"))
+    with common.backend_from_args(args) as backend:
         print(f"twin sweep: {len(plan):,} designs ({plan.label}) on {backend.describe()}", file=sys.stderr)
         try:
             result = sweep_mod.run_sweep(twin, plan, args.out, backend=backend, profile=profile, windows=windows,

@@ -46,7 +46,7 @@ def add_parser(sub):
                                                             "(default %(default)s)")
     g.add_argument("--seed", type=int, default=s.seed, help="noise seed (default %(default)s)")
     g.add_argument("--units", default="m/s2", choices=("m/s2", "g"), help="units of the written record")
-    p.add_argument("--json", help="write design, machine, profile, sensor and the true metrics as JSON")
+    common.add_output_args(p, json="write design, machine, profile, sensor and the true metrics as JSON")
     p.set_defaults(run=run)
 
 

@@ -22,9 +22,9 @@ def add_parser(sub):
     common.add_model_args(p)
     common.add_integration_args(p)
     g = p.add_argument_group("output")
-    g.add_argument("--json", help="write the measurement, the estimated profile, the twin's metrics and the table")
+    common.add_output_args(g, json="write the measurement, the estimated profile, the twin's metrics and the table")
     g.add_argument("--csv", help="write the table (measure, twin, measurement, abs_error) as CSV")
-    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording: estimate beside the twin")
+    common.add_output_args(g, record="write a rerun recording: estimate beside the twin")
     p.set_defaults(run=run)
 
 

@@ -11,7 +11,6 @@ able to import twin (API_NOTES section 4): start them from an environment where 
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import functools
@@ -320,37 +319,3 @@ class DaskBackend(Backend):
             client.close()
         if cluster is not None:
             cluster.close()
-
-
-# -- command-line helpers -------------------------------------------------------------------------------
-def add_backend_args(p: argparse.ArgumentParser) -> None:
-    """--backend local|dask, --scheduler ADDRESS, --workers N, --chunk N (see backend_from_args)."""
-    g = p.add_argument_group("evaluation backend")
-    g.add_argument("--backend", choices=("local", "dask"), default=None,
-                   help="where designs are simulated (default: local, or dask when --scheduler/--workers is given)")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="Dask scheduler address (tcp://HOST:PORT) or scheduler JSON file")
-    g.add_argument("--workers", type=int, metavar="N", help="start a local Dask cluster of N worker processes")
-    g.add_argument("--chunk", type=int, metavar="N",
-                   help=f"designs per rollout call / Dask task (default {SimOptions.chunk})")
-
-
-def backend_from_args(args) -> Backend:
-    """The backend the options ask for; InputError (one line) for a bad combination or a dead scheduler."""
-    kind = args.backend or ("dask" if (args.scheduler or args.workers is not None) else "local")
-    if args.chunk is not None and args.chunk < 1:
-        raise InputError(f"--chunk must be >= 1, got {args.chunk}")
-    if kind == "local":
-        if args.scheduler or args.workers is not None:
-            raise InputError("--scheduler and --workers need --backend dask")
-        return LocalBackend()
-    if bool(args.scheduler) == (args.workers is not None):
-        raise InputError("--backend dask needs exactly one of --scheduler ADDRESS or --workers N")
-    # --threads (the profile options' rollout threads), when given, is what each task uses.
-    return DaskBackend(scheduler=args.scheduler, workers=args.workers, chunk=args.chunk,
-                       threads_per_task=getattr(args, "threads", None))
-
-
-def options_with_chunk(options: SimOptions, args) -> SimOptions:
-    """options with --chunk applied (designs per rollout call), when it was given."""
-    return options if getattr(args, "chunk", None) is None else dataclasses.replace(options, chunk=args.chunk)
