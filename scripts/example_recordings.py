@@ -97,7 +97,7 @@ def nsga2(twin, out: Path, repeat: int) -> str:
     for d, _ in population:
         ms = metrics[i:i + len(d)]
         i += len(d)
-        obj = np.array([[OBJECTIVES[o][1](m) for o in objectives] for m in ms if m.status == "ok" and m.stepping_ok])
+        obj = np.array([[OBJECTIVES[o][1](m) for o in objectives] for m in ms if m.feasible])
         fronts.append(obj[pareto_mask(obj)] if len(obj) else np.empty((0, 2)))
     history = [g.as_dict() for g in res.history]
     names = tuple(OBJECTIVES[o][0] for o in objectives)

@@ -28,6 +28,7 @@ from planar_models import Layout, Link, sidemotor_group  # noqa: E402
 from reference_ode import reference_metrics  # noqa: E402
 
 from twin import SimOptions, SpinProfile, TwinModel, evaluate, load_model  # noqa: E402
+from twin.core.units import GRAVITY  # noqa: E402
 from twin.model.twin_model import models_dir  # noqa: E402
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3")
@@ -129,7 +130,7 @@ def main() -> None:
             got = evaluate(twin, designs, machine, profile, options=opts)
             seconds += time.perf_counter() - t0
             n += len(designs)
-            mgf = machine.machine_mass_kg * 9.81 * machine.friction
+            mgf = machine.machine_mass_kg * GRAVITY * machine.friction
             for g, r in zip(got, ref):
                 if g.status != "ok":
                     worst, where = np.inf, f"{label}: {g.status}"

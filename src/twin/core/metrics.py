@@ -9,16 +9,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from twin.core.errors import InputError
-from twin.core.profiles import RPM
+from twin.core.units import GRAVITY, RPM, rpm_of
 
 if TYPE_CHECKING:
     from twin.core.trajectory import Trajectory
 
-GRAVITY = 9.81  # m/s^2, weight of the machine on its feet
-
 METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
                "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N",
                "spin_rpm_steady", "spin_error_max_rpm", "spin_up_s", "spin_up_command_s")
+TABLE2_KEYS = METRIC_KEYS[:6]  # the paper's Table 2: transient extremes and steady amplitudes of x and z (mm)
+FITNESS = ("f1", "f2", "f3")  # the paper's fitness functions (docs/paper.md#fitness-and-the-stepping-constraint)
 MIN_WINDOW_SAMPLES = 10
 MIN_STEADY_PERIODS = 2.0  # the steady window must hold this many turns of the drum
 STEADY_SPEED_TOLERANCE = 0.02  # ... at a commanded speed that varies less than this (relative) over it
@@ -55,7 +55,7 @@ class Windows:
         top = float(w.max())
         if require_steady and top > 0 and float(w.max() - w.min()) > STEADY_SPEED_TOLERANCE * top:
             raise InputError(f"steady window {a:g}:{b:g} s does not lie at a steady spin speed: the command runs from "
-                             f"{w.min() / (2 * math.pi) * 60:.0f} to {top / (2 * math.pi) * 60:.0f} rpm over it "
+                             f"{rpm_of(w.min()):.0f} to {rpm_of(top):.0f} rpm over it "
                              f"(more than {100 * STEADY_SPEED_TOLERANCE:g} %); give --steady A:B or move --down-at")
         if top > 0 and (b - a) * float(w.mean()) / (2 * math.pi) < MIN_STEADY_PERIODS:
             raise InputError(f"steady window {a:g}:{b:g} s holds only {(b - a) * w.mean() / (2 * math.pi):.2g} turns "
@@ -99,10 +99,15 @@ class Metrics:
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
 
+    @property
+    def feasible(self) -> bool:
+        """The run counts (see feasible): it ran cleanly and the cabinet does not step."""
+        return bool(feasible(self.status, self.stepping_ok))
+
     def fitness(self, name: str) -> float:
         """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it,
         and for a run without measurable motion (its f is NaN)."""
-        if self.status != "ok" or not self.stepping_ok:
+        if not self.feasible:
             return 0.0
         v = float(getattr(self, name))
         return v if math.isfinite(v) else 0.0
@@ -114,6 +119,15 @@ class Metrics:
         return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status=status)
 
     diverged = failed
+
+
+def feasible(status, stepping_ok):
+    """Whether runs count for a design ranking: status ok (a trusted run) and the stepping criterion
+    met. The one statement of the rule: status and stepping_ok may be scalars (one Metrics) or
+    arrays (a results table's columns, giving a boolean array)."""
+    if isinstance(status, str):
+        return status == "ok" and bool(stepping_ok)
+    return (np.asarray(status) == "ok") & np.asarray(stepping_ok, dtype=bool)
 
 
 def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
@@ -189,8 +203,8 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
         f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
         stepping_ok=bool(margin > 0), stepping_margin_N=margin,
-        spin_rpm_steady=float(np.mean(traj.spin[st])) * 60 / (2 * math.pi),
-        spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi),
+        spin_rpm_steady=rpm_of(float(np.mean(traj.spin[st]))),
+        spin_error_max_rpm=rpm_of(traj.spin_error_max),
         spin_up_s=spin_up_time(t, traj.spin, top), spin_up_command_s=spin_up_time(t, traj.spin_command, top),
         extra=extra,
     )

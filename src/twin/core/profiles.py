@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 
+from twin.core.csvfile import read_rows
 from twin.core.errors import InputError
+from twin.core.units import RPM  # rad/s per rpm, here for the profiles' users
 
 KINDS = ("ramp", "updown", "table")
-RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,24 +174,13 @@ class SpinProfile:
     def from_csv(cls, path: str | Path, duration_s: float | None = None) -> "SpinProfile":
         """Piecewise-linear profile from a CSV with header columns t (s) and rpm."""
         p = Path(path)
-        try:
-            with p.open(newline="", encoding="utf-8-sig") as fh:  # a byte-order mark (Excel's "CSV UTF-8") is dropped
-                rows = list(csv.reader(fh))
-        except OSError as e:
-            raise InputError(f"cannot read profile CSV {str(p)!r}: {e.strerror}") from None
-        except (UnicodeDecodeError, csv.Error) as e:
-            raise InputError(f"profile CSV {str(p)!r} is not a readable text CSV: {e}") from None
-        if not rows:
-            raise InputError(f"profile CSV {str(p)!r} is empty")
-        header = [h.strip() for h in rows[0]]
+        header, rows = read_rows(p, f"profile CSV {str(p)!r}", skip_blank=True)
         missing = [c for c in ("t", "rpm") if c not in header]
         if missing:
             raise InputError(f"profile CSV {str(p)!r} lacks column(s) {missing}; found {header}")
         it, ir = header.index("t"), header.index("rpm")
         ts, ws = [], []
-        for n, row in enumerate(rows[1:], start=2):
-            if not any(cell.strip() for cell in row):
-                continue
+        for n, row in rows:
             try:
                 t, w = float(row[it]), float(row[ir])
             except (ValueError, IndexError):

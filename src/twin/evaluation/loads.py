@@ -210,7 +210,12 @@ class LoadResult:
     how: str = "worst"
 
     def _dead(self, m: Metrics) -> bool:
-        return m.status != "ok" or not m.stepping_ok
+        return not m.feasible
+
+    @property
+    def feasible(self) -> bool:
+        """Feasible in every case."""
+        return not self.dead_cases
 
     @property
     def status(self) -> str:

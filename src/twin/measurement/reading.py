@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from scipy import interpolate
 
+from twin.core.csvfile import read_rows
 from twin.core.errors import InputError
 from twin.measurement.damage import inspect_samples
 from twin.measurement.record import COLUMNS, Record, UNITS
@@ -71,16 +72,8 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
         raise InputError(f"{where} not found")
     if p.is_dir():
         raise InputError(f"{where} is a directory, not a CSV file")
-    try:
-        with p.open(newline="", encoding="utf-8-sig") as fh:  # a byte-order mark (Excel's "CSV UTF-8") is dropped
-            rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
-    while rows and not any(c.strip() for c in rows[-1]):
-        rows.pop()  # trailing blank lines at the end of the file are harmless
-    if not rows:
-        raise InputError(f"{where} is empty")
-    header = [h.strip().lower() for h in rows[0]]
+    header, rows = read_rows(p, where)  # blank lines at the end of the file are harmless, dropped
+    header = [h.lower() for h in header]
     dup = sorted({h for h in header if header.count(h) > 1 and h})
     if dup:
         raise InputError(f"{where}: duplicate column(s) {', '.join(dup)} in the header")
@@ -93,9 +86,8 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
         raise InputError(f"{where} has no t column; give the sample rate with --fs")
     names = (["t"] if has_t else []) + list(COLUMNS)
     cols = [header.index(c) for c in names]
-    data = np.empty((len(rows) - 1, len(names)))
-    for i, row in enumerate(rows[1:]):
-        line = i + 2
+    data = np.empty((len(rows), len(names)))
+    for i, (line, row) in enumerate(rows):
         if not any(c.strip() for c in row):
             raise InputError(f"{where} line {line} is empty")
         if len(row) != len(header):

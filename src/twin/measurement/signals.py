@@ -43,9 +43,8 @@ import math
 import numpy as np
 from scipy import integrate, ndimage, signal
 
-from twin.core.metrics import METRIC_KEYS, _peak
+from twin.core.metrics import TABLE2_KEYS, _peak
 
-TABLE2_KEYS = METRIC_KEYS[:6]  # x_tr_max_mm, x_tr_min_mm, z_tr_max_mm, z_tr_min_mm, x_ss_amp_mm, z_ss_amp_mm
 BTYPES = ("lowpass", "highpass")
 
 

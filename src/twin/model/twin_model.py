@@ -19,8 +19,8 @@ from twin.model.contract import Contract, add_sensors, resolve
 from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
+from twin.core.units import GRAVITY  # the gravity a run switches on where the model's <option> has none
 
-GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <option> has none
 MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)

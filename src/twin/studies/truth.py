@@ -15,7 +15,7 @@ from scipy.special import gammaln
 
 from twin.core.design import Design
 from twin.core.errors import InputError
-from twin.core.metrics import METRIC_KEYS, Metrics
+from twin.core.metrics import METRIC_KEYS, Metrics, feasible
 from twin.core.space import DesignSpace
 
 
@@ -74,9 +74,9 @@ class Lookup:
 
 def fitness_column(columns: dict[str, np.ndarray], fitness: str) -> np.ndarray:
     """Each grid row's fitness as the GA scores it (0 for a dead design: diverged or stepping)."""
-    feasible = (columns["status"] == "ok") & columns["stepping_ok"].astype(bool)
+    live = feasible(columns["status"], columns["stepping_ok"])
     f = np.asarray(columns[fitness], float)
-    return np.where(feasible & np.isfinite(f), f, 0.0)
+    return np.where(live & np.isfinite(f), f, 0.0)
 
 
 class Ranking:

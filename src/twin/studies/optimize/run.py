@@ -18,7 +18,6 @@ Two modes:
 from __future__ import annotations
 
 import math
-import signal
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,8 +26,9 @@ import numpy as np
 import pygad
 
 from twin.core.design import Design
+from twin.core.interrupt import sigterm_as_interrupt
 from twin.core.machine import Machine
-from twin.core.metrics import Metrics, Windows
+from twin.core.metrics import Metrics, Windows, feasible
 from twin.core.output import atomic_write_bytes
 from twin.core.profiles import SpinProfile
 from twin.core.space import DesignSpace
@@ -86,7 +86,7 @@ class _Run:
 
     def score(self, m: Metrics):
         if self.settings.multi_objective:
-            dead = m.status != "ok" or not m.stepping_ok
+            dead = not feasible(m.status, m.stepping_ok)
             return [0.0 if dead else OBJECTIVES[o][1](m) for o in self.settings.objectives]
         return m.fitness(self.settings.fitness)
 
@@ -117,7 +117,7 @@ class _Run:
             fit = obj.sum(axis=1)
         else:
             fit = np.array([m.fitness(self.settings.fitness) for m in metrics])
-        dead = int(sum(m.status != "ok" or not m.stepping_ok for m in metrics))
+        dead = int(sum(not feasible(m.status, m.stepping_ok) for m in metrics))
         i = int(np.argmax(fit))
         if self.best_all is None or fit[i] > self.best_all[0]:
             self.best_all = (float(fit[i]), designs[i])
@@ -287,7 +287,7 @@ class _Run:
     def pareto(self) -> list[dict]:
         """Non-dominated feasible designs among everything evaluated."""
         names = self.space.base.names
-        items = [(Design.of(names, k), m) for k, m in self.cache.items() if m.status == "ok" and m.stepping_ok]
+        items = [(Design.of(names, k), m) for k, m in self.cache.items() if feasible(m.status, m.stepping_ok)]
         if not items:
             return []
         obj = np.array([self.score(m) for _, m in items])
@@ -346,21 +346,9 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
 
         run.progress = progress_and_save
 
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
-        run.run_de() if run.settings.method == "de" else run.run_ga()
+        with sigterm_as_interrupt():
+            run.run_de() if run.settings.method == "de" else run.run_ga()
     except KeyboardInterrupt:
         raise Interrupted(run.result() if run.history else None) from None
-    finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
     return run.result()
-
-
-def _main_thread() -> bool:
-    import threading
-
-    return threading.current_thread() is threading.main_thread()

@@ -5,9 +5,8 @@ from __future__ import annotations
 import dataclasses
 
 from twin.core.errors import InputError
+from twin.core.metrics import FITNESS
 
-
-FITNESS = ("f1", "f2", "f3")
 # Objectives for the multi-objective run (all maximised, as PyGAD's NSGA-II does).
 OBJECTIVES = {
     "transient": ("1/Span_tr", lambda m: 1.0 / m.span_tr_m),

@@ -3,7 +3,6 @@ row with a fixed index, designs and optionally machine parameters."""
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import json
@@ -15,14 +14,14 @@ import numpy as np
 
 from twin.core import design as design_mod, machine as machine_mod, space as space_mod
 from twin.core.design import Design
+from twin.core.csvfile import read_rows
 from twin.core.errors import InputError, parse_number, read_toml
 from twin.core.machine import Machine
-from twin.core.metrics import METRIC_KEYS
+from twin.core.metrics import FITNESS, METRIC_KEYS
 from twin.model.twin_model import TwinModel
 
 
 DESIGN_FIELDS = design_mod.PAPER_VARIABLES  # the paper's design columns (a model may declare others)
-FITNESS = ("f1", "f2", "f3")
 RESULT_KEYS = (*METRIC_KEYS, "status")  # the simulate schema's metrics, then the run status
 
 
@@ -273,16 +272,7 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None, twin
     design_names = twin.variable_names if twin is not None else DESIGN_FIELDS
     p = Path(path)
     where = f"designs CSV {str(p)!r}"
-    try:
-        with p.open(newline="", encoding="utf-8-sig") as fh:
-            lines = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
-    except csv.Error as e:
-        raise InputError(f"{where} is not valid CSV: {e}") from None
-    if not lines:
-        raise InputError(f"{where} is empty")
-    header = [h.strip() for h in lines[0]]
+    header, lines = read_rows(p, where, skip_blank=True)
     canon = [machine_mod.ALIASES.get(h, h) for h in header]
     missing = [f for f in design_names if f not in canon]
     unknown = [h for h, c in zip(header, canon) if c not in design_names and c not in machine_mod.FIELDS]
@@ -296,9 +286,7 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None, twin
         raise InputError(f"{where}: a column appears twice in the header {header}")
     mnames = tuple(f for f in machine_mod.FIELDS if f in canon)
     designs, mvalues = [], []
-    for lineno, cells in enumerate(lines[1:], start=2):
-        if not any(c.strip() for c in cells):
-            continue
+    for lineno, cells in lines:
         row = len(designs)
         here = f"{where} row {row} (line {lineno})"
         if len(cells) != len(header):

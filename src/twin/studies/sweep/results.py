@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import InputError
-from twin.core.metrics import METRIC_KEYS, Metrics
+from twin.core.metrics import METRIC_KEYS, Metrics, feasible
 from twin.core.output import atomic_write_bytes
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
@@ -181,6 +181,6 @@ def top(columns: dict[str, np.ndarray], fitness: str, n: int) -> np.ndarray:
         raise InputError(f"unknown fitness {fitness!r}; expected one of {', '.join(FITNESS)}")
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise InputError(f"--top needs N >= 1, got {n!r}")
-    feasible = np.flatnonzero((columns["status"] == "ok") & columns["stepping_ok"])
-    order = np.argsort(-columns[fitness][feasible], kind="stable")  # ties: lower index first
-    return feasible[order[:n]]
+    live = np.flatnonzero(feasible(columns["status"], columns["stepping_ok"]))
+    order = np.argsort(-columns[fitness][live], kind="stable")  # ties: lower index first
+    return live[order[:n]]

@@ -16,16 +16,15 @@ import hashlib
 import json
 import math
 import os
-import signal
 import sys
-import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from twin.core.errors import InputError
-from twin.core.metrics import METRIC_KEYS, Metrics, Windows
+from twin.core.interrupt import sigterm_as_interrupt
+from twin.core.metrics import METRIC_KEYS, Metrics, Windows, feasible
 from twin.core.output import check_writable, write_json
 from twin.core.profiles import SpinProfile
 from twin.evaluation.backend import Backend, LocalBackend
@@ -127,7 +126,7 @@ class SweepResult:
         return len(self.columns["index"])
 
     def feasible(self) -> np.ndarray:
-        return (self.columns["status"] == "ok") & self.columns["stepping_ok"]
+        return feasible(self.columns["status"], self.columns["stepping_ok"])
 
 
 class SweepInterrupted(KeyboardInterrupt):
@@ -154,22 +153,6 @@ def _append_columns(cols: dict[str, list], plan: Plan, rows: np.ndarray, metrics
         cols[k].append(np.array([getattr(m, k) for m in metrics], dtype=_dtype(k)))
     for k in extra:
         cols[k].append(np.array([float(m.extra.get(k, math.nan)) for m in metrics]))
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Backend | None = None,
@@ -242,7 +225,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     done = len(done_pos)
     journal = None
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             if files and len(todo):
                 fresh = not files.journal.exists() or files.journal.stat().st_size == 0
                 journal = files.journal.open("a", newline="")

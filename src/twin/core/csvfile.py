@@ -1,0 +1,34 @@
+"""Reading the CSV files a user gives (spin profiles, design lists, accelerometer records): one
+reader, so that every such file is opened, decoded and refused the same way."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+
+def read_rows(path: str | Path, where: str, *, skip_blank: bool = False) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """(the header's cells, stripped; each data row as (its line number, its cells)) of a UTF-8 CSV
+    file (a byte-order mark, as Excel's "CSV UTF-8" writes, is dropped). Blank rows at the end are
+    dropped; skip_blank: blank rows anywhere (else the caller sees them, as empty cells).
+    InputError naming `where` (e.g. "record 'a.csv'") for a file that cannot be read, is not
+    UTF-8 text, is not CSV or is empty."""
+    from twin.core.errors import InputError
+
+    try:
+        with Path(path).open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as e:
+        raise InputError(f"cannot read {where}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{where} is not UTF-8 text") from None
+    except csv.Error as e:
+        raise InputError(f"{where} is not valid CSV: {e}") from None
+    numbered = [(n, row) for n, row in enumerate(rows, start=1)
+                if not skip_blank or any(cell.strip() for cell in row)]
+    while numbered and not any(cell.strip() for cell in numbered[-1][1]):
+        numbered.pop()
+    if not numbered:
+        raise InputError(f"{where} is empty")
+    (_, header), *data = numbered
+    return [h.strip() for h in header], data
