@@ -1,5 +1,5 @@
 <!--
-  washer2d: the planar oscillation group of Boyraz & Gündüz (2013), PAPER.md section 1.
+  washer2d: the planar oscillation group of Boyraz & Gündüz (2013), docs/paper.md.
 
   Frame: x across the drum axis (horizontal), z vertical, y along the drum axis.
   The tub translates in x and z only (two slide joints); the drum spins on a hinge whose
@@ -25,7 +25,7 @@
     <numeric name="friction" data="0.2"/>
     <!-- k c xs zs xd zd: the design the sites and tendons below were laid out from (full precision). -->
     <numeric name="design" data="6155 308.6 0.075 0.19 0.075 0.205"/>
-    <!-- The paper's six design variables (PAPER.md section 3), declared by what each one drives. -->
+    <!-- The paper's six design variables (docs/paper.md), declared by what each one drives. -->
     <text name="twin:variables" data="k c xs zs xd zd"/>
     <text name="twin:var:k" data="spring1.stiffness spring2.stiffness"/>
     <text name="twin:var:c" data="damper1.damping damper2.damping"/>

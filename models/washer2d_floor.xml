@@ -3,7 +3,7 @@
 
   The cabinet is a free body standing on four spherical rubber-less feet on the floor (Coulomb
   friction = the machine's `friction`, 0.2 by default: plastic feet on a smooth bathroom floor,
-  PAPER.md section 3). The tub slides in x and z relative to the cabinet, with the planar model's
+  docs/paper.md). The tub slides in x and z relative to the cabinet, with the planar model's
   suspension. The cabinet's mass is the machine mass minus the group mass, so the machine weighs
   machine_mass_kg on its feet. Gravity is on (the feet need weight to grip); the springs are
   preloaded to keep the same equilibrium. twin lets the feet settle for 1 s with the drum still
@@ -18,7 +18,7 @@
     <numeric name="friction" data="0.2"/>
     <!-- k c xs zs xd zd: the design the sites and tendons below were laid out from (full precision). -->
     <numeric name="design" data="6155 308.6 0.075 0.19 0.075 0.205"/>
-    <!-- The paper's six design variables (PAPER.md section 3), declared by what each one drives. -->
+    <!-- The paper's six design variables (docs/paper.md), declared by what each one drives. -->
     <text name="twin:variables" data="k c xs zs xd zd"/>
     <text name="twin:var:k" data="spring1.stiffness spring2.stiffness"/>
     <text name="twin:var:c" data="damper1.damping damper2.damping"/>

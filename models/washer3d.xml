@@ -1,5 +1,5 @@
 <!--
-  washer3d: the oscillation group as a free 6-DOF body (PAPER.md section 6, the paper's future work).
+  washer3d: the oscillation group as a free 6-DOF body (the paper's future work, docs/paper.md).
 
   Frame as washer2d: x across the drum axis, z up, y along the drum axis (front at -y). The tub
   hangs from front and rear spring pairs and sits on front and rear damper pairs; each pair has

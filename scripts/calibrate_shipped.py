@@ -1,5 +1,5 @@
 """Regenerate the shipped machines models/rig.json and models/paper-sim.json and print the
-Table-2 comparison of docs/calibration.md (PAPER.md section 2).
+Table-2 comparison of docs/calibration.md (the paper's Table 2, docs/paper.md).
 
     .venv/bin/python scripts/calibrate_shipped.py            # fits both, writes both, prints tables
     .venv/bin/python scripts/calibrate_shipped.py --check    # only evaluates the shipped files

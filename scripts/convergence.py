@@ -32,7 +32,7 @@ from twin.sim.simulation import ENVELOPE, build_models, step_numbers  # noqa: E4
 
 KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
         "radial_max_mm", "f1", "f2", "f3")
-# Spread over the gene ranges of PAPER.md section 3 (low/high corners and the paper's designs).
+# Spread over the gene ranges of the paper (docs/paper.md) (low/high corners and the paper's designs).
 DESIGNS = [
     PRESETS["paper"], PRESETS["paper-f1"], PRESETS["paper-f2"], PRESETS["paper-f3"],
     Design(k=5000, c=150, xs=0.03, zs=0.09, xd=0.03, zd=0.10),

@@ -1,4 +1,4 @@
-"""Accuracy of the measurement chain on synthetic records with known truth (issue 5).
+"""Accuracy of the measurement chain on synthetic records with known truth.
 
     python scripts/measurement_accuracy.py [--out recordings/measurement_accuracy] [--full]
     python scripts/measurement_accuracy.py --checks [--seeds 3]
@@ -10,7 +10,7 @@ over the same windows. Prints markdown tables (worst case per sensor grade; --fu
 writes OUT.json (every record) and OUT.png (estimated vs true rpm(t) and displacement, like the
 paper's Figs. 10-13).
 
-Targets (issue 5): steady displacement amplitude within 5 %, steady spin speed within 2 %, spin
+Targets (what the chain must meet to be useful): steady displacement amplitude within 5 %, steady spin speed within 2 %, spin
 speed tracked through the ramps above 3 Hz. "Tracked" is measured here as: the estimate is valid
 on at least 98 % of the samples whose true speed is above 3 Hz (outside the first and last 0.5 s,
 the Hilbert edge zone, invalid by construction), and within 2 % of the truth on 95 % of them (the

@@ -1,4 +1,4 @@
-"""The paper's design space, exhaustively: all 8^6 = 262,144 level combinations (PAPER.md section 3).
+"""The paper's design space, exhaustively: all 8^6 = 262,144 level combinations (docs/paper.md).
 
 Runs `twin sweep --grid paper` through twin.sweep.run_sweep (streamed, resumable: run the same
 command again after an interruption), then prints, for f1, f2 and f3, the global optimum over the
@@ -28,6 +28,7 @@ from twin.studies import sweep as sweep_mod
 from twin.cli import common
 from twin.core.design import FIELDS, PRESETS, Design
 from twin.core.errors import InputError, TwinError
+from twin.core.metrics import feasible
 from twin.evaluation.local import evaluate
 from twin.core.output import atomic_write_text, check_writable
 
@@ -64,8 +65,8 @@ def _table5() -> tuple[str, ...]:
 
 def rank_of(columns: dict, fitness: str, value: float) -> int:
     """1 + the number of feasible grid designs strictly better than value."""
-    feasible = (columns["status"] == "ok") & columns["stepping_ok"]
-    return 1 + int(np.sum(columns[fitness][feasible] > value))
+    live = feasible(columns["status"], columns["stepping_ok"])
+    return 1 + int(np.sum(columns[fitness][live] > value))
 
 
 def _design_text(d) -> str:
@@ -95,8 +96,8 @@ def _ga_runs(paths: list[str]) -> dict[str, list[dict]]:
 
 
 def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str, list[dict]]) -> str:
-    feasible = (columns["status"] == "ok") & columns["stepping_ok"]
-    n, nf = len(columns["index"]), int(feasible.sum())
+    live = feasible(columns["status"], columns["stepping_ok"])
+    n, nf = len(columns["index"]), int(live.sum())
     presets = ("paper", *_table5())
     printed = dict(zip(presets, evaluate(twin, [PRESETS[p] for p in presets], machine, profile, windows, options)))
     pos_of = {int(i): k for k, i in enumerate(columns["index"])}
@@ -108,7 +109,7 @@ def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str
     def row(fit, label, d, m, best):
         vals = " | ".join(f"{v:.5g}" for v in d)
         metrics = " | ".join(f"{m[k]:.4f}" for k in ("f1", "f2", "f3", "stepping_margin_N"))
-        ok = m["status"] == "ok" and m["stepping_ok"]
+        ok = feasible(m["status"], m["stepping_ok"])
         rank = rank_of(columns, fit, m[fit]) if ok else "dead"
         share = f"{100 * m[fit] / best:.2f} %" if ok else "0 %"
         lines.append(f"| {fit} | {label} | {vals} | {metrics} | {rank} | {share} |")
@@ -117,7 +118,7 @@ def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str
         if nf == 0:
             lines.append(f"| {fit} | (no feasible design) |" + " |" * 12)
             continue
-        pos = np.flatnonzero(feasible)[np.argmax(columns[fit][feasible])]
+        pos = np.flatnonzero(live)[np.argmax(columns[fit][live])]
         best = float(columns[fit][pos])
         grid_row = {k: columns[k][pos] for k in (*sweep_mod.RESULT_KEYS,)}
         d = [columns[f][pos] for f in FIELDS]
@@ -135,7 +136,7 @@ def report(columns: dict, twin, machine, profile, windows, options, ga: dict[str
             row(fit, f"{g['label']} ({g['evaluations']} evaluations, best first at {g['first_reached']})",
                 g["design"].as_tuple(), {**gm.as_dict(), "status": gm.status}, best)
     m = printed["paper"]
-    lines += ["", f"Original design (PAPER.md section 2): f1 {m.f1:.4f}, f2 {m.f2:.4f}, f3 {m.f3:.4f}, "
+    lines += ["", f"Original design (docs/paper.md): f1 {m.f1:.4f}, f2 {m.f2:.4f}, f3 {m.f3:.4f}, "
                   f"stepping margin {m.stepping_margin_N:.2f} N ({'feasible' if m.stepping_ok else 'steps'})."]
     lines += ["", "rank: place among the feasible grid designs (1 = the optimum); of optimum: fitness as a "
                   "share of the grid optimum's."]

@@ -1,10 +1,10 @@
-"""Reproduce the paper's optimisation (PAPER.md section 3) headless and compare with its Table 5.
+"""Reproduce the paper's optimisation (docs/paper.md) headless and compare with its Table 5.
 
     python scripts/reproduce_paper.py [--population 50] [--generations 100] [--seed 0] [--machine rig]
                                       [--mode paper,default] [--out recordings]
 
 Runs the GA for f1, f2 and f3 on the paper's 8-level genotype, in each --mode (paper: the paper's
-GA, as before issue 13; default: twin optimize's measured defaults), evaluates the original design
+GA, bit for bit as recorded at commit 1f8e151; default: twin optimize's measured defaults), evaluates the original design
 and the paper's own Table 5 designs in the twin, and writes recordings/reproduce_paper.{md,json}:
 transient max/min, steady amplitudes, f1-f3 and the stepping margin of each, with the GA's
 termination, generations and number of designs simulated; and each GA run as

@@ -1,4 +1,4 @@
-"""Does gravity or damper friction explain the rig? The rig calibration (PAPER.md Table 2) redone on
+"""Does gravity or damper friction explain the rig? The rig calibration (the paper's Table 2, docs/paper.md) redone on
 the shipped geometry with gravity on, and with friction dampers whose friction is fitted too.
 
     python scripts/rig_fit_study.py [--starts 6] [--out recordings/rig_fit_study.json]

@@ -33,6 +33,7 @@ import numpy as np
 
 from twin.cli import main as twin_main
 from twin.core.design import PRESETS
+from twin.core.metrics import feasible
 from twin.core.output import atomic_write_text, write_json
 
 TORQUE_NM = 30.0  # estimate of a washer drive's torque at the drum (the paper's ramp needs 18-25 N m here)
@@ -91,7 +92,7 @@ def cases_table(columns: list[tuple[str, dict]]) -> str:
         row = []
         for _, r in columns:
             f3 = [c["metrics"]["f3"] for c in r["cases"]]
-            dead = [c["name"] for c in r["cases"] if c["status"] != "ok" or not c["metrics"]["stepping_ok"]]
+            dead = [c["name"] for c in r["cases"] if not feasible(c["status"], c["metrics"]["stepping_ok"])]
             value = min(f3) if key == "worst" else float(np.mean(f3))
             row.append(f"0 (dead: steps in {len(dead)})" if dead else f"**{value:.2f}**")
         lines.append(f"| {label} | " + " | ".join(row) + " |")
@@ -217,7 +218,7 @@ def main() -> None:
           f"Machine: rig with a {TORQUE_NM:g} N m motor torque limit; load set models/loads.toml; GA "
           f"{a.population} x {a.generations} (profile lever {a.profile_population} x {a.profile_generations}), "
           "seed 0.", "",
-          designs_table([("original (PAPER.md section 2)", designs["original"], "paper"),
+          designs_table([("original (docs/paper.md)", designs["original"], "paper"),
                          ("paper f3 (Table 5)", designs["paper-f3"], "paper"),
                          ("twin single-case f3 optimum", designs["single"],
                           f"GA, {single['evaluations']} designs, {seconds.get('ga_single', 0):.0f} s"),

@@ -3,7 +3,7 @@
     python scripts/walking.py [--design paper] [--out recordings/walking.md]
 
 Sweeps unbalance mass and floor friction (one batched evaluation), and for each run compares the
-paper's force criterion (PAPER.md eq. 21: stepping_margin_N > 0 means no stepping) with what the
+paper's force criterion (the paper's eq. 21, docs/paper.md: stepping_margin_N > 0 means no stepping) with what the
 physics shows on the cabinet's four feet: slide (cabinet moved > 1 mm) and lift-off (a foot rose
 > 0.1 mm). Prints a markdown table and a confusion count; also the 3D model's rocking for front,
 middle and rear loads.

@@ -109,3 +109,66 @@ def test_the_checks_catch_what_they_check(tmp_path):
     assert any("missing.md" in p for p in problems)
     assert any("#nowhere" in p for p in problems)
     assert any("no.png" in p for p in problems)
+
+
+# -- the repository stands on its own ------------------------------------------------------------------
+# The paper's facts live in docs/paper.md; nothing may point at files outside the repository (the
+# project's working notes) or at numbered issues, which a reader cannot open.
+OUTSIDE = re.compile(r"PAPER\.md|DOMAIN\.md|API_NOTES|\.\./shared|\b[Ii]ssues? #?\d+")
+# Searched whole: every text file under these. src/ is searched for the strings the code can print
+# or write (every string literal but docstrings); its comments and docstrings are not covered yet.
+WHOLE = ["README.md", "docs", "scripts", "models"]
+
+
+def outside_references(text: str) -> list[str]:
+    return [m.group(0) for m in OUTSIDE.finditer(text)]
+
+
+def _files(name: str):
+    p = ROOT / name
+    files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file())
+    return [f for f in files if f.suffix in {".md", ".py", ".xml", ".json", ".toml", ".txt", ".csv"}]
+
+
+def printable_strings(source: str) -> list[tuple[int, str]]:
+    """(line, text) of every string literal of a Python module except its docstrings."""
+    import ast
+
+    tree = ast.parse(source)
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docstrings.add(id(first.value))
+    return [(n.lineno, n.value) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings]
+
+
+@pytest.mark.parametrize("name", WHOLE)
+def test_no_references_outside_the_repository(name):
+    found = [f"{f.relative_to(ROOT)}:{i}: {ref}" for f in _files(name)
+             for i, line in enumerate(f.read_text(encoding="utf-8").splitlines(), start=1)
+             for ref in outside_references(line)]
+    assert found == []
+
+
+def test_the_code_prints_no_references_outside_the_repository():
+    found = [f"{f.relative_to(ROOT)}:{line}: {ref}" for f in sorted((ROOT / "src").rglob("*.py"))
+             for line, text in printable_strings(f.read_text(encoding="utf-8")) for ref in outside_references(text)]
+    assert found == []
+
+
+def test_the_cli_help_names_nothing_outside_the_repository():
+    """Every subcommand's --help, as a user reads it."""
+    from twin.cli import COMMANDS, build_parser
+
+    for name in COMMANDS:
+        sub = build_parser(name)._subparsers._group_actions[0].choices[name]
+        assert outside_references(sub.format_help()) == [], name
+
+
+def test_the_reference_check_catches_what_it_checks():
+    text = 'see PAPER.md s. 2, ../shared/DOMAIN.md, API_NOTES 4, issue 13 and Issues 3; not "tissue 5" or docs/paper.md'
+    assert outside_references(text) == ["PAPER.md", "../shared", "DOMAIN.md", "API_NOTES", "issue 13", "Issues 3"]
+    assert [t for _, t in printable_strings('"""doc PAPER.md"""\nX = "PAPER.md"\n')] == ["PAPER.md"]

@@ -1,4 +1,4 @@
-"""Issue 13: the default GA against random search's exact rank, the paper mode bit for bit as at 1f8e151,
+"""The default GA against random search's exact rank, the paper mode bit for bit as at 1f8e151,
 the best design ever evaluated, generations as users read them, DE, and local = Dask."""
 
 import hashlib

@@ -141,7 +141,7 @@ def test_scene_follows_every_shipped_model(name, tmp_path):
 
 
 def test_simulation_records_fast(sim_file):
-    # Issue 4: "a 12 s run records in well under 2 s"; this 2401-sample run takes ~0.05-0.1 s
+    # a 12 s run must record in well under 2 s; this 2401-sample run takes ~0.05-0.1 s
     # on an idle 2-core machine, so 2 s leaves a 20x margin for a loaded one.
     assert sim_file[1] < 2.0
 

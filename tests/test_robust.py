@@ -18,7 +18,7 @@ T = np.linspace(-0.1, 12.0, 4001)
 
 # -- the spin profile -----------------------------------------------------------------------------------------
 def test_a_plain_ramp_written_with_plateau_variables_is_todays_ramp_bit_for_bit():
-    todays = 900 * RPM * -np.expm1(-np.maximum(T, 0.0) / 1.8)  # PAPER.md eq. 3 as profiles.py computes it
+    todays = 900 * RPM * -np.expm1(-np.maximum(T, 0.0) / 1.8)  # the paper's eq. 3 as profiles.py computes it
     todays_rate = 900 * RPM / 1.8 * np.exp(-np.maximum(T, 0.0) / 1.8)
     for p in (SpinProfile(rpm=900, tau_s=1.8), SpinProfile(rpm=900, tau_s=1.8, plateau_rpm=300, plateau_s=0.0)):
         assert np.array_equal(p.omega(T), todays) and np.array_equal(p.domega(T), todays_rate)

@@ -300,7 +300,7 @@ def test_paper_grid_script_on_a_tiny_subset(tmp_path, capsys):
         best = int(res["index"][sw.top(res, fit, 1)[0]])
         assert f"| {fit} | grid optimum (row {best}) |" in text
         assert f"| {fit} | Table 5 grid point (row " in text
-    assert "| f2 | GA paper mode (120 evaluations, best first at 90) |" in text  # no mode: written before issue 13
+    assert "| f2 | GA paper mode (120 evaluations, best first at 90) |" in text  # no mode: written before the GA had modes
     assert (tmp_path / "grid.md").read_text().strip() == text.strip()
     assert pg.main(argv) == 0  # resumed: everything is on disk already
     assert sw.read_results(out)["index"].tolist() == list(rows)

@@ -1,4 +1,4 @@
-"""Provenance of paper_ga_1f8e151.json: run once at commit 1f8e151 (before issue 13), when GASettings()
+"""Provenance of paper_ga_1f8e151.json: run once at commit 1f8e151 (before the GA had modes), when GASettings()
 meant the paper GA (re-run today it would need GASettings(mode="paper", ...) and --mode paper). Not a test;
 kept so the recorded values can be traced: the paper mode must reproduce them (tests/test_optimizer_methods.py)."""
 import hashlib, json, subprocess, sys, tempfile

@@ -20,7 +20,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "calibrate", description="Fit group mass, unbalance mass (at the machine's fixed radius), initial unbalance "
                     "angle and optionally the ramp time constant so a design (default: the paper's "
-                    "original) reproduces a Table-2 column (PAPER.md section 2).")
+                    "original) reproduces a column of the paper's Table 2 (docs/paper.md).")
     p.add_argument("--target", required=True,
                    help="rig (the measurement), paper-sim (the paper's simulation), or a JSON file with "
                         f"any of {', '.join(TABLE2_KEYS)} (signed mm) or a `twin estimate --json` output")

@@ -23,13 +23,14 @@ def add_parser(sub):
                                         "differential evolution",
                        description="Design optimisation over a design space. The default GA's settings were chosen "
                                    "against exhaustive truth (scripts/optimizer_benchmark.py); --mode paper is the "
-                                   "paper's GA of PAPER.md section 3, bit for bit.")
+                                   "paper's GA (docs/paper.md), bit for bit.")
     g = p.add_argument_group("optimiser")
     g.add_argument("--method", default="ga", choices=METHODS,
                    help="ga: PyGAD's genetic algorithm (default); de: scipy's differential evolution")
     g.add_argument("--mode", default="default", choices=MODES,
                    help="default: the measured defaults, best design ever evaluated, stop on --patience; paper: "
-                        "the paper's GA (rws, single point, no elitism, two-stage termination), as before issue 13")
+                        "the paper's GA (rws, single point, no elitism, two-stage termination), bit for bit as "
+                        "recorded at commit 1f8e151")
     g.add_argument("--fitness", default="f3", help=f"criterion: {', '.join(FITNESS)} (default f3)")
     g.add_argument("--objectives", default=None,
                    help=f"comma list of two or more of {', '.join(OBJECTIVES)}: NSGA-II Pareto run instead")

@@ -23,8 +23,8 @@ def add_parser(sub):
 
     p = sub.add_parser(
         "sensitivity", description="Change each design variable alone by +-each step (%%) around a design (default: "
-                    "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (PAPER.md section 4), "
-                    "and compute the normalised local sensitivities (elasticities). One batched evaluation.")
+                    "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (the paper's Appendix B, "
+                    "docs/paper.md), and compute the normalised local sensitivities (elasticities). One batched evaluation.")
     common.add_model_args(p, design_default=f"{DEFAULT_DESIGN} on a model with the paper's variables, else the "
                                             "model's own")
     common.add_profile_args(p)

@@ -26,12 +26,11 @@ from twin.core.design import Design, preset
 from twin.core.errors import InputError
 from twin.evaluation.local import evaluate
 from twin.core.machine import Machine
-from twin.core.metrics import METRIC_KEYS, Metrics, Windows
+from twin.core.metrics import METRIC_KEYS, TABLE2_KEYS, Metrics, Windows
 from twin.model.twin_model import TwinModel
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
-TABLE2_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm")
 # PAPER.md section 2, Table 2, in the twin's signed convention (the paper lists minima as
 # magnitudes "below 0"; the twin's *_min_mm are negative).
 TABLE2 = {
@@ -105,7 +104,7 @@ def load_target(name_or_path: str | Path) -> Target:
     """
     name = str(name_or_path)
     if name in TABLE2:
-        return Target(dict(TABLE2[name]), f"PAPER.md Table 2 ({name})")
+        return Target(dict(TABLE2[name]), f"the paper's Table 2 ({name})")
     p = Path(name)
     if not p.is_file():
         raise InputError(f"--target {name!r} is neither {' nor '.join(TABLE2)} nor an existing JSON file")
