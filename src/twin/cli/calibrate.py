@@ -20,7 +20,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "calibrate", description="Fit group mass, unbalance mass (at the machine's fixed radius), initial unbalance "
                     "angle and optionally the ramp time constant so a design (default: the paper's "
-                    "original) reproduces a Table-2 column (PAPER.md section 2).")
+                    "original) reproduces a column of the paper's Table 2 (docs/paper.md).")
     p.add_argument("--target", required=True,
                    help="rig (the measurement), paper-sim (the paper's simulation), or a JSON file with "
                         f"any of {', '.join(TABLE2_KEYS)} (signed mm) or a `twin estimate --json` output")
@@ -35,7 +35,7 @@ def add_parser(sub):
     g.add_argument("--max-nfev", type=int, default=60, help="residual evaluations per start (default 60)")
     g = p.add_argument_group("output")
     g.add_argument("--out", help="write the fitted machine as JSON (usable with --machine)")
-    g.add_argument("--json", help="write the whole fit (values, residuals, starts) as JSON")
+    common.add_output_args(g, json="write the whole fit (values, residuals, starts) as JSON")
     p.set_defaults(run=run, design_default="paper")
 
 

@@ -23,8 +23,8 @@ def add_parser(sub):
 
     p = sub.add_parser(
         "sensitivity", description="Change each design variable alone by +-each step (%%) around a design (default: "
-                    "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (PAPER.md section 4), "
-                    "and compute the normalised local sensitivities (elasticities). One batched evaluation.")
+                    "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (the paper's Appendix B, "
+                    "docs/paper.md), and compute the normalised local sensitivities (elasticities). One batched evaluation.")
     common.add_model_args(p, design_default=f"{DEFAULT_DESIGN} on a model with the paper's variables, else the "
                                             "model's own")
     common.add_profile_args(p)
@@ -38,7 +38,7 @@ def add_parser(sub):
     g = p.add_argument_group("output")
     g.add_argument("--csv", help="table like the paper's Appendix B (default recordings/sensitivity_<design>.csv)")
     g.add_argument("--png", help="figure like the paper's Fig. 15 (default recordings/sensitivity_<design>.png)")
-    g.add_argument("--json", help="write the whole study, elasticities included, as JSON")
+    common.add_output_args(g, json="write the whole study, elasticities included, as JSON")
     p.set_defaults(run=run)
 
 
