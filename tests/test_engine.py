@@ -180,14 +180,15 @@ def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly(mo
 def test_a_writer_that_disagrees_with_the_spec_path_is_not_used(monkeypatch):
     """The base checks the writer against the spec path once; a wrong writer means the spec path."""
     def no_sites(self, m, e):
-        e.site_pos.clear()
+        e.site_body_pos.clear()
         original(self, m, e)
 
     original = engine.Base._write
     monkeypatch.setattr(engine.Base, "_write", no_sites)
     twin = load_model("washer2d")
     p = engine.plan(twin)
-    assert p.writer == "spec" and p.worlds == 1 and "site_pos" in " ".join(p.notes)
+    # the read-back of the compiled model names what did not come out as written
+    assert p.writer == "spec" and p.worlds == 1 and "spring1 vector" in " ".join(p.notes)
     designs = across(twin, 3)
     for a, b in zip(simulate(twin, designs, None, SHORT), simulate(twin, designs, None, SHORT, OLD)):
         compare(a, b, 0)

@@ -57,7 +57,7 @@ def _profiles(profile, n: int):
 
 def _prepare(twin: TwinModel, designs, machines, profile, windows, options):
     """The defaults and broadcasting of twin.evaluate.evaluate, so both backends see the same job."""
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     options = options or SimOptions()
     designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else list(designs)
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else list(machines)
@@ -142,23 +142,24 @@ def _machine_array(machines: Sequence[Machine]) -> np.ndarray:
 
 
 def evaluate_chunk(xml: str, where: str, designs: np.ndarray, machines: np.ndarray, profile,
-                   windows: Windows, options: SimOptions) -> list[Metrics]:
+                   windows: Windows, options: SimOptions, files=None) -> list[Metrics]:
     """Worker side of a task: rebuild the model from MJCF text and evaluate one chunk.
 
     designs: (n, nvariable) in the model's variable order; machines: (n, len(machine.FIELDS)) in that
-    order; profile: one SpinProfile or a list, one per row.
+    order; profile: one SpinProfile or a list, one per row; files: the model's twin_model.Files (the
+    files its MJCF refers to travel with it: a worker never reads them from its own folder).
     """
     from twin.evaluation.local import evaluate
 
-    twin = _worker_model(xml, where)
+    twin = _worker_model(xml, where, files)
     return evaluate(twin, [Design.of(twin.variable_names, row) for row in designs], [Machine(*row) for row in machines],
                     profile, windows, options)
 
 
 @functools.lru_cache(maxsize=4)
-def _worker_model(xml: str, where: str) -> TwinModel:
+def _worker_model(xml: str, where: str, files=None) -> TwinModel:
     """A worker's model, parsed once per MJCF text: it keeps the engine's compiled bases across tasks."""
-    return TwinModel(xml, where)
+    return TwinModel(xml, where, files)
 
 
 @contextlib.contextmanager
@@ -277,7 +278,7 @@ class DaskBackend(Backend):
                 except StopIteration:
                     return
                 f = self.client.submit(evaluate_chunk, twin.xml, twin.where, _design_array(designs),
-                                       _machine_array(machines), profile, windows, options, pure=False)
+                                       _machine_array(machines), profile, windows, options, twin.files, pure=False)
                 futures[f] = counter
                 pending.add(f)
                 counter += 1

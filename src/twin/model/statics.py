@@ -22,6 +22,8 @@ from twin.core.errors import ModelError
 
 FORCE_TOL_N = 1e-9  # a residual generalised force below this (relative to the weight + 1 N) is equilibrium
 MAX_NEWTON = 50
+ROUNDING_FLOOR = 1e3  # a stalled Newton solve whose residual is within this many tolerances has converged
+MAX_SAG = 0.5  # m or rad: the farthest a rest pose may lie from the drawn one
 FD_STEP = 1e-7  # m or rad, the equilibrium solve's finite-difference step
 
 
@@ -140,6 +142,7 @@ def rest_pose(model: mujoco.MjModel, tub: int, group: list[int], unbalance: int,
     if np.abs(r).max() <= tol:
         return None
     n = len(dofs)
+    floor = ROUNDING_FLOOR * tol
     for _ in range(MAX_NEWTON):
         jac = np.zeros((n, n))
         for j in range(n):
@@ -153,12 +156,18 @@ def rest_pose(model: mujoco.MjModel, tub: int, group: list[int], unbalance: int,
         full = np.zeros(model.nv)
         full[dofs] = step
         mujoco.mj_integratePos(model, qpos, full, 1.0)
-        r = residual(model, data, qpos, dofs, group, unbalance, drum, gravity)
-        if np.abs(r).max() <= tol:
+        before, r = np.abs(r).max(), residual(model, data, qpos, dofs, group, unbalance, drum, gravity)
+        # converged: below the tolerance, or stalled at the forces' rounding floor (Newton no longer
+        # halves a residual that is already a millionth of the weight)
+        if np.abs(r).max() <= tol or (np.abs(r).max() <= floor and np.abs(r).max() > 0.5 * before):
             moved = np.zeros(model.nv)
             mujoco.mj_differentiatePos(model, moved, 1.0, model.qpos0, qpos)
-            if np.abs(moved).max() > 0.5:
-                break
+            far = int(np.argmax(np.abs(moved[dofs])))
+            if abs(moved[dofs[far]]) > MAX_SAG:
+                raise ModelError(f"the group rests {abs(moved[dofs[far]]):.3g} (m or rad) from the drawn pose along DOF "
+                                 f"{dofs[far]} (a converged equilibrium, residual {np.abs(r).max():.3g} N); twin runs "
+                                 f"from rest poses within {MAX_SAG:g} of the drawn one: draw the model near where it "
+                                 "rests, or check the springs' rest lengths and stiffness against the group's weight")
             return qpos
     raise ModelError(f"the group has no static equilibrium near the drawn pose (residual force "
                      f"{np.abs(r).max():.3g} N after {MAX_NEWTON} Newton steps); check the springs' rest lengths "

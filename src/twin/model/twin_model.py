@@ -24,6 +24,7 @@ GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <op
 MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
+ANCHOR_TOL_M = 1e-9  # a compiled element vector must be the design's to this (rounding is ~1e-16 m)
 REST_TOL = 1e-4  # an XML springlength this close to the drawn length means "no preload" (rounded text)
 
 
@@ -50,11 +51,84 @@ def _one_line(msg) -> str:
     return " ".join(str(msg).split())
 
 
-def _spec_from(xml: str, where: str) -> mujoco.MjSpec:
+@dataclasses.dataclass(frozen=True)
+class Files:
+    """The files a model's MJCF refers to (<include>, meshes, textures, height fields, skins), read
+    from the model's folder when it loads: they travel with its text (to Dask workers, into
+    checkpoints), so no reference ever resolves against the working directory."""
+
+    folder: str = ""  # the model file's folder ("" for a model given as text: the working directory)
+    includes: tuple[tuple[str, bytes], ...] = ()  # file attribute as written -> content
+    assets: tuple[tuple[str, bytes], ...] = ()  # name as MuJoCo looks it up (its asset dir + file) -> content
+
+
+ASSET_DIRS = {"meshes": "meshdir", "hfields": "meshdir", "skins": "meshdir", "textures": "texturedir"}
+ASSET_KINDS = {"meshes": "mesh", "hfields": "hfield", "skins": "skin", "textures": "texture"}
+
+
+def read_files(path: Path, xml: str) -> Files:
+    """Every file the model at path refers to, read from its folder (ModelError naming a missing one)."""
+    folder = path.resolve().parent
+    includes: dict[str, bytes] = {}
+
+    def read(name: str, what: str) -> bytes:
+        p = Path(name) if Path(name).is_absolute() else folder / name
+        try:
+            return p.read_bytes()
+        except OSError:
+            raise ModelError(f"{path}: {what} file {name!r} not found (looked in the model's folder "
+                             f"{str(folder)!r})") from None
+
+    def scan(text: str) -> None:
+        try:
+            root = ET.fromstring(text)
+        except ET.ParseError:
+            return  # MuJoCo's parser reports it
+        for inc in root.iter("include"):
+            name = inc.get("file")
+            if name and name not in includes:
+                includes[name] = read(name, "<include>")
+                scan(includes[name].decode("utf-8-sig", errors="replace"))
+
+    scan(xml)
+    spec = _spec_from(xml, str(path), Files(str(folder), tuple(includes.items())), compile_assets=False)
+    assets: dict[str, bytes] = {}
+    for kind, attr in ASSET_DIRS.items():
+        base = getattr(spec, attr) or ""
+        for item in getattr(spec, kind):
+            names = [item.file] + [f for f in getattr(item, "cubefiles", []) if f]
+            for f in (n for n in names if n):
+                key = f if Path(f).is_absolute() else str(Path(base) / f) if base else f
+                if key not in assets:
+                    assets[key] = read(key, f"{ASSET_KINDS[kind]} {item.name or '(unnamed)'}")
+    return Files(str(folder), tuple(includes.items()), tuple(assets.items()))
+
+
+def _spec_from(xml: str, where: str, files: Files | None = None, compile_assets: bool = True) -> mujoco.MjSpec:
+    """A spec of MJCF text, its references taken from files (and its folder, never the working directory)."""
+    files = files or Files()
     try:
-        return mujoco.MjSpec.from_string(xml)
+        spec = mujoco.MjSpec.from_string(xml, include=dict(files.includes) or None,
+                                         assets=dict(files.assets) if compile_assets and files.assets else None)
     except Exception as e:  # mujoco raises ValueError with the parser's message
         raise ModelError(f"{where}: cannot parse MJCF: {_one_line(e)}") from None
+    if files.folder:
+        spec.modelfiledir = files.folder + "/"
+    _name_bodies(spec)
+    return spec
+
+
+def _name_bodies(spec: mujoco.MjSpec) -> None:
+    """Give every unnamed body a name of twin's (twin_body_N, N its place in the tree): twin reads
+    each group body's mass and acceleration by name. Other unnamed parts stay unnamed."""
+    taken = {b.name for b in spec.bodies}
+    for i, b in enumerate(spec.bodies):
+        if not b.name and b != spec.worldbody:
+            name = f"twin_body_{i}"
+            while name in taken:
+                name += "_"
+            b.name = name
+            taken.add(name)
 
 
 def integrator_name(value: int) -> str:
@@ -65,13 +139,32 @@ def integrator_name(value: int) -> str:
 
 
 @dataclasses.dataclass(frozen=True)
+class AnchorFrame:
+    """Where an anchor site lives: how a world position maps onto what the spec and the compiled model
+    hold (a site may sit in a bracket body, a moved or rotated body, or a <frame>): each holds the
+    site's pos as origin + axes @ pos in the world at qpos0."""
+
+    spec_origin: np.ndarray  # the spec pos's frame (its <frame>, else its body) in the world
+    spec_axes: np.ndarray  # that frame's world rotation (columns: its axes)
+    body_origin: np.ndarray  # the site's body in the world (the compiled model holds pos in its frame)
+    body_axes: np.ndarray
+
+    def spec_pos_for(self, world: np.ndarray) -> np.ndarray:
+        if self.spec_axes is self.body_axes:  # no <frame>: the same arithmetic as the compiled model's
+            return self.body_pos_for(world)
+        return np.linalg.solve(self.spec_axes, world - self.spec_origin)
+
+    def body_pos_for(self, world: np.ndarray) -> np.ndarray:
+        return self.body_axes.T @ (world - self.body_origin)
+
+
+@dataclasses.dataclass(frozen=True)
 class Geometry:
     """World positions at qpos0 that a design is laid out from."""
 
     tub_sites: dict[str, np.ndarray]
     cabinet_sites: dict[str, np.ndarray]
-    cabinet_pos: np.ndarray
-    cabinet_mat: np.ndarray
+    anchors: dict[str, AnchorFrame]  # by cabinet site name, for the sites an anchor variable moves
 
     def vectors(self) -> dict[str, np.ndarray]:
         """Each element's vector from its tub site to its cabinet anchor, as drawn."""
@@ -99,21 +192,57 @@ class Edits:
     joints: dict[tuple[str, str], float] = dataclasses.field(default_factory=dict)  # (joint, attr)
     body_mass: dict[str, float] = dataclasses.field(default_factory=dict)
     body_pos: dict[str, list[float]] = dataclasses.field(default_factory=dict)
-    site_pos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    site_pos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # as the spec holds it
+    site_body_pos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # in its body's frame
+    vectors: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # element: tub site -> anchor, world
     geom_friction: dict[str, float] = dataclasses.field(default_factory=dict)  # sliding friction
     numerics: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     drive: tuple[bool, float, float] = (False, 0.0, 0.0)  # the spin actuator's forcelimited, forcerange
 
 
-def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
+def _site_xpos(model: mujoco.MjModel, sites: list[str]) -> tuple[mujoco.MjData, np.ndarray]:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    cab = model.body(c.cabinet).id
+    return data, np.array([data.site(s).xpos for s in sites]).reshape(len(sites), 3)
+
+
+def _geometry(spec: mujoco.MjSpec, model: mujoco.MjModel, c: Contract, where: str) -> Geometry:
+    """The drawn positions, and the frame of every anchor site an anchor variable may move: its body's
+    pose at qpos0, and for a site in a <frame>, the frame's, found by moving the site's spec pos one
+    unit along each axis and compiling (nested frames and angle conventions are the compiler's to
+    resolve, not twin's)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+    sites = sorted({e.cabinet_site for e in c.elements if e.name in moved})
+    anchors = {}
+    if sites:
+        framed = [s for s in sites if spec.site(s).frame is not None]
+        pos0 = {s: np.array(spec.site(s).pos, float) for s in framed}
+        axes = {s: np.zeros((3, 3)) for s in framed}
+        for i in range(3 if framed else 0):  # a site in a <frame>: its frame found by moving it
+            for s in framed:
+                spec.site(s).pos = pos0[s] + np.eye(3)[i]
+            try:
+                _, xpos = _site_xpos(spec.compile(), framed)
+            except Exception as e:
+                raise ModelError(f"{where}: cannot compile MJCF with an anchor moved: {_one_line(e)}") from None
+            for k, s in enumerate(framed):
+                axes[s][:, i] = xpos[k] - data.site(s).xpos
+            for s in framed:
+                spec.site(s).pos = pos0[s]
+        for s in sites:
+            b = int(model.site_bodyid[model.site(s).id])
+            body_origin, body_axes = data.xpos[b].copy(), data.xmat[b].reshape(3, 3).copy()
+            if s in framed:
+                origin = data.site(s).xpos - axes[s] @ pos0[s]
+                anchors[s] = AnchorFrame(origin, axes[s], body_origin, body_axes)
+            else:
+                anchors[s] = AnchorFrame(body_origin, body_axes, body_origin, body_axes)
     return Geometry(
         tub_sites={e.name: data.site(e.tub_site).xpos.copy() for e in c.elements},
         cabinet_sites={e.name: data.site(e.cabinet_site).xpos.copy() for e in c.elements},
-        cabinet_pos=data.xpos[cab].copy(),
-        cabinet_mat=data.xmat[cab].reshape(3, 3).copy(),
+        anchors=anchors,
     )
 
 
@@ -125,17 +254,20 @@ def _numeric(spec: mujoco.MjSpec, name: str, default: float) -> float:
 class TwinModel:
     """A checked MJCF washer model. Holds its XML text (so it travels to workers as text)."""
 
-    def __init__(self, xml: str, where: str = "<string>"):
+    def __init__(self, xml: str, where: str = "<string>", files: Files | None = None):
         self.xml = xml
         self.where = where
-        spec = _spec_from(xml, where)
+        self.files = files or Files()
+        spec = _spec_from(xml, where, self.files)
         contract = resolve(spec, where)
         add_sensors(spec, contract)
         try:
             base = spec.compile()
         except Exception as e:
             raise ModelError(f"{where}: cannot compile MJCF: {_one_line(e)}") from None
-        self.geometry = _geometry(base, contract)
+        self.geometry = _geometry(spec, base, contract, where)
+        self._check_anchor_sharing(contract)
+        self._check_dead_bands(spec, contract)
         if contract.rest_length == "equilibrium":
             self._check_rest_lengths(contract)
         self.contract = self._settle_variables(spec, contract)
@@ -162,7 +294,7 @@ class TwinModel:
     def _check_rest_lengths(self, c: Contract) -> None:
         """In equilibrium mode twin sets the rest lengths: one written in the XML must mean the same
         (the drawn length, rounded), else it would be silently replaced."""
-        plain = _spec_from(self.xml, self.where)
+        plain = _spec_from(self.xml, self.where, self.files)
         vectors = self.geometry.vectors()
         bad = []
         for e in c.elements:
@@ -174,6 +306,43 @@ class TwinModel:
             raise ModelError(f"{self.where}: twin:rest_length equilibrium sets the springs' rest lengths from the drawn "
                              f"pose, but the XML gives others: {'; '.join(bad)}; remove springlength, or declare "
                              "<text name=\"twin:rest_length\" data=\"xml\"/> to run the XML's preload")
+
+    def _check_anchor_sharing(self, c: Contract) -> None:
+        """An anchor site two elements share moves for both: a variable that moves it for only one of
+        them cannot be written (it would move the other too)."""
+        driven = {}
+        for v in c.variables:
+            for t in v.targets:
+                if t.attr in variables_mod.ANCHORS:
+                    driven.setdefault(t.element, set()).add((v.name, t.attr, t.factor))
+        by_site = {}
+        for e in c.elements:
+            by_site.setdefault(e.cabinet_site, []).append(e.name)
+        bad = []
+        for site, users in by_site.items():
+            moves = [driven.get(u, set()) for u in users]
+            if len(users) > 1 and any(moves) and any(m != moves[0] for m in moves):
+                how = "; ".join(f"{u} by {', '.join(sorted(f'{n} ({a})' for n, a, _ in m)) or 'nothing'}"
+                                for u, m in zip(users, moves))
+                bad.append(f"anchor site {site!r} is shared by {', '.join(users)}, whose anchors are moved "
+                           f"differently ({how})")
+        if bad:
+            raise ModelError(f"{self.where}: " + "; ".join(bad) + ": give each element its own anchor site, or "
+                             "drive every element on the site with the same variables")
+
+    def _check_dead_bands(self, spec: mujoco.MjSpec, c: Contract) -> None:
+        """A springlength variable writes one rest length; a dead band (two lengths) would collapse."""
+        bad = []
+        for v in c.variables:
+            for t in v.targets:
+                if t.attr == "springlength":
+                    lo, hi = (float(x) for x in spec.tendon(t.element).springlength)
+                    if hi > lo >= 0:
+                        bad.append(f"variable {v.name!r} sets {t.element}.springlength, whose XML springlength "
+                                   f"\"{lo:g} {hi:g}\" is a dead band; one value would collapse it to [{lo:g}, {lo:g}]")
+        if bad:
+            raise ModelError(f"{self.where}: " + "; ".join(bad) + ": drive a tendon with one springlength, or "
+                             "leave the dead band out of the design")
 
     # -- variables and the model's own design -------------------------------------------------------------
     def _settle_variables(self, spec: mujoco.MjSpec, c: Contract) -> Contract:
@@ -205,7 +374,7 @@ class TwinModel:
 
     @property
     def name(self) -> str:
-        return _spec_from(self.xml, self.where).modelname
+        return _spec_from(self.xml, self.where, self.files).modelname
 
     @property
     def variables(self) -> tuple[variables_mod.Variable, ...]:
@@ -217,7 +386,7 @@ class TwinModel:
 
     def spec(self) -> mujoco.MjSpec:
         """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
-        spec = _spec_from(self.xml, self.where)
+        spec = _spec_from(self.xml, self.where, self.files)
         add_sensors(spec, self.contract)
         return spec
 
@@ -238,6 +407,24 @@ class TwinModel:
             if bad:
                 raise InputError(f"design {v.name} = {design[v.name]:g} {bad}")
         return design
+
+    def check_space(self, space, machine: Machine) -> None:
+        """InputError, before any run, when a design space holds a design this machine cannot run: each
+        gene at each end of its range with the others at the base design, and every gene at its low and
+        at its high end together (mass variables add up against the group mass)."""
+        genes = [g for g in space.genes if g.name in self.variable_names]
+        ends = [(g.name, g.levels if g.levels is not None else (g.low, g.high)) for g in genes]
+        trials = [(f"{n} = {v:g}", {n: v}) for n, vs in ends for v in (min(vs), max(vs))]
+        for side, pick in (("low", min), ("high", max)):
+            if len(ends) > 1:
+                trials.append((f"every gene at its {side} end", {n: pick(vs) for n, vs in ends}))
+        base = space.base
+        for what, values in trials:
+            design = Design.of(self.variable_names, [values.get(n, base[n]) for n in self.variable_names])
+            try:
+                self.edits(design, machine)
+            except InputError as e:
+                raise InputError(f"the design space holds designs this machine cannot run ({what}): {e}") from None
 
     def space(self):
         """The design space the model declares: each variable's levels or bounds (the paper's 8
@@ -329,10 +516,20 @@ class TwinModel:
             else:
                 (e.tendons if t.kind == "tendon" else e.joints)[t.element, t.attr] = x
         moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+        placed = {}
         for el in c.elements:
-            if el.name in moved:
-                anchor_world = g.tub_sites[el.name] + vectors[el.name]
-                e.site_pos[el.cabinet_site] = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
+            if el.name not in moved:
+                continue
+            anchor_world = g.tub_sites[el.name] + vectors[el.name]
+            site = el.cabinet_site
+            if site in placed and np.abs(placed[site][1] - anchor_world).max() > 1e-12:
+                raise InputError(f"this design puts anchor site {site!r}, shared by {placed[site][0]} and "
+                                 f"{el.name}, in two places")
+            placed[site] = (el.name, anchor_world)
+            frame = g.anchors[site]
+            e.site_pos[site] = frame.spec_pos_for(anchor_world)
+            e.site_body_pos[site] = frame.body_pos_for(anchor_world)
+        e.vectors = vectors
         # The tub body takes whatever group mass the other group bodies leave.
         shifted = sum(e.body_mass[t.element] - self._base_masses[t.element]
                       for v in c.variables for t in v.targets if t.kind == "body")
@@ -354,7 +551,12 @@ class TwinModel:
                 e.tendons[el.name, "springlength"] = length
         if machine.torque_limited:
             limit = machine.motor_torque_limit_Nm / abs(self._drive_gear)
-            e.drive = (True, -limit, limit)
+            limited, lo, hi = self._drive_xml
+            if limited and min(-lo, hi) > 0:  # the XML's range, asymmetric or not, scaled to the machine's limit
+                scale = limit / min(-lo, hi)
+                e.drive = (True, lo * scale if scale != 1 else lo, hi * scale if scale != 1 else hi)
+            else:
+                e.drive = (True, -limit, limit)
         else:  # the drive as the XML draws it
             e.drive = self._drive_xml
         e.numerics = {names.NUMERIC_MACHINE_MASS: [machine.machine_mass_kg], names.NUMERIC_FRICTION: [machine.friction],
@@ -368,6 +570,10 @@ class TwinModel:
         Rest lengths of equilibrium-mode springs under gravity need the compiled model; use
         compile() / export_xml(), which finish them.
         """
+        return self._spec_edits(design, machine, gravity, timestep_s, integrator)[0]
+
+    def _spec_edits(self, design: Design, machine: Machine, gravity: bool | None,
+                    timestep_s: float | None, integrator: str | None) -> tuple[mujoco.MjSpec, Edits]:
         e = self.edits(design, machine)
         spec = self.spec()
         for (name, attr), x in e.tendons.items():
@@ -399,7 +605,7 @@ class TwinModel:
                 n = spec.add_numeric(name=name, size=len(value))
             n.size = len(value)
             n.data = value
-        return spec
+        return spec, e
 
     def _built(self, design: Design | None, machine: Machine | None, gravity: bool | None,
                timestep_s: float | None = None, integrator: str | None = None, trim=None):
@@ -408,17 +614,31 @@ class TwinModel:
         equilibrium-mode springs (export_xml notes the rest lengths that ran)."""
         design = self.design if design is None else design
         machine = machine or self.machine
-        spec = self.build_spec(design, machine, gravity, timestep_s, integrator)
+        spec, edits = self._spec_edits(design, machine, gravity, timestep_s, integrator)
         if trim is not None:
             trim(spec)
         try:
             model = spec.compile()
         except Exception as e:
             raise ModelError(f"{self.where}: cannot compile MJCF with this design: {_one_line(e)}") from None
+        self._check_options(model, gravity, timestep_s, integrator)
         if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
             self._carry_weight(model)
-        self._check_compiled(spec, model, machine)
+        self._check_compiled(spec, model, machine, edits=edits)
         return spec, model
+
+    def _check_options(self, model: mujoco.MjModel, gravity: bool | None, timestep_s: float | None,
+                       integrator: str | None) -> None:
+        """The compiled <option> must be what the run asked for (a mismatch is a bug in twin)."""
+        want = {"gravity": tuple(float(x) for x in self.gravity_vector(gravity)),
+                "timestep": float(self.options.timestep_s if timestep_s is None else timestep_s),
+                "integrator": self.options.integrator if integrator is None else integrator}
+        got = {"gravity": tuple(float(x) for x in model.opt.gravity), "timestep": float(model.opt.timestep),
+               "integrator": integrator_name(model.opt.integrator)}
+        bad = [f"{k} {got[k]} instead of {want[k]}" for k in want if got[k] != want[k]]
+        if bad:
+            raise ModelError(f"{self.where}: the compiled model does not run the requested options ({', '.join(bad)}); "
+                             "this is a bug in twin")
 
     def _ids(self, model: mujoco.MjModel):
         c = self.contract
@@ -446,8 +666,9 @@ class TwinModel:
             model.tendon_lengthspring[i] = [rest, rest]
 
     def _check_compiled(self, spec: mujoco.MjSpec, model: mujoco.MjModel, machine: Machine,
-                        data: mujoco.MjData | None = None) -> None:
-        """The masses and unbalance that run must be the machine's, or a ModelError that says why not.
+                        data: mujoco.MjData | None = None, edits: Edits | None = None) -> None:
+        """The masses and unbalance that run must be the machine's, or a ModelError that says why not;
+        with edits, every value the design and machine wrote must be in the compiled model (_check_edits).
 
         data: a scratch MjData of the model's sizes to use (reset here), else a new one.
         """
@@ -469,6 +690,8 @@ class TwinModel:
             if abs(err) > 1e-9:
                 bad.append("unbalance_angle_rad")
                 got["unbalance_angle_rad"], want["unbalance_angle_rad"] = math.atan2(z, x), machine.unbalance_angle_rad
+        if edits is not None and not bad:
+            self._check_edits(model, data, edits)
         if bad:
             listing = ", ".join(f"{k} {got[k]:.6g} instead of {want[k]:.6g}" for k in bad)
             why = ("<compiler inertiafromgeom=\"true\"> makes MuJoCo compute every mass from the geoms; use "
@@ -476,6 +699,54 @@ class TwinModel:
                    if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
                    else "check the unbalance body's <inertial pos> and the compiler's mass settings")
             raise ModelError(f"{self.where}: the compiled model does not run the requested machine ({listing}): {why}")
+
+    def _check_edits(self, model: mujoco.MjModel, data: mujoco.MjData, e: Edits) -> None:
+        """Read back from the compiled model (kinematics at qpos0 in data) what the edits asked for:
+        each element's world vector from its tub site to its anchor, the tendons' and joints' values,
+        the body masses, friction and the drive. A difference is a bug in twin: it stops the run."""
+        bad = []
+
+        def differ(got, want, tol=1e-12):
+            got, want = np.asarray(got, float), np.asarray(want, float)
+            return got.shape != want.shape or not np.allclose(got, want, rtol=tol, atol=tol)
+
+        for el in self.contract.elements:
+            want = e.vectors.get(el.name)
+            if want is None:
+                continue
+            got = data.site(el.cabinet_site).xpos - data.site(el.tub_site).xpos
+            if np.abs(got - want).max() > ANCHOR_TOL_M:
+                bad.append(f"{el.name} vector {np.round(got, 6).tolist()} m instead of {np.round(want, 6).tolist()}")
+        for (name, attr), x in e.tendons.items():
+            i = model.tendon(name).id
+            if attr == "springlength":
+                if self.contract.rest_length == "equilibrium" and np.any(model.opt.gravity):
+                    continue  # _carry_weight set the lengths that carry the weight
+                got = model.tendon_lengthspring[i]
+                x = [x, x]
+            else:
+                got = getattr(model, f"tendon_{attr}")[i]
+            if differ(got, x):
+                bad.append(f"tendon {name} {attr} {np.asarray(got).tolist()} instead of {x}")
+        for (name, attr), x in e.joints.items():
+            j = model.joint(name).id
+            got = model.jnt_stiffness[j] if attr == "stiffness" else getattr(model, f"dof_{attr}")[
+                np.flatnonzero(model.dof_jntid == j)]
+            if differ(np.atleast_1d(got), np.full(np.size(got), x)):
+                bad.append(f"joint {name} {attr} {np.asarray(got).tolist()} instead of {x}")
+        for name, mass in e.body_mass.items():
+            if differ(model.body(name).mass[0], mass):
+                bad.append(f"body {name} mass {float(model.body(name).mass[0])!r} instead of {mass!r}")
+        for name, friction in e.geom_friction.items():
+            if differ(model.geom(name).friction[0], friction):
+                bad.append(f"geom {name} friction {float(model.geom(name).friction[0])!r} instead of {friction!r}")
+        a = model.actuator(self.contract.spin_actuator).id
+        got_drive = (bool(model.actuator_forcelimited[a]), *(float(v) for v in model.actuator_forcerange[a]))
+        if got_drive[0] != e.drive[0] or (e.drive[0] and differ(got_drive[1:], e.drive[1:])):
+            bad.append(f"drive forcelimited/forcerange {got_drive} instead of {tuple(e.drive)}")
+        if bad:
+            raise ModelError(f"{self.where}: the compiled model does not hold what twin wrote ({'; '.join(bad)}); "
+                             "this is a bug in twin, not a result")
 
     def compile(self, design: Design | None = None, machine: Machine | None = None,
                 gravity: bool | None = None, timestep_s: float | None = None,
@@ -503,7 +774,7 @@ class TwinModel:
                             for e in self.contract.elements if model.tendon_stiffness[model.tendon(e.name).id] > 0)
             note = (f" exported by twin. twin:rest_length equilibrium: springlength holds the drawn lengths, and the "
                     f"springs carry the group's weight with the rest lengths twin derives from them; as run: {ran} ")
-        return exact_xml(spec, note)
+        return exact_xml(spec, note, self.files.folder if self.files.assets else "")
 
 
 def _torque_limit(model: mujoco.MjModel, actuator: str) -> float:
@@ -529,7 +800,40 @@ def _fmt(values) -> str:
     return " ".join(repr(float(v)) for v in np.atleast_1d(values))
 
 
-def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
+def _paired(elements, items, what: str):
+    """(XML element, spec object) pairs in document order, checked to be the same parts."""
+    elements, items = list(elements), list(items)
+    if len(elements) != len(items) or any(el.get("name", "") != x.name for el, x in zip(elements, items)):
+        raise ModelError(f"the export's {what}s do not line up with the model's ({len(elements)} written, "
+                         f"{len(items)} in the model); this is a bug in twin")
+    return zip(elements, items)
+
+
+def _place(el: ET.Element, obj, degree: bool) -> None:
+    """An element's pos and orientation at full precision, as the spec holds them (MuJoCo's writer
+    rounds its quaternions to 6 digits); angles in radians, as the writer's compiler says."""
+    el.set("pos", _fmt(obj.pos))
+    kind = obj.alt.type
+    O = mujoco.mjtOrientation
+    for attr in ("quat", "euler", "axisangle", "xyaxes", "zaxis"):
+        el.attrib.pop(attr, None)
+    if kind == O.mjORIENTATION_QUAT:
+        if not np.array_equal(obj.quat, [1, 0, 0, 0]):
+            el.set("quat", _fmt(obj.quat))
+    elif kind == O.mjORIENTATION_EULER:
+        el.set("euler", _fmt(np.asarray(obj.alt.euler) / 180 * np.pi if degree else obj.alt.euler))
+    elif kind == O.mjORIENTATION_AXISANGLE:
+        a = np.array(obj.alt.axisangle, float)
+        if degree:
+            a[3] = a[3] / 180 * np.pi
+        el.set("axisangle", _fmt(a))
+    elif kind == O.mjORIENTATION_XYAXES:
+        el.set("xyaxes", _fmt(obj.alt.xyaxes))
+    else:
+        el.set("zaxis", _fmt(obj.alt.zaxis))
+
+
+def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") -> str:
     """spec.to_xml() with every value twin writes restored to full double precision.
 
     MuJoCo's writer keeps 6 significant digits; a design must survive the round trip bit for bit.
@@ -539,31 +843,32 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
     root = ET.fromstring(spec.to_xml())
     if note:
         root.insert(0, ET.Comment(note))
-    for el in root.iter("site"):
-        s = spec.site(el.get("name", ""))
-        if s is not None:
-            el.set("pos", _fmt(s.pos))
-    for el in root.iter("body"):
-        b = spec.body(el.get("name", ""))
-        if b is None:
-            continue
-        el.set("pos", _fmt(b.pos))
+    world = root.find("worldbody")
+    tendons = [el for group in root.iter("tendon") for el in group if el.tag in ("spatial", "fixed")]
+    actuators = [el for group in root.iter("actuator") for el in group if el.tag is not ET.Comment]
+    # Each XML element is paired with its spec object by place, not by name: unnamed parts must each
+    # keep their own values (a lookup of the name "" would find one of them for all).
+    degree = bool(spec.compiler.degree)
+    for el, site in _paired(world.iter("site"), spec.sites, "site"):
+        _place(el, site, degree)
+    for el, g in _paired(world.iter("geom"), spec.geoms, "geom"):
+        _place(el, g, degree)
+    for el, f in _paired(world.iter("frame"), spec.frames, "frame"):
+        _place(el, f, degree)
+    for el, b in _paired(world.iter("body"), [b for b in spec.bodies if b != spec.worldbody], "body"):
+        _place(el, b, degree)
         inertial = el.find("inertial")
         if inertial is not None:
             inertial.set("mass", _fmt(b.mass))
-    for el in root.iter("spatial"):
-        t = spec.tendon(el.get("name", ""))
-        if t is None:
-            continue
+    for el, t in _paired(tendons, spec.tendons, "tendon"):
         for attr in ("stiffness", "damping"):
             v = np.asarray(getattr(t, attr))
             el.set(attr, _fmt(v[:1] if not v[1:].any() else v))
-        el.set("springlength", _fmt(t.springlength))
+        if el.tag == "spatial":
+            el.set("springlength", _fmt(t.springlength))
         el.set("frictionloss", _fmt(t.frictionloss))
-    for el in root.iter("joint"):
-        j = spec.joint(el.get("name", ""))
-        if j is None:
-            continue
+    joints = [el for el in world.iter() if el.tag in ("joint", "freejoint")]
+    for el, j in _paired(joints, spec.joints, "joint"):
         for attr in ("stiffness", "damping"):
             v = np.asarray(getattr(j, attr))
             if v.any():
@@ -574,18 +879,24 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
         n = spec.numeric(el.get("name", ""))
         if n is not None:
             el.set("data", _fmt(n.data))
-    for group in root.iter("actuator"):
-        for el in group:
-            a = spec.actuator(el.get("name", ""))
-            if a is not None and a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
-                el.set("forcelimited", "true")
-                el.set("forcerange", _fmt(a.forcerange))
+    for el, a in _paired(actuators, spec.actuators, "actuator"):
+        if a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
+            el.set("forcelimited", "true")
+            el.set("forcerange", _fmt(a.forcerange))
     opt = root.find("option")
     if opt is None:
         opt = ET.Element("option")
         root.insert(1, opt)
     opt.set("gravity", _fmt(spec.option.gravity))
     opt.set("timestep", _fmt(spec.option.timestep))
+    compiler = root.find("compiler")
+    if compiler is None:
+        compiler = ET.Element("compiler")
+        root.insert(0, compiler)
+    compiler.set("eulerseq", "".join(spec.compiler.eulerseq))  # the writer leaves it out; euler= needs it
+    if folder:  # the writer puts <include>s inline; the asset files stay where the model found them
+        for attr in ("meshdir", "texturedir"):
+            compiler.set(attr, str(Path(folder) / (getattr(spec, attr) or "")))
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="unicode") + "\n"
 
@@ -601,4 +912,4 @@ def load_model(path: str | Path | None = None) -> TwinModel:
         raise ModelError(f"model file {str(p)!r} not found") from None
     except (OSError, UnicodeDecodeError) as e:
         raise ModelError(f"cannot read model file {str(p)!r}: {_one_line(e)}") from None
-    return TwinModel(xml, where=str(p))
+    return TwinModel(xml, where=str(p), files=read_files(p, xml))

@@ -70,7 +70,7 @@ def inspect_model(path: str | Path | None) -> Report:
 
     c = twin.contract
     model = twin.compile()
-    plain = _spec_from(twin.xml, twin.where)
+    plain = _spec_from(twin.xml, twin.where, twin.files)
     in_xml = sorted(s.name for s in plain.sensors)
     added = sorted(s.name for s in twin.spec().sensors if s.name not in set(in_xml))
     tub, ub, cab = (model.body(n).id for n in (c.tub, c.unbalance, c.cabinet))

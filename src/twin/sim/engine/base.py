@@ -128,7 +128,7 @@ class Base:
             m.body_mass[self._id("body", name)] = mass
         for name, pos in e.body_pos.items():
             m.body_pos[self._id("body", name)] = pos
-        for name, pos in e.site_pos.items():
+        for name, pos in e.site_body_pos.items():  # the compiled model holds sites in their body's frame
             m.site_pos[self._id("site", name)] = pos
         for name, friction in e.geom_friction.items():
             m.geom_friction[self._id("geom", name), 0] = friction
@@ -161,7 +161,7 @@ class Base:
                 m.tendon_lengthspring[i] = self.data.ten_length[i]
         if self.carry:
             self.twin._carry_weight(m, self.data)
-        self.twin._check_compiled(self.spec, m, machine, self.data)
+        self.twin._check_compiled(self.spec, m, machine, self.data, edits=e)
         m.opt.disableflags = self.flags  # a design with friction keeps the solver the base may not need
         sim._options_into(m)
         return m

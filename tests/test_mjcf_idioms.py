@@ -1,0 +1,186 @@
+"""MJCF as users write it: each file in tests/data/mjcf spells models/washer2d_sidemotor.xml another
+way (a bracket body, a moved cabinet, a rotated <frame>, degrees and an euler sequence, <include>, a
+mesh under meshdir, unnamed parts, default classes). Plain MuJoCo must compile each to the same
+world geometry (checked first); then twin must give the original's metrics for the model's own
+design, for anchor variables set, and after an export round trip. Writes that cannot be
+represented are refused by name."""
+
+import pickle
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from twin import SimOptions, SpinProfile, evaluate
+from twin.core.errors import ModelError
+from twin.core.metrics import Windows
+from twin.evaluation import backend
+from twin.model.twin_model import TwinModel, load_model, models_dir
+
+DATA = Path(__file__).parent / "data" / "mjcf"
+ORIGINAL = models_dir() / "washer2d_sidemotor.xml"
+VARIANTS = sorted(p.name for p in DATA.glob("*.xml"))
+PROFILE = SpinProfile(rpm=600, tau_s=0.4, duration_s=1.5)
+WINDOWS = Windows((0.0, 1.0), (1.0, 1.5))
+KEYS = ("x_tr_max_mm", "z_tr_max_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3", "stepping_margin_N")
+# Rotations and moved frames change the last bits of the site positions (~1e-16 m): metrics agree to
+# ~1e-14 relative; 1e-9 leaves room for the solver's iterations, and a frame error (1e-7 m and up)
+# moves them by more.
+REL = 1e-9
+SET = {"x_l": 0.12, "zd": 0.2}
+
+
+def world(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """What the physics sees at qpos0: site positions, tendons, the bodies' mass and inertia in the
+    world, joints and options (bodies compared as a sorted set: a bracket body has no mass)."""
+    d = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    mujoco.mj_tendon(model, d)
+    out = {f"site {model.site(i).name}": d.site_xpos[i] for i in range(model.nsite)}
+    for i in range(model.ntendon):
+        for f in ("stiffness", "damping", "frictionloss", "lengthspring", "solref_fri", "solimp_fri"):
+            out[f"tendon {model.tendon(i).name} {f}"] = getattr(model, "tendon_" + f)[i]
+        out[f"tendon {model.tendon(i).name} length"] = d.ten_length[i]
+    moving = [b for b in range(1, model.nbody) if model.body_mass[b] > 0]
+    out["bodies"] = np.array(sorted((float(model.body_mass[b]), *np.round(d.xipos[b], 12),
+                                     *np.round(model.body_inertia[b], 12)) for b in moving))
+    for f in ("qpos0", "dof_damping", "dof_frictionloss", "jnt_stiffness", "jnt_type", "dof_parentid"):
+        out[f] = getattr(model, f)
+    out["joint axes"] = d.xaxis
+    out["options"] = np.array([model.opt.timestep, model.opt.integrator, *model.opt.gravity])
+    return out
+
+
+def metrics(twin: TwinModel, design=None):
+    m = evaluate(twin, [design or twin.design], twin.machine, PROFILE, WINDOWS)[0]
+    assert m.status == "ok", m.message
+    return m
+
+
+def same(a, b):
+    for k in KEYS:
+        x, y = getattr(a, k), getattr(b, k)
+        assert abs(x - y) <= REL * max(abs(y), 1.0), (k, x, y)
+
+
+@pytest.fixture(scope="module")
+def original():
+    twin = load_model(ORIGINAL)
+    return twin, metrics(twin), metrics(twin, twin.design.replace(**SET))
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_variant_compiles_to_the_originals_world(name):
+    a = world(mujoco.MjSpec.from_file(str(ORIGINAL)).compile())
+    b = world(mujoco.MjSpec.from_file(str(DATA / name)).compile())
+    assert set(a) == set(b)
+    for k in a:
+        assert np.shape(a[k]) == np.shape(b[k]) and np.allclose(a[k], b[k], rtol=1e-12, atol=1e-12), k
+
+
+@pytest.mark.parametrize("name", VARIANTS)
+def test_variant_gives_the_originals_metrics(name, original, tmp_path, monkeypatch):
+    twin0, own0, set0 = original
+    monkeypatch.chdir(tmp_path)  # no reference may resolve against the working directory
+    twin = load_model(DATA / name)
+    assert twin.variable_names == twin0.variable_names
+    assert np.allclose(twin.design.as_tuple(), twin0.design.as_tuple(), rtol=1e-12, atol=1e-12)
+    same(metrics(twin), own0)
+    design = twin.design.replace(**SET)
+    same(metrics(twin, design), set0)
+    path = tmp_path / "exported.xml"
+    path.write_text(twin.export_xml(design))
+    exported = load_model(path)
+    same(metrics(exported), set0)
+
+
+def test_references_resolve_against_the_models_folder(original, tmp_path, monkeypatch):
+    """A file of the same name in the working directory is never read instead; a worker that
+    unpickles the model (Dask) needs no files at all."""
+    twin0, own0, _ = original
+    (tmp_path / "parts").mkdir()
+    decoy = (DATA / "parts" / "suspension.xml").read_text().replace('stiffness="6000"', 'stiffness="3000"')
+    (tmp_path / "parts" / "suspension.xml").write_text(decoy)
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "motor_case.obj").write_text("not a mesh\n")
+    monkeypatch.chdir(tmp_path)
+    for name in ("include.xml", "meshdir.xml"):
+        twin = load_model(DATA / name)
+        same(metrics(twin), own0)
+        moved = pickle.loads(pickle.dumps(twin))
+        same(metrics(moved), own0)
+        got = backend.evaluate_chunk(twin.xml, twin.where, backend._design_array([twin.design]),
+                                     backend._machine_array([twin.machine]), PROFILE, WINDOWS, SimOptions(),
+                                     twin.files)[0]  # what a Dask worker runs
+        same(got, own0)
+
+
+def test_a_missing_reference_is_named(tmp_path):
+    xml = (DATA / "include.xml").read_text()
+    (tmp_path / "m.xml").write_text(xml)
+    with pytest.raises(ModelError, match=r"<include> file 'parts/suspension.xml' not found .*model's folder"):
+        load_model(tmp_path / "m.xml")
+
+
+def edit(xml: str, old: str, new: str) -> str:
+    assert old in xml, old
+    return xml.replace(old, new, 1)
+
+
+def test_a_site_shared_by_two_elements_moved_by_one_is_refused():
+    xml = edit(ORIGINAL.read_text(), '<site site="shock_l_anchor"/>', '<site site="shock_r_anchor"/>')
+    xml = edit(xml, '<text name="twin:var:zd" data="shock_r.anchor_z*-1 shock_l.anchor_z*-1"/>',
+               '<text name="twin:var:zd" data="shock_r.anchor_z*-1"/>')
+    with pytest.raises(ModelError, match="anchor site 'shock_r_anchor' is shared by shock_r, shock_l"):
+        TwinModel(xml, "shared.xml")
+
+
+def test_a_dead_band_a_springlength_variable_would_collapse_is_refused():
+    xml = edit(ORIGINAL.read_text(), 'springlength="0.1215"', 'springlength="0.118 0.125"')
+    xml = edit(xml, '<text name="twin:var:k_l" data="hanger_l.stiffness"/>',
+               '<text name="twin:var:k_l" data="hanger_l.springlength"/>')
+    with pytest.raises(ModelError, match=r"k_l.*hanger_l.springlength.*dead band"):
+        TwinModel(xml, "band.xml")
+
+
+def test_unnamed_joints_keep_their_own_values_in_the_export(tmp_path):
+    xml = ORIGINAL.read_text()
+    for j, d in (("tub_x", 3.0), ("tub_z", 5.0), ("tub_roll", 0.7)):
+        xml = edit(xml, f'<joint name="{j}" ', f'<joint damping="{d}" ')
+    twin = TwinModel(xml, "unnamed.xml")
+    (tmp_path / "e.xml").write_text(twin.export_xml())
+    got = load_model(tmp_path / "e.xml").compile()
+    assert np.array_equal(got.dof_damping, twin.compile().dof_damping)
+    assert sorted(got.dof_damping[:3]) == [0.7, 3.0, 5.0]
+
+
+def test_a_write_that_does_not_come_out_as_asked_stops_the_run(original, monkeypatch):
+    """The compiled model is read back: a wrong anchor write is a bug, never a result."""
+    from twin.model import twin_model as model_mod
+
+    twin = load_model(DATA / "bracket.xml")
+    monkeypatch.setattr(model_mod.AnchorFrame, "body_pos_for", lambda self, w: self.body_axes.T @ w)
+    monkeypatch.setattr(model_mod.AnchorFrame, "spec_pos_for", lambda self, w: self.body_axes.T @ w)
+    with pytest.raises(ModelError, match=r"does not hold what twin wrote \(hanger_l vector .*bug in twin"):
+        twin.compile(twin.design.replace(x_l=0.12))
+
+
+def test_a_converged_rest_pose_far_from_the_drawn_one_is_reported_as_such():
+    xml = edit(ORIGINAL.read_text(), 'springlength="0.151"', 'springlength="0.9"')
+    xml = edit(xml, 'springlength="0.1215"', 'springlength="0.9"')
+    twin = TwinModel(xml, "long.xml")
+    with pytest.raises(ModelError, match=r"rests .* from the drawn pose .*converged equilibrium"):
+        twin.rest_pose(twin.compile())
+
+
+def test_an_asymmetric_forcerange_runs_as_written():
+    xml = (models_dir() / "washer2d.xml").read_text()
+    xml = edit(xml, '<velocity name="spin" joint="drum_spin" kv="100"/>',
+               '<velocity name="spin" joint="drum_spin" kv="100" forcerange="-5 40"/>')
+    twin = TwinModel(xml, "asym.xml")
+    assert twin.compile().actuator_forcerange[0].tolist() == [-5.0, 40.0]
+    # a machine with another limit scales both sides (the limit is the smaller side)
+    assert twin.compile(machine=twin.machine.replace(motor_torque_limit_Nm=10.0)).actuator_forcerange[0].tolist() \
+        == [-10.0, 80.0]
