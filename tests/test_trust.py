@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from twin import Machine, SimOptions, SpinProfile, TwinModel, evaluate, simulate
-from twin.core.errors import ModelError
+from twin.core.errors import InputError, ModelError
 from twin.model.twin_model import default_model_path, models_dir
 from twin.sim.simulation import spin_control
 
@@ -100,11 +100,31 @@ def test_every_xml_edit_acts_or_is_refused_by_name(base, label, old, new, expect
 
 def test_friction_at_an_unvalidated_step_is_refused_not_returned():
     xml = edit(XML, '<spatial name="damper1" stiffness="0" damping="308.6"',
-               '<spatial name="damper1" stiffness="0" damping="308.6" frictionloss="40"')
+               '<spatial name="damper1" stiffness="0" damping="308.6" frictionloss="40" solreffriction="0.002 1"')
     m = metrics(xml)
     assert m.status == "step_not_converged" and math.isnan(m.x_ss_amp_mm)
     tr = simulate(TwinModel(xml, "f.xml"), profile=PROFILE)[0]
     assert "friction loss is validated at dt <= 0.0005 s (rk4), not 0.005 s" in tr.message
+    assert tr.message.endswith("use a timestep <= 0.0005 s (validated)")  # every suggestion inside the envelope
+
+
+@pytest.mark.parametrize("old, new, options, named", [
+    # MuJoCo's default solref is 12 % off at any step: the half-step repeat cannot see it
+    ('frictionloss="45" solreffriction="0.002 1"', 'frictionloss="45"', dict(timestep_s=0.0005, integrator="rk4"),
+     'tendon shock_r solreffriction "0.02 1"'),
+    ('frictionloss="45" solreffriction="0.002 1"', 'frictionloss="45" solreffriction="0.002 0.5"', {},
+     'solreffriction "0.002 0.5"'),
+    ('frictionloss="45" solreffriction="0.002 1"', 'frictionloss="45" solreffriction="0.002 1" solimpfriction="0.5 0.9 0.01"',
+     {}, "solimpfriction"),
+    ("", "", dict(integrator="euler"), "not with the euler integrator"),
+])
+def test_friction_outside_what_was_validated_is_refused_before_it_runs(old, new, options, named):
+    xml = (models_dir() / "washer2d_sidemotor.xml").read_text()
+    xml = xml.replace(old, new) if old else xml
+    with pytest.raises(InputError) as e:
+        simulate(TwinModel(xml, "f.xml"), profile=SpinProfile(duration_s=1.0), options=SimOptions(**options))
+    assert named in str(e.value) and "\n" not in str(e.value)
+    assert "0.02 " not in str(e.value).split(":")[-1]  # the fix it names lies inside the envelope
 
 
 def test_gear_is_followed_not_mistaken_for_speed(base):

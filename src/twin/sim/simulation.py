@@ -227,6 +227,78 @@ def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) ->
     return True, ""
 
 
+DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's, the friction study's
+
+
+def _friction_parts(twin: TwinModel, model: mujoco.MjModel) -> tuple[list[int], list[int]]:
+    """Tendons and DOFs that carry friction loss in this model or in a design (a frictionloss variable)."""
+    tendons = {int(i) for i in np.flatnonzero(model.tendon_frictionloss > 0)}
+    dofs = {int(i) for i in np.flatnonzero(model.dof_frictionloss > 0)}
+    for v in twin.contract.variables:
+        for t in v.targets:
+            if t.attr == "frictionloss" and t.kind == "tendon":
+                tendons.add(model.tendon(t.element).id)
+            elif t.attr == "frictionloss":
+                dofs |= {int(d) for d in np.flatnonzero(model.dof_jntid == model.joint(t.element).id)}
+    return sorted(tendons), sorted(dofs)
+
+
+def friction_envelope_text() -> str:
+    return " or ".join(f"{n} at timestep <= {e['timestep_s']:g} s with solreffriction "
+                       f"\"{e['solref_s'][1]:g} 1\"" for n, e in FRICTION_ENVELOPE.items())
+
+
+def check_friction_settings(twin: TwinModel, model: mujoco.MjModel, options: SimOptions) -> None:
+    """Refuse, before it runs, friction loss outside what scripts/friction_convergence.py validated
+    in what the half-step repeat cannot see: the integrator, the solref (its time constant and a
+    damping ratio of 1) and the solimp. A soft solref errs by 10-15 % at any step, so repeating the
+    run at half the step would pass it. (A step above the envelope is checked by that repeat.)
+    check_step "never" runs unchecked (the friction study itself)."""
+    if options.check_step == "never":
+        return
+    tendons, dofs = _friction_parts(twin, model)
+    if not tendons and not dofs:
+        return
+    name = next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
+    env = FRICTION_ENVELOPE.get(name)
+    if env is None:
+        raise InputError(f"friction loss is validated only with {friction_envelope_text()}, not with the {name} "
+                         "integrator: set the integrator and timestep to one of those")
+    lo, hi = env["solref_s"]
+    parts = [(f"tendon {model.tendon(i).name or i}", model.tendon_solref_fri[i], model.tendon_solimp_fri[i])
+             for i in tendons]
+    parts += [(f"joint {model.joint(int(model.dof_jntid[d])).name or int(model.dof_jntid[d])}", model.dof_solref[d],
+               model.dof_solimp[d]) for d in dofs]
+    soft = [f"{what} solreffriction \"{ref[0]:g} {ref[1]:g}\"" for what, ref, _ in dict.fromkeys(
+        (w, tuple(r), tuple(i)) for w, r, i in parts) if not (lo * (1 - 1e-9) <= ref[0] <= hi * (1 + 1e-9)
+                                                          and ref[1] == 1.0)]
+    if soft:
+        span = f"{hi:g} s" if lo == hi else f"{lo:g} to {hi:g} s"
+        raise InputError(f"friction loss with {name} is validated with a solreffriction time constant of {span} "
+                         f"and damping ratio 1, not {', '.join(soft)} (MuJoCo's default 0.02 s is 12 % off Coulomb "
+                         f"friction at any step): write solreffriction=\"{hi:g} 1\" on them")
+    odd = [f"{what} solimpfriction \"{' '.join(f'{x:g}' for x in imp)}\"" for what, _, imp in parts
+           if not np.allclose(imp, DEFAULT_SOLIMP, rtol=1e-12, atol=0)]
+    if odd:
+        raise InputError(f"friction loss is validated with MuJoCo's default solimpfriction "
+                         f"\"{' '.join(f'{x:g}' for x in DEFAULT_SOLIMP)}\", not {', '.join(odd)}: remove it")
+
+
+def validated_step(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> float | None:
+    """The largest timestep inside the validated envelope for this run's integrator (None: none is)."""
+    name = next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
+    if has_friction(model) or _friction_parts(twin, model) != ([], []):
+        env = FRICTION_ENVELOPE.get(name)
+        return env["timestep_s"] if env else None
+    env = ENVELOPE.get(name)
+    if env is None:
+        return None
+    numbers = step_numbers(model, profile, twin)
+    dt = float(model.opt.timestep) * min(env[k] / numbers[k] for k in env if numbers[k] > 0)
+    exponent = math.floor(math.log10(dt))  # rounded down to 1, 2 or 5 times a power of ten
+    return max(f * 10.0 ** exponent for f in (1, 2, 5) if f * 10.0 ** exponent <= dt)
+
+
 def _servo_too_coarse(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> str:
     """Why the step cannot hold the spin servo (its number above the validated one), or ''."""
     name = next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
@@ -366,6 +438,8 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
         ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
         ps = profiles[start:start + options.chunk]
         models = build_models(twin, ds, ms, options)
+        if start == 0:
+            check_friction_settings(twin, models[0], options)
         poses = [twin.rest_pose(m) for m in models]
         state, sens, warnings = _rollout_chunk(models, ps, options, nstep, contract,
                                                settle=contract.cabinet_free, poses=poses)
@@ -501,6 +575,10 @@ def _check_steps(twin: TwinModel, trajs: list[Trajectory], models, profiles, opt
             check["difference"] = diff
             if diff > STEP_TOLERANCE:
                 tr.status = "step_not_converged"
+                ok = validated_step(models[i], profiles[i], twin)
+                fix = (f"a timestep <= {ok:g} s (validated)" if ok is not None and ok < dt else
+                       f"one of: {friction_envelope_text()}" if has_friction(models[i]) else
+                       f"rk4 with a timestep inside its envelope")
                 tr.message = (f"{why}; the run and its half-step repeat differ by {100 * diff:.2g} % (more than "
-                              f"{100 * STEP_TOLERANCE:g} %): use a smaller --dt (e.g. {dt / 2:g}) or another integrator")
+                              f"{100 * STEP_TOLERANCE:g} %): use {fix}")
         tr.step_check = check

@@ -81,6 +81,7 @@ class _Run:
                  design: Design, machine: Machine):
         self.twin, self.options, self.detail = twin, options, detail
         self.base = _base(twin, options, detail, design, machine)
+        sim.check_friction_settings(twin, self.base.model, options)
         self.nstep, self.dt = nstep, dt
         self.t = np.arange(nstep) * dt
         self.t_mid = (np.arange(nstep) + 0.5) * dt
