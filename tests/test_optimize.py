@@ -197,7 +197,7 @@ def test_bad_input_exits_2(argv, text):
 
 
 @pytest.mark.parametrize("toml, text", [
-    ("[k]\nlow = 7000\nhigh = 5000\n", "bounds need low < high"),
+    ("[k]\nlow = 7000\nhigh = 5000\n", "[k] needs low < high"),  # the reader sweep files share
     ("[k\nlow = 1\n", "does not parse"),
     ("[q]\nlow = 1\nhigh = 2\n", "unknown design variable"),
 ])

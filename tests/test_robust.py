@@ -258,6 +258,11 @@ def test_a_load_set_run_resumes_from_its_checkpoint_and_refuses_other_loads(twin
     assert "made with --loads" in capsys.readouterr().err
     assert main(["optimize", "--resume", str(ckpt), "--loads", "loads", "--quiet"]) == 2
     assert "differ from the checkpoint's" in capsys.readouterr().err
+    other = tmp_path / "other.toml"  # the same names and weights, another case: refused, naming it
+    other.write_text('[[case]]\nname = "nominal"\n\n[[case]]\nname = "fast"\nrpm = 1100\n')
+    assert main(["optimize", "--resume", str(ckpt), "--loads", str(other), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "changes load case 'fast'" in err and "\n" not in err
     j = tmp_path / "done.json"
     assert main(["optimize", "--resume", str(ckpt), "--loads", str(f), "--quiet", "--json", str(j)]) == 0
     done = json.loads(j.read_text())

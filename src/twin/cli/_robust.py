@@ -47,8 +47,9 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
     return space, Evaluator(twin, machine, profile, windows, options, backend, loads, how or "worst"), loads, how
 
 
-def resume_evaluator(args, state: dict, twin, backend):
-    """The evaluator a checkpoint needs (None: the plain one), after checking the options match it."""
+def resume_evaluator(args, state: dict, twin, backend, saved_cases=None):
+    """The evaluator a checkpoint needs (None: the plain one), after checking the options match it
+    (saved_cases: the load cases the checkpoint ran, whole: a case's contents may not change)."""
     from twin.evaluation.loads import Evaluator, LoadResult
 
     cached = list(state["cache"].values())
@@ -64,6 +65,10 @@ def resume_evaluator(args, state: dict, twin, backend):
         if (loads.names, loads.weights, how) != (made_with.names, made_with.weights, made_with.how):
             raise InputError(f"--loads/--aggregate differ from the checkpoint's (cases {', '.join(made_with.names)}, "
                              f"{made_with.how})")
+        if saved_cases is not None and tuple(loads.cases) != tuple(saved_cases):
+            changed = next(c.name for c, d in zip(loads.cases, saved_cases) if c != d)
+            raise InputError(f"--loads changes load case {changed!r} from the checkpoint's (same names and weights, "
+                             "other contents); resume with the load set the run was started with")
     elif args.loads is not None:
         raise InputError("the checkpoint was made without --loads; resume it without --loads")
     if loads is None and not has_genes:

@@ -175,10 +175,7 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         if not Path(args.profile).exists():
             raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
         profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
-    steady = args.steady or (max(0.0, profile.duration_s - 2.0), profile.duration_s)
-    if args.profile == "updown" and args.steady is None:
-        end = profile.down_at_s
-        steady = (max(0.0, end - 2.0), end)
+    steady = args.steady or Windows.for_profile(profile).steady  # the library's default, not the CLI's
     windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
     windows.check(profile, require_steady=args.steady is None)
     return profile, windows, sim_options(args)

@@ -82,10 +82,13 @@ def run(args) -> int:
         record_envelope(args.record, env, spawn=args.spawn)
         print(f"recording written to {args.record} (open it with: rerun {args.record})", file=sys.stderr)
     print(format_summary(env))
-    broken = sorted({m.status for row in env.metrics for m in row if m.status in ("diverged", "step_not_converged")})
+    from twin.core.metrics import count_statuses
+
+    statuses = [m.status for row in env.metrics for m in row]
+    broken = [s for s in statuses if s in ("diverged", "step_not_converged")]
     if broken:
-        print(f"twin envelope: some grid runs are not trustworthy ({', '.join(broken)}); they count as unsafe",
-              file=sys.stderr)
+        print(f"twin envelope: {len(broken):,} of {len(statuses):,} grid runs are not trustworthy "
+              f"({count_statuses(statuses)}); they count as unsafe", file=sys.stderr)
         return 3
     return 0
 

@@ -153,7 +153,10 @@ def _write(args, result, twin) -> None:
         write_json(args.json, result.as_dict() | {"model": twin.where}
                    | _robust.json_extra(result, args.load_set, args.aggregate_used))
     if args.export:
-        atomic_write_text(args.export, twin.export_xml(_robust.best_run(result, None)[0], result.machine))
+        o = result.options  # the run's own gravity, step and integrator: the export runs what ran
+        atomic_write_text(args.export, twin.export_xml(_robust.best_run(result, None)[0], result.machine,
+                                                       gravity=o.gravity, timestep_s=o.timestep_s,
+                                                       integrator=o.integrator))
     if args.pareto and result.pareto is not None:
         rows = result.pareto
         cols = {k: [r["design"][k] for r in rows] for k in result.space.base.names}
@@ -255,7 +258,8 @@ def run(args) -> int:
             from twin.studies.optimize import load_checkpoint
 
             data = load_checkpoint(args.resume)
-            evaluator = _robust.resume_evaluator(args, data["state"], TwinModel(data["xml"], data["where"]), backend)
+            twin_ck = TwinModel(data["xml"], data["where"], data.get("files"))
+            evaluator = _robust.resume_evaluator(args, data["state"], twin_ck, backend, data.get("loads"))
             args.load_set, args.aggregate_used = evaluator and evaluator.loads, evaluator and evaluator.how
         else:
             space, evaluator, args.load_set, args.aggregate_used = _robust.setup(
@@ -278,6 +282,10 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
             print("twin optimize: interrupted before the first generation finished; nothing to write",
                   file=sys.stderr)
             return 130
+        dead = _all_dead(stop.result)
+        if dead:
+            print(f"twin optimize: interrupted; {dead}", file=sys.stderr)
+            return 130
         _write(args, stop.result, stop.result.twin or twin)
         print(_summary(stop.result))
         print("twin optimize: interrupted; wrote what was found so far" +
@@ -285,7 +293,18 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
         return 130
     if bar:
         bar.close()
+    dead = _all_dead(result)
+    if dead:  # nothing to call best: no design, no export
+        print(f"twin optimize: {dead}", file=sys.stderr)
+        return 3
     _write(args, result, result.twin or twin)
     print(_summary(result))
     return 0
+
+
+def _all_dead(result) -> str | None:
+    from twin.core.metrics import none_ok
+
+    counts = result.statuses or {}
+    return none_ok([s for s, n in counts.items() for _ in range(n)], "design")
 

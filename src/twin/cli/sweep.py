@@ -134,12 +134,17 @@ def run(args) -> int:
             where = f" are in {str(e.out)!r}; run the same command again to resume" if e.out else " (no --out)"
             print(f"twin sweep: interrupted: {e.done:,} of {e.total:,} designs{where}", file=sys.stderr)
             return 130
+    from twin.core.metrics import count_statuses, none_ok
+
     c = result.columns
-    ok = int((c["status"] == "ok").sum())
     feasible = int(result.feasible().sum())
-    print(f"{len(result):,} designs: {ok:,} ok, {len(result) - ok:,} diverged, {feasible:,} feasible "
+    print(f"{len(result):,} designs: {count_statuses(c['status'])}, {feasible:,} feasible "
           f"(stepping check passed); {result.evaluated:,} evaluated now, {result.resumed:,} from an earlier run"
           + (f"; results in {args.out}" if args.out else ""))
+    dead = none_ok(c["status"], "design") if len(result) else None
+    if dead:  # every row is in --out as it ran; nothing to call best
+        print(f"twin sweep: {dead}", file=sys.stderr)
+        return 3
     if args.top is not None:
         rows = sweep_mod.top(c, args.fitness, args.top)
         print(f"\nbest {len(rows)} feasible by {args.fitness}" + (f" ({how} over {len(loads)} load cases)" if loads

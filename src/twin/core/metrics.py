@@ -38,6 +38,19 @@ class Windows:
             if not (math.isfinite(a) and math.isfinite(b)) or a < 0 or b <= a:
                 raise InputError(f"{name} window must be A:B with 0 <= A < B, got {a}:{b}")
 
+    @classmethod
+    def for_profile(cls, profile) -> "Windows":
+        """The default windows of a run (the one rule the API and the CLI share): the transient 0-5 s,
+        the steady window the run's last 2 s (an updown profile's: the 2 s before the drum stops).
+        profile: a SpinProfile, a list of them (one duration: theirs; several: the 12 s default), or None."""
+        if isinstance(profile, (list, tuple)):
+            durations = {(p.duration_s, p.kind, p.down_at_s) for p in profile}
+            profile = profile[0] if len(durations) == 1 else None
+        if profile is None:
+            return cls()
+        end = profile.down_at_s if profile.kind == "updown" else profile.duration_s
+        return cls(steady=(max(0.0, end - 2.0), end))
+
     def check(self, profile_or_duration, require_steady: bool = False) -> None:
         """InputError unless both windows lie inside the run and, given the profile, the steady
         window holds at least MIN_STEADY_PERIODS turns of the drum. require_steady (for a window
@@ -116,6 +129,23 @@ class Metrics:
     diverged = failed
 
 
+def count_statuses(statuses) -> str:
+    """Runs counted by status, by name ("3 ok, 5 step_not_converged"), ok first, then the commonest."""
+    import collections
+
+    counts = collections.Counter(statuses)
+    order = sorted(counts, key=lambda s: (s != "ok", -counts[s], s))
+    return ", ".join(f"{counts[s]:,} {s}" for s in order) or "no runs"
+
+
+def none_ok(statuses, what: str) -> str | None:
+    """The one line an all-dead run ends with (no design ran cleanly, counted by status), or None."""
+    statuses = list(statuses)
+    if any(s == "ok" for s in statuses):
+        return None
+    return f"no {what} ran cleanly ({count_statuses(statuses)}): there is no best design to report"
+
+
 def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
     """Extreme (max for sign +1, min for -1) of y over the mask, refined by a parabola through the
     three samples around it (a sampled sine's peak would otherwise sit up to a few % low)."""
@@ -159,8 +189,9 @@ def spin_up_time(t: np.ndarray, speed: np.ndarray, top: float, fraction: float =
 
 
 def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics:
-    """The paper's measures of one trajectory, with the transient/steady windows given."""
-    windows = windows or Windows()
+    """The paper's measures of one trajectory, with the transient/steady windows given (None: the
+    run's default windows, Windows.for_profile)."""
+    windows = windows or Windows.for_profile(traj.profile)
     if not traj.ok:
         return Metrics.failed(traj.status)
     t = traj.t

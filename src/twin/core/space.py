@@ -124,6 +124,41 @@ def continuous(base: Design | None = None) -> DesignSpace:
                        _paper_base(base, "continuous"), "continuous")
 
 
+def read_axis(name: str, spec, where: str) -> tuple[float, float, tuple[float, ...] | None]:
+    """(low, high, levels or None) from a TOML table: levels = [...] or low/high (+ n). The one reader
+    of an axis table: design spaces (optimize --space) and sweep files both use it."""
+    if not isinstance(spec, dict):
+        raise InputError(f"{where}: [{name}] must be a table with levels, or low and high")
+    unknown = sorted(set(spec) - {"levels", "low", "high", "n"})
+    if unknown:
+        raise InputError(f"{where}: [{name}] has unknown key(s) {unknown}; use levels, or low, high and n")
+
+    def num(v, what):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"{where}: [{name}] {what} must be a finite number, got {v!r}")
+        return float(v)
+
+    if "levels" in spec:
+        if set(spec) != {"levels"} or not isinstance(spec["levels"], list):
+            raise InputError(f"{where}: [{name}] gives either levels = [...] or low/high/n, not both")
+        lv = tuple(num(v, "levels") for v in spec["levels"])
+        if len(lv) < 2 or any(b <= a for a, b in zip(lv, lv[1:])):
+            raise InputError(f"{where}: [{name}] levels must be 2 or more increasing numbers")
+        return lv[0], lv[-1], lv
+    if "low" not in spec or "high" not in spec:
+        raise InputError(f"{where}: [{name}] needs levels = [...], or low and high")
+    low, high = num(spec["low"], "low"), num(spec["high"], "high")
+    if not low < high:
+        raise InputError(f"{where}: [{name}] needs low < high, got low={low} high={high}")
+    if "n" in spec:
+        n = spec["n"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise InputError(f"{where}: [{name}] n must be an integer >= 2, got {n!r}")
+        return low, high, tuple(float(v) for v in np.linspace(low, high, n))
+    return low, high, None
+
+
+
 def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
     """A space from TOML: one table per gene with `levels = [...]` or `low`/`high` (optionally `n`
     for evenly spaced levels). Genes not listed stay at the base design's value.
@@ -143,27 +178,8 @@ def from_toml(path: str | Path, base: Design | None = None) -> DesignSpace:
     for name in base.names:
         if name not in data:
             continue
-        spec = data[name]
-        if not isinstance(spec, dict):
-            raise InputError(f"{str(p)!r}: [{name}] must be a table with levels or low/high")
-        unknown = sorted(set(spec) - {"levels", "low", "high", "n"})
-        if unknown:
-            raise InputError(f"{str(p)!r}: [{name}] has unknown key(s) {unknown}; use levels, low, high, n")
-        try:
-            if "levels" in spec:
-                lv = tuple(float(v) for v in spec["levels"])
-                genes.append(Gene(name, min(lv), max(lv), lv))
-            else:
-                lo, hi = float(spec["low"]), float(spec["high"])
-                if "n" in spec:
-                    n = int(spec["n"])
-                    if n < 2:
-                        raise InputError(f"{str(p)!r}: [{name}] n must be >= 2")
-                    genes.append(Gene(name, lo, hi, tuple(np.linspace(lo, hi, n))))
-                else:
-                    genes.append(Gene(name, lo, hi))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputError(f"{str(p)!r}: [{name}] needs numeric levels or low and high ({e})") from None
+        low, high, levels = read_axis(name, data[name], repr(str(p)))
+        genes.append(Gene(name, low, high, levels))
     unknown = sorted(set(data) - set(base.names))
     if unknown:
         raise InputError(f"{str(p)!r}: unknown design variable(s) {unknown}; the model's are {', '.join(base.names)}")

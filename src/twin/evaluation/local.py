@@ -30,7 +30,7 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
 
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     options = options or SimOptions()
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
     designs, machines, profiles = broadcast_runs(list(designs), machines, profile)

@@ -362,7 +362,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     design = design or (preset("paper") if twin.variable_names == preset("paper").names else twin.design)
     base = machine or twin.machine
     profile = profile or SpinProfile()
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     windows.check(profile)
     options = options or SimOptions()
     if fit_tau and profile.kind == "table":

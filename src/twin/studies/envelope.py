@@ -168,7 +168,7 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
 
     machine = machine or twin.machine
     profile = profile or SpinProfile()
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     if profile.kind == "table":
         raise InputError("the envelope sets the top speed of a ramp or updown profile, not a table (CSV) profile")
     masses = _grid(masses_kg, "unbalance masses", "kg")

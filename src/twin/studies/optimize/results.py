@@ -54,6 +54,7 @@ class GAResult:
     populations: list[tuple[np.ndarray, np.ndarray]] | None = None  # gene rows and fitness, per generation
     fronts: list[np.ndarray] | None = None  # NSGA-II: objective values of each generation's front
     best_evaluation: int | None = None  # designs simulated up to and including the returned one's first run
+    statuses: dict[str, int] | None = None  # every design evaluated, counted by status
 
     def as_dict(self) -> dict:
         out = {

@@ -17,6 +17,7 @@ Two modes:
 
 from __future__ import annotations
 
+import collections
 import math
 import signal
 from collections.abc import Callable
@@ -227,7 +228,8 @@ class _Run:
                      if k not in ("ga", "progress", "evaluator", "backend", "twin")}
             twin = self.twin
             blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
-                                      "where": twin.where if twin else None, "state": state, "ga": ga})
+                                      "where": twin.where if twin else None, "files": twin.files if twin else None,
+                                      "loads": _load_cases(self.evaluator), "state": state, "ga": ga})
         finally:
             if ga:
                 ga.fitness_func, ga.on_fitness, ga.on_generation = hooks
@@ -282,7 +284,8 @@ class _Run:
                         settings=s, space=self.space, machine=self.machine, profile=self.profile,
                         windows=self.windows, options=self.options, twin=self.twin, pareto=pareto,
                         populations=list(self.populations), fronts=list(self.fronts) if s.multi_objective else None,
-                        best_evaluation=list(self.cache).index(best.as_tuple()) + 1)
+                        best_evaluation=list(self.cache).index(best.as_tuple()) + 1,
+                        statuses=dict(collections.Counter(m.status for m in self.cache.values())))
 
     def pareto(self) -> list[dict]:
         """Non-dominated feasible designs among everything evaluated."""
@@ -297,6 +300,12 @@ class _Run:
                       stepping_margin_N=m.stepping_margin_N)
                  for (d, m), o, k in zip(items, obj, keep) if k]
         return sorted(front, key=lambda r: -r["objectives"][self.settings.objectives[0]])
+
+
+def _load_cases(evaluator):
+    """The load cases an evaluator runs, whole (a resume under other contents is refused), or None."""
+    loads = getattr(evaluator, "loads", None)
+    return loads.cases if loads is not None else None
 
 
 def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = None,
@@ -315,7 +324,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
     """
     if resume is not None:
         data = load_checkpoint(resume)
-        twin = TwinModel(data["xml"], data["where"]) if data["xml"] is not None else None
+        twin = TwinModel(data["xml"], data["where"], data.get("files")) if data["xml"] is not None else None
         run = _Run.__new__(_Run)
         run.__dict__.update(data["state"])
         run.twin, run.evaluator, run.backend, run.progress, run.ga = twin, evaluator, backend, None, None
@@ -329,8 +338,10 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
     else:
         settings = settings or GASettings()
         profile = profile or SpinProfile()
-        windows = windows or Windows()
+        windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
         windows.check(profile)
+        if twin is not None:  # one line now, not a traceback from inside the first generation
+            twin.check_space(space, machine or twin.machine)
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
                    options or SimOptions(), evaluator, backend)
         if settings.method == "ga":

@@ -7,7 +7,6 @@ import csv
 import dataclasses
 import hashlib
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -188,39 +187,6 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
     return plan
 
 
-def _table_axis(name: str, spec, where: str) -> tuple[float, float, tuple[float, ...] | None]:
-    """(low, high, levels or None) from a TOML table: levels = [...] or low/high (+ n)."""
-    if not isinstance(spec, dict):
-        raise InputError(f"{where}: [{name}] must be a table with levels, or low and high")
-    unknown = sorted(set(spec) - {"levels", "low", "high", "n"})
-    if unknown:
-        raise InputError(f"{where}: [{name}] has unknown key(s) {unknown}; use levels, or low, high and n")
-
-    def num(v, what):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise InputError(f"{where}: [{name}] {what} must be a finite number, got {v!r}")
-        return float(v)
-
-    if "levels" in spec:
-        if set(spec) != {"levels"} or not isinstance(spec["levels"], list):
-            raise InputError(f"{where}: [{name}] gives either levels = [...] or low/high/n, not both")
-        lv = tuple(num(v, "levels") for v in spec["levels"])
-        if len(lv) < 2 or any(b <= a for a, b in zip(lv, lv[1:])):
-            raise InputError(f"{where}: [{name}] levels must be 2 or more increasing numbers")
-        return lv[0], lv[-1], lv
-    if "low" not in spec or "high" not in spec:
-        raise InputError(f"{where}: [{name}] needs levels = [...], or low and high")
-    low, high = num(spec["low"], "low"), num(spec["high"], "high")
-    if not low < high:
-        raise InputError(f"{where}: [{name}] needs low < high, got low={low} high={high}")
-    if "n" in spec:
-        n = spec["n"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-            raise InputError(f"{where}: [{name}] n must be an integer >= 2, got {n!r}")
-        return low, high, tuple(float(v) for v in np.linspace(low, high, n))
-    return low, high, None
-
-
 def load_sweep_space(path: str | Path, base: Design | None = None
                      ) -> tuple[space_mod.DesignSpace, tuple[MachineAxis, ...]]:
     """A sweep file (TOML): one table per design gene, exactly as `twin optimize --space FILE`
@@ -247,12 +213,12 @@ def load_sweep_space(path: str | Path, base: Design | None = None
     for key, spec in data.items():
         name = machine_mod.ALIASES.get(key, key)
         if key in base.names:
-            low, high, levels = _table_axis(key, spec, where)
+            low, high, levels = space_mod.read_axis(key, spec, where)
             genes.append(space_mod.Gene(key, low, high, levels))
         elif name in machine_mod.FIELDS:
             if any(a.name == name for a in axes):
                 raise InputError(f"{where}: machine parameter {name} is given twice")
-            low, high, levels = _table_axis(key, spec, where)
+            low, high, levels = space_mod.read_axis(key, spec, where)
             axes.append(MachineAxis(name, low, high, levels))
         else:
             raise InputError(f"{where}: unknown variable {key!r}; expected design genes {', '.join(base.names)} "

@@ -188,7 +188,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     """
     backend = backend or LocalBackend()
     profile = profile or SpinProfile()
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     windows.check(profile)
     options = options or SimOptions()
     if plan.base_machine is None:

@@ -1,0 +1,82 @@
+"""Every output writes what ran: an export from any command that has one, simulated again, equals
+the run that wrote it (gravity, step, integrator, solref, machine and design); a run in which no
+design ran cleanly ends with one line counting the statuses (exit 3) and names no best design."""
+
+import json
+
+import pytest
+
+from twin.cli import main
+from twin.model.twin_model import models_dir
+
+SHORT = ["--duration", "3", "--transient", "0:2", "--steady", "2:3", "--rpm", "600", "--tau", "0.6"]
+
+
+def friction_model(tmp_path):
+    """washer2d with a friction damper: at RK4 5 ms its half-step repeat disagrees (step_not_converged)."""
+    xml = (models_dir() / "washer2d.xml").read_text()
+    old = '<spatial name="damper1" stiffness="0" damping="308.6"'
+    assert old in xml
+    path = tmp_path / "friction.xml"
+    path.write_text(xml.replace(old, old + ' frictionloss="40" solreffriction="0.002 1"', 1))
+    return str(path)
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", "--set", "k=5200"],
+    ["optimize", "--fitness", "f3", "--population", "4", "--generations", "1", "--seed", "2", "--quiet"],
+])
+def test_an_export_runs_what_ran(command, tmp_path):
+    """Run options other than the model's (gravity on, another step and integrator) are in the export."""
+    j, x, j2 = tmp_path / "r.json", tmp_path / "m.xml", tmp_path / "r2.json"
+    run = ["--machine", "model", "--gravity", "--dt", "0.0025", "--integrator", "rk4"]
+    assert main(command + run + SHORT + ["--json", str(j), "--export", str(x)]) == 0
+    text = x.read_text()
+    assert 'gravity="0.0 0.0 -9.81"' in text and 'timestep="0.0025"' in text and "integrator=\"RK4\"" in text
+    r = json.loads(j.read_text())
+    assert main(["simulate", "--model", str(x), "--machine", "model"] + SHORT + ["--json", str(j2)]) == 0
+    again = json.loads(j2.read_text())["metrics"]
+    assert again == (r["best"]["metrics"] if command[0] == "optimize" else r["metrics"])
+
+
+def test_an_optimisation_where_every_design_is_dead_names_no_best(tmp_path, capsys):
+    x, j = tmp_path / "best.xml", tmp_path / "ga.json"
+    rc = main(["optimize", "--model", friction_model(tmp_path), "--machine", "model", "--fitness", "f3",
+               "--population", "4", "--generations", "1", "--seed", "1", "--quiet", "--export", str(x),
+               "--json", str(j)] + SHORT)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 3
+    assert err[-1].startswith("twin optimize: no design ran cleanly (") and "step_not_converged" in err[-1]
+    assert not x.exists() and not j.exists()
+
+
+def test_a_sweep_counts_each_status_by_name_and_an_all_dead_one_exits_3(tmp_path, capsys):
+    grid = tmp_path / "grid.toml"
+    grid.write_text("[k]\nlevels = [5000, 6000]\n")
+    rc = main(["sweep", "--model", friction_model(tmp_path), "--machine", "model", "--grid", str(grid),
+               "--no-progress", "--top", "3"] + SHORT)
+    out, err = capsys.readouterr()
+    assert rc == 3
+    assert "2 step_not_converged" in out and "diverged" not in out
+    assert err.strip().splitlines()[-1].startswith("twin sweep: no design ran cleanly (2 step_not_converged)")
+
+
+def test_a_space_the_machine_cannot_run_is_refused_before_the_first_generation(tmp_path, capsys):
+    space = tmp_path / "cw.toml"
+    space.write_text("[cw]\nlow = 1\nhigh = 40\n")
+    rc = main(["optimize", "--model", "washer2d_sidemotor", "--space", str(space), "--population", "8",
+               "--generations", "1", "--quiet"] + SHORT)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "(cw = 40): group_mass_kg 45.0 kg is not more than" in err
+
+
+@pytest.mark.parametrize("table, named", [("low = 5000\nhigh = 7000\nn = 4.7", "n must be an integer >= 2"),
+                                          ("levels = [true, 5000]", "levels must be a finite number")])
+@pytest.mark.parametrize("command", ["optimize", "sweep"])
+def test_optimize_and_sweep_read_an_axis_table_alike(command, table, named, tmp_path, capsys):
+    f = tmp_path / "axis.toml"
+    f.write_text(f"[k]\n{table}\n")
+    args = ["--space", str(f), "--population", "4", "--generations", "1", "--quiet"] if command == "optimize" \
+        else ["--grid", str(f), "--top", "1", "--no-progress"]
+    assert main([command] + args + SHORT) == 2
+    assert named in capsys.readouterr().err
