@@ -80,3 +80,31 @@ def test_optimize_and_sweep_read_an_axis_table_alike(command, table, named, tmp_
         else ["--grid", str(f), "--top", "1", "--no-progress"]
     assert main([command] + args + SHORT) == 2
     assert named in capsys.readouterr().err
+
+
+def test_a_sweep_resumed_after_an_included_file_changed_is_refused(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data" / "mjcf"
+    shutil.copy(data / "include.xml", tmp_path / "m.xml")
+    shutil.copytree(data / "parts", tmp_path / "parts")
+    grid, out = tmp_path / "grid.toml", tmp_path / "rows.csv"
+    grid.write_text("[k_r]\nlevels = [5000, 6000]\n")
+    args = ["sweep", "--model", str(tmp_path / "m.xml"), "--grid", str(grid), "--out", str(out), "--no-progress"]
+    assert main(args + SHORT) == 0
+    part = tmp_path / "parts" / "suspension.xml"
+    part.write_text(part.read_text().replace('damping="30"', 'damping="31"'))
+    capsys.readouterr()
+    assert main(args + SHORT) == 2
+    assert "holds a sweep with a different model" in capsys.readouterr().err
+
+
+def test_a_calibration_whose_every_scan_run_is_dead_exits_3(tmp_path, capsys):
+    target = tmp_path / "t.json"
+    target.write_text(json.dumps({"x_tr_max_mm": 5.0, "z_tr_max_mm": 6.0, "x_ss_amp_mm": 3.0, "z_ss_amp_mm": 3.0}))
+    rc = main(["calibrate", "--model", friction_model(tmp_path), "--target", str(target), "--machine", "model",
+               "--starts", "1", "--max-nfev", "1"] + SHORT)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 3 and err[-1].startswith("twin calibrate: diverged: no run of the start scan ran cleanly (")
+    assert "step_not_converged" in err[-1]

@@ -138,12 +138,12 @@ def count_statuses(statuses) -> str:
     return ", ".join(f"{counts[s]:,} {s}" for s in order) or "no runs"
 
 
-def none_ok(statuses, what: str) -> str | None:
+def none_ok(statuses, what: str, then: str = "there is no best design to report") -> str | None:
     """The one line an all-dead run ends with (no design ran cleanly, counted by status), or None."""
     statuses = list(statuses)
     if any(s == "ok" for s in statuses):
         return None
-    return f"no {what} ran cleanly ({count_statuses(statuses)}): there is no best design to report"
+    return f"no {what} ran cleanly ({count_statuses(statuses)}): {then}"
 
 
 def _peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:

@@ -23,10 +23,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from twin.core.design import Design, preset
-from twin.core.errors import InputError
+from twin.core.errors import DivergedError, InputError
 from twin.evaluation.local import evaluate
 from twin.core.machine import Machine
-from twin.core.metrics import METRIC_KEYS, Metrics, Windows
+from twin.core.metrics import METRIC_KEYS, Metrics, Windows, none_ok
 from twin.model.twin_model import TwinModel
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
@@ -423,6 +423,10 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
         if progress:
             progress(len(grid))
         scanned = len(grid)
+        dead = none_ok((g.status for g in got), "run of the start scan",
+                       "there is nothing to fit from; check the base machine and the integrator")
+        if dead:  # an untrusted run, not a bad input
+            raise DivergedError(dead)
         values = np.array([[getattr(g, k) for k in tkeys] for g in got], float)
         x0s = pick_starts(grid, values, tvec, starts)
 
@@ -486,7 +490,8 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     fitted_design = design_at(x)
     metrics = evaluate(twin, [fitted_design], [fitted], profile.replace(tau_s=tau), windows, options)[0]
     if metrics.status != "ok":
-        raise InputError("the best fit's simulation diverged; check the target and the integrator settings")
+        raise DivergedError(f"the best fit's simulation did not run cleanly ({metrics.status}); check the target and "
+                            "the integrator settings")
     col = np.linalg.norm(best.jac * np.array([scales[n] for n in names]), axis=0)
     return Calibration(machine=fitted, tau_s=tau, fit_tau=fit_tau, design=fitted_design, target=target,
                        metrics=metrics, cost=float(best.cost), starts=tuple(done), rounds=lock.rounds,

@@ -45,12 +45,21 @@ def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: Spin
         "rows": len(plan),
         "plan": plan.label,
         "plan_sha256": plan.fingerprint(),
-        "model_sha256": hashlib.sha256(twin.xml.encode()).hexdigest(),
+        "model_sha256": _model_sha256(twin),
         "profile": profile.as_dict(),
         "profile_sha256": hashlib.sha256(prof.encode()).hexdigest(),
         "windows": windows.as_dict(),
         "integrator": _integration(twin, options),
     }
+
+
+def _model_sha256(twin: TwinModel) -> str:
+    """The model's whole content: its MJCF and every file it refers to (an <include>d file changed is a
+    different model)."""
+    h = hashlib.sha256(twin.xml.encode())
+    for name, data in twin.files.includes + twin.files.assets:
+        h.update(b"\0" + name.encode() + b"\0" + data)
+    return h.hexdigest()
 
 
 def _integration(twin: TwinModel, options: SimOptions) -> dict:
