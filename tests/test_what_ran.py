@@ -103,8 +103,7 @@ def test_a_sweep_resumed_after_an_included_file_changed_is_refused(tmp_path, cap
 def test_a_calibration_whose_every_scan_run_is_dead_exits_3(tmp_path, capsys):
     target = tmp_path / "t.json"
     target.write_text(json.dumps({"x_tr_max_mm": 5.0, "z_tr_max_mm": 6.0, "x_ss_amp_mm": 3.0, "z_ss_amp_mm": 3.0}))
-    rc = main(["calibrate", "--model", friction_model(tmp_path), "--target", str(target), "--machine", "model",
-               "--starts", "1", "--max-nfev", "1"] + SHORT)
+    rc = main(["calibrate", "--target", str(target), "--machine", "model", "--starts", "1", "--max-nfev", "1",
+               "--integrator", "euler", "--dt", "0.03", "--check-step", "never"] + SHORT)  # every run blows up
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 3 and err[-1].startswith("twin calibrate: diverged: no run of the start scan ran cleanly (")
-    assert "step_not_converged" in err[-1]
+    assert rc == 3 and err[-1].startswith("twin calibrate: diverged: no run of the start scan ran cleanly (216 diverged)")
