@@ -107,3 +107,16 @@ def test_a_calibration_whose_every_scan_run_is_dead_exits_3(tmp_path, capsys):
                "--integrator", "euler", "--dt", "0.03", "--check-step", "never"] + SHORT)  # every run blows up
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 3 and err[-1].startswith("twin calibrate: diverged: no run of the start scan ran cleanly (216 diverged)")
+
+
+def test_the_api_and_the_cli_measure_a_run_alike(tmp_path):
+    """The default windows (the run's last 2 s) and machine (rig on the paper's models) are the
+    library's: a 20 s run measures the same through both."""
+    from twin import SpinProfile, default_machine, evaluate, load_model
+
+    j = tmp_path / "r.json"
+    assert main(["simulate", "--duration", "20", "--json", str(j)]) == 0
+    twin = load_model()
+    got = evaluate(twin, [twin.design], default_machine(twin), SpinProfile(duration_s=20.0))[0]
+    cli = json.loads(j.read_text())["metrics"]
+    assert got.x_ss_amp_mm == cli["x_ss_amp_mm"] and got.f3 == cli["f3"]

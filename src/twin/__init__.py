@@ -14,6 +14,7 @@ core: the vocabulary, numpy only (twin.core)
 model: MJCF ⇄ TwinModel (twin.model)
     TwinModel, load_model        a model file checked against the contract, its variables and statics
     default_model_path           the shipped paper model
+    default_machine              the machine every command runs by default (rig on the paper's models)
 
 sim: runs → trajectories (twin.sim)
     SimOptions                   integrator, step, gravity, engine, checks
@@ -40,7 +41,7 @@ _EXPORTS = {
     "TwinError": "twin.core.errors",
     # model
     "TwinModel": "twin.model.twin_model", "load_model": "twin.model.twin_model",
-    "default_model_path": "twin.model.twin_model",
+    "default_model_path": "twin.model.twin_model", "default_machine": "twin.model.twin_model",
     # sim
     "SimOptions": "twin.sim.simulation", "simulate": "twin.sim.simulation",
     # evaluation

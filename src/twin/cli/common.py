@@ -94,30 +94,8 @@ def sim_options(args) -> SimOptions:
                       check_step=args.check_step, engine=getattr(args, "engine", "worlds"))
 
 
-def resolve_machine_path(name: str) -> Path:
-    from twin.model.twin_model import models_dir
-
-    p = Path(name)
-    shipped = models_dir() / f"{name}.json"
-    if p.suffix != ".json" and not p.exists() and shipped.exists():
-        return shipped
-    return p
-
-
-DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig.json)
-
-
-def default_machine(twin: TwinModel, name: str | None) -> Machine:
-    """The machine a command runs: the named one, else rig on a shipped model of the paper's rig (its
-    variables are the paper's six), else the model's own."""
-    from twin.model.twin_model import models_dir
-
-    if name is None:
-        shipped = Path(twin.where).resolve().parent == models_dir().resolve()
-        name = DEFAULT_MACHINE if shipped and twin.variable_names == design_mod.PAPER_VARIABLES else "model"
-    if name == "model":
-        return twin.machine
-    return Machine.load(resolve_machine_path(name), base=twin.machine)
+# The rule lives in the library (the API and every command run the same default machine).
+from twin.model.twin_model import DEFAULT_MACHINE, default_machine, resolve_machine_path  # noqa: E402,F401
 
 
 def model_preset(twin: TwinModel, name: str) -> Design:

@@ -901,6 +901,31 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
+DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig.json)
+
+
+def resolve_machine_path(name: str) -> Path:
+    """A machine file: a path, or the name of a shipped machine (rig, paper-sim)."""
+    p = Path(name)
+    shipped = models_dir() / f"{name}.json"
+    if p.suffix != ".json" and not p.exists() and shipped.exists():
+        return shipped
+    return p
+
+
+def default_machine(twin: TwinModel, name: str | None = None) -> Machine:
+    """The machine a run uses: the named one ('model': the model file's own), else, by default, rig on
+    a shipped model of the paper's rig (its variables are the paper's six), else the model's own.
+    The one home of this rule: every command uses it, and so should API callers that want the same
+    numbers (twin.simulate/evaluate with machines=None run the model file's own machine)."""
+    if name is None:
+        shipped = Path(twin.where).resolve().parent == models_dir().resolve()
+        name = DEFAULT_MACHINE if shipped and twin.variable_names == PAPER_VARIABLES else "model"
+    if name == "model":
+        return twin.machine
+    return Machine.load(resolve_machine_path(name), base=twin.machine)
+
+
 def load_model(path: str | Path | None = None) -> TwinModel:
     """Load and check a model file (default: the shipped washer2d.xml, or a shipped model's name)."""
     p = resolve_model_path(path)
