@@ -184,3 +184,22 @@ def test_an_asymmetric_forcerange_runs_as_written():
     # a machine with another limit scales both sides (the limit is the smaller side)
     assert twin.compile(machine=twin.machine.replace(motor_torque_limit_Nm=10.0)).actuator_forcerange[0].tolist() \
         == [-10.0, 80.0]
+
+
+def test_an_unnamed_tendon_twin_needs_no_name_for_runs_and_exports_as_its_named_twin(tmp_path):
+    extra = '<fixed {}stiffness="400" springlength="0"><joint joint="tub_x" coef="1"/></fixed>\n  </tendon>'
+    xml = ORIGINAL.read_text()
+    named = TwinModel(edit(xml, "</tendon>", extra.format('name="x_spring" ')), "named.xml")
+    unnamed = TwinModel(edit(xml, "</tendon>", extra.format("")), "unnamed.xml")
+    a = metrics(named)
+    same(metrics(unnamed), a)
+    (tmp_path / "e.xml").write_text(unnamed.export_xml())
+    same(metrics(load_model(tmp_path / "e.xml")), a)
+    assert a.f3 != metrics(load_model(ORIGINAL)).f3  # the extra spring acts
+
+
+def test_the_export_writes_the_friction_solref_that_ran_exactly():
+    xml = ORIGINAL.read_text().replace('solreffriction="0.002 1"', 'solreffriction="0.0016180339887498949 1"')
+    text = TwinModel(xml, "s.xml").export_xml()
+    assert 'solreffriction="0.001618033988749895 1.0"' in text  # repr: every bit
+    assert 'solimpfriction="0.9 0.95 0.001 0.5 2.0"' in text

@@ -253,9 +253,11 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
                                     np.any(model.tendon_stiffnesspoly[model.tendon(n).id])],
                         "dampers": []}
         listed_kinds["dampers"] = [n for n in candidates if n not in listed_kinds["springs"]]
-        unnamed = [i for i in range(model.ntendon) if not model.tendon(i).name]
-        if unnamed:
-            problems.append(f"{len(unnamed)} tendon(s) without a name; name every spring and damper")
+        unnamed = [i for i in range(model.ntendon) if not model.tendon(i).name and _two_site(model, i) is not None
+                   and sum(int(model.site_bodyid[x]) in tub_tree for x in _two_site(model, i)) == 1]
+        if unnamed:  # an element is found by its name; other tendons need none
+            problems.append(f"{len(unnamed)} tendon(s) from the tub to the cabinet without a name; name every "
+                            "spring and damper")
     listed_kinds.setdefault("springs", [])
     listed_kinds.setdefault("dampers", [])
     raw = []

@@ -867,6 +867,9 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
         if el.tag == "spatial":
             el.set("springlength", _fmt(t.springlength))
         el.set("frictionloss", _fmt(t.frictionloss))
+        if t.frictionloss:  # the friction's solref sets its accuracy: written exactly, as it ran
+            el.set("solreffriction", _fmt(t.solref_friction))
+            el.set("solimpfriction", _fmt(t.solimp_friction))
     joints = [el for el in world.iter() if el.tag in ("joint", "freejoint")]
     for el, j in _paired(joints, spec.joints, "joint"):
         for attr in ("stiffness", "damping"):
@@ -875,6 +878,8 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
                 el.set(attr, _fmt(v[:1] if not v[1:].any() else v))
         if j.frictionloss:
             el.set("frictionloss", _fmt(j.frictionloss))
+            el.set("solreffriction", _fmt(j.solref_friction))
+            el.set("solimpfriction", _fmt(j.solimp_friction))
     for el in root.iter("numeric"):
         n = spec.numeric(el.get("name", ""))
         if n is not None:
