@@ -94,8 +94,18 @@ def sim_options(args) -> SimOptions:
                       check_step=args.check_step, engine=getattr(args, "engine", "worlds"))
 
 
-# The rule lives in the library (the API and every command run the same default machine).
-from twin.model.twin_model import DEFAULT_MACHINE, default_machine, resolve_machine_path  # noqa: E402,F401
+def default_machine(twin: TwinModel, name: str | None) -> Machine:
+    """twin_model.default_machine: the rule lives in the library (the API and every command run the
+    same default machine); imported when used, so the command line starts without MuJoCo."""
+    from twin.model.twin_model import default_machine as rule
+
+    return rule(twin, name)
+
+
+def resolve_machine_path(name: str) -> Path:
+    from twin.model.twin_model import resolve_machine_path as resolve
+
+    return resolve(name)
 
 
 def model_preset(twin: TwinModel, name: str) -> Design:
