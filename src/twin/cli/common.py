@@ -94,30 +94,18 @@ def sim_options(args) -> SimOptions:
                       check_step=args.check_step, engine=getattr(args, "engine", "worlds"))
 
 
-def resolve_machine_path(name: str) -> Path:
-    from twin.model.twin_model import models_dir
-
-    p = Path(name)
-    shipped = models_dir() / f"{name}.json"
-    if p.suffix != ".json" and not p.exists() and shipped.exists():
-        return shipped
-    return p
-
-
-DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig.json)
-
-
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
-    """The machine a command runs: the named one, else rig on a shipped model of the paper's rig (its
-    variables are the paper's six), else the model's own."""
-    from twin.model.twin_model import models_dir
+    """twin_model.default_machine: the rule lives in the library (the API and every command run the
+    same default machine); imported when used, so the command line starts without MuJoCo."""
+    from twin.model.twin_model import default_machine as rule
 
-    if name is None:
-        shipped = Path(twin.where).resolve().parent == models_dir().resolve()
-        name = DEFAULT_MACHINE if shipped and twin.variable_names == design_mod.PAPER_VARIABLES else "model"
-    if name == "model":
-        return twin.machine
-    return Machine.load(resolve_machine_path(name), base=twin.machine)
+    return rule(twin, name)
+
+
+def resolve_machine_path(name: str) -> Path:
+    from twin.model.twin_model import resolve_machine_path as resolve
+
+    return resolve(name)
 
 
 def model_preset(twin: TwinModel, name: str) -> Design:
@@ -175,10 +163,7 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         if not Path(args.profile).exists():
             raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
         profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
-    steady = args.steady or (max(0.0, profile.duration_s - 2.0), profile.duration_s)
-    if args.profile == "updown" and args.steady is None:
-        end = profile.down_at_s
-        steady = (max(0.0, end - 2.0), end)
+    steady = args.steady or Windows.for_profile(profile).steady  # the library's default, not the CLI's
     windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
     windows.check(profile, require_steady=args.steady is None)
     return profile, windows, sim_options(args)

@@ -33,7 +33,7 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
 
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     options = options or SimOptions()
     runs = Runs.of(list(designs), machines, profile, twin.design, twin.machine)
     if not len(runs):

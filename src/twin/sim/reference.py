@@ -16,6 +16,7 @@ from twin.core.trajectory import Trajectory
 from twin.model.twin_model import TwinModel
 from twin.sim.checks import check_steps
 from twin.sim.options import SimOptions
+from twin.sim.checks import check_friction_settings
 from twin.sim.rollout import build_models, rollout_designs
 from twin.sim.trajectories import trajectories
 
@@ -37,6 +38,8 @@ def simulate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         ds, ms = designs[start:start + options.chunk], machines[start:start + options.chunk]
         ps = profiles[start:start + options.chunk]
         models = build_models(twin, ds, ms, options)
+        if start == 0:
+            check_friction_settings(twin, models[0], options)
         poses = [twin.rest_pose(m) for m in models]
         state, sens, warnings = rollout_designs(models, ps, options, nstep, contract,
                                             settle=contract.cabinet_free, poses=poses)

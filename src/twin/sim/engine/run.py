@@ -40,7 +40,7 @@ from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
 from twin.core.trajectory import Trajectory
-from twin.sim.checks import check_steps
+from twin.sim.checks import check_friction_settings, check_steps
 from twin.sim.engine.base import base_for
 from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, ROLLOUTS
 from twin.sim.engine.worlds import Worlds
@@ -85,6 +85,7 @@ class _Run:
                  design: Design, machine: Machine):
         self.twin, self.options, self.detail = twin, options, detail
         self.base = base_for(twin, options, detail, design, machine)
+        check_friction_settings(twin, self.base.model, options)
         self.nstep, self.dt = nstep, dt
         self.t = np.arange(nstep) * dt
         self.t_mid = (np.arange(nstep) + 0.5) * dt
