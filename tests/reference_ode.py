@@ -12,6 +12,11 @@ for (x'', z'', theta'') at every instant.
 
 The paper's model (`paper_group`) is the special case: one 40 kg point mass, four elements
 mirrored, no roll, no friction, gravity off (rest lengths = drawn lengths).
+
+A controlled (semi-active) damper has c(t) = c + (c_high - c) s(t), its state s following the
+command u with ds/dt = (u - s) / tau_s; the `schedule` law's u is 1 while the commanded drum speed
+lies in [on_rpm, off_rpm] (its switching times found here by root-finding on the profile), and the
+equations are integrated piecewise between them.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import math
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import fsolve
+from scipy.optimize import brentq, fsolve
 
 G = 9.81
 
@@ -46,6 +51,32 @@ class Element:
     c: float = 0.0
     friction: float = 0.0  # N (Coulomb)
     rest: float | None = None  # rest length; None: the drawn length
+    c_high: float | None = None  # a controlled damper's on-state coefficient (c is its off state)
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """The schedule law: u = 1 while on_rpm <= commanded speed <= off_rpm; response time tau_s."""
+
+    on_rpm: float
+    off_rpm: float
+    tau_s: float
+
+    def command(self, profile, t) -> np.ndarray:
+        rpm = np.abs(profile.omega(np.asarray(t, float))) * 60.0 / (2.0 * math.pi)
+        return ((rpm >= self.on_rpm) & (rpm <= self.off_rpm)).astype(float)
+
+    def switches(self, profile, t_end: float, grid_s: float = 1e-3) -> list[float]:
+        """The times in (0, t_end) where u changes, each refined to 1e-13 s by brentq."""
+        t = np.arange(0.0, t_end + grid_s, grid_s)
+        rpm = np.abs(profile.omega(t)) * 60.0 / (2.0 * math.pi)
+        out = []
+        for level in (self.on_rpm, self.off_rpm):
+            f = rpm - level
+            for i in np.flatnonzero(np.sign(f[:-1]) != np.sign(f[1:])):
+                g = lambda s: float(np.abs(profile.omega(s))) * 60.0 / (2.0 * math.pi) - level  # noqa: E731
+                out.append(brentq(g, t[i], t[i + 1], xtol=1e-13))
+        return sorted(s for s in out if 0.0 < s < t_end)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,21 +89,25 @@ class Group:
     drum_iyy: float = 0.0  # the drum's spin inertia (turns with theta + beta)
     roll: bool = False
     gravity: bool = False
+    control: Schedule | None = None  # the law of the elements with c_high
 
     @property
     def total(self) -> float:
         return sum(p.m for p in self.masses) + self.mu
 
 
-def paper_group(design, machine) -> Group:
-    """The paper's planar model (PAPER.md section 1) for a design of the six and a Machine."""
+def paper_group(design, machine, control: Schedule | None = None, c_high: float | None = None) -> Group:
+    """The paper's planar model (PAPER.md section 1) for a design of the six and a Machine; with a
+    control, both dampers are controlled (on state c_high)."""
     els = []
     for sx in (+1, -1):
         els.append(Element((0.0, 0.0), (sx * design.xs, design.zs), k=design.k))
     for sx in (+1, -1):
-        els.append(Element((0.0, 0.0), (sx * design.xd, -design.zd), c=design.c))
+        els.append(Element((0.0, 0.0), (sx * design.xd, -design.zd), c=design.c,
+                           c_high=c_high if control is not None else None))
     return Group((Mass(machine.group_mass_kg - machine.unbalance_mass_kg),), tuple(els),
-                 machine.unbalance_mass_kg, machine.unbalance_radius_m, machine.unbalance_angle_rad)
+                 machine.unbalance_mass_kg, machine.unbalance_radius_m, machine.unbalance_angle_rad,
+                 control=control)
 
 
 def _rot(a: float) -> np.ndarray:
@@ -99,6 +134,11 @@ class System:
         self.pm = np.array([p.m for p in group.masses])
         self.poff = np.array([[p.x, p.z] for p in group.masses], float)
         self.inertia = sum(p.iyy for p in group.masses) + group.drum_iyy
+        self.controlled = np.array([e.c_high is not None for e in els])
+        self.dc = np.array([(e.c_high - e.c) if e.c_high is not None else 0.0 for e in els])
+        self.ns = int(self.controlled.sum())
+        self.s = np.zeros(self.ns)  # the controlled dampers' states, set by rhs before the forces
+        self.u = 0.0  # the command on the current interval
 
     def element_forces(self, c, th, v, w, moving=True):
         """Tensions (N, n), unit vectors towards the anchors (n, 2) and attachment points (world, n, 2)."""
@@ -110,6 +150,8 @@ class System:
         pdot = v + w * np.stack([-r[:, 1], r[:, 0]], axis=1)
         rate = -np.einsum("ij,ij->i", u, pdot)
         t = self.k * (length - self.rest) + self.c * rate
+        if self.ns:
+            t[self.controlled] += self.dc[self.controlled] * self.s * rate[self.controlled]
         if moving and self.friction.any():
             t = t + self.friction * np.tanh(rate / self.v_eps)
         return t, u, p
@@ -150,8 +192,10 @@ class System:
         return np.linalg.solve(A, b)
 
     def rhs(self, t, y):
-        acc = self.accelerations(y, t)
-        return [y[3], y[4], y[5], acc[0], acc[1], acc[2], float(self.profile.omega(t))]
+        self.s = y[7:]
+        acc = self.accelerations(y[:7], t)
+        ds = (self.u - y[7:]) / self.g.control.tau_s if self.ns else []
+        return [y[3], y[4], y[5], acc[0], acc[1], acc[2], float(self.profile.omega(t)), *ds]
 
     def rest_pose(self) -> np.ndarray:
         """(x, z, theta) where the group rests under gravity, the unbalance on the drum axis."""
@@ -176,24 +220,45 @@ class System:
         return q
 
 
-def reference(group: Group, profile, t_eval, rtol=1e-10, atol=1e-13, v_eps=1e-3, method=None):
-    """x, z (m, from the rest pose), theta (rad) and the dynamic cabinet force (hor, ver-downward)."""
+def _solve(sys_: System, y0, t_eval, method, rtol, atol) -> np.ndarray:
+    """The state at t_eval (columns), integrated piecewise between the control's switching times."""
+    t_end = float(t_eval[-1])
+    edges = [0.0] + (sys_.g.control.switches(sys_.profile, t_end) if sys_.ns else []) + [t_end]
+    out = np.empty((len(y0), len(t_eval)))
+    y = np.asarray(y0, float)
+    for a, b in zip(edges[:-1], edges[1:]):
+        if sys_.ns:
+            sys_.u = float(sys_.g.control.command(sys_.profile, 0.5 * (a + b)))
+        last = b == t_end
+        mask = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
+        times = t_eval[mask] if last else np.append(t_eval[mask], b)  # the interval's end starts the next
+        sol = solve_ivp(sys_.rhs, (a, b), y, method=method, t_eval=times, rtol=rtol, atol=atol)
+        assert sol.success, sol.message
+        out[:, mask] = sol.y[:, :mask.sum()]
+        y = sol.y[:, -1]
+    return out
+
+
+def reference(group: Group, profile, t_eval, rtol=1e-10, atol=1e-13, v_eps=1e-3, method=None, states=False):
+    """x, z (m, from the rest pose), theta (rad) and the dynamic cabinet force (hor, ver-downward);
+    states=True adds the controlled dampers' states s (n_controlled, len(t_eval))."""
     sys_ = System(group, profile, v_eps)
     q0 = sys_.rest_pose()
-    y0 = [q0[0], q0[1], q0[2], 0.0, 0.0, 0.0, 0.0]
+    y0 = [q0[0], q0[1], q0[2], 0.0, 0.0, 0.0, 0.0] + [0.0] * sys_.ns
     friction = any(e.friction for e in group.elements)
-    sol = solve_ivp(sys_.rhs, (0.0, float(t_eval[-1])), y0, method=method or ("LSODA" if friction else "DOP853"),
-                    t_eval=t_eval, rtol=rtol, atol=atol)
-    assert sol.success, sol.message
-    x, z, th, vx, vz, w, _ = sol.y
+    y = _solve(sys_, y0, np.asarray(t_eval, float), method or ("LSODA" if friction else "DOP853"), rtol, atol)
+    x, z, th, vx, vz, w = y[:6]
+    s = y[7:]
     f = np.zeros((len(t_eval), 2))
     for i in range(len(t_eval)):
+        sys_.s = s[:, i]
         tension, u, _ = sys_.element_forces(np.array([x[i], z[i]]), th[i], np.array([vx[i], vz[i]]), w[i])
         f[i] = -(tension[:, None] * u).sum(axis=0)  # on the cabinet: towards the tub
     tension, u, _ = sys_.element_forces(q0[:2], q0[2], np.zeros(2), 0.0, False)
     static = -(tension[:, None] * u).sum(axis=0)
     f = f - static  # the dynamic part (the weight the springs carry at rest is taken out)
-    return x - q0[0], z - q0[1], th - q0[2], f[:, 0], -f[:, 1]
+    out = (x - q0[0], z - q0[1], th - q0[2], f[:, 0], -f[:, 1])
+    return out + (s,) if states else out
 
 
 def reference_metrics(design, machine, profile, windows=None, dt=0.0005, group: Group | None = None, **kw):

@@ -22,6 +22,8 @@ class Trajectory:
     what it includes); force: the dynamic force the group puts on the cabinet, world (x, z) (N).
     spin_error_max: the worst |drum speed - command| (rad/s); rest_offset: the rest pose's offset
     from the drawn one per tub DOF (m or rad; xml rest lengths under gravity sag).
+    control: per semi-active damper, its series u (command), s (state), c_Ns_per_m, force_N
+    (its viscous force, > 0 pulls) and power_W (what it dissipates); empty for passive models.
     """
 
     design: Design
@@ -44,6 +46,7 @@ class Trajectory:
     rest_offset: tuple[float, ...] = ()
     tension_note: str = "spring and viscous force"
     step_check: dict | None = None
+    control: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

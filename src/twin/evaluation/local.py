@@ -54,7 +54,8 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options
     from twin.sim.simulation import broadcast_runs, simulate
 
     runs = (broadcast_runs(list(d), list(m), p) for d, m, p in chunks)
-    if options.engine == "worlds":
+    feedback = twin.contract.control is not None and twin.contract.control.feedback
+    if options.engine == "worlds" and not feedback:  # a feedback law steps from Python (simulate)
         from twin.sim import engine
 
         for trajs in engine.stream(twin, runs, options, detail="metrics", reuse=True):

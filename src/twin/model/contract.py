@@ -21,6 +21,9 @@ variables in <custom> text/numeric fields, so a new geometry needs no Python:
     <text name="twin:floor" data="floor"/>
     <text name="twin:front" data="tub_front"/>  <text name="twin:rear" data="tub_rear"/>  sites (3D)
     <numeric name="twin:gravity" data="1"/>    the model is only meaningful with gravity
+    <text name="twin:semiactive" data="damper1 damper2"/>  controlled dampers (twin.model.control):
+    <text name="twin:control" data="schedule"/>            their law, and its parameters as
+    <numeric name="twin:control:c_high" data="1200"/>      twin:control:NAME numerics
 
 Elements (springs and dampers) are the tendons twin:springs / twin:dampers name (default
 spring1 spring2 / damper1 damper2). A model that declares twin:var: targets and no element lists
@@ -39,6 +42,7 @@ from twin.core import names
 
 from twin.model import variables as variables_mod
 from twin.core.errors import ModelError
+from twin.model import control as control_mod
 from twin.model.variables import Variable
 
 PREFIX = "twin:"
@@ -87,6 +91,7 @@ class Contract:
     rest_length: str = "xml"  # twin:rest_length
     group_bodies: tuple[str, ...] = ()  # every body that moves with the tub (the oscillation group)
     notes: tuple[str, ...] = ()  # what inspect should say (e.g. a paper variable the layout cannot imply)
+    control: control_mod.Control | None = None  # semi-active dampers: their law and its XML parameters
 
     @property
     def springs(self) -> tuple[Element, ...]:
@@ -303,6 +308,10 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
         spec, tuple(elements), group, {role["tub"], role["unbalance"]}, joint_types)
     problems += declaration_problems + var_problems
     variables = variables_mod.add_ranges(spec, variables, problems)
+    control, control_problems = control_mod.declared(spec, tuple(e.name for e in elements if e.kind == "damper"))
+    problems += control_problems
+    if control is not None:
+        problems += _control_ranges(control, variables)
     if rest == "equilibrium" and any(t.attr == "springlength" for v in variables for t in v.targets):
         problems.append("twin:rest_length equilibrium sets the springs' rest lengths; a springlength "
                         "variable needs twin:rest_length xml")
@@ -314,7 +323,25 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
                     needs_gravity=gravity_flag or cabinet_free, feet=feet,
                     floor=opt_names["floor"], front=opt_names["front"], rear=opt_names["rear"],
                     tub_rotates=(free in types) or (hinge in types), rest_length=rest,
-                    group_bodies=tuple(sorted(group)), notes=tuple(notes))
+                    group_bodies=tuple(sorted(group)), notes=tuple(notes), control=control)
+
+
+def _control_ranges(control: control_mod.Control, variables) -> list[str]:
+    """Law parameters that must stay ordered (on_rpm <= off_rpm, off_mm <= on_mm) must do so over
+    every design the declared ranges allow, so an optimiser never draws a meaningless law."""
+    spans = {name: (x, x) for name, x in control.params}
+    for v in variables:
+        for t in v.targets:
+            if t.kind == "control":
+                r = v.levels or v.bounds
+                lo, hi = ((min(r), max(r)) if r is not None else (float("-inf"), float("inf")))
+                spans[t.attr] = (t.factor * lo, t.factor * hi) if t.factor > 0 else (t.factor * hi, t.factor * lo)
+    out = []
+    for lo, hi in control_mod.ORDERED:
+        if lo in spans and hi in spans and spans[lo][1] > spans[hi][0]:
+            out.append(f"twin:control:{lo} may reach {spans[lo][1]:g} while twin:control:{hi} may go down to "
+                       f"{spans[hi][0]:g}: declare ranges that keep {lo} <= {hi}")
+    return out
 
 
 def com_sensor(body: str) -> str:

@@ -15,13 +15,14 @@ from twin.core import names
 
 from twin.model import statics
 from twin.model import variables as variables_mod
+from twin.model import control as control_mod
 from twin.model.contract import Contract, add_sensors, resolve
 from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 
 GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <option> has none
-MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
+MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor", "washer2d_semiactive")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
 REST_TOL = 1e-4  # an XML springlength this close to the drawn length means "no preload" (rounded text)
@@ -103,6 +104,8 @@ class Edits:
     geom_friction: dict[str, float] = dataclasses.field(default_factory=dict)  # sliding friction
     numerics: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     drive: tuple[bool, float, float] = (False, 0.0, 0.0)  # the spin actuator's forcelimited, forcerange
+    # controlled dampers' actuators: (c_high - c_low in N s/m, tau_s in s), by actuator name
+    semiactive: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
 
 def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
@@ -145,6 +148,9 @@ class TwinModel:
         # the XML (or a mass variable); the tub body takes what the machine's group mass leaves.
         self._fixed_group_mass = float(base.body_subtreemass[tub] - base.body_mass[tub] - base.body_mass[ub])
         self._base_masses = {b.name: float(spec.body(b.name).mass) for b in spec.bodies if b.name}
+        # a controlled damper's off state is its own damping, as the XML draws it (or a variable sets it)
+        self._damping_xml = {d: float(base.tendon_damping[base.tendon(d).id])
+                             for d in (c.control.dampers if c.control else ())}
         self.machine = self._read_machine(spec, base)
         a = base.actuator(c.spin_actuator).id
         self._drive_gear = float(base.actuator_gear[a, 0])
@@ -216,9 +222,11 @@ class TwinModel:
         return self.contract.variable_names
 
     def spec(self) -> mujoco.MjSpec:
-        """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
+        """A fresh, independent MjSpec of the model as written, plus the sensors twin reads and the
+        controlled dampers' actuators (twin.model.control)."""
         spec = _spec_from(self.xml, self.where)
         add_sensors(spec, self.contract)
+        control_mod.add_actuators(spec, self.contract.control, self._damping_xml)
         return spec
 
     def check_design(self, design: Design) -> Design:
@@ -237,7 +245,22 @@ class TwinModel:
             bad = variables_mod.check_value(v, design[v.name])
             if bad:
                 raise InputError(f"design {v.name} = {design[v.name]:g} {bad}")
+        law = self.contract.control
+        if law is not None:
+            bad = control_mod.check_params(law.law, self.control_values(design))
+            if bad:
+                raise InputError(f"design {design.as_dict()}: {bad[0]}")
         return design
+
+    def control_values(self, design: Design) -> dict[str, float]:
+        """The law's parameters with a design: its control variables' values, the rest as the XML gives."""
+        law = self.contract.control
+        values = law.values if law is not None else {}
+        for v in self.variables:
+            for t in v.targets:
+                if t.kind == variables_mod.CONTROL:
+                    values[t.attr] = t.factor * design[v.name]
+        return values
 
     def space(self):
         """The design space the model declares: each variable's levels or bounds (the paper's 8
@@ -326,6 +349,8 @@ class TwinModel:
         for t, x in pairs:
             if t.kind == "body":
                 e.body_mass[t.element] = x
+            elif t.kind == variables_mod.CONTROL:
+                pass  # the law's numerics, below
             else:
                 (e.tendons if t.kind == "tendon" else e.joints)[t.element, t.attr] = x
         moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
@@ -359,6 +384,13 @@ class TwinModel:
             e.drive = self._drive_xml
         e.numerics = {names.NUMERIC_MACHINE_MASS: [machine.machine_mass_kg], names.NUMERIC_FRICTION: [machine.friction],
                       names.NUMERIC_DESIGN: list(design.as_tuple())}
+        law = c.control
+        if law is not None:
+            values = self.control_values(design)
+            e.numerics |= {control_mod.PREFIX + k: [x] for k, x in values.items()}
+            for d in law.dampers:
+                c_low = e.tendons.get((d, "damping"), self._damping_xml[d])
+                e.semiactive[law.actuator(d)] = (values["c_high"] - c_low, values["tau_s"])
         return e
 
     def build_spec(self, design: Design, machine: Machine, gravity: bool | None = None,
@@ -382,6 +414,8 @@ class TwinModel:
             spec.site(name).pos = pos
         for name, friction in e.geom_friction.items():
             spec.geom(name).friction[0] = friction
+        for name, (dc, tau_s) in e.semiactive.items():
+            control_mod.set_actuator(spec.actuator(name), dc, tau_s)
         if machine.torque_limited:  # MuJoCo clips the drive's force: a profile it cannot follow is reported
             a = spec.actuator(self.contract.spin_actuator)
             a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -580,6 +614,9 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
             if a is not None and a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
                 el.set("forcelimited", "true")
                 el.set("forcerange", _fmt(a.forcerange))
+            if a is not None and a.name.startswith(control_mod.ACTUATOR_PREFIX):  # a controlled damper's
+                el.set("gainprm", _fmt(a.gainprm[:3]))
+                el.set("dynprm", _fmt(a.dynprm[:1]))
     opt = root.find("option")
     if opt is None:
         opt = ET.Element("option")

@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 from twin.core.design import PAPER_VARIABLES, UNITS, Design
+from twin.model import control as control_mod
 
 PREFIX = "twin:"
 ANCHORS = {"anchor_x": 0, "anchor_y": 1, "anchor_z": 2}
@@ -41,6 +42,9 @@ ATTRIBUTES = {
     "anchor_z": ("element", "m", "any"),
     "mass": ("body", "kg", ">0"),
 }
+# A semi-active law's parameters (twin.model.control): targets `control.NAME` set twin:control:NAME.
+CONTROL = "control"
+ATTRIBUTES.update({name: (CONTROL, unit, rule) for name, (unit, rule) in control_mod.PARAMETERS.items()})
 # The paper's six, implied when a model declares none: (element kind, attribute).
 IMPLIED = {"k": ("spring", "stiffness"), "c": ("damper", "damping"), "xs": ("spring", "anchor_x"),
            "zs": ("spring", "anchor_z"), "xd": ("damper", "anchor_x"), "zd": ("damper", "anchor_z")}
@@ -54,7 +58,7 @@ class Target:
     element: str
     attr: str
     factor: float = 1.0
-    kind: str = "tendon"  # tendon | joint | body
+    kind: str = "tendon"  # tendon | joint | body | control
 
     @property
     def text(self) -> str:
@@ -163,7 +167,16 @@ def declared(spec: mujoco.MjSpec, elements, group_bodies: set[str], fixed_bodies
             element, attr, factor = parsed
             where = ATTRIBUTES[attr][0]
             kind = None
-            if where == "element":
+            if where == CONTROL or element == CONTROL:
+                if element != CONTROL or where != CONTROL:
+                    problems.append(f"twin:var:{name}: {item!r}: a law parameter is written control.NAME "
+                                    f"(NAME one of {', '.join(control_mod.PARAMETERS)})")
+                elif spec.numeric(control_mod.PREFIX + attr) is None:
+                    problems.append(f"twin:var:{name}: {item!r}: the model declares no "
+                                    f"<numeric name=\"{control_mod.PREFIX}{attr}\"/> for the variable to drive")
+                else:
+                    kind = CONTROL
+            elif where == "element":
                 if element in element_names:
                     kind = "tendon"
                 else:
@@ -258,7 +271,7 @@ def add_ranges(spec: mujoco.MjSpec, variables: tuple[Variable, ...], problems: l
     by_name = {v.name: v for v in variables}
     levels, bounds = {}, {}
     for n in spec.numerics:
-        if not n.name.startswith(PREFIX) or n.name == PREFIX + "gravity":
+        if not n.name.startswith(PREFIX) or n.name == PREFIX + "gravity" or n.name.startswith(control_mod.PREFIX):
             continue
         parts = n.name[len(PREFIX):].split(":")
         if len(parts) != 2 or parts[0] not in ("levels", "bounds"):
@@ -311,6 +324,8 @@ def attribute(spec: mujoco.MjSpec, t: Target, vectors: dict[str, np.ndarray]) ->
         return float(vectors[t.element][ANCHORS[t.attr]])
     if t.kind == "body":
         return float(spec.body(t.element).mass)
+    if t.kind == CONTROL:
+        return float(spec.numeric(control_mod.PREFIX + t.attr).data[0])
     obj = spec.tendon(t.element) if t.kind == "tendon" else spec.joint(t.element)
     value = getattr(obj, t.attr)
     return float(value) if np.ndim(value) == 0 else float(np.asarray(value)[0])

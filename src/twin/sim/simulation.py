@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from twin.sim import control as control_mod
 from twin.sim import forces
 
 from twin.core import names
@@ -47,7 +48,11 @@ STEP_TOLERANCE = 0.005
 # 0.71 %, a lightly damped design). Only RK4 is validated this way: implicitfast and Euler damp
 # numerically in proportion to the step, which a lightly damped suspension feels more than the
 # study's designs, so their runs are checked.
-ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17}}
+# Semi-active dampers add two numbers: control = dt / tau_s (the response-time filter's step) and
+# damping = sum over the tendons of their largest viscous coefficient (a controlled damper's on
+# state) x dt / m. tests/test_semiactive.py holds the corners (tau_s 5 ms and two dampers at
+# 2000 N s/m on 40 kg at 5 ms: 1.0 and 0.5) within 0.7 % of the reference on every measure.
+ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17, "control": 1.0, "damping": 0.5}}
 # scripts/friction_convergence.py: within 3 % of ideal Coulomb friction (worst 1.9 %) on 6 designs.
 FRICTION_ENVELOPE = {"rk4": {"timestep_s": 0.0005, "solref_s": (0.002, 0.002)},
                      "implicitfast": {"timestep_s": 0.00025, "solref_s": (0.001, 0.002)}}
@@ -196,8 +201,16 @@ def step_numbers(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -
     top = float(np.max(np.abs(profile.omega(np.linspace(0.0, profile.duration_s, 4001)))))
     group = sum(float(model.body_mass[model.body(b).id]) for b in c.group_bodies)
     k = float(np.sum(model.tendon_stiffness)) + float(np.sum(model.jnt_stiffness))
+    c_max = model.tendon_damping.astype(float).copy()
+    tau = math.inf
+    if c.control is not None:
+        for d in c.control.dampers:
+            i = model.actuator(c.control.actuator(d)).id
+            c_max[model.tendon(d).id] += max(0.0, -float(model.actuator_gainprm[i, 2]))
+            tau = min(tau, float(model.actuator_dynprm[i, 0]))
     return {"spin": top * dt, "servo": float(a.gainprm[0]) * float(a.gear[0]) ** 2 * dt / float(model.dof_M0[dof]),
-            "suspension": math.sqrt(max(k, 0.0) / group) * dt}
+            "suspension": math.sqrt(max(k, 0.0) / group) * dt, "control": dt / tau,
+            "damping": float(np.sum(c_max)) * dt / group}
 
 
 def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> tuple[bool, str]:
@@ -271,6 +284,8 @@ def _rollout_chunk(models, profiles, options, nstep, contract, settle: bool, pos
     for i, m in enumerate(models):
         control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
                                                  contract.drum_joint)
+        for name, u in control_mod.commands(m, contract.control, profiles[i], nstep, dt).items():
+            control[i, :, m.actuator(name).id] = u
     return _rollout(models, state0, control, options.threads(), settle)
 
 
@@ -344,7 +359,7 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     A single design or machine is broadcast against a list of the other. Designs run in chunks of
     options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
     each chunk with the number of designs just finished. profile may also be a list, one per pair
-    (see profiles_for).
+    (see profiles_for). A model whose dampers follow a feedback law runs on twin.sim.feedback.
     """
     options = options or SimOptions()
     designs = [twin.design] if designs is None else [designs] if isinstance(designs, Design) else designs
@@ -352,6 +367,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     designs, machines, profiles = broadcast_runs(designs, machines, profile)
     if not profiles:
         return []
+    if twin.contract.control is not None and twin.contract.control.feedback:
+        from twin.sim import feedback  # the law needs the run's sensors: stepped from Python
+
+        return feedback.simulate(twin, designs, machines, profiles, options, progress)
     if options.engine == "worlds":
         from twin.sim import engine
 
@@ -396,9 +415,11 @@ def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray,
     spin = get(sens, names.SENSOR_DRUM_SPEED)
     angle = get(sens, names.SENSOR_DRUM_ANGLE)
     force3 = forces.cabinet_force(models, sens, get, contract.group_bodies)
+    dampers = {}
     if detail == "full":
         acc = get(sens, names.SENSOR_TUB_ACC)
-        tension, note = _tensions(twin, models, sens, get, force3)
+        dampers = _controlled(twin, models, ps, state, sens, get, float(t[1] - t[0]) if len(t) > 1 else 0.0)
+        tension, note = _tensions(twin, models, sens, get, force3, dampers)
     else:
         acc = tension = np.empty(sens.shape[:2] + (0,))
         note = "not computed (metrics only)"
@@ -438,15 +459,50 @@ def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray,
                               acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
                               elements=contract.element_names, extra={k: v[i] for k, v in extra.items()},
                               spin_error_max=float(spin_error[i]),
-                              rest_offset=_offset(twin, models[i], poses[i]), tension_note=note))
+                              rest_offset=_offset(twin, models[i], poses[i]), tension_note=note,
+                              control={d: {k: v[i] for k, v in series.items()} for d, series in dampers.items()}))
     return out
 
 
-def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray):
-    """Each element's tension (nbatch, nstep, nelement) and a note of what it includes."""
+def _controlled(twin: TwinModel, models, ps, state: np.ndarray, sens: np.ndarray, get: forces.Slices,
+                dt: float) -> dict[str, dict[str, np.ndarray]]:
+    """Each controlled damper's series at the sample times (nbatch, nstep): command u, state s,
+    coefficient c = c_low + (c_high - c_low) s (N s/m), viscous force c v (N, > 0 pulls) and the
+    power it dissipates c v^2 (W). Sensors of step k are read at its start, where the state is the
+    previous step's end (s = 0 at t = 0). u of a feedback law is filled in by twin.sim.feedback."""
+    control = twin.contract.control
+    if control is None:
+        return {}
+    m0 = models[0]
+    nstep = state.shape[1]
+    u = np.array([control_mod.commands(m, control, p, nstep, dt).get(control.actuators[0], np.full(nstep, np.nan))
+                  for m, p in zip(models, ps)])
+    out = {}
+    for d in control.dampers:
+        a = m0.actuator(control.actuator(d)).id
+        col = 1 + m0.nq + m0.nv + int(m0.actuator_actadr[a])
+        s = np.concatenate([np.zeros((state.shape[0], 1)), state[:, :-1, col]], axis=1)
+        c_low = np.array([m.tendon_damping[m.tendon(d).id] for m in models])[:, None]
+        dc = np.array([-m.actuator_gainprm[a, 2] for m in models])[:, None]
+        c = c_low + dc * s
+        rate = get(sens, f"{d}_velocity")
+        out[d] = {"u": u, "s": s, "c_Ns_per_m": c, "force_N": c * rate, "power_W": c * rate ** 2,
+                  "extra_N": dc * s * rate}
+    return out
+
+
+def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray,
+              dampers: dict | None = None):
+    """Each element's tension (nbatch, nstep, nelement) and a note of what it includes; the
+    controlled dampers' extra viscous force (dampers: _controlled) is part of it."""
     contract = twin.contract
     tension = forces.passive_tensions(models, sens, get, contract.elements)
     note = "spring and viscous force"
+    if dampers:
+        tension = tension.copy()
+        for d, series in dampers.items():
+            tension[..., contract.element_names.index(d)] += series.pop("extra_N")
+        note = "spring and viscous force (the controlled dampers' included)"
     fric = np.array([models[0].tendon_frictionloss[models[0].tendon(e.name).id] > 0 for e in contract.elements])
     if fric.any():
         recovered = None

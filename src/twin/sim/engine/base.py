@@ -135,6 +135,10 @@ class Base:
         i = self._id("actuator", self.twin.contract.spin_actuator)
         m.actuator_forcelimited[i] = e.drive[0]
         m.actuator_forcerange[i] = e.drive[1:]
+        for name, (dc, tau_s) in e.semiactive.items():  # a controlled damper's actuator (twin.model.control)
+            i = self._id("actuator", name)
+            m.actuator_gainprm[i, 2] = -dc
+            m.actuator_dynprm[i, 0] = tau_s
         for name, value in e.numerics.items():
             i = self._id("numeric", name)
             m.numeric_data[m.numeric_adr[i]:m.numeric_adr[i] + len(value)] = value

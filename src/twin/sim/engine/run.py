@@ -39,6 +39,7 @@ from twin.core.design import Design
 from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
+from twin.sim import control as control_mod
 from twin.sim import simulation as sim
 from twin.sim.engine.base import _base
 from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, _ROLLOUTS
@@ -143,6 +144,9 @@ class _Run:
                 controls[b, :, spin[slot]] = sim.spin_control(models[i], ps[i], self.t_mid,
                                                               self.twin.contract.spin_actuator,
                                                               self.twin.contract.drum_joint)
+                for name, u in control_mod.commands(models[i], self.twin.contract.control, ps[i], self.nstep,
+                                                    self.dt).items():
+                    controls[b, :, worlds.actuator[slot, models[i].actuator(name).id]] = u
             wmodels.append(wm)
             batches.append(_Batch(mine, [models[i] for i in mine], worlds))
         m = worlds.model

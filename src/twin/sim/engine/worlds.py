@@ -113,7 +113,8 @@ class Worlds:
                            ("tendon_damping", self.tendon), ("tendon_frictionloss", self.tendon),
                            ("tendon_lengthspring", self.tendon), ("jnt_stiffness", self.joint),
                            ("dof_damping", self.dof), ("dof_frictionloss", self.dof),
-                           ("actuator_forcelimited", self.actuator), ("actuator_forcerange", self.actuator)):
+                           ("actuator_forcelimited", self.actuator), ("actuator_forcerange", self.actuator),
+                           ("actuator_gainprm", self.actuator), ("actuator_dynprm", self.actuator)):
             getattr(m, field)[ids] = np.array([getattr(x, field) for x in models])
         mujoco.mj_setConst(m, self.data)
         self._flags(m)
