@@ -180,3 +180,52 @@ def test_many_worlds_equal_one_model_per_design(semi):
         np.testing.assert_array_equal(ta.x, tb.x)
         np.testing.assert_array_equal(ta.tension, tb.tension)
         np.testing.assert_array_equal(ta.control["damper2"]["s"], tb.control["damper2"]["s"])
+
+
+# -- the amplitude feedback law ------------------------------------------------------------------------------
+FEEDBACK = {'<text name="twin:control" data="schedule"/>': '<text name="twin:control" data="amplitude"/>',
+            '<numeric name="twin:control:on_rpm" data="40"/>': '<numeric name="twin:control:on_mm" data="4"/>',
+            '<numeric name="twin:control:off_rpm" data="250"/>':
+                '<numeric name="twin:control:off_mm" data="3"/><numeric name="twin:control:sample_hz" data="100"/>'
+                '<numeric name="twin:control:delay_s" data="0.01"/>',
+            'control.on_rpm': 'control.on_mm', 'control.off_rpm': 'control.off_mm',
+            'name="twin:levels:on" data="0 10 20 30 40 50 60 80"': 'name="twin:levels:on" data="3 4 5 6"',
+            'name="twin:levels:off" data="100 150 200 250 300 400 500 600"': 'name="twin:levels:off" data="1 2 3"',
+            '0.205 1200 40 250"': '0.205 1200 4 3"'}
+
+
+@pytest.fixture(scope="module")
+def amplitude():
+    return TwinModel(_xml(FEEDBACK), "amplitude.xml")
+
+
+def test_feedback_law_decides_only_from_what_it_senses(amplitude):
+    """Replaying the run's own accelerometer and drum speed through the law gives its commands."""
+    from twin.sim.control import Amplitude, params_of
+
+    d = amplitude.design.replace(**F3_DESIGN)
+    tr = simulate(amplitude, d)[0]
+    assert tr.ok
+    u = tr.control["damper1"]["u"]
+    assert u.min() == 0.0 and u.max() == 1.0  # it switches, both ways
+    law = Amplitude([params_of(amplitude.compile(d), amplitude.contract.control)], tr.dt)
+    every, delay = law.timing.every, law.timing.delay
+    assert (every, delay) == (2, 2)  # 100 Hz and 10 ms at 5 ms steps
+    want = np.zeros_like(u)
+    for k in range(0, len(u), every):
+        cmd = law.step(tr.acc[k, [0, 2]][None, :], tr.spin[k:k + 1])[0]
+        want[k + delay:] = cmd
+    np.testing.assert_array_equal(u, want)
+    np.testing.assert_array_equal(tr.control["damper2"]["u"], u)
+
+
+def test_feedback_runs_many_washers_at_once_as_it_runs_one(amplitude):
+    ds = [amplitude.design.replace(**F3_DESIGN, on=o, off=f) for o, f in ((4.0, 3.0), (6.0, 1.0), (5.0, 2.0))]
+    together = simulate(amplitude, ds)
+    for d, tr in zip(ds, together):
+        alone = simulate(amplitude, d, options=SimOptions(worlds=1))[0]
+        np.testing.assert_array_equal(tr.x, alone.x)
+        np.testing.assert_array_equal(tr.control["damper1"]["u"], alone.control["damper1"]["u"])
+    metrics = evaluate(amplitude, ds)
+    assert [m.f3 for m in metrics] == [compute_metrics(tr).f3 for tr in together]
+    assert len({round(m.f3, 6) for m in metrics}) == 3  # the thresholds act
