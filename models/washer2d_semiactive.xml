@@ -41,7 +41,7 @@
     <text name="twin:var:c_hi" data="control.c_high"/>
     <text name="twin:var:on" data="control.on_rpm"/>
     <text name="twin:var:off" data="control.off_rpm"/>
-    <numeric name="twin:levels:c_hi" data="400 600 800 1000 1200 1500 2000 2500"/>
+    <numeric name="twin:levels:c_hi" data="400 600 800 1000 1200 1400 1700 2000"/>
     <numeric name="twin:levels:on" data="0 10 20 30 40 50 60 80"/>
     <numeric name="twin:levels:off" data="100 150 200 250 300 400 500 600"/>
     <!-- The semi-active dampers and their law. -->

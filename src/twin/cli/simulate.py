@@ -40,8 +40,35 @@ def add_parser(sub):
     p.set_defaults(run=run)
 
 
+def control_dict(twin, traj, series: bool = True) -> dict | None:
+    """The law, its parameters with this design, each damper's peaks and (series) its u, s, c,
+    force and power at every sample; None for a passive model."""
+    law = twin.contract.control
+    if law is None:
+        return None
+    from twin.model.control import PARAMETERS
+
+    params = twin.control_values(traj.design)
+    out = {"law": law.law, "dampers": list(law.dampers),
+           "parameters": {k: {"value": v, "unit": PARAMETERS[k][0]} for k, v in params.items()},
+           "summary": {d: damper_summary(traj, d) for d in traj.control}}
+    if series:
+        out["series"] = {d: {k: v.tolist() for k, v in s.items()} for d, s in traj.control.items()}
+    return out
+
+
+def damper_summary(traj, damper: str) -> dict:
+    """What sizes a real damper: its largest force and coefficient, the largest and mean power it
+    dissipates and the energy over the run, and the share of the run it was commanded on."""
+    s = traj.control[damper]
+    dt = traj.dt
+    return {"force_max_N": float(np.max(np.abs(s["force_N"]))), "c_max_Ns_per_m": float(np.max(s["c_Ns_per_m"])),
+            "power_max_W": float(np.max(s["power_W"])), "power_mean_W": float(np.mean(s["power_W"])),
+            "energy_J": float(np.sum(s["power_W"]) * dt), "on_share": float(np.mean(s["u"]))}
+
+
 def result_dict(twin, traj, metrics, windows, options) -> dict:
-    return {
+    out = {
         "model": twin.where,
         "design": traj.design.as_dict(),
         "machine": traj.machine.as_dict(),
@@ -54,6 +81,10 @@ def result_dict(twin, traj, metrics, windows, options) -> dict:
         "run": {"rest_offset": list(traj.rest_offset), "spin_error_max_rpm": traj.spin_error_max / RPM,
                 "step_check": traj.step_check, "tension": traj.tension_note},
     }
+    control = control_dict(twin, traj)
+    if control is not None:
+        out["control"] = control
+    return out
 
 
 def trajectory_columns(traj) -> dict[str, np.ndarray]:
@@ -63,7 +94,7 @@ def trajectory_columns(traj) -> dict[str, np.ndarray]:
         "stepping_margin_N": stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg,
                                              traj.machine.friction),
         "ax_m_s2": traj.acc[:, 0], "ay_m_s2": traj.acc[:, 1], "az_m_s2": traj.acc[:, 2],
-    }
+    } | {f"{d}_{k}": v for d, series in traj.control.items() for k, v in series.items()}
 
 
 def format_table(result: dict) -> str:
@@ -85,6 +116,16 @@ def format_table(result: dict) -> str:
             v = result["metrics"][k]
             text = ("pass" if v else "FAIL (the cabinet can step)") if k == "stepping_ok" else f"{v:10.4f}"
             lines.append(f"  {LABELS[k]:<26} {text}")
+    control = result.get("control")
+    if control:
+        lines.insert(5, f"control {control['law']} on {', '.join(control['dampers'])}: " + "  ".join(
+            f"{k}={p['value']:g} {p['unit']}" for k, p in control["parameters"].items()))
+        if result["status"] == "ok":
+            lines.append("")
+            for d, s in control["summary"].items():
+                lines.append(f"  {d}: force up to {s['force_max_N']:.1f} N, c up to {s['c_max_Ns_per_m']:.0f} N s/m, "
+                             f"power up to {s['power_max_W']:.1f} W (mean {s['power_mean_W']:.2f} W, "
+                             f"{s['energy_J']:.1f} J), commanded on {100 * s['on_share']:.1f} % of the run")
     return "\n".join(lines)
 
 

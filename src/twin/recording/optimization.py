@@ -274,7 +274,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     best_tab = timeline_tab("Best design", SIM_TIMELINE)
     if best_traj is not None:
         model = twin.compile(best_traj.design, best_traj.machine)
-        tabs.append(_simulation_views(model, "best/", name=best_tab))
+        tabs.append(_simulation_views(model, "best/", name=best_tab, controlled=bool(best_traj.control)))
 
     with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         def seq(path_, values, labels, colors):

@@ -54,6 +54,12 @@ def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
               (150, 80, 10), (190, 130, 40)]
     for j, e in enumerate(traj.elements):
         line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", colors[j % len(colors)])
+    for j, (d, series) in enumerate(traj.control.items()):  # semi-active dampers
+        tone = colors[(2 * j) % len(colors)]
+        line(f"control/{d}_u", series["u"], f"{d} command u", (150, 150, 150), width=1.0)
+        line(f"control/{d}_s", series["s"], f"{d} state s", tone)
+        line(f"damping/{d}", series["c_Ns_per_m"], f"{d} c(t) [N s/m]", tone)
+        line(f"power/{d}", series["power_W"], f"{d} dissipated power [W]", tone)
 
 
 def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str],
@@ -79,14 +85,18 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     return "\n".join(out)
 
 
-def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
-    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right."""
+def _simulation_views(model, prefix: str = "", name: str = "Simulation", controlled: bool = False) -> rrb.Container:
+    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right
+    (controlled: the semi-active dampers' u, s and c(t) beside the displacement)."""
     p = f"/{prefix}plots"
     left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
                         rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
                                  rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")),
                         row_shares=[3, 2])
-    right = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"),
+    semi = [rrb.TimeSeriesView(origin=f"{p}/control", name="Semi-active dampers: command u, state s"),
+            rrb.Tabs(rrb.TimeSeriesView(origin=f"{p}/damping", name="Damping c(t) [N s/m]"),
+                     rrb.TimeSeriesView(origin=f"{p}/power", name="Dissipated power [W]"))] if controlled else []
+    right = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"), *semi,
                          rrb.TimeSeriesView(origin=f"{p}/spin", name="Drum speed [rpm]"),
                          rrb.TimeSeriesView(origin=f"{p}/force", name="Cabinet forces [N]"),
                          rrb.TimeSeriesView(origin=f"{p}/stepping", name="Stepping margin [N]"))
@@ -127,7 +137,8 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     points coloured by tension (the force in N as label, not drawn); `plots/displacement/{x,z,radial}` (mm),
     `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
     `plots/force/{f_hor,f_ver}` (N, f_ver downward +), `plots/stepping/margin` (N),
-    `plots/tension/<element>` (N); `report` (markdown: design, machine, profile, windows, metrics;
+    `plots/tension/<element>` (N), for semi-active dampers `plots/control/<damper>_{u,s}`,
+    `plots/damping/<damper>` (N s/m) and `plots/power/<damper>` (W); `report` (markdown: design, machine, profile, windows, metrics;
     a diverged run says DIVERGED), `status` (text log).
     """
     p = check_path(path, "recording")
@@ -136,7 +147,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
-    with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
+    with _Rrd(p, "recording", _simulation_views(model, controlled=bool(traj.control)), SIM_TIMELINE, label) as rec:
         _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
     if spawn:
         open_viewer(p)

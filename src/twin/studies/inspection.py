@@ -38,6 +38,12 @@ class Report:
             v = " ".join(f"{c:+.4f}" for c in e["vector_m"])
             lines.append(f"{e['name']:<16}{e['kind']:<8}{e['tub_site']:<20}{e['cabinet_site']:<23}{v:<26}"
                          f"{e['stiffness_N_m']:>10.5g}{e['damping_N_s_m']:>10.5g}{e['frictionloss_N']:>13.5g}")
+        if f.get("control"):
+            law = f["control"]
+            lines += ["", f"semi-active dampers {', '.join(law['dampers'])}: law {law['law']}, "
+                      + "  ".join(f"{k}={v:g}" for k, v in law["parameters"].items())
+                      + " (c(t) = c_low + (c_high - c_low) s, ds/dt = (u - s)/tau_s; actuators "
+                      + ", ".join(law["actuators"]) + ")"]
         lines += ["", "design (from the XML): " + "  ".join(f"{k}={v:.6g}" for k, v in f["design"].items()),
                   "machine (from the XML): " + "  ".join(f"{k}={v:.6g}" for k, v in f["machine"].items()), "",
                   "design variables (name = value: targets; range):"]
@@ -122,6 +128,9 @@ def inspect_model(path: str | Path | None) -> Report:
         "rest_length": c.rest_length, "rest_offset": list(sag(model, rest, tub)),
         "notes": list(c.notes),
         "masses_kg": masses, "elements": elements, "design": twin.design.as_dict(),
+        "control": None if c.control is None else {"law": c.control.law, "dampers": list(c.control.dampers),
+                                                   "parameters": c.control.values,
+                                                   "actuators": list(c.control.actuators)},
         "machine": twin.machine.as_dict(), "variables": variables, "sensors_in_xml": in_xml,
         "sensors_added": added, "mode_dofs": list(labels), "modes": [m.as_dict() for m in modal.modes],
         "timestep_s": float(model.opt.timestep), "integrator": integrator_name(model.opt.integrator),
