@@ -49,3 +49,12 @@ def test_optimize_sweep_envelope_and_loads_run_the_controlled_model(tmp_path, ca
     assert main(["simulate", *MODEL, "--loads", "loads", "--json", str(loads)]) == 0
     cases = json.loads(loads.read_text())["cases"]
     assert len(cases) == 6 and all(np.isfinite(c["metrics"]["f3"]) for c in cases)
+
+
+def test_the_shipped_feedback_model_runs(tmp_path, capsys):
+    j = tmp_path / "fb.json"
+    assert main(["simulate", "--model", "washer2d_feedback", "--design", "paper-f3", "--json", str(j)]) == 0
+    out = capsys.readouterr().out
+    assert "control amplitude on damper1, damper2: c_high=1200 N s/m  tau_s=0.015 s  on_mm=7 mm  off_mm=5 mm" in out
+    series = json.loads(j.read_text())["control"]["series"]["damper2"]
+    assert set(series["u"]) <= {0.0, 1.0}

@@ -109,20 +109,31 @@ DEFAULT_MACHINE = "rig"  # fitted to the paper's rig (twin calibrate; models/rig
 
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
     """The machine a command runs: the named one, else rig on a shipped model of the paper's rig (its
-    variables are the paper's six), else the model's own."""
+    variables are the paper's six, or those six and a semi-active law's), else the model's own."""
     from twin.model.twin_model import models_dir
 
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
-        name = DEFAULT_MACHINE if shipped and twin.variable_names == design_mod.PAPER_VARIABLES else "model"
+        name = DEFAULT_MACHINE if shipped and _paper_rig(twin) else "model"
     if name == "model":
         return twin.machine
     return Machine.load(resolve_machine_path(name), base=twin.machine)
 
 
+def _paper_rig(twin: TwinModel) -> bool:
+    """The paper's six variables, and besides them at most a semi-active law's parameters."""
+    names = twin.variable_names
+    six = len(design_mod.PAPER_VARIABLES)
+    return names[:six] == design_mod.PAPER_VARIABLES and all(
+        t.kind == "control" for v in twin.variables[six:] for t in v.targets)
+
+
 def model_preset(twin: TwinModel, name: str) -> Design:
-    """A design preset, if it sets exactly this model's variables."""
+    """A design preset, if it sets exactly this model's variables (on a semi-active model of the
+    paper's six: those six, the law's variables keeping the model's own values)."""
     design = preset(name)
+    if design.names != twin.variable_names and _paper_rig(twin) and design.names == design_mod.PAPER_VARIABLES:
+        return twin.design.replace(**design.as_dict())
     if design.names != twin.variable_names:
         raise InputError(f"--design {name} sets {' '.join(design.names)}; this model's variables are "
                          f"{' '.join(twin.variable_names) or 'none'} (give them with --set NAME=VALUE)")

@@ -22,7 +22,8 @@ from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 
 GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <option> has none
-MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor", "washer2d_semiactive")
+MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor", "washer2d_semiactive",
+          "washer2d_feedback")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
 REST_TOL = 1e-4  # an XML springlength this close to the drawn length means "no preload" (rounded text)

@@ -10,8 +10,10 @@ within 0.7 % of the reference where the step-start command erred by up to 2.4 %)
 Amplitude feedback (law `amplitude`), from what a controller senses, sampled every
 round(1 / (sample_hz dt)) steps:
   1. the tub accelerometer's x and z, high-passed (first order, HP_HZ) to drop gravity and bias;
-  2. integrated twice by leaky integrators (each a first-order low-pass at HP_HZ): a causal
-     displacement estimate, exact well above HP_HZ (the 1-15 Hz of a spin-up);
+  2. integrated twice by leaky integrators (each a first-order low-pass at HP_HZ, rectangle rule):
+     a causal displacement estimate, good well above HP_HZ. At 1.5 Hz (the paper's chain's
+     high-pass) it tracks the true amplitude of a 900 rpm spin-up to about 15 % from 1 s on; a
+     0.3 Hz corner let the spin-up's slow content through and overestimated it up to 8x;
   3. its amplitude: the largest |(x, z)| estimate, held and decaying with HOLD_S;
   4. hysteresis: the command switches on when the amplitude reaches on_mm, off when it falls to
      off_mm, and acts delay_s after the sample (rounded to whole steps, at least one: the reading
@@ -31,7 +33,7 @@ from twin.core.profiles import RPM, SpinProfile
 from twin.model.control import PREFIX, Control
 
 SUBSAMPLES = 16  # points per step at which the schedule is evaluated (the step's share of "on")
-HP_HZ = 0.3  # Hz, the estimator's high-pass and leaky-integrator corner
+HP_HZ = 1.5  # Hz, the estimator's high-pass and leaky-integrator corner
 HOLD_S = 0.2  # s, the amplitude's decay time once it stops growing
 MIN_RPM = 10.0  # rpm, below this the amplitude law keeps the dampers off
 
