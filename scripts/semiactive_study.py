@@ -1,0 +1,330 @@
+"""Semi-active dampers on the paper's machine: what a controlled damper buys over the best passive one.
+
+    python scripts/semiactive_study.py [--quick] [--out recordings/semiactive] [--png-dir docs]
+
+Every number in docs/semiactive.md comes from here (it prints the tables and writes
+OUT/semiactive_study.json and five PNGs). The machine is the CLI's default (the rig's, models/rig.json),
+the profile the paper's 900 rpm ramp (12 s), the windows the default ones, RK4 at 5 ms.
+
+  a. the paper's f3 design with and without the shipped schedule (c_high 1200 N s/m, 40-250 rpm,
+     tau_s 15 ms): transient peaks, steady amplitude, the cabinet force at full spin, stepping margin;
+  b. the best semi-active design (the six and c_hi, on, off as genes) against the best passive one
+     (the six), the same GA budget and seed, on f3 and on the worst case of models/loads.toml;
+  c. the amplitude feedback law against the schedule, each law's three genes searched for the
+     paper's f3 design at one budget, and the feedback runner's designs/s;
+  d. the gain of (b)'s design against the response time tau_s (5-50 ms), and of (c)'s feedback
+     law against its sensing delay;
+  e. the force, coefficient and dissipated power of (b)'s dampers, nominal and in the worst case.
+
+--quick: GA population 8 x 3 generations (instead of 24 x 12) and three points per sweep; the
+numbers differ, the code paths are the same.
+
+--convergence: instead, the scheduled damper against the independent reference (tests/reference_ode.py)
+on the cases tests/test_semiactive.py holds, at 5, 2.5, 2 and 1 ms: the largest relative error over
+the Table-2 measures and f3, and the stepping margin's error against M g fc.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twin import SpinProfile, evaluate, load_model, simulate
+from twin.core.design import preset
+from twin.core.machine import Machine
+from twin.core.metrics import compute_metrics, stepping_margin
+from twin.core.output import write_json
+from twin.core.space import DesignSpace
+from twin.evaluation.loads import evaluate_loads, load
+from twin.model.twin_model import TwinModel, models_dir
+from twin.studies.optimize import GASettings, optimize
+
+SIX = ("k", "c", "xs", "zs", "xd", "zd")
+LAW = ("c_hi", "on", "off")
+FULL = {"population": 24, "generations": 12, "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05),
+        "delays_s": (0.005, 0.01, 0.02, 0.03, 0.05)}
+QUICK = {"population": 8, "generations": 3, "taus_s": (0.005, 0.015, 0.05), "delays_s": (0.005, 0.02, 0.05)}
+SEED = 0
+TABLE = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
+         "span_tr_m", "span_st_m", "f3", "stepping_margin_N")
+
+
+def rig(twin: TwinModel) -> Machine:
+    return Machine.load(models_dir() / "rig.json", base=twin.machine)
+
+
+def with_numeric(twin: TwinModel, name: str, value: float) -> TwinModel:
+    """The model with one twin:control numeric changed (tau_s, delay_s: not design variables)."""
+    key = f'<numeric name="twin:control:{name}" data="'
+    head, rest = twin.xml.split(key, 1)
+    return TwinModel(head + key + repr(float(value)) + rest[rest.index('"'):], f"{twin.where} ({name}={value:g})")
+
+
+def full_spin_force(traj) -> dict:
+    """The cabinet force over the steady window (10-12 s): its largest horizontal, vertical and total."""
+    st = traj.t >= 10.0
+    f = traj.force[st]
+    return {"f_hor_max_N": float(np.abs(f[:, 0]).max()), "f_ver_max_N": float(np.abs(f[:, 1]).max()),
+            "f_max_N": float(np.hypot(f[:, 0], f[:, 1]).max())}
+
+
+def row(metrics, traj=None) -> dict:
+    out = {k: float(getattr(metrics, k)) for k in TABLE}
+    if traj is not None:
+        out |= full_spin_force(traj)
+    return out
+
+
+def ga(twin: TwinModel, genes: tuple[str, ...], base, machine: Machine, budget: dict) -> tuple:
+    """A GA on f3 over the named genes (the others at base); (best design, its metrics, evaluations, seconds)."""
+    space = twin.space()
+    space = DesignSpace(tuple(g for g in space.genes if g.name in genes), base, "study")
+    settings = GASettings(fitness="f3", population=budget["population"], generations=budget["generations"], seed=SEED)
+    t0 = time.perf_counter()
+    result = optimize(twin, space, settings, machine=machine)
+    return result.best_design, result.best_metrics, result.evaluations, time.perf_counter() - t0
+
+
+def loads_row(twin: TwinModel, design, machine: Machine) -> dict:
+    lr = evaluate_loads(twin, [design], load("loads"), machine)[0]
+    worst = lr.worst_case("f3")
+    return {"worst_case": worst, "f3_worst": float(lr.f3), "stepping_margin_worst_N": float(lr.stepping_margin_N),
+            "dead_cases": list(lr.dead_cases)}
+
+
+def designs_per_s(twin: TwinModel, design, machine: Machine, n: int = 32) -> float:
+    evaluate(twin, [design], machine)  # the base is built once per model and run options
+    t0 = time.perf_counter()
+    evaluate(twin, [design] * n, machine)
+    return n / (time.perf_counter() - t0)
+
+
+def study(budget: dict) -> dict:
+    passive, semi, fb = load_model("washer2d"), load_model("washer2d_semiactive"), load_model("washer2d_feedback")
+    machine = rig(semi)
+    f3 = preset("paper-f3").as_dict()
+    out: dict = {"machine": machine.as_dict(), "budget": {k: v for k, v in budget.items()}, "seed": SEED}
+    # (a) the paper's f3 design, passive and scheduled
+    d_sched = semi.design.replace(**f3)
+    tr_p, tr_s = simulate(passive, preset("paper-f3"), machine)[0], simulate(semi, d_sched, machine)[0]
+    out["a"] = {"law": semi.control_values(d_sched),
+                "passive": row(compute_metrics(tr_p), tr_p), "scheduled": row(compute_metrics(tr_s), tr_s)}
+    # (b) best passive against best semi-active, the same budget
+    bp, mp, np_, tp = ga(passive, SIX, passive.design, machine, budget)
+    bs, ms, ns, ts = ga(semi, SIX + LAW, semi.design, machine, budget)
+    out["b"] = {"passive": {"design": bp.as_dict(), "evaluations": np_, "seconds": tp, **row(mp),
+                            **loads_row(passive, bp, machine)},
+                "semiactive": {"design": bs.as_dict(), "evaluations": ns, "seconds": ts, **row(ms),
+                               **loads_row(semi, bs, machine)}}
+    # (c) feedback against schedule: each law's genes for the paper's f3 design
+    bsc, msc, nsc, tsc = ga(semi, LAW, semi.design.replace(**f3), machine, budget)
+    bfb, mfb, nfb, tfb = ga(fb, LAW, fb.design.replace(**f3), machine, budget)
+    out["c"] = {"schedule": {"design": bsc.as_dict(), "evaluations": nsc, "seconds": tsc, **row(msc),
+                             **loads_row(semi, bsc, machine), "designs_per_s": designs_per_s(semi, bsc, machine)},
+                "feedback": {"design": bfb.as_dict(), "evaluations": nfb, "seconds": tfb, **row(mfb),
+                             **loads_row(fb, bfb, machine), "designs_per_s": designs_per_s(fb, bfb, machine)},
+                "passive_f3": row(compute_metrics(tr_p))}
+    # (d) response time and sensing delay
+    ref_f3 = out["b"]["passive"]["f3"]
+    taus = []
+    for tau in budget["taus_s"]:
+        m = evaluate(with_numeric(semi, "tau_s", tau), [bs], machine)[0]
+        taus.append({"tau_s": tau, "f3": m.f3, "gain_pct": 100 * (m.f3 / ref_f3 - 1), "status": m.status,
+                     "stepping_margin_N": m.stepping_margin_N})
+    delays = []
+    for delay in budget["delays_s"]:
+        m = evaluate(with_numeric(fb, "delay_s", delay), [bfb], machine)[0]
+        delays.append({"delay_s": delay, "f3": m.f3, "gain_pct": 100 * (m.f3 / out["a"]["passive"]["f3"] - 1),
+                       "status": m.status})
+    out["d"] = {"tau": taus, "delay": delays, "reference_f3": ref_f3}
+    # (e) sizing: (b)'s dampers, nominal and in the worst case
+    cases = load("loads")
+    worst = next(c for c in cases.cases if c.name == out["b"]["semiactive"]["worst_case"])
+    wm, wp = cases.runs(machine, SpinProfile())
+    k = cases.names.index(worst.name)
+    sizing = {}
+    trajs = {"nominal": simulate(semi, bs, machine)[0], worst.name: simulate(semi, bs, wm[k], wp[k])[0]}
+    for name, tr in trajs.items():
+        sizing[name] = {d: _sizing(tr, d) for d in tr.control}
+    out["e"] = sizing
+    return out, {"a": (tr_p, tr_s), "e": trajs, "c": (simulate(semi, bsc, machine)[0], simulate(fb, bfb, machine)[0])}
+
+
+def _sizing(tr, d: str) -> dict:
+    s = tr.control[d]
+    on = s["s"] > 0.5
+    return {"force_max_N": float(np.abs(s["force_N"]).max()), "c_max_Ns_per_m": float(s["c_Ns_per_m"].max()),
+            "velocity_max_m_s": float(np.abs(s["force_N"] / s["c_Ns_per_m"]).max()),
+            "power_max_W": float(s["power_W"].max()), "power_mean_W": float(s["power_W"].mean()),
+            "power_mean_on_W": float(s["power_W"][on].mean()) if on.any() else 0.0,
+            "energy_J": float(s["power_W"].sum() * tr.dt), "on_s": float(on.sum() * tr.dt)}
+
+
+# -- figures ------------------------------------------------------------------------------------------------
+def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    tr_p, tr_s = trajs["a"]
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    for tr, label, style in ((tr_p, "passive", "-"), (tr_s, "scheduled", "-")):
+        ax[0].plot(tr.t, 1e3 * tr.x, style, lw=0.8, label=label)
+        ax[1].plot(tr.t, 1e3 * tr.z, style, lw=0.8, label=label)
+        ax[3].plot(tr.t, stepping_margin(tr.f_hor, tr.f_ver, tr.machine.machine_mass_kg, tr.machine.friction),
+                   lw=0.8, label=label)
+    ax[2].plot(tr_s.t, tr_s.control["damper1"]["c_Ns_per_m"], color="C1", label="c(t), both dampers")
+    ax[2].axhline(tr_p.design.c, color="C0", lw=0.8, label="passive c")
+    ax[0].set_ylabel("x (mm)"), ax[1].set_ylabel("z (mm)"), ax[2].set_ylabel("c (N s/m)")
+    ax[3].set_ylabel("stepping margin (N)"), ax[3].axhline(0, color="k", lw=0.5)
+    ax[3].set_xlabel("t (s)"), ax[3].set_xlim(0, 12)
+    for a in ax:
+        a.legend(loc="upper right", fontsize=8)
+    ax[0].set_title("(a) the paper's f3 design, passive and with the shipped schedule (rig machine)")
+    paths.append(_save(fig, png_dir / "semiactive_a.png"))
+
+    b = out["b"]
+    fig, ax = plt.subplots(1, 2, figsize=(8, 3.4))
+    labels = ["best passive", "best semi-active"]
+    ax[0].bar(labels, [b["passive"]["f3"], b["semiactive"]["f3"]], color=["C0", "C1"])
+    ax[0].set_ylabel("f3 (1/m), nominal")
+    ax[1].bar(labels, [b["passive"]["f3_worst"], b["semiactive"]["f3_worst"]], color=["C0", "C1"])
+    ax[1].set_ylabel("f3 (1/m), worst load case")
+    fig.suptitle(f"(b) the same GA budget: population {out['budget']['population']} x "
+                 f"{out['budget']['generations']} generations, seed {out['seed']}")
+    paths.append(_save(fig, png_dir / "semiactive_b.png"))
+
+    sc, fbk = trajs["c"]
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for tr, label in ((sc, "schedule"), (fbk, "amplitude feedback")):
+        ax[0].plot(tr.t, 1e3 * np.hypot(tr.x, tr.z), lw=0.8, label=label)
+        ax[1].plot(tr.t, tr.control["damper1"]["s"], lw=0.9, label=label)
+    ax[0].set_ylabel("radial (mm)"), ax[1].set_ylabel("damper state s"), ax[1].set_xlabel("t (s)")
+    ax[0].legend(fontsize=8), ax[1].legend(fontsize=8)
+    ax[0].set_title("(c) each law's best parameters for the paper's f3 design")
+    paths.append(_save(fig, png_dir / "semiactive_c.png"))
+
+    d = out["d"]
+    fig, ax = plt.subplots(1, 2, figsize=(8, 3.4))
+    ax[0].plot([1e3 * r["tau_s"] for r in d["tau"]], [r["gain_pct"] for r in d["tau"]], "o-")
+    ax[0].set_xlabel("response time tau_s (ms)"), ax[0].set_ylabel("f3 gain over best passive (%)")
+    ax[1].plot([1e3 * r["delay_s"] for r in d["delay"]], [r["gain_pct"] for r in d["delay"]], "o-", color="C2")
+    ax[1].set_xlabel("sensing delay (ms)"), ax[1].set_ylabel("f3 gain over passive f3 design (%)")
+    ax[0].set_title("(d) schedule (b)", fontsize=9), ax[1].set_title("feedback (c)", fontsize=9)
+    paths.append(_save(fig, png_dir / "semiactive_d.png"))
+
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for name, tr in trajs["e"].items():
+        for dname, s in tr.control.items():
+            ax[0].plot(tr.t, s["force_N"], lw=0.7, label=f"{dname}, {name}")
+            ax[1].plot(tr.t, s["power_W"], lw=0.7, label=f"{dname}, {name}")
+    ax[0].set_ylabel("damper force (N)"), ax[1].set_ylabel("dissipated power (W)"), ax[1].set_xlabel("t (s)")
+    ax[0].legend(fontsize=7, ncol=2), ax[0].set_title("(e) the best semi-active design's dampers")
+    paths.append(_save(fig, png_dir / "semiactive_e.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return path
+
+
+def tables(out: dict) -> str:
+    a, b, c, d = out["a"], out["b"], out["c"], out["d"]
+    keys = TABLE + ("f_hor_max_N", "f_ver_max_N", "f_max_N")
+    lines = ["(a) paper f3 design | passive | scheduled"]
+    lines += [f"  {k:<22} {a['passive'][k]:10.4g} {a['scheduled'][k]:10.4g}" for k in keys]
+    lines += ["", "(b) best by GA | f3 | margin N | worst case | f3 worst | margin worst N | evals | s | design"]
+    for name in ("passive", "semiactive"):
+        r = b[name]
+        lines.append(f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['worst_case']:<14} "
+                     f"{r['f3_worst']:8.3f} {r['stepping_margin_worst_N']:8.2f} {r['evaluations']:5d} "
+                     f"{r['seconds']:6.1f}  {r['design']}")
+    lines += ["", "(c) law for the f3 design | f3 | margin N | f3 worst | designs/s | law"]
+    for name in ("schedule", "feedback"):
+        r = c[name]
+        law = {k: r["design"][k] for k in LAW}
+        lines.append(f"  {name:<9} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['f3_worst']:8.3f} "
+                     f"{r['designs_per_s']:8.1f}  {law}")
+    lines += ["", "(d) tau_s ms | f3 | gain % (over best passive)"]
+    lines += [f"  {1e3 * r['tau_s']:5.0f} {r['f3']:8.3f} {r['gain_pct']:+7.2f} {r['status']}" for r in d["tau"]]
+    lines += ["    delay ms | f3 | gain % (over passive f3 design)"]
+    lines += [f"  {1e3 * r['delay_s']:5.0f} {r['f3']:8.3f} {r['gain_pct']:+7.2f} {r['status']}" for r in d["delay"]]
+    lines += ["", "(e) case, damper | force max N | c max | v max m/s | power max W | mean W | mean on W | J | on s"]
+    for case, dampers in out["e"].items():
+        for dname, s in dampers.items():
+            lines.append(f"  {case:<14} {dname} {s['force_max_N']:8.1f} {s['c_max_Ns_per_m']:7.0f} "
+                         f"{s['velocity_max_m_s']:6.3f} {s['power_max_W']:8.1f} {s['power_mean_W']:7.2f} "
+                         f"{s['power_mean_on_W']:7.2f} {s['energy_J']:7.1f} {s['on_s']:5.2f}")
+    return "\n".join(lines)
+
+
+def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001)) -> list[dict]:
+    """The largest error of the scheduled damper against the reference, per case and step."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from reference_ode import paper_group, reference_metrics
+    from test_semiactive import CASES, KEYS
+
+    from twin import SimOptions
+    from twin.core.design import Design
+    from twin.core.metrics import Windows
+
+    semi = load_model("washer2d_semiactive")
+    rows = []
+    for six, c_high, schedule, profile in CASES:
+        twin = with_numeric(semi, "tau_s", schedule.tau_s)
+        d = twin.design.replace(**six, c_hi=c_high, on=float(schedule.on_rpm), off=float(schedule.off_rpm))
+        windows = Windows(transient=(0.0, 5.0), steady=(6.0, 8.0)) if profile.kind == "updown" else Windows()
+        paper = Design(**six)
+        ref = reference_metrics(paper, twin.machine, profile, windows,
+                                group=paper_group(paper, twin.machine, schedule, c_high))
+        mgfc = twin.machine.machine_mass_kg * 9.81 * twin.machine.friction
+        for dt in steps_s:
+            got = evaluate(twin, [d], profile=profile, windows=windows,
+                           options=SimOptions(timestep_s=dt, check_step="never"))[0]
+            err = max(abs(getattr(got, k) / getattr(ref, k) - 1) for k in KEYS)
+            rows.append({"case": f"{six['k']:g}/{c_high:g}/{schedule}", "dt_s": dt, "max_rel_error": err,
+                         "margin_error_of_Mgfc": abs(got.stepping_margin_N - ref.stepping_margin_N) / mgfc})
+            print(f"{rows[-1]['case']:<60} dt {1e3 * dt:4.1f} ms  measures {100 * err:6.3f} %  "
+                  f"margin {100 * rows[-1]['margin_error_of_Mgfc']:6.3f} % of M g fc")
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="small GA budgets and three points per sweep")
+    p.add_argument("--out", default="recordings/semiactive", help="folder for semiactive_study.json")
+    p.add_argument("--png-dir", default="docs", help="folder for the five figures")
+    p.add_argument("--convergence", action="store_true", help="the schedule against the reference at four steps")
+    args = p.parse_args(argv)
+    if args.convergence:
+        convergence()
+        return 0
+    budget = QUICK if args.quick else FULL
+    t0 = time.perf_counter()
+    out, trajs = study(budget)
+    out["seconds"] = time.perf_counter() - t0
+    out["command"] = "python scripts/semiactive_study.py" + (" --quick" if args.quick else "")
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    Path(args.png_dir).mkdir(parents=True, exist_ok=True)
+    write_json(Path(args.out) / "semiactive_study.json", out)
+    for path in figures(out, trajs, Path(args.png_dir)):
+        print(f"figure {path}")
+    print(tables(out))
+    print(f"\n{out['command']}: {out['seconds']:.0f} s", file=sys.stderr)
+    json.dumps(out)  # every value serialisable
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
