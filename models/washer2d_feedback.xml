@@ -42,7 +42,7 @@
     <text name="twin:var:off" data="control.off_mm"/>
     <numeric name="twin:levels:c_hi" data="400 600 800 1000 1200 1400 1700 2000"/>
     <numeric name="twin:levels:on" data="6 6.5 7 7.5 8 9 10 12"/>
-    <numeric name="twin:levels:off" data="3 3.5 4 4.5 5 5.5 6"/>
+    <numeric name="twin:levels:off" data="3 3.5 4 4.5 5 5.5"/>
     <!-- The semi-active dampers and their law. -->
     <text name="twin:semiactive" data="damper1 damper2"/>
     <text name="twin:control" data="amplitude"/>

@@ -174,17 +174,20 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
 
     paths = []
     tr_p, tr_s = trajs["a"]
-    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9))
     for tr, label, style in ((tr_p, "passive", "-"), (tr_s, "scheduled", "-")):
         ax[0].plot(tr.t, 1e3 * tr.x, style, lw=0.8, label=label)
         ax[1].plot(tr.t, 1e3 * tr.z, style, lw=0.8, label=label)
-        ax[3].plot(tr.t, stepping_margin(tr.f_hor, tr.f_ver, tr.machine.machine_mass_kg, tr.machine.friction),
-                   lw=0.8, label=label)
+        margin = stepping_margin(tr.f_hor, tr.f_ver, tr.machine.machine_mass_kg, tr.machine.friction)
+        ax[3].plot(*_blocks(tr.t, margin, np.min), lw=1.0, label=f"{label} (min per 0.1 s)")
     ax[2].plot(tr_s.t, tr_s.control["damper1"]["c_Ns_per_m"], color="C1", label="c(t), both dampers")
     ax[2].axhline(tr_p.design.c, color="C0", lw=0.8, label="passive c")
     ax[0].set_ylabel("x (mm)"), ax[1].set_ylabel("z (mm)"), ax[2].set_ylabel("c (N s/m)")
     ax[3].set_ylabel("stepping margin (N)"), ax[3].axhline(0, color="k", lw=0.5)
     ax[3].set_xlabel("t (s)"), ax[3].set_xlim(0, 12)
+    for a in ax[:3]:
+        a.set_xlim(0, 3)
+    ax[2].set_xlabel("t (s)")
     for a in ax:
         a.legend(loc="upper right", fontsize=8)
     ax[0].set_title("(a) the paper's f3 design, passive and with the shipped schedule (rig machine)")
@@ -204,7 +207,7 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     sc, fbk = trajs["c"]
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for tr, label in ((sc, "schedule"), (fbk, "amplitude feedback")):
-        ax[0].plot(tr.t, 1e3 * np.hypot(tr.x, tr.z), lw=0.8, label=label)
+        ax[0].plot(*_blocks(tr.t, 1e3 * np.hypot(tr.x, tr.z), np.max), lw=1.0, label=f"{label} (max per 0.1 s)")
         ax[1].plot(tr.t, tr.control["damper1"]["s"], lw=0.9, label=label)
     ax[0].set_ylabel("radial (mm)"), ax[1].set_ylabel("damper state s"), ax[1].set_xlabel("t (s)")
     ax[0].legend(fontsize=8), ax[1].legend(fontsize=8)
@@ -223,12 +226,20 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for name, tr in trajs["e"].items():
         for dname, s in tr.control.items():
-            ax[0].plot(tr.t, s["force_N"], lw=0.7, label=f"{dname}, {name}")
-            ax[1].plot(tr.t, s["power_W"], lw=0.7, label=f"{dname}, {name}")
-    ax[0].set_ylabel("damper force (N)"), ax[1].set_ylabel("dissipated power (W)"), ax[1].set_xlabel("t (s)")
+            ax[0].plot(*_blocks(tr.t, np.abs(s["force_N"]), np.max), lw=1.0, label=f"{dname}, {name}")
+            ax[1].plot(*_blocks(tr.t, s["power_W"], np.mean), lw=1.0, label=f"{dname}, {name}")
+    ax[0].set_ylabel("|force| (N), max per 0.1 s"), ax[1].set_ylabel("power (W), mean per 0.1 s")
+    ax[1].set_xlabel("t (s)")
     ax[0].legend(fontsize=7, ncol=2), ax[0].set_title("(e) the best semi-active design's dampers")
     paths.append(_save(fig, png_dir / "semiactive_e.png"))
     return paths
+
+
+def _blocks(t, y, fn, block_s: float = 0.1):
+    """(t, fn(y)) over consecutive blocks of block_s: an envelope a reader can see at 15 Hz."""
+    n = max(1, int(round(block_s / (t[1] - t[0]))))
+    m = len(y) // n * n
+    return t[:m:n] + block_s / 2, fn(y[:m].reshape(-1, n), axis=1)
 
 
 def _save(fig, path: Path) -> Path:

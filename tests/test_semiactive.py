@@ -2,10 +2,11 @@
 and its force in the tensions, the cabinet force and the stepping check.
 
 Tolerance 1 % on every Table-2 measure, f3 and the stepping margin (the margin in N against
-M g fc, as tests/test_physics.py compares it). The step-averaged command (twin.sim.control) keeps
-the default RK4 at 5 ms within 0.7 % of the reference on these cases, the worst the 2000 N s/m
-switch-off at 400 rpm; the measures converge to within 0.08 % at 2 ms (scripts/semiactive_study.py
---convergence prints the table), so 1 % still catches a wrong sign, gain or switching time.
+M g fc, as tests/test_physics.py compares it). `python scripts/semiactive_study.py --convergence`
+measures the default RK4 at 5 ms within 0.37 % of the reference on these cases (the worst: the
+original design at the envelope's corners, 2000 N s/m and tau_s 5 ms; 0.12 % at 2.5 ms) and the
+margin within 0.16 % of M g fc, so 1 % leaves a margin and still catches a wrong sign, gain or
+switching time.
 """
 
 import numpy as np

@@ -4,8 +4,8 @@ law (what a controller on the machine would do with its sensors), plus each damp
 Schedule: u = 1 while the profile's commanded drum speed lies in [on_rpm, off_rpm] (for an
 up-hold-down profile on the way down too). MuJoCo holds a control constant over a step, so a step
 carries the share of it the law is on (SUBSAMPLES points per step): a switch between two steps
-acts at its own time to first order, not at the next step (at 5 ms this keeps every measure
-within 0.7 % of the reference where the step-start command erred by up to 2.4 %).
+acts at its own time to first order, not at the next step boundary (with it, RK4 at 5 ms is
+within 0.37 % of the reference on every measure: scripts/semiactive_study.py --convergence).
 
 Amplitude feedback (law `amplitude`), from what a controller senses, sampled every
 round(1 / (sample_hz dt)) steps:

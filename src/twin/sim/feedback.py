@@ -50,8 +50,8 @@ def _chunk(twin, ds, ms, ps, options: sim.SimOptions) -> list[sim.Trajectory]:
         poses = [twin.rest_pose(m, base.data) for m in models]
     try:
         worlds = base.worlds(len(models)) if len(models) > 1 and base.can_batch else None
-        trajs = _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t)
-        if trajs is None:  # a washer blew up and stopped the model: each alone
+        trajs = _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t) if worlds or len(ds) == 1 else None
+        if trajs is None:  # a washer blew up and stopped the model, or they cannot share one: each alone
             trajs = [tr for i in range(len(ds)) for tr in
                      _run(twin, base, None, ds[i:i + 1], ms[i:i + 1], ps[i:i + 1], models[i:i + 1], poses[i:i + 1],
                           nstep, dt, t, alone=True)]

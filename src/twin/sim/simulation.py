@@ -50,8 +50,9 @@ STEP_TOLERANCE = 0.005
 # study's designs, so their runs are checked.
 # Semi-active dampers add two numbers: control = dt / tau_s (the response-time filter's step) and
 # damping = sum over the tendons of their largest viscous coefficient (a controlled damper's on
-# state) x dt / m. tests/test_semiactive.py holds the corners (tau_s 5 ms and two dampers at
-# 2000 N s/m on 40 kg at 5 ms: 1.0 and 0.5) within 0.7 % of the reference on every measure.
+# state) x dt / m. At the corners (tau_s 5 ms and two dampers at 2000 N s/m on 40 kg at 5 ms: 1.0
+# and 0.5) RK4 is within 0.37 % of the reference on every measure (scripts/semiactive_study.py
+# --convergence, the cases of tests/test_semiactive.py).
 ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17, "control": 1.0, "damping": 0.5}}
 # scripts/friction_convergence.py: within 3 % of ideal Coulomb friction (worst 1.9 %) on 6 designs.
 FRICTION_ENVELOPE = {"rk4": {"timestep_s": 0.0005, "solref_s": (0.002, 0.002)},
