@@ -109,8 +109,13 @@ def resolve_machine_path(name: str) -> Path:
 
 
 def model_preset(twin: TwinModel, name: str) -> Design:
-    """A design preset, if it sets exactly this model's variables."""
+    """A design preset, if it sets exactly this model's variables (on a semi-active model of the
+    paper's six: those six, the law's variables keeping the model's own values)."""
+    from twin.model.twin_model import paper_rig
+
     design = preset(name)
+    if design.names != twin.variable_names and paper_rig(twin) and design.names == design_mod.PAPER_VARIABLES:
+        return twin.design.replace(**design.as_dict())
     if design.names != twin.variable_names:
         raise InputError(f"--design {name} sets {' '.join(design.names)}; this model's variables are "
                          f"{' '.join(twin.variable_names) or 'none'} (give them with --set NAME=VALUE)")

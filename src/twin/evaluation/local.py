@@ -54,13 +54,16 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable[Runs], windows: Windows,
     checked against them). On the worlds engine the next chunk rolls out while this one's metrics
     are computed and used; on the reference runner the chunks run one after another."""
     from twin.core.metrics import compute_metrics
-    from twin.sim import engine, reference
+    from twin.sim import engine
+    from twin.sim.simulation import runner_for
 
-    if options.engine == "worlds":
+    feedback = twin.contract.control is not None and twin.contract.control.feedback
+    if options.engine == "worlds" and not feedback:  # a feedback law steps from Python (sim.feedback)
         for trajs in engine.stream(twin, (r.lists() for r in chunks), options, detail="metrics", reuse=True):
             metrics = [compute_metrics(tr, windows) for tr in trajs]
             del trajs  # given up before the next chunk (stream reuses their arrays)
             yield metrics
         return
+    run = runner_for(twin, options)
     for runs in chunks:
-        yield [compute_metrics(tr, windows) for tr in reference.simulate(twin, *runs.lists(), options)]
+        yield [compute_metrics(tr, windows) for tr in run(twin, *runs.lists(), options)]

@@ -15,13 +15,15 @@ from twin.core import names
 
 from twin.model import statics
 from twin.model import variables as variables_mod
+from twin.model import control as control_mod
 from twin.model.contract import Contract, add_sensors, resolve
 from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 from twin.core.units import GRAVITY  # the gravity a run switches on where the model's <option> has none
 
-MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
+MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor", "washer2d_semiactive",
+          "washer2d_feedback")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
 ANCHOR_TOL_M = 1e-9  # a compiled element vector must be the design's to this (rounding is ~1e-16 m)
@@ -198,6 +200,8 @@ class Edits:
     geom_friction: dict[str, float] = dataclasses.field(default_factory=dict)  # sliding friction
     numerics: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     drive: tuple[bool, float, float] = (False, 0.0, 0.0)  # the spin actuator's forcelimited, forcerange
+    # controlled dampers' actuators: (c_high - c_low in N s/m, tau_s in s), by actuator name
+    semiactive: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
 
 def _site_xpos(model: mujoco.MjModel, sites: list[str]) -> tuple[mujoco.MjData, np.ndarray]:
@@ -277,6 +281,9 @@ class TwinModel:
         # the XML (or a mass variable); the tub body takes what the machine's group mass leaves.
         self._fixed_group_mass = float(base.body_subtreemass[tub] - base.body_mass[tub] - base.body_mass[ub])
         self._base_masses = {b.name: float(spec.body(b.name).mass) for b in spec.bodies if b.name}
+        # a controlled damper's off state is its own damping, as the XML draws it (or a variable sets it)
+        self._damping_xml = {d: float(base.tendon_damping[base.tendon(d).id])
+                             for d in (c.control.dampers if c.control else ())}
         self.machine = self._read_machine(spec, base)
         a = base.actuator(c.spin_actuator).id
         self._drive_gear = float(base.actuator_gear[a, 0])
@@ -379,9 +386,11 @@ class TwinModel:
         return self.contract.variable_names
 
     def spec(self) -> mujoco.MjSpec:
-        """A fresh, independent MjSpec of the model as written, plus the sensors twin reads."""
+        """A fresh, independent MjSpec of the model as written, plus the sensors twin reads and the
+        controlled dampers' actuators (twin.model.control)."""
         spec = spec_from(self.xml, self.where, self.files)
         add_sensors(spec, self.contract)
+        control_mod.add_actuators(spec, self.contract.control, self._damping_xml)
         return spec
 
     def check_design(self, design: Design) -> Design:
@@ -400,6 +409,11 @@ class TwinModel:
             bad = variables_mod.check_value(v, design[v.name])
             if bad:
                 raise InputError(f"design {v.name} = {design[v.name]:g} {bad}")
+        law = self.contract.control
+        if law is not None:
+            bad = control_mod.check_params(law.law, self.control_values(design))
+            if bad:
+                raise InputError(f"design {design.as_dict()}: {bad[0]}")
         return design
 
     def check_space(self, space, machine: Machine) -> None:
@@ -419,6 +433,15 @@ class TwinModel:
                 self.edits(design, machine)
             except InputError as e:
                 raise InputError(f"the design space holds designs this machine cannot run ({what}): {e}") from None
+    def control_values(self, design: Design) -> dict[str, float]:
+        """The law's parameters with a design: its control variables' values, the rest as the XML gives."""
+        law = self.contract.control
+        values = law.values if law is not None else {}
+        for v in self.variables:
+            for t in v.targets:
+                if t.kind == variables_mod.CONTROL:
+                    values[t.attr] = t.factor * design[v.name]
+        return values
 
     def space(self):
         """The design space the model declares: each variable's levels or bounds (the paper's 8
@@ -507,6 +530,8 @@ class TwinModel:
         for t, x in pairs:
             if t.kind == "body":
                 e.body_mass[t.element] = x
+            elif t.kind == variables_mod.CONTROL:
+                pass  # the law's numerics, below
             else:
                 (e.tendons if t.kind == "tendon" else e.joints)[t.element, t.attr] = x
         moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
@@ -555,6 +580,13 @@ class TwinModel:
             e.drive = self._drive_xml
         e.numerics = {names.NUMERIC_MACHINE_MASS: [machine.machine_mass_kg], names.NUMERIC_FRICTION: [machine.friction],
                       names.NUMERIC_DESIGN: list(design.as_tuple())}
+        law = c.control
+        if law is not None:
+            values = self.control_values(design)
+            e.numerics |= {control_mod.PREFIX + k: [x] for k, x in values.items()}
+            for d in law.dampers:
+                c_low = e.tendons.get((d, "damping"), self._damping_xml[d])
+                e.semiactive[law.actuator(d)] = (values["c_high"] - c_low, values["tau_s"])
         return e
 
     def build_spec(self, design: Design, machine: Machine, gravity: bool | None = None,
@@ -582,6 +614,8 @@ class TwinModel:
             spec.site(name).pos = pos
         for name, friction in e.geom_friction.items():
             spec.geom(name).friction[0] = friction
+        for name, (dc, tau_s) in e.semiactive.items():
+            control_mod.set_actuator(spec.actuator(name), dc, tau_s)
         if machine.torque_limited:  # MuJoCo clips the drive's force: a profile it cannot follow is reported
             a = spec.actuator(self.contract.spin_actuator)
             a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -882,6 +916,9 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
         if a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
             el.set("forcelimited", "true")
             el.set("forcerange", _fmt(a.forcerange))
+        if a.name.startswith(control_mod.ACTUATOR_PREFIX):  # a controlled damper's
+            el.set("gainprm", _fmt(a.gainprm[:3]))
+            el.set("dynprm", _fmt(a.dynprm[:1]))
     opt = root.find("option")
     if opt is None:
         opt = ET.Element("option")
@@ -912,14 +949,24 @@ def resolve_machine_path(name: str) -> Path:
     return p
 
 
+def paper_rig(twin: TwinModel) -> bool:
+    """Whether a model declares the paper's six variables, and besides them at most a semi-active
+    law's parameters (the paper's machine with controlled dampers is still the paper's rig)."""
+    names = twin.variable_names
+    six = len(PAPER_VARIABLES)
+    return names[:six] == PAPER_VARIABLES and all(
+        t.kind == variables_mod.CONTROL for v in twin.variables[six:] for t in v.targets)
+
+
 def default_machine(twin: TwinModel, name: str | None = None) -> Machine:
     """The machine a run uses: the named one ('model': the model file's own), else, by default, rig on
-    a shipped model of the paper's rig (its variables are the paper's six), else the model's own.
+    a shipped model of the paper's rig (paper_rig: the paper's six variables, perhaps with a
+    semi-active law's), else the model's own.
     The one home of this rule: every command uses it, and so should API callers that want the same
     numbers (twin.simulate/evaluate with machines=None run the model file's own machine)."""
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
-        name = DEFAULT_MACHINE if shipped and twin.variable_names == PAPER_VARIABLES else "model"
+        name = DEFAULT_MACHINE if shipped and paper_rig(twin) else "model"
     if name == "model":
         return twin.machine
     return Machine.load(resolve_machine_path(name), base=twin.machine)

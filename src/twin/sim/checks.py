@@ -45,7 +45,12 @@ STEP_TOLERANCE = 0.005
 # 0.71 %, a lightly damped design). Only RK4 is validated this way: implicitfast and Euler damp
 # numerically in proportion to the step, which a lightly damped suspension feels more than the
 # study's designs, so their runs are checked.
-ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17}}
+# Semi-active dampers add two numbers: control = dt / tau_s (the response-time filter's step) and
+# damping = sum over the tendons of their largest viscous coefficient (a controlled damper's on
+# state) x dt / m. At the corners (tau_s 5 ms and two dampers at 2000 N s/m on 40 kg at 5 ms: 1.0
+# and 0.5) RK4 is within 0.37 % of the reference on every measure (scripts/semiactive_study.py
+# --convergence, the cases of tests/test_semiactive.py).
+ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17, "control": 1.0, "damping": 0.5}}
 # scripts/friction_convergence.py: within 3 % of ideal Coulomb friction (worst 1.9 %) on 6 designs.
 FRICTION_ENVELOPE = {"rk4": {"timestep_s": 0.0005, "solref_s": (0.002, 0.002)},
                      "implicitfast": {"timestep_s": 0.00025, "solref_s": (0.001, 0.002)}}
@@ -63,8 +68,16 @@ def step_numbers(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -
     top = float(np.max(np.abs(profile.omega(np.linspace(0.0, profile.duration_s, 4001)))))
     group = sum(float(model.body_mass[model.body(b).id]) for b in c.group_bodies)
     k = float(np.sum(model.tendon_stiffness)) + float(np.sum(model.jnt_stiffness))
+    c_max = model.tendon_damping.astype(float).copy()
+    tau = math.inf
+    if c.control is not None:
+        for d in c.control.dampers:
+            i = model.actuator(c.control.actuator(d)).id
+            c_max[model.tendon(d).id] += max(0.0, -float(model.actuator_gainprm[i, 2]))
+            tau = min(tau, float(model.actuator_dynprm[i, 0]))
     return {"spin": top * dt, "servo": float(a.gainprm[0]) * float(a.gear[0]) ** 2 * dt / float(model.dof_M0[dof]),
-            "suspension": math.sqrt(max(k, 0.0) / group) * dt}
+            "suspension": math.sqrt(max(k, 0.0) / group) * dt, "control": dt / tau,
+            "damping": float(np.sum(c_max)) * dt / group}
 
 
 def in_envelope(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> tuple[bool, str]:

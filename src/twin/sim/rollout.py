@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from twin.sim import control as control_mod
 from twin.core import names
 from twin.core.design import Design
 from twin.core.errors import InputError
@@ -68,6 +69,8 @@ def rollout_designs(models, profiles: Sequence[SpinProfile], options: SimOptions
     for i, m in enumerate(models):
         control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
                                                  contract.drum_joint)
+        for name, u in control_mod.commands(m, contract.control, profiles[i], nstep, dt).items():
+            control[i, :, m.actuator(name).id] = u
     return rollout(models, state0, control, options.threads(), settle)
 
 

@@ -22,7 +22,7 @@ from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs, pairs, profiles_for  # noqa: F401
 from twin.core.trajectory import Trajectory
 from twin.model.twin_model import TwinModel
-from twin.sim import engine, reference
+from twin.sim import engine, feedback, reference
 from twin.sim.checks import (DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, ENVELOPE, FRICTION_ENVELOPE,  # noqa: F401
                              SPEED_TOLERANCE, STEP_TOLERANCE, check_measures, check_steps, in_envelope,
                              servo_too_coarse, step_numbers)
@@ -54,10 +54,18 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     A single design or machine is broadcast against a list of the other. Designs run in chunks of
     options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
     each chunk with the number of designs just finished. profile may also be a list, one per pair
-    (twin.core.runs: the one broadcast).
+    (twin.core.runs: the one broadcast). A model whose dampers follow a feedback law runs on
+    twin.sim.feedback (the law needs the run's sensors: stepped from Python).
     """
     options = options or SimOptions()
     designs, machines, profiles = Runs.of(designs, machines, profile, twin.design, twin.machine).lists()
     if not profiles:
         return []
-    return RUNNERS[options.engine](twin, designs, machines, profiles, options, progress)
+    return runner_for(twin, options)(twin, designs, machines, profiles, options, progress)
+
+
+def runner_for(twin: TwinModel, options: SimOptions):
+    """The runner of a model and options: the feedback stepper for a feedback law, else the engine's."""
+    if twin.contract.control is not None and twin.contract.control.feedback:
+        return feedback.simulate
+    return RUNNERS[options.engine]

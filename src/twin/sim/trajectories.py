@@ -6,6 +6,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from twin.sim import control as control_mod
 from twin.core import names
 from twin.core.profiles import RPM
 from twin.core.trajectory import Trajectory
@@ -75,9 +76,11 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     spin = get(sens, names.SENSOR_DRUM_SPEED)
     angle = get(sens, names.SENSOR_DRUM_ANGLE)
     force3 = forces.cabinet_force(models, sens, get, contract.group_bodies)
+    dampers = {}
     if detail == "full":
         acc = get(sens, names.SENSOR_TUB_ACC)
-        tension, note = _tensions(twin, models, sens, get, force3)
+        dampers = _controlled(twin, models, ps, state, sens, get, float(t[1] - t[0]) if len(t) > 1 else 0.0)
+        tension, note = _tensions(twin, models, sens, get, force3, dampers)
     else:
         acc = tension = np.empty(sens.shape[:2] + (0,))
         note = "not computed (metrics only)"
@@ -117,15 +120,50 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
                               acc=acc[i], tension=tension[i], force=force[i], status=status, message=message,
                               elements=contract.element_names, extra={k: v[i] for k, v in extra.items()},
                               spin_error_max=float(spin_error[i]),
-                              rest_offset=_offset(twin, models[i], poses[i]), tension_note=note))
+                              rest_offset=_offset(twin, models[i], poses[i]), tension_note=note,
+                              control={d: {k: v[i] for k, v in series.items()} for d, series in dampers.items()}))
     return out
 
 
-def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray):
-    """Each element's tension (nbatch, nstep, nelement) and a note of what it includes."""
+def _controlled(twin: TwinModel, models, ps, state: np.ndarray, sens: np.ndarray, get: forces.Slices,
+                dt: float) -> dict[str, dict[str, np.ndarray]]:
+    """Each controlled damper's series at the sample times (nbatch, nstep): command u, state s,
+    coefficient c = c_low + (c_high - c_low) s (N s/m), viscous force c v (N, > 0 pulls) and the
+    power it dissipates c v^2 (W). Sensors of step k are read at its start, where the state is the
+    previous step's end (s = 0 at t = 0). u of a feedback law is filled in by twin.sim.feedback."""
+    control = twin.contract.control
+    if control is None:
+        return {}
+    m0 = models[0]
+    nstep = state.shape[1]
+    u = np.array([control_mod.commands(m, control, p, nstep, dt).get(control.actuators[0], np.full(nstep, np.nan))
+                  for m, p in zip(models, ps)])
+    out = {}
+    for d in control.dampers:
+        a = m0.actuator(control.actuator(d)).id
+        col = 1 + m0.nq + m0.nv + int(m0.actuator_actadr[a])
+        s = np.concatenate([np.zeros((state.shape[0], 1)), state[:, :-1, col]], axis=1)
+        c_low = np.array([m.tendon_damping[m.tendon(d).id] for m in models])[:, None]
+        dc = np.array([-m.actuator_gainprm[a, 2] for m in models])[:, None]
+        c = c_low + dc * s
+        rate = get(sens, f"{d}_velocity")
+        out[d] = {"u": u, "s": s, "c_Ns_per_m": c, "force_N": c * rate, "power_W": c * rate ** 2,
+                  "extra_N": dc * s * rate}
+    return out
+
+
+def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray,
+              dampers: dict | None = None):
+    """Each element's tension (nbatch, nstep, nelement) and a note of what it includes; the
+    controlled dampers' extra viscous force (dampers: _controlled) is part of it."""
     contract = twin.contract
     tension = forces.passive_tensions(models, sens, get, contract.elements)
     note = "spring and viscous force"
+    if dampers:
+        tension = tension.copy()
+        for d, series in dampers.items():
+            tension[..., contract.element_names.index(d)] += series.pop("extra_N")
+        note = "spring and viscous force (the controlled dampers' included)"
     fric = np.array([models[0].tendon_frictionloss[models[0].tendon(e.name).id] > 0 for e in contract.elements])
     if fric.any():
         recovered = None

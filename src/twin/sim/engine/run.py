@@ -40,6 +40,7 @@ from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
 from twin.core.trajectory import Trajectory
+from twin.sim import control as control_mod
 from twin.sim.checks import check_friction_settings, check_steps
 from twin.sim.engine.base import base_for
 from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, ROLLOUTS
@@ -148,6 +149,9 @@ class _Run:
                 controls[b, :, spin[slot]] = spin_control(models[i], ps[i], self.t_mid,
                                                               self.twin.contract.spin_actuator,
                                                               self.twin.contract.drum_joint)
+                for name, u in control_mod.commands(models[i], self.twin.contract.control, ps[i], self.nstep,
+                                                    self.dt).items():
+                    controls[b, :, worlds.actuator[slot, models[i].actuator(name).id]] = u
             wmodels.append(wm)
             batches.append(_Batch(mine, [models[i] for i in mine], worlds))
         m = worlds.model
