@@ -36,6 +36,9 @@
     <numeric name="twin:gravity" data="1"/>
     <text name="twin:front" data="tub_front"/>
     <text name="twin:rear" data="tub_rear"/>
+    <!-- The cabinet is held still, but it has feet: the 3D stepping criteria (translational,
+         rotational, lift margins) hold the forces and moments on it against their friction. -->
+    <text name="twin:feet" data="foot1 foot2 foot3 foot4"/>
   </custom>
 
   <default>
@@ -50,6 +53,11 @@
     <body name="cabinet" pos="0 0 0">
       <inertial pos="0 0 0.5" mass="29.288" diaginertia="3.3 3.3 1.8"/>
       <geom name="cabinet_outline" type="box" pos="0 0 0.5" size="0.36 0.3 0.5" rgba="0.6 0.6 0.65 0.15"/>
+      <!-- Feet as washer3d_floor has them (they touch nothing here: the cabinet is fixed). -->
+      <geom name="foot1" type="sphere" size="0.02" pos="0.32 -0.26 0.02" rgba="0.2 0.2 0.2 1"/>
+      <geom name="foot2" type="sphere" size="0.02" pos="-0.32 -0.26 0.02" rgba="0.2 0.2 0.2 1"/>
+      <geom name="foot3" type="sphere" size="0.02" pos="0.32 0.26 0.02" rgba="0.2 0.2 0.2 1"/>
+      <geom name="foot4" type="sphere" size="0.02" pos="-0.32 0.26 0.02" rgba="0.2 0.2 0.2 1"/>
       <site name="spring1_front_cabinet" pos="0.295 -0.15 0.86"/>
       <site name="damper1_front_cabinet" pos="0.295 -0.15 0.125"/>
       <site name="spring2_front_cabinet" pos="-0.295 -0.15 0.86"/>

@@ -32,7 +32,7 @@ def add_parser(sub):
     g.add_argument("--steps", default=",".join(f"{s:g}" for s in sens.DEFAULT_STEPS),
                    help="step sizes in %%, each used with both signs (default %(default)s)")
     g.add_argument("--variables", default=None,
-                   help="comma list of design variables to vary (default: all of the model's)")
+                   help="comma list of design variables to vary (default: all of the model's not at 0)")
     g.add_argument("--elasticity-step", type=float, default=sens.ELASTICITY_STEP,
                    help="relative step of the central differences (default %(default)s)")
     g = p.add_argument_group("output")
@@ -94,6 +94,12 @@ def run(args) -> int:
     twin, design, machine = common.model_design_machine(args)
     names = twin.variable_names
     variables = names if args.variables is None else tuple(v.strip() for v in args.variables.split(",") if v.strip())
+    if args.variables is None:  # a variable at 0 (washer3d_floor's tilt) has no change in % to take
+        zero = [v for v in names if design[v] == 0]
+        variables = tuple(v for v in names if v not in zero)
+        if zero:
+            print(f"note: {', '.join(zero)} {'is' if len(zero) == 1 else 'are'} 0 in this design (no change in % to "
+                  "take): left out; give --variables and --set to study it from another value", file=sys.stderr)
     unknown = [v for v in variables if v not in names]
     if unknown or not variables:
         raise InputError(f"--variables takes some of {', '.join(names)}; got {args.variables!r}")

@@ -23,6 +23,13 @@ LABELS = {
     "spin_rpm_steady": "steady spin, as run (rpm)", "spin_error_max_rpm": "worst spin error (rpm)",
     "spin_up_s": "spin-up to 95 % (s)", "spin_up_command_s": "command at 95 % (s)",
 }
+# A model with feet: the 3D stepping criteria; a cabinet free on them: what the feet did.
+FEET_LABELS = {
+    "translational_margin_N": "translational margin (N)", "rotational_margin_Nm": "rotational margin (N m)",
+    "lift_margin_N": "lift margin (N)", "cabinet_slide_mm": "cabinet slide (mm)",
+    "cabinet_yaw_deg": "cabinet yaw (deg)", "foot_lift_mm": "foot lift (mm)", "walked": "walked",
+    "turned": "turned", "lifted": "lifted",
+}
 
 
 def add_parser(sub):
@@ -85,6 +92,13 @@ def format_table(result: dict) -> str:
             v = result["metrics"][k]
             text = ("pass" if v else "FAIL (the cabinet can step)") if k == "stepping_ok" else f"{v:10.4f}"
             lines.append(f"  {LABELS[k]:<26} {text}")
+        metrics = result["metrics"]
+        for k, label in FEET_LABELS.items():
+            if k in metrics:
+                v = metrics[k]
+                lines.append(f"  {label:<26} {('yes' if v else 'no') if isinstance(v, bool) else f'{v:10.4f}'}")
+        for k in sorted(k for k in metrics if k.endswith("_min_normal_N")):
+            lines.append(f"  {'least normal, ' + k[:-len('_min_normal_N')] + ' (N)':<26} {metrics[k]:10.4f}")
     return "\n".join(lines)
 
 
@@ -113,9 +127,10 @@ def run(args) -> int:
     print(format_table(result))
     agree = metrics.extra.get("criterion_agrees")
     if agree is False:
-        print("warning: the paper's stepping criterion and the cabinet's feet disagree on this run "
-              f"(criterion {'passes' if metrics.stepping_ok else 'fails'}, the cabinet "
-              f"{'walked' if metrics.extra.get('walked') else 'did not walk'})", file=sys.stderr)
+        e = metrics.extra
+        moved = " and ".join(w for w, k in (("walked", "walked"), ("turned", "turned")) if e.get(k)) or "held"
+        print("warning: the stepping criteria and the cabinet's feet disagree on this run "
+              f"(criteria {'pass' if metrics.stepping_ok else 'fail'}, the cabinet {moved})", file=sys.stderr)
     if record_problem:  # the results asked for are written; now say why there is no recording (status 2)
         raise record_problem
     if args.record:

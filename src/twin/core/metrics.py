@@ -179,7 +179,8 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
-    extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))
+    held = margin > 0 and all(v > 0 for v in criteria_3d(traj).values())
+    extra = extra_metrics(traj, st, stepping_ok=bool(held))
     top = traj.profile.top_rpm * RPM
     return Metrics(
         x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
@@ -188,7 +189,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
         z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
         f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
-        stepping_ok=bool(margin > 0), stepping_margin_N=margin,
+        stepping_ok=bool(held), stepping_margin_N=margin,
         spin_rpm_steady=float(np.mean(traj.spin[st])) * 60 / (2 * math.pi),
         spin_error_max_rpm=traj.spin_error_max * 60 / (2 * math.pi),
         spin_up_s=spin_up_time(t, traj.spin, top), spin_up_command_s=spin_up_time(t, traj.spin_command, top),
@@ -212,21 +213,34 @@ def _rotation_vectors(q: np.ndarray) -> np.ndarray:
     return rv * np.where(n > 0, angle / np.where(n > 0, n, 1.0), 2.0)[:, None]
 
 
+def _mul_quat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Quaternion products a b (w, x, y, z), row by row."""
+    aw, av, bw, bv = a[..., :1], a[..., 1:], b[..., :1], b[..., 1:]
+    return np.concatenate([aw * bw - np.sum(av * bv, axis=-1, keepdims=True),
+                           aw * bv + bw * av + np.cross(av, bv)], axis=-1)
+
+
 def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None = None) -> dict:
     """Measures of 3D models (tub rotations, front/rear motion) and of cabinets on feet (walking).
 
     rock_x: rotation about x (front-back rocking); roll_y: about the drum axis; yaw_z: about the
-    vertical; tilt: angle of the drum axis from its rest direction (the wobble). Angles in degrees.
-    On feet, criterion_agrees says whether the paper's force criterion (stepping_ok) and the feet
-    (walked) tell the same story.
+    vertical; tilt: angle of the drum axis from its rest direction (the wobble). Angles in degrees, of
+    the tub in its cabinet. On feet: slide, yaw (turned: the farthest foot moved more than the walking
+    threshold by it), lift and each foot's least normal force; criterion_agrees says whether the
+    stepping criteria (stepping_ok) and the feet (walked or turned) tell the same story. A model with
+    its feet declared also gets the 3D criteria (criteria_3d).
     """
     out: dict = {}
     q = traj.extra.get("tub_quat")
     if q is not None:
+        cab = traj.extra.get("cabinet_quat")
+        if cab is not None:  # the tub's rotation in the cabinet, which may turn on its feet
+            q = _mul_quat(cab * np.array([1.0, -1.0, -1.0, -1.0]), q)
         rv = np.degrees(_rotation_vectors(q))
         out.update(rock_x_max_deg=float(np.abs(rv[:, 0]).max()), roll_y_max_deg=float(np.abs(rv[:, 1]).max()),
                    yaw_z_max_deg=float(np.abs(rv[:, 2]).max()))
-        yy = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 3] ** 2)  # y-y entry of the rotation matrix
+        rel = _mul_quat(np.broadcast_to(q[0] * np.array([1.0, -1.0, -1.0, -1.0]), q.shape), q)  # from rest
+        yy = 1.0 - 2.0 * (rel[:, 1] ** 2 + rel[:, 3] ** 2)  # y-y entry of the rotation from rest
         out["tilt_max_deg"] = float(np.degrees(np.arccos(np.clip(yy, -1.0, 1.0))).max())
         out["rock_x_ss_amp_deg"] = float(np.ptp(rv[steady, 0]) / 2)
     for end in ("front", "rear"):
@@ -236,14 +250,54 @@ def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None
             out[f"{end}_x_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 0]) / 2)
             out[f"{end}_z_ss_amp_mm"] = float(1e3 * np.ptp(p[steady, 2]) / 2)
             out[f"{end}_radial_max_mm"] = float(1e3 * np.hypot(p[:, 0], p[:, 2]).max())
+    out.update(criteria_3d(traj))
     cab = traj.extra.get("cabinet_pos")
     if cab is not None:
         slide = np.hypot(cab[:, 0] - cab[0, 0], cab[:, 1] - cab[0, 1])
-        feet = [v for k, v in traj.extra.items() if k.startswith("foot_")]
-        lift = max(float((f[:, 2] - f[0, 2]).max()) for f in feet) if feet else float((cab[:, 2] - cab[0, 2]).max())
+        feet = {k[5:-4]: v for k, v in traj.extra.items() if k.startswith("foot_") and k.endswith("_pos")}
+        lift = (max(float((f[:, 2] - f[0, 2]).max()) for f in feet.values()) if feet
+                else float((cab[:, 2] - cab[0, 2]).max()))
         walked = bool(1e3 * slide.max() > WALK_THRESHOLD_MM)
         out.update(cabinet_slide_mm=float(1e3 * slide.max()), cabinet_final_slide_mm=float(1e3 * slide[-1]),
                    foot_lift_mm=1e3 * lift, walked=walked, lifted=bool(1e3 * lift > LIFT_THRESHOLD_MM))
+        moved = walked
+        q = traj.extra.get("cabinet_quat")
+        if q is not None:
+            yaw = np.abs(yaw_angles(q))
+            arm = (float(np.linalg.norm(traj.extra["feet_xy_m"][0], axis=-1).max()) if "feet_xy_m" in traj.extra
+                   else 0.0)
+            turned = bool(1e3 * float(yaw.max()) * arm > WALK_THRESHOLD_MM)
+            out.update(cabinet_yaw_deg=float(np.degrees(yaw.max())), turned=turned)
+            moved = walked or turned
+        for foot in feet:
+            touch = traj.extra.get(f"twin_touch_{foot}")
+            if touch is not None:
+                out[f"{foot}_min_normal_N"] = float(touch.min())
         if stepping_ok is not None:
-            out["criterion_agrees"] = bool(stepping_ok != walked)
+            out["criterion_agrees"] = bool(stepping_ok != moved)
     return out
+
+
+def yaw_angles(q: np.ndarray) -> np.ndarray:
+    """Heading change (rad) about the vertical of unit quaternions (w, x, y, z) from the first one:
+    the angle the body's x axis has turned through, seen from above."""
+    rv_w, rv_v = q[0, 0], -q[0, 1:]
+    w, v = q[:, 0], q[:, 1:]
+    rw = rv_w * w - v @ rv_v
+    rvec = rv_w * v + w[:, None] * rv_v + np.cross(rv_v, v)
+    # x axis of the relative rotation, in the first frame: R[:, 0]
+    x0 = 1 - 2 * (rvec[:, 1] ** 2 + rvec[:, 2] ** 2)
+    x1 = 2 * (rvec[:, 0] * rvec[:, 1] + rw * rvec[:, 2])
+    return np.arctan2(x1, x0)
+
+
+def criteria_3d(traj: Trajectory) -> dict:
+    """The 3D stepping criteria (twin.core.criteria) of a run whose model declares its feet, least over the
+    run; {} for a model without feet."""
+    load = traj.extra.get("cabinet_load_N")
+    if load is None:
+        return {}
+    from twin.core.criteria import margins
+
+    got = margins(traj.extra["feet_xy_m"], load, traj.extra["cabinet_load_Nm"], traj.machine.friction)
+    return {k: float(np.min(got[k])) for k in ("translational_margin_N", "rotational_margin_Nm", "lift_margin_N")}

@@ -23,6 +23,8 @@ SENSOR_DRUM_ANGLE = "drum_angle"
 SENSOR_DRUM_SPEED = "drum_speed"
 SENSOR_TUB_QUAT = "tub_quat"
 SENSOR_CABINET_POS = "cabinet_pos"
+SENSOR_CABINET_QUAT = "cabinet_quat"
+SENSOR_CABINET_COM = "cabinet_com"
 
 # MuJoCo integrators by the name twin's options use (twin.model.twin_model maps them to mjtIntegrator).
 INTEGRATORS = ("euler", "rk4", "implicit", "implicitfast")

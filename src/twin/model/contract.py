@@ -17,7 +17,9 @@ variables in <custom> text/numeric fields, so a new geometry needs no Python:
     <text name="twin:rest_length" data="xml"/>  xml (default): spring rest lengths as written, the
                                                 tub starts from its static equilibrium; equilibrium:
                                                 twin sets them so the drawn pose is the equilibrium
-    <text name="twin:feet" data="foot1 foot2 foot3 foot4"/> geoms touching the floor (free cabinet)
+    <text name="twin:feet" data="foot1 foot2 foot3 foot4"/> spheres on the cabinet that stand on the
+                                                floor (a free cabinet needs them; on a fixed one
+                                                they give the 3D stepping criteria their lever arms)
     <text name="twin:floor" data="floor"/>
     <text name="twin:front" data="tub_front"/>  <text name="twin:rear" data="tub_rear"/>  sites (3D)
     <numeric name="twin:gravity" data="1"/>    the model is only meaningful with gravity
@@ -238,6 +240,12 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
     cabinet_free = any(model.jnt_bodyid[j] == cab and int(model.jnt_type[j]) == free for j in range(model.njnt))
     if cabinet_free and not feet:
         problems.append("a free cabinet needs its feet declared (<text name=\"twin:feet\" data=\"...\"/>)")
+    cabinet_tree = _subtree(model, cab)
+    for foot in feet:  # the 3D criteria take a foot's contact point as the lowest point of a sphere
+        g = model.geom(foot)
+        if int(g.type[0]) != int(mujoco.mjtGeom.mjGEOM_SPHERE) or int(g.bodyid[0]) not in cabinet_tree:
+            problems.append(f"foot {foot!r} must be a sphere geom on the cabinet {role['cabinet']!r} (the stepping "
+                            "criteria take its lowest point as where it stands)")
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     if declares_targets and not listed_kinds:
@@ -300,7 +308,7 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
     group = {model.body(b).name for b in tub_tree}
     joint_types = {model.joint(j).name: int(model.jnt_type[j]) for j in range(model.njnt) if model.joint(j).name}
     variables, var_problems, notes = variables_mod.declared(
-        spec, tuple(elements), group, {role["tub"], role["unbalance"]}, joint_types)
+        spec, tuple(elements), group, {role["tub"], role["unbalance"]}, joint_types, role["tub"], free in types)
     problems += declaration_problems + var_problems
     variables = variables_mod.add_ranges(spec, variables, problems)
     if rest == "equilibrium" and any(t.attr == "springlength" for v in variables for t in v.targets):
@@ -311,7 +319,7 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
     return Contract(tub=role["tub"], drum_joint=role["drum_joint"], spin_actuator=role["spin_actuator"],
                     unbalance=role["unbalance"], cabinet=role["cabinet"], elements=tuple(elements),
                     variables=variables, tub_free=free in types, cabinet_free=cabinet_free,
-                    needs_gravity=gravity_flag or cabinet_free, feet=feet,
+                    needs_gravity=gravity_flag or cabinet_free or bool(feet), feet=feet,
                     floor=opt_names["floor"], front=opt_names["front"], rear=opt_names["rear"],
                     tub_rotates=(free in types) or (hinge in types), rest_length=rest,
                     group_bodies=tuple(sorted(group)), notes=tuple(notes))
@@ -359,5 +367,42 @@ def add_sensors(spec: mujoco.MjSpec, c: Contract) -> None:
             need(f"tub_{key}_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_SITE, site)
     if c.cabinet_free:
         need(names.SENSOR_CABINET_POS, S.mjSENS_FRAMEPOS, O.mjOBJ_BODY, c.cabinet)
+        need(names.SENSOR_CABINET_QUAT, S.mjSENS_FRAMEQUAT, O.mjOBJ_BODY, c.cabinet)
+    if c.feet:  # the 3D criteria: the group's moment on the cabinet, the cabinet's weight, the feet
+        for body in c.group_bodies:
+            site, kinds = f"twin_com_{body}", body_sensors(body)
+            need(kinds["pos"], S.mjSENS_FRAMEPOS, O.mjOBJ_SITE, site)
+            need(kinds["quat"], S.mjSENS_FRAMEQUAT, O.mjOBJ_SITE, site)
+            need(kinds["angvel"], S.mjSENS_FRAMEANGVEL, O.mjOBJ_SITE, site)
+            need(kinds["angacc"], S.mjSENS_FRAMEANGACC, O.mjOBJ_SITE, site)
+        cab = spec.body(c.cabinet)
+        if spec.site("twin_cabinet_com") is None:
+            cab.add_site(name="twin_cabinet_com", pos=list(cab.ipos))
+        need(names.SENSOR_CABINET_COM, S.mjSENS_FRAMEPOS, O.mjOBJ_SITE, "twin_cabinet_com")
         for foot in c.feet:
             need(f"foot_{foot}_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_GEOM, foot)
+            if c.cabinet_free:  # the floor's normal force on the foot (contacts inside a site around it)
+                geom = spec.geom(foot)
+                site = f"twin_touch_{foot}"
+                if spec.site(site) is None:
+                    geom_body(spec, foot).add_site(name=site, pos=list(geom.pos), size=[1.5 * float(geom.size[0]), 0, 0],
+                                                   type=mujoco.mjtGeom.mjGEOM_SPHERE)
+                need(touch_sensor(foot), S.mjSENS_TOUCH, O.mjOBJ_SITE, site)
+
+
+def body_sensors(body: str) -> dict[str, str]:
+    """Names of the sensors twin adds at a group body's centre of mass for the moment on the cabinet."""
+    return {k: f"twin_com_{k}_{body}" for k in ("pos", "quat", "angvel", "angacc")}
+
+
+def touch_sensor(foot: str) -> str:
+    """Name of the sensor twin adds for the floor's normal force on a foot."""
+    return f"twin_touch_{foot}"
+
+
+def geom_body(spec: mujoco.MjSpec, geom: str):
+    """The body a geom of the spec belongs to."""
+    for b in spec.bodies:
+        if any(g.name == geom for g in b.geoms):
+            return b
+    raise ModelError(f"geom {geom!r} belongs to no body")

@@ -21,7 +21,7 @@ from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 
 GRAVITY = 9.81  # m/s^2, the gravity --gravity switches on where the model's <option> has none
-MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor")
+MODELS = ("washer2d", "washer3d", "washer2d_floor", "washer2d_sidemotor", "washer3d_floor")
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in names.INTEGRATORS}
 MASS_REL_TOL = 1e-9  # the compiled masses must be the requested ones to this (relative)
 REST_TOL = 1e-4  # an XML springlength this close to the drawn length means "no preload" (rounded text)
@@ -72,10 +72,30 @@ class Geometry:
     cabinet_sites: dict[str, np.ndarray]
     cabinet_pos: np.ndarray
     cabinet_mat: np.ndarray
+    tub_pos: np.ndarray
+    tub_quat: np.ndarray  # world orientation of the tub body
 
     def vectors(self) -> dict[str, np.ndarray]:
         """Each element's vector from its tub site to its cabinet anchor, as drawn."""
         return {e: self.cabinet_sites[e] - self.tub_sites[e] for e in self.tub_sites}
+
+    @property
+    def tilt(self) -> float | None:
+        """The tub's drawn tilt about x (rad, front up > 0), None when it is turned about another axis too."""
+        w, x, y, z = self.tub_quat
+        if abs(y) > 1e-12 or abs(z) > 1e-12:
+            return None
+        return 2.0 * math.atan2(x, w)
+
+
+def rot_x(angle: float) -> np.ndarray:
+    """The rotation matrix about x by angle (rad)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _quat_x(angle: float) -> np.ndarray:
+    return np.array([math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +119,7 @@ class Edits:
     joints: dict[tuple[str, str], float] = dataclasses.field(default_factory=dict)  # (joint, attr)
     body_mass: dict[str, float] = dataclasses.field(default_factory=dict)
     body_pos: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    body_quat: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # the tub's, where a tilt turns it
     site_pos: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     geom_friction: dict[str, float] = dataclasses.field(default_factory=dict)  # sliding friction
     numerics: dict[str, list[float]] = dataclasses.field(default_factory=dict)
@@ -108,12 +129,14 @@ class Edits:
 def _geometry(model: mujoco.MjModel, c: Contract) -> Geometry:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    cab = model.body(c.cabinet).id
+    cab, tub = model.body(c.cabinet).id, model.body(c.tub).id
     return Geometry(
         tub_sites={e.name: data.site(e.tub_site).xpos.copy() for e in c.elements},
         cabinet_sites={e.name: data.site(e.cabinet_site).xpos.copy() for e in c.elements},
         cabinet_pos=data.xpos[cab].copy(),
         cabinet_mat=data.xmat[cab].reshape(3, 3).copy(),
+        tub_pos=data.xpos[tub].copy(),
+        tub_quat=data.xquat[tub].copy(),
     )
 
 
@@ -180,13 +203,14 @@ class TwinModel:
         """Read the model's own design; an implied paper variable the layout does not support is
         dropped with a note (a declared or listed one whose targets disagree is an error)."""
         vectors = self.geometry.vectors()
+        tilt = self.geometry.tilt
         exact = None
         declared = spec.numeric(names.NUMERIC_DESIGN)
         if declared is not None and len(declared.data) == len(c.variables):
             exact = dict(zip(c.variable_names, (float(x) for x in declared.data)))
         keep, notes, problems = [], list(c.notes), []
         for v in c.variables:
-            _, bad = variables_mod.read_values(spec, (v,), vectors)
+            _, bad = variables_mod.read_values(spec, (v,), vectors, tilt=tilt)
             if bad and v.optional:
                 notes.append(f"{v.name} not implied: " + bad[0].split(": ", 1)[1])
             elif bad:
@@ -196,7 +220,7 @@ class TwinModel:
         if problems:
             raise ModelError(f"{self.where}: " + "; ".join(problems), problems)
         c = dataclasses.replace(c, variables=tuple(keep), notes=tuple(notes))
-        self.design, _ = variables_mod.read_values(spec, c.variables, vectors, exact)
+        self.design, _ = variables_mod.read_values(spec, c.variables, vectors, exact, tilt)
         for v in c.variables:
             bad = variables_mod.check_value(v, self.design[v.name])
             if bad:
@@ -305,7 +329,8 @@ class TwinModel:
         else:
             g = np.zeros(3)
         if self.contract.needs_gravity and not np.any(g):
-            why = "its cabinet stands on feet" if self.contract.cabinet_free else "it declares twin:gravity"
+            why = ("its cabinet stands on feet" if self.contract.cabinet_free else
+                   "its feet need the machine's weight" if self.contract.feet else "it declares twin:gravity")
             raise InputError(f"{self.where} cannot run without gravity ({why})")
         return g
 
@@ -322,16 +347,27 @@ class TwinModel:
         e.body_pos[c.unbalance] = [machine.unbalance_radius_m * math.cos(machine.unbalance_angle_rad),
                                    machine.unbalance_offset_m,
                                    machine.unbalance_radius_m * math.sin(machine.unbalance_angle_rad)]
-        pairs, vectors = variables_mod.assignments(c.variables, design, g.vectors())
+        pairs, vectors = variables_mod.assignments(c.variables, design, self.geometry.vectors())
+        tilt = None
         for t, x in pairs:
             if t.kind == "body":
                 e.body_mass[t.element] = x
+            elif t.kind == "tilt":
+                tilt = x
             else:
                 (e.tendons if t.kind == "tendon" else e.joints)[t.element, t.attr] = x
         moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+        tub_sites = g.tub_sites
+        if tilt is not None:  # the tub turns about x through its centre; each anchor follows its attachment
+            turn = rot_x(tilt - g.tilt)
+            tub_sites = {k: g.tub_pos + turn @ (p - g.tub_pos) for k, p in g.tub_sites.items()}
+            moved = {el.name for el in c.elements}
+            q = np.empty(4)
+            mujoco.mju_mulQuat(q, _quat_x(tilt - g.tilt), g.tub_quat)
+            e.body_quat[c.tub] = q / np.linalg.norm(q)
         for el in c.elements:
             if el.name in moved:
-                anchor_world = g.tub_sites[el.name] + vectors[el.name]
+                anchor_world = tub_sites[el.name] + vectors[el.name]
                 e.site_pos[el.cabinet_site] = g.cabinet_mat.T @ (anchor_world - g.cabinet_pos)
         # The tub body takes whatever group mass the other group bodies leave.
         shifted = sum(e.body_mass[t.element] - self._base_masses[t.element]
@@ -378,6 +414,9 @@ class TwinModel:
             spec.body(name).mass = mass
         for name, pos in e.body_pos.items():
             spec.body(name).pos = pos
+        for name, quat in e.body_quat.items():
+            spec.body(name).alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+            spec.body(name).quat = list(quat)
         for name, pos in e.site_pos.items():
             spec.site(name).pos = pos
         for name, friction in e.geom_friction.items():
@@ -461,7 +500,8 @@ class TwinModel:
         want = {k: getattr(machine, k) for k in got}
         if c.cabinet_free:
             cab = model.body(c.cabinet).id
-            got["machine_mass_kg"] = float(model.body_subtreemass[cab])
+            inside = _inside(model, tub, cab)
+            got["machine_mass_kg"] = float(model.body_subtreemass[cab]) + (0.0 if inside else float(model.body_subtreemass[tub]))
             want["machine_mass_kg"] = machine.machine_mass_kg
         bad = [k for k in got if not math.isclose(got[k], want[k], rel_tol=MASS_REL_TOL, abs_tol=1e-12)]
         if got["unbalance_radius_m"] > 0 and not bad:
@@ -506,6 +546,20 @@ class TwinModel:
         return exact_xml(spec, note)
 
 
+def _tilts(c: Contract) -> bool:
+    """Whether a design variable of the contract tilts the tub."""
+    return any(t.kind == "tilt" for v in c.variables for t in v.targets)
+
+
+def _inside(model: mujoco.MjModel, body: int, root: int) -> bool:
+    """Whether body lies in root's subtree."""
+    while body > 0:
+        if body == root:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
 def _torque_limit(model: mujoco.MjModel, actuator: str) -> float:
     """The drive's torque limit on the drum (N m): the spin actuator's forcerange times its gear
     (the smaller side of an asymmetric range); inf where the force is not limited."""
@@ -548,6 +602,10 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
         if b is None:
             continue
         el.set("pos", _fmt(b.pos))
+        if b.alt.type == mujoco.mjtOrientation.mjORIENTATION_QUAT and ("quat" in el.attrib or np.any(b.quat[1:])):
+            for other in ("euler", "axisangle", "xyaxes", "zaxis"):
+                el.attrib.pop(other, None)
+            el.set("quat", _fmt(b.quat))
         inertial = el.find("inertial")
         if inertial is not None:
             inertial.set("mass", _fmt(b.mass))
@@ -588,6 +646,27 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None) -> str:
     opt.set("timestep", _fmt(spec.option.timestep))
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def hold_cabinet(twin: TwinModel) -> TwinModel:
+    """The same machine with its cabinet held still: the cabinet's free joint removed, its feet and
+    floor touching nothing. The 3D stepping criteria still judge the forces on its feet, as on a
+    fixed cabinet, so a design can be optimised against them without the contact simulation and
+    then run on the cabinet standing free. A cabinet already held is returned as it is."""
+    if not twin.contract.cabinet_free:
+        return twin
+    spec = _spec_from(twin.xml, twin.where)
+    body = spec.body(twin.contract.cabinet)
+    for j in [j for j in spec.joints if j.parent.name == body.name]:
+        spec.delete(j)
+    for name in twin.contract.feet + ((twin.contract.floor,) if twin.contract.floor else ()):
+        g = spec.geom(name)
+        g.contype = g.conaffinity = 0
+    try:
+        spec.compile()
+    except Exception as e:
+        raise ModelError(f"{twin.where}: cannot hold the cabinet still: {_one_line(e)}") from None
+    return TwinModel(exact_xml(spec), where=f"{twin.where} (cabinet held)")
 
 
 def load_model(path: str | Path | None = None) -> TwinModel:

@@ -40,6 +40,7 @@ ATTRIBUTES = {
     "anchor_y": ("element", "m", "any"),
     "anchor_z": ("element", "m", "any"),
     "mass": ("body", "kg", ">0"),
+    "tilt": ("tub", "rad", "any"),
 }
 # The paper's six, implied when a model declares none: (element kind, attribute).
 IMPLIED = {"k": ("spring", "stiffness"), "c": ("damper", "damping"), "xs": ("spring", "anchor_x"),
@@ -54,7 +55,7 @@ class Target:
     element: str
     attr: str
     factor: float = 1.0
-    kind: str = "tendon"  # tendon | joint | body
+    kind: str = "tendon"  # tendon | joint | body | tilt
 
     @property
     def text(self) -> str:
@@ -112,7 +113,8 @@ def _unit(attr: str, kind: str, joint_type: int | None) -> str:
 
 
 def declared(spec: mujoco.MjSpec, elements, group_bodies: set[str], fixed_bodies: set[str],
-             joint_types: dict[str, int]) -> tuple[tuple[Variable, ...], list[str], list[str]]:
+             joint_types: dict[str, int], tub: str | None = None,
+             tub_free: bool = False) -> tuple[tuple[Variable, ...], list[str], list[str]]:
     """The model's variables from its <custom> declarations; (variables, problems, notes).
 
     elements: the contract's Element tuple (tub site -> cabinet site tendons); group_bodies: the
@@ -169,6 +171,14 @@ def declared(spec: mujoco.MjSpec, elements, group_bodies: set[str], fixed_bodies
                 else:
                     problems.append(f"twin:var:{name}: {item!r}: no element {element!r} (anchors belong to tendons "
                                     f"from a tub site to a cabinet site; found: {', '.join(sorted(element_names)) or 'none'})")
+            elif where == "tub":
+                if element != tub:
+                    problems.append(f"twin:var:{name}: {item!r}: a tilt belongs to the tub body {tub!r}, not {element!r}")
+                elif not tub_free:
+                    problems.append(f"twin:var:{name}: {item!r}: a tilt turns a tub on a free joint (slide axes would "
+                                    "turn with it)")
+                else:
+                    kind = "tilt"
             elif where == "body":
                 if element not in bodies:
                     problems.append(f"twin:var:{name}: {item!r}: no body {element!r} (found: "
@@ -305,8 +315,11 @@ def check_value(v: Variable, value: float) -> str | None:
 
 
 # -- reading the model's own values and writing a design ---------------------------------------------------
-def attribute(spec: mujoco.MjSpec, t: Target, vectors: dict[str, np.ndarray]) -> float:
-    """The value of a target's attribute in the spec (anchors from the drawn element vectors)."""
+def attribute(spec: mujoco.MjSpec, t: Target, vectors: dict[str, np.ndarray], tilt: float | None = 0.0) -> float:
+    """The value of a target's attribute in the spec (anchors from the drawn element vectors; tilt:
+    the tub's drawn tilt about x, None where it is not a rotation about x alone)."""
+    if t.attr == "tilt":
+        return math.nan if tilt is None else tilt
     if t.attr in ANCHORS:
         return float(vectors[t.element][ANCHORS[t.attr]])
     if t.kind == "body":
@@ -317,7 +330,7 @@ def attribute(spec: mujoco.MjSpec, t: Target, vectors: dict[str, np.ndarray]) ->
 
 
 def read_values(spec: mujoco.MjSpec, variables: tuple[Variable, ...], vectors: dict[str, np.ndarray],
-                exact: dict[str, float] | None = None) -> tuple[Design, list[str]]:
+                exact: dict[str, float] | None = None, tilt: float | None = 0.0) -> tuple[Design, list[str]]:
     """The model's own design, read through each variable's targets; (design, problems).
 
     exact: values the XML was laid out from (its `design` numeric); each is used where it agrees
@@ -325,8 +338,12 @@ def read_values(spec: mujoco.MjSpec, variables: tuple[Variable, ...], vectors: d
     """
     problems, values = [], {}
     for v in variables:
-        implied = [(t, attribute(spec, t, vectors) / t.factor) for t in v.targets]
+        implied = [(t, attribute(spec, t, vectors, tilt) / t.factor) for t in v.targets]
         first = implied[0][1]
+        if not math.isfinite(first):
+            problems.append(f"variable {v.name!r}: the tub is drawn turned about more than the x axis; a tilt "
+                            "variable needs the tub drawn upright or tilted about x only")
+            continue
         if any(not math.isclose(x, first, rel_tol=REL_TOL, abs_tol=1e-12) for _, x in implied):
             listing = ", ".join(f"{t.text} gives {x:.6g}" for t, x in implied)
             problems.append(f"variable {v.name!r}: its targets disagree in the XML ({listing})")

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from twin.model.contract import com_sensor
+from twin.model.contract import body_sensors, com_sensor
 
 
 class Slices:
@@ -100,3 +100,50 @@ def friction_tensions(force_on_group: np.ndarray, passive: np.ndarray, units: np
     ata = np.swapaxes(a, -1, -2) @ a
     atb = np.swapaxes(a, -1, -2) @ r[..., None]
     return np.linalg.solve(ata, atb)[..., 0]
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """v rotated by unit quaternions q (w, x, y, z), broadcast over leading axes."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def group_wrench(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices, group: Sequence[str],
+                 point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The whole force and moment (about point, (nbatch, nstep, 3)) the group puts on the cabinet,
+    world axes, each (nbatch, nstep, 3), its weight included.
+
+    Newton-Euler over the group's bodies (the cabinet and gravity are all that act on them from
+    outside): the cabinet's force on the group is sum m_i (a_i - g), its moment about P is
+    sum (x_i - P) x m_i (a_i - g) + sum dL_i/dt with L_i = I_i w_i about each centre of mass, so
+    dL_i/dt = I_i alpha_i + w_i x I_i w_i (the drum's gyroscopic moment included). The cabinet feels
+    the opposite. Every coupling the model has is counted, as in cabinet_force.
+    """
+    ids = [models[0].body(b).id for b in group]
+    force = np.zeros(sens.shape[:2] + (3,))
+    moment = np.zeros_like(force)
+    for j, body in enumerate(group):
+        masses = np.array([m.body_mass[ids[j]] for m in models])[:, None, None]
+        if not np.any(masses):
+            continue
+        names = body_sensors(body)
+        s = get(sens, com_sensor(body))
+        x, q, w, alpha = (get(sens, names[k]) for k in ("pos", "quat", "angvel", "angacc"))
+        inertia = np.array([m.body_inertia[ids[j]] for m in models])[:, None, :]
+        iquat = np.array([m.body_iquat[ids[j]] for m in models])[:, None, :]
+        frame = _multiply(q, np.broadcast_to(iquat, q.shape))  # principal axes, world
+        conj = frame * np.array([1.0, -1.0, -1.0, -1.0])
+        iw = rotate(frame, inertia * rotate(conj, w))
+        dl = rotate(frame, inertia * rotate(conj, alpha)) + np.cross(w, iw)
+        force += masses * s
+        moment += np.cross(x - point, masses * s) + dl
+    return -force, -moment
+
+
+def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Quaternion products a b (w, x, y, z), broadcast."""
+    aw, av = a[..., :1], a[..., 1:]
+    bw, bv = b[..., :1], b[..., 1:]
+    return np.concatenate([aw * bw - np.sum(av * bv, axis=-1, keepdims=True),
+                           aw * bv + bw * av + np.cross(av, bv)], axis=-1)

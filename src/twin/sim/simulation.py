@@ -298,8 +298,10 @@ def _rollout(models, state0: np.ndarray, control: np.ndarray, nthread: int, sett
 
 def _extra_series(get: forces.Slices, sens: np.ndarray, model: mujoco.MjModel) -> dict[str, np.ndarray]:
     out = {}
-    wanted = [names.SENSOR_TUB_QUAT, "tub_front_pos", "tub_rear_pos", names.SENSOR_CABINET_POS]
-    wanted += [model.sensor(i).name for i in range(model.nsensor) if model.sensor(i).name.startswith("foot_")]
+    wanted = [names.SENSOR_TUB_QUAT, "tub_front_pos", "tub_rear_pos", names.SENSOR_CABINET_POS,
+              names.SENSOR_CABINET_QUAT]
+    wanted += [model.sensor(i).name for i in range(model.nsensor)
+               if model.sensor(i).name.startswith(("foot_", "twin_touch_"))]
     for name in wanted:
         if get.has(name):
             out[name] = get(sens, name)
@@ -390,8 +392,10 @@ def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray,
     get = forces.Slices(models[0])
     pos = get(sens, names.SENSOR_TUB_POS)
     extra = _extra_series(get, sens, models[0])
-    if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet
+    if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet, in its frame
         pos = pos - extra[names.SENSOR_CABINET_POS]
+        if names.SENSOR_CABINET_QUAT in extra:
+            pos = forces.rotate(extra[names.SENSOR_CABINET_QUAT] * np.array([1.0, -1.0, -1.0, -1.0]), pos)
     pos = pos - pos[:, :1]
     spin = get(sens, names.SENSOR_DRUM_SPEED)
     angle = get(sens, names.SENSOR_DRUM_ANGLE)
@@ -403,6 +407,8 @@ def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray,
         acc = tension = np.empty(sens.shape[:2] + (0,))
         note = "not computed (metrics only)"
     force = force3[..., [0, 2]]
+    if contract.feet:
+        extra.update(_cabinet_loads(twin, models, ms, sens, get))
     reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
     finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
     excursion = np.max(np.abs(pos), axis=(1, 2))
@@ -440,6 +446,25 @@ def _trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray,
                               spin_error_max=float(spin_error[i]),
                               rest_offset=_offset(twin, models[i], poses[i]), tension_note=note))
     return out
+
+
+def _cabinet_loads(twin: TwinModel, models, machines, sens: np.ndarray, get: forces.Slices) -> dict[str, np.ndarray]:
+    """What the 3D criteria read (twin.core.criteria): everything on the cabinet but its feet (the group's
+    wrench and the cabinet's weight; force, and moment about the footprint centre on the floor) and
+    where each foot touches the floor relative to that centre, (nbatch, nstep, ...) each."""
+    c = twin.contract
+    m0 = models[0]
+    radius = np.array([float(m0.geom_size[m0.geom(f).id, 0]) for f in c.feet])
+    contact = np.stack([get(sens, f"foot_{f}_pos") for f in c.feet], axis=-2)  # (b, n, nfoot, 3)
+    contact[..., 2] -= radius
+    centre = contact.mean(axis=-2)
+    force, moment = forces.group_wrench(models, sens, get, c.group_bodies, centre)
+    gravity = np.array([m.opt.gravity for m in models])[:, None, :]
+    cabinet = np.array([mc.machine_mass_kg - mc.group_mass_kg for mc in machines])[:, None, None]
+    weight = cabinet * gravity
+    com = get(sens, names.SENSOR_CABINET_COM)
+    return {"cabinet_load_N": force + weight, "cabinet_load_Nm": moment + np.cross(com - centre, weight),
+            "feet_xy_m": contact[..., :2] - centre[..., None, :2]}
 
 
 def _tensions(twin: TwinModel, models, sens: np.ndarray, get: forces.Slices, force3: np.ndarray):

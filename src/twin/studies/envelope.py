@@ -2,7 +2,8 @@
 
 The whole grid (every unbalance mass at every top speed; the spin profile otherwise as given) is
 ONE batched evaluation. A grid point is safe when its run is ok, the cabinet does not walk (the
-paper's stepping criterion holds; on a cabinet on feet the feet must not have walked either) and
+stepping criteria hold: the paper's, and the 3D ones where the model has feet; on a cabinet on feet
+the feet must not have walked or turned either) and
 the tub's largest excursion over the run stays within the clearance. The highest safe speed of an
 unbalance mass is the largest grid speed whose run is safe (None: no grid speed is): each grid run
 is a whole spin-up, through every lower speed, so it is the top speed firmware may pick. A lower
@@ -58,6 +59,8 @@ def problems(m: Metrics, clearance_mm: float) -> tuple[str, ...]:
         out.append("steps")
     if m.extra.get("walked"):
         out.append("walks")
+    if m.extra.get("turned"):
+        out.append("turns")
     if not excursion_mm(m) <= clearance_mm:
         out.append("clearance")
     return tuple(out)
@@ -143,14 +146,15 @@ class Envelope:
     def as_dict(self) -> dict:
         grid = [{"unbalance_kg": mu, "rpm": r, "stepping_margin_N": m.stepping_margin_N,
                  "excursion_mm": excursion_mm(m), "status": m.status, "safe": not why, "why_not": list(why),
-                 **({"walked": m.extra["walked"]} if "walked" in m.extra else {})}
+                 **({"walked": m.extra["walked"]} if "walked" in m.extra else {}),
+                 **({"turned": m.extra["turned"]} if "turned" in m.extra else {})}
                 for mu, row, whys in zip(self.masses_kg, self.metrics, self.reasons)
                 for r, m, why in zip(self.rpms, row, whys)]
         return {"design": self.design.as_dict(), "machine": self.machine.as_dict(), "profile": self.profile.as_dict(),
                 "clearance_mm": self.clearance_mm, "clearance_source": self.clearance_source,
                 "unbalance_kg": list(self.masses_kg), "rpm": list(self.rpms), "max_safe_rpm": self.max_safe_rpm,
                 "unsafe_below_rpm": self.unsafe_below_rpm, "grid": grid,
-                "definition": "safe: run ok, stepping criterion holds (and on feet the cabinet did not walk), tub "
+                "definition": "safe: run ok, stepping criteria hold (and on feet the cabinet did not walk or turn), tub "
                               "excursion <= clearance; max_safe_rpm: the largest grid speed whose run (a whole "
                               "spin-up to it) is safe (null: none is); unsafe_below_rpm: unsafe grid speeds below it"}
 

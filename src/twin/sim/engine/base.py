@@ -47,7 +47,8 @@ def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
 def _perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
     """A design and machine near the given ones with every value changed (the writer's self-check)."""
     n = max(1, len(design.names))
-    d = Design.of(design.names, [v * (1 + 1e-3 * (k + 1) / n) for k, v in enumerate(design.as_tuple())])
+    d = Design.of(design.names, [v * (1 + 1e-3 * (k + 1) / n) if v else 1e-3 * (k + 1) / n
+                                 for k, v in enumerate(design.as_tuple())])
     m = machine.replace(group_mass_kg=machine.group_mass_kg * 1.001,
                         unbalance_mass_kg=machine.unbalance_mass_kg * 1.002,
                         unbalance_radius_m=machine.unbalance_radius_m * 1.003,
@@ -128,6 +129,14 @@ class Base:
             m.body_mass[self._id("body", name)] = mass
         for name, pos in e.body_pos.items():
             m.body_pos[self._id("body", name)] = pos
+        for name, quat in e.body_quat.items():  # a tilted tub: its free joint starts from the new orientation
+            b = self._id("body", name)
+            m.body_quat[b] = quat
+            for j in np.flatnonzero(m.jnt_bodyid == b):
+                if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
+                    adr = int(m.jnt_qposadr[j])
+                    m.qpos0[adr + 3:adr + 7] = quat
+                    m.qpos_spring[adr + 3:adr + 7] = quat
         for name, pos in e.site_pos.items():
             m.site_pos[self._id("site", name)] = pos
         for name, friction in e.geom_friction.items():

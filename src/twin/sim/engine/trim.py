@@ -33,7 +33,8 @@ def metric_sensors(twin: TwinModel) -> set[str]:
     keep = {names.SENSOR_TUB_POS, names.SENSOR_DRUM_SPEED, names.SENSOR_DRUM_ANGLE, names.SENSOR_TUB_QUAT,
             names.SENSOR_CABINET_POS, "tub_front_pos", "tub_rear_pos"}
     keep |= {com_sensor(b) for b in twin.contract.group_bodies}
-    keep |= {s.name for s in twin.spec().sensors if s.name.startswith("foot_")}
+    keep |= {s.name for s in twin.spec().sensors if s.name.startswith(("foot_", "twin_touch_", "twin_com_"))}
+    keep |= {names.SENSOR_CABINET_QUAT, names.SENSOR_CABINET_COM}
     return keep
 
 

@@ -108,7 +108,8 @@ class Worlds:
         """A copy of the many-world model with each design's values in its world (world i: models[i])
         and the constants derived from them."""
         m = copy.copy(self.model)
-        for field, ids in (("body_mass", self.body), ("body_pos", self.body), ("site_pos", self.site),
+        for field, ids in (("body_mass", self.body), ("body_pos", self.body), ("body_quat", self.body),
+                           ("qpos0", self.qpos), ("qpos_spring", self.qpos), ("site_pos", self.site),
                            ("geom_friction", self.geom), ("tendon_stiffness", self.tendon),
                            ("tendon_damping", self.tendon), ("tendon_frictionloss", self.tendon),
                            ("tendon_lengthspring", self.tendon), ("jnt_stiffness", self.joint),
