@@ -162,3 +162,22 @@ def test_a_tilt_on_a_tub_that_slides_is_refused_by_name():
                       '<text name="twin:variables" data="k c xs zs xd zd tilt"/><text name="twin:var:tilt" data="tub.tilt"/>')
     with pytest.raises(ModelError, match="tilt turns a tub on a free joint"):
         TwinModel(xml, "slides.xml")
+
+
+def test_the_recording_shows_the_cabinet_from_above_its_feet_and_the_margins(floor3d, tmp_path):
+    from twin.core.metrics import yaw_angles
+    from twin.recording.reader import RecordingReader
+    from twin.recording.simulation import record_simulation
+
+    machine = floor3d.machine.replace(unbalance_mass_kg=2.0, unbalance_offset_m=-0.15)
+    tr = simulate(floor3d, [floor3d.design], [machine], SHORT, SimOptions(timestep_s=0.0025, check_step="never"))[0]
+    r = RecordingReader(record_simulation(tmp_path / "f.rrd", floor3d, tr, windows=SHORT_WINDOWS))
+    assert {"/above/path", "/above/footprint", "/plots/cabinet/yaw", "/plots/cabinet/slide",
+            *(f"/plots/feet/foot{i}" for i in range(1, 5)),
+            *(f"/plots/criteria/{k}" for k in criteria.KEYS)} <= r.entities
+    assert {"Cabinet from above [mm]", "Feet normal forces [N]", "3D criteria margins"} <= r.view_names()
+    t, yaw = r.series("plots/cabinet/yaw")
+    np.testing.assert_allclose(yaw, np.degrees(yaw_angles(tr.extra["cabinet_quat"])), rtol=1e-6, atol=1e-6)
+    _, n1 = r.series("plots/feet/foot1")
+    np.testing.assert_allclose(n1, tr.extra[touch_sensor("foot1")], rtol=1e-6, atol=1e-4)
+    assert np.abs(yaw).max() > 0.5  # this load turns the cabinet

@@ -113,7 +113,7 @@ def test_scene_moves_like_the_mjcf(twin_model, run12, sim_file):
 
 # Float32 end points (~0.06 um at 1 m); on the floor model the tub's slide coordinates come from
 # world-frame x, z, so the cabinet's tilt times the tub's travel adds a little (0.65 um measured).
-SCENE_TOL_M = {"washer2d": 0.5e-6, "washer3d": 0.5e-6, "washer2d_floor": 5e-6}
+SCENE_TOL_M = {"washer2d": 0.5e-6, "washer3d": 0.5e-6, "washer2d_floor": 5e-6, "washer3d_floor": 0.5e-6}
 
 
 @pytest.mark.parametrize("name", sorted(SCENE_TOL_M))

@@ -367,7 +367,7 @@ def add_sensors(spec: mujoco.MjSpec, c: Contract) -> None:
             need(f"tub_{key}_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_SITE, site)
     if c.cabinet_free:
         need(names.SENSOR_CABINET_POS, S.mjSENS_FRAMEPOS, O.mjOBJ_BODY, c.cabinet)
-        need(names.SENSOR_CABINET_QUAT, S.mjSENS_FRAMEQUAT, O.mjOBJ_BODY, c.cabinet)
+        need(names.SENSOR_CABINET_QUAT, S.mjSENS_FRAMEQUAT, O.mjOBJ_XBODY, c.cabinet)  # the body's own frame
     if c.feet:  # the 3D criteria: the group's moment on the cabinet, the cabinet's weight, the feet
         for body in c.group_bodies:
             site, kinds = f"twin_com_{body}", body_sensors(body)

@@ -106,8 +106,9 @@ class _Poses:
 
     Static bodies keep the MJCF pose. The tub translates by (x, z) along its slide joints, or,
     on a free joint, takes the world orientation `tub_quat` and the position implied by the
-    `tub_front_pos` site (else its start plus (x, 0, z)); a free cabinet takes `cabinet_pos` and
-    the orientation that best fits its feet (`foot_*_pos`); the drum turns by its hinge angle.
+    `tub_front_pos` site (else its start plus (x, 0, z)); a free cabinet takes `cabinet_pos` (its
+    centre of mass) and `cabinet_quat`, else the orientation that best fits its feet (`foot_*_pos`);
+    the drum turns by its hinge angle.
     """
 
     def __init__(self, model: mujoco.MjModel, contract, traj):
@@ -160,7 +161,9 @@ class _Poses:
         m = self.model
         self.trans[cab] = np.asarray(ex[names.SENSOR_CABINET_POS], float)
         feet = [(m.geom_pos[m.geom(f).id], ex[f"foot_{f}_pos"]) for f in contract.feet if f"foot_{f}_pos" in ex]
-        if len(feet) >= 3:  # orthogonal Procrustes of the feet: the cabinet's rocking
+        if names.SENSOR_CABINET_QUAT in ex:  # the cabinet's orientation, as the run measured it
+            self.quat[cab] = np.asarray(ex[names.SENSOR_CABINET_QUAT], float)[:, [1, 2, 3, 0]]
+        elif len(feet) >= 3:  # orthogonal Procrustes of the feet: the cabinet's rocking
             local = np.array([g for g, _ in feet])
             world = np.stack([w for _, w in feet], axis=1) - self.trans[cab][:, None, :]
             u, _, vt = np.linalg.svd(np.einsum("fi,nfj->nij", local - local.mean(0), world - world.mean(1, keepdims=True)))
@@ -171,6 +174,8 @@ class _Poses:
             self.quat[cab] = _quat_from_mat(r)
         else:
             self.notes.append("the cabinet's rotation is not in the trajectory (drawn upright)")
+        # cabinet_pos is the cabinet's centre of mass: its frame's origin lies back from it by ipos
+        self.trans[cab] = self.trans[cab] - _rotate(self.quat[cab], np.broadcast_to(m.body_ipos[cab], (self.n, 3)))
         self.moving.add(cab)
 
     def _free_tub(self, tub, contract, ex, disp) -> None:

@@ -9,9 +9,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
+from twin.core import criteria, names
+from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin, yaw_angles
 from twin.core.profiles import RPM
-from twin.recording.files import (RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
+from twin.model.contract import touch_sensor
+from twin.recording.files import (RED, SIM_TIMELINE, _duration, _label, _Rrd, _series, _table, _values, check_path,
                                   open_viewer)
 from twin.recording.scene import _log_scene, eye
 
@@ -54,6 +56,49 @@ def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
               (150, 80, 10), (190, 130, 40)]
     for j, e in enumerate(traj.elements):
         line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", colors[j % len(colors)])
+    _log_feet(rec, traj, prefix, timeline, line)
+
+
+FOOT_COLORS = [(220, 60, 40), (40, 110, 220), (40, 160, 60), (200, 120, 20), (120, 60, 160), (90, 90, 90)]
+
+
+def _log_feet(rec, traj, prefix: str, timeline: str, line) -> None:
+    """A cabinet on feet, or with feet the 3D criteria judge: the 3D margins over time, and on a free
+    cabinet its path and heading seen from above, its yaw and each foot's normal force."""
+    ex, t = traj.extra, traj.t
+    if "cabinet_load_N" in ex:
+        got = criteria.margins(ex["feet_xy_m"], ex["cabinet_load_N"], ex["cabinet_load_Nm"], traj.machine.friction)
+        for key, label, color in (("translational_margin_N", "translational margin [N]", (220, 60, 40)),
+                                  ("rotational_margin_Nm", "rotational margin [N m]", (40, 110, 220)),
+                                  ("lift_margin_N", "lift margin (least foot share) [N]", (40, 160, 60))):
+            line(f"criteria/{key}", got[key], label, color)
+        line("criteria/zero", [0.0, 0.0], "0 = the criterion fails", RED, width=1.0, times=[float(t[0]), float(t[-1])])
+    cab = ex.get(names.SENSOR_CABINET_POS)
+    if cab is None:
+        return
+    path_mm = 1e3 * (cab[:, :2] - cab[0, :2])
+    line("cabinet/slide", np.hypot(path_mm[:, 0], path_mm[:, 1]), "slide [mm]", (120, 60, 160))
+    q = ex.get(names.SENSOR_CABINET_QUAT)
+    if q is not None:
+        line("cabinet/yaw", np.degrees(yaw_angles(q)), "yaw [deg]", (40, 110, 220))
+    feet = [k[5:-4] for k in ex if k.startswith("foot_") and k.endswith("_pos")]
+    for k, foot in enumerate(feet):
+        touch = ex.get(touch_sensor(foot))
+        if touch is not None:
+            line(f"feet/{foot}", touch, f"{foot} normal force [N]", FOOT_COLORS[k % len(FOOT_COLORS)])
+    # Seen from above (mm, x right, y up the page = towards the rear): the path the cabinet's origin
+    # took (static) and, on the timeline, the footprint at each moment.
+    rec.log(f"{prefix}above/path", rr.LineStrips2D([path_mm], colors=[(120, 60, 160)], radii=[0.3]), static=True)
+    origin = cab[0]
+    if feet:
+        pts = np.stack([1e3 * (ex[f"foot_{f}_pos"][:, :2] - origin[:2]) for f in feet], axis=1)  # (n, nfoot, 2)
+        order = np.argsort(np.arctan2(pts[0, :, 1], pts[0, :, 0]))
+        ring = np.concatenate([pts[:, order], pts[:, order[:1]]], axis=1)
+        step = max(1, len(t) // 400)  # the footprint at about 400 moments (it moves by mm; enough to see)
+        idx = np.arange(0, len(t), step)
+        rec.send_columns(f"{prefix}above/footprint", indexes=[_duration(t[idx], timeline)],
+                         columns=rr.LineStrips2D.columns(strips=[[r] for r in ring[idx]]).partition([1] * len(idx)))
+        rec.log(f"{prefix}above/footprint", rr.LineStrips2D.from_fields(colors=[(60, 60, 60)], radii=[1.0]), static=True)
 
 
 def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str],
@@ -79,18 +124,28 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     return "\n".join(out)
 
 
-def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
-    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right."""
+def _simulation_views(model, prefix: str = "", name: str = "Simulation", contract=None) -> rrb.Container:
+    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right; with
+    feet (contract.feet) the 3D margins too, and on a free cabinet its path from above, yaw and feet."""
     p = f"/{prefix}plots"
+    tabs = [rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
+            rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")]
+    free = contract is not None and contract.cabinet_free
+    if free:
+        tabs.insert(1, rrb.Spatial2DView(origin=f"/{prefix}above", name="Cabinet from above [mm]"))
     left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
-                        rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
-                                 rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")),
-                        row_shares=[3, 2])
-    right = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"),
-                         rrb.TimeSeriesView(origin=f"{p}/spin", name="Drum speed [rpm]"),
-                         rrb.TimeSeriesView(origin=f"{p}/force", name="Cabinet forces [N]"),
-                         rrb.TimeSeriesView(origin=f"{p}/stepping", name="Stepping margin [N]"))
-    return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
+                        rrb.Tabs(*tabs), row_shares=[3, 2])
+    margins = [rrb.TimeSeriesView(origin=f"{p}/stepping", name="Stepping margin [N]")]
+    if contract is not None and contract.feet:
+        margins.append(rrb.TimeSeriesView(origin=f"{p}/criteria", name="3D criteria margins"))
+    plots = [rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"),
+             rrb.TimeSeriesView(origin=f"{p}/spin", name="Drum speed [rpm]"),
+             rrb.TimeSeriesView(origin=f"{p}/force", name="Cabinet forces [N]"),
+             rrb.Tabs(*margins) if len(margins) > 1 else margins[0]]
+    if free:
+        plots.append(rrb.Tabs(rrb.TimeSeriesView(origin=f"{p}/feet", name="Feet normal forces [N]"),
+                              rrb.TimeSeriesView(origin=f"{p}/cabinet", name="Cabinet slide [mm] and yaw [deg]")))
+    return rrb.Horizontal(left, rrb.Vertical(*plots), column_shares=[1, 1], name=name)
 
 
 def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
@@ -127,7 +182,9 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     points coloured by tension (the force in N as label, not drawn); `plots/displacement/{x,z,radial}` (mm),
     `plots/displacement/{transient,steady}_window`, `plots/spin/{rpm,command}`,
     `plots/force/{f_hor,f_ver}` (N, f_ver downward +), `plots/stepping/margin` (N),
-    `plots/tension/<element>` (N); `report` (markdown: design, machine, profile, windows, metrics;
+    `plots/tension/<element>` (N); with feet declared `plots/criteria/{translational_margin_N,
+    rotational_margin_Nm, lift_margin_N}`; on a free cabinet `plots/cabinet/{slide,yaw}` (mm, deg),
+    `plots/feet/<foot>` (normal force, N) and `above/{path,footprint}` (mm, seen from above); `report` (markdown: design, machine, profile, windows, metrics;
     a diverged run says DIVERGED), `status` (text log).
     """
     p = check_path(path, "recording")
@@ -136,7 +193,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
-    with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
+    with _Rrd(p, "recording", _simulation_views(model, contract=twin.contract), SIM_TIMELINE, label) as rec:
         _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
     if spawn:
         open_viewer(p)
