@@ -37,7 +37,7 @@ def main() -> None:
     counts = {}
     for m, r in zip(runs, got):
         e = r.extra
-        says = "steps" if not r.stepping_ok else "holds"
+        says = "steps" if not r.stepping_margin_N > 0 else "holds"  # the paper's criterion alone (eq. 21)
         shows = "walks" if e["walked"] else ("lifts" if e["lifted"] else "holds")
         agree = (says == "steps") == (shows != "holds")
         counts[(says, shows != "holds")] = counts.get((says, shows != "holds"), 0) + 1

@@ -44,6 +44,9 @@ def test_margins_against_a_hand_calculation():
     """Feet wider at the front than at the rear, a vertical load W with a tipping moment M_x and a yaw
     moment M_z: by symmetry the front feet carry W/4 - M_x each (sum N y = -M_x with y = +-0.25 m)
     and the rear ones W/4 + M_x."""
+    from twin.core.metrics import CRITERIA_KEYS
+
+    assert CRITERIA_KEYS == criteria.KEYS
     feet = np.array([[0.3, 0.25], [-0.3, 0.25], [0.2, -0.25], [-0.2, -0.25]])
     w, mx, mz, fx, fy, mu = 700.0, 50.0, 20.0, 30.0, 40.0, 0.2
     got = criteria.margins(feet, np.array([[fx, fy, -w]]), np.array([[mx, 0.0, mz]]), mu)

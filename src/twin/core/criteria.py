@@ -39,7 +39,9 @@ def normal_forces(feet_xy: np.ndarray, load_force: np.ndarray, load_moment: np.n
     x, y = feet_xy[..., 0], feet_xy[..., 1]
     a = np.stack([np.ones_like(x), y, -x], axis=-2)  # (..., 3, nfoot): sum N, sum N y, -sum N x
     b = np.stack([-load_force[..., 2], -load_moment[..., 0], -load_moment[..., 1]], axis=-1)
-    return np.einsum("...fk,...k->...f", np.linalg.pinv(a), b)
+    # least norm: N = A^T (A A^T)^-1 b (A A^T is 3 x 3 and regular for three feet or more not in a line)
+    lam = np.linalg.solve(a @ np.swapaxes(a, -1, -2), b[..., None])
+    return (np.swapaxes(a, -1, -2) @ lam)[..., 0]
 
 
 def margins(feet_xy: np.ndarray, load_force: np.ndarray, load_moment: np.ndarray, friction: float) -> dict:

@@ -179,8 +179,8 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     radial = _peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
-    held = margin > 0 and all(v > 0 for v in criteria_3d(traj).values())
-    extra = extra_metrics(traj, st, stepping_ok=bool(held))
+    extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))
+    held = margin > 0 and all(extra[k] > 0 for k in CRITERIA_KEYS if k in extra)
     top = traj.profile.top_rpm * RPM
     return Metrics(
         x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
@@ -197,6 +197,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     )
 
 
+CRITERIA_KEYS = ("translational_margin_N", "rotational_margin_Nm", "lift_margin_N")  # twin.core.criteria.KEYS
 WALK_THRESHOLD_MM = 1.0  # a cabinet that slides further than this over the run has walked
 LIFT_THRESHOLD_MM = 0.1  # a foot that rises further than this has left the floor
 
@@ -273,8 +274,9 @@ def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None
             touch = traj.extra.get(f"twin_touch_{foot}")
             if touch is not None:
                 out[f"{foot}_min_normal_N"] = float(touch.min())
-        if stepping_ok is not None:
-            out["criterion_agrees"] = bool(stepping_ok != moved)
+        if stepping_ok is not None:  # the paper's criterion and, with feet, the 3D ones
+            held = stepping_ok and all(out[k] > 0 for k in CRITERIA_KEYS if k in out)
+            out["criterion_agrees"] = bool(held != moved)
     return out
 
 
@@ -300,4 +302,4 @@ def criteria_3d(traj: Trajectory) -> dict:
     from twin.core.criteria import margins
 
     got = margins(traj.extra["feet_xy_m"], load, traj.extra["cabinet_load_Nm"], traj.machine.friction)
-    return {k: float(np.min(got[k])) for k in ("translational_margin_N", "rotational_margin_Nm", "lift_margin_N")}
+    return {k: float(np.min(got[k])) for k in CRITERIA_KEYS}

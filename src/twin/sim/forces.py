@@ -102,11 +102,18 @@ def friction_tensions(force_on_group: np.ndarray, passive: np.ndarray, units: np
     return np.linalg.solve(ata, atb)[..., 0]
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, broadcast (np.cross's general path costs several times this)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """v rotated by unit quaternions q (w, x, y, z), broadcast over leading axes."""
     w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def group_wrench(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices, group: Sequence[str],
@@ -135,9 +142,9 @@ def group_wrench(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices
         frame = _multiply(q, np.broadcast_to(iquat, q.shape))  # principal axes, world
         conj = frame * np.array([1.0, -1.0, -1.0, -1.0])
         iw = rotate(frame, inertia * rotate(conj, w))
-        dl = rotate(frame, inertia * rotate(conj, alpha)) + np.cross(w, iw)
+        dl = rotate(frame, inertia * rotate(conj, alpha)) + cross(w, iw)
         force += masses * s
-        moment += np.cross(x - point, masses * s) + dl
+        moment += cross(x - point, masses * s) + dl
     return -force, -moment
 
 
@@ -146,4 +153,4 @@ def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, av = a[..., :1], a[..., 1:]
     bw, bv = b[..., :1], b[..., 1:]
     return np.concatenate([aw * bw - np.sum(av * bv, axis=-1, keepdims=True),
-                           aw * bv + bw * av + np.cross(av, bv)], axis=-1)
+                           aw * bv + bw * av + cross(av, bv)], axis=-1)

@@ -463,7 +463,7 @@ def _cabinet_loads(twin: TwinModel, models, machines, sens: np.ndarray, get: for
     cabinet = np.array([mc.machine_mass_kg - mc.group_mass_kg for mc in machines])[:, None, None]
     weight = cabinet * gravity
     com = get(sens, names.SENSOR_CABINET_COM)
-    return {"cabinet_load_N": force + weight, "cabinet_load_Nm": moment + np.cross(com - centre, weight),
+    return {"cabinet_load_N": force + weight, "cabinet_load_Nm": moment + forces.cross(com - centre, weight),
             "feet_xy_m": contact[..., :2] - centre[..., None, :2]}
 
 
