@@ -197,7 +197,7 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
 
 def format_table(env: Envelope) -> str:
     """Margin (N) and excursion (mm) per grid point; a letter marks why a point is unsafe."""
-    marks = {"steps": "S", "walks": "W", "clearance": "C"}
+    marks = {"steps": "S", "walks": "W", "turns": "T", "clearance": "C"}
     reasons = env.reasons
 
     def cell(v: float, why: tuple[str, ...]) -> str:
@@ -206,7 +206,7 @@ def format_table(env: Envelope) -> str:
 
     head = f"{'m_u kg':>7} {'max safe':>8} | " + " ".join(f"{r:>8.0f}" for r in env.rpms)
     out = [f"clearance {env.clearance_mm:g} mm ({env.clearance_source}); marks: S steps, W walks, "
-           "C beyond the clearance, X run not ok"]
+           "T turns, C beyond the clearance, X run not ok"]
     for title, grid in (("stepping margin (N)", env.margin_N), ("largest tub excursion (mm)", env.excursion_mm)):
         out += ["", title, head]
         for mu, top, row, why in zip(env.masses_kg, env.max_safe_rpm, grid, reasons):
