@@ -184,3 +184,24 @@ def test_the_recording_shows_the_cabinet_from_above_its_feet_and_the_margins(flo
     _, n1 = r.series("plots/feet/foot1")
     np.testing.assert_allclose(n1, tr.extra[touch_sensor("foot1")], rtol=1e-6, atol=1e-4)
     assert np.abs(yaw).max() > 0.5  # this load turns the cabinet
+
+
+def test_holding_the_cabinet_keeps_the_machine_and_its_criteria(floor3d):
+    """hold_cabinet: the cabinet's free joint gone, nothing touching (no contact solver), the same
+    design, machine and feet; its criteria are close to those of the cabinet on its feet while it
+    stands still (a light load: within 5 %, measured 3.4 % on the translational margin: on its soft
+    feet the free cabinet rocks a little, which changes the forces the group puts on it)."""
+    from twin.model.twin_model import hold_cabinet
+    from twin.sim import engine
+
+    held = hold_cabinet(floor3d)
+    assert not held.contract.cabinet_free and held.contract.feet == floor3d.contract.feet
+    assert held.design == floor3d.design and held.machine == floor3d.machine
+    assert engine.plan(held).kind == "plain" and hold_cabinet(held) is held
+    m = floor3d.machine.replace(unbalance_mass_kg=0.5)
+    options = SimOptions(timestep_s=0.0025, check_step="never")
+    a = evaluate(held, [held.design], [m], SHORT, SHORT_WINDOWS, options)[0]
+    b = evaluate(floor3d, [floor3d.design], [m], SHORT, SHORT_WINDOWS, options)[0]
+    assert a.status == b.status == "ok" and not (b.extra["walked"] or b.extra["turned"])
+    for k in criteria.KEYS:
+        assert a.extra[k] == pytest.approx(b.extra[k], rel=5e-2), k
