@@ -77,9 +77,11 @@ def add_integration_args(p: argparse.ArgumentParser) -> None:
                    help="repeat runs at half the step to check it: auto (outside the validated envelope), always, "
                         "never (default auto)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
-    g.add_argument("--engine", default="worlds", choices=("worlds", "models"),
+    g.add_argument("--engine", default="worlds", choices=("worlds", "models", "warp"),
                    help="worlds: designs written into compiled models, many per MjModel (twin.sim.engine); models: one "
-                        "model compiled from the MJCF per design (same results, slower; default worlds)")
+                        "model compiled from the MJCF per design (same results, slower); warp: MuJoCo Warp, thousands "
+                        "of designs per batch on a CUDA GPU (else the CPU), float32, within 2e-4 of the others (needs "
+                        "pip install -e '.[gpu]'; default worlds)")
 
 
 def sim_options(args) -> SimOptions:
@@ -90,8 +92,13 @@ def sim_options(args) -> SimOptions:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
     if args.dt is not None and not (args.dt > 0):
         raise InputError(f"--dt must be > 0 s, got {args.dt}")
+    engine = getattr(args, "engine", "worlds")
+    if engine == "warp":  # say now, in one line, when MuJoCo Warp is not installed
+        from twin.sim import warp_engine
+
+        warp_engine.modules()
     return SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads,
-                      check_step=args.check_step, engine=getattr(args, "engine", "worlds"))
+                      check_step=args.check_step, engine=engine)
 
 
 def resolve_machine_path(name: str) -> Path:

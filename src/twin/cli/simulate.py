@@ -52,8 +52,17 @@ def result_dict(twin, traj, metrics, windows, options) -> dict:
         "status": traj.status,
         "message": traj.message,
         "run": {"rest_offset": list(traj.rest_offset), "spin_error_max_rpm": traj.spin_error_max / RPM,
-                "step_check": traj.step_check, "tension": traj.tension_note},
+                "step_check": traj.step_check, "tension": traj.tension_note, **_engine(options)},
     }
+
+
+def _engine(options) -> dict:
+    """Which engine and device ran, for the warp engine (the C engines' results are the same bit for bit)."""
+    if options.engine != "warp":
+        return {}
+    from twin.sim import warp_engine
+
+    return {"engine": "warp", "device": warp_engine.describe()}
 
 
 def trajectory_columns(traj) -> dict[str, np.ndarray]:
@@ -78,7 +87,8 @@ def format_table(result: dict) -> str:
     integ = result["integrator"]
     lines.insert(4, f"run     {integ['name']} at {integ['timestep_s']:g} s, gravity {'on' if integ['gravity'] else 'off'}"
                  + (f"; rest pose {', '.join(f'{v:+.4g}' for v in result['run']['rest_offset'])} from the drawn one "
-                    "(m, rad)" if any(result["run"]["rest_offset"]) else ""))
+                    "(m, rad)" if any(result["run"]["rest_offset"]) else "")
+                 + (f"; warp engine on {result['run']['device']}" if "device" in result["run"] else ""))
     if result["status"] == "ok":
         lines.append("")
         for k in METRIC_KEYS:

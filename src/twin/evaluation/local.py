@@ -49,7 +49,8 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
 def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options: SimOptions) -> Iterator[list[Metrics]]:
     """The metrics of each (designs, machines, profile) chunk, in order, taking chunks one at a time
     (profile: one for the chunk or one per pair; windows already checked against them). On the
-    worlds engine the next chunk rolls out while this one's metrics are computed and used."""
+    worlds engine the next chunk rolls out while this one's metrics are computed and used; on the warp
+    engine chunks are gathered into device batches (twin.sim.warp_engine.stream)."""
     from twin.core.metrics import compute_metrics
     from twin.sim.simulation import broadcast_runs, simulate
 
@@ -61,6 +62,12 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable, windows: Windows, options
             metrics = [compute_metrics(tr, windows) for tr in trajs]
             del trajs  # given up before the next chunk (stream reuses their arrays)
             yield metrics
+        return
+    if options.engine == "warp":  # chunks gathered into device batches, metrics from each chunk's sensors
+        from twin.sim import warp_engine
+
+        for trajs in warp_engine.stream(twin, runs, options, detail="metrics"):
+            yield [compute_metrics(tr, windows) for tr in trajs]
         return
     for ds, ms, ps in runs:
         same = all(p is ps[0] for p in ps)

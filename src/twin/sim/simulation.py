@@ -52,7 +52,8 @@ ENVELOPE = {"rk4": {"spin": 0.50, "servo": 1.5, "suspension": 0.17}}
 FRICTION_ENVELOPE = {"rk4": {"timestep_s": 0.0005, "solref_s": (0.002, 0.002)},
                      "implicitfast": {"timestep_s": 0.00025, "solref_s": (0.001, 0.002)}}
 CHECK_STEP = ("auto", "always", "never")
-ENGINES = ("worlds", "models")  # twin.sim.engine (many washers per MjModel), or one compiled model per design
+# twin.sim.engine (many washers per MjModel), one compiled model per design, or MuJoCo Warp (twin.sim.warp_engine)
+ENGINES = ("worlds", "models", "warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +62,10 @@ class SimOptions:
 
     check_step: auto (repeat at half the step only outside the validated envelope), always, never.
     engine: worlds (twin.sim.engine: designs written into compiled models, many per MjModel) or models
-    (one model compiled from the MJCF per design); both give the same results. worlds: washers per
-    MjModel (None: twin.sim.engine's measured choice).
+    (one model compiled from the MJCF per design); both give the same results. warp: MuJoCo Warp
+    (twin.sim.warp_engine, float32, on a CUDA device when there is one, else the CPU), the same results
+    within 2e-4. worlds: washers per MjModel (None: twin.sim.engine's measured choice); on warp, worlds
+    per device batch (None: the device's default).
     """
 
     timestep_s: float | None = None
@@ -356,6 +359,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
         from twin.sim import engine
 
         return engine.simulate(twin, designs, machines, profiles, options, progress)
+    if options.engine == "warp":
+        from twin.sim import warp_engine
+
+        return warp_engine.simulate(twin, designs, machines, profiles, options, progress)
     dt = options.timestep(twin)
     nstep = int(round(profiles[0].duration_s / dt)) + 1
     t = np.arange(nstep) * dt

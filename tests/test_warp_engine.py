@@ -1,0 +1,131 @@
+"""The warp engine (MuJoCo Warp, float32, here on Warp's CPU backend) against the C engine: every
+shipped model's metrics, statuses and stepping margin on 8 designs, the trust checks, the batching.
+
+Tolerances: 2e-4 relative on every finite metric (float32 with the drum angle wrapped measured
+within 1.6e-4 of the C engine on these runs, spin_error_max the worst: it is a small difference of
+two large speeds; the rest within 6e-5), the stepping margin within 0.1 % of M g fc. The 3D and
+floor measures (Metrics.extra) that are zero or nearly so (the rocking of a symmetric tub, a
+cabinet that barely slides) get twice float32's resolution at 1 m or 1 rad on top (2.4e-4 mm,
+1.4e-5 deg; the worst seen 4e-5 mm and 8.5e-7 deg). Warp compiles its kernels once per
+machine (about a minute cold, cached in ~/.cache/warp), so the runs are short and each model's
+device batch is built once for the module."""
+
+import dataclasses
+import math
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco_warp", reason="the warp engine's tests need the gpu extra (pip install -e '.[gpu]')")
+
+from twin import Design, SimOptions, SpinProfile, evaluate, load_model, simulate  # noqa: E402
+from twin.core.design import PRESETS  # noqa: E402
+from twin.core.errors import ModelError  # noqa: E402
+from twin.core.metrics import GRAVITY, Windows  # noqa: E402
+from twin.model.twin_model import MODELS  # noqa: E402
+
+SHORT = SpinProfile(duration_s=2.5)
+SHORT_WINDOWS = Windows(transient=(0.0, 1.5), steady=(1.5, 2.5))
+WARP = SimOptions(engine="warp")
+REL = 2e-4
+MARGIN = 1e-3
+FLOOR = {"mm": 2 * 2.0 ** -23 * 1e3, "deg": 2 * 2.0 ** -23 * 180 / math.pi}
+
+
+@pytest.fixture(scope="module")
+def models():
+    return {name: load_model(name) for name in MODELS}
+
+
+def across(twin, n: int = 8, seed: int = 0) -> list[Design]:
+    """Designs over the model's gene ranges: both corners, the middle and random points."""
+    genes = twin.space().genes
+    names = tuple(g.name for g in genes)
+    lo, hi = np.array([g.low for g in genes]), np.array([g.high for g in genes])
+    rng = np.random.default_rng(seed)
+    rows = [lo, hi, (lo + hi) / 2] + [lo + rng.random(len(genes)) * (hi - lo) for _ in range(n - 3)]
+    return [Design.of(names, row) for row in rows]
+
+
+def assert_same(twin, new, old) -> None:
+    m = twin.machine
+    scale = m.machine_mass_kg * GRAVITY * m.friction
+    assert [a.status for a in new] == [b.status for b in old]
+    for a, b in zip(new, old):
+        for f in dataclasses.fields(b):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if f.name == "extra":
+                assert set(x) == set(y)
+                for k, v in y.items():
+                    if isinstance(v, float) and math.isfinite(v):
+                        floor = FLOOR.get(k.rsplit("_", 1)[-1], 0.0)
+                        assert abs(x[k] - v) <= REL * abs(v) + floor, (k, x[k], v)
+                    else:
+                        assert x[k] == v or (x[k] != x[k] and v != v), k
+            elif not isinstance(y, float) or not math.isfinite(y):
+                assert x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), f.name
+            elif f.name == "stepping_margin_N":
+                assert abs(x - y) <= MARGIN * scale, (f.name, x, y)
+            else:
+                assert abs(x - y) <= REL * abs(y), (f.name, x, y, abs(x - y) / abs(y))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_every_shipped_model_gives_the_c_engines_metrics(models, name):
+    twin = models[name]
+    designs = across(twin)
+    old = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, SimOptions())
+    new = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, WARP)
+    assert all(m.status == "ok" for m in old)
+    assert_same(twin, new, old)
+
+
+def test_the_trust_checks_behave_as_on_the_c_engine(models):
+    """A blow-up (k = 1e9) spoils only its own world; a motor too weak misses its speed; a step outside
+    the envelope is repeated at half the step on the warp engine too."""
+    twin = models["washer2d"]
+    designs = [PRESETS["paper"], PRESETS["paper"].replace(k=1e9), PRESETS["paper-f3"]]
+    new = simulate(twin, designs, None, SHORT, WARP)
+    old = simulate(twin, designs, None, SHORT, SimOptions())
+    assert [t.status for t in new] == [t.status for t in old] == ["ok", "diverged", "ok"]
+    assert "unstable" in new[1].message
+    weak = twin.machine.replace(motor_torque_limit_Nm=1.5)
+    a = simulate(twin, designs[:1], weak, SHORT, WARP)[0]
+    b = simulate(twin, designs[:1], weak, SHORT, SimOptions())[0]
+    assert a.status == b.status == "speed_not_reached"
+    coarse = simulate(twin, designs[:1], None, SHORT, SimOptions(engine="warp", timestep_s=0.008))[0]
+    ref = simulate(twin, designs[:1], None, SHORT, SimOptions(timestep_s=0.008))[0]
+    assert coarse.status == ref.status
+    assert coarse.step_check["reason"] == ref.step_check["reason"]
+    assert abs(coarse.step_check["difference"] - ref.step_check["difference"]) < 1e-4
+
+
+def test_chunks_stream_through_smaller_device_batches_in_order(models):
+    """Ten designs in chunks of 3 through batches of 4 worlds: the results of one batch of 16, in order."""
+    twin = models["washer2d"]
+    designs = across(twin, 10, seed=5)
+    small = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, SimOptions(engine="warp", worlds=4, chunk=3))
+    whole = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, WARP)
+    for a, b in zip(small, whole):
+        assert dataclasses.asdict(a) == dataclasses.asdict(b)
+
+
+def test_a_field_mjwarp_shares_between_worlds_is_refused_by_name(models):
+    """The torque limit's on/off (actuator_forcelimited) is one value for all worlds in MJWarp."""
+    twin = models["washer2d"]
+    weak = twin.machine.replace(motor_torque_limit_Nm=1.5)
+    with pytest.raises(ModelError, match="actuator_forcelimited"):
+        simulate(twin, [PRESETS["paper"]] * 2, [twin.machine, weak], SHORT, WARP)
+
+
+def test_simulate_says_which_device_ran(capsys, tmp_path):
+    from twin.cli import main
+
+    out = tmp_path / "run.json"
+    rc = main(["simulate", "--engine", "warp", "--duration", "2.5", "--transient", "0:1.5", "--steady", "1.5:2.5",
+               "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "warp engine on cpu" in text or "warp engine on cuda" in text
+    assert json.loads(out.read_text())["run"]["engine"] == "warp"
