@@ -129,3 +129,21 @@ def test_simulate_says_which_device_ran(capsys, tmp_path):
     assert rc == 0
     assert "warp engine on cpu" in text or "warp engine on cuda" in text
     assert json.loads(out.read_text())["run"]["engine"] == "warp"
+
+
+def test_device_batches_are_bounded_by_the_history_they_hold(models, monkeypatch):
+    """A sweep of any size streams through batches whose sensor history fits the budget (here room
+    for 5 worlds of a 12 s run); the model with its device batches still pickles (they are dropped)."""
+    from twin.sim import warp_engine
+
+    twin = models["washer2d"]
+    nstep = 2401
+    per = nstep * (warp_engine.writer._base(twin, WARP, "metrics", twin.design, twin.machine).model.nsensordata + 2) * 4
+    monkeypatch.setattr(warp_engine, "HISTORY_BYTES_CPU", 5 * per)
+    monkeypatch.setattr(warp_engine, "device", lambda: "cpu")
+    assert warp_engine.worlds_for(twin, WARP, "metrics", nstep) == 5
+    assert warp_engine.worlds_for(twin, SimOptions(engine="warp", worlds=3), "metrics", nstep) == 3
+    assert warp_engine.worlds_for(twin, WARP, "metrics", nstep, n=2) == 5  # at least MIN_WORLDS, within the budget
+    import pickle
+
+    assert pickle.loads(pickle.dumps(twin)).design == twin.design
