@@ -1,7 +1,7 @@
 """The warp engine's correctness and throughput on whatever device Warp finds (a CUDA GPU, else the CPU).
 
     python scripts/gpu_bench.py                       # on a GPU: nworld 8,192 / 32,768 / 131,072, the whole paper grid
-    python scripts/gpu_bench.py --quick               # on the CPU: nworld 64 / 256, a 512-design grid slice (minutes)
+    python scripts/gpu_bench.py --quick               # on the CPU: nworld 32 / 64 / 128, a 256-design grid slice (minutes)
     python scripts/gpu_bench.py --nworld 1024 --grid 4096 --json out.json
 
 Three parts, written as JSON (--json, default recordings/gpu_bench_<device>.json):
@@ -10,7 +10,9 @@ Three parts, written as JSON (--json, default recordings/gpu_bench_<device>.json
    relative difference of any metric, and the stepping margin's worst difference over M g fc;
 2. throughput: twin.evaluate of nworld designs (a Latin hypercube over the ranges) in one device
    batch (SimOptions(engine="warp", worlds=nworld)), timed after a warm-up batch of the same shape
-   (kernels compiled, graphs captured), with the share of the time the device stepped;
+   (kernels compiled, graphs captured), with the seconds spent preparing the designs on the host,
+   stepping on the device and building the metrics after; then the C engine (the default) on the
+   first min(nworld, 1024) of the same designs on the same machine, for scale;
 3. the paper's 262,144-design grid through `twin sweep --grid paper --engine warp` end to end, a
    whole process (start-up and CSV included); with --grid N only its first N designs (through
    `twin sweep --designs`), and the whole grid's time projected from them (said so in the JSON).
@@ -24,6 +26,7 @@ import dataclasses
 import itertools
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -112,6 +115,16 @@ def stages(twin, warp_engine) -> dict:
     return out
 
 
+def c_engine(twin, profile, windows, n: int) -> dict:
+    """The C engine (the default, SimOptions()) on the same machine and designs, for scale."""
+    designs = lhs(twin, n, seed=1)
+    evaluate(twin, designs[:64], None, profile, windows, SimOptions())  # warm-up: its base
+    t = time.perf_counter()
+    evaluate(twin, designs, None, profile, windows, SimOptions())
+    wall = time.perf_counter() - t
+    return {"designs": n, "wall_s": wall, "designs_per_s": n / wall, "threads": SimOptions().threads()}
+
+
 def grid_rows(n: int | None) -> tuple[list[str], list[tuple]]:
     from twin.core.space import PAPER_LEVELS
 
@@ -139,7 +152,8 @@ def grid(twin_bin: list[str], n: int | None, workdir: Path) -> dict:
     if run.returncode != 0:
         raise SystemExit(f"gpu_bench: {' '.join(cmd)} failed: {run.stderr.strip()[-400:]}")
     done = n or GRID
-    res = {"command": " ".join(cmd[len(twin_bin) - 1:]), "designs": done, "wall_s": wall, "designs_per_s": done / wall}
+    shown = ["twin"] + [Path(c).name if c.startswith(str(workdir)) else c for c in cmd[len(twin_bin):]]
+    res = {"command": " ".join(shown), "designs": done, "wall_s": wall, "designs_per_s": done / wall}
     if n:
         res["whole_grid_projected_s"] = GRID * wall / done
         res["note"] = f"the first {n} of the grid's {GRID} designs, the whole grid's time projected from them"
@@ -151,19 +165,21 @@ def main(argv=None) -> int:
     p.add_argument("--model", default="washer2d")
     p.add_argument("--nworld", type=int, nargs="+", default=None, help="device batch sizes (default 8192 32768 131072)")
     p.add_argument("--grid", type=int, default=None, help="run only the first N designs of the paper grid")
-    p.add_argument("--quick", action="store_true", help="CPU-sized: nworld 64 256, a 512-design grid slice")
+    p.add_argument("--quick", action="store_true", help="CPU-sized: nworld 32 64 128, a 256-design grid slice")
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     from twin.sim import warp_engine
 
-    nworld = a.nworld or ([64, 256] if a.quick else [8192, 32768, 131072])
-    n_grid = a.grid if a.grid is not None else (512 if a.quick else None)
+    nworld = a.nworld or ([32, 64, 128] if a.quick else [8192, 32768, 131072])
+    n_grid = a.grid if a.grid is not None else (256 if a.quick else None)
     twin = load_model(a.model)
     profile = SpinProfile()
     windows = Windows()
     dev = warp_engine.device()
-    result = {"device": warp_engine.describe(), "device_kind": "gpu" if dev.startswith("cuda") else "cpu",
+    result = {"command": " ".join(["python", "scripts/gpu_bench.py", *(argv if argv is not None else sys.argv[1:])]),
+              "load_average_at_start": list(os.getloadavg()), "cores": os.cpu_count(),
+              "device": warp_engine.describe(), "device_kind": "gpu" if dev.startswith("cuda") else "cpu",
               "host": {"machine": platform.machine(), "processor": _cpu(), "python": platform.python_version()},
               "model": a.model, "profile": profile.as_dict(), "versions": _versions()}
     t = time.perf_counter()
@@ -174,6 +190,8 @@ def main(argv=None) -> int:
         row = throughput(twin, profile, windows, n, a.repeat)
         print(json.dumps(row), flush=True)
         result["throughput"].append(row)
+    result["c_engine"] = c_engine(twin, profile, windows, min(max(nworld), 1024))
+    print(json.dumps(result["c_engine"]), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         result["paper_grid"] = grid([sys.executable, "-m", "twin"], n_grid, Path(tmp))
     print(json.dumps(result["paper_grid"]), flush=True)

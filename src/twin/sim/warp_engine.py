@@ -35,9 +35,11 @@ from twin.sim import engine
 from twin.sim import simulation as sim
 from twin.sim.engine import base as writer
 
-# Worlds per device batch unless SimOptions(worlds=N) says: the CPU backend gains nothing beyond a
-# few dozen (its kernels run on one thread); a GPU wants tens of thousands.
-WORLDS = {"cpu": 64, "cuda": 32768}
+# Worlds per device batch unless SimOptions(worlds=N) says. The CPU backend runs each kernel over
+# the worlds on one thread, so more worlds only grow its working set: washer2d, 12 s runs, 2 cores
+# (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128. A GPU wants
+# tens of thousands (not measured here).
+WORLDS = {"cpu": 32, "cuda": 32768}
 # The sensor history of a batch may take this share of the device's free memory (CPU: this many bytes).
 HISTORY_SHARE_CUDA = 0.4
 HISTORY_BYTES_CPU = 1 << 30
