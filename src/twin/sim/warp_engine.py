@@ -145,6 +145,9 @@ class Device:
             self.per_graph = STEPS_PER_GRAPH["cpu" if self.device == "cpu" else "cuda"]
             self.graphs = {n: self._capture(n) for n in sorted({self.per_graph, 1})}
             self.settle_graph = self._capture_settle() if c.cabinet_free else None
+            with wp.ScopedCapture(device=self.device) as cap:  # replayed: mjw.reset_data rebuilds its kernels
+                mjw.reset_data(self.m, self.d)
+            self.reset_graph = cap.graph
 
     # -- the model --------------------------------------------------------------------------------------------
     def _template(self, shared: dict[str, np.ndarray]) -> mujoco.MjModel:
@@ -195,7 +198,8 @@ class Device:
         for x in models:
             if _opt(x) != _opt(models[0]):
                 raise ModelError("the designs of one batch need the same options")
-        self.mjw.reset_data(self.m, self.d)
+        with wp.ScopedDevice(self.device):
+            wp.capture_launch(self.reset_graph)  # mj_resetData's state, as every C engine run starts from
         qpos = np.stack([t.qpos0 if p is None else p for p in poses] + [poses[-1] if poses[-1] is not None
                                                                        else t.qpos0] * (self.nworld - n))
         self.d.qpos.assign(qpos.astype(np.float32))
