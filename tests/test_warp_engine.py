@@ -143,7 +143,8 @@ def test_device_batches_are_bounded_by_the_history_they_hold(models, monkeypatch
     monkeypatch.setattr(warp_engine, "device", lambda: "cpu")
     assert warp_engine.worlds_for(twin, WARP, "metrics", nstep) == 5
     assert warp_engine.worlds_for(twin, SimOptions(engine="warp", worlds=3), "metrics", nstep) == 3
-    assert warp_engine.worlds_for(twin, WARP, "metrics", nstep, n=2) == 5  # at least MIN_WORLDS, within the budget
+    assert [warp_engine._worlds(n, 5) for n in (1, 3, 9)] == [5, 5, 5]  # at least MIN_WORLDS, within the budget
+    assert [warp_engine._worlds(n, 4096) for n in (1, 9, 100, 5000)] == [8, 16, 128, 4096]
     import pickle
 
     assert pickle.loads(pickle.dumps(twin)).design == twin.design

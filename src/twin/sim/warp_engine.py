@@ -257,10 +257,10 @@ def _opt(m: mujoco.MjModel) -> tuple:
     return (float(o.timestep), int(o.integrator), tuple(o.gravity), int(o.cone), int(o.solver), int(o.iterations))
 
 
-def worlds_for(twin: TwinModel, options: sim.SimOptions, detail: str, nstep: int, n: int | None = None) -> int:
-    """Worlds per device batch: SimOptions(worlds=N), else the device's (WORLDS), no more than n
-    designs where a run has only those (rounded up to a power of two, so few shapes compile) nor
-    than the history's memory allows."""
+def worlds_for(twin: TwinModel, options: sim.SimOptions, detail: str, nstep: int) -> int:
+    """The most worlds per device batch: SimOptions(worlds=N), else the device's (WORLDS), no more
+    than the history's memory allows (a batch of fewer designs takes the next power of two, at
+    least MIN_WORLDS: few shapes to build)."""
     wp, _ = modules()
     dev = device()
     base = writer._base(twin, options, detail, twin.design, twin.machine)
@@ -270,9 +270,12 @@ def worlds_for(twin: TwinModel, options: sim.SimOptions, detail: str, nstep: int
     else:
         budget = int(HISTORY_SHARE_CUDA * wp.get_device(dev).free_memory)
     want = options.worlds or WORLDS["cpu" if dev == "cpu" else "cuda"]
-    fit = max(1, budget // per)
-    few = want if n is None else max(MIN_WORLDS, 1 << max(0, n - 1).bit_length())
-    return max(1, min(want, few, fit))
+    return max(1, min(want, budget // per))
+
+
+def _worlds(n: int, most: int) -> int:
+    """Worlds for a batch of n designs: the next power of two (at least MIN_WORLDS), at most `most`."""
+    return min(most, max(MIN_WORLDS, 1 << max(0, n - 1).bit_length()))
 
 
 def batched_fields(twin: TwinModel, options: sim.SimOptions, detail: str) -> tuple[list[str], list[str]]:
@@ -340,7 +343,7 @@ def stream(twin: TwinModel, chunks: Iterable, options: sim.SimOptions, detail: s
             yield from _batch(twin, options, detail, pending, nworld)
             pending, count = [], 0
         if not pending:
-            nworld = worlds_for(twin, options, detail, nstep, len(ds) if len(ds) < options.chunk else None)
+            nworld = worlds_for(twin, options, detail, nstep)
         if len(ds) > nworld:  # a chunk bigger than the device batch: in pieces, joined again
             out = []
             for s in range(0, len(ds), nworld):
@@ -355,7 +358,7 @@ def stream(twin: TwinModel, chunks: Iterable, options: sim.SimOptions, detail: s
         yield from _batch(twin, options, detail, pending, nworld)
 
 
-def _batch(twin, options, detail, pending, nworld) -> Iterator[list[Trajectory]]:
+def _batch(twin, options, detail, pending, most) -> Iterator[list[Trajectory]]:
     nstep = pending[0][3]
     clock = time.perf_counter()
     base = writer._base(twin, options, detail, twin.design, twin.machine)
@@ -365,7 +368,8 @@ def _batch(twin, options, detail, pending, nworld) -> Iterator[list[Trajectory]]
     with base.lock:
         models = [base.design_model(d, m) for d, m in zip(ds, ms)]
         poses = [twin.rest_pose(x, base.data) for x in models]
-    dev = _device(twin, options, detail, nstep, nworld, _shared(models, batched_fields(twin, options, detail)[1]))
+    dev = _device(twin, options, detail, nstep, _worlds(len(models), most),
+                  _shared(models, batched_fields(twin, options, detail)[1]))
     t_mid = (np.arange(nstep) + 0.5) * float(dev.template.opt.timestep)
     dev.load(models, poses, _controls(twin, models, ps, t_mid, dev.batched))
     now = time.perf_counter()
