@@ -148,3 +148,14 @@ def test_device_batches_are_bounded_by_the_history_they_hold(models, monkeypatch
     import pickle
 
     assert pickle.loads(pickle.dumps(twin)).design == twin.design
+
+
+def test_a_feature_mjwarp_lacks_is_refused_by_name(tmp_path):
+    """MJWarp has no PGS solver: a model asking for it is refused, naming it, never run another way."""
+    from twin.model.twin_model import TwinModel, models_dir
+
+    xml = (models_dir() / "washer2d.xml").read_text().replace('integrator="RK4"', 'integrator="RK4" solver="PGS"')
+    twin = TwinModel(xml, str(tmp_path / "pgs.xml"))
+    with pytest.raises(ModelError, match="PGS"):
+        simulate(twin, [PRESETS["paper"]], None, SHORT, WARP)
+    assert simulate(twin, [PRESETS["paper"]], None, SHORT, SimOptions())[0].ok  # the C engine runs it
