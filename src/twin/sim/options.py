@@ -17,7 +17,8 @@ from twin.core.errors import InputError
 from twin.model.twin_model import INTEGRATORS, TwinModel
 
 CHECK_STEP = ("auto", "always", "never")
-ENGINES = ("worlds", "models")  # twin.sim.engine (many washers per MjModel), or one compiled model per design
+# twin.sim.engine (many washers per MjModel), one compiled model per design, or MuJoCo Warp (twin.sim.warp_engine)
+ENGINES = ("worlds", "models", "warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,8 +27,10 @@ class SimOptions:
 
     check_step: auto (repeat at half the step only outside the validated envelope), always, never.
     engine: worlds (twin.sim.engine: designs written into compiled models, many per MjModel) or models
-    (one model compiled from the MJCF per design); both give the same results. worlds: washers per
-    MjModel (None: twin.sim.engine's measured choice).
+    (one model compiled from the MJCF per design); both give the same results. warp: MuJoCo Warp
+    (twin.sim.warp_engine, float32, on a CUDA device when there is one, else the CPU), the same results
+    within 2e-4. worlds: washers per MjModel (None: twin.sim.engine's measured choice); on warp, worlds
+    per device batch (None: the device's default).
     """
 
     timestep_s: float | None = None

@@ -68,4 +68,8 @@ def runner_for(twin: TwinModel, options: SimOptions):
     """The runner of a model and options: the feedback stepper for a feedback law, else the engine's."""
     if twin.contract.control is not None and twin.contract.control.feedback:
         return feedback.simulate
+    if options.engine == "warp":  # imported when used: MuJoCo Warp is an optional extra
+        from twin.sim import warp_engine
+
+        return warp_engine.simulate
     return RUNNERS[options.engine]

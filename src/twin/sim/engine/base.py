@@ -21,7 +21,7 @@ from twin.sim.engine.worlds import ModelMismatch, Worlds
 from twin.sim.options import SimOptions, has_constraints, options_into
 
 
-_INERTIAL = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass", "dof_M0",
+INERTIAL = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtreemass", "dof_M0",
              "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0", "tendon_length0")
 
 
@@ -45,7 +45,7 @@ def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
     return out
 
 
-def _perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
+def perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
     """A design and machine near the given ones with every value changed (the writer's self-check)."""
     n = max(1, len(design.names))
     d = Design.of(design.names, [v * (1 + 1e-3 * (k + 1) / n) if v else 1e-3 * (k + 1) / n
@@ -74,7 +74,7 @@ class Base:
         if geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
             bare = functools.partial(trim, sensors=sensors, geoms=True)
             spec, model = twin.build(design, machine, trim=bare, **self.run)
-            if all(np.array_equal(getattr(model, f), getattr(self.model, f)) for f in _INERTIAL):
+            if all(np.array_equal(getattr(model, f), getattr(self.model, f)) for f in INERTIAL):
                 self.trim, self.spec, self.model = bare, spec, model
         self.flags = int(self.model.opt.disableflags)  # before options_into, which each design gets
         options_into(self.model)
@@ -189,7 +189,7 @@ class Base:
     def _writer_agrees(self, design: Design, machine: Machine) -> bool:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
         try:
-            d, m = _perturbed(design, machine)
+            d, m = perturbed(design, machine)
             want = self.twin.build(d, m, trim=self.trim, **self.run)[1]
         except TwinError as e:
             self.notes.append(f"the compiled-model writer could not be checked ({e}); designs are compiled "
