@@ -188,7 +188,7 @@ def main(argv=None) -> int:
         print(f"\n(tables written to {report_path})", file=sys.stderr)
         return 0
     except TwinError as e:
-        print(f"paper_grid: error: {e}", file=sys.stderr)
+        print(f"paper_grid: error: {common.render(str(e))}", file=sys.stderr)
         return 2
 
 

@@ -185,5 +185,5 @@ def test_a_declared_design_variable_is_fitted_beside_the_machine():
     assert fit.fit_design == ("c",) and fit.design["c"] == pytest.approx(240.0, rel=0.01)
     assert_recovered(fit.machine, truth)
     assert fit.fitted()["c"] == fit.design["c"]
-    with pytest.raises(InputError, match="--fit-design 'k' is not a variable of this model"):
+    with pytest.raises(InputError, match="`fit_design` 'k' is not a variable of this model"):
         cal.calibrate(twin, target, twin.design, twin.machine, PROFILE, WINDOWS, starts=1, fit_design=("k",))

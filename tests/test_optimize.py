@@ -136,23 +136,23 @@ def test_pareto_mask():
 def test_bad_settings():
     with pytest.raises(InputError, match="unknown fitness 'f4'"):
         GASettings(fitness="f4")
-    with pytest.raises(InputError, match="population must be >= 2"):
+    with pytest.raises(InputError, match="`population` must be >= 2"):
         GASettings(population=1)
-    with pytest.raises(InputError, match="generations must be >= 1"):
+    with pytest.raises(InputError, match="`generations` must be >= 1"):
         GASettings(generations=0)
-    with pytest.raises(InputError, match="objectives needs two or more"):
+    with pytest.raises(InputError, match="`objectives` needs two or more"):
         GASettings(objectives=("transient", "wobble"))
-    with pytest.raises(InputError, match="--patience does not apply to --method ga --mode paper"):
+    with pytest.raises(InputError, match="`patience` does not apply to `method='ga'` `mode='paper'`"):
         GASettings(mode="paper", patience=3)
-    with pytest.raises(InputError, match="--stall-tolerance does not apply to --method ga --mode default"):
+    with pytest.raises(InputError, match="`stall_tolerance` does not apply to `method='ga'` `mode='default'`"):
         GASettings(stall_tolerance=0.0)
-    with pytest.raises(InputError, match="--selection, --elitism does not apply to --method de"):
+    with pytest.raises(InputError, match="`selection`, `elitism` does not apply to `method='de'`"):
         GASettings(method="de", selection="rws", elitism=1)
-    with pytest.raises(InputError, match="--selection does not apply to .*NSGA-II"):
+    with pytest.raises(InputError, match="`selection` does not apply to .*NSGA-II"):
         GASettings(objectives=("transient", "steady"), selection="rws")
-    with pytest.raises(InputError, match="--mode paper is the paper's GA"):
+    with pytest.raises(InputError, match="`mode='paper'` is the paper's GA"):
         GASettings(method="de", mode="paper")
-    with pytest.raises(InputError, match="population must be >= 5 for --method de"):
+    with pytest.raises(InputError, match="`population` must be >= 5 for `method='de'`"):
         GASettings(method="de", population=4)
 
 

@@ -41,7 +41,8 @@ def test_metrics_match_solve_ivp_reference(twin_model, machine):
 
 
 def test_newtonian_unbalance_not_the_printed_sign(twin_model):
-    """docs/paper.md, the unbalance force: the Newtonian x transient peak is about 6.1 mm, the printed sign's 10.0 mm."""
+    """The unbalance force (docs/paper.md): the Newtonian x transient peak is about 6.1 mm, the printed sign's
+    10.0 mm."""
     m = evaluate(twin_model, [twin_model.design])[0]
     assert m.x_tr_max_mm == pytest.approx(6.1, abs=0.1)
     assert m.x_ss_amp_mm == pytest.approx(4.47, abs=0.03)

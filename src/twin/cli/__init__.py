@@ -4,7 +4,8 @@ A subcommand module defines add_parser(subparsers) and run(args) -> int, and is 
 with its one-line help, so that `twin --help` imports no subcommand and `twin CMD` imports only
 CMD's module (each imports what its run needs inside it: start-up stays fast). A module found here
 but not listed still works: it is imported at start-up and placed by its ORDER.
-Errors caused by the user (TwinError) print one line and exit with status 2.
+Errors caused by the user (TwinError) print one line and exit with status 2; the library
+parameters they name are shown as this command line's options (twin.cli._flags).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import importlib
 import pkgutil
 import sys
 
+from twin.cli._flags import render
 from twin.core.errors import DivergedError, TwinError
 
 # name -> one-line help, in --help's order; the module is twin.cli.<name>.
@@ -89,10 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except DivergedError as e:
-        print(f"twin {args.command}: diverged: {e}", file=sys.stderr)
+        print(f"twin {args.command}: diverged: {render(str(e))}", file=sys.stderr)
         return 3
     except TwinError as e:
-        print(f"twin {args.command}: error: {e}", file=sys.stderr)
+        print(f"twin {args.command}: error: {render(str(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"twin {args.command}: interrupted", file=sys.stderr)

@@ -72,27 +72,6 @@ def resume_evaluator(args, state: dict, twin, backend):
                      how or "worst")
 
 
-def best_run(result, loads):
-    """(the model's design, the machine, the profile) of the best design's run: with a load set, its
-    limiting case (the first it dies in, else the one of lowest fitness)."""
-    from twin.evaluation.loads import LoadResult
-
-    design, profile = profile_space.split(result.best_design, result.profile)
-    machine, m = result.machine, result.best_metrics
-    if loads is not None and isinstance(m, LoadResult):
-        case = loads.cases[loads.names.index(m.worst_case(result.settings.fitness))]
-        machine, profile = case.machine_for(machine), case.profile_for(profile)
-    return design, machine, profile
-
-
-def run_metrics(result):
-    """The Metrics of the run best_run gives (a load set's limiting case)."""
-    from twin.evaluation.loads import LoadResult
-
-    m = result.best_metrics
-    return m.case(m.worst_case(result.settings.fitness)) if isinstance(m, LoadResult) else m
-
-
 def recording_inputs(result) -> tuple[list[dict], list]:
     """(history, population) for twin.recording.record_optimization, over the model's variables only
     (the recording shows the suspension; the profile genes are in the JSON)."""
@@ -125,7 +104,7 @@ def summary_lines(result) -> list[str]:
         return []
     lines = [f"  {m.how} over {len(m.names)} cases; " + (f"dead in {', '.join(m.dead_cases)}" if m.dead_cases
                                                           else "alive in every case")
-             + f"; the measures above are case {m.worst_case(result.settings.fitness)}'s, the limiting one"]
+             + f"; the measures above are case {result.limiting_case()}'s, the limiting one"]
     for name, c in zip(m.names, m.metrics):
         fit = c.fitness(result.settings.fitness)
         lines.append(f"    {name:<20} {c.status:<18} {result.settings.fitness} {fit:9.4f}   margin "

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from twin.cli._flags import render  # noqa: F401  (library messages with options, for scripts too)
 from twin.core import design as design_mod
 from twin.core import machine as machine_mod
 from twin.core import names
@@ -161,11 +162,8 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
     if args.profile != "updown" and args.down_at is not None:
         raise InputError(f"--down-at applies to --profile updown only, not {args.profile}")
     if args.profile in ("ramp", "updown"):
-        profile = SpinProfile(kind=args.profile, rpm=900.0 if args.rpm is None else args.rpm,
-                              tau_s=SpinProfile.tau_s if args.tau is None else args.tau,
-                              duration_s=args.duration or (20.0 if args.profile == "updown" else 12.0),
-                              down_at_s=args.down_at, plateau_rpm=args.plateau_rpm,
-                              plateau_s=0.0 if args.plateau_s is None else args.plateau_s)
+        profile = SpinProfile.of_kind(args.profile, rpm=args.rpm, tau_s=args.tau, duration_s=args.duration,
+                                      down_at_s=args.down_at, plateau_rpm=args.plateau_rpm, plateau_s=args.plateau_s)
     else:
         given = [o for o, v in (("--rpm", args.rpm), ("--tau", args.tau), ("--plateau-rpm", args.plateau_rpm),
                                 ("--plateau-s", args.plateau_s)) if v is not None]

@@ -137,11 +137,11 @@ def _record(args, result, twin) -> None:
     from twin.recording import record_optimization
     from twin.sim.simulation import simulate
 
-    best = simulate(twin, *_robust.best_run(result, args.load_set), result.options)[0]
+    best = simulate(twin, *result.best_run(args.load_set), result.options)[0]
     history, population = _robust.recording_inputs(result)
     objectives = result.settings.objectives
     two = result.fronts is not None and len(objectives) == 2
-    record_optimization(args.record, history, best, _robust.run_metrics(result), twin,
+    record_optimization(args.record, history, best, result.best_run_metrics(), twin,
                         result.windows, population=population, pareto=result.fronts if two else None,
                         spawn=args.spawn, units={v.name: v.unit for v in twin.variables},
                         **({"objective_names": [OBJECTIVES[o][0] for o in objectives]} if two else {}))
@@ -153,7 +153,7 @@ def _write(args, result, twin) -> None:
         write_json(args.json, result.as_dict() | {"model": twin.where}
                    | _robust.json_extra(result, args.load_set, args.aggregate_used))
     if args.export:
-        atomic_write_text(args.export, twin.export_xml(_robust.best_run(result, None)[0], result.machine))
+        atomic_write_text(args.export, twin.export_xml(result.best_run()[0], result.machine))
     if args.pareto and result.pareto is not None:
         rows = result.pareto
         cols = {k: [r["design"][k] for r in rows] for k in result.space.base.names}
@@ -171,7 +171,7 @@ def _termination(t: dict) -> str:
 
 
 def _summary(result) -> str:
-    m, d = _robust.run_metrics(result), result.best_design
+    m, d = result.best_run_metrics(), result.best_design
     t = result.termination
     label = ",".join(result.settings.objectives) if result.settings.multi_objective else result.settings.fitness
     lines = [f"best design ({label}): " + "  ".join(f"{k}={v:.6g}" for k, v in d.as_dict().items()),

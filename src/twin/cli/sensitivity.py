@@ -9,13 +9,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from twin.cli import common
-from twin.core.design import PAPER_VARIABLES
 from twin.core.errors import InputError
 from twin.core.output import atomic_write_text, check_writable, write_json
 
 if TYPE_CHECKING:
     from twin.studies import sensitivity as sens
-DEFAULT_DESIGN = "paper-f3"  # the paper's study is around its chosen optimum
 
 
 def add_parser(sub):
@@ -24,8 +22,9 @@ def add_parser(sub):
     p = sub.add_parser(
         "sensitivity", description="Change each design variable alone by +-each step (%%) around a design (default: "
                     "the paper's f3 optimum), record f1, f2, f3 and the stepping margin (the paper's Appendix B, "
-                    "docs/paper.md), and compute the normalised local sensitivities (elasticities). One batched evaluation.")
-    common.add_model_args(p, design_default=f"{DEFAULT_DESIGN} on a model with the paper's variables, else the "
+                    "docs/paper.md), and compute the normalised local sensitivities (elasticities). One batched "
+                    "evaluation.")
+    common.add_model_args(p, design_default=f"{sens.DEFAULT_DESIGN} on a model with the paper's variables, else the "
                                             "model's own")
     common.add_profile_args(p)
     g = p.add_argument_group("study")
@@ -89,8 +88,7 @@ def run(args) -> int:
     if args.design is None:
         from twin.model.twin_model import load_model
 
-        own = load_model(args.model).variable_names
-        args.design = DEFAULT_DESIGN if own == PAPER_VARIABLES else None
+        args.design = sens.default_design(load_model(args.model).variable_names)
     twin, design, machine = common.model_design_machine(args)
     names = twin.variable_names
     variables = names if args.variables is None else tuple(v.strip() for v in args.variables.split(",") if v.strip())

@@ -1,6 +1,6 @@
 """A suspension design: values for the variables a model declares (twin.model.variables), SI units.
 
-The paper's six (PAPER.md section 3: k, c, xs, zs, xd, zd) are one such set of variables; the
+The paper's six (k, c, xs, zs, xd, zd; docs/paper.md) are one such set of variables; the
 presets below are designs of them. Which values are physical (a stiffness >= 0, ...) depends on
 what each variable drives, so the model checks a design (TwinModel.check_design), not this class.
 """
@@ -111,7 +111,7 @@ class Design(Mapping):
         return Design.of(self._names, (changes.get(n, v) for n, v in zip(self._names, self._values)))
 
 
-# PAPER.md section 2 (original) and Table 5 (the paper's GA optima).
+# The paper's original design and its Table 5 (the GA's optima): docs/paper.md.
 PRESETS: dict[str, Design] = {
     "paper": Design(k=6155.0, c=308.6, xs=0.075, zs=0.19, xd=0.075, zd=0.205),
     "paper-f1": Design(k=6071.4, c=400.0, xs=0.0871, zs=0.1513, xd=0.0871, zd=0.1153),

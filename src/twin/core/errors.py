@@ -1,4 +1,14 @@
-"""Errors a user can cause: the CLI prints their message on one line and exits with status 2."""
+"""Errors a user can cause: the CLI prints their message on one line and exits with status 2.
+
+A message that tells the caller what to pass names the library's parameter, in backticks:
+`despike=True`, `fs_hz`, `units='g'`, `steady=(A, B)` (PARAMETER matches them). A Python caller
+reads the keyword to give; the command line prints its own option instead (twin.cli._flags maps
+each parameter to its flag: --despike, --fs, --units g, --steady A:B).
+"""
+
+import re
+
+PARAMETER = re.compile(r"`([A-Za-z_]\w*)(?:=([^`]*))?`")
 
 
 class TwinError(Exception):

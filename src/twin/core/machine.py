@@ -1,4 +1,4 @@
-"""Machine parameters the paper does not give (PAPER.md section 1): masses, unbalance, friction."""
+"""Machine parameters the paper does not give (docs/paper.md#what-the-paper-does-not-give): masses, unbalance, friction."""
 
 from __future__ import annotations
 

@@ -56,7 +56,7 @@ class Windows:
         if require_steady and top > 0 and float(w.max() - w.min()) > STEADY_SPEED_TOLERANCE * top:
             raise InputError(f"steady window {a:g}:{b:g} s does not lie at a steady spin speed: the command runs from "
                              f"{rpm_of(w.min()):.0f} to {rpm_of(top):.0f} rpm over it "
-                             f"(more than {100 * STEADY_SPEED_TOLERANCE:g} %); give --steady A:B or move --down-at")
+                             f"(more than {100 * STEADY_SPEED_TOLERANCE:g} %); give `steady=(A, B)` or move `down_at_s`")
         if top > 0 and (b - a) * float(w.mean()) / (2 * math.pi) < MIN_STEADY_PERIODS:
             raise InputError(f"steady window {a:g}:{b:g} s holds only {(b - a) * w.mean() / (2 * math.pi):.2g} turns "
                              f"of the drum; it needs at least {MIN_STEADY_PERIODS:g} to measure an amplitude")

@@ -51,7 +51,7 @@ def parse_genes(text: str, duration_s: float) -> tuple[Gene, ...]:
             low, high = DEFAULT_BOUNDS[name]
         genes.append(gene(name, low, high, duration_s))
     if not genes:
-        raise InputError("--profile-genes names no gene")
+        raise InputError("`profile_genes` names no gene")
     names = [g.name for g in genes]
     if len(set(names)) != len(names):
         raise InputError(f"a profile gene is named twice: {', '.join(n[len(PREFIX):] for n in names)}")
@@ -89,10 +89,10 @@ def check(genes: tuple[Gene, ...], profile: SpinProfile, case_rpms: tuple[float,
                          "drop one of them")
     if "plateau_s" in bounds and "plateau_rpm" not in bounds and profile.plateau_rpm is None:
         raise InputError("profile gene plateau_s needs a plateau speed: add plateau_rpm to the genes or give "
-                         "--plateau-rpm")
+                         "`plateau_rpm`")
     if "plateau_rpm" in bounds and "plateau_s" not in bounds and not profile.plateau_s > 0:
         raise InputError("profile gene plateau_rpm has no effect without a plateau duration: add plateau_s to the "
-                         "genes or give --plateau-s")
+                         "genes or give `plateau_s`")
     plateau_high = bounds.get("plateau_rpm", (None, profile.plateau_rpm))[1]
     if plateau_high is not None:
         top_low = min((bounds.get("rpm", (profile.rpm,))[0], *case_rpms))
@@ -111,7 +111,7 @@ def check_windows(windows: Windows) -> None:
     if windows.transient[0] > 0 or windows.transient[1] < windows.steady[0]:
         raise InputError(f"profile genes need the transient window to cover the whole spin-up, from 0 s to the "
                          f"steady window's start ({windows.steady[0]:g} s), so no proposed profile can move its "
-                         f"resonance passage out of the measures; give --transient 0:{windows.steady[0]:g}")
+                         f"resonance passage out of the measures; give `transient=(0, {windows.steady[0]:g})`")
 
 
 def extend(space: DesignSpace, genes: tuple[Gene, ...], profile: SpinProfile) -> DesignSpace:

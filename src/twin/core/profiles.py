@@ -13,13 +13,16 @@ from twin.core.errors import InputError
 from twin.core.units import RPM  # rad/s per rpm, here for the profiles' users
 
 KINDS = ("ramp", "updown", "table")
+# How long a run lasts when no duration is given: the paper's 12 s ramp; an up-hold-down run (the
+# rig's run-up and stop) 20 s, its stop at 0.6 of that.
+DEFAULT_DURATION_S = {"ramp": 12.0, "updown": 20.0}
 
 
 @dataclasses.dataclass(frozen=True)
 class SpinProfile:
     """Drum speed command.
 
-    ramp:   omega = N (1 - exp(-t/tau))  (PAPER.md eq. 3; N = rpm, tau = tau_s)
+    ramp:   omega = N (1 - exp(-t/tau))  (the paper's eq. 3; N = rpm, tau = tau_s)
     updown: the ramp up to down_at_s, then exp decay with tau_down_s (the rig's run-up and stop)
     table:  piecewise-linear rpm(t) through (times_s, rpms); constant after the last point
 
@@ -169,6 +172,18 @@ class SpinProfile:
 
     def replace(self, **changes) -> "SpinProfile":
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def of_kind(cls, kind: str, rpm: float | None = None, tau_s: float | None = None,
+                duration_s: float | None = None, **given) -> "SpinProfile":
+        """A ramp or updown profile; what is None takes the default (rpm, tau_s, and the kind's
+        DEFAULT_DURATION_S). given: the other fields (down_at_s, plateau_rpm, plateau_s; None: default)."""
+        if kind not in DEFAULT_DURATION_S:
+            raise InputError(f"of_kind makes a {' or '.join(DEFAULT_DURATION_S)} profile, not {kind!r} "
+                             f"(a table profile comes from its points: SpinProfile.from_csv)")
+        fields = {k: v for k, v in dict(rpm=rpm, tau_s=tau_s, duration_s=duration_s, **given).items()
+                  if v is not None}
+        return cls(kind=kind, **({"duration_s": DEFAULT_DURATION_S[kind]} | fields))
 
     @classmethod
     def from_csv(cls, path: str | Path, duration_s: float | None = None) -> "SpinProfile":

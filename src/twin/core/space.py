@@ -90,7 +90,7 @@ class DesignSpace:
         from scipy.stats import qmc
 
         if n < 1:
-            raise InputError(f"--lhs needs N >= 1, got {n}")
+            raise InputError(f"a Latin hypercube needs N >= 1 samples, got {n}")
         u = qmc.LatinHypercube(d=len(self.genes), seed=seed).random(n)
         lo = np.array([g.low for g in self.genes])
         hi = np.array([g.high for g in self.genes])
@@ -107,8 +107,8 @@ def _paper_base(base: Design | None, what: str) -> Design:
 
     base = base or PRESETS["paper"]
     if base.names != PAPER_VARIABLES:
-        raise InputError(f"--space {what} is the paper's genotype over {' '.join(PAPER_VARIABLES)}; this model's "
-                         f"variables are {' '.join(base.names)} (use --space model or a TOML file)")
+        raise InputError(f"`space` {what} is the paper's genotype over {' '.join(PAPER_VARIABLES)}; this model's "
+                         f"variables are {' '.join(base.names)} (use `space='model'` or a TOML file)")
     return base
 
 
@@ -178,5 +178,5 @@ def resolve(name_or_path: str, base: Design | None = None) -> DesignSpace:
     if name_or_path == "continuous":
         return continuous(base)
     if not Path(name_or_path).exists():
-        raise InputError(f"--space {name_or_path!r} is neither paper, continuous nor an existing TOML file")
+        raise InputError(f"`space` {name_or_path!r} is neither paper, continuous nor an existing TOML file")
     return from_toml(name_or_path, base)

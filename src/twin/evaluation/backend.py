@@ -184,7 +184,7 @@ def scheduler_address(text: str) -> str:
         try:
             address = json.loads(p.read_text())["address"]
         except (OSError, ValueError, KeyError, TypeError) as e:
-            raise InputError(f"--scheduler {text!r}: not a readable Dask scheduler file ({_one_line(e)})") from None
+            raise InputError(f"`scheduler` {text!r}: not a readable Dask scheduler file ({_one_line(e)})") from None
         return str(address)
     return text
 
@@ -208,9 +208,9 @@ class DaskBackend(Backend):
         if (scheduler is None) == (workers is None):
             raise InputError("the dask backend needs exactly one of a scheduler address or a number of workers")
         if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-            raise InputError(f"--workers must be an integer >= 1, got {workers!r}")
+            raise InputError(f"`workers` must be an integer >= 1, got {workers!r}")
         if chunk is not None and chunk < 1:
-            raise InputError(f"--chunk must be >= 1, got {chunk!r}")
+            raise InputError(f"`chunk` must be >= 1, got {chunk!r}")
         if threads_per_task is not None and threads_per_task < 1:
             raise InputError(f"threads per task must be >= 1, got {threads_per_task!r}")
         from dask.distributed import Client, LocalCluster

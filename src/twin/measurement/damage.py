@@ -50,10 +50,10 @@ def _units_check(acc: np.ndarray, units: str, where: str) -> str:
     seen = f"|mean a| = {g:.4g} m/s^2 = {g / STANDARD_G:.3f} g"
     if units == "m/s2" and abs(read - 1.0) <= GRAVITY_BAND:
         raise InputError(f"{where} looks like it is in g, not m/s^2: gravity reads {read:.3f} (|mean a| over the "
-                         f"record; 9.81 in m/s^2); pass --units g")
+                         f"record; 9.81 in m/s^2); pass `units='g'`")
     if units == "g" and abs(read / STANDARD_G - 1.0) <= GRAVITY_BAND:
         raise InputError(f"{where} looks like it is in m/s^2, not g: gravity reads {read:.3f} (|mean a| over the "
-                         f"record; 1.00 in g); leave out --units g (the default is m/s2)")
+                         f"record; 1.00 in g); leave out `units='g'` (the default is m/s2)")
     if abs(g / STANDARD_G - 1.0) <= GRAVITY_BAND:
         return f"gravity seen ({seen}): units {units} consistent"
     if g < GRAVITY_BAND * STANDARD_G:
@@ -96,7 +96,7 @@ def _clipping(t: np.ndarray, x: np.ndarray, keep: np.ndarray, range_g: float | N
         if out.size:
             i = int(out[np.argmax(np.abs(x[out]))])
             raise InputError(f"{where}: {name} reaches {_levels(x[i])} at t = {t[i]:.6g} s, beyond the sensor's "
-                             f"+-{range_g:g} g full scale (--range): check --range and --units")
+                             f"+-{range_g:g} g full scale (`range_g`): check `range_g` and `units`")
         for sign in (1, -1):
             at = np.flatnonzero(keep & (sign * x >= full - tol_r))
             if at.size:
@@ -135,7 +135,7 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
     Raises InputError with one line naming the problem and what to do.
     """
     if range_g is not None and not (math.isfinite(range_g) and range_g > 0):
-        raise InputError(f"--range must be > 0 g, got {range_g!r}")
+        raise InputError(f"`range_g` must be > 0 g, got {range_g!r}")
     checks = {"units": _units_check(acc, units, where)}
     if t.size < 5:
         return acc, {**checks, "clipping": "not checked (too few samples)", "spikes": "not checked"}
@@ -159,7 +159,7 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
             raise InputError(f"{where}: {name} has outliers from t = {t[a]:.6g} to {t[b]:.6g} s that are not "
                              f"single samples nor a step (a burst departing by {spikes[j].burst_peaks[0]:.4g} m/s^2, "
                              f"more than the {allowed[j]:.4g} m/s^2 a short pulse on {name} may; "
-                             f"{len(spikes[j].bursts)} such stretch(es)); --despike mends only isolated spikes: "
+                             f"{len(spikes[j].bursts)} such stretch(es)); `despike=True` mends only isolated spikes: "
                              f"repair or cut the record")
     steps = sorted((int(i), COLUMNS[j]) for j, sp in enumerate(spikes) for i in sp.steps)
     if steps:
@@ -184,11 +184,11 @@ def inspect_samples(t: np.ndarray, acc: np.ndarray, units: str = "m/s2", range_g
     what = (f"{n} single-sample spike(s) ({per}); the first on {COLUMNS[j]} at t = {t[i]:.6g} s: "
             f"{_levels(spikes[j].value[k])} where its neighbours give {_levels(spikes[j].predicted[k])}")
     if not despike:
-        raise InputError(f"{where} has {what}; pass --despike to replace isolated spikes by their neighbours' "
+        raise InputError(f"{where} has {what}; pass `despike=True` to replace isolated spikes by their neighbours' "
                          f"cubic prediction, or repair the record")
     if n > MAX_SPIKE_FRACTION * t.size:
         raise InputError(f"{where} has {what}: more than {100 * MAX_SPIKE_FRACTION:g} % of its samples, too many "
-                         f"to be glitches; --despike refuses: repair the record")
+                         f"to be glitches; `despike=True` refuses: repair the record")
     acc = acc.copy()
     mended = []
     for j, sp in enumerate(spikes):

@@ -92,13 +92,13 @@ def _check_rate(record: Record, chain: signals.DisplacementChain) -> None:
         signals.double_pass_cutoff(chain.lowpass_hz, fs, chain.lowpass_order, "lowpass")
     except ValueError:
         raise InputError(f"sample rate {fs:g} Hz is too low for the {chain.lowpass_hz:g} Hz low-pass (Nyquist: "
-                         f"fs must exceed {2 * chain.lowpass_hz:g} Hz; lower --lowpass or record faster)") from None
+                         f"fs must exceed {2 * chain.lowpass_hz:g} Hz; lower `lowpass_hz` or record faster)") from None
     try:
         signals.double_pass_cutoff(chain.highpass_hz, fs, chain.highpass_order, "highpass")
     except ValueError as e:
         raise InputError(f"high-pass: {e}") from None
     if not chain.highpass_hz < chain.lowpass_hz:
-        raise InputError(f"--highpass ({chain.highpass_hz:g} Hz) must be below --lowpass ({chain.lowpass_hz:g} Hz)")
+        raise InputError(f"`highpass_hz` ({chain.highpass_hz:g} Hz) must be below `lowpass_hz` ({chain.lowpass_hz:g} Hz)")
     need = chain.min_samples(fs)
     if record.t.size < need:
         raise InputError(f"record is too short: {record.t.size} samples ({record.duration_s:.3g} s); the "
@@ -118,7 +118,7 @@ def _check_steady_length(st: tuple[float, float], samples: int, rpm_steady: floa
     if auto:
         raise InputError(f"no steady spin found: the speed stays within {100 * STEADY_TOLERANCE:g} % of its maximum "
                          f"for only {length:.3g} s ({samples} samples), and a steady window needs {rule}; "
-                         f"give --steady A:B")
+                         f"give `steady=(A, B)`")
     raise InputError(f"steady window {st[0]:g}:{st[1]:g} s is too short: {length:.3g} s ({samples} samples), where "
                      f"a steady amplitude needs {rule}")
 
@@ -134,7 +134,7 @@ def _attenuation_message(chain: signals.DisplacementChain, f_hz: float, fs: floa
             except ValueError:
                 break
             if ok:
-                return (f"{head}: the spin is too close to the {chain.lowpass_hz:g} Hz low-pass; raise --lowpass to "
+                return (f"{head}: the spin is too close to the {chain.lowpass_hz:g} Hz low-pass; raise `lowpass_hz` to "
                         f"at least {lp} Hz")
         return (f"{head}: no low-pass below the Nyquist frequency {fs / 2:g} Hz passes it, and the trapezoidal "
                 f"integration loses {100 * (1 - signals.trapezoid_gain(f_hz, fs) ** 2):.1f} % at this sample rate; "
@@ -142,7 +142,7 @@ def _attenuation_message(chain: signals.DisplacementChain, f_hz: float, fs: floa
     hp = math.floor(10 * chain.highpass_hz) / 10
     while hp > 0.1 and dataclasses.replace(chain, highpass_hz=hp).gain(f_hz, fs)[0] < MIN_CHAIN_GAIN:
         hp = round(hp - 0.1, 1)
-    return (f"{head}: the spin is too close to the {chain.highpass_hz:g} Hz high-pass; lower --highpass to at most "
+    return (f"{head}: the spin is too close to the {chain.highpass_hz:g} Hz high-pass; lower `highpass_hz` to at most "
             f"{hp:g} Hz (a lower cut-off lets more drift through)")
 
 
@@ -236,7 +236,7 @@ def estimate(record: Record, transient: tuple[float, float] | None = None,
     if transient is None:
         tr = (usable[0], st[0])
         if np.count_nonzero((t >= tr[0]) & (t < tr[1])) < 3:
-            raise InputError("no transient before the steady window; give --transient A:B")
+            raise InputError("no transient before the steady window; give `transient=(A, B)`")
     else:
         tr = _window("transient", transient, t, usable, chain.settle_s)
     metrics = signals.table2_measures(t, x, z, tr, st)

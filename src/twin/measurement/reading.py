@@ -42,7 +42,7 @@ def _uniform(t: np.ndarray, where: str, resample: bool) -> tuple[np.ndarray | No
     text = (f"uneven time stamps (steps {1e3 * dt.min():.4g} to {1e3 * dt.max():.4g} ms, median "
             f"{1e3 * step:.4g} ms, more than {100 * UNEVEN_TOLERANCE:g} % apart)")
     if not resample:
-        raise InputError(f"{where}: {text}; refused: pass --resample to interpolate onto a uniform "
+        raise InputError(f"{where}: {text}; refused: pass `resample=True` to interpolate onto a uniform "
                          f"{1 / step:.6g} Hz grid, or give a uniformly sampled record")
     i = int(np.argmax(dt))
     if dt[i] > MAX_RESAMPLE_GAP * step:
@@ -67,7 +67,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
     if units not in UNITS:
         raise InputError(f"unknown units {units!r}; expected one of {', '.join(UNITS)}")
     if fs_hz is not None and not (math.isfinite(fs_hz) and fs_hz > 0):
-        raise InputError(f"--fs must be > 0 Hz, got {fs_hz!r}")
+        raise InputError(f"`fs_hz` must be > 0 Hz, got {fs_hz!r}")
     if not p.exists():
         raise InputError(f"{where} not found")
     if p.is_dir():
@@ -83,7 +83,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
                          f"(expected a header t,ax,ay,az)")
     has_t = "t" in header
     if not has_t and fs_hz is None:
-        raise InputError(f"{where} has no t column; give the sample rate with --fs")
+        raise InputError(f"{where} has no t column; give the sample rate with `fs_hz`")
     names = (["t"] if has_t else []) + list(COLUMNS)
     cols = [header.index(c) for c in names]
     data = np.empty((len(rows), len(names)))
@@ -108,7 +108,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
         grid, note = _uniform(t, where, resample)
         fs_t = (t.size - 1) / float(t[-1] - t[0])  # the mean step: exact for rounded time stamps
         if fs_hz is not None and abs(fs_t - fs_hz) > UNEVEN_TOLERANCE * fs_hz:
-            raise InputError(f"{where}: --fs {fs_hz:g} Hz disagrees with the time stamps ({fs_t:.6g} Hz)")
+            raise InputError(f"{where}: `fs_hz={fs_hz:g}` Hz disagrees with the time stamps ({fs_t:.6g} Hz)")
         acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
         if grid is not None:
             acc = interpolate.CubicSpline(t, acc, axis=0)(grid)

@@ -1,4 +1,5 @@
-"""Accelerometer signal processing of the paper's measurement chain (PAPER.md section 5).
+"""Accelerometer signal processing of the paper's measurement chain
+(docs/paper.md#the-measurement-chain).
 
 Pure functions of arrays with an explicit sample rate ``fs`` (Hz), in the style of scipy.signal:
 

@@ -258,7 +258,7 @@ class TwinModel:
         if loose:
             raise InputError(f"variable(s) {', '.join(loose)} of {self.where} have no range: declare "
                              f"<numeric name=\"twin:levels:{loose[0]}\" .../> or twin:bounds:{loose[0]}, or give "
-                             "--space FILE.toml")
+                             "`space='FILE.toml'`")
         return DesignSpace(tuple(genes), self.design, f"model:{self.name}")
 
     def _read_machine(self, spec: mujoco.MjSpec, model: mujoco.MjModel) -> Machine:

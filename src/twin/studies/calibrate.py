@@ -1,8 +1,9 @@
-"""Calibration: fit the machine parameters the paper does not give to a Table-2 column (PAPER.md 2).
+"""Calibration: fit the machine parameters the paper does not give to a column of
+the paper's Table 2 (docs/paper.md#the-original-design-and-table-2).
 
 Fitted: group mass m, unbalance mass m_u at the machine's fixed radius r (only the moment m_u r
 and m enter the planar tub dynamics, so fixing r loses nothing; r stays a physical drum radius),
-the initial unbalance angle beta0 and, on request, the ramp time constant tau of PAPER.md eq. 3.
+the initial unbalance angle beta0 and, on request, the ramp time constant tau of the paper's eq. 3.
 Residuals are relative, (twin - target) / |target|, so "within 10 %" is their natural scale.
 
 scipy.optimize.least_squares runs once per start, all starts in lockstep (one thread each): every
@@ -31,7 +32,7 @@ from twin.model.twin_model import TwinModel
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
-# PAPER.md section 2, Table 2, in the twin's signed convention (the paper lists minima as
+# The paper's Table 2 (docs/paper.md), in the twin's signed convention (the paper lists minima as
 # magnitudes "below 0"; the twin's *_min_mm are negative).
 TABLE2 = {
     "rig": {"x_tr_max_mm": 8.9, "x_tr_min_mm": -9.0, "z_tr_max_mm": 7.3, "z_tr_min_mm": -7.5,
@@ -107,7 +108,7 @@ def load_target(name_or_path: str | Path) -> Target:
         return Target(dict(TABLE2[name]), f"the paper's Table 2 ({name})")
     p = Path(name)
     if not p.is_file():
-        raise InputError(f"--target {name!r} is neither {' nor '.join(TABLE2)} nor an existing JSON file")
+        raise InputError(f"`target` {name!r} is neither {' nor '.join(TABLE2)} nor an existing JSON file")
     try:
         data = json.loads(p.read_text())
     except OSError as e:
@@ -334,13 +335,13 @@ def design_bounds(twin: TwinModel, name: str) -> tuple[float, float]:
     try:
         v = twin.contract.variable(name)
     except KeyError:
-        raise InputError(f"--fit-design {name!r} is not a variable of this model "
+        raise InputError(f"`fit_design` {name!r} is not a variable of this model "
                          f"({', '.join(twin.variable_names) or 'none'})") from None
     if v.bounds is not None:
         return v.bounds
     if v.levels is not None:
         return v.levels[0], v.levels[-1]
-    raise InputError(f"--fit-design {name}: the variable declares no twin:bounds or twin:levels to fit within")
+    raise InputError(f"`fit_design` {name}: the variable declares no twin:bounds or twin:levels to fit within")
 
 
 def calibrate(twin: TwinModel, target: Target, design: Design | None = None, machine: Machine | None = None,
@@ -353,7 +354,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     fit_design: design variables of the model fitted as well (within their declared bounds, from
     the design's value), e.g. a friction damper's friction.
 
-    design defaults to the paper's original (PAPER.md section 2); machine is the base whose other
+    design defaults to the paper's original design; machine is the base whose other
     fields (radius, friction, cabinet mass = machine_mass - group_mass) are kept; profile gives the
     drive (tau is its start value when fit_tau). starts is a count (picked from a batched scan: scan_points, pick_starts) or a list
     of dicts of start values. progress(n) is called after each round with the simulations run.
@@ -365,7 +366,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     windows.check(profile)
     options = options or SimOptions()
     if fit_tau and profile.kind == "table":
-        raise InputError("--fit-tau needs a ramp or updown profile (a table profile has no tau)")
+        raise InputError("`fit_tau=True` needs a ramp or updown profile (a table profile has no tau)")
     fit_design = tuple(dict.fromkeys(fit_design))
     bounds = dict(BOUNDS)
     scales = dict(SCALES)
@@ -374,11 +375,11 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
         bounds[v] = (lo_v, hi_v)
         scales[v] = (hi_v - lo_v) / 10
         if not lo_v <= design[v] <= hi_v:
-            raise InputError(f"--fit-design {v}: the design's {v} = {design[v]:g} lies outside its bounds "
+            raise InputError(f"`fit_design` {v}: the design's {v} = {design[v]:g} lies outside its bounds "
                              f"{lo_v:g} .. {hi_v:g}")
     names = [p for p in PARAMS if p != "tau_s" or fit_tau] + list(fit_design)
     if isinstance(starts, int) and starts < 1:
-        raise InputError(f"--starts must be >= 1, got {starts}")
+        raise InputError(f"`starts` must be >= 1, got {starts}")
     lo = np.array([bounds[n][0] for n in names])
     hi = np.array([bounds[n][1] for n in names])
     x0s = [dict(s) for s in starts] if not isinstance(starts, int) else []

@@ -108,7 +108,7 @@ def _matrices(twin: TwinModel, model: mujoco.MjModel, step: float = FD_STEP_M):
     mujoco.mj_resetData(model, data)
     data.qpos[:] = rest
     mujoco.mj_forward(model, data)
-    mujoco.mj_fullM(model, data, full)  # mujoco 4 signature (API_NOTES 1.2)
+    mujoco.mj_fullM(model, data, full)  # mujoco 4 signature: mj_fullM(model, data, dst)
     mass = full[np.ix_(dofs, dofs)]
     n = len(dofs)
     stiffness, damping = np.zeros((n, n)), np.zeros((n, n))

@@ -1,5 +1,5 @@
 """One-at-a-time sensitivity of f1, f2, f3 and the stepping margin to each design variable
-(PAPER.md section 4, Appendix B, Fig. 15), and normalised local sensitivities (elasticities).
+(the paper's Appendix B, Fig. 15: docs/paper.md#the-sensitivity-study), and normalised local sensitivities (elasticities).
 
 The whole study is one batched evaluation: the design itself, every variable at +-each step, and
 the +-h central-difference points of the elasticities.
@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable, Sequence
 
 
-from twin.core.design import Design
+from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError
 from twin.evaluation.local import evaluate
 from twin.core.machine import Machine
@@ -23,7 +23,14 @@ from twin.sim.simulation import SimOptions
 
 DEFAULT_STEPS = (5.0, 10.0, 20.0, 30.0, 40.0, 50.0)  # % (the paper's), each used with both signs
 OUTPUTS = ("f1", "f2", "f3", "stepping_margin_N")
+DEFAULT_DESIGN = "paper-f3"  # the preset the paper's study runs around: its chosen optimum
 ELASTICITY_STEP = 0.01  # relative central-difference step (the metrics are smooth well below it)
+
+
+def default_design(variable_names: Sequence[str]) -> str | None:
+    """The design preset a study runs around when none is given: the paper's f3 optimum on a model
+    with the paper's variables, else None (the model's own design)."""
+    return DEFAULT_DESIGN if tuple(variable_names) == PAPER_VARIABLES else None
 
 
 def parse_steps(text: str) -> tuple[float, ...]:
@@ -34,7 +41,7 @@ def parse_steps(text: str) -> tuple[float, ...]:
         try:
             v = float(item)
         except ValueError:
-            raise InputError(f"--steps must be comma-separated numbers (percent), got {item!r}") from None
+            raise InputError(f"`steps` must be comma-separated numbers (percent), got {item!r}") from None
         out.append(v)
     return check_steps(out)
 
@@ -42,7 +49,7 @@ def parse_steps(text: str) -> tuple[float, ...]:
 def check_steps(steps: Sequence[float]) -> tuple[float, ...]:
     """Steps are magnitudes in percent, 0 < s < 100: -100 % would make k, c, zs or zd zero."""
     if not len(steps):
-        raise InputError("--steps needs at least one step")
+        raise InputError("`steps` needs at least one step")
     for s in steps:
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s):
             raise InputError(f"step {s!r} is not a finite number")
@@ -105,7 +112,7 @@ def study_designs(design: Design, steps: Sequence[float], variables: Sequence[st
     zero = [v for v in variables if design[v] == 0]
     if zero:
         raise InputError(f"design variable(s) {', '.join(zero)} are 0 in this design: a change in % of them is "
-                         "none; leave them out with --variables")
+                         "none; leave them out of `variables`")
     oat, pairs = [], []
     signed = sorted([-s for s in steps] + list(steps))
     for v in variables:

@@ -4,5 +4,5 @@ from twin.studies.optimize.checkpoint import CHECKPOINT_VERSION, load_checkpoint
 from twin.studies.optimize.results import GAResult, Generation, Interrupted, pareto_mask
 from twin.studies.optimize.run import optimize
 from twin.studies.optimize.settings import (CROSSOVERS, DE_KNOBS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA,
-    DEFAULT_STOP, FITNESS, FLAGS, GA_KNOBS, GASettings, METHODS, MODES, MUTATIONS, OBJECTIVES, PAPER_GA,
+    DEFAULT_STOP, FITNESS, GA_KNOBS, GASettings, METHODS, MODES, MUTATIONS, OBJECTIVES, PAPER_GA,
     PAPER_STOP, SELECTIONS)

@@ -9,7 +9,7 @@ import cloudpickle
 from twin.core.errors import InputError
 
 
-CHECKPOINT_VERSION = 2  # 2: issue 13 (modes, DE); a version-1 checkpoint holds settings without them
+CHECKPOINT_VERSION = 2  # 2: with modes and DE; a version-1 checkpoint holds settings without them
 
 
 def load_checkpoint(path: str | Path) -> dict:

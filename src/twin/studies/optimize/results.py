@@ -77,6 +77,32 @@ class GAResult:
             out["pareto"] = self.pareto
         return out
 
+    def limiting_case(self) -> str | None:
+        """With a load set, the case that limits the best design (the first it dies in, else the one
+        of lowest fitness); None for a run scored on one machine."""
+        from twin.evaluation.loads import LoadResult
+
+        m = self.best_metrics
+        return m.worst_case(self.settings.fitness) if isinstance(m, LoadResult) else None
+
+    def best_run_metrics(self) -> Metrics:
+        """The Metrics of the run best_run gives: with a load set, its limiting case's."""
+        case = self.limiting_case()
+        return self.best_metrics if case is None else self.best_metrics.case(case)
+
+    def best_run(self, loads=None) -> tuple[Design, Machine, SpinProfile]:
+        """(the model's design, the machine, the profile) that run the best design again: profile
+        genes go back into the profile; given the load set it was scored on, the machine and profile
+        of its limiting case."""
+        from twin.core import profile_space
+
+        design, profile = profile_space.split(self.best_design, self.profile)
+        machine, case = self.machine, self.limiting_case()
+        if loads is not None and case is not None:
+            c = loads.cases[loads.names.index(case)]
+            machine, profile = c.machine_for(machine), c.profile_for(profile)
+        return design, machine, profile
+
 
 class Interrupted(Exception):
     """Raised out of the GA loop on Ctrl-C or SIGTERM; carries the partial result."""

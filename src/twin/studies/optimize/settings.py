@@ -20,7 +20,7 @@ CROSSOVERS = ("single_point", "two_points", "uniform", "scattered")
 MUTATIONS = ("random", "swap", "inversion", "scramble")
 DE_STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "rand2exp", "best2bin", "best2exp",
                  "currenttobest1bin", "currenttobest1exp", "randtobest1bin", "randtobest1exp")
-# The paper's GA (PAPER.md section 3) where it speaks, a classic simple GA where it is silent.
+# The paper's GA (docs/paper.md#the-genetic-algorithm-and-the-gene-levels) where it speaks, a classic simple GA where it is silent.
 PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability=0.85, mutation="random",
                 mutation_probability=0.05, elitism=0)
 PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
@@ -31,12 +31,6 @@ DEFAULT_STOP = dict(patience=30)
 DEFAULT_DE = dict(de_strategy="best1bin", de_mutation=(0.5, 1.0), de_recombination=0.7)
 GA_KNOBS = tuple(PAPER_GA)
 DE_KNOBS = tuple(DEFAULT_DE)
-FLAGS = {"patience": "--patience", "stall_tolerance": "--stall-tolerance", "stall_generations": "--stall-generations",
-         "de_strategy": "--de-strategy", "de_mutation": "--de-mutation", "de_recombination": "--de-recombination"}
-
-
-def _flag(name: str) -> str:
-    return FLAGS.get(name, "--" + name.replace("_", "-"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,23 +76,24 @@ class GASettings:
         if self.objectives:
             bad = [o for o in self.objectives if o not in OBJECTIVES]
             if bad or len(self.objectives) < 2:
-                raise InputError(f"--objectives needs two or more of {', '.join(OBJECTIVES)}, got "
+                raise InputError(f"`objectives` needs two or more of {', '.join(OBJECTIVES)}, got "
                                  f"{','.join(self.objectives)}")
             if self.method != "ga":
-                raise InputError("--objectives (NSGA-II) is a GA run; --method de optimises one fitness")
+                raise InputError("`objectives` (NSGA-II) is a GA run; `method='de'` optimises one fitness")
         elif self.fitness not in FITNESS:
             raise InputError(f"unknown fitness {self.fitness!r}; expected one of {', '.join(FITNESS)}")
         if self.method == "de" and self.mode == "paper":
-            raise InputError("--mode paper is the paper's GA; it does not apply to --method de")
+            raise InputError("`mode='paper'` is the paper's GA; it does not apply to `method='de'`")
         self._fill()
         if self.population < (5 if self.method == "de" else 2):
-            raise InputError(f"--population must be >= {5 if self.method == 'de' else 2}"
-                             f"{' for --method de' if self.method == 'de' else ''}, got {self.population}")
+            raise InputError(f"`population` must be >= {5 if self.method == 'de' else 2}"
+                             f"{' for `method=' + repr(self.method) + '`' if self.method == 'de' else ''}, "
+                             f"got {self.population}")
         if self.generations < 1:
-            raise InputError(f"--generations must be >= 1, got {self.generations}")
+            raise InputError(f"`generations` must be >= 1, got {self.generations}")
         self._check_ga() if self.method == "ga" else self._check_de()
         if self.patience is not None and self.patience < 0:
-            raise InputError(f"--patience must be >= 0, got {self.patience}")
+            raise InputError(f"`patience` must be >= 0, got {self.patience}")
         if self.stall_tolerance is not None and (not self.stall_tolerance >= 0 or self.stall_generations < 1):
             raise InputError("stall tolerance must be >= 0 and stall generations >= 1")
 
@@ -114,9 +109,9 @@ class GASettings:
         given = [k for k in (*GA_KNOBS, *DE_KNOBS, *PAPER_STOP, *DEFAULT_STOP)
                  if k not in preset and getattr(self, k) is not None]
         if given:
-            what = f"--method {self.method}" + (f" --mode {self.mode}" if self.method == "ga" else "")
-            what += " with --objectives (NSGA-II)" if self.objectives else ""
-            raise InputError(f"{', '.join(_flag(k) for k in given)} does not apply to {what}")
+            what = f"`method={self.method!r}`" + (f" `mode={self.mode!r}`" if self.method == "ga" else "")
+            what += " with `objectives` (NSGA-II)" if self.objectives else ""
+            raise InputError(f"{', '.join(f'`{k}`' for k in given)} does not apply to {what}")
         for k, v in preset.items():
             if getattr(self, k) is None:
                 object.__setattr__(self, k, v)
@@ -132,7 +127,7 @@ class GASettings:
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if not 0 <= self.elitism < self.population:
-            raise InputError(f"--elitism must be in [0, population), got {self.elitism}")
+            raise InputError(f"`elitism` must be in [0, population), got {self.elitism}")
 
     def _check_de(self) -> None:
         if self.de_strategy not in DE_STRATEGIES:
@@ -140,10 +135,10 @@ class GASettings:
         f = self.de_mutation
         f = tuple(float(v) for v in f) if isinstance(f, (tuple, list)) else (float(f),)
         if len(f) not in (1, 2) or not all(0 <= v <= 2 for v in f) or (len(f) == 2 and f[0] > f[1]):
-            raise InputError(f"--de-mutation must be F or LOW:HIGH with 0 <= LOW <= HIGH <= 2, got {self.de_mutation}")
+            raise InputError(f"`de_mutation` must be F or LOW:HIGH with 0 <= LOW <= HIGH <= 2, got {self.de_mutation}")
         object.__setattr__(self, "de_mutation", f if len(f) == 2 else f[0])
         if not 0 <= self.de_recombination <= 1:
-            raise InputError(f"--de-recombination must be in [0, 1], got {self.de_recombination}")
+            raise InputError(f"`de_recombination` must be in [0, 1], got {self.de_recombination}")
 
     @property
     def multi_objective(self) -> bool:

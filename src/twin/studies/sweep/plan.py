@@ -139,7 +139,7 @@ def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] 
     loose = [n for n, lv in zip(names, levels) if lv is None]
     if loose:
         raise InputError(f"a grid needs levels for every variable; {', '.join(loose)} only has low/high "
-                         f"(add n = N levels, or sample it with --lhs N)")
+                         f"(add n = N levels, or sample it with `lhs=N`)")
     _check_values(space, machine_axes, base_machine or Machine())
     mesh = np.meshgrid(*[np.asarray(lv, float) for lv in levels], indexing="ij")
     values = np.stack([m.reshape(-1) for m in mesh], axis=1)
@@ -167,9 +167,9 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
 
     space = space or space_mod.continuous()
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"--lhs needs N >= 1, got {n!r}")
+        raise InputError(f"a Latin hypercube needs N >= 1 samples, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InputError(f"--seed must be an integer >= 0, got {seed!r}")
+        raise InputError(f"`seed` must be an integer >= 0, got {seed!r}")
     _check_values(space, machine_axes, base_machine or Machine())
     axes = list(space.genes) + list(machine_axes)
     u = qmc.LatinHypercube(d=len(axes), seed=seed).random(n)  # seed=, as space.DesignSpace.lhs

@@ -180,7 +180,7 @@ def top(columns: dict[str, np.ndarray], fitness: str, n: int) -> np.ndarray:
     if fitness not in FITNESS:
         raise InputError(f"unknown fitness {fitness!r}; expected one of {', '.join(FITNESS)}")
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"--top needs N >= 1, got {n!r}")
+        raise InputError(f"the number of rows must be >= 1, got {n!r}")
     live = np.flatnonzero(feasible(columns["status"], columns["stepping_ok"]))
     order = np.argsort(-columns[fitness][live], kind="stable")  # ties: lower index first
     return live[order[:n]]

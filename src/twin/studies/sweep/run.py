@@ -77,12 +77,12 @@ def _check_settings(files: SweepFiles, settings: dict) -> None:
     try:
         old = json.loads(files.meta.read_text())
     except (OSError, ValueError) as e:
-        raise InputError(f"cannot read {str(files.meta)!r} ({e}); use --overwrite to start the sweep again") from None
+        raise InputError(f"cannot read {str(files.meta)!r} ({e}); pass `overwrite=True` to start the sweep again") from None
     differ = [k for k in _CHECKED if old.get(k) != json.loads(json.dumps(settings.get(k)))]
     if differ:
         what = ", ".join(k.replace("_sha256", "") for k in differ)
-        raise InputError(f"{str(files.out)!r} holds a sweep with a different {what}; use another --out, "
-                         f"or --overwrite to replace it")
+        raise InputError(f"{str(files.out)!r} holds a sweep with a different {what}; use another `out`, "
+                         f"or `overwrite=True` to replace it")
 
 
 def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict[str, np.ndarray] | None, np.ndarray]:
@@ -96,7 +96,7 @@ def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict
         return None, np.zeros(0, np.int64)
     cols = read_results(source)
     if list(cols) != list(want):
-        raise InputError(f"{str(source)!r} has columns {list(cols)}, not those of this sweep; use --overwrite")
+        raise InputError(f"{str(source)!r} has columns {list(cols)}, not those of this sweep; use `overwrite=True`")
     idx = cols["index"]
     pos = np.searchsorted(plan.index, idx)
     ok = (pos < len(plan)) & (plan.index[np.minimum(pos, len(plan) - 1)] == idx) if len(plan) else pos < 0
@@ -106,10 +106,11 @@ def _done_rows(files: SweepFiles, plan: Plan, want: Sequence[str]) -> tuple[dict
         raise InputError(f"{str(source)!r} holds a row index twice; it was not written by one twin sweep")
     stored = np.column_stack([cols[f] for f in plan.design_names])
     if not np.array_equal(stored, plan.designs[pos]):
-        raise InputError(f"{str(source)!r} holds other designs than this sweep at the same indices; use --overwrite")
+        raise InputError(f"{str(source)!r} holds other designs than this sweep at the same indices; "
+                         f"use `overwrite=True`")
     for j, name in enumerate(plan.machine_names):
         if not np.array_equal(cols[name], plan.machine_values[pos, j]):
-            raise InputError(f"{str(source)!r} holds other {name} values than this sweep; use --overwrite")
+            raise InputError(f"{str(source)!r} holds other {name} values than this sweep; use `overwrite=True`")
     return cols, pos
 
 
@@ -193,7 +194,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
         settings["loads"] = loads.as_dict() | {"aggregate": aggregate}
     done_cols, done_pos = None, np.zeros(0, np.int64)
     if files:
-        check_writable(files.out, "--out")
+        check_writable(files.out, "`out`")
         if overwrite:
             for f in (files.journal, files.out, files.meta):
                 f.unlink(missing_ok=True)
@@ -201,7 +202,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
             _check_settings(files, settings)
         elif files.journal.exists() or files.out.exists():
             raise InputError(f"{str(files.out)!r} exists but was not started by twin sweep (no "
-                             f"{files.meta.name}); use another --out, or --overwrite to replace it")
+                             f"{files.meta.name}); use another `out`, or `overwrite=True` to replace it")
         done_cols, done_pos = _done_rows(files, plan, names)
         if not files.meta.exists():
             write_json(files.meta, settings)
