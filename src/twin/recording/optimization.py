@@ -308,7 +308,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
                        + "; ".join(notes) + f". Colour: viridis by fitness ({fit_lo:.4g} to {fit_hi:.4g}), "
                        "dead members grey.", ""]
         if best_traj is not None:
-            w = windows or Windows()
+            w = windows or Windows.for_profile(best_traj.profile)
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
             # Its scene at rest on the generation timeline too: the tab does not look broken there.
             _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),

@@ -116,7 +116,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
             compiled with the run's design and machine.
         traj: the `twin.simulation.Trajectory`.
         metrics: its `twin.metrics.Metrics` (computed from traj and windows when None).
-        windows: the transient/steady `Windows` (default `Windows()`), marked on the displacement plot.
+        windows: the transient/steady `Windows` (default: the run's, `Windows.for_profile`), marked on the displacement plot.
         spawn: open the finished file in the rerun viewer.
         units: optional design variable name -> unit for the report (default twin.design.UNITS
             for the paper's names, else none).
@@ -131,7 +131,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     a diverged run says DIVERGED), `status` (text log).
     """
     p = check_path(path, "recording")
-    windows = windows or Windows()
+    windows = windows or Windows.for_profile(traj.profile)  # the library's default windows
     metrics = metrics if metrics is not None else compute_metrics(traj, windows)
     values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
