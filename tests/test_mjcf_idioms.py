@@ -16,6 +16,7 @@ from twin import SimOptions, SpinProfile, evaluate
 from twin.core.errors import ModelError
 from twin.core.metrics import Windows
 from twin.evaluation import backend
+from twin.sim import engine
 from twin.model.twin_model import TwinModel, load_model, models_dir
 
 DATA = Path(__file__).parent / "data" / "mjcf"
@@ -88,6 +89,7 @@ def test_variant_gives_the_originals_metrics(name, original, tmp_path, monkeypat
     assert twin.variable_names == twin0.variable_names
     assert np.allclose(twin.design.as_tuple(), twin0.design.as_tuple(), rtol=1e-12, atol=1e-12)
     same(metrics(twin), own0)
+    assert engine.plan(twin).writer == "compiled"  # designs written into the compiled model, many per model
     design = twin.design.replace(**SET)
     same(metrics(twin, design), set0)
     path = tmp_path / "exported.xml"

@@ -148,6 +148,7 @@ class AnchorFrame:
     spec_axes: np.ndarray  # that frame's world rotation (columns: its axes)
     body_origin: np.ndarray  # the site's body in the world (the compiled model holds pos in its frame)
     body_axes: np.ndarray
+    frame_in_body: tuple[np.ndarray, np.ndarray] | None = None  # a <frame>'s pos and rotation (9) in its body
 
     def spec_pos_for(self, world: np.ndarray) -> np.ndarray:
         if self.spec_axes is self.body_axes:  # no <frame>: the same arithmetic as the compiled model's
@@ -155,6 +156,11 @@ class AnchorFrame:
         return np.linalg.solve(self.spec_axes, world - self.spec_origin)
 
     def body_pos_for(self, world: np.ndarray) -> np.ndarray:
+        if self.frame_in_body is not None:  # the compiler's own arithmetic on the spec's pos: bit for bit
+            pos, mat = self.frame_in_body
+            out = np.zeros(3)
+            mujoco.mju_mulMatVec3(out, mat, self.spec_pos_for(world))
+            return pos + out
         return self.body_axes.T @ (world - self.body_origin)
 
 
@@ -236,7 +242,13 @@ def _geometry(spec: mujoco.MjSpec, model: mujoco.MjModel, c: Contract, where: st
             body_origin, body_axes = data.xpos[b].copy(), data.xmat[b].reshape(3, 3).copy()
             if s in framed:
                 origin = data.site(s).xpos - axes[s] @ pos0[s]
-                anchors[s] = AnchorFrame(origin, axes[s], body_origin, body_axes)
+                site, in_body = spec.site(s), None
+                if (site.frame.frame is None and site.alt.type == mujoco.mjtOrientation.mjORIENTATION_QUAT
+                        and np.array_equal(site.quat, [1, 0, 0, 0])):  # the site's compiled quat is its frame's
+                    mat = np.zeros(9)
+                    mujoco.mju_quat2Mat(mat, model.site_quat[model.site(s).id])
+                    in_body = (np.array(site.frame.pos, float), mat)
+                anchors[s] = AnchorFrame(origin, axes[s], body_origin, body_axes, in_body)
             else:
                 anchors[s] = AnchorFrame(body_origin, body_axes, body_origin, body_axes)
     return Geometry(
