@@ -120,3 +120,19 @@ def test_the_api_and_the_cli_measure_a_run_alike(tmp_path):
     got = evaluate(twin, [twin.design], default_machine(twin), SpinProfile(duration_s=20.0))[0]
     cli = json.loads(j.read_text())["metrics"]
     assert got.x_ss_amp_mm == cli["x_ss_amp_mm"] and got.f3 == cli["f3"]
+
+
+def test_a_step_not_converged_suggests_a_step_inside_the_envelope():
+    """The setting a refusal suggests runs inside the validated envelope (no half-step repeat needed)."""
+    import re
+
+    from twin import SimOptions, SpinProfile, load_model, simulate
+
+    twin = load_model()
+    profile = SpinProfile(rpm=600, tau_s=0.6, duration_s=3.0)
+    tr = simulate(twin, profile=profile, options=SimOptions(integrator="implicitfast", timestep_s=0.0025,
+                                                            gravity=True))[0]
+    assert tr.status == "step_not_converged"
+    dt = float(re.search(r"use the rk4 integrator at a timestep <= ([0-9.e-]+) s \(validated\)", tr.message)[1])
+    ok = simulate(twin, profile=profile, options=SimOptions(integrator="rk4", timestep_s=dt, gravity=True))[0]
+    assert ok.ok and ok.step_check is None

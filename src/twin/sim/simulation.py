@@ -284,9 +284,11 @@ def check_friction_settings(twin: TwinModel, model: mujoco.MjModel, options: Sim
                          f"\"{' '.join(f'{x:g}' for x in DEFAULT_SOLIMP)}\", not {', '.join(odd)}: remove it")
 
 
-def validated_step(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel) -> float | None:
-    """The largest timestep inside the validated envelope for this run's integrator (None: none is)."""
-    name = next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
+def validated_step(model: mujoco.MjModel, profile: SpinProfile, twin: TwinModel,
+                   integrator: str | None = None) -> float | None:
+    """The largest timestep inside the validated envelope for this run with its integrator (or the one
+    named), rounded down to 1, 2 or 5 times a power of ten; None where no study covers it."""
+    name = integrator or next(n for n, v in INTEGRATORS.items() if int(v) == int(model.opt.integrator))
     if has_friction(model) or _friction_parts(twin, model) != ([], []):
         env = FRICTION_ENVELOPE.get(name)
         return env["timestep_s"] if env else None
@@ -576,9 +578,10 @@ def _check_steps(twin: TwinModel, trajs: list[Trajectory], models, profiles, opt
             if diff > STEP_TOLERANCE:
                 tr.status = "step_not_converged"
                 ok = validated_step(models[i], profiles[i], twin)
+                rk4 = validated_step(models[i], profiles[i], twin, "rk4")
                 fix = (f"a timestep <= {ok:g} s (validated)" if ok is not None and ok < dt else
                        f"one of: {friction_envelope_text()}" if has_friction(models[i]) else
-                       f"rk4 with a timestep inside its envelope")
+                       f"the rk4 integrator at a timestep <= {rk4:g} s (validated)")
                 tr.message = (f"{why}; the run and its half-step repeat differ by {100 * diff:.2g} % (more than "
                               f"{100 * STEP_TOLERANCE:g} %): use {fix}")
         tr.step_check = check
