@@ -162,10 +162,11 @@ def rest_pose(model: mujoco.MjModel, tub: int, group: list[int], unbalance: int,
         if np.abs(r).max() <= tol or (np.abs(r).max() <= floor and np.abs(r).max() > 0.5 * before):
             moved = np.zeros(model.nv)
             mujoco.mj_differentiatePos(model, moved, 1.0, model.qpos0, qpos)
-            far = int(np.argmax(np.abs(moved[dofs])))
-            if abs(moved[dofs[far]]) > MAX_SAG:
-                raise ModelError(f"the group rests {abs(moved[dofs[far]]):.3g} (m or rad) from the drawn pose along DOF "
-                                 f"{dofs[far]} (a converged equilibrium, residual {np.abs(r).max():.3g} N); twin runs "
+            far = dofs[int(np.argmax(np.abs(moved[dofs])))]
+            if abs(moved[far]) > MAX_SAG:
+                joint = model.joint(int(model.dof_jntid[far])).name or f"DOF {far}"
+                raise ModelError(f"the group rests {abs(moved[far]):.3g} (m or rad) from the drawn pose along {joint} "
+                                 f"(a converged equilibrium, residual {np.abs(r).max():.3g} N); twin runs "
                                  f"from rest poses within {MAX_SAG:g} of the drawn one: draw the model near where it "
                                  "rests, or check the springs' rest lengths and stiffness against the group's weight")
             return qpos
