@@ -19,6 +19,9 @@ the profile the paper's 900 rpm ramp (12 s), the windows the default ones, RK4 a
 --quick: GA population 8 x 3 generations (instead of 24 x 12) and three points per sweep; the
 numbers differ, the code paths are the same.
 
+--throughput: instead, designs/s of the schedule and of the feedback law (the best of three calls
+of 32 designs each, taken in turn).
+
 --convergence: instead, the scheduled damper against the independent reference (tests/reference_ode.py)
 on the cases tests/test_semiactive.py holds, at 5, 2.5, 2 and 1 ms: the largest relative error over
 the Table-2 measures and f3, and the stepping margin's error against M g fc.
@@ -40,15 +43,17 @@ from twin.core.machine import Machine
 from twin.core.metrics import compute_metrics, stepping_margin
 from twin.core.output import write_json
 from twin.core.space import DesignSpace
-from twin.evaluation.loads import evaluate_loads, load
+from twin.core.metrics import Windows
+from twin.evaluation.loads import Evaluator, evaluate_loads, load
+from twin.sim.simulation import SimOptions
 from twin.model.twin_model import TwinModel, models_dir
 from twin.studies.optimize import GASettings, optimize
 
 SIX = ("k", "c", "xs", "zs", "xd", "zd")
 LAW = ("c_hi", "on", "off")
-FULL = {"population": 24, "generations": 12, "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05),
+FULL = {"population": 24, "generations": 12, "robust_population": 16, "robust_generations": 8, "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05),
         "delays_s": (0.005, 0.01, 0.02, 0.03, 0.05)}
-QUICK = {"population": 8, "generations": 3, "taus_s": (0.005, 0.015, 0.05), "delays_s": (0.005, 0.02, 0.05)}
+QUICK = {"population": 8, "generations": 3, "robust_population": 6, "robust_generations": 2, "taus_s": (0.005, 0.015, 0.05), "delays_s": (0.005, 0.02, 0.05)}
 SEED = 0
 TABLE = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
          "span_tr_m", "span_st_m", "f3", "stepping_margin_N")
@@ -80,14 +85,21 @@ def row(metrics, traj=None) -> dict:
     return out
 
 
-def ga(twin: TwinModel, genes: tuple[str, ...], base, machine: Machine, budget: dict) -> tuple:
-    """A GA on f3 over the named genes (the others at base); (best design, its metrics, evaluations, seconds)."""
+def ga(twin: TwinModel, genes: tuple[str, ...], base, machine: Machine, budget: dict, robust: bool = False) -> tuple:
+    """A GA on f3 over the named genes (the others at base), on the nominal case or (robust) the
+    worst case of models/loads.toml; (best design, its nominal metrics, evaluations, seconds)."""
     space = twin.space()
     space = DesignSpace(tuple(g for g in space.genes if g.name in genes), base, "study")
-    settings = GASettings(fitness="f3", population=budget["population"], generations=budget["generations"], seed=SEED)
+    pop, gens = ((budget["robust_population"], budget["robust_generations"]) if robust
+                 else (budget["population"], budget["generations"]))
+    settings = GASettings(fitness="f3", population=pop, generations=gens, seed=SEED)
+    evaluator = None
+    if robust:
+        evaluator = Evaluator(twin, machine, SpinProfile(), Windows(), SimOptions(), None, load("loads"), "worst")
     t0 = time.perf_counter()
-    result = optimize(twin, space, settings, machine=machine)
-    return result.best_design, result.best_metrics, result.evaluations, time.perf_counter() - t0
+    result = optimize(twin, space, settings, machine=machine, evaluator=evaluator)
+    seconds = time.perf_counter() - t0
+    return result.best_design, evaluate(twin, [result.best_design], machine)[0], result.evaluations, seconds
 
 
 def loads_row(twin: TwinModel, design, machine: Machine) -> dict:
@@ -121,6 +133,12 @@ def study(budget: dict) -> dict:
                             **loads_row(passive, bp, machine)},
                 "semiactive": {"design": bs.as_dict(), "evaluations": ns, "seconds": ts, **row(ms),
                                **loads_row(semi, bs, machine)}}
+    rp, mrp, nrp, trp = ga(passive, SIX, passive.design, machine, budget, robust=True)
+    rs, mrs, nrs, trs = ga(semi, SIX + LAW, semi.design, machine, budget, robust=True)
+    out["b"]["robust"] = {
+        "passive": {"design": rp.as_dict(), "evaluations": nrp, "seconds": trp, **row(mrp), **loads_row(passive, rp, machine)},
+        "semiactive": {"design": rs.as_dict(), "evaluations": nrs, "seconds": trs, **row(mrs),
+                       **loads_row(semi, rs, machine)}}
     # (c) feedback against schedule: each law's genes for the paper's f3 design
     bsc, msc, nsc, tsc = ga(semi, LAW, semi.design.replace(**f3), machine, budget)
     bfb, mfb, nfb, tfb = ga(fb, LAW, fb.design.replace(**f3), machine, budget)
@@ -194,14 +212,29 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     paths.append(_save(fig, png_dir / "semiactive_a.png"))
 
     b = out["b"]
-    fig, ax = plt.subplots(1, 2, figsize=(8, 3.4))
-    labels = ["best passive", "best semi-active"]
-    ax[0].bar(labels, [b["passive"]["f3"], b["semiactive"]["f3"]], color=["C0", "C1"])
-    ax[0].set_ylabel("f3 (1/m), nominal")
-    ax[1].bar(labels, [b["passive"]["f3_worst"], b["semiactive"]["f3_worst"]], color=["C0", "C1"])
-    ax[1].set_ylabel("f3 (1/m), worst load case")
-    fig.suptitle(f"(b) the same GA budget: population {out['budget']['population']} x "
-                 f"{out['budget']['generations']} generations, seed {out['seed']}")
+    fig, ax = plt.subplots(1, 3, figsize=(10, 3.6))
+    labels = ["passive", "semi-active"]
+    x = np.arange(2)
+
+    def bars(a, values):
+        a.bar(x, values, color=["C0", "C1"])
+        for i, v in enumerate(values):
+            a.annotate(f"{v:.2f}", (i, v), ha="center", va="bottom", fontsize=8)
+        a.set_xticks(x, labels)
+
+    bars(ax[0], [b["passive"]["f3"], b["semiactive"]["f3"]])
+    ax[0].set_ylabel("f3 (1/m), nominal case")
+    ax[0].set_title(f"GA on the nominal case ({out['budget']['population']} x {out['budget']['generations']})",
+                    fontsize=9)
+    r = b["robust"]
+    worst = [r["passive"]["f3_worst"], r["semiactive"]["f3_worst"]]
+    bars(ax[1], [w if w is not None else 0.0 for w in worst])
+    ax[1].set_ylabel("f3 (1/m), worst load case (0: dead)")
+    title = f"GA on the worst case ({out['budget']['robust_population']} x {out['budget']['robust_generations']})"
+    ax[1].set_title(title, fontsize=9)
+    bars(ax[2], [r["passive"]["stepping_margin_worst_N"] or 0.0, r["semiactive"]["stepping_margin_worst_N"] or 0.0])
+    ax[2].set_ylabel("stepping margin (N), worst load case"), ax[2].set_title(title, fontsize=9)
+    fig.suptitle(f"(b) best semi-active against best passive at the same budget, seed {out['seed']}")
     paths.append(_save(fig, png_dir / "semiactive_b.png"))
 
     sc, fbk = trajs["c"]
@@ -261,6 +294,12 @@ def tables(out: dict) -> str:
         lines.append(f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['worst_case']:<14} "
                      f"{r['f3_worst']:8.3f} {r['stepping_margin_worst_N']:8.2f} {r['evaluations']:5d} "
                      f"{r['seconds']:6.1f}  {r['design']}")
+    lines += ["  robust (GA on the worst case of the load set):"]
+    for name in ("passive", "semiactive"):
+        r = b["robust"][name]
+        lines.append(f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['worst_case']:<14} "
+                     f"{r['f3_worst']:8.3f} {r['stepping_margin_worst_N']:8.2f} {r['evaluations']:5d} "
+                     f"{r['seconds']:6.1f}  {r['design']} dead: {r['dead_cases']}")
     lines += ["", "(c) law for the f3 design | f3 | margin N | f3 worst | designs/s | law"]
     for name in ("schedule", "feedback"):
         r = c[name]
@@ -278,6 +317,21 @@ def tables(out: dict) -> str:
                          f"{s['velocity_max_m_s']:6.3f} {s['power_max_W']:8.1f} {s['power_mean_W']:7.2f} "
                          f"{s['power_mean_on_W']:7.2f} {s['energy_J']:7.1f} {s['on_s']:5.2f}")
     return "\n".join(lines)
+
+
+def throughput(n: int = 32, repeats: int = 3) -> dict:
+    """Designs/s of the schedule (one batched rollout) and of the feedback law (stepped from Python),
+    n designs per call, the best of `repeats` calls taken in turn (a shared machine's load varies)."""
+    semi, fb = load_model("washer2d_semiactive"), load_model("washer2d_feedback")
+    machine = rig(semi)
+    f3 = preset("paper-f3").as_dict()
+    best = {"schedule": 0.0, "feedback": 0.0}
+    for _ in range(repeats):
+        for name, twin in (("schedule", semi), ("feedback", fb)):
+            best[name] = max(best[name], designs_per_s(twin, twin.design.replace(**f3), machine, n))
+    for name, v in best.items():
+        print(f"{name:<9} {v:6.1f} designs/s ({n} designs per call, best of {repeats})")
+    return best
 
 
 def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001)) -> list[dict]:
@@ -317,9 +371,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="recordings/semiactive", help="folder for semiactive_study.json")
     p.add_argument("--png-dir", default="docs", help="folder for the five figures")
     p.add_argument("--convergence", action="store_true", help="the schedule against the reference at four steps")
+    p.add_argument("--throughput", action="store_true", help="designs/s of the schedule and the feedback law")
     args = p.parse_args(argv)
     if args.convergence:
         convergence()
+        return 0
+    if args.throughput:
+        throughput()
         return 0
     budget = QUICK if args.quick else FULL
     t0 = time.perf_counter()

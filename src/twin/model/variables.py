@@ -10,7 +10,8 @@
 A target sets the attribute to FACTOR x value. Attributes (ATTRIBUTES below): a tendon's
 stiffness, damping, frictionloss, springlength; an element's anchor_x/y/z (the components of its
 vector from the tub site to the cabinet anchor as drawn: setting one moves the anchor site); a
-joint's stiffness, damping, frictionloss; a group body's mass. A variable's value in the model's
+joint's stiffness, damping, frictionloss; a group body's mass; `control.NAME`, a semi-active law's
+parameter (twin.model.control: it sets <numeric name="twin:control:NAME">). A variable's value in the model's
 own design is read from the XML (all its targets must agree).
 
 A model with no twin:var: declaration has the paper's six (PAPER.md section 3) implied from its
