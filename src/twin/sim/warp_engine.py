@@ -186,7 +186,7 @@ class Device:
         """The batch's designs into the worlds (padded with repeats of the last), initial states at
         rest, the spin commands (nstep, n)."""
         self.n = n = len(models)
-        fill = list(models) + [models[-1]] * (self.nworld - n)
+        pad = self.nworld - n
         t = self.template
         wp = self.wp
         for f in self.batched:
@@ -194,7 +194,8 @@ class Device:
             length = getattr(arr.dtype, "_length_", 1)
             kind = np.int32 if getattr(arr.dtype, "_wp_scalar_type_", arr.dtype) == wp.int32 else np.float32
             shape = arr.shape + ((length,) if length > 1 else ())
-            arr.assign(np.stack([getattr(x, f) for x in fill]).astype(kind).reshape(shape))
+            rows = np.stack([getattr(x, f) for x in models]).astype(kind)
+            arr.assign(np.concatenate([rows, np.repeat(rows[-1:], pad, axis=0)]).reshape(shape))
         for x in models:
             if _opt(x) != _opt(models[0]):
                 raise ModelError("the designs of one batch need the same options")
