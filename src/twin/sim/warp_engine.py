@@ -37,8 +37,8 @@ from twin.sim.engine import base as writer
 
 # Worlds per device batch unless SimOptions(worlds=N) says. The CPU backend runs each kernel over
 # the worlds on one thread, so more worlds only grow its working set: washer2d, 12 s runs, 2 cores
-# (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128. A GPU wants
-# tens of thousands (not measured here).
+# at load 12.6 (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128
+# (at load 22.8 not told apart). A GPU wants tens of thousands (not measured here).
 WORLDS = {"cpu": 32, "cuda": 32768}
 # The sensor history of a batch may take this share of the device's free memory (CPU: this many bytes).
 HISTORY_SHARE_CUDA = 0.4
