@@ -9,7 +9,7 @@ differs but MJWarp cannot batch is refused by name, as is any feature MJWarp lac
 
 One step (spin command in, mjw.step, sensors recorded, drum angle wrapped) is captured as a graph
 and replayed. MJWarp computes in float32: the drum angle grows to ~1000 rad in a run, where float32
-resolves ~6e-5 rad, and the steady amplitudes drift by up to 5 % as it does; wrapping it into
+resolves only ~6e-5 rad; wrapping it into
 [0, 2 pi) after each step and counting whole turns keeps every metric within 2e-4 of the C engine,
 most within a few 1e-5 (tests/test_warp_engine.py). Only the sensors the metrics read are kept (detail "metrics"),
 and their history comes back in slices of the designs' chunks, so memory is bounded per device
