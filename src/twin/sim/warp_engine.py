@@ -9,7 +9,7 @@ differs but MJWarp cannot batch is refused by name, as is any feature MJWarp lac
 
 One step (spin command in, mjw.step, sensors recorded, drum angle wrapped) is captured as a graph
 and replayed. MJWarp computes in float32: the drum angle grows to ~1000 rad in a run, where float32
-resolves ~6e-5 rad, and the steady amplitudes drift by up to 5 % as it does; wrapping it into
+resolves only ~6e-5 rad; wrapping it into
 [0, 2 pi) after each step and counting whole turns keeps every metric within 2e-4 of the C engine,
 most within a few 1e-5 (tests/test_warp_engine.py). Only the sensors the metrics read are kept (detail "metrics"),
 and their history comes back in slices of the designs' chunks, so memory is bounded per device
@@ -40,8 +40,8 @@ from twin.sim.trajectories import trajectories
 
 # Worlds per device batch unless SimOptions(worlds=N) says. The CPU backend runs each kernel over
 # the worlds on one thread, so more worlds only grow its working set: washer2d, 12 s runs, 2 cores
-# (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128. A GPU wants
-# tens of thousands (not measured here).
+# at load 12.6 (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128
+# (at load 22.8 not told apart). A GPU wants tens of thousands (not measured here).
 WORLDS = {"cpu": 32, "cuda": 32768}
 # The sensor history of a batch may take this share of the device's free memory (CPU: this many bytes).
 HISTORY_SHARE_CUDA = 0.4
@@ -189,7 +189,7 @@ class Device:
         """The batch's designs into the worlds (padded with repeats of the last), initial states at
         rest, the spin commands (nstep, n)."""
         self.n = n = len(models)
-        fill = list(models) + [models[-1]] * (self.nworld - n)
+        pad = self.nworld - n
         t = self.template
         wp = self.wp
         for f in self.batched:
@@ -197,7 +197,8 @@ class Device:
             length = getattr(arr.dtype, "_length_", 1)
             kind = np.int32 if getattr(arr.dtype, "_wp_scalar_type_", arr.dtype) == wp.int32 else np.float32
             shape = arr.shape + ((length,) if length > 1 else ())
-            arr.assign(np.stack([getattr(x, f) for x in fill]).astype(kind).reshape(shape))
+            rows = np.stack([getattr(x, f) for x in models]).astype(kind)
+            arr.assign(np.concatenate([rows, np.repeat(rows[-1:], pad, axis=0)]).reshape(shape))
         for x in models:
             if _opt(x) != _opt(models[0]):
                 raise ModelError("the designs of one batch need the same options")
