@@ -14,7 +14,7 @@ resolves only ~6e-5 rad; wrapping it into
 most within a few 1e-5 (tests/test_warp_engine.py). Only the sensors the metrics read are kept (detail "metrics"),
 and their history comes back in slices of the designs' chunks, so memory is bounded per device
 batch (worlds_for). The trajectories are then built, checked and step-checked by the C engine's
-own code (simulation._trajectories, _check_steps): the same statuses from the same tests.
+own code (sim.trajectories.trajectories, sim.checks.check_steps): the same statuses from the same tests.
 """
 
 from __future__ import annotations
@@ -242,7 +242,7 @@ class Device:
         self.unstable = (flags & int(getattr(OverflowType, "BADQACC", 0))) != 0
 
     def sensors(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """(state, sensordata) of worlds start:stop as simulation._trajectories reads them: float64,
+        """(state, sensordata) of worlds start:stop as sim.trajectories reads them: float64,
         the drum angle with its whole turns put back, and a state that is non-finite where a world
         blew up (the time column the model's clock)."""
         sens = self.hist[start:stop].numpy().astype(np.float64)
