@@ -3,6 +3,7 @@
     python scripts/gpu_bench.py                       # on a GPU: nworld 8,192 / 32,768 / 131,072, the whole paper grid
     python scripts/gpu_bench.py --quick               # on the CPU: nworld 32 / 64 / 128, a 256-design grid slice (minutes)
     python scripts/gpu_bench.py --nworld 1024 --grid 4096 --json out.json
+    python scripts/gpu_bench.py --wrap-study          # what wrapping the drum angle buys (float32)
 
 Three parts, written as JSON (--json, default recordings/gpu_bench_<device>.json):
 1. correctness: 8 designs over the model's ranges (both corners, the middle, random points) on the
@@ -115,6 +116,26 @@ def stages(twin, warp_engine) -> dict:
     return out
 
 
+def wrap_study(profile, windows) -> dict:
+    """What wrapping the drum angle buys: the worst relative difference from the C engine of the
+    steady amplitudes and f1-f3 on 8 designs, with the wrap (as shipped) and without it."""
+    from twin.sim import warp_engine
+
+    out = {}
+    for name in ("washer2d", "washer2d_sidemotor"):
+        for wrap in (True, False):
+            warp_engine.WRAP_DRUM = wrap
+            twin = load_model(name)  # a fresh model: its device batches are built with this setting
+            designs = across(twin, 8)
+            c = evaluate(twin, designs, None, profile, windows, SimOptions())
+            w = evaluate(twin, designs, None, profile, windows, SimOptions(engine="warp"))
+            worst = {k: max(abs(getattr(a, k) - getattr(b, k)) / abs(getattr(b, k)) for a, b in zip(w, c))
+                     for k in ("x_ss_amp_mm", "z_ss_amp_mm", "f1", "f2", "f3")}
+            out[f"{name}, {'wrapped' if wrap else 'not wrapped'}"] = worst
+    warp_engine.WRAP_DRUM = True
+    return out
+
+
 def c_engine(twin, profile, windows, n: int) -> dict:
     """The C engine (the default, SimOptions()) on the same machine and designs, for scale."""
     designs = lhs(twin, n, seed=1)
@@ -167,15 +188,20 @@ def main(argv=None) -> int:
     p.add_argument("--grid", type=int, default=None, help="run only the first N designs of the paper grid")
     p.add_argument("--quick", action="store_true", help="CPU-sized: nworld 32 64 128, a 256-design grid slice")
     p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--wrap-study", action="store_true",
+                   help="only: what wrapping the drum angle buys (washer2d, washer2d_sidemotor; JSON to stdout)")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     from twin.sim import warp_engine
 
     nworld = a.nworld or ([32, 64, 128] if a.quick else [8192, 32768, 131072])
     n_grid = a.grid if a.grid is not None else (256 if a.quick else None)
-    twin = load_model(a.model)
     profile = SpinProfile()
     windows = Windows()
+    if a.wrap_study:
+        print(json.dumps(wrap_study(profile, windows), indent=1))
+        return 0
+    twin = load_model(a.model)
     dev = warp_engine.device()
     result = {"command": " ".join(["python", "scripts/gpu_bench.py", *(argv if argv is not None else sys.argv[1:])]),
               "load_average_at_start": list(os.getloadavg()), "cores": os.cpu_count(),

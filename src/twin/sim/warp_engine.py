@@ -47,6 +47,9 @@ HISTORY_BYTES_CPU = 1 << 30
 # seconds, a replay's launch microseconds against a step's ~0.2 ms).
 STEPS_PER_GRAPH = {"cpu": 1, "cuda": 16}
 MIN_WORLDS = 8  # a small run still takes a batch of 8: fewer shapes to build
+# The drum angle is wrapped after every step; scripts/gpu_bench.py --wrap-study turns this off to
+# measure what the wrap buys (nothing else should).
+WRAP_DRUM = True
 # The state fields of an MJWarp run beyond which a world has blown up (engine.HUGE_STATE's test).
 HUGE_STATE = engine.HUGE_STATE
 # MJWarp overflows that make a run untrustworthy (the solver's iteration limits are not: MuJoCo's C
@@ -171,7 +174,8 @@ class Device:
                 wp.launch(k.set_ctrl, self.nworld, inputs=[self.step_no, self.table, self.spin], outputs=[self.d.ctrl])
                 mjw.step(self.m, self.d)
                 wp.launch(k.record, self.nworld,
-                          inputs=[self.step_no, self.d.sensordata, self.drum_qpos, HUGE_STATE, self.d.qpos, self.d.qvel],
+                          inputs=[self.step_no, self.d.sensordata, self.drum_qpos, int(WRAP_DRUM), HUGE_STATE,
+                                  self.d.qpos, self.d.qvel],
                           outputs=[self.hist, self.turns, self.turns_hist, self.bad])
                 wp.launch(k.tick, 1, inputs=[self.step_no])
         return cap.graph

@@ -13,7 +13,8 @@ def set_ctrl(step: wp.array(dtype=wp.int32), table: wp.array2d(dtype=wp.float32)
 
 
 @wp.kernel
-def record(step: wp.array(dtype=wp.int32), sensordata: wp.array2d(dtype=wp.float32), drum: int, huge: float,
+def record(step: wp.array(dtype=wp.int32), sensordata: wp.array2d(dtype=wp.float32), drum: int, wrap: int,
+           huge: float,
            qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
            hist: wp.array3d(dtype=wp.float32), turns: wp.array(dtype=wp.int32),
            turns_hist: wp.array2d(dtype=wp.int32), bad: wp.array(dtype=wp.int32)):
@@ -27,7 +28,7 @@ def record(step: wp.array(dtype=wp.int32), sensordata: wp.array2d(dtype=wp.float
     turns_hist[w, k] = turns[w]
     a = qpos[w, drum]
     n = wp.floor(a / wp.TAU)
-    if wp.isfinite(n):
+    if wrap != 0 and wp.isfinite(n):
         qpos[w, drum] = a - n * wp.TAU
         turns[w] = turns[w] + int(n)
     for i in range(qpos.shape[1]):
