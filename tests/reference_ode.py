@@ -5,7 +5,7 @@ the numbers. The oscillation group is a planar rigid body at its reference point
 that translates in x, z and, optionally, rolls by theta about the drum axis; it carries point
 masses with their own inertia (tub, motor, counterweight, drum), the drum's spin inertia and the
 unbalance, a point mass on the drum at psi = theta + beta(t) + beta0 (beta prescribed by the spin
-profile: PAPER.md section 1's Newtonian unbalance). Elements join a site on the group to a fixed
+profile: the Newtonian unbalance of docs/paper.md). Elements join a site on the group to a fixed
 anchor: tension k (l - l0) + c dl/dt + F tanh((dl/dt) / v_eps) (ideal Coulomb friction for
 v_eps -> 0) along the element. Newton-Euler about c gives a 3x3 (2x2 without roll) linear system
 for (x'', z'', theta'') at every instant.
@@ -97,7 +97,7 @@ class Group:
 
 
 def paper_group(design, machine, control: Schedule | None = None, c_high: float | None = None) -> Group:
-    """The paper's planar model (PAPER.md section 1) for a design of the six and a Machine; with a
+    """The paper's planar model (docs/paper.md) for a design of the six and a Machine; with a
     control, both dampers are controlled (on state c_high)."""
     els = []
     for sx in (+1, -1):

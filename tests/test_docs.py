@@ -115,9 +115,8 @@ def test_the_checks_catch_what_they_check(tmp_path):
 # The paper's facts live in docs/paper.md; nothing may point at files outside the repository (the
 # project's working notes) or at numbered issues, which a reader cannot open.
 OUTSIDE = re.compile(r"PAPER\.md|DOMAIN\.md|API_NOTES|\.\./shared|\b[Ii]ssues? #?\d+")
-# Searched whole: every text file under these. src/ is searched for the strings the code can print
-# or write (every string literal but docstrings); its comments and docstrings are not covered yet.
-WHOLE = ["README.md", "docs", "scripts", "models"]
+# Searched whole: every text file under these (this file aside: it names what it looks for).
+WHOLE = ["README.md", "docs", "scripts", "models", "src", "tests"]
 
 
 def outside_references(text: str) -> list[str]:
@@ -127,7 +126,8 @@ def outside_references(text: str) -> list[str]:
 def _files(name: str):
     p = ROOT / name
     files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file())
-    return [f for f in files if f.suffix in {".md", ".py", ".xml", ".json", ".toml", ".txt", ".csv"}]
+    return [f for f in files if f.suffix in {".md", ".py", ".xml", ".json", ".toml", ".txt", ".csv"}
+            and f != Path(__file__).resolve() and "__pycache__" not in f.parts]
 
 
 def printable_strings(source: str) -> list[tuple[int, str]]:

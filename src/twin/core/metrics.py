@@ -1,4 +1,4 @@
-"""Vibration measures of a trajectory (PAPER.md sections 2-3): Table-2 extremes, spans, f1-f3, stepping."""
+"""Vibration measures of a trajectory (docs/paper.md: Table 2, the fitness functions, the stepping constraint): Table-2 extremes, spans, f1-f3, stepping."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ class Windows:
 
 @dataclasses.dataclass(frozen=True)
 class Metrics:
-    """PAPER.md Table 2 measures (mm, signed: *_min_mm is below zero when the tub goes negative),
+    """The paper's Table 2 measures (docs/paper.md) (mm, signed: *_min_mm is below zero when the tub goes negative),
     spans (m), fitness values f1-f3 (1/m) and the stepping check.
 
     stepping_margin_N = min over t of (f_ver + M g) fc - |f_hor|, with f_ver the dynamic vertical

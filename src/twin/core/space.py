@@ -1,4 +1,4 @@
-"""Design spaces: a model's declared variables, the paper's 8 levels per gene (PAPER.md section 3),
+"""Design spaces: a model's declared variables, the paper's 8 levels per gene (docs/paper.md, the gene levels),
 continuous ranges, or a TOML file."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError, read_toml
 
-# PAPER.md section 3: level i = 0..7 of each gene.
+# docs/paper.md, the gene levels: level i = 0..7 of each gene.
 PAPER_LEVELS: dict[str, tuple[float, ...]] = {
     "k": tuple(5000 + i * 2500 / 7 for i in range(8)),
     "c": tuple(150 + i * 250 / 7 for i in range(8)),

@@ -7,7 +7,7 @@ ever pickled. Rollouts are independent per model and bit-identical whatever the 
 chunk layout, hence the same metrics from either backend (tests/test_backend.py checks it).
 
 The task function (evaluate_chunk) lives in this module, so the scheduler and the workers must be
-able to import twin (API_NOTES section 4): start them from an environment where twin is installed.
+able to import twin (Dask pickles functions by reference and the scheduler unpickles them too): start them from an environment where twin is installed.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from twin.sim.options import SimOptions
 
 CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler fails after this long, never hangs
 WORKER_WAIT_S = 10.0  # a reachable scheduler must show a worker within this long
-MIN_TASK_DESIGNS = 8  # one task's overhead (~1.5 ms, API_NOTES 4) is < 1 % of 8 designs' rollout
+MIN_TASK_DESIGNS = 8  # one task's overhead (~1.5 ms per task, measured on 2 cores) is < 1 % of 8 designs' rollout
 
 
 class Backend:

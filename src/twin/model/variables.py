@@ -14,7 +14,7 @@ joint's stiffness, damping, frictionloss; a group body's mass; `control.NAME`, a
 parameter (twin.model.control: it sets <numeric name="twin:control:NAME">). A variable's value in the model's
 own design is read from the XML (all its targets must agree).
 
-A model with no twin:var: declaration has the paper's six (PAPER.md section 3) implied from its
+A model with no twin:var: declaration has the paper's six (docs/paper.md, the genetic algorithm) implied from its
 springs and dampers: k and c shared equally by the elements of a side, and (xs, zs), (xd, zd) the
 magnitudes of the element vectors, each element keeping its own signs.
 """

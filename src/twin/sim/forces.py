@@ -54,7 +54,7 @@ def cabinet_force(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slice
 
 def passive_tensions(models: Sequence[mujoco.MjModel], sens: np.ndarray, get: Slices, elements) -> np.ndarray:
     """Spring and viscous axial force of each element (N, > 0 pulls), (nbatch, nstep, nelement),
-    from its length and rate sensors (MuJoCo has no passive tendon force output: API_NOTES 1.5)."""
+    from its length and rate sensors (MuJoCo has no passive tendon force output)."""
     ids = [models[0].tendon(e.name).id for e in elements]
     k = np.array([m.tendon_stiffness[ids] for m in models])[:, None, :]
     kp = np.array([m.tendon_stiffnesspoly[ids] for m in models])[:, None, :, :]

@@ -1,5 +1,5 @@
 """Design optimisation on one batched evaluation per generation: PyGAD's GA (the default, tuned by
-scripts/optimizer_benchmark.py; or the paper's GA of PAPER.md section 3, `mode="paper"`), NSGA-II,
+scripts/optimizer_benchmark.py; or the paper's GA of docs/paper.md, `mode="paper"`), NSGA-II,
 or scipy's differential evolution (`method="de"`).
 
 PyGAD and scipy stay inside this module: they propose gene vectors, twin.evaluate simulates each new
@@ -12,7 +12,7 @@ Two modes:
   improved for `patience` generations; the result is the best design ever evaluated.
 - paper: roulette wheel, single-point crossover, no elitism, the paper's two-stage termination;
   `generations` is the cap of the second stage (generations + 1 populations, the initial one
-  included). Bit for bit the GA of twin before issue 13.
+  included). Bit for bit the GA twin ran before the default was tuned (commit 1f8e151).
 """
 
 from __future__ import annotations
