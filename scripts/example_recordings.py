@@ -8,7 +8,8 @@ diverged.rrd         k = 1e9 N/m: RK4 at 5 ms blows up; the recording says DIVER
 optimization.rrd     a small GA (f3, paper levels) with populations and the best design's run
 nsga2.rrd            a small NSGA-II run (transient, steady) with the Pareto front per generation
 sweep.rrd            `twin sweep --lhs 64 --record`: one population (generation 0) and the best run
-measurement.rrd      a synthetic accelerometer record, its estimate, the truth and the twin's prediction
+measurement.rrd      a synthetic accelerometer record, its estimate, the truth, the twin through the same
+                     chain and the twin's exact motion
 
 Open any of them with `rerun recordings/<name>.rrd`. Times printed are for the record_* call
 alone (the simulation before it is not counted; for sweep.rrd the whole `twin sweep` command);
@@ -126,9 +127,11 @@ def measurement(twin, out: Path, repeat: int) -> str:
     est, rec, pred = val.estimate, syn.record, val.trajectory
     t0 = float(rec.t[0])
     truth = dict(t=rec.t, x=syn.x_m, z=syn.z_m, rpm=syn.rpm)
-    twin_pred = dict(t=pred.t + t0, x=pred.x, z=pred.z, rpm=pred.spin / RPM)
+    te = val.twin_estimate  # the twin's accelerometer through the same chain: what twin validate compares
+    refs = {"twin through the chain": dict(t=te.t, x=te.x_m, z=te.z_m, rpm=te.rpm),
+            "twin exact": dict(t=pred.t + t0, x=pred.x, z=pred.z, rpm=pred.spin / RPM)}
     s = timed(repeat, lambda: record_measurement(out / "measurement.rrd", est.t, rec.acc, est.acc_filtered, est.x_m,
-                                                 est.z_m, est.rpm, truth=truth, twin_prediction=twin_pred))
+                                                 est.z_m, est.rpm, truth=truth, references=refs))
     return f"{'measurement.rrd':<20} {len(rec.t):6d} samples  {s:.3f} s"
 
 

@@ -1,14 +1,17 @@
-"""Screenshots of the example recordings in the real rerun web viewer, saved into docs/ (not part of CI).
+"""Screenshots of a recording in the real rerun web viewer (not part of CI).
 
-    .venv/bin/python scripts/viewer_screenshots.py [--recordings recordings] [--out docs] [--only simulation,...]
+    .venv/bin/python scripts/viewer_screenshots.py REC.rrd OUT.png [--click X,Y ...] [--size 1600x1000]
+    .venv/bin/python scripts/viewer_screenshots.py --examples [--recordings recordings] [--out docs]
 
 Needs Debian's chromium (`apt-get install -y chromium`) and PyPI's playwright driving it
 (`.venv/bin/pip install playwright`, or `-e '.[viewer]'`; no `playwright install`: the browser is
-/usr/bin/chromium), and the example recordings (`scripts/example_recordings.py`). For each file it
-starts `rerun --serve-web` on free ports, opens the viewer in a fresh headless browser context,
-waits until the viewer shows data (the viewer has started streaming the file and two frames in a
-row are the same), saves docs/viewer_<name>.png (palette PNG) and stops the server, also on
-Ctrl-C or SIGTERM. Prints the seconds each file took from opening the page to the screenshot.
+/usr/bin/chromium). For each recording it starts `rerun --serve-web` on free loopback ports, opens
+the viewer in a fresh headless browser context, waits until the viewer shows data (it has started
+streaming the file and two frames in a row are the same), then does each `--click X,Y` (viewport
+pixels: a tab's title, the timeline menu and an entry of it, ...) waiting for the viewer to settle
+after each, saves the full-colour PNG and stops the server, also on Ctrl-C or SIGTERM.
+`--examples` shoots the example recordings of scripts/example_recordings.py into
+docs/viewer_<name>.png. Prints the seconds each shot took from opening the page.
 Exit status: 0 done, 1 a viewer showed no data in time, 2 browser tools or recordings missing.
 """
 
@@ -16,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import os
 import re
 import shutil
@@ -76,21 +78,36 @@ def stop(server: subprocess.Popen) -> None:
 
 
 def save_png(png: bytes, path: Path) -> None:
-    """Store a screenshot as a 256-colour palette PNG (a UI screenshot loses nothing visible)."""
-    from PIL import Image
+    """Store a screenshot as the viewer drew it (full colour, atomically)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(png)
+    os.replace(tmp, path)
 
-    img = Image.open(io.BytesIO(png)).convert("RGB")
-    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(path, optimize=True)
+
+def _settle(page, t0: float, timeout_s: float, streaming: list) -> bytes:
+    """Wait until the viewer streams and two screenshots in a row are the same; return the last."""
+    prev = None
+    while time.monotonic() - t0 < timeout_s:
+        page.wait_for_timeout(POLL_S * 1000)
+        if not streaming:
+            continue
+        shot = page.screenshot(timeout=120_000)  # a busy machine renders slowly
+        if shot == prev:
+            return shot
+        prev = shot
+    raise TimeoutError(f"the viewer showed no settled data within {timeout_s:g} s")
 
 
-def screenshot(browser, rrd: Path, out: Path, size: tuple[int, int], timeout_s: float) -> float:
-    """Serve one recording, wait until the viewer shows it, save the PNG; seconds from page open to shot."""
+def screenshot(browser, rrd: Path, out: Path, size: tuple[int, int], timeout_s: float,
+               clicks: tuple[tuple[int, int], ...] = ()) -> float:
+    """Serve one recording, wait until the viewer shows it, click, save the PNG; seconds from page open to shot."""
     from playwright.sync_api import Error as PlaywrightError
 
     web, grpc = free_port(), free_port()
-    server = subprocess.Popen([str(RERUN), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
-                               str(rrd)], env={**os.environ, "CI": "true"}, stdin=subprocess.DEVNULL,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    server = subprocess.Popen([str(RERUN), "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(web),
+                               "--port", str(grpc), str(rrd)], env={**os.environ, "CI": "true"},
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
     context = None
     try:
         wait_for_port(web, server, 30.0)
@@ -101,18 +118,15 @@ def screenshot(browser, rrd: Path, out: Path, size: tuple[int, int], timeout_s: 
         t0 = time.monotonic()
         page.goto(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy",
                   wait_until="commit")
-        prev = None
-        while time.monotonic() - t0 < timeout_s:
-            page.wait_for_timeout(POLL_S * 1000)
-            if not streaming:
-                continue
-            shot = page.screenshot()
-            if shot == prev:
-                elapsed = time.monotonic() - t0
-                save_png(shot, out)
-                return elapsed
-            prev = shot
-        raise TimeoutError(f"the viewer showed no settled data for {rrd.name} within {timeout_s:g} s")
+        try:
+            shot = _settle(page, t0, timeout_s, streaming)
+            for x, y in clicks:
+                page.mouse.click(x, y)
+                shot = _settle(page, time.monotonic(), timeout_s, streaming)
+        except TimeoutError as e:
+            raise TimeoutError(f"{rrd.name}: {e}") from None
+        save_png(shot, out)
+        return time.monotonic() - t0
     finally:
         stop(server)  # first: a browser that fails to close must not keep the server running
         if context is not None:
@@ -120,23 +134,42 @@ def screenshot(browser, rrd: Path, out: Path, size: tuple[int, int], timeout_s: 
                 context.close()
 
 
+def _pair(text: str, sep: str, what: str) -> tuple[int, int]:
+    m = re.fullmatch(rf"(\d+){sep}(\d+)", text.strip().lower())
+    if not m:
+        raise argparse.ArgumentTypeError(f"{what} must be two whole numbers A{sep}B, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--recordings", default=str(ROOT / "recordings"), help="folder of the example .rrd files")
-    ap.add_argument("--out", default=str(ROOT / "docs"), help="folder for viewer_<name>.png")
-    ap.add_argument("--only", default=",".join(NAMES), help=f"comma-separated subset of {','.join(NAMES)}")
-    ap.add_argument("--size", default="1600x1000", help="browser viewport WIDTHxHEIGHT (default 1600x1000)")
-    ap.add_argument("--timeout", type=float, default=90.0, help="seconds to wait for each viewer (default 90)")
+    ap.add_argument("recording", nargs="?", help="the .rrd to show")
+    ap.add_argument("png", nargs="?", help="where to write the screenshot (.png)")
+    ap.add_argument("--click", action="append", default=[], type=lambda s: _pair(s, ",", "--click"),
+                    metavar="X,Y", help="click there once the viewer shows data (repeatable, in order)")
+    ap.add_argument("--examples", action="store_true",
+                    help=f"shoot the example recordings ({', '.join(NAMES)}) into --out/viewer_<name>.png")
+    ap.add_argument("--recordings", default=str(ROOT / "recordings"), help="--examples: folder of the .rrd files")
+    ap.add_argument("--out", default=str(ROOT / "docs"), help="--examples: folder for viewer_<name>.png")
+    ap.add_argument("--only", default=",".join(NAMES), help=f"--examples: comma-separated subset of {','.join(NAMES)}")
+    ap.add_argument("--size", default="1600x1000", type=lambda s: _pair(s, "x", "--size"),
+                    help="browser viewport WIDTHxHEIGHT (default 1600x1000)")
+    ap.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for each viewer (default 120)")
     ap.add_argument("--chromium", default=CHROMIUM, help=f"the browser playwright drives (default {CHROMIUM})")
     args = ap.parse_args()
-    only = args.only.split(",")
-    unknown = sorted(set(only) - set(NAMES))
-    if unknown:
-        ap.error(f"unknown recordings {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
-    m = re.fullmatch(r"([1-9]\d*)x([1-9]\d*)", args.size.lower())
-    if not m:
-        ap.error(f"--size must be WIDTHxHEIGHT in pixels, got {args.size!r}")
-    size = (int(m.group(1)), int(m.group(2)))
+    if args.examples == bool(args.recording or args.png):
+        ap.error("give either REC.rrd OUT.png or --examples")
+    if not args.examples and not args.png:
+        ap.error("give the output path OUT.png after REC.rrd")
+    if args.examples:
+        only = args.only.split(",")
+        unknown = sorted(set(only) - set(NAMES))
+        if unknown:
+            ap.error(f"unknown recordings {', '.join(unknown)}; expected some of {', '.join(NAMES)}")
+        jobs = [(Path(args.recordings) / f"{n}.rrd", Path(args.out) / f"viewer_{n}.png", ()) for n in NAMES
+                if n in only]
+    else:
+        jobs = [(Path(args.recording), Path(args.png), tuple(args.click))]
     try:
         from playwright.sync_api import Error as PlaywrightError
         from playwright.sync_api import sync_playwright
@@ -146,13 +179,13 @@ def main() -> int:
     if not shutil.which(args.chromium):
         print(f"viewer_screenshots: {args.chromium} is missing (apt-get install -y chromium)", file=sys.stderr)
         return 2
-    files = {n: Path(args.recordings) / f"{n}.rrd" for n in NAMES if n in only}
-    missing = [str(p) for p in files.values() if not p.is_file()]
+    missing = [str(rrd) for rrd, _, _ in jobs if not rrd.is_file()]
     if missing:
-        print(f"viewer_screenshots: no {', '.join(missing)}; run scripts/example_recordings.py first", file=sys.stderr)
+        print(f"viewer_screenshots: no {', '.join(missing)}" + ("; run scripts/example_recordings.py first"
+                                                               if args.examples else ""), file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    for _, png, _ in jobs:
+        png.parent.mkdir(parents=True, exist_ok=True)
     # Ctrl-C and SIGTERM unwind through the finally blocks that stop the servers (SIGINT too when
     # started in the background, where the shell leaves it ignored).
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -160,15 +193,14 @@ def main() -> int:
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=args.chromium, args=CHROMIUM_ARGS)
         try:
-            for name, rrd in files.items():
-                png = out / f"viewer_{name}.png"
+            for rrd, png, clicks in jobs:
                 try:
-                    s = screenshot(browser, rrd, png, size, args.timeout)
+                    s = screenshot(browser, rrd, png, args.size, args.timeout, clicks)
                 except TimeoutError as e:
                     print(f"viewer_screenshots: {e}", file=sys.stderr)
                     return 1
-                print(f"{png.relative_to(ROOT) if png.is_relative_to(ROOT) else png}  {s:5.1f} s  "
-                      f"{png.stat().st_size / 1e3:.0f} kB", flush=True)
+                shown = png.resolve().relative_to(ROOT) if png.resolve().is_relative_to(ROOT) else png
+                print(f"{shown}  {s:5.1f} s  {png.stat().st_size / 1e3:.0f} kB", flush=True)
         finally:
             with contextlib.suppress(PlaywrightError):  # after Ctrl-C the browser may be gone already
                 browser.close()

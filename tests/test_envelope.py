@@ -59,11 +59,15 @@ def test_envelope_cli_writes_table_json_png_and_a_recording_on_its_timeline(tmp_
     assert r["clearance_mm"] == 22.0 and len(r["max_safe_rpm"]) == 2
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rec = RecordingReader(rrd)
-    t, margin = rec.series("envelope/margin", "top_speed_rpm")
+    t, margin = rec.series("envelope/data/margin_N", "top_speed_rpm")
     assert list(t) == [600, 1000] and margin.shape == (2, 2)
     assert np.allclose(margin.T, [[g["stepping_margin_N"] for g in r["grid"][k:k + 2]] for k in (0, 2)])
-    assert rec.time_panel_timeline == "top_speed_rpm"  # the viewer opens on the speed timeline
-    assert rec.unreadable_views() == []  # and every view has data on it
+    assert rec.unreadable_views() == []  # every view has data: static charts with axes
+    assert [v.kind for v in rec.views()] == ["2D", "2D", "2D", "TextDocument"]
+    for v in rec.views()[:3]:
+        assert {f"{v.origin}/{p}" for p in ("x_labels", "y_labels", "x_title", "y_title", "legend/bar")} <= rec.entities
+    assert rec.static("envelope/heatmap/x_labels", "Points2D:labels")[0] == ["600", "1000"]  # the grid's speeds
+    assert rec.static("envelope/heatmap/y_labels", "Points2D:labels")[0] == ["0.4", "1.6"]  # and masses
 
 
 @pytest.mark.parametrize("argv, text", [

@@ -242,9 +242,33 @@ def test_cli_record_writes_a_rerun_file(tmp_path, record_csv):
     rrd = tmp_path / "v.rrd"
     assert main(["validate", str(record_csv), "--record", str(rrd)]) == 0
     r = RecordingReader(rrd)
-    assert {"/displacement/x/estimate", "/displacement/x/twin", "/spin/estimate", "/spin/twin"} <= r.entities
-    t, rpm = r.series("spin/twin", "time")
+    chain, exact = "twin_through_the_chain", "twin_exact"
+    assert {"/displacement/x/estimate", f"/displacement/x/{chain}", f"/displacement/x/{exact}", "/spin/estimate",
+            f"/spin/{chain}", f"/spin/{exact}"} <= r.entities
+    t, rpm = r.series(f"spin/{exact}", "time")
     assert rpm.max() == pytest.approx(900, rel=0.02)
+    # What the table compares is plotted: the twin through the same chain, close to the estimate.
+    _, x_est = r.series("displacement/x/estimate", "time")
+    _, x_chain = r.series(f"displacement/x/{chain}", "time")
+    ok = np.isfinite(x_est) & np.isfinite(x_chain)
+    assert ok.sum() > 100
+    assert "| RMS x estimate - twin through the chain [mm] |" in r.text()
+
+
+def test_estimate_draws_the_truth_beside_it(tmp_path, capsys):
+    from twin.recording import RecordingReader
+    rec, rrd = tmp_path / "s.csv", tmp_path / "e.rrd"
+    assert main(["synth", str(rec), "--seed", "2"]) == 0
+    assert main(["estimate", str(rec), "--truth", str(tmp_path / "s.truth.csv"), "--record", str(rrd)]) == 0
+    r = RecordingReader(rrd)
+    assert {"/displacement/x/truth", "/displacement/z/truth", "/spin/truth"} <= r.entities
+    rms = float(r.text().split("| RMS x estimate - truth [mm] | ")[1].split(" |")[0])
+    assert 0 < rms < 5.0
+    capsys.readouterr()
+    assert main(["estimate", str(rec), "--truth", str(tmp_path / "s.truth.csv")]) == 2
+    assert "--truth is drawn into the recording: give --record" in capsys.readouterr().err
+    assert main(["estimate", str(rec), "--truth", str(rec), "--record", str(rrd)]) == 2
+    assert "lacks column(s) x_mm, z_mm, rpm" in capsys.readouterr().err
 
 
 def test_uneven_time_stamps_are_refused_or_resampled(tmp_path, mems, capsys):

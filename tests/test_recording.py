@@ -200,19 +200,18 @@ def test_optimization_recording(twin_model, tmp_path):
     g, members = r.column("design_space/k_c/members", "Points2D:positions", "generation")
     assert g.tolist() == [0, 1, 2, 3] and [len(m) for m in members] == [6] * 4
     pos = np.concatenate([np.stack(m) for m in members])
-    assert pos.min() >= -1e-6 and pos.max() <= 1 + 1e-6  # normalised to the range covered
+    assert pos.min() >= 0 and pos[:, 0].max() <= 1.6 and pos[:, 1].max() <= 1  # inside the chart's box
     _, colors = r.column("design_space/k_c/members", "Points2D:colors", "generation")
     grey = (150 << 24) | (150 << 16) | (150 << 8) | 255  # packed RGBA
-    assert all(row[0] == grey for row in colors)  # member 0 is dead in every generation
-    assert all(grey not in row[1:] for row in colors)
+    assert all(list(row).count(grey) == 1 for row in colors)  # member 0 is dead in every generation
     assert len({int(c) for c in colors[0]}) > 2  # the living members spread over the colour map
     _, fronts = r.column("pareto/front", "Points2D:positions", "generation")
     assert [len(f) for f in fronts] == [2, 3, 4, 5]
     np.testing.assert_array_equal(r.series("best/plots/displacement/x")[1], best.x * 1e3)
     assert "# Optimisation: 4 generations" in r.text() and "# Simulation: OK" in r.text("best/report")
-    assert {"Fitness: best and mean", "Optimisation", "Best design (timeline: sim_time)", "Machine (3D)",
+    assert {"Fitness: best and mean", "Optimisation", "Best design", "Machine (3D)",
             "Best k [N/m]", "Best c [N s/m]", "Best xs zs xd zd [mm]"} <= r.view_names()
-    assert any(n.startswith("Pareto front: f1") for n in r.view_names())
+    assert "Pareto front: f2 vs f1" in r.view_names()
 
 
 def test_optimization_recording_without_extras_and_bad_history(tmp_path):

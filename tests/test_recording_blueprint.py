@@ -14,6 +14,7 @@ from twin.core.metrics import Windows
 from twin.core.profiles import SpinProfile
 from twin.recording import (GEN_TIMELINE, MEAS_TIMELINE, SIM_TIMELINE, RecordingReader, record_measurement,
                             record_optimization, record_simulation)
+from twin.recording import charts
 from twin.recording.files import _Rrd
 from twin.recording.scene import ELEVATION, FILL, FOV_Y, extent
 from twin.sim.simulation import simulate
@@ -21,7 +22,7 @@ from twin.sim.simulation import simulate
 from test_recording import _ga_inputs, _measurement
 
 WINDOWS = Windows(transient=(0.0, 1.0), steady=(1.5, 2.0))
-BEST_TAB = "Best design (timeline: sim_time)"
+BEST_TAB = "Best design"
 
 
 @pytest.fixture(scope="module")
@@ -64,13 +65,20 @@ def test_recording_opens_on_the_timeline_of_its_first_views(files, kind):
         assert r.shown(v) and (v.timeline in timelines or (not timelines and v.kind != "TimeSeries")), v
 
 
-def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
+def test_best_design_tab_reads_on_the_generation_timeline(files, run2):
+    """The viewer has one timeline per recording: the best design's tab holds static charts of the
+    whole run (any timeline shows them) and its machine at rest on `generation`."""
     r = RecordingReader(files["optimisation"][0])
     assert BEST_TAB in r.view_names()
     best = [v for v in r.views() if v.origin.startswith("/best/")]
-    assert {v.name for v in best} >= {"Machine (3D)", "Tub displacement [mm]", "Report"}
-    assert {v.timeline for v in best} == {SIM_TIMELINE}
-    assert {v.timeline for v in r.views()} - {SIM_TIMELINE} == {GEN_TIMELINE}
+    assert [v.kind for v in best] == ["3D", "TextDocument", "2D", "2D", "2D", "2D"]
+    assert {v.timeline for v in r.views()} == {GEN_TIMELINE}  # no tab asks for another timeline
+    for v in best[2:]:
+        shown = r.shown(v)
+        assert not any(c.entity_path in shown and not c.is_static for c in r.chunks), v.name  # static only
+        assert {f"{v.origin}/{p}" for p in ("x_labels", "y_labels", "x_title", "y_title")} <= shown
+    strips = r.static("best/charts/displacement/x", "LineStrips2D:strips")[0]
+    assert len(strips[0]) == len(run2.t)  # the whole run
     assert "pick `sim_time` in the time panel" in r.text()
     # On the generation timeline the tab's scene stands at rest (the run's first pose), not without its tub.
     g, rest = r.column("best/world/tub", "Transform3D:translation", GEN_TIMELINE)
@@ -82,11 +90,68 @@ def test_best_design_tab_says_its_timeline_and_reads_on_it(files):
 def test_sweep_opens_on_its_population(files):
     r = RecordingReader(files["sweep"][0])
     assert [v.kind for v in r.views()][:4] == ["2D", "2D", "2D", "TextDocument"]
-    for v in r.views()[:3]:  # framed on the unit box the planes are normalised to, whatever the points
-        assert r.view_properties(v)["VisualBounds2D:range"] == [{"x_range": [-0.05, 1.05], "y_range": [-0.05, 1.05]}]
+    for v in r.views()[:3]:  # framed on the chart, its labels and colour bar, whatever the points
+        assert r.view_properties(v)["VisualBounds2D:range"] == [{"x_range": [-0.3, 2.02], "y_range": [-0.16, 1.28]}]
     assert r.text().startswith("# Population of generation 0: 6 designs")
     _, members = r.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
     assert len(members) == 1 and len(members[0]) == 6
+
+
+def test_population_planes_have_axes_in_units_and_a_colour_legend(files):
+    _, population, _ = _ga_inputs()
+    r = RecordingReader(files["optimisation"][0])
+    planes = [v for v in r.views() if v.origin.startswith("/design_space/")]
+    assert [v.name for v in planes] == ["Population: c vs k", "Population: zs vs xs", "Population: zd vs xd"]
+    for v in planes:
+        assert {f"{v.origin}/{p}" for p in ("x_labels", "y_labels", "x_title", "y_title", "legend/bar",
+                                           "legend/labels", "legend/swatch_0")} <= r.shown(v)
+    assert r.static("design_space/xs_zs/x_title", "Points2D:labels")[0] == ["xs [mm]"]
+    assert r.static("design_space/k_c/legend/swatch_0", "Points2D:labels")[0] == ["dead"]
+    ticks = [float(t) for t in r.static("design_space/k_c/x_labels", "Points2D:labels")[0]]
+    k = np.concatenate([d[:, 0] for d, _ in population])
+    assert len(ticks) >= 3 and k.min() - 1e-9 <= min(ticks) and max(ticks) <= k.max() + 1e-9  # round k values in N/m
+
+
+def test_members_at_one_point_are_drawn_once_and_larger(tmp_path):
+    """A level grid puts many members on one point: one marker, its area the number of members."""
+    genes = ("k", "c")
+    history = [dict(generation=0, best_fitness=2.0, mean_fitness=1.0, total_fitness=5.0, dead=0, evaluations=5,
+                    best_design=dict(k=5000.0, c=300.0))]
+    designs = np.array([[5000.0, 300.0]] * 4 + [[6000.0, 400.0]])
+    r = RecordingReader(record_optimization(tmp_path / "d.rrd", history, population=[(designs, np.arange(1.0, 6.0))],
+                                            gene_names=genes))
+    _, pos = r.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
+    _, radii = r.column("design_space/k_c/members", "Points2D:radii", GEN_TIMELINE)
+    _, labels = r.column("design_space/k_c/members", "Points2D:labels", GEN_TIMELINE)
+    assert len(pos[0]) == 2 and sorted(labels[0]) == ["1 member", "4 members"]
+    assert max(radii[0]) == pytest.approx(2 * min(radii[0]))
+
+
+@pytest.mark.parametrize("lo, hi, expected", [
+    (0.0, 900.0, (0.0, 1000.0)),  # rpm: the 100 rpm lines lie too close to label, 1000 is the next
+    (-8.0, 8.0, (-10.0, 10.0)),  # mm: one labelled line (0) unless the range reaches 10
+    (60.0, 180.0, (0.0, 200.0)),
+    (-230.0, 230.0, None),  # -200..200 labelled as it is
+    (48.0, 83.0, None),
+])
+def test_time_series_ranges_that_the_viewer_labels(lo, hi, expected):
+    assert charts.readable_range(lo, hi) == expected
+
+
+def test_drum_speed_and_displacement_charts_get_labelled_ranges(files):
+    r = RecordingReader(files["simulation"][0])
+    ranges = {v.name: r.view_properties(v).get("ScalarAxis:range") for v in r.views() if v.kind == "TimeSeries"}
+    assert ranges["Drum speed [rpm]"] == [[0.0, 1000.0]]
+
+
+
+def test_an_estimate_of_a_few_mm_gets_its_mm_scale(tmp_path):
+    t = np.linspace(0.0, 4.0, 401)
+    x = 0.008 * np.sin(2 * np.pi * 3 * t)  # +-8 mm: the viewer would label only 0
+    acc = np.zeros((len(t), 3))
+    m = RecordingReader(record_measurement(tmp_path / "m.rrd", t, acc, acc, x, 0.5 * x, np.full(len(t), 600.0)))
+    ranges = {v.name: m.view_properties(v).get("ScalarAxis:range") for v in m.views()}
+    assert ranges["Displacement x [mm]"] == [[-10.0, 10.0]]
 
 
 def test_a_wrong_or_missing_timeline_is_caught(tmp_path):

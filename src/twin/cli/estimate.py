@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 
 from twin.cli import common
 from twin.cli.simulate import LABELS
@@ -83,6 +84,9 @@ def add_parser(sub):
     g.add_argument("--json", help="write record, windows, metrics, spin and chain settings as JSON")
     g.add_argument("--csv", help="write t, x_mm, z_mm, rpm (rpm nan where invalid) as CSV")
     g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording of the estimate")
+    g.add_argument("--truth", metavar="TRUTH.csv",
+                   help="with --record: draw this ground truth (t,x_mm,z_mm,rpm, as twin synth writes) beside the "
+                        "estimate, with the RMS error of each")
     p.set_defaults(run=run)
 
 
@@ -111,21 +115,29 @@ def format_table(est) -> str:
     return format_summary(est) + "\n\n" + "\n".join(rows)
 
 
-def write_recording(path, est, twin_prediction=None) -> None:
+def write_recording(path, est, truth=None, references=None) -> None:
     from twin.recording import record_measurement
-    record_measurement(path, est.t, est.record.acc, est.acc_filtered, est.x_m, est.z_m, est.rpm,
-                       twin_prediction=twin_prediction)
+    from twin.recording.files import written
+    record_measurement(path, est.t, est.record.acc, est.acc_filtered, est.x_m, est.z_m, est.rpm, truth=truth,
+                       references=references)
+    print(written(path), file=sys.stderr)
 
 
 def run(args) -> int:
     check_writable(args.json, "--json")
     check_writable(args.csv, "--csv")
+    if args.truth and not args.record:
+        raise InputError("--truth is drawn into the recording: give --record PATH.rrd too")
     if args.record:
         from twin.recording import check_path
         check_path(args.record, "--record")
+    truth = None
+    if args.truth:
+        from twin.measurement.reading import read_truth
+        truth = read_truth(args.truth)
     est = estimate_from_args(args)
     if args.record:  # first: the one output that can still fail after all the work
-        write_recording(args.record, est)
+        write_recording(args.record, est, truth=truth)
     if args.csv:
         write_csv(args.csv, est.columns(), fmt="%.10g")
     if args.json:

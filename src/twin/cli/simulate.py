@@ -35,7 +35,7 @@ def add_parser(sub):
     g.add_argument("--csv", help="write the trajectory (t, x, z, spin, cabinet forces) as CSV")
     g.add_argument("--export", help="write the model with this design and machine as MJCF")
     g.add_argument("--record", metavar="PATH.rrd",
-                   help="write a rerun recording (3D scene, time series, report); open it with `rerun PATH.rrd`")
+                   help="write a rerun recording (3D scene, time series, report); open it with `.venv/bin/rerun PATH.rrd` (the printed line says how)")
     g.add_argument("--spawn", action="store_true", help="with --record: open the recording in the rerun viewer")
     p.set_defaults(run=run)
 
@@ -122,8 +122,19 @@ def run(args) -> int:
         from twin.recording import record_simulation
         record_simulation(args.record, twin, traj, metrics, windows, spawn=args.spawn,
                           units={v.name: v.unit for v in twin.variables})
-        print(f"recording written to {args.record} (open it with: rerun {args.record})")
+        from twin.recording.files import written
+        print(written(args.record))
+    print(next_step(args), file=sys.stderr)
     return 0 if traj.ok else 3
+
+
+def next_step(args) -> str:
+    """One line on what to try next (stderr: the results above stay the output)."""
+    if not args.record:
+        return ("next: add --record recordings/run.rrd to watch this run in the rerun viewer, or try the tour "
+                "in README.md (twin optimize, sweep, envelope, ...)")
+    return ("next: twin optimize --fitness f3 --population 20 --generations 10 --record recordings/ga.rrd finds a "
+            "better design (README.md: A tour)")
 
 
 def _run_loads(args, twin, design, machine, profile, windows, options, loads, how) -> int:

@@ -24,7 +24,7 @@ def add_parser(sub):
     g = p.add_argument_group("output")
     g.add_argument("--json", help="write the measurement, the estimated profile, the twin's metrics and the table")
     g.add_argument("--csv", help="write the table (measure, twin, measurement, abs_error) as CSV")
-    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording: estimate beside the twin")
+    g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording: the estimate beside the twin through the same chain and the twin's exact motion")
     p.set_defaults(run=run)
 
 
@@ -62,10 +62,11 @@ def run(args) -> int:
         from twin.recording import check_path
         check_path(args.record, "--record")
     v = validate_estimate(estimate_from_args(args), twin, design, machine, options)
-    if args.record:
-        tr = v.trajectory
-        write_recording(args.record, v.estimate, twin_prediction={
-            "t": tr.t + v.estimate.t[0], "x": tr.x, "z": tr.z, "rpm": tr.spin / RPM})
+    if args.record:  # the twin through the same chain (what the table compares), and its exact motion
+        tr, te = v.trajectory, v.twin_estimate
+        refs = {} if te is None else {"twin through the chain": {"t": te.t, "x": te.x_m, "z": te.z_m, "rpm": te.rpm}}
+        refs["twin exact"] = {"t": tr.t + v.estimate.t[0], "x": tr.x, "z": tr.z, "rpm": tr.spin / RPM}
+        write_recording(args.record, v.estimate, references=refs)
     if args.csv:
         atomic_write_text(args.csv, table_csv(v))
     if args.json:

@@ -129,3 +129,42 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
         acc, checks = inspect_samples(t, acc, units, range_g, despike, where)
     note = "; ".join(x for x in (note, checks["spikes"] if "despiked" in checks else "") if x)
     return Record(t=t, acc=acc, fs_hz=float(fs), source=str(p), note=note, units=units, checks=checks)
+
+
+TRUTH_COLUMNS = ("t", "x_mm", "z_mm", "rpm")  # what `twin synth` writes beside a record
+
+
+def read_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a ground-truth CSV (header t, x_mm, z_mm, rpm, as `twin synth` writes) as
+    {t (s), x, z (m), rpm}; cells may be nan (a quantity undefined there), t must be finite and
+    increase strictly. Raises InputError with one line naming the problem."""
+    p = Path(path)
+    where = f"truth {str(p)!r}"
+    if not p.is_file():
+        raise InputError(f"{where} not found" if not p.exists() else f"{where} is not a file")
+    try:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise InputError(f"cannot read {where}: {getattr(e, 'strerror', None) or e}") from None
+    if not rows:
+        raise InputError(f"{where} is empty")
+    header = [h.strip().lower() for h in rows[0]]
+    missing = [c for c in TRUTH_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{where} lacks column(s) {', '.join(missing)}; expected a header t,x_mm,z_mm,rpm "
+                         f"(twin synth's RECORD.truth.csv)")
+    data = np.empty((len(rows) - 1, len(TRUTH_COLUMNS)))
+    for i, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise InputError(f"{where} line {i + 2} has {len(row)} cells; the header has {len(header)}")
+        for j, name in enumerate(TRUTH_COLUMNS):
+            text = row[header.index(name)].strip()
+            try:
+                data[i, j] = float(text)
+            except ValueError:
+                raise InputError(f"{where} line {i + 2}: column {name} is not a number: {text!r}") from None
+    t = data[:, 0]
+    if len(t) < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise InputError(f"{where}: column t must hold at least 2 finite, strictly increasing times")
+    return {"t": t, "x": data[:, 1] * 1e-3, "z": data[:, 2] * 1e-3, "rpm": data[:, 3]}

@@ -105,6 +105,27 @@ def open_viewer(path: str | Path) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
+def viewer_command(path: str | Path) -> str:
+    """The command that opens a recording, as it works when typed: the rerun beside this Python
+    (relative to the working directory when it lies below it, e.g. .venv/bin/rerun), else
+    `python -m rerun`. No activated venv is needed."""
+    exe = Path(sys.executable)
+    rerun = exe.with_name("rerun")
+    if rerun.is_file():
+        try:
+            tool = str(rerun.relative_to(Path.cwd()))
+        except ValueError:
+            tool = str(rerun)
+    else:
+        tool = f"{exe} -m rerun"
+    return f"{tool} {path}"
+
+
+def written(path: str | Path) -> str:
+    """The line the commands print after writing a recording."""
+    return f"recording written to {path} (open it with: {viewer_command(path)})"
+
+
 # -- small helpers ---------------------------------------------------------------------------------
 
 def timeline_tab(title: str, timeline: str) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin.core.errors import InputError
+from twin.recording import charts
 from twin.recording.files import MEAS_TIMELINE, _Rrd, _series, _table, check_path, open_viewer
 
 
@@ -56,9 +58,17 @@ def _rms_against(t, est, ref_t, ref_v) -> float:
     return float(np.sqrt(np.mean(d * d))) if d.size else float("nan")
 
 
+REF_COLORS = {"estimate": (220, 60, 40), "truth": (40, 40, 40), "twin": (40, 110, 220)}
+MORE_COLORS = [(0, 150, 110), (200, 120, 20), (150, 60, 170), (20, 150, 160)]
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^0-9A-Za-z]+", "_", name).strip("_").lower() or "reference"
+
+
 def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est, rpm_est,
                        truth: Mapping | None = None, twin_prediction: Mapping | None = None,
-                       spawn: bool = False) -> Path:
+                       spawn: bool = False, references: Mapping[str, Mapping] | None = None) -> Path:
     """Write an accelerometer estimate (and what to compare it with) as a rerun recording (.rrd).
 
     Args:
@@ -71,10 +81,13 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
             `x`, `z` (m) and `rpm`, each the length of their `t`: the true motion (synthetic data)
             and the twin's simulated prediction, drawn beside the estimate.
         spawn: open the finished file in the rerun viewer.
+        references: more traces of the same form by name (e.g. the twin's accelerometer put
+            through the same chain), drawn and compared like truth and twin.
 
     Entities (timeline `time`, s, which the recording opens on): `acc/{x,y,z}/{raw,filtered}`
-    (m/s^2), `displacement/{x,z}/{estimate,truth,twin}` (mm), `spin/{estimate,truth,twin}` (rpm),
-    `report` (sample counts and RMS errors of the estimate against truth and twin).
+    (m/s^2), `displacement/{x,z}/{estimate,truth,twin,<reference>}` (mm, a reference's name in
+    lower case with `_` for anything but letters and digits), `spin/{estimate,truth,twin,<reference>}`
+    (rpm), `report` (sample counts and RMS errors of the estimate against each reference).
     """
     t = _check_times(t, "t")
     n = len(t)
@@ -86,15 +99,28 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
         acc[name] = a
     est = {"x": _vector(x_est, n, "x_est"), "z": _vector(z_est, n, "z_est"), "rpm": _vector(rpm_est, n, "rpm_est")}
     refs = {"truth": _check_reference(truth, "truth"), "twin": _check_reference(twin_prediction, "twin_prediction")}
+    ref_colors = dict(REF_COLORS)
+    for i, (name, ref) in enumerate((references or {}).items()):
+        key = _slug(str(name))
+        if key in refs or key == "estimate":
+            raise InputError(f"references: {name!r} names a trace twice (estimate, truth and twin are taken)")
+        refs[key] = _check_reference(ref, f"references[{name!r}]")
+        ref_colors[key] = MORE_COLORS[i % len(MORE_COLORS)]
+    names = {"truth": "truth", "twin": "twin"} | {_slug(str(k)): str(k) for k in references or {}}
     check = check_path(path, "recording")
     tl = MEAS_TIMELINE
-    acc_views = [rrb.TimeSeriesView(origin=f"/acc/{ax}", name=f"Acceleration {ax} [m/s²]") for ax in "xzy"]
-    est_views = [rrb.TimeSeriesView(origin="/displacement/x", name="Displacement x [mm]"),
-                 rrb.TimeSeriesView(origin="/displacement/z", name="Displacement z [mm]"),
-                 rrb.TimeSeriesView(origin="/spin", name="Drum speed [rpm]")]
+    display = {"x": 1e3, "z": 1e3, "rpm": 1.0}
+
+    def shown(q):  # every trace of a quantity in its display unit, for a y range the viewer labels
+        return [est[q] * display[q]] + [r[q] * display[q] for r in refs.values() if r is not None and q in r]
+
+    acc_views = [rrb.TimeSeriesView(origin=f"/acc/{ax}", name=f"Acceleration {ax} [m/s²]",
+                                    axis_y=charts.y_axis(acc["acc_raw"][:, "xyz".index(ax)])) for ax in "xzy"]
+    est_views = [rrb.TimeSeriesView(origin="/displacement/x", name="Displacement x [mm]", axis_y=charts.y_axis(*shown("x"))),
+                 rrb.TimeSeriesView(origin="/displacement/z", name="Displacement z [mm]", axis_y=charts.y_axis(*shown("z"))),
+                 rrb.TimeSeriesView(origin="/spin", name="Drum speed [rpm]", axis_y=charts.y_axis(*shown("rpm")))]
     layout = rrb.Horizontal(rrb.Vertical(*acc_views, rrb.TextDocumentView(origin="/report", name="Report")),
                             rrb.Vertical(*est_views), column_shares=[1, 1])
-    ref_colors = {"estimate": (220, 60, 40), "truth": (40, 40, 40), "twin": (40, 110, 220)}
     with _Rrd(check, "recording", layout, tl, f"measurement, {n} samples") as rec:
         for j, ax in enumerate("xyz"):
             _series(rec, f"acc/{ax}/raw", t, acc["acc_raw"][:, j], f"a{ax} raw", [(170, 170, 170)], tl, width=1.0)
@@ -107,11 +133,15 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
             _series(rec, f"{base}/estimate", t, est[q] * scale, f"{q} estimate [{unit}]", [ref_colors["estimate"]], tl)
             for rname, ref in refs.items():
                 if ref is not None and q in ref:
-                    _series(rec, f"{base}/{rname}", ref["t"], ref[q] * scale, f"{q} {rname} [{unit}]",
+                    _series(rec, f"{base}/{rname}", ref["t"], ref[q] * scale, f"{q} {names[rname]} [{unit}]",
                             [ref_colors[rname]], tl, width=1.0)
-                    rows[f"RMS {q} estimate - {rname} [{unit}]"] = _rms_against(t, est[q], ref["t"], ref[q]) * scale
+                    rows[f"RMS {q} estimate - {names[rname]} [{unit}]"] = \
+                        _rms_against(t, est[q], ref["t"], ref[q]) * scale
+        colours = {"truth": "truth black", "twin": "twin prediction blue"}
+        palette = dict(zip(MORE_COLORS, ("green", "orange", "purple", "teal")))
+        legend = [colours.get(k) or f"{names[k]} {palette[ref_colors[k]]}" for k, r in refs.items() if r is not None]
         report = ["# Measurement: estimate from the accelerometer", "", _table(rows), "",
-                  "Raw acceleration grey, filtered red; estimates red, truth black, twin prediction blue. "
+                  "Raw acceleration grey, filtered red; estimates red" + "".join(f", {x}" for x in legend) + ". "
                   "RMS errors use the reference interpolated onto the measurement times, where both are valid."]
         rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:

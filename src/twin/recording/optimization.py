@@ -16,9 +16,10 @@ import rerun.blueprint as rrb
 
 from twin.core.errors import InputError
 from twin.core.metrics import Metrics, Windows, compute_metrics
+from twin.recording import charts
 from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _unit,
-                                  _values, check_path, open_viewer, timeline_tab)
-from twin.recording.simulation import _log_simulation, _simulation_views
+                                  _values, check_path, open_viewer)
+from twin.recording.simulation import _log_simulation, best_design_views
 
 HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
 
@@ -29,8 +30,8 @@ GENE_COLORS = [(40, 160, 60), (200, 120, 20), (40, 110, 220), (150, 60, 170), (1
                (20, 150, 160), (200, 60, 110)]
 # Units shown scaled: lengths in mm read better than in m.
 DISPLAY = {"m": (1e3, "mm")}
-# The planes' unit box and a margin for the points on its edges, whatever a generation holds.
-UNIT_BOUNDS = rrb.VisualBounds2D(x_range=[-0.05, 1.05], y_range=[-0.05, 1.05])
+PLANE_BOUNDS = charts.bounds()  # every plane and front is a chart of the default size
+POINT_R = 0.02  # a member's radius, scene units (the chart is 1 high); n members at one point: sqrt(n) times
 
 
 def _viridis(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -130,65 +131,159 @@ def _range(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, np.where(hi > lo, hi, lo + 1.0)
 
 
-def _plane(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Two columns normalised to [0, 1] over [lo, hi]; y flipped because 2D views point y down."""
-    u = (points - lo) / (hi - lo)
-    return np.stack([u[:, 0], 1.0 - u[:, 1]], axis=1)
+def _axis(name: str, lo: float, hi: float, units) -> tuple[charts.Axis, float]:
+    """A gene's axis in its display unit (m as mm) over [lo, hi] (SI) and the scale to it."""
+    unit = _unit(name, units)
+    scale, shown = DISPLAY.get(unit, (1.0, unit))
+    a, b = charts.padded(lo * scale, hi * scale)
+    return charts.Axis(f"{name} [{shown}]" if shown else name, a, b), scale
+
+
+def _plane_chart(genes, pair, lo, hi, units) -> tuple[charts.Chart, np.ndarray]:
+    (ax, sx), (ay, sy) = (_axis(genes[g], lo[g], hi[g], units) for g in pair)
+    return charts.Chart(ax, ay), np.array([sx, sy])
 
 
 def _plane_name(genes, pair) -> str:
     return rr.escape_entity_path_part("_".join(genes[g] for g in pair))
 
 
-def _unit_box(rec, path: str) -> None:
-    rec.log(path, rr.LineStrips2D([[[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]], colors=[GREY], radii=0.003),
-            static=True)
+def _merge_members(pos: np.ndarray, fitness: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Members at the same point of a plane (a level grid repeats values) as one point each:
+    (points, members there, best fitness there)."""
+    if not len(pos):
+        return pos, np.zeros(0, int), np.zeros(0)
+    key = np.round(pos, 9)
+    uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    best = np.full(len(uniq), -np.inf)
+    f = np.where(np.isfinite(fitness), fitness, -np.inf)
+    np.maximum.at(best, inverse.ravel(), f)
+    return uniq, counts, np.where(np.isfinite(best), best, np.nan)
 
 
-def _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi) -> None:
-    """Each generation's designs as points in normalised planes of design space, coloured by fitness."""
-    allv = np.concatenate(designs)
-    counts = [len(d) for d in designs]
-    colors = np.concatenate([_viridis(f, fit_lo, fit_hi) for f in fitness])
-    col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
+def _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units=None,
+                    timeline: str = GEN_TIMELINE) -> None:
+    """Each generation's designs as points in planes of consecutive gene pairs (axes in the genes'
+    units), coloured by fitness (viridis, dead grey; a colour bar beside), members at the same
+    point drawn once, larger by the square root of their number (`timeline`: a sequence)."""
+    col = rr.TimeColumn(timeline, sequence=gens)
     for pair in _planes(len(genes)):
         pair = list(pair)
-        plane = _plane_name(genes, pair)
-        _unit_box(rec, f"design_space/{plane}/frame")
-        rec.send_columns(f"design_space/{plane}/members", indexes=[col],
-                         columns=rr.Points2D.columns(positions=_plane(allv[:, pair], lo[pair], hi[pair]),
-                                                     colors=colors, radii=np.full(len(allv), 0.015))
+        plane = f"design_space/{_plane_name(genes, pair)}"
+        chart, scale = _plane_chart(genes, pair, lo, hi, units)
+        chart.log(rec, plane)
+        charts.colorbar(rec, f"{plane}/legend", chart, lambda v: _viridis(v, fit_lo, fit_hi), fit_lo, fit_hi,
+                        "fitness", extra=[("dead", GREY)])
+        pts, cols, radii, labels, counts = [], [], [], [], []
+        for d, f in zip(designs, fitness):
+            p, n, best = _merge_members(chart.points(*(d[:, pair] * scale).T), f)
+            pts.append(p)
+            cols.append(_viridis(best, fit_lo, fit_hi))
+            radii.append(POINT_R * np.sqrt(n))
+            labels += [f"{k} members" if k > 1 else "1 member" for k in n]
+            counts.append(len(p))
+        rec.log(f"{plane}/members", rr.Points2D.from_fields(show_labels=False), static=True)  # on hover only
+        rec.send_columns(f"{plane}/members", indexes=[col],
+                         columns=rr.Points2D.columns(positions=np.concatenate(pts), colors=np.concatenate(cols),
+                                                     radii=np.concatenate(radii), labels=labels)
                          .partition(counts))
 
 
-def _log_pareto(rec, gens, fronts, lo, hi) -> None:
+def _log_pareto(rec, gens, fronts, lo, hi, objective_names) -> None:
+    chart = charts.Chart(*(charts.Axis(nm, *charts.padded(a, b)) for nm, a, b in zip(objective_names, lo, hi)))
+    chart.log(rec, "pareto")
     col = rr.TimeColumn(GEN_TIMELINE, sequence=gens)
-    pos = [_plane(f, lo, hi) for f in fronts]
+    pos = [chart.points(f[:, 0], f[:, 1]) if len(f) else np.zeros((0, 2)) for f in fronts]
     lines = [p[np.argsort(p[:, 0], kind="stable")] for p in pos]
     red = np.array(RED, np.uint8)
     n = sum(len(f) for f in fronts)
-    _unit_box(rec, "pareto/frame")
     rec.send_columns("pareto/front", indexes=[col],
-                     columns=rr.Points2D.columns(positions=np.concatenate(pos), radii=np.full(n, 0.015),
+                     columns=rr.Points2D.columns(positions=np.concatenate(pos), radii=np.full(n, POINT_R),
                                                  colors=np.tile(red, (n, 1))).partition([len(f) for f in fronts]))
     rec.send_columns("pareto/line", indexes=[col],
                      columns=rr.LineStrips2D.columns(strips=lines, colors=np.tile(red, (len(lines), 1))))
 
 
-def _gene_views(genes: Sequence[str], units: Mapping[str, str] | None) -> list[rrb.TimeSeriesView]:
+def _gene_views(genes: Sequence[str], units: Mapping[str, str] | None,
+                hist: Sequence[Mapping] | None = None) -> list[rrb.TimeSeriesView]:
     """One chart of the best genes per unit, titled with the genes' names and the unit shown."""
     views = []
     for unit, group in _unit_groups(genes, units).items():
-        shown = DISPLAY.get(unit, (1.0, unit))[1]
+        scale, shown = DISPLAY.get(unit, (1.0, unit))
         title = f"Best {' '.join(group)}" + (f" [{shown}]" if shown else " (no unit)")
         paths = [_gene_path(g) for g in group]
-        views.append(rrb.TimeSeriesView(origin=paths[0], name=title) if len(group) == 1 else
-                     rrb.TimeSeriesView(origin="/best_design", contents=paths, name=title))
+        axis = charts.y_axis([h["best_design"][g] * scale for h in hist for g in group]) if hist else None
+        views.append(rrb.TimeSeriesView(origin=paths[0], name=title, axis_y=axis) if len(group) == 1 else
+                     rrb.TimeSeriesView(origin="/best_design", contents=paths, name=title, axis_y=axis))
     return views
 
 
 def _gene_path(gene: str) -> str:
     return f"/best_design/{rr.escape_entity_path_part(gene)}"
+
+
+BEST_TAB = "Best design"
+
+
+def fitness_range(fitness: np.ndarray) -> tuple[float, float]:
+    """The colour scale of the population: the live members' fitness range."""
+    f = np.asarray(fitness, float)
+    alive = f[np.isfinite(f) & (f > 0)]
+    return (float(alive.min()), float(alive.max())) if alive.size else (0.0, 1.0)
+
+
+def optimisation_tabs(genes, units, population: bool, pareto: bool, objective_names=("objective 1", "objective 2"),
+                      sweep: bool = False, hist: Sequence[Mapping] | None = None, best_model=None) -> list:
+    """The tabs of an optimisation recording (and of its live view): history charts, best genes,
+    population planes and Pareto front on the `generation` timeline, the report, and the best
+    design's run (`best_model`: its compiled MJCF). `hist` (the whole history) fixes readable y
+    ranges; a sweep (one generation) opens on its planes."""
+    def view(origin, name, *values, **kw):
+        return rrb.TimeSeriesView(origin=origin, name=name, axis_y=charts.y_axis(*values) if hist else None, **kw)
+
+    col = (lambda k: [h[k] for h in hist]) if hist else (lambda k: [])
+    opt_views = [rrb.Vertical(view("/fitness", "Fitness: best and mean", col("best_fitness"), col("mean_fitness")),
+                              view("/fitness_total", "Total fitness", col("total_fitness")),
+                              view("/population", "Dead members, evaluations", col("dead"), col("evaluations"))),
+                 rrb.Vertical(*_gene_views(genes, units, hist))]
+    spatial = []
+    if population:
+        for pair in _planes(len(genes)):
+            title = " vs ".join(genes[g] for g in reversed(pair))
+            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
+                                             name=f"Population: {title}", visual_bounds=PLANE_BOUNDS))
+    if pareto:
+        spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {objective_names[1]} vs "
+                                                                f"{objective_names[0]}", visual_bounds=PLANE_BOUNDS))
+    report_view = rrb.TextDocumentView(origin="/report", name="Report")
+    if sweep and spatial:  # one population (a sweep): one point per chart says little, the planes say it all
+        tabs = [rrb.Grid(*spatial, report_view, name="Population")]
+    else:
+        tabs = [rrb.Horizontal(*opt_views, *([rrb.Vertical(*spatial)] if spatial else []), name="Optimisation"),
+                report_view]
+    if best_model is not None:
+        tabs.append(best_design_views(best_model, "best/", name=BEST_TAB))
+    return tabs
+
+
+def log_history(rec, hist: Sequence[Mapping], genes, units) -> None:
+    """The history's series on the `generation` timeline (any number of rows: a live view logs one)."""
+    gens = np.array([int(h["generation"]) for h in hist])
+
+    def seq(path_, key, labels, colors):
+        values = [h[key] for h in hist] if isinstance(key, str) else key
+        _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
+
+    seq("fitness/best", "best_fitness", "best fitness", [(220, 60, 40)])
+    seq("fitness/mean", "mean_fitness", "mean fitness", [(40, 110, 220)])
+    seq("fitness_total", "total_fitness", "total fitness", [(90, 90, 90)])
+    seq("population/dead", "dead", "dead members", [RED])
+    seq("population/evaluations", "evaluations", "evaluations (cumulative)", [GREY])
+    for group in _unit_groups(genes, units).values():
+        for i, g in enumerate(group):
+            scale, shown = DISPLAY.get(_unit(g, units), (1.0, _unit(g, units)))
+            seq(_gene_path(g), [h["best_design"][g] * scale for h in hist], f"{g} [{shown}]" if shown else g,
+                [GENE_COLORS[i % len(GENE_COLORS)]])
 
 
 def record_optimization(path: str | Path, history, best_traj=None, best_metrics: Metrics | None = None,
@@ -239,61 +334,25 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         raise InputError(f"objective_names must name 2 objectives, got {len(objective_names)}")
     check = check_path(path, "recording")
     gens = np.array([int(h["generation"]) for h in hist])
-    best = np.array([h["best_fitness"] for h in hist], float)
-    bd = np.array([[h["best_design"][g] for g in genes] for h in hist])
 
-    opt_views = [rrb.Vertical(rrb.TimeSeriesView(origin="/fitness", name="Fitness: best and mean"),
-                              rrb.TimeSeriesView(origin="/fitness_total", name="Total fitness"),
-                              rrb.TimeSeriesView(origin="/population", name="Dead members, evaluations")),
-                 rrb.Vertical(*_gene_views(genes, units))]
-    spatial, notes = [], []
+    spatial = population is not None or pareto is not None
     if population is not None:
         designs, fitness = _check_population(population, len(genes))
         lo, hi = _range(np.concatenate(designs))
-        allf = np.concatenate(fitness)
-        alive = allf[np.isfinite(allf) & (allf > 0)]
-        fit_lo, fit_hi = (float(alive.min()), float(alive.max())) if alive.size else (0.0, 1.0)
-        for pair in _planes(len(genes)):
-            title = " vs ".join(f"{genes[g]} {lo[g]:.4g}-{hi[g]:.4g}" + (f" {_unit(genes[g], units)}"
-                                                                         if _unit(genes[g], units) else "")
-                                for g in pair)
-            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
-                                             name=f"Population: {title}", visual_bounds=UNIT_BOUNDS))
-            notes.append(title)
+        fit_lo, fit_hi = fitness_range(np.concatenate(fitness))
     if pareto is not None:
         fronts = _check_pareto(pareto)
         p_lo, p_hi = _range(np.concatenate(fronts))
-        title = " vs ".join(f"{nm} {a:.4g}-{b:.4g}" for nm, a, b in zip(objective_names, p_lo, p_hi))
-        spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {title}", visual_bounds=UNIT_BOUNDS))
-    report_view = rrb.TextDocumentView(origin="/report", name="Report")
-    if n == 1 and spatial:  # one population (a sweep): one point per chart says little, the planes say it all
-        tabs = [rrb.Grid(*spatial, report_view, name="Population")]
-    else:
-        tabs = [rrb.Horizontal(*opt_views, *([rrb.Vertical(*spatial)] if spatial else []), name="Optimisation"),
-                report_view]
-    best_tab = timeline_tab("Best design", SIM_TIMELINE)
-    if best_traj is not None:
-        model = twin.compile(best_traj.design, best_traj.machine)
-        tabs.append(_simulation_views(model, "best/", name=best_tab))
+    model = twin.compile(best_traj.design, best_traj.machine) if best_traj is not None else None
+    tabs = optimisation_tabs(genes, units, population is not None, pareto is not None, objective_names,
+                             sweep=n == 1 and spatial, hist=hist, best_model=model)
 
     with _Rrd(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
-        def seq(path_, values, labels, colors):
-            _series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
-
-        seq("fitness/best", best, "best fitness", [(220, 60, 40)])
-        seq("fitness/mean", [h["mean_fitness"] for h in hist], "mean fitness", [(40, 110, 220)])
-        seq("fitness_total", [h["total_fitness"] for h in hist], "total fitness", [(90, 90, 90)])
-        seq("population/dead", [h["dead"] for h in hist], "dead members", [RED])
-        seq("population/evaluations", [h["evaluations"] for h in hist], "evaluations (cumulative)", [GREY])
-        for group in _unit_groups(genes, units).values():
-            for i, g in enumerate(group):
-                scale, shown = DISPLAY.get(_unit(g, units), (1.0, _unit(g, units)))
-                seq(_gene_path(g), bd[:, genes.index(g)] * scale, f"{g} [{shown}]" if shown else g,
-                    [GENE_COLORS[i % len(GENE_COLORS)]])
+        log_history(rec, hist, genes, units)
         if population is not None:
-            _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi)
+            _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units)
         if pareto is not None:
-            _log_pareto(rec, gens, fronts, p_lo, p_hi)
+            _log_pareto(rec, gens, fronts, p_lo, p_hi, objective_names)
         last = hist[-1]
         title = (f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})" if n > 1 else
                  f"# Population of generation {gens[0]}" + (f": {len(designs[0])} designs" if population else ""))
@@ -303,20 +362,20 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
                           "evaluations": last["evaluations"]}), "",
                   "## Best design", "",
                   _table({_label(k, units): v for k, v in last["best_design"].items()}), ""]
-        if notes:
-            report += ["Population planes are normalised to the range the population covered (larger is up): "
-                       + "; ".join(notes) + f". Colour: viridis by fitness ({fit_lo:.4g} to {fit_hi:.4g}), "
-                       "dead members grey.", ""]
+        if population is not None:
+            report += ["Population planes: consecutive pairs of genes over the range the population covered, "
+                       f"coloured by fitness (viridis, {fit_lo:.4g} to {fit_hi:.4g}), dead members grey; members at "
+                       "the same point are drawn once, larger by the square root of their number (hover for it).",
+                       ""]
         if best_traj is not None:
             w = windows or Windows()
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
             # Its scene at rest on the generation timeline too: the tab does not look broken there.
             _log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),
-                            units)
-            report += [f"The best design's full simulation is in the tab *{best_tab}*: its views read on the "
-                       f"`{SIM_TIMELINE}` timeline, so pick `{SIM_TIMELINE}` in the time panel's timeline menu there "
-                       f"(on `{GEN_TIMELINE}` it shows the machine at rest and empty charts)."
-                       + ("" if best_traj.ok else " It DIVERGED."), ""]
+                            units, static_charts=True)
+            report += [f"The best design's run is in the tab *{BEST_TAB}*: its charts hold the whole run on any "
+                       f"timeline; the machine stands at rest on `{GEN_TIMELINE}`: pick `{SIM_TIMELINE}` in the time "
+                       "panel's timeline menu to play it." + ("" if best_traj.ok else " It DIVERGED."), ""]
         rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:
         open_viewer(check)

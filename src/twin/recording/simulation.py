@@ -11,7 +11,8 @@ import rerun.blueprint as rrb
 
 from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin
 from twin.core.profiles import RPM
-from twin.recording.files import (RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
+from twin.recording import charts
+from twin.recording.files import (GREY, RED, SIM_TIMELINE, _label, _Rrd, _series, _table, _values, check_path,
                                   open_viewer)
 from twin.recording.scene import _log_scene, eye
 
@@ -79,26 +80,91 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     return "\n".join(out)
 
 
-def _simulation_views(model, prefix: str = "", name: str = "Simulation") -> rrb.Container:
-    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right."""
+def _plot_values(traj) -> dict[str, list[np.ndarray]]:
+    """What each chart of a run plots, in its display unit (for readable y ranges)."""
+    margin = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
+    return {"displacement": [traj.x * 1e3, traj.z * 1e3, np.hypot(traj.x, traj.z) * 1e3],
+            "spin": [traj.spin / RPM, traj.spin_command / RPM], "force": [traj.f_hor, traj.f_ver],
+            "stepping": [margin, np.zeros(1)], "tension": [traj.tension]}
+
+
+def _simulation_views(model, prefix: str = "", name: str = "Simulation", traj=None) -> rrb.Container:
+    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right
+    (`traj`: the run, whose values give each chart a y range the viewer labels)."""
     p = f"/{prefix}plots"
+    values = _plot_values(traj) if traj is not None else {}
+
+    def chart(key: str, title: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=f"{p}/{key}", name=title,
+                                  axis_y=charts.y_axis(*values[key]) if key in values else None)
+
     left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
                         rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"),
-                                 rrb.TimeSeriesView(origin=f"{p}/tension", name="Element tension [N]")),
+                                 chart("tension", "Element tension [N]")),
                         row_shares=[3, 2])
-    right = rrb.Vertical(rrb.TimeSeriesView(origin=f"{p}/displacement", name="Tub displacement [mm]"),
-                         rrb.TimeSeriesView(origin=f"{p}/spin", name="Drum speed [rpm]"),
-                         rrb.TimeSeriesView(origin=f"{p}/force", name="Cabinet forces [N]"),
-                         rrb.TimeSeriesView(origin=f"{p}/stepping", name="Stepping margin [N]"))
+    right = rrb.Vertical(chart("displacement", "Tub displacement [mm]"), chart("spin", "Drum speed [rpm]"),
+                         chart("force", "Cabinet forces [N]"), chart("stepping", "Stepping margin [N]"))
     return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
 
 
+# The static charts of a run (a tab read on another timeline than the run's, e.g. an optimisation's
+# best design): key, title with the legend, and per series (name, colour).
+STATIC_CHARTS = (
+    ("displacement", "Tub displacement [mm]: x red, z blue, radial grey",
+     (("x", (220, 60, 40)), ("z", (40, 110, 220)), ("radial", (90, 90, 90)))),
+    ("spin", "Drum speed [rpm]: drum blue, command grey", (("drum", (40, 110, 220)), ("command", GREY[:3]))),
+    ("force", "Cabinet forces [N]: f_hor red, f_ver (down +) blue", (("f_hor", (220, 60, 40)), ("f_ver", (40, 110, 220)))),
+    ("stepping", "Stepping margin [N] (below 0 the cabinet steps)", (("margin", (120, 60, 160)),)),
+)
+
+
+STATIC_SIZE = (2.6, 1.0)  # the charts' box (wide: they sit in a column of four)
+_UNITS = {"displacement": "[mm]", "spin": "[rpm]", "force": "[N]", "stepping": "[N]"}
+
+
+def best_design_views(model, prefix: str, name: str) -> rrb.Container:
+    """A run's tab whose charts are static (they read on any timeline): the machine in 3D and the
+    report left, the charts over the run's time right."""
+    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
+                        rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"), row_shares=[3, 2])
+    right = rrb.Vertical(*(rrb.Spatial2DView(origin=f"/{prefix}charts/{key}", name=title,
+                                             visual_bounds=charts.bounds(*STATIC_SIZE))
+                           for key, title, _ in STATIC_CHARTS))
+    return rrb.Horizontal(left, right, column_shares=[1, 1], name=name)
+
+
+def _log_static_charts(rec, traj, prefix: str) -> None:
+    t = np.asarray(traj.t, float)
+    values = _plot_values(traj)
+    x = charts.Axis("time [s]", float(t[0]), float(t[-1]) if len(t) > 1 else float(t[0]) + 1.0)
+    for key, _, series in STATIC_CHARTS:
+        ys = values[key][:len(series)]
+        finite = np.concatenate([y[np.isfinite(y)] for y in ys] + [np.zeros(1) if key == "stepping" else np.zeros(0)])
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        chart = charts.Chart(x, charts.Axis(_UNITS[key], *charts.padded(lo, hi)), *STATIC_SIZE)
+        path = f"{prefix}charts/{key}"
+        chart.log(rec, path)
+        for (sname, color), y in zip(series, ys):
+            ok = np.isfinite(y)
+            rec.log(f"{path}/{sname}", rr.LineStrips2D([chart.points(t[ok], y[ok])], colors=[color], radii=0.003,
+                                                       labels=[sname], show_labels=False, draw_order=15),
+                    static=True)
+        if key == "stepping":
+            rec.log(f"{path}/zero", rr.LineStrips2D([chart.points([x.lo, x.hi], [0.0, 0.0])], colors=[RED],
+                                                    radii=0.002, draw_order=14), static=True)
+
+
 def _log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, prefix: str, timeline: str,
-                    rest_at: tuple[str, int] | None = None, units: Mapping[str, str] | None = None) -> None:
+                    rest_at: tuple[str, int] | None = None, units: Mapping[str, str] | None = None,
+                    static_charts: bool = False) -> None:
     """Scene, plots, report and status of a run (`model`: twin's MJCF compiled for the run;
-    `rest_at`: see scene._log_scene; `units`: the design variables' units, see files._unit)."""
+    `rest_at`: see scene._log_scene; `units`: the design variables' units, see files._unit;
+    `static_charts`: the run's charts also as static 2D charts under `charts/`, for
+    `best_design_views`)."""
     notes = _log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
     _log_plots(rec, traj, windows, prefix, timeline)
+    if static_charts:
+        _log_static_charts(rec, traj, prefix)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes, units),
                                                media_type=rr.MediaType.MARKDOWN), static=True)
     rec.log(f"{prefix}status", rr.TextLog("ok" if traj.ok else f"DIVERGED: {traj.message}",
@@ -136,7 +202,7 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
     values = " ".join(f"{k}={v:g}" for k, v in list(_values(traj.design).items())[:3])
     label = f"simulation {values}" + ("" if traj.ok else " DIVERGED")
     model = twin.compile(traj.design, traj.machine)
-    with _Rrd(p, "recording", _simulation_views(model), SIM_TIMELINE, label) as rec:
+    with _Rrd(p, "recording", _simulation_views(model, traj=traj), SIM_TIMELINE, label) as rec:
         _log_simulation(rec, twin, model, traj, metrics, windows, "", SIM_TIMELINE, units=units)
     if spawn:
         open_viewer(p)
