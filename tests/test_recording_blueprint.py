@@ -91,7 +91,8 @@ def test_sweep_opens_on_its_population(files):
     r = RecordingReader(files["sweep"][0])
     assert [v.kind for v in r.views()][:4] == ["2D", "2D", "2D", "TextDocument"]
     for v in r.views()[:3]:  # framed on the chart, its labels and colour bar, whatever the points
-        assert r.view_properties(v)["VisualBounds2D:range"] == [{"x_range": [-0.3, 2.02], "y_range": [-0.16, 1.28]}]
+        (bounds,) = r.view_properties(v)["VisualBounds2D:range"]
+        assert bounds["x_range"] == pytest.approx([-0.3, 2.02]) and bounds["y_range"] == pytest.approx([-0.2, 1.36])
     assert r.text().startswith("# Population of generation 0: 6 designs")
     _, members = r.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
     assert len(members) == 1 and len(members[0]) == 6
@@ -128,9 +129,10 @@ def test_members_at_one_point_are_drawn_once_and_larger(tmp_path):
 
 
 @pytest.mark.parametrize("lo, hi, expected", [
-    (0.0, 900.0, (0.0, 1000.0)),  # rpm: the 100 rpm lines lie too close to label, 1000 is the next
-    (-8.0, 8.0, (-10.0, 10.0)),  # mm: one labelled line (0) unless the range reaches 10
-    (60.0, 180.0, (0.0, 200.0)),
+    (0.0, 900.0, (-50.0, 1050.0)),  # rpm: the 100 rpm lines lie too close to label, 1000 is the next
+    (-20.0, 920.0, (-70.0, 1050.0)),  # widened on the cheaper side (not down to -1000)
+    (-8.0, 8.0, (-8.5, 10.5)),  # mm: one labelled line (0) unless the range reaches 10
+    (60.0, 180.0, (55.0, 205.0)),
     (-230.0, 230.0, None),  # -200..200 labelled as it is
     (48.0, 83.0, None),
 ])
@@ -141,7 +143,7 @@ def test_time_series_ranges_that_the_viewer_labels(lo, hi, expected):
 def test_drum_speed_and_displacement_charts_get_labelled_ranges(files):
     r = RecordingReader(files["simulation"][0])
     ranges = {v.name: r.view_properties(v).get("ScalarAxis:range") for v in r.views() if v.kind == "TimeSeries"}
-    assert ranges["Drum speed [rpm]"] == [[0.0, 1000.0]]
+    assert ranges["Drum speed [rpm]"] == [[-50.0, 1050.0]]
 
 
 
@@ -151,7 +153,7 @@ def test_an_estimate_of_a_few_mm_gets_its_mm_scale(tmp_path):
     acc = np.zeros((len(t), 3))
     m = RecordingReader(record_measurement(tmp_path / "m.rrd", t, acc, acc, x, 0.5 * x, np.full(len(t), 600.0)))
     ranges = {v.name: m.view_properties(v).get("ScalarAxis:range") for v in m.views()}
-    assert ranges["Displacement x [mm]"] == [[-10.0, 10.0]]
+    assert ranges["Displacement x [mm]"] == [[-8.5, 10.5]]
 
 
 def test_a_wrong_or_missing_timeline_is_caught(tmp_path):

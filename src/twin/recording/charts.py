@@ -81,7 +81,7 @@ def bounds(width: float = 1.6, height: float = 1.0) -> rrb.VisualBounds2D:
     """The visual range of a chart's box with room for its tick labels, titles and a colour bar on
     the right (a 2D view's blueprint needs it before the chart is drawn)."""
     w, h = width, height
-    return rrb.VisualBounds2D(x_range=[-0.3 * h, w + 0.42 * h], y_range=[-0.16 * h, h + 0.28 * h])
+    return rrb.VisualBounds2D(x_range=[-0.3 * h, w + 0.42 * h], y_range=[-0.2 * h, h + 0.36 * h])
 
 
 def readable_range(lo: float, hi: float, max_steps: int = 6) -> tuple[float, float] | None:
@@ -89,16 +89,25 @@ def readable_range(lo: float, hi: float, max_steps: int = 6) -> tuple[float, flo
     where its own range does. Its charts label grid lines only at powers of ten, and only those
     far enough apart on screen: 0-900 rpm in a short chart has 100 rpm lines too close to label
     and one 1000 rpm line out of range (only "0" shows), and a tub moving +-8 mm gets one
-    labelled 10 mm line, at 0. The range is then widened to the next multiples of ten times the
-    step (0-1000 rpm) or of the step (-10 to 10 mm)."""
+    labelled 10 mm line, at 0. The range is then widened on its cheaper side to the next
+    multiple of the labelled step (0-1000 rpm, -8 to 10 mm), and a little beyond."""
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         return None
     step = 10.0 ** math.floor(math.log10(hi - lo))
     if (hi - lo) / step > max_steps:
         step *= 10.0
-    elif math.floor(hi / step + 1e-9) - math.ceil(lo / step - 1e-9) + 1 >= 2:
+    a, b = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)  # the labelled multiples inside
+    if b - a + 1 >= 2:
         return None
-    return math.floor(lo / step + 1e-9) * step, math.ceil(hi / step - 1e-9) * step
+    new_lo, new_hi = lo, hi
+    while b - a + 1 < 2:  # one more multiple, on the side where it costs less range
+        down, up = (a - 1) * step, (b + 1) * step
+        if lo - down < up - hi:
+            a, new_lo = a - 1, down
+        else:
+            b, new_hi = b + 1, up
+    # A margin of a twentieth of the step: a label on the range's very edge is not drawn.
+    return new_lo - 0.05 * step, new_hi + 0.05 * step
 
 
 def y_axis(*values) -> rrb.ScalarAxis | None:
