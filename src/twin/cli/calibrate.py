@@ -35,6 +35,7 @@ def add_parser(sub):
     g.add_argument("--max-nfev", type=int, default=60, help="residual evaluations per start (default 60)")
     g = p.add_argument_group("output")
     g.add_argument("--out", help="write the fitted machine as JSON (usable with --machine)")
+    common.add_live_arg(g)
     g.add_argument("--json", help="write the whole fit (values, residuals, starts) as JSON")
     p.set_defaults(run=run, design_default="paper")
 
@@ -142,10 +143,18 @@ def run(args) -> int:
         lo, hi = cal.BOUNDS["tau_s"]
         raise InputError(f"--tau {profile.tau_s} is outside the fitted range {lo:g} .. {hi:g} s")
     from tqdm import tqdm
-    with tqdm(desc="calibrate", unit="sim", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
-        fit = cal.calibrate(twin, target, design, machine, profile, windows, options, fit_tau=args.fit_tau,
-                            starts=args.starts, max_nfev=args.max_nfev, progress=bar.update,
-                            fit_design=[v.strip() for v in args.fit_design.split(",") if v.strip()])
+
+    live = common.open_live("calibration", args, label=f"twin calibrate --target {args.target}")
+    on_batch = (lambda names, points, r: live.send("batch", names, points, r, target.keys)) if live else None
+    try:
+        with tqdm(desc="calibrate", unit="sim", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
+            fit = cal.calibrate(twin, target, design, machine, profile, windows, options, fit_tau=args.fit_tau,
+                                starts=args.starts, max_nfev=args.max_nfev, progress=bar.update,
+                                fit_design=[v.strip() for v in args.fit_design.split(",") if v.strip()],
+                                on_batch=on_batch)
+    finally:
+        if live is not None:
+            live.close()
     command = command_line(args)
     if args.out:
         write_json(args.out, fit.machine_json(command))

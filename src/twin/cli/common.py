@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -205,3 +206,38 @@ def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, wind
     loads = loads_mod.load(args.loads)
     loads.check(twin, machine, profile, windows)
     return loads, args.aggregate or "worst"
+
+
+def add_live_arg(group) -> None:
+    """--live [URL]: stream the run into a rerun viewer as it computes (its .rrd is written as before)."""
+    group.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
+                       help="stream each step into a rerun viewer as it is computed: alone, spawn one (or use the "
+                            "one on rerun's default port); with a URL, the viewer listening there (e.g. "
+                            "rerun+http://127.0.0.1:9876/proxy). The run never waits for it")
+
+
+def live_target(args) -> str | None:
+    """The checked --live target (None: no live view)."""
+    from twin.recording.live import check_target
+
+    return check_target(getattr(args, "live", None))
+
+
+def open_live(kind: str, args, **settings):
+    """The run's live view (twin.recording.live.Live), or None without --live; says where it goes."""
+    target = live_target(args)
+    if target is None:
+        return None
+    from twin.recording.live import open_live as open_
+
+    live = open_(kind, target, **settings)
+    live_hint(live)
+    return live
+
+
+def live_hint(live) -> None:
+    """One line on stderr saying where the live view goes."""
+    if live is not None:
+        where = "a viewer it spawns" if live.target == "spawn" else live.target
+        print(f"live view: each step streams to {where} as it is computed (the run never waits for it)",
+              file=sys.stderr)

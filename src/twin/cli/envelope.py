@@ -35,6 +35,7 @@ def add_parser(sub):
     g.add_argument("--png", help="write a heat map of the stepping margin with the safe-speed line")
     g.add_argument("--record", metavar="PATH.rrd", help="write a rerun recording of the envelope")
     g.add_argument("--spawn", action="store_true", help="with --record: open it in the rerun viewer")
+    common.add_live_arg(g)
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -64,13 +65,19 @@ def run(args) -> int:
         from tqdm import tqdm
 
         bar = tqdm(total=len(masses) * len(rpms), desc="envelope", unit="run", file=sys.stderr, dynamic_ncols=True)
+    clearance = args.clearance_mm if args.clearance_mm is not None else env_mod.clearance_of(twin)[0]
+    live = common.open_live("envelope", args, masses=list(masses), rpms=list(rpms), clearance_mm=clearance,
+                            label=f"twin envelope: {twin.name}")
     with backend_mod.backend_from_args(args) as backend:
         try:
             env = env_mod.envelope(twin, design, machine, profile, masses, rpms, args.clearance_mm, windows, options,
-                                   backend=backend, progress=bar.update if bar else None)
+                                   backend=backend, progress=bar.update if bar else None,
+                                   on_chunk=(lambda start, cells: live.send("chunk", start, cells)) if live else None)
         finally:
             if bar:
                 bar.close()
+            if live is not None:
+                live.close()
     if args.json:
         write_json(args.json, env.as_dict() | {"model": twin.where, "windows": windows.as_dict(),
                                                "integrator": options.describe(twin)})
@@ -80,7 +87,8 @@ def run(args) -> int:
         from twin.recording import record_envelope
 
         record_envelope(args.record, env, spawn=args.spawn)
-        print(f"recording written to {args.record} (open it with: rerun {args.record})", file=sys.stderr)
+        from twin.recording.files import written
+        print(written(args.record), file=sys.stderr)
     print(format_summary(env))
     broken = sorted({m.status for row in env.metrics for m in row if m.status in ("diverged", "step_not_converged")})
     if broken:

@@ -6,8 +6,12 @@ from __future__ import annotations
 import sys
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from twin.core import profile_space
 from twin.core import space as space_mod
 from twin.cli import _robust, common
+from twin.core.design import Design
 from twin.core.errors import InputError
 from twin.core.output import atomic_write_text, check_writable, write_csv, write_json
 
@@ -83,6 +87,7 @@ def add_parser(sub):
     g.add_argument("--record", help="write a rerun recording (.rrd): fitness history, genes, population, "
                                     "the best design's run")
     g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
+    common.add_live_arg(g)
     g.add_argument("--checkpoint", help="write a checkpoint after every generation")
     g.add_argument("--resume", help="continue from a checkpoint (its settings are used)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -145,7 +150,8 @@ def _record(args, result, twin) -> None:
                         result.windows, population=population, pareto=result.fronts if two else None,
                         spawn=args.spawn, units={v.name: v.unit for v in twin.variables},
                         **({"objective_names": [OBJECTIVES[o][0] for o in objectives]} if two else {}))
-    print(f"recording written to {args.record} (open it with: rerun {args.record})", file=sys.stderr)
+    from twin.recording.files import written
+    print(written(args.record), file=sys.stderr)
 
 
 def _write(args, result, twin) -> None:
@@ -190,7 +196,7 @@ def _summary(result) -> str:
 
 # What a resumed run may still be told: where its results go and where it runs. Everything else
 # (model, design, machine, profile, windows, integration, GA settings) is the checkpoint's.
-RESUME_OPTIONS = {"json", "export", "pareto", "record", "spawn", "checkpoint", "resume", "quiet", "backend",
+RESUME_OPTIONS = {"json", "export", "pareto", "record", "spawn", "live", "checkpoint", "resume", "quiet", "backend",
                   "scheduler", "workers", "chunk", "threads", "loads", "aggregate", "run", "command"}
 
 
@@ -225,6 +231,7 @@ def run(args) -> int:
         check_path(args.record, "--record")
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
+    common.live_target(args)
     if args.resume:
         from twin.studies.optimize import load_checkpoint
 
@@ -260,17 +267,50 @@ def run(args) -> int:
         else:
             space, evaluator, args.load_set, args.aggregate_used = _robust.setup(
                 args, twin, space, machine, profile, windows, options, backend)
-        return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label, evaluator)
+        live = _live(args, space if space is not None else data["state"]["space"], twin, label)
+        try:
+            return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
+                        evaluator, live)
+        finally:
+            if live is not None:
+                live.close()
+
+
+def _live(args, space, twin, label):
+    """The live view of the run (None without --live): the model's genes over the space's bounds."""
+    genes = [g for g in space.genes if not profile_space.is_profile(g.name)]
+    live = common.open_live("optimisation", args, genes=[g.name for g in genes],
+                            units={v.name: v.unit for v in twin.variables}, lower=[g.low for g in genes],
+                            upper=[g.high for g in genes], label=f"twin optimize: {label}")
+    if live is not None:
+        live.genes = [g.name for g in genes]
+    return live
+
+
+def _population_hook(live):
+    """on_population for the optimiser: each generation's model designs and fitness, to the live view."""
+    if live is None:
+        return None
+    md = profile_space.model_design
+
+    def send(g, designs, fitness) -> None:
+        names = live.genes
+        rows = np.array([[md(d)[n] for n in names] for d in designs], float).reshape(len(designs), len(names))
+        live.send("generation", g.as_dict() | {"best_design": {n: md(Design(g.best_design))[n] for n in names}},
+                  rows, np.asarray(fitness, float))
+
+    return send
 
 
 def _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
-         evaluator=None) -> int:
+         evaluator=None, live=None) -> int:
     from twin.studies.optimize import Interrupted, optimize
 
     bar, update = _progress_bar(total, label, args.quiet)
     try:
         result = optimize(twin, space, settings, machine, profile, windows, options, checkpoint=args.checkpoint,
-                          resume=args.resume, progress=update, evaluator=evaluator, backend=backend)
+                          resume=args.resume, progress=update, evaluator=evaluator, backend=backend,
+                          on_population=_population_hook(live))
     except Interrupted as stop:
         if bar:
             bar.close()

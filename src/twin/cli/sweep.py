@@ -44,6 +44,7 @@ def add_parser(sub):
     g.add_argument("--record", help="write a rerun recording (.rrd): every design in design space coloured "
                                     "by --fitness, and the best feasible design's run")
     g.add_argument("--spawn", action="store_true", help="open the recording in the rerun viewer when written")
+    common.add_live_arg(g)
     common.add_model_args(p)
     common.add_profile_args(p)
     common.add_loads_args(p)
@@ -124,16 +125,21 @@ def run(args) -> int:
         from twin.recording import check_path
 
         check_path(args.record, "--record")
+    common.live_target(args)  # a bad --live fails before the work
     with backend_mod.backend_from_args(args) as backend:
         print(f"twin sweep: {len(plan):,} designs ({plan.label}) on {backend.describe()}", file=sys.stderr)
+        live, on_chunk = _live(args, twin, plan, args.fitness)
         try:
             result = sweep_mod.run_sweep(twin, plan, args.out, backend=backend, profile=profile, windows=windows,
                                          options=options, progress=not args.no_progress, overwrite=args.overwrite,
-                                         loads=loads, aggregate=how or "worst")
+                                         loads=loads, aggregate=how or "worst", on_chunk=on_chunk)
         except sweep_mod.SweepInterrupted as e:
             where = f" are in {str(e.out)!r}; run the same command again to resume" if e.out else " (no --out)"
             print(f"twin sweep: interrupted: {e.done:,} of {e.total:,} designs{where}", file=sys.stderr)
             return 130
+        finally:
+            if live is not None:
+                live.close()
     c = result.columns
     ok = int((c["status"] == "ok").sum())
     feasible = int(result.feasible().sum())
@@ -149,6 +155,28 @@ def run(args) -> int:
         record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn,
                      loads)
     return 0
+
+
+def _live(args, twin, plan, fitness):
+    """(live view, on_chunk for run_sweep), or (None, None) without --live: the designs that vary,
+    over the plan's range, coloured by the fitness (0 where infeasible)."""
+    if common.live_target(args) is None:
+        return None, None
+    import numpy as np
+
+    lo, hi = (plan.designs.min(axis=0), plan.designs.max(axis=0)) if len(plan) else (None, None)
+    cols = [j for j, _ in enumerate(plan.design_names) if lo is not None and hi[j] > lo[j]]
+    names = [plan.design_names[j] for j in cols]
+    live = common.open_live("sweep", args, genes=names, units={v.name: v.unit for v in twin.variables},
+                            lower=[float(lo[j]) for j in cols], upper=[float(hi[j]) for j in cols], fitness=fitness,
+                            label=f"twin sweep: {plan.label}")
+
+    def on_chunk(designs, metrics) -> None:
+        rows = np.array([[d[n] for n in names] for d in designs], float).reshape(len(designs), len(names))
+        fit = np.array([m.fitness(fitness) if m.status == "ok" and m.stepping_ok else 0.0 for m in metrics], float)
+        live.send("chunk", rows, fit)
+
+    return live, on_chunk
 
 
 def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn, loads=None) -> None:
@@ -183,4 +211,5 @@ def record_sweep(path, twin, plan, result, machine, profile, windows, options, f
     record_optimization(path, history, best_traj, best_metrics, twin if best_traj is not None else None, windows,
                         population=[(designs, fit)], spawn=spawn, gene_names=list(names),
                         units={v.name: v.unit for v in twin.variables})
-    print(f"recording written to {path} (open it with: rerun {path})", file=sys.stderr)
+    from twin.recording.files import written
+    print(written(path), file=sys.stderr)

@@ -90,7 +90,8 @@ class Backend:
     def evaluate(self, twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                  machines: Sequence[Machine] | Machine | None = None,
                  profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
-                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None) -> list[Metrics]:
+                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None,
+                 on_chunk: Callable[[int, list[Metrics]], None] | None = None) -> list[Metrics]:
         """Same call and result as twin.evaluate.evaluate (metrics in input order), run on this backend."""
         designs, machines, profile, windows, options = _prepare(twin, designs, machines, profile, windows, options)
         size = self.chunk_size(len(designs), options)
@@ -102,6 +103,8 @@ class Backend:
         with contextlib.closing(self.run_chunks(twin, chunks, windows, options)) as results:
             for i, metrics in results:
                 out[i] = metrics
+                if on_chunk is not None:
+                    on_chunk(starts[i], metrics)
                 if progress:
                     progress(len(metrics))
         return [m for chunk in out for m in chunk]

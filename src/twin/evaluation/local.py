@@ -18,18 +18,22 @@ if TYPE_CHECKING:  # numpy and mujoco load when an evaluation runs, not with `im
 def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine] | Machine | None = None,
              profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
              options: SimOptions | None = None,
-             progress: Callable[[int], None] | None = None, backend=None) -> list[Metrics]:
+             progress: Callable[[int], None] | None = None, backend=None,
+             on_chunk: Callable[[int, list[Metrics]], None] | None = None) -> list[Metrics]:
     """Metrics of every (design, machine) pair; trajectories are dropped chunk by chunk.
 
     profile may be one profile for all pairs or a list, one per pair (simulation.profiles_for).
     backend: a twin.backend.Backend (e.g. DaskBackend) to run the chunks on; None runs them here.
+    on_chunk(start, metrics): called as each chunk finishes with the index of its first pair and
+    its Metrics (chunks may finish out of order on a backend), e.g. for a live view.
     """
     from twin.sim.engine import chunks_of
     from twin.core.metrics import Windows
     from twin.sim.simulation import SimOptions, broadcast_runs
 
     if backend is not None:
-        return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
+        return backend.evaluate(twin, designs, machines, profile, windows, options, progress,
+                                **({"on_chunk": on_chunk} if on_chunk is not None else {}))
     windows = windows or Windows()
     options = options or SimOptions()
     machines = [twin.machine] if machines is None else [machines] if isinstance(machines, Machine) else machines
@@ -40,6 +44,8 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         windows.check(p)
     out: list[Metrics] = []
     for metrics in evaluate_chunks(twin, chunks_of(designs, machines, profiles, options.chunk), windows, options):
+        if on_chunk is not None:
+            on_chunk(len(out), metrics)
         out.extend(metrics)
         if progress:
             progress(len(metrics))

@@ -33,15 +33,19 @@ class BlueprintView:
 
 
 class RecordingReader:
-    """A finished .rrd read back with rerun's own reader: entity paths, series, texts, blueprints."""
+    """A finished .rrd read back with rerun's own reader: entity paths, series, texts, blueprints
+    (`recording`: which of the file's recordings, in the order they were written)."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, recording: int = 0):
         p = Path(path)
         if not p.is_file():
             raise InputError(f"recording {str(p)!r} not found")
         self.path = p
         self._reader = RrdReader(str(p))
-        self.chunks = self._reader.stream().to_chunks()
+        stores = self._reader.recordings()  # a file a viewer saved may hold several (one per run it got)
+        if not 0 <= recording < max(len(stores), 1):
+            raise InputError(f"recording {str(p)!r} holds {len(stores)} recording(s), not a number {recording}")
+        self.chunks = self._reader.stream(store=stores[recording] if stores else None).to_chunks()
 
     @property
     def recordings(self):

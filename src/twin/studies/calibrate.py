@@ -348,7 +348,8 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
               profile: SpinProfile | None = None, windows: Windows | None = None,
               options: SimOptions | None = None, fit_tau: bool = False, starts: int | Sequence[dict] = 6,
               max_nfev: int = 60, progress: Callable[[int], None] | None = None,
-              fit_design: Sequence[str] = ()) -> Calibration:
+              fit_design: Sequence[str] = (),
+              on_batch: Callable[[list[str], np.ndarray, np.ndarray], None] | None = None) -> Calibration:
     """Fit m, m_u (at the base machine's radius), beta0 and optionally tau to target.
 
     fit_design: design variables of the model fitted as well (within their declared bounds, from
@@ -357,7 +358,9 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     design defaults to the paper's original (PAPER.md section 2); machine is the base whose other
     fields (radius, friction, cabinet mass = machine_mass - group_mass) are kept; profile gives the
     drive (tau is its start value when fit_tau). starts is a count (picked from a batched scan: scan_points, pick_starts) or a list
-    of dicts of start values. progress(n) is called after each round with the simulations run.
+    of dicts of start values. progress(n) is called after each round with the simulations run;
+    on_batch(names, points, residuals) after each round's batch with the fitted parameters' names,
+    the points (n, names) and their relative residuals (n, target keys), e.g. for a live view.
     """
     design = design or (preset("paper") if twin.variable_names == preset("paper").names else twin.design)
     base = machine or twin.machine
@@ -411,7 +414,10 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
                        [profile_at(x) for x in points], windows, options)
         y = np.array([[getattr(g, k) for k in tkeys] for g in got], float)
         r = (y - tvec) / np.abs(tvec)
-        return np.where(np.isfinite(r), r, DIVERGED_RESIDUAL)
+        r = np.where(np.isfinite(r), r, DIVERGED_RESIDUAL)
+        if on_batch is not None:
+            on_batch(list(names), np.array(points, float), r)
+        return r
 
     scanned = 0
     if isinstance(starts, int):  # one batched scan of a coarse grid, then the best distinct points

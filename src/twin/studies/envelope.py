@@ -158,11 +158,13 @@ class Envelope:
 def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, profile: SpinProfile | None = None,
              masses_kg: Sequence[float] = DEFAULT_MASSES_KG, rpms: Sequence[float] = DEFAULT_RPMS,
              clearance_mm: float | None = None, windows: Windows | None = None, options: SimOptions | None = None,
-             backend=None, progress=None) -> Envelope:
+             backend=None, progress=None, on_chunk=None) -> Envelope:
     """The design's envelope over unbalance mass x top speed, in one batched evaluation.
 
     profile: the drive (its rpm is replaced by each grid speed; a table profile has none to
-    replace). clearance_mm: None takes the model's (clearance_of).
+    replace). clearance_mm: None takes the model's (clearance_of). on_chunk(start, metrics): as
+    twin.evaluation.local.evaluate's, over the cells mass by mass (cell i is mass i // len(rpms),
+    speed i % len(rpms)).
     """
     from twin.evaluation.local import evaluate
 
@@ -186,7 +188,7 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
     for m in machines:
         twin.build_spec(design, m)  # an unbalance the model cannot hold fails before any work
     got = evaluate(twin, [design] * (len(masses) * len(speeds)), [m for m in machines for _ in speeds],
-                   profiles * len(masses), windows, options, progress=progress, backend=backend)
+                   profiles * len(masses), windows, options, progress=progress, backend=backend, on_chunk=on_chunk)
     rows = tuple(tuple(got[i * len(speeds):(i + 1) * len(speeds)]) for i in range(len(masses)))
     return Envelope(design, machine, profile, masses, speeds, rows, float(clearance_mm), source)
 

@@ -51,6 +51,7 @@ class _Run:
         self.backend = backend
         self.cache: dict[tuple[float, ...], Metrics] = {}
         self.progress: Callable[[Generation], None] | None = None
+        self.on_population: Callable[[Generation, list, np.ndarray], None] | None = None
         self.ga: pygad.GA | None = None
         self.restart()
 
@@ -133,6 +134,8 @@ class _Run:
             self.stall = self.stall + 1 if rel < self.settings.stall_tolerance else 0
         if self.progress:
             self.progress(g)
+        if self.on_population:
+            self.on_population(g, designs, fit)
 
     def should_stop(self, gen: int) -> bool:
         """Paper mode: stage 1 (flat total fitness); default mode: no improvement of the best for `patience`."""
@@ -224,7 +227,7 @@ class _Run:
             ga.fitness_func = ga.on_fitness = ga.on_generation = None
         try:
             state = {k: v for k, v in self.__dict__.items()
-                     if k not in ("ga", "progress", "evaluator", "backend", "twin")}
+                     if k not in ("ga", "progress", "on_population", "evaluator", "backend", "twin")}
             twin = self.twin
             blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
                                       "where": twin.where if twin else None, "state": state, "ga": ga})
@@ -303,7 +306,8 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              machine: Machine | None = None, profile: SpinProfile | None = None,
              windows: Windows | None = None, options: SimOptions | None = None,
              checkpoint: str | Path | None = None, resume: str | Path | None = None,
-             progress: Callable[[Generation], None] | None = None, evaluator=None, backend=None) -> GAResult:
+             progress: Callable[[Generation], None] | None = None, evaluator=None, backend=None,
+             on_population: Callable[[Generation, list, np.ndarray], None] | None = None) -> GAResult:
     """Run the optimiser; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
     checkpoint: written atomically after every generation. resume: a checkpoint to continue from
@@ -312,6 +316,8 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
     twice). backend: a twin.backend.Backend (e.g. DaskBackend) that runs each generation's new
     designs; results are identical to local ones. evaluator: a callable list[Design] ->
     list[Metrics] that replaces the simulation altogether (tests, surrogates, twin.truth.Lookup).
+    on_population(generation, designs, fitness): called after each generation with its population
+    (a list of Design) and their fitness, e.g. to stream it into a live view.
     """
     if resume is not None:
         data = load_checkpoint(resume)
@@ -336,6 +342,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         if settings.method == "ga":
             run.attach(run.build())
     run.progress = progress
+    run.on_population = on_population
     if checkpoint is not None:
         user_progress = run.progress
 

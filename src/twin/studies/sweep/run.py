@@ -175,6 +175,7 @@ def _sigterm_as_interrupt():
 def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, backend: Backend | None = None,
               profile: SpinProfile | None = None, windows: Windows | None = None, options: SimOptions | None = None,
               progress: bool | Callable[[int], None] = False, overwrite: bool = False,
+              on_chunk: Callable[[list, list], None] | None = None,
               loads=None, aggregate: str = "worst") -> SweepResult:
     """Evaluate every row of the plan on the backend (default: local), streaming rows to out.
 
@@ -182,6 +183,8 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     OUT.partial.csv, converted when the sweep completes). An existing out of the same sweep is
     resumed: its rows are kept and only missing indices run. overwrite: start again instead.
     progress: True for a tqdm bar on stderr (rate, ETA), or a callable(n) after each chunk.
+    on_chunk(designs, metrics): called after each chunk with its designs and their Metrics (a
+    load set's: the aggregate), e.g. to stream it into a live view.
     Ctrl-C / SIGTERM raise SweepInterrupted after the finished chunks are safely on disk.
     loads: a twin.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
     holds the aggregate (twin.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
@@ -263,6 +266,8 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
                         bar.update(len(rows))
                     elif callable(progress):
                         progress(len(rows))
+                    if on_chunk is not None:
+                        on_chunk(plan.design_list(rows), metrics)
     except KeyboardInterrupt:
         raise SweepInterrupted(done, len(plan), files.out if files else None) from None
     finally:

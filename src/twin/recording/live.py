@@ -1,0 +1,365 @@
+"""Live views: a long run streamed into a rerun viewer as it computes, one generation or chunk at a time.
+
+`open_live(kind, target, **settings)` starts a helper process that owns the stream (an explicit
+recording stream with one gRPC sink) and returns a `Live` whose `send(method, *args)` hands it
+each step (a method of the kind's class and its arguments). The target is a viewer it spawns ("spawn": `rerun` on rerun's default port, or the one
+already listening there) or one listening at an address (`rerun+http://127.0.0.1:9876/proxy`).
+Nothing here may stop or slow the run: `send` only queues (a full queue drops the step and
+counts it), the helper connects, retries (a viewer started later is connected to then) and logs
+on its own, and `close` waits at most `FLUSH_S` to hand it the last steps, then leaves it to
+finish by itself. The run's .rrd is written by the recording functions as
+before. Kinds: "optimisation" (`LiveOptimisation`), "sweep", "envelope", "calibration".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from twin.core.errors import InputError
+
+SPAWN = "spawn"
+FLUSH_S = 1.0  # the longest a finished run waits for its live view to hand what is queued to the viewer
+QUEUE = 256  # steps queued for the helper before new ones are dropped
+DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def check_target(target: str | None) -> str | None:
+    """None (no live view), "spawn", or a rerun gRPC address (rerun+http[s]://HOST:PORT/proxy)."""
+    if target is None or target == SPAWN:
+        return target
+    if not (target.startswith(("rerun+http://", "rerun+https://", "rerun://")) and target.rstrip("/").endswith("/proxy")):
+        raise InputError(f"--live takes no value (spawn a viewer) or a viewer's address like {DEFAULT_URL}, "
+                         f"got {target!r}")
+    return target
+
+
+class LiveView:
+    """One live stream into a viewer. `log(fn)` runs fn(rec) and never raises; `close()` ends it."""
+
+    def __init__(self, target: str, name: str, blueprint: rrb.Blueprint, application_id: str = "twin"):
+        self.target = check_target(target)
+        self.rec = None
+        self.failed: str | None = None
+        try:
+            rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
+            if self.target == SPAWN:
+                rec.spawn(connect=True, hide_welcome_screen=True)
+            else:
+                rec.connect_grpc(self.target)
+            rec.send_blueprint(blueprint, make_active=True)  # this run's layout, whatever the viewer showed
+            rec.send_recording_name(f"live: {name}")
+            self.rec = rec
+        except Exception as e:  # noqa: BLE001 - a viewer that cannot be reached never stops the run
+            self._off(e)
+
+    def _off(self, error: BaseException) -> None:
+        if self.failed is None:
+            self.failed = " ".join(str(error).split()) or type(error).__name__
+            print(f"twin: live view off ({self.failed}); the run goes on", file=sys.stderr)
+        self.rec = None
+
+    def log(self, fn: Callable[[rr.RecordingStream], None]) -> None:
+        if self.rec is None:
+            return
+        try:
+            fn(self.rec)
+        except Exception as e:  # noqa: BLE001
+            self._off(e)
+
+    def close(self) -> None:
+        rec, self.rec = self.rec, None
+        if rec is None:
+            return
+        try:
+            rec.flush(timeout_sec=FLUSH_S)
+        except Exception:  # noqa: BLE001 - no viewer took it: what is queued is dropped
+            pass
+        try:
+            rec.disconnect()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _blueprint(layout, timeline: str) -> rrb.Blueprint:
+    """A live layout: the time panel on the run's timeline, open (it follows the newest data)."""
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline=timeline), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"))
+
+
+class LiveOptimisation:
+    """An optimisation as it runs: the history's charts, the best genes and the population planes,
+    one generation at a time, on the `generation` timeline (the layout of its recording). The
+    planes span the design space's bounds; colours follow the fitness range seen so far."""
+
+    def __init__(self, target: str, genes, units, lower, upper, label: str = "optimisation"):
+        from twin.recording.files import GEN_TIMELINE
+        from twin.recording.optimization import optimisation_tabs
+
+        self.genes, self.units = tuple(genes), units
+        self.lo, self.hi = np.asarray(lower, float), np.asarray(upper, float)
+        self.fit = None
+        tabs = optimisation_tabs(self.genes, units, population=bool(self.genes), pareto=False)
+        self.view = LiveView(target, label, _blueprint(rrb.Tabs(*tabs), GEN_TIMELINE))
+
+    def generation(self, row: dict, designs: np.ndarray, fitness: np.ndarray) -> None:
+        """One generation: its history row (`record_optimization`'s keys) and population (n, genes)."""
+        from twin.recording.optimization import _log_population, fitness_range, log_history
+
+        f = np.asarray(fitness, float)
+        lo, hi = fitness_range(f)
+        self.fit = (lo, hi) if self.fit is None else (min(self.fit[0], lo), max(self.fit[1], hi))
+        gen = np.array([int(row["generation"])])
+
+        def send(rec):
+            log_history(rec, [row], self.genes, self.units)
+            if self.genes:
+                _log_population(rec, gen, self.genes, [np.asarray(designs, float)], [f], self.lo, self.hi,
+                                *self.fit, self.units)
+
+        self.view.log(send)
+
+    def close(self) -> None:
+        self.view.close()
+
+
+SWEEP_TIMELINE = "designs"  # how many designs a sweep had finished
+
+
+class LiveSweep:
+    """A sweep as it runs: every finished design in the planes of its design space (all so far
+    shown, coloured by fitness), and the count, feasible count and best fitness so far, chunk by
+    chunk on the `designs` timeline."""
+
+    def __init__(self, target: str, genes, units, lower, upper, fitness: str, label: str = "sweep"):
+        from twin.recording.optimization import PLANE_BOUNDS, _plane_name, _planes
+
+        self.genes, self.units, self.key = tuple(genes), units, fitness
+        self.lo, self.hi = np.asarray(lower, float), np.asarray(upper, float)
+        self.done, self.feasible, self.best, self.fit = 0, 0, 0.0, None
+        upto = rr.VisibleTimeRange(SWEEP_TIMELINE, start=rr.TimeRangeBoundary.infinite(),
+                                   end=rr.TimeRangeBoundary.cursor_relative())
+        planes = [rrb.Spatial2DView(origin=f"/design_space/{_plane_name(self.genes, p)}",
+                                    name=f"Designs so far: {self.genes[p[1]]} vs {self.genes[p[0]]}",
+                                    visual_bounds=PLANE_BOUNDS, time_ranges=upto)
+                  for p in _planes(len(self.genes))] if len(self.genes) > 1 else []
+        layout = rrb.Horizontal(rrb.Vertical(rrb.TimeSeriesView(origin="/progress/count", name="Designs: done, feasible"),
+                                             rrb.TimeSeriesView(origin="/progress/best", name=f"Best {fitness} so far")),
+                                *([rrb.Grid(*planes)] if planes else []), column_shares=[1, 2])
+        self.view = LiveView(target, label, _blueprint(layout, SWEEP_TIMELINE))
+        self.view.log(lambda rec: (
+            rec.log("progress/count", rr.SeriesLines(names=["done", "feasible"], colors=[(90, 90, 90), (0, 150, 90)]),
+                    static=True),
+            rec.log("progress/best", rr.SeriesLines(names=[f"best {fitness}"], colors=[(220, 60, 40)]), static=True)))
+
+    def chunk(self, designs: np.ndarray, fitness: np.ndarray) -> None:
+        """One finished chunk: its designs (n, genes) and their fitness (0: dead or stepping)."""
+        from twin.recording.optimization import _log_population, fitness_range
+
+        f = np.asarray(fitness, float)
+        self.done += len(f)
+        alive = np.isfinite(f) & (f > 0)
+        self.feasible += int(alive.sum())
+        self.best = max(self.best, float(f[alive].max()) if alive.any() else 0.0)
+        lo, hi = fitness_range(f)
+        self.fit = (lo, hi) if self.fit is None else (min(self.fit[0], lo), max(self.fit[1], hi))
+
+        def send(rec):
+            rec.set_time(SWEEP_TIMELINE, sequence=self.done)
+            rec.log("progress/count", rr.Scalars([self.done, self.feasible]))
+            rec.log("progress/best", rr.Scalars(self.best))
+            if len(self.genes) > 1:
+                _log_population(rec, np.array([self.done]), self.genes, [np.asarray(designs, float)], [f],
+                                self.lo, self.hi, *self.fit, self.units, timeline=SWEEP_TIMELINE)
+
+        self.view.log(send)
+
+    def close(self) -> None:
+        self.view.close()
+
+
+class LiveEnvelope:
+    """A safe-speed envelope as it runs: its charts and heat map redrawn as each chunk of cells
+    finishes (cells not yet run are light grey)."""
+
+    def __init__(self, target: str, masses, rpms, clearance_mm: float, label: str = "safe-speed envelope"):
+        from twin.recording.envelope import ENVELOPE_TIMELINE, envelope_layout
+
+        self.masses, self.rpms = np.asarray(masses, float), np.asarray(rpms, float)
+        shape = (len(self.masses), len(self.rpms))
+        self.margin, self.excursion = np.full(shape, np.nan), np.full(shape, np.nan)
+        self.safe = np.ones(shape, bool)
+        self.clearance_mm = float(clearance_mm)
+        self.view = LiveView(target, label, _blueprint(envelope_layout(), ENVELOPE_TIMELINE))
+
+    def chunk(self, start: int, cells) -> None:
+        """Cells start, start+1, ... (mass-major, as twin.studies.envelope runs them): each a Metrics."""
+        from twin.recording.envelope import log_envelope
+        from twin.studies.envelope import excursion_mm, problems
+
+        n = len(self.rpms)
+        for k, m in enumerate(cells):
+            i, j = divmod(start + k, n)
+            self.margin[i, j], self.excursion[i, j] = m.stepping_margin_N, excursion_mm(m)
+            self.safe[i, j] = not problems(m, self.clearance_mm)
+        self.view.log(lambda rec: log_envelope(rec, self.masses, self.rpms, self.margin, self.excursion, self.safe,
+                                               self.clearance_mm))
+
+    def close(self) -> None:
+        self.view.close()
+
+
+CAL_TIMELINE = "round"  # a calibration's batched rounds of simulations
+
+
+class LiveCalibration:
+    """A calibration as it runs: per round, the best cost (sum of squared relative residuals) of
+    the round's batch and the parameters of that point, on the `round` timeline."""
+
+    def __init__(self, target: str, label: str = "calibration"):
+        self.round, self.best = 0, np.inf
+        layout = rrb.Horizontal(rrb.Vertical(rrb.TimeSeriesView(origin="/cost", name="Cost: best of the round, best so far"),
+                                             rrb.TimeSeriesView(origin="/residuals", name="Relative residuals of the best so far")),
+                                rrb.TimeSeriesView(origin="/parameters", name="Parameters of the best so far"))
+        self.view = LiveView(target, label, _blueprint(layout, CAL_TIMELINE))
+
+    def batch(self, names, points: np.ndarray, residuals: np.ndarray, keys=()) -> None:
+        cost = np.sum(np.asarray(residuals, float) ** 2, axis=1)
+        i = int(np.argmin(cost))
+        improved = cost[i] < self.best
+        self.best = min(self.best, float(cost[i]))
+        self.round += 1
+
+        def send(rec):
+            rec.set_time(CAL_TIMELINE, sequence=self.round)
+            rec.log("cost/round", rr.Scalars(float(cost[i])))
+            rec.log("cost/best", rr.Scalars(self.best))
+            if improved:
+                for n, v in zip(names, points[i]):
+                    rec.log(f"parameters/{rr.escape_entity_path_part(n)}", rr.Scalars(float(v)))
+                for k, r in zip(keys or range(residuals.shape[1]), residuals[i]):
+                    rec.log(f"residuals/{rr.escape_entity_path_part(str(k))}", rr.Scalars(float(r)))
+
+        self.view.log(send)
+
+    def close(self) -> None:
+        self.view.close()
+
+
+KINDS = {"optimisation": LiveOptimisation, "sweep": LiveSweep, "envelope": LiveEnvelope,
+         "calibration": LiveCalibration}
+
+
+def _frames(stream):
+    """Pickled steps from the run, each an 8-byte length and its bytes, until end of stream."""
+    while len(head := stream.read(8)) == 8:
+        body = stream.read(int.from_bytes(head, "little"))
+        yield pickle.loads(body)
+
+
+def _serve(kind: str, target: str) -> None:
+    """The helper process: its settings, then every step, from stdin until the run closes it."""
+    steps = _frames(sys.stdin.buffer)
+    view = None
+    try:
+        view = KINDS[kind](target, **next(steps))
+        for method, args in steps:
+            getattr(view, method)(*args)
+    except (KeyboardInterrupt, StopIteration, EOFError, OSError, pickle.UnpicklingError):
+        pass
+    finally:
+        if view is not None:
+            view.close()
+
+
+class Live:
+    """The run's side of a live view: `send` queues a step for the helper process and never waits.
+
+    The helper is its own process (its own session: a run that ends, or is interrupted, does not
+    take it along before it has passed on what it holds); a thread of the run writes the queued
+    steps to its stdin. `close` hands it the rest, waiting at most FLUSH_S, and leaves it to finish
+    (at most the SDK's own timeouts, a few seconds where no viewer ever answered)."""
+
+    def __init__(self, kind: str, target: str, settings: dict):
+        if kind not in KINDS:
+            raise InputError(f"unknown live view {kind!r}; expected one of {', '.join(KINDS)}")
+        self.kind, self.target = kind, check_target(target)
+        self.dropped = 0
+        src = str(Path(__file__).resolve().parents[2])  # the helper imports this twin, whatever the path
+        env = {**os.environ, "RUST_LOG": "off",  # the SDK's own lines (no viewer yet, retries) stay out
+               "PYTHONPATH": os.pathsep.join([src, *filter(None, [os.environ.get("PYTHONPATH")])])}
+        self.process = subprocess.Popen([sys.executable, "-m", "twin.recording.live", kind, self.target],
+                                        stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env,
+                                        start_new_session=True)
+        self.steps: queue.Queue = queue.Queue(QUEUE)
+        self.steps.put(settings)
+        self.writer = threading.Thread(target=self._write, name=f"twin live {kind}", daemon=True)
+        self.writer.start()
+
+    def _write(self) -> None:
+        pipe = self.process.stdin
+        try:
+            while (item := self.steps.get()) is not None:
+                data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
+                pipe.write(len(data).to_bytes(8, "little") + data)
+                pipe.flush()
+        except (OSError, ValueError):  # the helper is gone: the run goes on without it
+            pass
+        finally:
+            with contextlib.suppress(OSError, ValueError):
+                pipe.close()
+
+    def send(self, method: str, *args) -> None:
+        """Queue one step (a method of the kind's class and its arguments); a full queue drops it."""
+        try:
+            self.steps.put_nowait((method, args))
+        except queue.Full:
+            self.dropped += 1
+
+    def close(self) -> None:
+        if self.writer is None:
+            return
+        try:
+            self.steps.put(None, timeout=FLUSH_S)
+        except queue.Full:
+            self.dropped += 1
+        self.writer.join(FLUSH_S)
+        self.writer = None
+        if self.dropped:
+            print(f"twin: the live view fell behind and skipped {self.dropped} step(s); the run's files hold "
+                  "everything", file=sys.stderr)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def open_live(kind: str, target: str | None, **settings) -> Live | None:
+    """A live view of `kind` at `target` (None: no view); settings go to the kind's class."""
+    return None if target is None else Live(kind, target, settings)
+
+
+if __name__ == "__main__":
+    _serve(sys.argv[1], sys.argv[2])

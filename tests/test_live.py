@@ -1,0 +1,165 @@
+"""Live views: a run streams each generation into a real rerun process listening on loopback (here
+`rerun --save`, the gRPC server a viewer is, writing what it receives), and a viewer that is not
+there costs the run nothing it waits for."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twin.cli import main
+from twin.core.errors import InputError
+from twin.recording import GEN_TIMELINE, RecordingReader
+from twin.recording.live import FLUSH_S, check_target, open_live
+
+RERUN = Path(sys.executable).parent / "rerun"
+SHORT = ["--tau", "0.6", "--duration", "6", "--transient", "0:3", "--steady", "4:6"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _helpers() -> list[int]:
+    """This process's live-view helpers still running."""
+    out = []
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and b"twin.recording.live" in (d / "cmdline").read_bytes() and \
+                    int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == os.getpid():
+                out.append(int(d.name))
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def _wait_helpers(timeout_s: float = 20.0) -> None:
+    t0 = time.monotonic()
+    while _helpers() and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.1)
+    for pid in _helpers():  # reap: a helper is our child until it exits
+        os.waitpid(pid, 0)
+
+
+@pytest.fixture
+def viewer(tmp_path):
+    """A rerun gRPC server on a free loopback port that saves what it receives; yields (url, rrd)."""
+    if not RERUN.exists():
+        pytest.skip("no rerun binary beside this python")
+    port, rrd = _free_port(), tmp_path / "received.rrd"
+    server = subprocess.Popen([str(RERUN), "--bind", "127.0.0.1", "--port", str(port), "--save", str(rrd)],
+                              env={**os.environ, "CI": "true"}, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 20:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            assert server.poll() is None, "rerun --save exited"
+            time.sleep(0.1)
+        yield f"rerun+http://127.0.0.1:{port}/proxy", rrd, server
+    finally:
+        if server.poll() is None:
+            os.killpg(server.pid, signal.SIGINT)
+        try:
+            server.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait()
+
+
+def _stop(server) -> None:
+    os.killpg(server.pid, signal.SIGINT)  # --save finishes its file on Ctrl-C
+    server.wait(10)
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # rerun --save writes none
+def test_a_live_optimisation_fills_the_viewer_generation_by_generation(viewer, tmp_path, capsys):
+    url, rrd, server = viewer
+    record = tmp_path / "ga.rrd"
+    assert main(["optimize", "--population", "6", "--generations", "3", "--seed", "4", "--quiet", *SHORT,
+                 "--live", url, "--record", str(record)]) == 0
+    assert f"live view: each step streams to {url}" in capsys.readouterr().err
+    _wait_helpers()
+    _stop(server)
+    got = RecordingReader(rrd)
+    gens, best = got.series("fitness/best", GEN_TIMELINE)
+    assert gens.tolist() == [0, 1, 2]  # every generation, as it was computed
+    file = RecordingReader(record)  # and the run's own recording, written as without --live
+    np.testing.assert_array_equal(best, file.series("fitness/best", GEN_TIMELINE)[1])
+    g, members = got.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
+    assert g.tolist() == [0, 1, 2] and all(len(m) >= 1 for m in members)
+    assert got.static("design_space/k_c/x_title", "Points2D:labels")[0] == ["k [N/m]"]
+    assert got.time_panel_timeline == GEN_TIMELINE
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_a_live_envelope_reaches_the_viewer(viewer):
+    url, rrd, server = viewer
+    assert main(["envelope", "--masses", "0.4,1.6", "--rpms", "600,1000", "--quiet", *SHORT, "--live", url]) == 0
+    _wait_helpers()
+    _stop(server)
+    got = RecordingReader(rrd)
+    labels = got.static("envelope/heatmap/x_labels", "Points2D:labels")
+    assert labels[-1] == ["600", "1000"]
+    image = got.static("envelope/heatmap/cells", "Image:buffer")
+    assert len(image) >= 1  # drawn as the cells came in
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_a_live_sweep_and_calibration_reach_the_viewer(viewer):
+    url, rrd, server = viewer
+    assert main(["sweep", "--lhs", "8", "--top", "1", "--no-progress", *SHORT, "--live", url]) == 0
+    _wait_helpers()
+    live = open_live("calibration", url)  # the calibration's view, fed as twin calibrate feeds it
+    names, keys = ["group_mass_kg", "unbalance_mass_kg"], ["x_ss_amp_mm", "z_ss_amp_mm"]
+    for r in (0.5, 0.2, 0.3):
+        live.send("batch", names, np.array([[40.0, 0.7], [41.0, 0.71]]), np.array([[r, -r], [2 * r, r]]), keys)
+    live.close()
+    _wait_helpers()
+    _stop(server)
+    runs = [RecordingReader(rrd, recording=i) for i in range(2)]  # the viewer keeps each run as its own recording
+    got = next(r for r in runs if "/progress/count" in r.entities)
+    n, count = got.series("progress/count", "designs")
+    assert n[-1] == 8 and count[-1][0] == 8  # every design of the sweep, chunk by chunk
+    assert "/design_space/k_c/members" in got.entities
+    got = next(r for r in runs if "/cost/best" in r.entities)
+    rounds, best = got.series("cost/best", "round")
+    np.testing.assert_allclose(best, [0.5, 0.08, 0.08])  # the best cost so far (sum of squared residuals)
+    assert got.series("parameters/group_mass_kg", "round")[0].tolist() == [1, 2]  # logged when it improved
+
+
+def test_no_viewer_there_costs_the_run_no_wait(tmp_path):
+    """Nothing listens at the address: every step is queued at once and closing waits at most FLUSH_S."""
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    live = open_live("optimisation", url, genes=["k", "c"], units={}, lower=[4000, 100], upper=[12000, 500])
+    row = dict(generation=0, best_fitness=1.0, mean_fitness=0.5, total_fitness=3.0, dead=0, evaluations=10,
+               best_design={"k": 5000.0, "c": 300.0})
+    t0 = time.perf_counter()
+    for g in range(50):
+        live.send("generation", row | {"generation": g}, np.full((10, 2), 5000.0), np.ones(10))
+    sent = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    live.close()
+    closed = time.perf_counter() - t0
+    assert sent < 0.5 and closed < FLUSH_S + 0.5 and live.dropped == 0
+    for pid in _helpers():  # the helper, still waiting for a viewer, would end on its own; not in a test
+        os.kill(pid, signal.SIGKILL)
+    _wait_helpers()
+
+
+@pytest.mark.parametrize("target", ["localhost:9876", "http://127.0.0.1:9876/proxy", "rerun+http://127.0.0.1:9876"])
+def test_a_bad_live_address_is_refused(target, capsys):
+    with pytest.raises(InputError, match="--live takes no value"):
+        check_target(target)
+    assert main(["optimize", "--population", "4", "--generations", "1", "--quiet", "--live", target]) == 2
+    assert "--live takes no value (spawn a viewer) or a viewer's address" in capsys.readouterr().err
