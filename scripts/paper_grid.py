@@ -82,7 +82,10 @@ def _ga_runs(paths: list[str]) -> dict[str, list[dict]]:
             fit = data["settings"]["fitness"]
             hist = data["history"]
             best = float(data["best"]["fitness"])
-            first = next((h["evaluations"] for h in hist if h["best_fitness"] >= best), data["evaluations"])
+            # The design count at the best design's first run, as twin optimize reports it; older files
+            # without it: the count at the end of the generation that first held it.
+            first = data.get("best_evaluation") or next((h["evaluations"] for h in hist if h["best_fitness"] >= best),
+                                                        data["evaluations"])
             s = data["settings"]
             label = ("GA paper mode" if s.get("mode", "paper") == "paper" else
                      "DE" if s.get("method") == "de" else "GA default")
