@@ -144,10 +144,10 @@ def _log_static_charts(rec, traj, prefix: str) -> None:
         chart = charts.Chart(x, charts.Axis(_UNITS[key], *charts.padded(lo, hi)), *STATIC_SIZE)
         path = f"{prefix}charts/{key}"
         chart.log(rec, path)
-        for (sname, color), y in zip(series, ys):
-            ok = np.isfinite(y)
+        for k, ((sname, color), y) in enumerate(zip(series, ys)):
+            ok = np.isfinite(y)  # the first series on top (the drum's speed over its command)
             rec.log(f"{path}/{sname}", rr.LineStrips2D([chart.points(t[ok], y[ok])], colors=[color], radii=0.003,
-                                                       labels=[sname], show_labels=False, draw_order=15),
+                                                       labels=[sname], show_labels=False, draw_order=19 - k),
                     static=True)
         if key == "stepping":
             rec.log(f"{path}/zero", rr.LineStrips2D([chart.points([x.lo, x.hi], [0.0, 0.0])], colors=[RED],
