@@ -27,7 +27,7 @@ from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
 CLEARANCE_NUMERIC = "twin:clearance_mm"  # <numeric name="twin:clearance_mm" data="..."/> in a model's <custom>
-DEFAULT_CLEARANCE_MM = 25.0  # an estimate: DOMAIN.md puts the tub-cabinet clearance at 20-30 mm (n/r in print)
+DEFAULT_CLEARANCE_MM = 25.0  # an estimate: a front-loader's tub-cabinet clearance is typically 20-30 mm (the paper gives none)
 DEFAULT_MASSES_KG = tuple(round(0.2 * i, 10) for i in range(1, 11))  # 0.2 ... 2.0 kg
 DEFAULT_RPMS = tuple(float(r) for r in range(400, 1401, 100))  # 400 ... 1400 rpm
 
@@ -36,7 +36,7 @@ def clearance_of(twin: TwinModel) -> tuple[float, str]:
     """(the model's tub clearance in mm, where it comes from): its twin:clearance_mm, else the estimate."""
     n = twin.spec().numeric(CLEARANCE_NUMERIC)
     if n is None or not len(n.data):
-        return DEFAULT_CLEARANCE_MM, "an estimate: DOMAIN.md gives 20-30 mm"
+        return DEFAULT_CLEARANCE_MM, "an estimate: typically 20-30 mm in a front-loader"
     value = float(n.data[0])
     if not (math.isfinite(value) and value > 0):
         raise InputError(f"{twin.where}: {CLEARANCE_NUMERIC} must be > 0 mm, got {value:g}")
