@@ -2,13 +2,14 @@
 
 `open_live(kind, target, **settings)` starts a helper process that owns the stream (an explicit
 recording stream with one gRPC sink) and returns a `Live` whose `send(method, *args)` hands it
-each step (a method of the kind's class and its arguments). The target is a viewer it spawns ("spawn": `rerun` on rerun's default port, or the one
-already listening there) or one listening at an address (`rerun+http://127.0.0.1:9876/proxy`).
-Nothing here may stop or slow the run: `send` only queues (a full queue drops the step and
-counts it), the helper connects, retries (a viewer started later is connected to then) and logs
-on its own, and `close` waits at most `FLUSH_S` to hand it the last steps, then leaves it to
-finish by itself. The run's .rrd is written by the recording functions as
-before. Kinds: "optimisation" (`LiveOptimisation`), "sweep", "envelope", "calibration".
+each step (a method of the kind's class and its arguments). The target is a viewer it spawns
+("spawn": `rerun` on rerun's default port, or the one already listening there) or one listening
+at an address (`rerun+http://127.0.0.1:9876/proxy`). Nothing here may stop or slow the run:
+`send` only queues (a full queue drops the step and counts it), the helper connects, retries (a
+viewer started later is connected to then) and logs on its own, and `close` waits at most
+`FLUSH_S` to hand it the last steps, then leaves it to finish by itself. The run's .rrd is
+written by the recording functions as before. Kinds: "optimisation" (`LiveOptimisation`),
+"sweep" (`LiveSweep`), "envelope" (`LiveEnvelope`), "calibration" (`LiveCalibration`).
 """
 
 from __future__ import annotations
