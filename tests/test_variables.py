@@ -164,6 +164,7 @@ def test_cli_works_with_the_models_own_variables(tmp_path, capsys):
     j2 = tmp_path / "r2.json"
     assert main(["simulate", "--model", str(x), *CLI_SHORT, "--json", str(j2)]) == 0
     assert json.loads(j2.read_text())["metrics"] == r["metrics"]  # the export runs what ran
+    capsys.readouterr()  # (a run that worked ends with a hint on stderr)
     for argv, text in ((["--set", "k=5000"], "unknown --set name 'k'"),
                        (["--design", "paper"], "--design paper sets k c xs zs xd zd; this model's variables are"),
                        (["--set", "fric=-5"], "design fric = -5 makes shock_r.frictionloss negative")):
