@@ -64,18 +64,23 @@ class Backend:
     def evaluate(self, twin: TwinModel, designs: Sequence[Design] | Design | None = None,
                  machines: Sequence[Machine] | Machine | None = None,
                  profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
-                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None) -> list:
-        """Same call and result as twin.evaluation.local.evaluate (results in input order), run here."""
+                 options: SimOptions | None = None, progress: Callable[[int], None] | None = None,
+                 on_chunk: Callable[[int, list[Metrics]], None] | None = None) -> list:
+        """Same call and result as twin.evaluation.local.evaluate (results in input order), run here;
+        on_chunk(start, results) as each chunk finishes (e.g. for a live view)."""
         windows = windows or Windows.for_profile(profile)  # the library's default, as evaluate's
         options = options or SimOptions()
         runs = Runs.of(designs, machines, profile, twin.design, twin.machine)
         for p in runs.distinct_profiles():
             windows.check(p)
         size = self.chunk_size(len(runs), options)
-        out: list[list | None] = [None] * len(range(0, len(runs), size))
+        starts = range(0, len(runs), size)
+        out: list[list | None] = [None] * len(starts)
         with contextlib.closing(self.run_chunks(twin, runs.chunks(size), windows, options)) as results:
             for i, metrics in results:
                 out[i] = metrics
+                if on_chunk is not None:
+                    on_chunk(starts[i], metrics)
                 if progress:
                     progress(len(metrics))
         return [m for chunk in out for m in chunk]

@@ -20,19 +20,23 @@ if TYPE_CHECKING:  # numpy and mujoco load when an evaluation runs, not with `im
 def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine] | Machine | None = None,
              profile: SpinProfile | Sequence[SpinProfile] | None = None, windows: Windows | None = None,
              options: SimOptions | None = None,
-             progress: Callable[[int], None] | None = None, backend: Evaluator | None = None) -> list[Scored]:
+             progress: Callable[[int], None] | None = None, backend: Evaluator | None = None,
+             on_chunk: Callable[[int, list[Metrics]], None] | None = None) -> list[Scored]:
     """Metrics of every (design, machine) pair; trajectories are dropped chunk by chunk.
 
     profile may be one profile for all pairs or a list, one per pair (twin.core.runs.Runs.of).
     backend: any twin.evaluation.backend.Evaluator (e.g. DaskBackend, or a load set's LoadSets) to
     run the chunks on, and score them; None runs them here.
+    on_chunk(start, metrics): called as each chunk finishes with the index of its first pair and
+    its results (chunks may finish out of order on a backend), e.g. for a live view.
     """
     from twin.core.metrics import Windows
     from twin.core.runs import Runs
     from twin.sim.options import SimOptions
 
     if backend is not None:
-        return backend.evaluate(twin, designs, machines, profile, windows, options, progress)
+        return backend.evaluate(twin, designs, machines, profile, windows, options, progress,
+                                **({"on_chunk": on_chunk} if on_chunk is not None else {}))
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     options = options or SimOptions()
     runs = Runs.of(list(designs), machines, profile, twin.design, twin.machine)
@@ -42,6 +46,8 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         windows.check(p)
     out: list[Metrics] = []
     for metrics in evaluate_chunks(twin, runs.chunks(options.chunk), windows, options):
+        if on_chunk is not None:
+            on_chunk(len(out), metrics)
         out.extend(metrics)
         if progress:
             progress(len(metrics))

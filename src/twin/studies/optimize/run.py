@@ -52,6 +52,7 @@ class _Run:
         self.evaluator = evaluator
         self.cache: dict[tuple[float, ...], Metrics] = {}
         self.progress: Callable[[Generation], None] | None = None
+        self.on_population: Callable[[Generation, list, np.ndarray], None] | None = None
         self.ga: pygad.GA | None = None
         self.restart()
 
@@ -135,6 +136,8 @@ class _Run:
             self.stall = self.stall + 1 if rel < self.settings.stall_tolerance else 0
         if self.progress:
             self.progress(g)
+        if self.on_population:
+            self.on_population(g, designs, fit)
 
     def should_stop(self, gen: int) -> bool:
         """Paper mode: stage 1 (flat total fitness); default mode: no improvement of the best for `patience`."""
@@ -226,7 +229,7 @@ class _Run:
             ga.fitness_func = ga.on_fitness = ga.on_generation = None
         try:
             state = {k: v for k, v in self.__dict__.items()
-                     if k not in ("ga", "progress", "evaluator", "twin")}
+                     if k not in ("ga", "progress", "on_population", "evaluator", "twin")}
             twin = self.twin
             blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
                                       "where": twin.where if twin else None, "files": twin.files if twin else None,
@@ -314,7 +317,8 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              windows: Windows | None = None, options: SimOptions | None = None,
              checkpoint: str | Path | None = None, resume: str | Path | None = None,
              progress: Callable[[Generation], None] | None = None,
-             evaluator: Evaluator | Callable[[list[Design]], list[Scored]] | None = None) -> GAResult:
+             evaluator: Evaluator | Callable[[list[Design]], list[Scored]] | None = None,
+             on_population: Callable[[Generation, list, np.ndarray], None] | None = None) -> GAResult:
     """Run the optimiser; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
     checkpoint: written atomically after every generation. resume: a checkpoint to continue from
@@ -325,6 +329,8 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
     identical to local ones; or a callable list[Design] -> one Scored result each, which replaces
     the simulation altogether (twin.evaluation.designs.DesignEvaluator for profile genes and load
     sets; tests, surrogates, twin.studies.truth.Lookup). None: this process.
+    on_population(generation, designs, fitness): called after each generation with its population
+    (a list of Design) and their fitness, e.g. to stream it into a live view.
     """
     if resume is not None:
         data = load_checkpoint(resume)
@@ -351,6 +357,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         if settings.method == "ga":
             run.attach(run.build())
     run.progress = progress
+    run.on_population = on_population
     if checkpoint is not None:
         user_progress = run.progress
 
