@@ -33,9 +33,15 @@ MARGIN = 1e-3
 FLOOR = {"mm": 2 * 2.0 ** -23 * 1e3, "deg": 2 * 2.0 ** -23 * 180 / math.pi}
 
 
+# Every shipped model the warp engine runs: all but those it refuses (controlled dampers, a tilt variable).
+REFUSED = {"washer2d_semiactive": "controlled dampers", "washer2d_feedback": "controlled dampers",
+           "washer3d_floor": "tilted tub"}
+WARP_MODELS = tuple(n for n in MODELS if n not in REFUSED)
+
+
 @pytest.fixture(scope="module")
 def models():
-    return {name: load_model(name) for name in MODELS}
+    return {name: load_model(name) for name in WARP_MODELS}
 
 
 def across(twin, n: int = 8, seed: int = 0) -> list[Design]:
@@ -71,7 +77,7 @@ def assert_same(twin, new, old) -> None:
                 assert abs(x - y) <= REL * abs(y), (f.name, x, y, abs(x - y) / abs(y))
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", WARP_MODELS)
 def test_every_shipped_model_gives_the_c_engines_metrics(models, name):
     twin = models[name]
     designs = across(twin)
@@ -159,3 +165,14 @@ def test_a_feature_mjwarp_lacks_is_refused_by_name(tmp_path):
     with pytest.raises(ModelError, match="PGS"):
         simulate(twin, [PRESETS["paper"]], None, SHORT, WARP)
     assert simulate(twin, [PRESETS["paper"]], None, SHORT, SimOptions())[0].ok  # the C engine runs it
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_what_the_warp_engine_does_not_reproduce_is_refused_by_name(name):
+    """Controlled dampers (its kernels command the spin actuator alone) and a tilt variable: refused,
+    never run another way; evaluate refuses as simulate does."""
+    twin = load_model(name)
+    with pytest.raises(ModelError, match=REFUSED[name]):
+        simulate(twin, [twin.design], None, SHORT, WARP)
+    with pytest.raises(ModelError, match=REFUSED[name]):
+        evaluate(twin, [twin.design], None, SHORT, SHORT_WINDOWS, WARP)

@@ -66,6 +66,10 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
 
 def runner_for(twin: TwinModel, options: SimOptions):
     """The runner of a model and options: the feedback stepper for a feedback law, else the engine's."""
+    if options.engine == "warp":
+        from twin.sim import warp_engine
+
+        warp_engine.refuse_unsupported(twin)
     if twin.contract.control is not None and twin.contract.control.feedback:
         return feedback.simulate
     if options.engine == "warp":  # imported when used: MuJoCo Warp is an optional extra

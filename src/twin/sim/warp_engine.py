@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 import time
+import weakref
 from collections.abc import Callable, Iterable, Iterator, Sequence
 
 import mujoco
@@ -111,7 +113,8 @@ class Device:
                  shared: dict[str, np.ndarray]):
         wp, mjw = modules()
         self.wp, self.mjw = wp, mjw
-        self.twin, self.options, self.detail, self.nstep, self.nworld = twin, options, detail, nstep, nworld
+        # a proxy: DEVICES is keyed weakly by the model, so a device must not keep it alive
+        self.twin, self.options, self.detail, self.nstep, self.nworld = weakref.proxy(twin), options, detail, nstep, nworld
         self.base = base = writer.base_for(twin, options, detail, twin.design, twin.machine)
         c = twin.contract
         m = base.model
@@ -286,12 +289,23 @@ def _worlds(n: int, most: int) -> int:
     return min(most, max(MIN_WORLDS, 1 << max(0, n - 1).bit_length()))
 
 
+# The devices (and batched-field lists) of each model, beside the engine as the C engine's BASES are:
+# keyed weakly by the model, so they go with it and never travel in a pickle.
+DEVICES: weakref.WeakKeyDictionary[TwinModel, dict[tuple, object]] = weakref.WeakKeyDictionary()
+_DEVICES_LOCK = threading.Lock()
+
+
+def _cache(twin: TwinModel) -> dict:
+    with _DEVICES_LOCK:
+        return DEVICES.setdefault(twin, {})
+
+
 def batched_fields(twin: TwinModel, options: SimOptions, detail: str) -> tuple[list[str], list[str]]:
     """(batched, shared): the MJWarp fields that may differ between designs and get a world axis,
     and those that may differ but MJWarp reads from one copy for all worlds (a batch whose designs
     differ in one is refused by name). Fields MJWarp does not have never reach it (numeric data,
     dof_M0: the host's post-processing reads them from each design's model)."""
-    cache = twin.__dict__.setdefault("_engine_bases", {})
+    cache = _cache(twin)
     key = ("warp-fields", options.gravity, options.timestep_s, options.integrator, detail)
     if key not in cache:
         base = writer.base_for(twin, options, detail, twin.design, twin.machine)
@@ -324,7 +338,7 @@ def _shared(models: Sequence[mujoco.MjModel], fields: Sequence[str]) -> dict[str
 
 def _device(twin: TwinModel, options: SimOptions, detail: str, nstep: int, nworld: int,
             shared: dict[str, np.ndarray]) -> Device:
-    cache = twin.__dict__.setdefault("_engine_bases", {})  # dropped when the model is pickled
+    cache = _cache(twin)
     key = ("warp", options.gravity, options.timestep_s, options.integrator, detail, nstep, nworld,
            tuple((f, v.tobytes()) for f, v in shared.items()))
     if key not in cache:
@@ -332,11 +346,26 @@ def _device(twin: TwinModel, options: SimOptions, detail: str, nstep: int, nworl
     return cache[key]
 
 
+def refuse_unsupported(twin: TwinModel) -> None:
+    """ModelError, naming it, for what the warp engine does not reproduce: controlled dampers (its
+    kernels command the spin actuator alone), and a tub tilt variable (tilted designs of
+    washer3d_floor came out up to 6 % off the C engine, untilted ones within 2e-6: not understood
+    yet, so refused rather than approximated)."""
+    if twin.contract.control is not None:
+        raise ModelError(f"the warp engine does not drive controlled dampers (twin:semiactive: "
+                         f"{', '.join(twin.contract.control.dampers)}); run this model with `engine='worlds'`")
+    tilts = [v.name for v in twin.contract.variables if any(t.kind == "tilt" for t in v.targets)]
+    if tilts:
+        raise ModelError(f"the warp engine does not reproduce a tilted tub (variable {', '.join(tilts)}); "
+                         "run this model with `engine='worlds'`")
+
+
 def stream(twin: TwinModel, chunks: Iterable, options: SimOptions, detail: str = "full") -> Iterator[list[Trajectory]]:
     """Each chunk's trajectories, in order (chunks as twin.sim.engine.stream takes them). Chunks are
     gathered into device batches of up to worlds_for designs; each batch runs at once, then its
     chunks are built and checked one by one (their sensors copied back a chunk at a time)."""
     modules()
+    refuse_unsupported(twin)
     dt = options.timestep(twin)
     pending: list = []  # (ds, ms, ps) of chunks waiting for a batch
     count = 0
