@@ -138,7 +138,7 @@ def robust_example_feasible() -> str:
         path = Path(d) / "robust.toml"
         path.write_text(grid)
         out = _cli("sweep", "--grid", str(path), "--design", "paper-f3", "--top", "3", "--no-progress")
-    return _find(r"designs: \d+ ok, \d+ diverged, (\d+) feasible", out, "twin sweep --grid robust.toml")
+    return _find(r"designs: [^;]*?(\d+) feasible", out, "twin sweep --grid robust.toml")
 
 
 def test_count() -> str:
@@ -161,7 +161,7 @@ CLAIMS = (
     *(Claim(f"modes {m}", "README.md", f"`twin modes --machine {m}`: ", ")", modes(m)) for m in ("rig", "paper-sim", "model")),
     Claim("modes model (measurement)", "docs/measurement.md", "the paper design's modes on the model machine are ",
           " (`twin modes", modes("model")),
-    Claim("robust example", "docs/usage.md", "# 24 designs: 24 ok, 0 diverged, ", " feasible", robust_example_feasible),
+    Claim("robust example", "docs/usage.md", "# 24 designs: 24 ok, ", " feasible", robust_example_feasible),
 )
 
 

@@ -144,7 +144,7 @@ def test_device_batches_are_bounded_by_the_history_they_hold(models, monkeypatch
 
     twin = models["washer2d"]
     nstep = 2401
-    per = nstep * (warp_engine.writer._base(twin, WARP, "metrics", twin.design, twin.machine).model.nsensordata + 2) * 4
+    per = nstep * (warp_engine.writer.base_for(twin, WARP, "metrics", twin.design, twin.machine).model.nsensordata + 2) * 4
     monkeypatch.setattr(warp_engine, "HISTORY_BYTES_CPU", 5 * per)
     monkeypatch.setattr(warp_engine, "device", lambda: "cpu")
     assert warp_engine.worlds_for(twin, WARP, "metrics", nstep) == 5

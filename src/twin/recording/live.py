@@ -124,7 +124,7 @@ class LiveOptimisation:
 
     def generation(self, row: dict, designs: np.ndarray, fitness: np.ndarray) -> None:
         """One generation: its history row (`record_optimization`'s keys) and population (n, genes)."""
-        from twin.recording.optimization import _log_population, fitness_range, log_history
+        from twin.recording.optimization import log_population, fitness_range, log_history
 
         f = np.asarray(fitness, float)
         lo, hi = fitness_range(f)
@@ -134,7 +134,7 @@ class LiveOptimisation:
         def send(rec):
             log_history(rec, [row], self.genes, self.units)
             if self.genes:
-                _log_population(rec, gen, self.genes, [np.asarray(designs, float)], [f], self.lo, self.hi,
+                log_population(rec, gen, self.genes, [np.asarray(designs, float)], [f], self.lo, self.hi,
                                 *self.fit, self.units)
 
         self.view.log(send)
@@ -152,17 +152,17 @@ class LiveSweep:
     chunk on the `designs` timeline."""
 
     def __init__(self, target: str, genes, units, lower, upper, fitness: str, label: str = "sweep"):
-        from twin.recording.optimization import PLANE_BOUNDS, _plane_name, _planes
+        from twin.recording.optimization import PLANE_BOUNDS, plane_name, gene_planes
 
         self.genes, self.units, self.key = tuple(genes), units, fitness
         self.lo, self.hi = np.asarray(lower, float), np.asarray(upper, float)
         self.done, self.feasible, self.best, self.fit = 0, 0, 0.0, None
         upto = rr.VisibleTimeRange(SWEEP_TIMELINE, start=rr.TimeRangeBoundary.infinite(),
                                    end=rr.TimeRangeBoundary.cursor_relative())
-        planes = [rrb.Spatial2DView(origin=f"/design_space/{_plane_name(self.genes, p)}",
+        planes = [rrb.Spatial2DView(origin=f"/design_space/{plane_name(self.genes, p)}",
                                     name=f"Designs so far: {self.genes[p[1]]} vs {self.genes[p[0]]}",
                                     visual_bounds=PLANE_BOUNDS, time_ranges=upto)
-                  for p in _planes(len(self.genes))] if len(self.genes) > 1 else []
+                  for p in gene_planes(len(self.genes))] if len(self.genes) > 1 else []
         layout = rrb.Horizontal(rrb.Vertical(rrb.TimeSeriesView(origin="/progress/count", name="Designs: done, feasible"),
                                              rrb.TimeSeriesView(origin="/progress/best", name=f"Best {fitness} so far")),
                                 *([rrb.Grid(*planes)] if planes else []), column_shares=[1, 2])
@@ -174,7 +174,7 @@ class LiveSweep:
 
     def chunk(self, designs: np.ndarray, fitness: np.ndarray) -> None:
         """One finished chunk: its designs (n, genes) and their fitness (0: dead or stepping)."""
-        from twin.recording.optimization import _log_population, fitness_range
+        from twin.recording.optimization import log_population, fitness_range
 
         f = np.asarray(fitness, float)
         self.done += len(f)
@@ -189,7 +189,7 @@ class LiveSweep:
             rec.log("progress/count", rr.Scalars([self.done, self.feasible]))
             rec.log("progress/best", rr.Scalars(self.best))
             if len(self.genes) > 1:
-                _log_population(rec, np.array([self.done]), self.genes, [np.asarray(designs, float)], [f],
+                log_population(rec, np.array([self.done]), self.genes, [np.asarray(designs, float)], [f],
                                 self.lo, self.hi, *self.fit, self.units, timeline=SWEEP_TIMELINE)
 
         self.view.log(send)

@@ -79,7 +79,7 @@ def _unit_groups(genes: Sequence[str], units: Mapping[str, str] | None) -> dict[
     return groups
 
 
-def _planes(n: int) -> list[tuple[int, int]]:
+def gene_planes(n: int) -> list[tuple[int, int]]:
     """Pairs of gene columns for the population planes: consecutive pairs, an odd last gene with the first."""
     pairs = [(i, i + 1) for i in range(0, n - 1, 2)]
     return pairs + [(n - 1, 0)] if n % 2 else pairs
@@ -144,7 +144,7 @@ def _plane_chart(genes, pair, lo, hi, units) -> tuple[charts.Chart, np.ndarray]:
     return charts.Chart(ax, ay), np.array([sx, sy])
 
 
-def _plane_name(genes, pair) -> str:
+def plane_name(genes, pair) -> str:
     return rr.escape_entity_path_part("_".join(genes[g] for g in pair))
 
 
@@ -161,15 +161,15 @@ def _merge_members(pos: np.ndarray, fitness: np.ndarray) -> tuple[np.ndarray, np
     return uniq, counts, np.where(np.isfinite(best), best, np.nan)
 
 
-def _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units=None,
+def log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units=None,
                     timeline: str = GEN_TIMELINE) -> None:
     """Each generation's designs as points in planes of consecutive gene pairs (axes in the genes'
     units), coloured by fitness (viridis, dead grey; a colour bar beside), members at the same
     point drawn once, larger by the square root of their number (`timeline`: a sequence)."""
     col = rr.TimeColumn(timeline, sequence=gens)
-    for pair in _planes(len(genes)):
+    for pair in gene_planes(len(genes)):
         pair = list(pair)
-        plane = f"design_space/{_plane_name(genes, pair)}"
+        plane = f"design_space/{plane_name(genes, pair)}"
         chart, scale = _plane_chart(genes, pair, lo, hi, units)
         chart.log(rec, plane)
         charts.colorbar(rec, f"{plane}/legend", chart, lambda v: viridis_colors(v, fit_lo, fit_hi), fit_lo, fit_hi,
@@ -248,9 +248,9 @@ def optimisation_tabs(genes, units, population: bool, pareto: bool, objective_na
                  rrb.Vertical(*_gene_views(genes, units, hist))]
     spatial = []
     if population:
-        for pair in _planes(len(genes)):
+        for pair in gene_planes(len(genes)):
             title = " vs ".join(genes[g] for g in reversed(pair))
-            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{_plane_name(genes, pair)}",
+            spatial.append(rrb.Spatial2DView(origin=f"/design_space/{plane_name(genes, pair)}",
                                              name=f"Population: {title}", visual_bounds=PLANE_BOUNDS))
     if pareto:
         spatial.append(rrb.Spatial2DView(origin="/pareto", name=f"Pareto front: {objective_names[1]} vs "
@@ -350,7 +350,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     with RrdFile(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
         log_history(rec, hist, genes, units)
         if population is not None:
-            _log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units)
+            log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units)
         if pareto is not None:
             _log_pareto(rec, gens, fronts, p_lo, p_hi, objective_names)
         last = hist[-1]
