@@ -176,3 +176,13 @@ def test_what_the_warp_engine_does_not_reproduce_is_refused_by_name(name):
         simulate(twin, [twin.design], None, SHORT, WARP)
     with pytest.raises(ModelError, match=REFUSED[name]):
         evaluate(twin, [twin.design], None, SHORT, SHORT_WINDOWS, WARP)
+
+
+def test_optimize_refuses_an_engine_that_cannot_run_the_model_before_the_first_generation(capsys):
+    """One line and exit 2, never a traceback logged from inside PyGAD's first generation."""
+    from twin.cli import main
+
+    assert main(["optimize", "--model", "washer2d_semiactive", "--engine", "warp", "--population", "4",
+                 "--generations", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "controlled dampers" in err and "Traceback" not in err

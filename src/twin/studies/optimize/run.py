@@ -36,7 +36,7 @@ from twin.core.space import DesignSpace
 from twin.evaluation.evaluator import Evaluator
 from twin.evaluation.local import evaluate
 from twin.model.twin_model import TwinModel
-from twin.sim.simulation import SimOptions
+from twin.sim.simulation import SimOptions, runner_for
 from twin.studies.optimize.checkpoint import CHECKPOINT_VERSION, load_checkpoint
 from twin.studies.optimize.results import GAResult, Generation, Interrupted, pareto_mask
 from twin.studies.optimize.settings import GASettings, OBJECTIVES
@@ -352,6 +352,7 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         windows.check(profile)
         if twin is not None:  # one line now, not a traceback from inside the first generation
             twin.check_space(space, machine or twin.machine)
+            runner_for(twin, options or SimOptions())  # an engine that cannot run this model says so
         run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
                    options or SimOptions(), evaluator)
         if settings.method == "ga":
