@@ -1,6 +1,7 @@
 """twin.sim.engine against the one-model-per-design path: the same compiled models, the same results, and
 one diverging design that spoils nothing but itself."""
 
+import copy
 import math
 import pickle
 
@@ -179,8 +180,9 @@ def test_contacts_with_several_masks_fall_back_to_one_world_per_model_visibly(mo
 
 def test_a_writer_that_disagrees_with_the_spec_path_is_not_used(monkeypatch):
     """The base checks the writer against the spec path once; a wrong writer means the spec path."""
-    def no_sites(self, m, e):
-        e.site_body_pos.clear()
+    def no_sites(self, m, e):  # the anchor sites left where the base has them
+        for key in [k for k in e.writes if k[0] == "site" and k[2] == "pos"]:
+            del e.writes[key]
         original(self, m, e)
 
     original = engine.Base._write
@@ -243,3 +245,29 @@ def test_the_engines_bases_live_as_long_as_their_model(twin_model):
     del twin
     gc.collect()
     assert gone() is None
+
+
+@pytest.mark.parametrize("name", ["washer2d_sidemotor", "washer2d_semiactive", "washer3d_floor"])
+def test_the_design_table_places_every_variable_and_machine_value(models, name):
+    """Every declared variable and every machine value a design writes has a row naming its spec
+    attribute, compiled array and index; a batch written as arrays (designs x values in, whole
+    fields out) holds what writing each design alone gives."""
+    from twin.model.design_table import DesignTable
+
+    twin = models[name]
+    base = engine.base_for(twin, SimOptions(), "metrics", twin.design, twin.machine)
+    designs, machines = across(twin, 3), machines_for(twin)
+    edits = [twin.edits(d, m) for d, m in zip(designs, machines)]
+    table = DesignTable(base.model)
+    rows = table.describe(edits[0].writes, edits[0].sources)
+    named = {s for r in rows for s in r["set_by"]}
+    assert set(twin.variable_names) <= named
+    assert {"machine.group_mass_kg", "machine.unbalance_mass_kg", "machine.unbalance_radius_m",
+            "machine.motor_torque_limit_Nm"} <= named
+    assert all(r["field"] is None or r["index"] is not None for r in rows)
+    arrays = table.arrays({k: np.array([e.writes[k] for e in edits]) for k in edits[0].writes}, len(edits))
+    for i, e in enumerate(edits):
+        one = copy.copy(base.model)
+        table.write(one, e.writes)
+        for f, arr in arrays.items():
+            assert np.array_equal(arr[i], getattr(one, f)), f

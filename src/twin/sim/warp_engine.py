@@ -32,6 +32,7 @@ import numpy as np
 from twin.core import names
 from twin.core.errors import InputError, ModelError
 from twin.core.trajectory import Trajectory
+from twin.model import design_table
 from twin.model.twin_model import TwinModel
 from twin.sim import engine
 from twin.sim.checks import check_steps
@@ -61,11 +62,9 @@ HUGE_STATE = engine.HUGE_STATE
 # engine stops there too, silently).
 _UNTRUSTED = ("NEFC", "NJMAX_NNZ", "BROADPHASE", "NARROWPHASE", "CCD", "HFIELD", "CONTACT_MATCH", "NVMAX",
               "EPA_HORIZON")
-# What the writer can change in a model, beyond what its self-check finds (engine.Worlds.load's fields
-# and those mj_setConst derives): all batched when MJWarp reads them.
-_WRITTEN = ("body_mass", "body_pos", "site_pos", "geom_friction", "tendon_stiffness", "tendon_damping",
-            "tendon_frictionloss", "tendon_lengthspring", "jnt_stiffness", "dof_damping", "dof_frictionloss",
-            "actuator_forcelimited", "actuator_forcerange") + writer.INERTIAL
+# What a design can change in a model, beyond what the writer's self-check finds: every MJWarp field
+# of the design table and the constants mj_setConst derives; all batched when MJWarp reads them.
+_WRITTEN = design_table.WARP_FIELDS + writer.INERTIAL
 
 
 def modules():
@@ -441,7 +440,9 @@ def _controls(twin: TwinModel, models, profiles, t_mid: np.ndarray, batched: Seq
     and drum inertia at once where the servo's gain and gear are the same in every design (the
     first design checked against spin_control itself), else design by design."""
     c = twin.contract
-    if {"actuator_gainprm", "actuator_biasprm", "actuator_gear"} & set(batched):
+    spin = models[0].actuator(c.spin_actuator).id
+    if any(not np.array_equal(getattr(x, f)[spin], getattr(models[0], f)[spin]) for x in models[1:]
+           for f in ("actuator_gainprm", "actuator_biasprm", "actuator_gear")):
         return np.array([spin_control(x, p, t_mid, c.spin_actuator, c.drum_joint) for x, p in zip(models, profiles)])
     first = spin_control(models[0], profiles[0], t_mid, c.spin_actuator, c.drum_joint)
     a = models[0].actuator(c.spin_actuator)

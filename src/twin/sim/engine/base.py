@@ -15,6 +15,7 @@ import numpy as np
 from twin.core.design import Design
 from twin.core.errors import TwinError
 from twin.core.machine import Machine
+from twin.model.design_table import DesignTable
 from twin.model.twin_model import Edits, TwinModel
 from twin.sim.engine.trim import FULL, MAX_CONTACT_WORLDS, WORLDS, can_touch, geoms_idle, metric_sensors, trim
 from twin.sim.engine.worlds import ModelMismatch, Worlds
@@ -87,79 +88,35 @@ class Base:
         if self.carry:  # the worlds compile from this spec: it must hold the rest lengths that ran
             for e in twin.contract.elements:
                 self.spec.tendon(e.name).springlength = list(self.model.tendon_lengthspring[self.model.tendon(e.name).id])
-        self._ids: dict[tuple[str, str], int] = {}
+        self.table = DesignTable(self.model)  # where each written value lives in the base (and its copies)
         self._worlds: dict[int, Worlds] = {}
         self._free: list[mujoco.MjModel] = []  # design models done with: each write overwrites them whole
         # springlength -1 (the length at qpos0) is the compiler's to resolve, not mj_setConst's
-        written = {n for (n, a) in twin.edits(design, machine).tendons if a == "springlength"}
-        self.auto_length = [self._id("tendon", t.name) for t in self.spec.tendons
+        written = set(twin.edits(design, machine).of("tendon", "springlength"))
+        self.auto_length = [self._tendon(t.name) for t in self.spec.tendons
                             if t.springlength[0] == -1 and t.name not in written]
         self.fast = True  # until the check below
         self.fast = self._writer_agrees(design, machine)
         self.can_batch = self.fast and self._batchable()
 
     # -- one design in one compiled model ------------------------------------------------------------------
-    def _id(self, kind: str, name: str) -> int:
-        key = (kind, name)
-        if key not in self._ids:
-            obj = {"tendon": mujoco.mjtObj.mjOBJ_TENDON, "joint": mujoco.mjtObj.mjOBJ_JOINT,
-                   "body": mujoco.mjtObj.mjOBJ_BODY, "site": mujoco.mjtObj.mjOBJ_SITE,
-                   "geom": mujoco.mjtObj.mjOBJ_GEOM, "numeric": mujoco.mjtObj.mjOBJ_NUMERIC,
-                   "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR}[kind]
-            i = mujoco.mj_name2id(self.model, obj, name)
-            if i < 0:
-                raise KeyError(f"{kind} {name!r}")
-            self._ids[key] = i
-        return self._ids[key]
+    def _tendon(self, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_TENDON, name)
+        if i < 0:
+            raise KeyError(f"tendon {name!r}")
+        return i
 
     def _write(self, m: mujoco.MjModel, e: Edits) -> None:
-        """The edits into a copy of the base, as the compiler would have put them there."""
-        for (name, attr), x in e.tendons.items():
-            i = self._id("tendon", name)
-            if attr == "springlength":
-                m.tendon_lengthspring[i] = (x, x)
-            else:
-                getattr(m, f"tendon_{attr}")[i] = x
-        for (name, attr), x in e.joints.items():
-            j = self._id("joint", name)
-            if attr == "stiffness":
-                m.jnt_stiffness[j] = x
-            else:
-                dofs = np.flatnonzero(m.dof_jntid == j)
-                getattr(m, f"dof_{attr}")[dofs] = x
-        for name, mass in e.body_mass.items():
-            m.body_mass[self._id("body", name)] = mass
-        for name, pos in e.body_pos.items():
-            m.body_pos[self._id("body", name)] = pos
-        for name, quat in e.body_quat.items():  # a tilted tub: its free joint starts from the new orientation
-            b = self._id("body", name)
-            m.body_quat[b] = quat
-            for j in np.flatnonzero(m.jnt_bodyid == b):
-                if int(m.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
-                    adr = int(m.jnt_qposadr[j])
-                    m.qpos0[adr + 3:adr + 7] = quat
-                    m.qpos_spring[adr + 3:adr + 7] = quat
-        for name, pos in e.site_body_pos.items():  # the compiled model holds sites in their body's frame
-            m.site_pos[self._id("site", name)] = pos
-        for name, friction in e.geom_friction.items():
-            m.geom_friction[self._id("geom", name), 0] = friction
-        i = self._id("actuator", self.twin.contract.spin_actuator)
-        m.actuator_forcelimited[i] = e.drive[0]
-        m.actuator_forcerange[i] = e.drive[1:]
-        for name, (dc, tau_s) in e.semiactive.items():  # a controlled damper's actuator (twin.model.control)
-            i = self._id("actuator", name)
-            m.actuator_gainprm[i, 2] = -dc
-            m.actuator_dynprm[i, 0] = tau_s
-        for name, value in e.numerics.items():
-            i = self._id("numeric", name)
-            m.numeric_data[m.numeric_adr[i]:m.numeric_adr[i] + len(value)] = value
+        """The edits into a copy of the base, as the compiler would have put them there (the design table)."""
+        self.table.write(m, e.writes)
 
     def design_model(self, design: Design, machine: Machine) -> mujoco.MjModel:
         """The compiled model of one design and machine, equal to TwinModel.compile's (checked)."""
         e = self.twin.edits(design, machine)  # the spec path's InputErrors, for the same designs
         moving = set(self.twin.contract.group_bodies) | ({self.twin.contract.cabinet}
                                                           if self.twin.contract.cabinet_free else set())
-        if not self.fast or any(e.body_mass[b] < mujoco.mjMINVAL for b in e.body_mass if b in moving):
+        masses = e.of("body", "mass")
+        if not self.fast or any(masses[b] < mujoco.mjMINVAL for b in masses if b in moving):
             # what the compiler would refuse, it refuses with its own message
             model = self.twin.build(design, machine, trim=self.trim, **self.run)[1]
             options_into(model)
@@ -176,7 +133,7 @@ class Base:
                 m.tendon_lengthspring[i] = self.data.ten_length[i]
         if self.carry:
             self.twin.carry_weight(m, self.data)
-        self.twin.check_compiled(self.spec, m, machine, self.data, edits=e)
+        self.twin.check_compiled(self.spec, m, machine, self.data, edits=e, table=self.table)
         m.opt.disableflags = self.flags  # a design with friction keeps the solver the base may not need
         options_into(m)
         return m

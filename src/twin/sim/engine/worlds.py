@@ -12,6 +12,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from twin.model.design_table import COPIED
 from twin.sim.engine.trim import AT_DOF, FULL
 from twin.sim.options import options_into
 
@@ -114,15 +115,9 @@ class Worlds:
         """A copy of the many-world model with each design's values in its world (world i: models[i])
         and the constants derived from them."""
         m = copy.copy(self.model)
-        for field, ids in (("body_mass", self.body), ("body_pos", self.body), ("body_quat", self.body),
-                           ("qpos0", self.qpos), ("qpos_spring", self.qpos), ("site_pos", self.site),
-                           ("geom_friction", self.geom), ("tendon_stiffness", self.tendon),
-                           ("tendon_damping", self.tendon), ("tendon_frictionloss", self.tendon),
-                           ("tendon_lengthspring", self.tendon), ("jnt_stiffness", self.joint),
-                           ("dof_damping", self.dof), ("dof_frictionloss", self.dof),
-                           ("actuator_forcelimited", self.actuator), ("actuator_forcerange", self.actuator),
-                           ("actuator_gainprm", self.actuator), ("actuator_dynprm", self.actuator)):
-            getattr(m, field)[ids] = np.array([getattr(x, field) for x in models])
+        for field, per in COPIED.items():  # every field a design may write (the design table)
+            if per is not None:
+                getattr(m, field)[getattr(self, per)] = np.array([getattr(x, field) for x in models])
         mujoco.mj_setConst(m, self.data)
         self._flags(m)
         return m
