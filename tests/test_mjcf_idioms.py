@@ -1,6 +1,8 @@
 """MJCF as users write it: each file in tests/data/mjcf spells models/washer2d_sidemotor.xml another
 way (a bracket body, a moved cabinet, a rotated <frame>, degrees and an euler sequence, <include>, a
-mesh under meshdir, unnamed parts, default classes). Plain MuJoCo must compile each to the same
+mesh under meshdir, unnamed parts, default classes, a part put on with <asset><model> and <attach>,
+<replicate>, a massless group body without <inertial>, a mass from <geom mass> under the default
+inertiafromgeom, the tub's element sites in a <frame>). Plain MuJoCo must compile each to the same
 world geometry (checked first); then twin must give the original's metrics for the model's own
 design, for anchor variables set, and after an export round trip. Writes that cannot be
 represented are refused by name."""
@@ -30,16 +32,21 @@ KEYS = ("x_tr_max_mm", "z_tr_max_mm", "x_ss_amp_mm", "z_ss_amp_mm", "f3", "stepp
 # moves them by more.
 REL = 1e-9
 SET = {"x_l": 0.12, "zd": 0.2}
+# <replicate> names its copies by index: the sites those variants call otherwise
+RENAMED = {"replicate.xml": {"shock_anchor0": "shock_r_anchor", "shock_anchor1": "shock_l_anchor",
+                             "shock_tub0": "shock_r_tub", "shock_tub1": "shock_l_tub"}}
 
 
-def world(model: mujoco.MjModel) -> dict[str, np.ndarray]:
-    """What the physics sees at qpos0: site positions, tendons, the bodies' mass and inertia in the
-    world, joints and options (bodies compared as a sorted set: a bracket body has no mass)."""
+def world(model: mujoco.MjModel, renamed: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+    """What the physics sees at qpos0: site positions (by name, or as renamed), tendons, the bodies'
+    mass and inertia in the world, joints and options (bodies compared as a sorted set of the
+    massive ones: a bracket body has no mass)."""
     d = mujoco.MjData(model)
     mujoco.mj_kinematics(model, d)
     mujoco.mj_comPos(model, d)
     mujoco.mj_tendon(model, d)
-    out = {f"site {model.site(i).name}": d.site_xpos[i] for i in range(model.nsite)}
+    renamed = renamed or {}
+    out = {f"site {renamed.get(model.site(i).name, model.site(i).name)}": d.site_xpos[i] for i in range(model.nsite)}
     for i in range(model.ntendon):
         for f in ("stiffness", "damping", "frictionloss", "lengthspring", "solref_fri", "solimp_fri"):
             out[f"tendon {model.tendon(i).name} {f}"] = getattr(model, "tendon_" + f)[i]
@@ -56,7 +63,7 @@ def world(model: mujoco.MjModel) -> dict[str, np.ndarray]:
 
 def metrics(twin: TwinModel, design=None):
     m = evaluate(twin, [design or twin.design], twin.machine, PROFILE, WINDOWS)[0]
-    assert m.status == "ok", m.message
+    assert m.status == "ok", m.status
     return m
 
 
@@ -75,7 +82,7 @@ def original():
 @pytest.mark.parametrize("name", VARIANTS)
 def test_variant_compiles_to_the_originals_world(name):
     a = world(mujoco.MjSpec.from_file(str(ORIGINAL)).compile())
-    b = world(mujoco.MjSpec.from_file(str(DATA / name)).compile())
+    b = world(mujoco.MjSpec.from_file(str(DATA / name)).compile(), RENAMED.get(name))
     assert set(a) == set(b)
     for k in a:
         assert np.shape(a[k]) == np.shape(b[k]) and np.allclose(a[k], b[k], rtol=1e-12, atol=1e-12), k
@@ -105,10 +112,12 @@ def test_references_resolve_against_the_models_folder(original, tmp_path, monkey
     (tmp_path / "parts").mkdir()
     decoy = (DATA / "parts" / "suspension.xml").read_text().replace('stiffness="6000"', 'stiffness="3000"')
     (tmp_path / "parts" / "suspension.xml").write_text(decoy)
+    motor = (DATA / "parts" / "motor.xml").read_text()
+    (tmp_path / "parts" / "motor.xml").write_text(motor.replace('mass="6"', 'mass="3"'))  # a valid model: it would run
     (tmp_path / "meshes").mkdir()
     (tmp_path / "meshes" / "motor_case.obj").write_text("not a mesh\n")
     monkeypatch.chdir(tmp_path)
-    for name in ("include.xml", "meshdir.xml"):
+    for name in ("include.xml", "meshdir.xml", "attach.xml"):
         twin = load_model(DATA / name)
         same(metrics(twin), own0)
         moved = pickle.loads(pickle.dumps(twin))
@@ -124,6 +133,17 @@ def test_a_missing_reference_is_named(tmp_path):
     (tmp_path / "m.xml").write_text(xml)
     with pytest.raises(ModelError, match=r"<include> file 'parts/suspension.xml' not found .*model's folder"):
         load_model(tmp_path / "m.xml")
+    (tmp_path / "a.xml").write_text((DATA / "attach.xml").read_text())
+    with pytest.raises(ModelError, match=r"model motor_part file 'parts/motor.xml' not found .*model's folder"):
+        load_model(tmp_path / "a.xml")
+
+
+def test_geoms_that_give_a_body_its_mass_stay_in_the_engines_model():
+    """The engine leaves out geoms nothing can touch, but never one a body's mass comes from."""
+    twin = load_model(DATA / "geom_mass.xml")
+    model = engine.base_for(twin, SimOptions(), "metrics", twin.design, twin.machine).model
+    assert [model.geom(i).name for i in range(model.ngeom)] == ["motor_case"]
+    assert model.body("motor").mass[0] == 6.0
 
 
 def edit(xml: str, old: str, new: str) -> str:
