@@ -94,6 +94,9 @@ class Contract:
     group_bodies: tuple[str, ...] = ()  # every body that moves with the tub (the oscillation group)
     notes: tuple[str, ...] = ()  # what inspect should say (e.g. a paper variable the layout cannot imply)
     control: control_mod.Control | None = None  # semi-active dampers: their law and its XML parameters
+    # the centre of mass, in its body's frame, of each group body (and the cabinet) without an <inertial>:
+    # the compiler's to derive (from its geoms, or none: a massless body), so the spec holds no ipos for it
+    derived_com: tuple[tuple[str, tuple[float, float, float]], ...] = ()
 
     @property
     def springs(self) -> tuple[Element, ...]:
@@ -110,6 +113,11 @@ class Contract:
     @property
     def variable_names(self) -> tuple[str, ...]:
         return tuple(v.name for v in self.variables)
+
+    def com_in_body(self, spec: mujoco.MjSpec, body: str) -> list[float]:
+        """Where a body's centre of mass lies in its frame: its <inertial pos>, else the compiler's."""
+        derived = dict(self.derived_com)
+        return list(derived[body]) if body in derived else list(spec.body(body).ipos)
 
     def variable(self, name: str) -> Variable:
         for v in self.variables:
@@ -313,6 +321,8 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
     if problems:
         _fail(where, problems + declaration_problems)
     group = {model.body(b).name for b in tub_tree}
+    derived_com = tuple((name, tuple(float(x) for x in model.body(name).ipos)) for name in sorted(group | {role["cabinet"]})
+                        if not spec.body(name).explicitinertial)
     joint_types = {model.joint(j).name: int(model.jnt_type[j]) for j in range(model.njnt) if model.joint(j).name}
     variables, var_problems, notes = variables_mod.declared(
         spec, tuple(elements), group, {role["tub"], role["unbalance"]}, joint_types, role["tub"], free in types)
@@ -333,7 +343,8 @@ def resolve(spec: mujoco.MjSpec, where: str) -> Contract:
                     needs_gravity=gravity_flag or cabinet_free or bool(feet), feet=feet,
                     floor=opt_names["floor"], front=opt_names["front"], rear=opt_names["rear"],
                     tub_rotates=(free in types) or (hinge in types), rest_length=rest,
-                    group_bodies=tuple(sorted(group)), notes=tuple(notes), control=control)
+                    group_bodies=tuple(sorted(group)), notes=tuple(notes), control=control,
+                    derived_com=derived_com)
 
 
 def _control_ranges(control: control_mod.Control, variables) -> list[str]:
@@ -389,7 +400,7 @@ def add_sensors(spec: mujoco.MjSpec, c: Contract) -> None:
         b = spec.body(body)
         site = f"twin_com_{body}"
         if spec.site(site) is None:
-            b.add_site(name=site, pos=list(b.ipos))
+            b.add_site(name=site, pos=c.com_in_body(spec, body))
         need(com_sensor(body), S.mjSENS_FRAMELINACC, O.mjOBJ_SITE, site)
     for key, site in (("front", c.front), ("rear", c.rear)):
         if site:
@@ -406,7 +417,7 @@ def add_sensors(spec: mujoco.MjSpec, c: Contract) -> None:
             need(kinds["angacc"], S.mjSENS_FRAMEANGACC, O.mjOBJ_SITE, site)
         cab = spec.body(c.cabinet)
         if spec.site("twin_cabinet_com") is None:
-            cab.add_site(name="twin_cabinet_com", pos=list(cab.ipos))
+            cab.add_site(name="twin_cabinet_com", pos=c.com_in_body(spec, c.cabinet))
         need(names.SENSOR_CABINET_COM, S.mjSENS_FRAMEPOS, O.mjOBJ_SITE, "twin_cabinet_com")
         for foot in c.feet:
             need(f"foot_{foot}_pos", S.mjSENS_FRAMEPOS, O.mjOBJ_GEOM, foot)

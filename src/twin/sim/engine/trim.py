@@ -40,12 +40,23 @@ def metric_sensors(twin: TwinModel) -> set[str]:
 
 def trim(spec: mujoco.MjSpec, sensors: set[str] | None = None, geoms: bool = False) -> None:
     """Leave out of an engine model what its runs never read: the sensors not in `sensors` (None:
-    keep all), the lights, and with geoms=True every geom (base_trim decides when that is safe)."""
+    keep all), the lights, and with geoms=True every geom that gives its body no mass (geoms_idle
+    decides when that is safe; a geom the body's mass and inertia come from stays)."""
     if sensors is not None:
         for s in [s for s in spec.sensors if s.name not in sensors]:
             spec.delete(s)
-    for item in list(spec.lights) + (list(spec.geoms) if geoms else []):
+    for item in list(spec.lights) + ([g for g in spec.geoms if massless(spec, g)] if geoms else []):
         spec.delete(item)
+
+
+def massless(spec: mujoco.MjSpec, geom) -> bool:
+    """Whether a geom gives its body no mass or inertia: the world's, one under inertiafromgeom
+    "false", or one of a body with its own <inertial> under "auto" (under "true" every geom counts)."""
+    how = spec.compiler.inertiafromgeom
+    body = geom.parent
+    if body == spec.worldbody or how == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE:
+        return True
+    return how == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO and bool(body.explicitinertial)
 
 
 # Sensors that read geoms (directly, or rays and contacts against them): a model with one keeps its geoms.
