@@ -225,3 +225,25 @@ def test_the_export_writes_the_friction_solref_that_ran_exactly():
     text = TwinModel(xml, "s.xml").export_xml()
     assert 'solreffriction="0.001618033988749895 1.0"' in text  # repr: every bit
     assert 'solimpfriction="0.9 0.95 0.001 0.5 2.0"' in text
+
+
+@pytest.mark.parametrize("command", ["optimize", "simulate"])
+def test_an_export_that_cannot_be_written_stops_the_command_before_the_work(command, monkeypatch, tmp_path, capsys):
+    """The export is made before the run (simulate) or tried on the base design first (optimize): a
+    model twin cannot export is refused in one line before any design runs, never after the work."""
+    import twin.studies.optimize as optimize_mod
+    from twin.cli import main
+    from twin.sim import simulation
+
+    def cannot(*args, **kwargs):
+        raise ModelError("the export's sites do not line up with the model's; this is a bug in twin")
+
+    ran = []
+    monkeypatch.setattr(TwinModel, "export_xml", cannot)
+    monkeypatch.setattr(optimize_mod, "optimize", lambda *a, **k: ran.append(a))
+    monkeypatch.setattr(simulation, "simulate", lambda *a, **k: ran.append(a))
+    out = tmp_path / "best.xml"
+    extra = ["--population", "4", "--generations", "1", "--quiet"] if command == "optimize" else []
+    assert main([command, "--model", str(ORIGINAL), "--export", str(out), *extra]) == 2
+    assert ran == [] and not out.exists()
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith("this is a bug in twin")

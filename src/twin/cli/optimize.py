@@ -249,6 +249,8 @@ def run(args) -> int:
     label = ((settings.method.upper() + " " + (",".join(settings.objectives) if settings.objectives else
                                                  settings.fitness)) if settings else "resume")
     options = common.options_with_chunk(options, args)
+    if not args.resume:
+        _check_export(args, twin, design, machine, options)
     with common.backend_from_args(args) as backend:
         if args.resume:
             from twin.model.twin_model import TwinModel
@@ -256,6 +258,7 @@ def run(args) -> int:
 
             data = load_checkpoint(args.resume)
             twin_ck = TwinModel(data["xml"], data["where"], data.get("files"))
+            _check_export(args, twin_ck, twin_ck.design, twin_ck.machine, options)
             evaluator = _robust.resume_evaluator(args, data["state"], twin_ck, backend, data.get("loads"))
             args.load_set, args.aggregate_used = evaluator and evaluator.loads, evaluator and evaluator.how
         else:
@@ -268,6 +271,14 @@ def run(args) -> int:
         finally:
             if live is not None:
                 live.close()
+
+
+def _check_export(args, twin, design, machine, options) -> None:
+    """With --export, an export that cannot be written is known before the optimisation, not after it:
+    the base design's is made and dropped (the best design's differs from it only in its values)."""
+    if args.export:
+        twin.export_xml(design, machine, gravity=options.gravity, timestep_s=options.timestep_s,
+                        integrator=options.integrator)
 
 
 def _live(args, space, twin, label):

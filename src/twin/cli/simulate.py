@@ -163,6 +163,9 @@ def run(args) -> int:
         return _run_loads(args, twin, design, machine, profile, windows, options, loads, how)
     common.check_outputs(args, (args.csv, "--csv"), (args.export, "--export"), record=False)
     record_problem = _check_record(args)
+    # the export is made before the run: one that cannot be written stops the command before the work
+    exported = twin.export_xml(design, machine, gravity=options.gravity, timestep_s=options.timestep_s,
+                               integrator=options.integrator) if args.export else None
     traj = simulate(twin, design, machine, profile, options)[0]
     metrics = compute_metrics(traj, windows)
     result = result_dict(twin, traj, metrics, windows, options)
@@ -170,10 +173,9 @@ def run(args) -> int:
         write_json(args.json, result)
     if args.csv:
         write_csv(args.csv, trajectory_columns(traj))
-    if args.export:
+    if exported is not None:
         from twin.core.output import atomic_write_text
-        atomic_write_text(args.export, twin.export_xml(design, machine, gravity=options.gravity,
-                                                       timestep_s=options.timestep_s, integrator=options.integrator))
+        atomic_write_text(args.export, exported)
     print(format_table(result))
     agree = metrics.extra.get("criterion_agrees")
     if agree is False:
