@@ -134,7 +134,7 @@ def test_a_missing_reference_is_named(tmp_path):
     with pytest.raises(ModelError, match=r"<include> file 'parts/suspension.xml' not found .*model's folder"):
         load_model(tmp_path / "m.xml")
     (tmp_path / "a.xml").write_text((DATA / "attach.xml").read_text())
-    with pytest.raises(ModelError, match=r"model motor_part file 'parts/motor.xml' not found .*model's folder"):
+    with pytest.raises(ModelError, match=r"<model> motor_part file 'parts/motor.xml' not found .*model's folder"):
         load_model(tmp_path / "a.xml")
 
 

@@ -21,12 +21,14 @@ def one_line(msg) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Files:
-    """The files a model's MJCF refers to (<include>, meshes, textures, height fields, skins), read
-    from the model's folder when it loads: they travel with its text (to Dask workers, into
-    checkpoints), so no reference ever resolves against the working directory."""
+    """The files a model's MJCF refers to (<include>, <asset><model> parts for <attach>, meshes,
+    textures, height fields, skins), read from the model's folder when it loads: they travel with its
+    text (to Dask workers, into checkpoints), so no reference ever resolves against the working directory."""
 
     folder: str = ""  # the model file's folder ("" for a model given as text: the working directory)
-    includes: tuple[tuple[str, bytes], ...] = ()  # file attribute as written -> content
+    # <include> and <asset><model> files (MuJoCo's parser reads both through its include map): file
+    # attribute as written -> content
+    includes: tuple[tuple[str, bytes], ...] = ()
     assets: tuple[tuple[str, bytes], ...] = ()  # name as MuJoCo looks it up (its asset dir + file) -> content
 
 
@@ -52,10 +54,12 @@ def read_files(path: Path, xml: str) -> Files:
             root = ET.fromstring(text)
         except ET.ParseError:
             return  # MuJoCo's parser reports it
-        for inc in root.iter("include"):
-            name = inc.get("file")
+        parts = [(inc.get("file"), "<include>") for inc in root.iter("include")]
+        parts += [(m.get("file"), f"<model> {m.get('name') or '(unnamed)'}")
+                  for asset in root.iter("asset") for m in asset.iter("model")]
+        for name, what in parts:
             if name and name not in includes:
-                includes[name] = read(name, "<include>")
+                includes[name] = read(name, what)
                 scan(includes[name].decode("utf-8-sig", errors="replace"))
 
     scan(xml)
