@@ -108,12 +108,31 @@ def _fmt(values) -> str:
 
 
 def _paired(elements, items, what: str):
-    """(XML element, spec object) pairs in document order, checked to be the same parts."""
+    """(XML element, spec object) pairs, matched by name (exact_xml names every part before writing:
+    the writer's document order is not the spec's, e.g. for a body's <frame>s), checked to be the same parts."""
     elements, items = list(elements), list(items)
-    if len(elements) != len(items) or any(el.get("name", "") != x.name for el, x in zip(elements, items)):
+    by_name = {el.get("name", ""): el for el in elements}
+    if len(by_name) != len(elements) or len(elements) != len(items) or any(x.name not in by_name for x in items):
         raise ModelError(f"the export's {what}s do not line up with the model's ({len(elements)} written, "
                          f"{len(items)} in the model); this is a bug in twin")
-    return zip(elements, items)
+    return [(by_name[x.name], x) for x in items]
+
+
+def _name_for_writing(groups: dict[str, list]) -> list:
+    """Give every unnamed part a placeholder name unique in its kind, so the writer's output pairs
+    with the spec by name; returns the parts named (exact_xml unnames them again)."""
+    named = []
+    for kind, items in groups.items():
+        taken = {x.name for x in items}
+        for i, x in enumerate(items):
+            if not x.name:
+                name = f"twin_unnamed_{kind}_{i}"
+                while name in taken:
+                    name += "_"
+                x.name = name
+                taken.add(name)
+                named.append(x)
+    return named
 
 
 def _place(el: ET.Element, obj, degree: bool) -> None:
@@ -146,28 +165,43 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
     MuJoCo's writer keeps 6 significant digits; a design must survive the round trip bit for bit.
     note: a comment put first in the model.
     """
-    spec.compile()  # to_xml wants a compiled spec
-    root = ET.fromstring(spec.to_xml())
+    # Each XML element is paired with its spec object by name, every unnamed part named for the writing
+    # (then unnamed again in the spec and the text): unnamed parts must each keep their own values, and
+    # the writer's order is not the spec's (a body's <frame>s come after its child bodies; <replicate>'s
+    # frames are written as frames).
+    groups = {"site": list(spec.sites), "geom": list(spec.geoms), "frame": list(spec.frames),
+              "body": [b for b in spec.bodies if b != spec.worldbody], "tendon": list(spec.tendons),
+              "joint": list(spec.joints), "actuator": list(spec.actuators)}
+    placeholders = _name_for_writing(groups)
+    try:
+        spec.compile()  # to_xml wants a compiled spec
+        root = ET.fromstring(spec.to_xml())
+        world = root.find("worldbody")
+        written = {"site": world.iter("site"), "geom": world.iter("geom"), "frame": world.iter("frame"),
+                   "body": world.iter("body"),
+                   "tendon": [el for group in root.iter("tendon") for el in group if el.tag in ("spatial", "fixed")],
+                   "joint": [el for el in world.iter() if el.tag in ("joint", "freejoint")],
+                   "actuator": [el for group in root.iter("actuator") for el in group if el.tag is not ET.Comment]}
+        pairs = {kind: _paired(written[kind], items, kind) for kind, items in groups.items()}
+    finally:
+        for x in placeholders:
+            x.name = ""
+    unnamed = {id(x) for x in placeholders}
+    for el, x in (pair for kind in pairs.values() for pair in kind):
+        if id(x) in unnamed:
+            del el.attrib["name"]
     if note:
         root.insert(0, ET.Comment(note))
-    world = root.find("worldbody")
-    tendons = [el for group in root.iter("tendon") for el in group if el.tag in ("spatial", "fixed")]
-    actuators = [el for group in root.iter("actuator") for el in group if el.tag is not ET.Comment]
-    # Each XML element is paired with its spec object by place, not by name: unnamed parts must each
-    # keep their own values (a lookup of the name "" would find one of them for all).
     degree = bool(spec.compiler.degree)
-    for el, site in _paired(world.iter("site"), spec.sites, "site"):
-        _place(el, site, degree)
-    for el, g in _paired(world.iter("geom"), spec.geoms, "geom"):
-        _place(el, g, degree)
-    for el, f in _paired(world.iter("frame"), spec.frames, "frame"):
-        _place(el, f, degree)
-    for el, b in _paired(world.iter("body"), [b for b in spec.bodies if b != spec.worldbody], "body"):
+    for kind in ("site", "geom", "frame"):
+        for el, x in pairs[kind]:
+            _place(el, x, degree)
+    for el, b in pairs["body"]:
         _place(el, b, degree)
         inertial = el.find("inertial")
         if inertial is not None:
             inertial.set("mass", _fmt(b.mass))
-    for el, t in _paired(tendons, spec.tendons, "tendon"):
+    for el, t in pairs["tendon"]:
         for attr in ("stiffness", "damping"):
             v = np.asarray(getattr(t, attr))
             el.set(attr, _fmt(v[:1] if not v[1:].any() else v))
@@ -177,8 +211,7 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
         if t.frictionloss:  # the friction's solref sets its accuracy: written exactly, as it ran
             el.set("solreffriction", _fmt(t.solref_friction))
             el.set("solimpfriction", _fmt(t.solimp_friction))
-    joints = [el for el in world.iter() if el.tag in ("joint", "freejoint")]
-    for el, j in _paired(joints, spec.joints, "joint"):
+    for el, j in pairs["joint"]:
         for attr in ("stiffness", "damping"):
             v = np.asarray(getattr(j, attr))
             if v.any():
@@ -191,7 +224,7 @@ def exact_xml(spec: mujoco.MjSpec, note: str | None = None, folder: str = "") ->
         n = spec.numeric(el.get("name", ""))
         if n is not None:
             el.set("data", _fmt(n.data))
-    for el, a in _paired(actuators, spec.actuators, "actuator"):
+    for el, a in pairs["actuator"]:
         if a.forcelimited == mujoco.mjtLimited.mjLIMITED_TRUE:
             el.set("forcelimited", "true")
             el.set("forcerange", _fmt(a.forcerange))
