@@ -67,7 +67,7 @@ _GEOM_SENSORS = {int(getattr(mujoco.mjtSensor, f"mjSENS_{n}")) for n in
 
 def geoms_idle(model: mujoco.MjModel) -> bool:
     """Whether the geoms take no part in a run: nothing can touch, no fluid, no sensor or tendon
-    reads them (their masses were folded into the bodies' when it compiled; base_trim checks that)."""
+    reads them (trim keeps those a body's mass comes from; Base checks the masses come out unchanged)."""
     geom = int(mujoco.mjtObj.mjOBJ_GEOM)
     wraps = {int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER)}
     return not (can_touch(model) or model.opt.density or model.opt.viscosity or np.any(model.opt.wind)
