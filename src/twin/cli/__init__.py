@@ -88,8 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     command = _command(argv)
     parser = build_parser(command) if command else _listing()
     args = parser.parse_args(argv)
+    from twin.core.output import results_on_stdout
+
     try:
-        return int(args.run(args) or 0)
+        with results_on_stdout():  # a result written to "-" claims stdout; the printed report moves to stderr
+            return int(args.run(args) or 0)
     except DivergedError as e:
         print(f"twin {args.command}: diverged: {render(str(e))}", file=sys.stderr)
         return 3
@@ -99,6 +102,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"twin {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of a result on standard output went away (`| head`): stop quietly
+        _silence_stdout()
+        return 141
+
+
+def _silence_stdout() -> None:
+    """Point the closed standard output at the null device, so that the interpreter's last flush
+    at exit does not fail again (the recipe of Python's signal module documentation)."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.__stdout__.fileno())
+    except (OSError, AttributeError, ValueError):
+        pass
 
 
 def _listing() -> Parser:

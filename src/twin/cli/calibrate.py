@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from twin.cli import common
 from twin.core.errors import InputError
-from twin.core.output import check_writable, write_json
+from twin.core.output import write_json
 
 if TYPE_CHECKING:
     from twin.studies import calibrate as cal
@@ -135,8 +135,7 @@ def run(args) -> int:
     target = cal.load_target(args.target)
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
-    for path, what in ((args.out, "--out"), (args.json, "--json")):
-        check_writable(path, what)
+    common.check_outputs(args, (args.out, "--out"))
     if args.max_nfev < 1:
         raise InputError(f"--max-nfev must be >= 1, got {args.max_nfev}")
     if args.fit_tau and not (cal.BOUNDS["tau_s"][0] <= profile.tau_s <= cal.BOUNDS["tau_s"][1]):

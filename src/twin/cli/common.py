@@ -257,18 +257,27 @@ def add_output_args(g, *, json: str | None = None, record: str | None = None, sp
 
 def check_outputs(args, *also: tuple[str | None, str], record: bool = True) -> None:
     """Before the work: --json and the other result paths (also: (path, flag) pairs) are writable,
-    --spawn comes with --record, and --record is a writable .rrd path (record=False: the command
-    checks --record itself)."""
-    from twin.core.output import check_writable
+    at most one of them goes to standard output ("-", /dev/stdout: then what the command prints for a
+    reader goes to stderr), --spawn comes with --record, and --record is a writable .rrd path
+    (record=False: the command checks --record itself)."""
+    from twin.core import output
 
-    for path, flag in ((getattr(args, "json", None), "--json"), *also):
-        check_writable(path, flag)
+    outputs = [(p, f) for p, f in ((getattr(args, "json", None), "--json"), *also) if p is not None]
+    for path, flag in outputs:
+        output.check_writable(path, flag)
+    to_stdout = [f for p, f in outputs if output.names_stdout(p)]
+    if len(to_stdout) > 1:
+        raise InputError(f"{' and '.join(to_stdout)} both write to standard output; give '-' to one of them")
     if getattr(args, "spawn", False) and not getattr(args, "record", None):
         raise InputError("--spawn needs --record PATH.rrd")
     if record and getattr(args, "record", None):
         from twin.recording import check_path  # check_writable plus the .rrd suffix
 
         check_path(args.record, "--record")
+    if to_stdout:
+        output.claim_stdout()
+
+
 def add_live_arg(group) -> None:
     """--live [URL]: stream the run into a rerun viewer as it computes (its .rrd is written as before)."""
     group.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",

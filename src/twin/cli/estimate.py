@@ -8,7 +8,7 @@ import sys
 from twin.cli import common
 from twin.cli.simulate import LABELS
 from twin.core.errors import InputError
-from twin.core.output import check_writable, write_csv, write_json
+from twin.core.output import write_csv, write_json
 
 
 def add_record_args(p) -> None:
@@ -124,13 +124,9 @@ def write_recording(path, est, truth=None, references=None) -> None:
 
 
 def run(args) -> int:
-    check_writable(args.json, "--json")
-    check_writable(args.csv, "--csv")
     if args.truth and not args.record:
         raise InputError("--truth is drawn into the recording: give --record PATH.rrd too")
-    if args.record:
-        from twin.recording import check_path
-        check_path(args.record, "--record")
+    common.check_outputs(args, (args.csv, "--csv"))
     truth = None
     if args.truth:
         from twin.measurement.reading import read_truth

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from twin.cli import common
-from twin.core.output import check_writable, write_json
+from twin.core.output import write_json
 
 
 def add_parser(sub):
@@ -19,7 +19,7 @@ def add_parser(sub):
 def run(args) -> int:
     from twin.studies.inspection import inspect_model
 
-    check_writable(args.json, "--json")
+    common.check_outputs(args)
     report = inspect_model(args.model)
     if args.json:
         write_json(args.json, {"model": report.path, "ok": report.ok, "problems": report.problems} | report.facts)

@@ -9,7 +9,7 @@ import numpy as np
 
 from twin.cli import common
 from twin.core.errors import InputError
-from twin.core.output import check_writable, write_json
+from twin.core.output import write_json
 
 if TYPE_CHECKING:
     from twin.studies import modes as modes_mod
@@ -67,7 +67,7 @@ def run(args) -> int:
     from twin.sim.simulation import SimOptions
 
     twin, design, machine = common.model_design_machine(args)
-    check_writable(args.json, "--json")
+    common.check_outputs(args)
     if args.sweep and not (math.isfinite(args.sweep_rpm) and args.sweep_rpm > 0):
         raise InputError(f"--sweep-rpm must be > 0, got {args.sweep_rpm}")
     if args.sweep and not (math.isfinite(args.sweep_s) and args.sweep_s > 0):

@@ -13,7 +13,7 @@ from twin.core import space as space_mod
 from twin.cli import _robust, common
 from twin.core.design import Design
 from twin.core.errors import InputError
-from twin.core.output import atomic_write_text, write_csv, write_json
+from twin.core.output import atomic_write_text, names_stdout, write_csv, write_json
 
 if TYPE_CHECKING:
     from twin.studies.optimize import GASettings
@@ -221,6 +221,8 @@ def run(args) -> int:
         _check_resume(args)
     twin, design, machine = common.model_design_machine(args)
     profile, windows, options = common.profile_windows_options(args)
+    if args.checkpoint is not None and names_stdout(args.checkpoint):
+        raise InputError("--checkpoint is read back by --resume: give a file, not standard output")
     common.check_outputs(args, (args.export, "--export"), (args.pareto, "--pareto"), (args.checkpoint, "--checkpoint"))
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from twin.cli import common
 from twin.core.errors import InputError
-from twin.core.output import atomic_write_text, check_writable, write_json
+from twin.core.output import atomic_write_text, write_json
 
 if TYPE_CHECKING:
     from twin.studies import sensitivity as sens
@@ -111,8 +111,7 @@ def run(args) -> int:
         except OSError as e:
             raise InputError(f"cannot create the default output folder 'recordings': {e.strerror}; "
                              "give --csv and --png") from None
-    for path, what in ((csv_path, "--csv"), (png_path, "--png"), (args.json, "--json")):
-        check_writable(path, what)
+    common.check_outputs(args, (csv_path, "--csv"), (png_path, "--png"))
     from tqdm import tqdm
     n = 1 + len(variables) * (2 * len(steps) + 2)
     with tqdm(total=n, desc="sensitivity", unit="sim", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:

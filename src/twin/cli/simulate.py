@@ -10,7 +10,7 @@ import numpy as np
 from twin.cli import common
 from twin.core.errors import InputError
 from twin.core.metrics import METRIC_KEYS, compute_metrics, stepping_margin
-from twin.core.output import check_writable, write_csv, write_json
+from twin.core.output import atomic_write_text, check_writable, write_csv, write_json
 from twin.core.profiles import RPM
 
 LABELS = {
@@ -174,7 +174,6 @@ def run(args) -> int:
     if args.csv:
         write_csv(args.csv, trajectory_columns(traj))
     if exported is not None:
-        from twin.core.output import atomic_write_text
         atomic_write_text(args.export, exported)
     print(format_table(result))
     agree = metrics.extra.get("criterion_agrees")

@@ -34,7 +34,8 @@ def add_parser(sub):
                         "declared levels and bounds), or over --grid FILE.toml's bounds")
     g.add_argument("--seed", type=int, default=None, help="--lhs random seed (default 0)")
     g = p.add_argument_group("output")
-    g.add_argument("--out", help="results file: .csv, or .parquet (streamed to OUT.partial.csv until complete)")
+    g.add_argument("--out", help="results file: .csv, or .parquet (streamed to OUT.partial.csv until complete); "
+                                 "'-', a pipe or a device: CSV rows streamed there, not resumable")
     g.add_argument("--overwrite", action="store_true", help="start again even if --out holds an earlier sweep")
     g.add_argument("--top", type=int, metavar="N", help="print the N best feasible designs")
     g.add_argument("--fitness", default="f3", choices=sweep_mod.FITNESS, help="ranking for --top (default f3)")
@@ -125,7 +126,8 @@ def run(args) -> int:
                                          options=options, progress=not args.no_progress, overwrite=args.overwrite,
                                          loads=loads, aggregate=how or "worst", on_chunk=on_chunk)
         except sweep_mod.SweepInterrupted as e:
-            where = f" are in {str(e.out)!r}; run the same command again to resume" if e.out else " (no --out)"
+            where = (" (no --out)" if not e.out else f" are in {str(e.out)!r}; run the same command again to resume"
+                     if e.resumable else f" went to {str(e.out)!r} (a stream: a sweep resumes from a regular file only)")
             print(f"twin sweep: interrupted: {e.done:,} of {e.total:,} designs{where}", file=sys.stderr)
             return 130
         finally:

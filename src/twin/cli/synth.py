@@ -11,7 +11,7 @@ from twin.cli import common
 from twin.cli.simulate import LABELS
 from twin.core.errors import InputError
 from twin.core.metrics import compute_metrics
-from twin.core.output import check_writable, write_csv, write_json
+from twin.core.output import names_stdout, write_csv, write_json
 
 
 def _bias(text: str) -> tuple[float, float, float]:
@@ -65,11 +65,12 @@ def run(args) -> int:
     profile, windows, options = common.profile_windows_options(args)
     sensor = SensorModel(fs_hz=args.fs, range_g=args.range_g, gravity=not args.sensor_no_gravity, bias_m_s2=_bias(args.bias),
                          noise_m_s2=args.noise, bits=args.bits, seed=args.seed)
+    if names_stdout(args.record_csv) and not args.truth:
+        raise InputError("the record goes to standard output: give --truth PATH for the ground truth")
     truth = truth_path(args.record_csv, args.truth)
     if Path(args.record_csv).resolve() == truth.resolve():
         raise InputError("--truth must differ from the record path")
-    for path, what in ((args.record_csv, "record"), (truth, "--truth"), (args.json, "--json")):
-        check_writable(path, what)
+    common.check_outputs(args, (args.record_csv, "record"), (truth, "--truth"))
     syn = synthesize(twin, design, machine, profile, sensor, options)
     traj = syn.trajectory
     if not syn.ok:

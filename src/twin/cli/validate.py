@@ -8,7 +8,7 @@ import io
 from twin.cli import common
 from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
 from twin.cli.simulate import LABELS
-from twin.core.output import atomic_write_text, check_writable, write_json
+from twin.core.output import atomic_write_text, write_json
 from twin.core.profiles import RPM
 
 
@@ -57,11 +57,7 @@ def run(args) -> int:
 
     twin, design, machine = common.model_design_machine(args)
     options = common.sim_options(args)
-    check_writable(args.json, "--json")
-    check_writable(args.csv, "--csv")
-    if args.record:
-        from twin.recording import check_path
-        check_path(args.record, "--record")
+    common.check_outputs(args, (args.csv, "--csv"))
     v = validate_estimate(estimate_from_args(args), twin, design, machine, options)
     if args.record:  # the twin through the same chain (what the table compares), and its exact motion
         tr, te = v.trajectory, v.twin_estimate

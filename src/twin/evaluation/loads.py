@@ -111,8 +111,11 @@ class LoadSet:
         """Each case's machine and profile, built from these bases (InputError names the case)."""
         return [c.machine_for(machine) for c in self.cases], [c.profile_for(profile) for c in self.cases]
 
-    def check(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows) -> None:
-        """InputError unless every case makes a valid machine and profile for this model and windows."""
+    def check(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows,
+              require_steady: bool = True) -> None:
+        """InputError unless every case makes a valid machine and profile for this model and windows.
+        require_steady (a steady window placed by default, not one the user gave): each case's
+        command must be steady over it (Windows.check)."""
         if not twin.contract.tub_free:
             moved = [c.name for c in self.cases if "unbalance_offset_m" in dict(c.machine)]
             if moved:
@@ -123,7 +126,7 @@ class LoadSet:
         for c, m, p in zip(self.cases, machines, profiles):
             try:
                 twin.build_spec(twin.design, m)  # masses the model cannot hold fail before any work
-                windows.check(p, require_steady=True)
+                windows.check(p, require_steady=require_steady)
             except InputError as e:
                 raise InputError(f"load case {c.name!r}: {e}") from None
 

@@ -24,7 +24,7 @@ from rerun.chunk import RrdReader
 
 from twin.core.design import UNITS
 from twin.core.errors import InputError, TwinError
-from twin.core.output import check_writable, default_file_mode
+from twin.core.output import atomic_write_bytes, check_writable, default_file_mode, rename_target
 
 APP_ID = "twin"
 SIM_TIMELINE = "sim_time"
@@ -42,14 +42,18 @@ class RecordingError(TwinError):
 
 class RrdFile:
     """One .rrd file being written: explicit stream, the blueprint (layout, and the time panel on
-    `timeline`) stored, atomic rename on success."""
+    `timeline`) stored, then moved into place on success: a regular file (or a new one) by an
+    atomic rename of the finished temporary file, anything else (a FIFO, a device) by writing the
+    finished bytes into it (twin.core.output.atomic_write_bytes)."""
 
     def __init__(self, path: str | Path, what: str, layout: rrb.Container, timeline: str, name: str):
         self.path = check_path(path, what)
+        self.target = rename_target(self.path)  # None: written in place, never replaced
         blueprint = rrb.Blueprint(layout, rrb.TimePanel(timeline=timeline, state="collapsed"),
                                   rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+        where = self.target.parent if self.target is not None else None  # None: the system's temporary folder
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=where)
         except OSError as e:
             raise RecordingError(f"cannot write recording {str(self.path)!r}: {e.strerror}") from None
         os.fchmod(fd, default_file_mode())
@@ -68,7 +72,10 @@ class RrdFile:
             self.rec.disconnect()
             if kind is None:
                 _check_complete(self.tmp, self.path)
-                os.replace(self.tmp, self.path)
+                if self.target is not None:
+                    os.replace(self.tmp, self.target)
+                else:
+                    atomic_write_bytes(self.path, self.tmp.read_bytes())
         except OSError as e:
             raise RecordingError(f"cannot write recording {str(self.path)!r}: {e.strerror or e}") from None
         finally:

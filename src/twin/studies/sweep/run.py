@@ -13,9 +13,11 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import os
+import stat
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,7 +27,7 @@ import numpy as np
 from twin.core.errors import InputError
 from twin.core.interrupt import sigterm_as_interrupt
 from twin.core.metrics import METRIC_KEYS, Metrics, Windows, feasible
-from twin.core.output import check_writable, write_json
+from twin.core.output import check_writable, open_in_place, rename_target, write_json
 from twin.core import profile_space
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs
@@ -150,11 +152,12 @@ class SweepResult:
 
 
 class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C or SIGTERM during a sweep; done rows are on disk (done of total)."""
+    """Ctrl-C or SIGTERM during a sweep; done rows are in out (done of total); resumable: out is a
+    regular file the same sweep resumes from (a stream such as a pipe is not)."""
 
-    def __init__(self, done: int, total: int, out: Path | None):
+    def __init__(self, done: int, total: int, out: Path | None, resumable: bool = True):
         super().__init__(f"{done} of {total} designs done")
-        self.done, self.total, self.out = done, total, out
+        self.done, self.total, self.out, self.resumable = done, total, out, resumable
 
 
 def _dtype(column: str):
@@ -185,6 +188,9 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     out: a .csv (rows appended and fsynced per chunk) or .parquet (rows journalled to
     OUT.partial.csv, converted when the sweep completes). An existing out of the same sweep is
     resumed: its rows are kept and only missing indices run. overwrite: start again instead.
+    An out that is not a regular file ("-" for standard output, a pipe, a device) is a stream:
+    CSV rows are written to it as chunks finish (a Parquet file once complete), never replaced,
+    with no OUT.sweep.json and nothing to resume from.
     progress: True for a tqdm bar on stderr (rate, ETA), or a callable(n) after each chunk.
     on_chunk(designs, metrics): called after each chunk with its designs and their Metrics (a
     load set's: the aggregate), e.g. to stream it into a live view.
@@ -198,6 +204,7 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     """
     backend = backend or LocalBackend()
     profile = profile or SpinProfile()
+    placed = windows is None  # a steady window placed by default must lie at a steady speed in every load case
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     windows.check(profile)
     options = options or SimOptions()
@@ -205,14 +212,15 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
         plan = dataclasses.replace(plan, base_machine=twin.machine)
     plan.check_machines()
     check_plan(twin, plan, profile)
-    files = SweepFiles.for_output(out) if out is not None else None
+    stream = Path(out) if out is not None and rename_target(out) is None else None  # written in place
+    files = SweepFiles.for_output(out) if out is not None and stream is None else None
     genes = any(profile_space.is_profile(n) for n in plan.design_names)
     if genes:  # each row's profile genes shape its drive; a drive not steady where it is measured is dead
         backend = Steady(backend)
     if loads is not None:
         from twin.evaluation import loads as loads_mod
 
-        loads.check(twin, plan.base_machine, profile, windows)
+        loads.check(twin, plan.base_machine, profile, windows, require_steady=placed)
         backend = loads_mod.LoadSets(backend, loads, aggregate)
         keys, extra = loads_mod.SWEEP_KEYS, loads_mod.sweep_extra_keys(loads)
     else:
@@ -224,6 +232,8 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     if settings is not None and loads is not None:
         settings["loads"] = loads.as_dict() | {"aggregate": aggregate}
     done_cols, done_pos = None, np.zeros(0, np.int64)
+    if stream is not None:
+        check_writable(stream, "`out`")
     if files:
         check_writable(files.out, "`out`")
         if overwrite:
@@ -257,21 +267,19 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     done = len(done_pos)
     journal = None
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), contextlib.ExitStack() as stack:
             if files and len(todo):
                 fresh = not files.journal.exists() or files.journal.stat().st_size == 0
-                journal = files.journal.open("a", newline="")
-                if fresh:
-                    journal.write(",".join(names) + "\n")
-                    journal.flush()
-                    os.fsync(journal.fileno())
+                journal = stack.enter_context(files.journal.open("a", newline=""))
+            elif stream is not None and not is_parquet(stream):
+                journal, fresh = stack.enter_context(open_in_place(stream)), True
+            if journal is not None and fresh:
+                _put(journal, ",".join(names) + "\n")
             with contextlib.closing(backend.run_chunks(twin, chunks(), windows, options)) as results:
                 for n, metrics in results:
                     rows = in_flight.pop(n)
                     if journal is not None:
-                        journal.write(csv_lines(plan, rows, metrics, extra, keys))
-                        journal.flush()
-                        os.fsync(journal.fileno())
+                        _put(journal, csv_lines(plan, rows, metrics, extra, keys))
                     _append_columns(new_cols, plan, rows, metrics, extra, keys)
                     done += len(rows)
                     if bar is not None:
@@ -281,16 +289,28 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
                     if on_chunk is not None:
                         on_chunk(plan.design_list(rows), metrics)
     except KeyboardInterrupt:
-        raise SweepInterrupted(done, len(plan), files.out if files else None) from None
+        raise SweepInterrupted(done, len(plan), files.out if files else stream, resumable=stream is None) from None
     finally:
-        if journal is not None:
-            journal.close()
         if bar is not None:
             bar.close()
     columns = _merge(plan, done_cols, new_cols)
     if files:
         _finish(files, names, columns)
-    return SweepResult(columns, evaluated=len(todo), resumed=len(done_pos), out=files.out if files else None)
+    elif stream is not None and is_parquet(stream):
+        write_parquet(stream, columns)
+    return SweepResult(columns, evaluated=len(todo), resumed=len(done_pos), out=files.out if files else stream)
+
+
+def _put(fh, text: str) -> None:
+    """Rows handed on at once: flushed, and on a file fsynced (a kill loses only chunks in flight)."""
+    fh.write(text)
+    fh.flush()
+    try:
+        fd = fh.fileno()
+    except (OSError, ValueError, io.UnsupportedOperation):  # a stream without a descriptor (captured stdout)
+        return
+    if stat.S_ISREG(os.fstat(fd).st_mode):  # a pipe or terminal has nothing to sync
+        os.fsync(fd)
 
 
 def _merge(plan: Plan, old: dict[str, np.ndarray] | None, new: dict[str, list]) -> dict[str, np.ndarray]:
