@@ -59,11 +59,18 @@ def run(args) -> int:
     clearance = args.clearance_mm if args.clearance_mm is not None else env_mod.clearance_of(twin)[0]
     live = common.open_live("envelope", args, masses=list(masses), rpms=list(rpms), clearance_mm=clearance,
                             label=f"twin envelope: {twin.name}")
+    on_chunk = None
+    if live is not None:
+        from twin.recording.live import LiveEnvelope
+
+        def on_chunk(start, cells):  # the cells as data: margins, excursions, safe
+            live.send("chunk", start, *LiveEnvelope.values(cells, clearance))
     with common.backend_from_args(args) as backend:
         try:
             env = env_mod.envelope(twin, design, machine, profile, masses, rpms, args.clearance_mm, windows, options,
                                    backend=backend, progress=bar.update if bar else None,
-                                   on_chunk=(lambda start, cells: live.send("chunk", start, cells)) if live else None)
+                                   on_chunk=on_chunk,
+                                   require_steady=args.steady is None)  # a given --steady is measured where given
         finally:
             if bar:
                 bar.close()

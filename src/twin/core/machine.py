@@ -87,12 +87,21 @@ class Machine:
 
     @classmethod
     def from_dict(cls, d: dict, base: "Machine | None" = None) -> "Machine":
-        """Machine from a (possibly partial) dict; missing keys come from base (the defaults)."""
+        """Machine from a (possibly partial) dict of parameters, or {"machine": {...}} holding one;
+        missing keys come from base (the defaults). Keys starting with _ are notes ("_source"); any
+        other key beside "machine" is refused by name, never dropped."""
         if not isinstance(d, dict):
             raise InputError("machine JSON must be an object of parameter names to numbers")
-        d = {k: v for k, v in d.items() if not k.startswith("_")}  # "_comment", "_source" keys
-        if "machine" in d and isinstance(d["machine"], dict):
-            d = d["machine"]
+        d = {k: v for k, v in d.items() if not str(k).startswith("_")}  # "_comment", "_source" keys
+        if "machine" in d:
+            beside = sorted(k for k in d if k != "machine")
+            if beside:
+                raise InputError(f"machine JSON holds {', '.join(repr(k) for k in beside)} beside \"machine\": give "
+                                 "the parameters in one place (inside \"machine\", or at top level without it)")
+            if not isinstance(d["machine"], dict):
+                raise InputError(f"machine JSON's \"machine\" must be an object of parameter names to numbers, "
+                                 f"got {d['machine']!r}")
+            d = {k: v for k, v in d["machine"].items() if not str(k).startswith("_")}
         return (base or cls()).replace(**d)
 
     @classmethod
@@ -108,4 +117,7 @@ class Machine:
             data = json.loads(text)
         except json.JSONDecodeError as e:
             raise InputError(f"machine file {str(p)!r} is not valid JSON: {e.msg} at line {e.lineno}") from None
-        return cls.from_dict(data, base)
+        try:
+            return cls.from_dict(data, base)
+        except InputError as e:
+            raise InputError(f"machine file {str(p)!r}: {e}") from None

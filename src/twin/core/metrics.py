@@ -191,6 +191,10 @@ def peak(t: np.ndarray, y: np.ndarray, mask: np.ndarray, sign: float) -> float:
 
 
 MIN_MOTION_M = 1e-9  # below this the tub did not move: 1/span would rank float noise
+NO_MOTION = "no_motion"  # the status of a run whose tub did not move measurably: f1-f3 are undefined
+# Every status a run can end with (twin.sim.trajectories, twin.sim.checks, twin.evaluation.genes and
+# this module set them): what a results file read back may hold.
+STATUSES = ("ok", "diverged", "speed_not_reached", "step_not_converged", NO_MOTION, "profile_not_steady")
 
 
 def _inverse(length_m: float) -> float:
@@ -259,6 +263,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
 
 
 CRITERIA_KEYS = ("translational_margin_N", "rotational_margin_Nm", "lift_margin_N")  # twin.core.criteria.KEYS
+FLAG_KEYS = ("walked", "lifted", "turned", "criterion_agrees")  # the extra measures that are yes or no
 WALK_THRESHOLD_MM = 1.0  # a cabinet that slides further than this over the run has walked
 LIFT_THRESHOLD_MM = 0.1  # a foot that rises further than this has left the floor
 

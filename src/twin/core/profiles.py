@@ -193,6 +193,12 @@ class SpinProfile:
         missing = [c for c in ("t", "rpm") if c not in header]
         if missing:
             raise InputError(f"profile CSV {str(p)!r} lacks column(s) {missing}; found {header}")
+        other = [c for c in header if c not in ("t", "rpm")]
+        if other:
+            raise InputError(f"profile CSV {str(p)!r} holds column(s) {other} beside t and rpm; a profile's columns "
+                             "are t,rpm")
+        if len(header) != 2:
+            raise InputError(f"profile CSV {str(p)!r} names a column twice ({','.join(header)})")
         it, ir = header.index("t"), header.index("rpm")
         ts, ws = [], []
         for n, row in rows:

@@ -184,7 +184,9 @@ def scheduler_address(text: str) -> str:
             address = json.loads(p.read_text())["address"]
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise InputError(f"`scheduler` {text!r}: not a readable Dask scheduler file ({_one_line(e)})") from None
-        return str(address)
+        if not isinstance(address, str):
+            raise InputError(f"`scheduler` {text!r}: its \"address\" must be text like tcp://HOST:PORT, got {address!r}")
+        return address
     return text
 
 

@@ -168,6 +168,8 @@ def from_dict(data: dict, source: str = "") -> LoadSet:
     unknown = [k for k in data if k not in ("case", "description")]
     if unknown:
         raise InputError(f"{where}: unknown field {unknown[0]!r}; a load set holds [[case]] tables (and a description)")
+    if not isinstance(data.get("description", ""), str):
+        raise InputError(f"{where}: description must be text, got {data['description']!r}")
     cases = data.get("case", [])
     if not isinstance(cases, list):
         raise InputError(f"{where}: 'case' must be an array of tables ([[case]])")

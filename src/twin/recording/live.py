@@ -15,8 +15,8 @@ written by the recording functions as before. Kinds: "optimisation" (`LiveOptimi
 from __future__ import annotations
 
 import contextlib
+import json
 import os
-import pickle
 import queue
 import subprocess
 import sys
@@ -212,16 +212,23 @@ class LiveEnvelope:
         self.clearance_mm = float(clearance_mm)
         self.view = LiveView(target, label, _blueprint(envelope_layout(), ENVELOPE_TIMELINE))
 
-    def chunk(self, start: int, cells) -> None:
-        """Cells start, start+1, ... (mass-major, as twin.studies.envelope runs them): each a Metrics."""
-        from twin.recording.envelope import log_envelope
+    @staticmethod
+    def values(cells, clearance_mm: float) -> tuple[list[float], list[float], list[bool]]:
+        """What `chunk` draws of a chunk's cells (each a Metrics): margins (N), excursions (mm), safe."""
         from twin.studies.envelope import excursion_mm, problems
 
+        return ([float(m.stepping_margin_N) for m in cells], [float(excursion_mm(m)) for m in cells],
+                [not problems(m, clearance_mm) for m in cells])
+
+    def chunk(self, start: int, margins, excursions, safe) -> None:
+        """Cells start, start+1, ... (mass-major, as twin.studies.envelope runs them): their stepping
+        margins (N), tub excursions (mm) and whether each is safe (`values`)."""
+        from twin.recording.envelope import log_envelope
+
         n = len(self.rpms)
-        for k, m in enumerate(cells):
-            i, j = divmod(start + k, n)
-            self.margin[i, j], self.excursion[i, j] = m.stepping_margin_N, excursion_mm(m)
-            self.safe[i, j] = not problems(m, self.clearance_mm)
+        for k, (margin, excursion, ok) in enumerate(zip(margins, excursions, safe)):
+            i, j = divmod(int(start) + k, n)
+            self.margin[i, j], self.excursion[i, j], self.safe[i, j] = float(margin), float(excursion), bool(ok)
         self.view.log(lambda rec: log_envelope(rec, self.masses, self.rpms, self.margin, self.excursion, self.safe,
                                                self.clearance_mm))
 
@@ -244,7 +251,8 @@ class LiveCalibration:
         self.view = LiveView(target, label, _blueprint(layout, CAL_TIMELINE))
 
     def batch(self, names, points: np.ndarray, residuals: np.ndarray, keys=()) -> None:
-        cost = np.sum(np.asarray(residuals, float) ** 2, axis=1)
+        points, residuals = np.asarray(points, float), np.asarray(residuals, float)
+        cost = np.sum(residuals ** 2, axis=1)
         i = int(np.argmin(cost))
         improved = cost[i] < self.best
         self.best = min(self.best, float(cost[i]))
@@ -268,28 +276,89 @@ class LiveCalibration:
 
 KINDS = {"optimisation": LiveOptimisation, "sweep": LiveSweep, "envelope": LiveEnvelope,
          "calibration": LiveCalibration}
+STEPS = {"optimisation": ("generation",), "sweep": ("chunk",), "envelope": ("chunk",), "calibration": ("batch",)}
+MAX_FRAME = 1 << 28  # bytes: far above any step a run sends
+
+
+class BadStep(ValueError):
+    """A frame on the helper's input that is not a step the run sends (the helper stops, exit 2)."""
+
+
+def _plain(obj):
+    """What json cannot write itself: numpy arrays as (nested) lists, numpy numbers as Python ones."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"a live step carries a {type(obj).__name__}, not data")
+
+
+def encode(item) -> bytes:
+    """One frame: an 8-byte little-endian length, then the item as JSON (NaN and infinities as
+    JSON's extension writes them; arrays as lists). Data only: the helper never runs what it reads."""
+    body = json.dumps(item, default=_plain, separators=(",", ":")).encode()
+    return len(body).to_bytes(8, "little") + body
 
 
 def _frames(stream):
-    """Pickled steps from the run, each an 8-byte length and its bytes, until end of stream."""
+    """The JSON items on the helper's input, until end of stream; BadStep for anything else."""
     while len(head := stream.read(8)) == 8:
-        body = stream.read(int.from_bytes(head, "little"))
-        yield pickle.loads(body)
+        size = int.from_bytes(head, "little")
+        if size > MAX_FRAME:
+            raise BadStep(f"a frame of {size} bytes (at most {MAX_FRAME})")
+        body = stream.read(size)
+        if len(body) != size:
+            raise BadStep(f"a frame cut short ({len(body)} of {size} bytes)")
+        try:
+            item = json.loads(body)
+        except ValueError:  # UnicodeDecodeError included
+            raise BadStep("a frame that is not JSON") from None
+        yield item
+    if head:
+        raise BadStep(f"a frame header cut short ({len(head)} of 8 bytes)")
 
 
-def _serve(kind: str, target: str) -> None:
-    """The helper process: its settings, then every step, from stdin until the run closes it."""
-    steps = _frames(sys.stdin.buffer)
+def _steps(kind: str, frames):
+    """(method, args) of each step after the settings: a method the kind's class takes, with a list of arguments."""
+    for item in frames:
+        if not (isinstance(item, list) and len(item) == 2 and item[0] in STEPS[kind] and isinstance(item[1], list)):
+            raise BadStep(f"a step that is not one of {', '.join(STEPS[kind])} with its arguments: "
+                          f"{str(item)[:80]}")
+        yield item[0], item[1]
+
+
+def _serve(kind: str, target: str) -> int:
+    """The helper process: its settings, then every step, from stdin until the run closes it. The
+    input is data (JSON frames, see encode); anything else stops the helper with one line, status 2."""
+    if kind not in KINDS:
+        print(f"twin live view: unknown kind {kind!r}; expected one of {', '.join(KINDS)}", file=sys.stderr)
+        return 2
+    frames = _frames(sys.stdin.buffer)
     view = None
     try:
-        view = KINDS[kind](target, **next(steps))
-        for method, args in steps:
-            getattr(view, method)(*args)
-    except (KeyboardInterrupt, StopIteration, EOFError, OSError, pickle.UnpicklingError):
+        settings = next(frames, None)
+        if settings is None:
+            return 0
+        if not isinstance(settings, dict):
+            raise BadStep("settings that are not a JSON object")
+        try:
+            view = KINDS[kind](target, **settings)
+        except TypeError as e:
+            raise BadStep(f"settings the {kind} view does not take ({e})") from None
+        for method, args in _steps(kind, frames):
+            try:
+                getattr(view, method)(*args)
+            except (TypeError, ValueError, IndexError, KeyError) as e:
+                raise BadStep(f"a {method} step with arguments it does not take ({' '.join(str(e).split())})") from None
+    except BadStep as e:
+        print(f"twin live view: malformed input: {e}; the live view stops", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, OSError):
         pass
     finally:
         if view is not None:
             view.close()
+    return 0
 
 
 class Live:
@@ -320,10 +389,9 @@ class Live:
         pipe = self.process.stdin
         try:
             while (item := self.steps.get()) is not None:
-                data = pickle.dumps(item, protocol=pickle.HIGHEST_PROTOCOL)
-                pipe.write(len(data).to_bytes(8, "little") + data)
+                pipe.write(encode(item))
                 pipe.flush()
-        except (OSError, ValueError):  # the helper is gone: the run goes on without it
+        except (OSError, ValueError, TypeError):  # the helper is gone (or a step is not data): the run goes on
             pass
         finally:
             with contextlib.suppress(OSError, ValueError):
@@ -332,7 +400,7 @@ class Live:
     def send(self, method: str, *args) -> None:
         """Queue one step (a method of the kind's class and its arguments); a full queue drops it."""
         try:
-            self.steps.put_nowait((method, args))
+            self.steps.put_nowait([method, list(args)])
         except queue.Full:
             self.dropped += 1
 
@@ -363,4 +431,4 @@ def open_live(kind: str, target: str | None, **settings) -> Live | None:
 
 
 if __name__ == "__main__":
-    _serve(sys.argv[1], sys.argv[2])
+    sys.exit(_serve(sys.argv[1], sys.argv[2]))

@@ -162,18 +162,21 @@ class Envelope:
 def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, profile: SpinProfile | None = None,
              masses_kg: Sequence[float] = DEFAULT_MASSES_KG, rpms: Sequence[float] = DEFAULT_RPMS,
              clearance_mm: float | None = None, windows: Windows | None = None, options: SimOptions | None = None,
-             backend=None, progress=None, on_chunk=None) -> Envelope:
+             backend=None, progress=None, on_chunk=None, require_steady: bool | None = None) -> Envelope:
     """The design's envelope over unbalance mass x top speed, in one batched evaluation.
 
     profile: the drive (its rpm is replaced by each grid speed; a table profile has none to
     replace). clearance_mm: None takes the model's (clearance_of). on_chunk(start, metrics): as
     twin.evaluation.local.evaluate's, over the cells mass by mass (cell i is mass i // len(rpms),
-    speed i % len(rpms)).
+    speed i % len(rpms)). require_steady: every cell's command must be steady over the steady
+    window (default: when the window is placed by default, windows None; one the caller gives is
+    measured where given, as twin simulate measures it).
     """
     from twin.evaluation.local import evaluate
 
     machine = machine or twin.machine
     profile = profile or SpinProfile()
+    require_steady = windows is None if require_steady is None else require_steady
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     if profile.kind == "table":
         raise InputError("the envelope sets the top speed of a ramp or updown profile, not a table (CSV) profile")
@@ -188,7 +191,7 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
     machines = [machine.replace(unbalance_mass_kg=mu) for mu in masses]
     profiles = [profile.replace(rpm=r) for r in speeds]
     for p in profiles:
-        windows.check(p, require_steady=True)
+        windows.check(p, require_steady=require_steady)
     for m in machines:
         twin.build_spec(design, m)  # an unbalance the model cannot hold fails before any work
     got = evaluate(twin, [design] * (len(masses) * len(speeds)), [m for m in machines for _ in speeds],

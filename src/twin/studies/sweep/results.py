@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.core.errors import InputError
-from twin.core.metrics import METRIC_KEYS, Metrics, feasible
+from twin.core.metrics import FLAG_KEYS, METRIC_KEYS, STATUSES, Metrics, feasible
 from twin.core.output import atomic_write_bytes
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import TwinModel
@@ -39,12 +39,14 @@ def result_columns(plan: Plan, extra: Sequence[str] = (), keys: Sequence[str] = 
     return (*plan.columns, *keys, *extra, "status")
 
 
-def _cell(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
+def _cell(v, flag: bool = False) -> str:
+    """One value as the journal writes it: a yes/no measure (flag: read back as 1.0 / 0.0, NaN for a
+    run without it) as 1 or 0, a number as the shortest text that reads back to the same double."""
+    if isinstance(v, (bool, np.bool_)) or (flag and not math.isnan(float(v))):
         return "1" if v else "0"
     if isinstance(v, str):
         return v
-    return repr(float(v))  # shortest text that reads back to the same double
+    return repr(float(v))
 
 
 def csv_lines(plan: Plan, rows: np.ndarray, metrics: Sequence[Metrics], extra: Sequence[str],
@@ -71,28 +73,65 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
-    with path.open(newline="") as fh:
-        header = next(csv.reader(fh), None)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), None)
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise InputError(f"results file {str(path)!r} does not read as twin sweep results: "
+                         f"{' '.join(str(e).split())}") from None
     if not header:
         raise InputError(f"results file {str(path)!r} has no header row")
+    if len(set(header)) != len(header):
+        raise InputError(f"results file {str(path)!r} names a column twice; it was not written by twin sweep")
     try:
         table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(column_types=_column_types(header)))
     except (pa.ArrowInvalid, pa.ArrowTypeError) as e:
         raise InputError(f"results file {str(path)!r} does not read as twin sweep results: "
                          f"{' '.join(str(e).split())}") from None
-    return _columns(table)
+    return _columns(table, path)
 
 
-def _columns(table) -> dict[str, np.ndarray]:
+def _columns(table, path: Path) -> dict[str, np.ndarray]:
+    """The table's columns, checked against what twin sweep writes (a schema, not a guess): an
+    integer index, a status twin knows, 0/1 for stepping_ok (and 0/1/NaN for the yes/no measures),
+    numbers everywhere else; InputError naming the first column that is not."""
+    import pyarrow as pa
+
+    def bad(name: str, what: str):
+        return InputError(f"results file {str(path)!r}: column {name!r} {what}; it was not written by twin sweep")
+
+    if len(set(table.column_names)) != len(table.column_names):
+        raise bad(next(n for n in table.column_names if table.column_names.count(n) > 1), "appears twice")
     out = {}
     for name in table.column_names:
         col = table.column(name)
+        kind = col.type
         if name == "status":
-            out[name] = np.array(col.to_pylist(), dtype=object)
+            if not pa.types.is_string(kind) and not pa.types.is_large_string(kind) and len(col):
+                raise bad(name, f"holds {kind}, not text")
+            values = col.to_pylist()
+            unknown = sorted({v for v in values if v not in STATUSES}, key=str)
+            if unknown:
+                raise bad(name, f"holds {unknown[0]!r}, not a status ({', '.join(STATUSES)})")
+            out[name] = np.array(values, dtype=object)
+            continue
+        if not (pa.types.is_integer(kind) or pa.types.is_floating(kind) or pa.types.is_boolean(kind)
+                or pa.types.is_null(kind)):
+            raise bad(name, f"holds {kind}, not numbers")
+        values = col.to_numpy(zero_copy_only=False)
+        if name == "index":
+            if not (pa.types.is_integer(kind) or pa.types.is_null(kind)):
+                raise bad(name, f"holds {kind}, not whole numbers")
+            out[name] = values.astype(np.int64)
         elif name == "stepping_ok":
-            out[name] = col.to_numpy().astype(bool)
+            if not np.all((values == 0) | (values == 1)):
+                raise bad(name, "holds values other than 0 and 1")
+            out[name] = values.astype(bool)
         else:
-            out[name] = col.to_numpy()
+            values = values.astype(float)
+            if name in FLAG_KEYS and not np.all((values == 0) | (values == 1) | np.isnan(values)):
+                raise bad(name, "holds values other than 0, 1 and nan")
+            out[name] = values
     return out
 
 
@@ -102,9 +141,14 @@ def read_results(path: str | Path) -> dict[str, np.ndarray]:
     if not p.is_file():
         raise InputError(f"results file {str(p)!r} not found")
     if is_parquet(p):
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        return _columns(pq.read_table(p))
+        try:
+            table = pq.read_table(p)
+        except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as e:
+            raise InputError(f"results file {str(p)!r} does not read as Parquet: {' '.join(str(e).split())}") from None
+        return _columns(table, p)
     return _read_csv(p)
 
 
@@ -124,7 +168,8 @@ def write_csv_sorted(path: Path, columns: dict[str, np.ndarray], names: Sequence
     lines = [",".join(names)]
     cols = [columns[n] for n in names]
     for i in range(len(cols[0])):
-        lines.append(",".join(str(int(c[i])) if n == "index" else _cell(c[i]) for n, c in zip(names, cols)))
+        lines.append(",".join(str(int(c[i])) if n == "index" else _cell(c[i], n in FLAG_KEYS)
+                              for n, c in zip(names, cols)))
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 

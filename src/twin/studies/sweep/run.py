@@ -96,9 +96,12 @@ _CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows
 
 def _check_settings(files: SweepFiles, settings: dict) -> None:
     try:
-        old = json.loads(files.meta.read_text())
-    except (OSError, ValueError) as e:
+        old = json.loads(files.meta.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:  # UnicodeDecodeError is a ValueError
         raise InputError(f"cannot read {str(files.meta)!r} ({e}); pass `overwrite=True` to start the sweep again") from None
+    if not isinstance(old, dict):
+        raise InputError(f"{str(files.meta)!r} is not a twin sweep's settings (a JSON object); pass `overwrite=True` "
+                         "to start the sweep again")
     differ = [k for k in _CHECKED if old.get(k) != json.loads(json.dumps(settings.get(k)))]
     if differ:
         what = ", ".join(k.replace("_sha256", "") for k in differ)
