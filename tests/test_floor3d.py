@@ -184,6 +184,10 @@ def test_the_recording_shows_the_cabinet_from_above_its_feet_and_the_margins(flo
     _, n1 = r.series("plots/feet/foot1")
     np.testing.assert_allclose(n1, tr.extra[touch_sensor("foot1")], rtol=1e-6, atol=1e-4)
     assert np.abs(yaw).max() > 0.5  # this load turns the cabinet
+    report = r.text()  # the report names the 3D criteria, the one that failed the run, and what the feet did
+    failed = report.split("**The stepping check fails on ")[1].split("**")[0].split(", ")
+    assert "| lift_margin_N |" in report and {"stepping_margin_N", "lift_margin_N"} <= set(failed)
+    assert "| walked | yes |" in report and "| turned | yes |" in report and "| stepping_ok | FAIL |" in report
 
 
 def test_holding_the_cabinet_keeps_the_machine_and_its_criteria(floor3d):

@@ -102,7 +102,8 @@ def json_extra(result, loads, how) -> dict:
 
 
 def summary_lines(result) -> list[str]:
-    """Per case of a load-set result: status, f3, stepping margin, spin-up."""
+    """Per case of a load-set result: status, the fitness as measured (a dead case is marked: the GA
+    scores it 0), stepping margin, spin-up."""
     from twin.evaluation.loads import LoadResult
 
     m = result.best_metrics
@@ -111,9 +112,10 @@ def summary_lines(result) -> list[str]:
     lines = [f"  {m.how} over {len(m.names)} cases; " + (f"dead in {', '.join(m.dead_cases)}" if m.dead_cases
                                                           else "alive in every case")
              + f"; the measures above are case {result.limiting_case()}'s, the limiting one"]
-    for name, c in zip(m.names, m.metrics):
-        fit = c.fitness(result.settings.fitness)
-        lines.append(f"    {name:<20} {c.status:<18} {result.settings.fitness} {fit:9.4f}   margin "
+    key = result.settings.fitness
+    for name, c in zip(m.names, m.metrics):  # each case's measured fitness, dead or not (its GA score is then 0)
+        lines.append(f"    {name:<20} {c.status:<18} {key} {getattr(c, key):9.4f}   margin "
                      f"{c.stepping_margin_N:8.2f} N   spin-up {c.spin_up_s:6.3f} s"
+                     + ("" if c.feasible else "   DEAD (scores 0)")
                      if math.isfinite(c.stepping_margin_N) else f"    {name:<20} {c.status}")
     return lines

@@ -199,7 +199,7 @@ def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, wind
             raise InputError("--aggregate applies to --loads only")
         return None, None
     loads = loads_mod.load(args.loads)
-    loads.check(twin, machine, profile, windows)
+    loads.check(twin, machine, profile, windows, require_steady=args.steady is None)  # a given --steady is the user's
     return loads, args.aggregate or "worst"
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from twin.cli import common
 from twin.core.errors import InputError
 from twin.core.metrics import METRIC_KEYS, compute_metrics, stepping_margin
-from twin.core.output import atomic_write_text, check_writable, write_csv, write_json
+from twin.core.output import atomic_write_text, write_csv, write_json
 from twin.core.profiles import RPM
 
 LABELS = {
@@ -83,8 +83,8 @@ def result_dict(twin, traj, metrics, windows, options) -> dict:
         "windows": windows.as_dict(),
         "integrator": options.describe(twin),
         "metrics": metrics.as_dict(),
-        "status": traj.status,
-        "message": traj.message,
+        "status": metrics.status,  # the run's, or no_motion: a clean run without measures
+        "message": traj.message or metrics.message,
         "run": {"rest_offset": list(traj.rest_offset), "spin_error_max_rpm": traj.spin_error_max / RPM,
                 "step_check": traj.step_check, "tension": traj.tension_note, **_engine(options)},
     }
@@ -191,7 +191,7 @@ def run(args) -> int:
         from twin.recording.files import written
         print(written(args.record))
     print(next_step(args), file=sys.stderr)
-    return 0 if traj.ok else 3
+    return 0 if metrics.status == "ok" else 3
 
 
 def next_step(args) -> str:
@@ -211,13 +211,13 @@ def _run_loads(args, twin, design, machine, profile, windows, options, loads, ho
     single = [o for o, v in (("--csv", args.csv), ("--export", args.export), ("--record", args.record)) if v]
     if single:
         raise InputError(f"{single[0]} writes one run; with --loads give --json, or run a case alone with --set")
-    check_writable(args.json, "--json")
+    common.check_outputs(args, record=False)
     designs, machines, profiles = expand(loads, [design], [machine], [profile])
     trajs = simulate(twin, designs, machines, profiles, options)
     metrics = [compute_metrics(tr, windows) for tr in trajs]
     result = group(loads, metrics, how)[0]
     cases = [{"name": c.name, "weight": c.weight, "machine": tr.machine.as_dict(), "profile": tr.profile.as_dict(),
-              "status": tr.status, "message": tr.message, "metrics": m.as_dict()}
+              "status": m.status, "message": tr.message or m.message, "metrics": m.as_dict()}
              for c, tr, m in zip(loads.cases, trajs, metrics)]
     out = {"model": twin.where, "design": design.as_dict(), "machine": machine.as_dict(), "profile": profile.as_dict(),
            "windows": windows.as_dict(), "integrator": options.describe(twin), "loads": loads.as_dict(),
@@ -226,7 +226,7 @@ def _run_loads(args, twin, design, machine, profile, windows, options, loads, ho
     if args.json:
         write_json(args.json, out)
     print(format_loads_table(out))
-    return 0 if all(tr.ok for tr in trajs) else 3
+    return 0 if all(m.status == "ok" for m in metrics) else 3
 
 
 def format_loads_table(result: dict) -> str:

@@ -123,6 +123,7 @@ class Metrics:
     spin_up_command_s: float = math.nan  # ... and when the command itself did
     status: str = "ok"
     extra: dict = dataclasses.field(default_factory=dict)  # 3D and floor measures (extra_metrics)
+    message: str = ""  # why a run that is not ok has no measures (a no_motion run's; a trajectory's is its own)
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in METRIC_KEYS} | self.extra
@@ -133,18 +134,18 @@ class Metrics:
         return bool(feasible(self.status, self.stepping_ok))
 
     def fitness(self, name: str) -> float:
-        """f1, f2 or f3; 0 for a dead member (diverged or stepping), as the paper's GA treats it,
-        and for a run without measurable motion (its f is NaN)."""
+        """f1, f2 or f3; 0 for a dead member (a run not ok, e.g. diverged or no_motion, or one
+        that steps), as the paper's GA treats it."""
         if not self.feasible:
             return 0.0
         v = float(getattr(self, name))
         return v if math.isfinite(v) else 0.0
 
     @classmethod
-    def failed(cls, status: str = "diverged") -> "Metrics":
-        """The measures of a run that is not ok (diverged, speed not reached, ...): all NaN."""
+    def failed(cls, status: str = "diverged", message: str = "") -> "Metrics":
+        """The measures of a run that is not ok (diverged, speed not reached, no motion, ...): all NaN."""
         nan = float("nan")
-        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status=status)
+        return cls(*([nan] * 12), stepping_ok=False, stepping_margin_N=nan, status=status, message=message)
 
     diverged = failed
 
@@ -242,6 +243,13 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
     radial = peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
+    still = next((f"over the {name} window {a:g}:{b:g} s (span {v:.3g} m)" for name, (a, b), v in
+                  (("transient", windows.transient, span_tr), ("steady", windows.steady, span_st))
+                  if not v > MIN_MOTION_M), None)
+    if still is not None or not radial > MIN_MOTION_M:
+        return Metrics.failed(NO_MOTION, f"the tub did not move measurably {still or f'(excursion {radial:.3g} m)'}, "
+                                         f"below {MIN_MOTION_M:g} m: f1-f3 are undefined; check that the drum turns "
+                                         "(rpm) and carries an unbalance (mass, radius)")
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
     extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))

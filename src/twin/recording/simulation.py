@@ -10,7 +10,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from twin.core import criteria, names
-from twin.core.metrics import METRIC_KEYS, Metrics, Windows, compute_metrics, stepping_margin, yaw_angles
+from twin.core.metrics import (CRITERIA_KEYS, FLAG_KEYS, METRIC_KEYS, Metrics, Windows, compute_metrics,
+                                stepping_margin, yaw_angles)
 from twin.core.profiles import RPM
 from twin.model.contract import touch_sensor
 from twin.recording import charts
@@ -112,10 +113,14 @@ def _log_feet(rec, traj, prefix: str, timeline: str, line) -> None:
 def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str],
                        units: Mapping[str, str] | None) -> str:
     status = "OK" if traj.ok else "DIVERGED"
+    if traj.ok and metrics.status != "ok":  # a clean run without measures (no_motion)
+        status = metrics.status.upper()
     out = [f"# Simulation: {status}", ""]
     if not traj.ok:
         out += [f"**DIVERGED**: {traj.message or 'the integration became unstable'}. The metrics are "
                 "undefined (NaN) and the plots show the integrator's output, not physics.", ""]
+    elif metrics.status != "ok":
+        out += [f"**{status}**: {metrics.message or metrics.status}. The metrics are undefined (NaN).", ""]
     dt = float(traj.t[1] - traj.t[0]) if len(traj.t) > 1 else float("nan")
     out += [f"Model: `{getattr(twin, 'where', '?')}`, {len(traj.t)} samples every {dt * 1e3:.4g} ms "
             f"({float(traj.t[-1]):.4g} s).", ""]
@@ -125,11 +130,31 @@ def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: li
     out += ["## Windows", "", md_table({"transient [s]": f"{windows.transient[0]:g} to {windows.transient[1]:g}",
                                       "steady [s]": f"{windows.steady[0]:g} to {windows.steady[1]:g}"}), ""]
     out += ["## Metrics", "", md_table({k: getattr(metrics, k) for k in METRIC_KEYS}, ("measure", "value")), ""]
+    out += _extra_report(metrics)
     if notes:
         out += ["3D scene: " + "; ".join(notes) + ".", ""]
     out += ["Colours of the springs and dampers: red pulls, blue pushes, grey is zero "
             "(scale: the largest |tension| of the run)."]
     return "\n".join(out)
+
+
+def _extra_report(metrics: Metrics) -> list[str]:
+    """The measures beyond the paper's: the 3D stepping criteria (each must stay above 0; the one that
+    failed the run is named), then the 3D motion and what the cabinet on its feet did."""
+    extra = metrics.extra
+    crit = {k: extra[k] for k in CRITERIA_KEYS if k in extra}
+    out = []
+    if crit:
+        failed = ["stepping_margin_N"] * (not metrics.stepping_margin_N > 0) + [k for k, v in crit.items() if not v > 0]
+        out += ["## 3D stepping criteria (least over the run; each must stay above 0)", "",
+                md_table(crit, ("criterion", "least")), ""]
+        if failed:
+            out += [f"**The stepping check fails on {', '.join(failed)}** (below 0 in the run).", ""]
+    rest = {k: ("yes" if v else "no") if k in FLAG_KEYS and v == v else v
+            for k, v in extra.items() if k not in crit}
+    if rest:
+        out += ["## Other measures (3D motion, the cabinet on its feet)", "", md_table(rest, ("measure", "value")), ""]
+    return out
 
 
 def _plot_values(traj) -> dict[str, list[np.ndarray]]:
