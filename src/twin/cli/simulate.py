@@ -95,7 +95,7 @@ def result_dict(twin, traj, metrics, windows, options) -> dict:
 
 
 def _engine(options) -> dict:
-    """Which engine and device ran, for the warp engine (the C engines' results are the same bit for bit)."""
+    """Which engine and device ran, for the warp engine (the C engines agree: docs/usage.md#determinism)."""
     if options.engine != "warp":
         return {}
     from twin.sim import warp_engine

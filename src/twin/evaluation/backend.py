@@ -1,10 +1,13 @@
-"""Where evaluations run: here (batched rollout over all cores) or on a Dask cluster, same results bit for bit.
+"""Where evaluations run: here (batched rollout over all cores) or on a Dask cluster, with the same results.
 
 Both backends are Evaluators: they cut the runs (twin.core.runs.Runs) into chunks and run every
 chunk through twin.evaluation.local;
 a Dask worker first rebuilds the model from its MJCF text (TwinModel.xml), so no engine object is
-ever pickled. Rollouts are independent per model and bit-identical whatever the thread count or
-chunk layout, hence the same metrics from either backend (tests/test_backend.py checks it).
+ever pickled. What the backend, its chunk size and its threads change is which designs share one
+MjModel (twin.sim.engine): nothing, bit for bit, where no constraint solver runs over
+several designs of one MjModel (tests/test_backend.py, tests/test_determinism.py), and within the
+solver's tolerance, 2e-8 relative, on a model whose batched designs share one (washer2d_sidemotor;
+docs/usage.md#determinism).
 
 The task function (evaluate_chunk) lives in this module, so the scheduler and the workers must be
 able to import twin (Dask pickles functions by reference and the scheduler unpickles them too): start them from an environment where twin is installed.

@@ -7,7 +7,8 @@ about 2 ms. Per model and run options a base is compiled once through the spec p
 written into a copy of it (mj_setConst after), and copied from there into one world's slots of a
 model holding several washers (attached under name prefixes; they share nothing). The results are
 those of one compiled model per design (SimOptions(engine="models")): bit for bit where no constraint
-solver runs, and within solver precision (~1e-14) where one does (tests/test_engine.py).
+solver runs over several worlds, and within the solver's tolerance (2e-8 relative; it scales with the
+mean inertia the batched worlds share) where one does (tests/test_engine.py, tests/test_determinism.py).
 
 A model of many worlds runs with MuJoCo's auto-reset off: when one world blows up the model stops
 (its time stalls) instead of resetting every world. Its culprit (the DOF MuJoCo names, or the

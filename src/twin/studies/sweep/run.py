@@ -43,7 +43,8 @@ from twin.studies.sweep.results import (SweepFiles, drop_partial_line, is_parque
 
 def _settings(twin: TwinModel, plan: Plan, columns: Sequence[str], profile: SpinProfile, windows: Windows,
               options: SimOptions) -> dict:
-    """What the rows depend on (not where or how fast they ran: threads and chunking change nothing)."""
+    """What the rows depend on, not where or how fast they ran: threads and chunking change nothing (on a
+    model whose batched designs share a constraint solver, within its tolerance: docs/usage.md#determinism)."""
     prof = json.dumps(dataclasses.asdict(profile), sort_keys=True, default=str)
     return {
         "columns": list(columns),
