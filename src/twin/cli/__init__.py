@@ -31,6 +31,7 @@ COMMANDS = {
     "synth": "write a synthetic accelerometer record of the twin and its ground truth",
     "estimate": "estimate displacement and spin speed from an accelerometer record",
     "validate": "compare the twin with an accelerometer record (the paper's Table 2)",
+    "fmu": "write one design as a co-simulation FMU (FMI 2.0) for Simulink, Modelica or any FMI master",
 }
 
 

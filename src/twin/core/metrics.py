@@ -276,7 +276,7 @@ WALK_THRESHOLD_MM = 1.0  # a cabinet that slides further than this over the run 
 LIFT_THRESHOLD_MM = 0.1  # a foot that rises further than this has left the floor
 
 
-def _rotation_vectors(q: np.ndarray) -> np.ndarray:
+def rotation_vectors(q: np.ndarray) -> np.ndarray:
     """Rotation vectors (rad) of unit quaternions (w, x, y, z) relative to the first one."""
     w0, v0 = q[0, 0], -q[0, 1:]
     w, v = q[:, 0], q[:, 1:]
@@ -295,6 +295,14 @@ def _mul_quat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                            aw * bv + bw * av + np.cross(av, bv)], axis=-1)
 
 
+def tub_in_cabinet(tub_quat: np.ndarray, cabinet_quat: np.ndarray | None) -> np.ndarray:
+    """The tub's orientation (w, x, y, z, (..., 4)) in its cabinet, which may turn on its feet (cabinet_quat
+    None: a fixed cabinet, world and cabinet axes alike); rotation_vectors of it give rock, roll and yaw."""
+    if cabinet_quat is None:
+        return tub_quat
+    return _mul_quat(cabinet_quat * np.array([1.0, -1.0, -1.0, -1.0]), tub_quat)
+
+
 def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None = None) -> dict:
     """Measures of 3D models (tub rotations, front/rear motion) and of cabinets on feet (walking).
 
@@ -308,10 +316,8 @@ def extra_metrics(traj: Trajectory, steady: np.ndarray, stepping_ok: bool | None
     out: dict = {}
     q = traj.extra.get("tub_quat")
     if q is not None:
-        cab = traj.extra.get("cabinet_quat")
-        if cab is not None:  # the tub's rotation in the cabinet, which may turn on its feet
-            q = _mul_quat(cab * np.array([1.0, -1.0, -1.0, -1.0]), q)
-        rv = np.degrees(_rotation_vectors(q))
+        q = tub_in_cabinet(q, traj.extra.get("cabinet_quat"))
+        rv = np.degrees(rotation_vectors(q))
         out.update(rock_x_max_deg=float(np.abs(rv[:, 0]).max()), roll_y_max_deg=float(np.abs(rv[:, 1]).max()),
                    yaw_z_max_deg=float(np.abs(rv[:, 2]).max()))
         rel = _mul_quat(np.broadcast_to(q[0] * np.array([1.0, -1.0, -1.0, -1.0]), q.shape), q)  # from rest

@@ -29,13 +29,20 @@ def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray,
     u = g w_cmd + I w_cmd' / (g kv) the servo supplies the torque the drum's spin inertia I needs
     and only corrects the small remainder.
     """
+    return servo_command(model, profile.omega(t_mid), profile.domega(t_mid), actuator, joint)
+
+
+def servo_command(model: mujoco.MjModel, omega, domega, actuator: str = names.SPIN_ACTUATOR,
+                  joint: str = names.DRUM_JOINT):
+    """The spin servo's command for a drum speed omega (rad/s) and its rate domega (rad/s^2, the
+    inertia feed-forward; spin_control explains it): u = g omega + I domega / (g kv)."""
     a = model.actuator(actuator)
     kv, gear = float(a.gainprm[0]), float(a.gear[0])
     if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
         raise InputError(f"actuator {actuator!r} must be a velocity servo (kv > 0)")
     dof = model.jnt_dofadr[model.joint(joint).id]
     inertia = float(model.dof_M0[dof])
-    return gear * profile.omega(t_mid) + inertia * profile.domega(t_mid) / (gear * kv)
+    return gear * omega + inertia * domega / (gear * kv)
 
 
 

@@ -28,6 +28,16 @@ def extra_series(get: forces.Slices, sens: np.ndarray, model: mujoco.MjModel) ->
     return out
 
 
+def tub_travel(pos: np.ndarray, extra: dict[str, np.ndarray]) -> np.ndarray:
+    """The tub centre's position pos (world, (..., 3)) as suspension travel: relative to the cabinet and
+    in its frame where the cabinet moves (extra: extra_series' cabinet_pos and cabinet_quat), else as is."""
+    if names.SENSOR_CABINET_POS in extra:
+        pos = pos - extra[names.SENSOR_CABINET_POS]
+        if names.SENSOR_CABINET_QUAT in extra:
+            pos = forces.rotate(extra[names.SENSOR_CABINET_QUAT] * np.array([1.0, -1.0, -1.0, -1.0]), pos)
+    return pos
+
+
 def _tub_axes(model: mujoco.MjModel, twin: TwinModel) -> np.ndarray:
     """World directions the tub translates along (its slide axes; x, y, z for a free tub)."""
     tub = model.body(twin.contract.tub).id
@@ -70,12 +80,8 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     top = np.max(np.abs(w_cmd), axis=1)
     contract = twin.contract
     get = forces.Slices(models[0])
-    pos = get(sens, names.SENSOR_TUB_POS)
     extra = extra_series(get, sens, models[0])
-    if names.SENSOR_CABINET_POS in extra:  # suspension travel: the tub relative to the cabinet, in its frame
-        pos = pos - extra[names.SENSOR_CABINET_POS]
-        if names.SENSOR_CABINET_QUAT in extra:
-            pos = forces.rotate(extra[names.SENSOR_CABINET_QUAT] * np.array([1.0, -1.0, -1.0, -1.0]), pos)
+    pos = tub_travel(get(sens, names.SENSOR_TUB_POS), extra)
     pos = pos - pos[:, :1]
     spin = get(sens, names.SENSOR_DRUM_SPEED)
     angle = get(sens, names.SENSOR_DRUM_ANGLE)
@@ -90,7 +96,7 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
         note = "not computed (metrics only)"
     force = force3[..., [0, 2]]
     if contract.feet:
-        extra.update(_cabinet_loads(twin, models, ms, sens, get))
+        extra.update(cabinet_loads(twin, models, ms, sens, get))
     reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
     finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
     excursion = np.max(np.abs(pos), axis=(1, 2))
@@ -131,7 +137,7 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     return out
 
 
-def _cabinet_loads(twin: TwinModel, models, machines, sens: np.ndarray, get: forces.Slices) -> dict[str, np.ndarray]:
+def cabinet_loads(twin: TwinModel, models, machines, sens: np.ndarray, get: forces.Slices) -> dict[str, np.ndarray]:
     """What the 3D criteria read (twin.core.criteria): everything on the cabinet but its feet (the group's
     wrench and the cabinet's weight; force, and moment about the footprint centre on the floor) and
     where each foot touches the floor relative to that centre, (nbatch, nstep, ...) each."""
