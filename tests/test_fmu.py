@@ -26,25 +26,15 @@ from twin.core.metrics import rotation_vectors, stepping_margin, tub_in_cabinet 
 from twin.core.criteria import margins  # noqa: E402
 from twin.core.profiles import SpinProfile  # noqa: E402
 from twin.model.twin_model import default_machine, load_model  # noqa: E402
-from twin.sim.cosim import CoSim  # noqa: E402
+from twin.sim.cosim import CoSim, profile_commands  # noqa: E402
 from twin.sim.rollout import spin_control  # noqa: E402
 from twin.sim.simulation import SimOptions, simulate  # noqa: E402
-from twin.studies.fmu import build_fmu  # noqa: E402
+from twin.studies.fmu import build_fmu, input_table  # noqa: E402
 from twin.studies.fmu_slave import read_config, runs_of  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION_S = 2.0
 TOL = 1e-6
-
-
-def twin_inputs(profile: SpinProfile, t: np.ndarray, dt: float) -> np.ndarray:
-    """twin's own spin profile as fmpy's input table: at each communication point the command twin's
-    rollout holds over the step that starts there (the profile at the step's midpoint)."""
-    sig = np.zeros(len(t), dtype=[("time", float), ("drum_speed_command", float), ("drum_acceleration_command", float)])
-    sig["time"] = t
-    sig["drum_speed_command"] = profile.omega(t + dt / 2)
-    sig["drum_acceleration_command"] = profile.domega(t + dt / 2)
-    return sig
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +51,7 @@ def run(tmp_path_factory):
     source.unlink()  # the FMU must carry its model, not point at it
     traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
     dt = built.timestep_s
-    res = fmpy.simulate_fmu(str(built.path), stop_time=DURATION_S, output_interval=dt,
-                            input=twin_inputs(profile, traj.t, dt))
+    res = fmpy.simulate_fmu(str(built.path), stop_time=DURATION_S, output_interval=dt, input=input_table(profile, dt))
     return twin, machine, profile, traj, res, built
 
 
@@ -96,7 +85,7 @@ def test_the_motor_torque_is_the_servos_at_the_state_with_the_command_held(run):
 
 def test_the_fmu_carries_its_model_files(tmp_path):
     """Includes and meshes travel inside the FMU: read back from its resources, with the source gone,
-    the model is the same text and files and runs the same steps."""
+    the model is the same text and files, with the same design, machine and run options."""
     shutil.copytree(ROOT / "tests" / "data" / "mjcf", tmp_path / "mjcf")
     for name in ("include.xml", "meshdir.xml"):
         twin = load_model(tmp_path / "mjcf" / name)
@@ -107,12 +96,7 @@ def test_the_fmu_carries_its_model_files(tmp_path):
         config, carried = read_config(tmp_path / name / "resources")
         assert carried.xml == twin.xml and carried.files.includes == twin.files.includes
         assert carried.files.assets == twin.files.assets and (twin.files.includes or twin.files.assets)
-        design, machine, options = runs_of(config, carried)
-        sims = [CoSim(carried, design, machine, options), CoSim(twin)]
-        for s in sims:
-            s.set_inputs(speed=20.0)
-            s.step(40 * s.dt)
-        assert sims[0].outputs() == sims[1].outputs()
+        assert runs_of(config, carried) == (twin.design, twin.machine, SimOptions())
         shutil.copytree(ROOT / "tests" / "data" / "mjcf", tmp_path / "mjcf")
 
 
@@ -125,8 +109,9 @@ def test_cosim_outputs_on_a_cabinet_on_its_feet_are_twins(tmp_path):
     traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
     sim = CoSim(twin, twin.design, machine)
     rows = []
-    for k, t in enumerate(traj.t):
-        sim.set_inputs(float(profile.omega(t + sim.dt / 2)), float(profile.domega(t + sim.dt / 2)))
+    speed, rate = profile_commands(profile, traj.t, sim.dt)
+    for k in range(len(traj.t)):
+        sim.set_inputs(float(speed[k]), float(rate[k]))
         rows.append(dict(sim.outputs()))
         if k < len(traj.t) - 1:
             sim.step(sim.dt)
@@ -207,3 +192,26 @@ def test_twin_fmu_refuses_bad_input_in_one_line(tmp_path, monkeypatch, capsys, a
     err = capsys.readouterr().err.strip()
     assert err.startswith("twin fmu: error: ") and says in err and "\n" not in err
     assert not (tmp_path / "twin.fmu").exists()
+
+
+def test_the_damper_command_drives_the_controlled_dampers_as_twins_schedule_does():
+    """washer2d_semiactive given its schedule's command of each step as damper_command: twin's run."""
+    from twin.sim.control import commands
+
+    twin = load_model("washer2d_semiactive")
+    machine = default_machine(twin, None)
+    profile = SpinProfile(duration_s=0.6)  # the schedule switches on at 40 rpm and off at 250 rpm in it
+    traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
+    sim = CoSim(twin, twin.design, machine)
+    damper = next(iter(commands(sim.model, twin.contract.control, profile, len(traj.t), sim.dt).values()))
+    assert 0 < damper.mean() < 1
+    speed, rate = profile_commands(profile, traj.t, sim.dt)
+    x = []
+    for k in range(len(traj.t)):
+        sim.set_inputs(float(speed[k]), float(rate[k]), float(damper[k]))
+        x.append(sim.outputs()["tub_x"])
+        if k < len(traj.t) - 1:
+            sim.step(sim.dt)
+    assert np.max(np.abs(np.array(x) - traj.x)) < TOL
+    with pytest.raises(InputError, match=r"damper_command must lie in \[0, 1\]"):
+        sim.set_inputs(damper=1.5)

@@ -41,7 +41,7 @@ from twin.sim import forces
 from twin.sim.checks import (DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, ENVELOPE, check_friction_settings,
                              in_envelope, step_numbers)
 from twin.sim.options import SimOptions, has_friction, options_into
-from twin.sim.rollout import SETTLE_S, servo_command
+from twin.sim.rollout import SETTLE_S, Servo
 from twin.sim.trajectories import cabinet_loads, extra_series, tub_travel
 
 STEP_REL_TOL = 1e-6  # a communication step within this share of a timestep of a whole number of them is one
@@ -87,6 +87,14 @@ FEET = (Signal("translational_margin", "N", "the 3D translational stepping crite
 FREE_CABINET = (Signal("cabinet_slide", "m", "how far the cabinet has slid on the floor from its start (horizontal)"),
                 Signal("cabinet_yaw", "rad", "how far the cabinet has turned about the vertical from its start"),
                 Signal("foot_lift", "m", "the highest any foot has risen from its start now"))
+
+
+def profile_commands(profile: SpinProfile, t_s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """A spin profile as this slave's inputs at communication points t_s (s) of one timestep dt each: the
+    speed command and its rate that twin's rollout holds over the step starting at each (the profile at the
+    step's midpoint, twin.sim.rollout.spin_control), so that the run is `twin simulate`'s."""
+    t_mid = np.asarray(t_s, float) + dt / 2
+    return profile.omega(t_mid), profile.domega(t_mid)
 
 
 def inputs_of(twin: TwinModel) -> tuple[Signal, ...]:
@@ -136,9 +144,9 @@ class CoSim:
             data.qpos[:] = pose
         self.spin_id = model.actuator(c.spin_actuator).id
         self.gear = float(model.actuator_gear[self.spin_id, 0])
-        servo_command(model, 0.0, 0.0, c.spin_actuator, c.drum_joint)  # refuses a spin actuator that is no servo
+        self.servo = Servo.of(model, c.spin_actuator, c.drum_joint)  # refuses a spin actuator that is no servo
         self.damper_ids = [model.actuator(a).id for a in c.control.actuators] if c.control is not None else []
-        self.get = forces.Slices(model)
+        self.get = _Slices(model)
         self.inputs, self.outputs_list = inputs_of(twin), outputs_of(twin)
         self.top_validated, self.envelope_why = validated_top_speed(twin, model)
         self.notes: list[str] = []  # what the master should be told (drained by the FMU's log)
@@ -155,6 +163,7 @@ class CoSim:
         self._forward()
         self._warnings = self._warning_count()
         self._start = self._series()
+        self._extra = tuple(self._start["extra"])  # the series extra_series reads of this model
         self._margin_min = math.inf
         self._values: dict[str, float] | None = None
         self.outputs()
@@ -193,15 +202,11 @@ class CoSim:
         self._top_command = max(self._top_command, abs(self.speed_command))
         self._steps(n)
         self._forward()
-        s = self._series()
-        self._check(s)
-        self._margin_min = min(self._margin_min, self._margin(s)[0])
-        self._values = None
+        self._check(self._series())
+        self._values = self._point()
 
     def _control(self) -> None:
-        c = self.twin.contract
-        self.data.ctrl[self.spin_id] = servo_command(self.model, self.speed_command, self.acceleration_command,
-                                                     c.spin_actuator, c.drum_joint)
+        self.data.ctrl[self.spin_id] = self.servo.command(self.speed_command, self.acceleration_command)
         for i in self.damper_ids:
             self.data.ctrl[i] = self.damper_command
 
@@ -256,7 +261,7 @@ class CoSim:
         """The sensor-borne quantities at this state, as one-sample series of twin's functions."""
         sens = self.data.sensordata.copy()[None, None, :]
         get = self.get
-        extra = extra_series(get, sens, self.model)
+        extra = {k: get(sens, k) for k in self._extra} if hasattr(self, "_extra") else extra_series(get, sens, self.model)
         out = {"sens": sens, "extra": extra, "travel": tub_travel(get(sens, names.SENSOR_TUB_POS), extra)[0, 0],
                "spin": float(get(sens, names.SENSOR_DRUM_SPEED)[0, 0])}
         if names.SENSOR_TUB_QUAT in extra:
@@ -312,3 +317,19 @@ class CoSim:
             values.update(cabinet_slide=float(math.hypot(cab[0] - cab0[0], cab[1] - cab0[1])),
                           cabinet_yaw=float(yaw_angles(q)[1]), foot_lift=lift)
         return values
+
+
+class _Slices(forces.Slices):
+    """forces.Slices with each sensor's columns looked up once (a co-simulation reads them every step)."""
+
+    def __init__(self, model: mujoco.MjModel):
+        super().__init__(model)
+        self._columns: dict[str, tuple[int, int]] = {}
+
+    def __call__(self, sens: np.ndarray, name: str) -> np.ndarray:
+        if name not in self._columns:
+            i = self.model.sensor(name).id
+            self._columns[name] = (int(self.model.sensor_adr[i]), int(self.model.sensor_dim[i]))
+        adr, dim = self._columns[name]
+        out = sens[..., adr:adr + dim]
+        return out[..., 0] if dim == 1 else out

@@ -3,6 +3,7 @@ many threads (after a settle for a cabinet on feet), and the models of designs c
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import mujoco
@@ -32,17 +33,32 @@ def spin_control(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray,
     return servo_command(model, profile.omega(t_mid), profile.domega(t_mid), actuator, joint)
 
 
+@dataclasses.dataclass(frozen=True)
+class Servo:
+    """The spin servo of a compiled model: velocity gain kv, gear g and the drum's spin inertia I (kg m^2)."""
+
+    kv: float
+    gear: float
+    inertia: float
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel, actuator: str = names.SPIN_ACTUATOR, joint: str = names.DRUM_JOINT) -> "Servo":
+        a = model.actuator(actuator)
+        kv, gear = float(a.gainprm[0]), float(a.gear[0])
+        if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
+            raise InputError(f"actuator {actuator!r} must be a velocity servo (kv > 0)")
+        return cls(kv, gear, float(model.dof_M0[model.jnt_dofadr[model.joint(joint).id]]))
+
+    def command(self, omega, domega):
+        """The command for a drum speed omega (rad/s) and its rate domega (rad/s^2, the inertia
+        feed-forward; spin_control explains it): u = g omega + I domega / (g kv)."""
+        return self.gear * omega + self.inertia * domega / (self.gear * self.kv)
+
+
 def servo_command(model: mujoco.MjModel, omega, domega, actuator: str = names.SPIN_ACTUATOR,
                   joint: str = names.DRUM_JOINT):
-    """The spin servo's command for a drum speed omega (rad/s) and its rate domega (rad/s^2, the
-    inertia feed-forward; spin_control explains it): u = g omega + I domega / (g kv)."""
-    a = model.actuator(actuator)
-    kv, gear = float(a.gainprm[0]), float(a.gear[0])
-    if kv <= 0 or not np.isclose(a.biasprm[2], -kv):
-        raise InputError(f"actuator {actuator!r} must be a velocity servo (kv > 0)")
-    dof = model.jnt_dofadr[model.joint(joint).id]
-    inertia = float(model.dof_M0[dof])
-    return gear * omega + inertia * domega / (gear * kv)
+    """The spin servo's command for a drum speed omega (rad/s) and its rate domega (rad/s^2): Servo.command."""
+    return Servo.of(model, actuator, joint).command(omega, domega)
 
 
 

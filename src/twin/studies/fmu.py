@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from twin.core.design import Design
 from twin.core.errors import InputError
@@ -25,7 +26,8 @@ from twin.core.machine import Machine
 from twin.core.output import atomic_write_bytes, check_writable
 from twin.core.units import RPM
 from twin.model.twin_model import TwinModel
-from twin.sim.cosim import CoSim, inputs_of, outputs_of
+from twin.core.profiles import SpinProfile
+from twin.sim.cosim import ACCELERATION_COMMAND, SPEED_COMMAND, CoSim, inputs_of, outputs_of, profile_commands
 from twin.sim.options import SimOptions
 
 CONFIG = "twin_fmu.json"  # in the FMU's resources: what its slave runs
@@ -132,6 +134,19 @@ def build_fmu(twin: TwinModel, out: str | Path, design: Design | None = None, ma
             else f"the step is not validated at any speed ({sim.envelope_why})")
     return Built(out, identifier, tuple(s.name for s in inputs_of(twin)), tuple(s.name for s in outputs_of(twin)),
                  sim.dt, top / RPM, note)
+
+
+def input_table(profile: SpinProfile, dt: float, duration_s: float | None = None) -> np.ndarray:
+    """A spin profile as an input table for an FMI master (fmpy.simulate_fmu's input=): a row per
+    communication point of one timestep dt from 0 to duration_s (None: the profile's), columns time,
+    drum_speed_command and drum_acceleration_command, the commands twin's rollout holds over each step
+    (twin.sim.cosim.profile_commands): driven so, with a communication step of dt, the FMU runs `twin simulate`."""
+    duration_s = profile.duration_s if duration_s is None else duration_s
+    t = np.arange(int(round(duration_s / dt)) + 1) * dt
+    table = np.zeros(len(t), dtype=[("time", float), (SPEED_COMMAND.name, float), (ACCELERATION_COMMAND.name, float)])
+    table["time"] = t
+    table[SPEED_COMMAND.name], table[ACCELERATION_COMMAND.name] = profile_commands(profile, t, dt)
+    return table
 
 
 def _version() -> str:

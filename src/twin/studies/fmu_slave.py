@@ -15,6 +15,7 @@ import math
 import sys
 from pathlib import Path
 
+import mujoco
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
@@ -75,6 +76,10 @@ class TwinSlave(Fmi2Slave):
                                                     step_size=self.sim.dt)
         self.given = {s.name: 0.0 for s in inputs_of(twin)}
         self.problem: str | None = None
+        if mujoco.__version__ != config["mujoco_version"]:
+            self.log(f"twin: this FMU was built with mujoco {config['mujoco_version']} and runs mujoco "
+                     f"{mujoco.__version__}: its results may differ from the builder's in the last digits",
+                     Fmi2Status.warning)
         for s in inputs_of(twin):
             self.register_variable(Real(s.name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                                         start=0.0, description=_described(s),
