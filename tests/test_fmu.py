@@ -140,22 +140,26 @@ def test_bad_inputs_are_refused_by_name():
         sim.step(0.003)
 
 
-def test_the_fmu_refuses_a_step_that_is_not_whole_timesteps(run, capfd):
+@pytest.mark.parametrize("at, step, says", [
+    (0.01, 0.003, "twin: communication step 0.003 s is not a whole multiple of the model's timestep 0.005 s "
+                  "(give it as n x 0.005 s)"),
+    (0.0, 0.005, "twin: doStep from t = 0 s, but the FMU stands at t = 0.01 s: it steps on from where it is "
+                 "(it cannot go back or skip ahead)"),
+])
+def test_the_fmu_refuses_a_step_it_cannot_make(run, capfd, at, step, says):
     """doStep fails and the FMU's log says why in one line (fmpy's default logger prints it)."""
     built = run[5]
-    fmu, unzipped = _instance(built)
+    fmu, _ = _instance(built)
     try:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
         fmu.doStep(0.0, 2 * built.timestep_s)
         with pytest.raises(Exception, match="fmi2DoStep failed"):
-            fmu.doStep(2 * built.timestep_s, 0.003)
+            fmu.doStep(at, step)
     finally:
         fmu.freeInstance()
-    lines = [line for line in capfd.readouterr().out.splitlines() if "twin:" in line]
-    assert lines == ["[ERROR] twin: communication step 0.003 s is not a whole multiple of the model's timestep "
-                     "0.005 s (give it as n x 0.005 s)"]
+    assert [line for line in capfd.readouterr().out.splitlines() if "twin:" in line] == [f"[ERROR] {says}"]
 
 
 def test_an_fmu_run_without_twin_says_so_in_one_line(run, capfd, monkeypatch):

@@ -23,7 +23,7 @@ sim: runs → trajectories (twin.sim)
 evaluation: runs → scored results, anywhere (twin.evaluation)
     evaluate                     designs × machines × profiles → metrics (twin.evaluation.backend: Dask)
 
-studies (twin.studies): optimize, sweep, envelope, sensitivity, modes, calibrate, truth, inspection
+studies (twin.studies): optimize, sweep, envelope, sensitivity, modes, calibrate, truth, inspection, fmu
 measurement (twin.measurement): record, sensor, damage, reading, estimate, validate, signals
 recording (twin.recording): rerun recordings of every study; cli (twin.cli): the `twin` command
 

@@ -39,7 +39,7 @@ from twin.core.units import RPM
 from twin.model.twin_model import INTEGRATORS, TwinModel
 from twin.sim import forces
 from twin.sim.checks import (DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, ENVELOPE, check_friction_settings,
-                             in_envelope, step_numbers)
+                             in_envelope)
 from twin.sim.options import SimOptions, has_friction, options_into
 from twin.sim.rollout import SETTLE_S, Servo
 from twin.sim.trajectories import cabinet_loads, extra_series, tub_travel
@@ -143,7 +143,6 @@ class CoSim:
         if pose is not None:
             data.qpos[:] = pose
         self.spin_id = model.actuator(c.spin_actuator).id
-        self.gear = float(model.actuator_gear[self.spin_id, 0])
         self.servo = Servo.of(model, c.spin_actuator, c.drum_joint)  # refuses a spin actuator that is no servo
         self.damper_ids = [model.actuator(a).id for a in c.control.actuators] if c.control is not None else []
         self.get = _Slices(model)
@@ -154,6 +153,7 @@ class CoSim:
         self.speed_command = self.acceleration_command = self.damper_command = 0.0
         self._top_command = 0.0
         self.failed: str | None = None
+        self.steps_done = 0  # timesteps since t = 0 (MuJoCo's own clock restarts where it resets a run)
         if c.cabinet_free:  # as twin's rollout: the feet find the floor with the drum still, then the clock starts
             self._steps(int(round(SETTLE_S / self.dt)))
             state = self._state()
@@ -201,9 +201,15 @@ class CoSim:
         self._control()
         self._top_command = max(self._top_command, abs(self.speed_command))
         self._steps(n)
+        self.steps_done += n
         self._forward()
         self._check(self._series())
         self._values = self._point()
+
+    @property
+    def time(self) -> float:
+        """The time of the current communication point (s, from 0)."""
+        return self.steps_done * self.dt
 
     def _control(self) -> None:
         self.data.ctrl[self.spin_id] = self.servo.command(self.speed_command, self.acceleration_command)
@@ -234,7 +240,7 @@ class CoSim:
 
     def _check(self, s: dict) -> None:
         """DivergedError for a run that blew up (twin.sim.trajectories' bounds); a note past the envelope."""
-        d, t = self.data, self.data.time
+        d, t = self.data, self.time
         why = None
         if self._warning_count() > self._warnings:
             why = "MuJoCo reset an unstable simulation"
@@ -293,7 +299,7 @@ class CoSim:
         f_hor, f_ver = float(force[0]), float(-force[2])
         self._margin_min = min(self._margin_min, margin)
         values = {"drum_speed_true": s["spin"],
-                  "motor_torque_true": float(self.data.actuator_force[self.spin_id]) * self.gear,
+                  "motor_torque_true": float(self.data.actuator_force[self.spin_id]) * self.servo.gear,
                   "drum_angle": float(get(sens, names.SENSOR_DRUM_ANGLE)[0, 0]) + self.machine.unbalance_angle_rad,
                   "tub_x": float(travel[0]), "tub_z": float(travel[2]), "f_hor": f_hor, "f_ver": f_ver,
                   "stepping_margin": margin, "stepping_margin_min": self._margin_min}

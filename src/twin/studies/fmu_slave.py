@@ -24,7 +24,8 @@ from twin.core.errors import TwinError
 from twin.core.machine import Machine
 from twin.model.files import Files, one_line
 from twin.model.twin_model import TwinModel
-from twin.sim.cosim import ACCELERATION_COMMAND, DAMPER_COMMAND, SPEED_COMMAND, CoSim, Signal, inputs_of, outputs_of
+from twin.sim.cosim import (ACCELERATION_COMMAND, DAMPER_COMMAND, SPEED_COMMAND, STEP_REL_TOL, CoSim, Signal,
+                            inputs_of, outputs_of)
 from twin.sim.options import SimOptions
 from twin.studies.fmu import CONFIG, FORMAT
 
@@ -74,6 +75,7 @@ class TwinSlave(Fmi2Slave):
         self.version = config["twin_version"]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=config["stop_time_s"],
                                                     step_size=self.sim.dt)
+        self.start_time = 0.0
         self.given = {s.name: 0.0 for s in inputs_of(twin)}
         self.problem: str | None = None
         if mujoco.__version__ != config["mujoco_version"]:
@@ -107,7 +109,14 @@ class TwinSlave(Fmi2Slave):
         except TwinError:  # a diverged run: its outputs are no numbers (doStep said why)
             return math.nan
 
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None) -> None:
+        self.start_time = float(start_time)
+
     def do_step(self, current_time: float, step_size: float) -> bool:
+        at = self.start_time + self.sim.time
+        if self.problem is None and abs(current_time - at) > STEP_REL_TOL * self.sim.dt:
+            self.problem = (f"doStep from t = {current_time:.9g} s, but the FMU stands at t = {at:.9g} s: it steps "
+                            "on from where it is (it cannot go back or skip ahead)")
         if self.problem is None:
             try:
                 self.sim.step(step_size)
