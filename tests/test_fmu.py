@@ -21,7 +21,7 @@ pytest.importorskip("pythonfmu")
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 from twin.cli import main  # noqa: E402
-from twin.core.errors import InputError  # noqa: E402
+from twin.core.errors import InputError, TwinError  # noqa: E402
 from twin.core.metrics import rotation_vectors, stepping_margin, tub_in_cabinet  # noqa: E402
 from twin.core.criteria import margins  # noqa: E402
 from twin.core.profiles import SpinProfile  # noqa: E402
@@ -219,3 +219,17 @@ def test_the_damper_command_drives_the_controlled_dampers_as_twins_schedule_does
     assert np.max(np.abs(np.array(x) - traj.x)) < TOL
     with pytest.raises(InputError, match=r"damper_command must lie in \[0, 1\]"):
         sim.set_inputs(damper=1.5)
+
+
+def test_a_damaged_fmu_configuration_is_refused_by_name(run, tmp_path):
+    built = run[5]
+    with zipfile.ZipFile(built.path) as z:
+        z.extractall(tmp_path)
+    config = tmp_path / "resources" / "twin_fmu.json"
+    text = config.read_text()
+    config.write_text(text.replace('"design"', '"designs"'))
+    with pytest.raises(TwinError, match="twin_fmu.json: the file holds .*'designs'.* rebuild the FMU"):
+        read_config(tmp_path / "resources")
+    config.write_text("{not json")
+    with pytest.raises(TwinError, match="twin_fmu.json cannot be read"):
+        read_config(tmp_path / "resources")

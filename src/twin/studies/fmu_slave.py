@@ -31,22 +31,44 @@ from twin.studies.fmu import CONFIG, FORMAT
 
 
 
+KEYS = {"": {"format", "identifier", "description", "twin_version", "mujoco_version", "stop_time_s", "model",
+              "design", "machine", "options"},
+        "model": {"folder", "file", "where", "includes", "assets"},
+        "options": {"timestep_s", "integrator", "gravity", "check_step"}}
+
+
 def read_config(resources: str | Path) -> tuple[dict, TwinModel]:
     """The FMU's configuration and its model, from its resources folder (the files it carries, never a
-    path on the machine that built it)."""
+    path on the machine that built it). A configuration that is not what twin.studies.fmu writes is
+    refused by name (TwinError), never guessed at."""
     root = Path(resources)
-    config = json.loads((root / CONFIG).read_text(encoding="utf-8"))
-    if config.get("format") != FORMAT:
-        raise TwinError(f"this FMU's data has format {config.get('format')!r}; this twin reads format {FORMAT}: "
-                        "rebuild it with `twin fmu`")
+    where = f"this FMU's {CONFIG}"
+    try:
+        config = json.loads((root / CONFIG).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise TwinError(f"{where} cannot be read ({one_line(e)}): rebuild the FMU with `twin fmu`") from None
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        raise TwinError(f"{where} is not format {FORMAT}, the one this twin reads: rebuild the FMU with `twin fmu`")
+    for part, keys in KEYS.items():
+        held = config if not part else config.get(part)
+        if not isinstance(held, dict) or set(held) != keys:
+            got = sorted(held) if isinstance(held, dict) else type(held).__name__
+            raise TwinError(f"{where}: {part or 'the file'} holds {got}, not {sorted(keys)}: rebuild the FMU "
+                            "with `twin fmu`")
     m = config["model"]
     folder = root / m["folder"]
 
     def stored(table: dict) -> tuple[tuple[str, bytes], ...]:
-        return tuple((key, (folder / name).read_bytes()) for key, name in table.items())
+        try:
+            return tuple((key, (folder / name).read_bytes()) for key, name in table.items())
+        except OSError as e:
+            raise TwinError(f"{where} names a model file the FMU does not hold ({one_line(e)})") from None
 
     files = Files(str(folder), stored(m["includes"]), stored(m["assets"]))
-    xml = (folder / m["file"]).read_text(encoding="utf-8")
+    try:
+        xml = (folder / m["file"]).read_text(encoding="utf-8")
+    except OSError as e:
+        raise TwinError(f"{where} names a model file the FMU does not hold ({one_line(e)})") from None
     return config, TwinModel(xml, where=f"{m['where']} (carried in the FMU)", files=files)
 
 
