@@ -9,8 +9,8 @@ communication step of one timestep, and must give twin's trajectory (the target:
 is what a master that knows only the speed command gives it (the profile at each communication point, no
 feed-forward): how far that lag moves the run. The motor torque is checked against the velocity servo's
 law, kv (u - g w) g, at the speed the step ended at and the command held over it (fmpy reads a point
-before it sets the next command). Prints a table and the FMU's wall time per run. Needs the test extra
-(pythonfmu, fmpy).
+before it sets the next command). Prints a table, the FMU's wall time per run and the MuJoCo steps' alone.
+Needs the test extra (pythonfmu, fmpy).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from twin.core.metrics import stepping_margin
@@ -69,9 +70,13 @@ def main() -> None:
             "motor_torque_true": kv * (np.concatenate([u[:1], u[:-1]]) - gear * traj.spin) * gear}
     print(f"{twin.where}: {args.duration:g} s spin-up to {profile.rpm:g} rpm, {len(traj.t)} points at dt = {dt:g} s, "
           f"machine {machine.group_mass_kg:g} kg group, unbalance {machine.unbalance_mass_kg:g} kg; status {traj.status}")
+    data = mujoco.MjData(model)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, nstep=len(traj.t) - 1)
+    alone = time.perf_counter() - t0
     took = runs["twin's commands s"]
-    print(f"FMU {built.identifier}: fmpy runs {took:.2f} s and {runs['sampled s']:.2f} s "
-          "(start-up included)")
+    print(f"FMU {built.identifier}: fmpy runs {took:.2f} s and {runs['sampled s']:.2f} s (start-up included); "
+          f"the {len(traj.t) - 1} MuJoCo steps alone {alone:.3f} s")
     print(f"{'output':<22} {'largest |output|':>18} {'twin commands: max |FMU - twin|':>34} {'sampled: max |FMU - twin|':>28}")
     for key, ref in want.items():
         unit, scale, shown = UNITS[key]
