@@ -21,7 +21,8 @@ from pathlib import Path
 
 from twin import SimOptions, SpinProfile, Windows, load_model
 from twin.core.output import atomic_write_text
-from twin.evaluation.loads import Case, Evaluator, LoadSet, evaluate_loads
+from twin.evaluation.designs import DesignEvaluator
+from twin.evaluation.loads import Case, LoadSet, evaluate_loads
 from twin.model.twin_model import hold_cabinet
 from twin.studies.optimize import GASettings, optimize
 
@@ -71,7 +72,7 @@ def main() -> None:
     profile, windows = SpinProfile(), Windows()
     start = time.perf_counter()
     settings = GASettings(fitness="f3", seed=1, **budget)
-    evaluator = Evaluator(held, held.machine, profile, windows, SimOptions(), loads=loads, how="worst")
+    evaluator = DesignEvaluator(held, held.machine, profile, windows, SimOptions(), loads=loads, how="worst")
     result = optimize(held, held.space(), settings, held.machine, profile, windows, evaluator=evaluator)
     best = result.best_design
     own = held.design
