@@ -41,7 +41,8 @@ def add_model_args(p: argparse.ArgumentParser, design: bool = True, design_defau
         g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: {design_default})")
     g.add_argument("--machine", help="machine JSON file, a shipped machine (rig, paper-sim), or 'model' for the "
                                      "model file's own (default: rig for the shipped models of the paper's rig, "
-                                     "washer2d, washer3d and washer2d_floor; else the model's own)")
+                                     "washer2d, washer3d, washer2d_floor, washer2d_semiactive and washer2d_feedback; "
+                                     "else the model's own)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help=f"override a design variable (the model's own: `twin inspect` lists them; the shipped "
                         f"models have {' '.join(design_mod.PAPER_VARIABLES)}) or machine parameter "
@@ -311,3 +312,94 @@ def live_hint(live) -> None:
         where = "a viewer it spawns" if live.target == "spawn" else live.target
         print(f"live view: each step streams to {where} as it is computed (the run never waits for it)",
               file=sys.stderr)
+
+
+# -- hints: commands printed for the user to run next ------------------------------------------------------
+# What a hint never carries over from the run that printed it: where its results went.
+NOT_CARRIED = ("--json", "--csv", "--export", "--record", "--spawn", "--live", "--help")
+
+
+def _typed(path: Path) -> str:
+    """A path as a user would type it here: relative when it lies below the working directory (links
+    kept: a venv's python is one), else absolute."""
+    import os
+
+    path = Path(os.path.abspath(path))
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def invocation() -> str:
+    """The command that started this twin, as it works when typed again in this shell: `twin` when
+    that is what PATH finds, else the path of the script that ran (.venv/bin/twin), or the Python
+    that ran `-m twin` (also what a caller of twin.cli.main from Python is shown)."""
+    import shlex
+    import shutil
+
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    if script is not None and script.stem == "twin" and script.is_file():
+        found = shutil.which("twin")
+        if found and Path(found).resolve() == script.resolve():
+            return "twin"
+        return shlex.quote(_typed(script))
+    exe = Path(sys.executable)
+    found = shutil.which(exe.name)
+    python = exe.name if found and Path(found).resolve() == exe.resolve() else _typed(exe)
+    return f"{shlex.quote(python)} -m twin"
+
+
+def carried_options(args, command: str, design: bool = True) -> list[str]:
+    """The options this run was given that `command` also takes, as command-line words: the model,
+    machine, profile, windows and integration, never where results went (NOT_CARRIED). design=False
+    leaves the design out too (--design and the --set of a design variable: the next command searches
+    it), keeping the machine's --set."""
+    from twin.cli import build_parser
+
+    def sub(name):
+        return build_parser(name)._subparsers._group_actions[0].choices[name]
+
+    def machine_set(item: str) -> bool:
+        name = item.split("=", 1)[0].strip()
+        return name in machine_mod.FIELDS or name in machine_mod.ALIASES
+
+    this, target = sub(args.command), set(sub(command)._option_string_actions)
+    skip = set(NOT_CARRIED) | (set() if design else {"--design"})
+    words: list[str] = []
+    for action in this._actions:
+        flag = next((o for o in action.option_strings if o.startswith("--")), None)
+        if flag is None or flag in skip or flag not in target:
+            continue
+        value = getattr(args, action.dest, None)
+        if value is None or value == action.default:
+            continue
+        if action.nargs == 0:  # a switch; --gravity and --no-gravity share one dest
+            words += [flag] if value == action.const else []
+        elif isinstance(value, list):  # repeatable (--set)
+            for item in value:
+                if design or flag != "--set" or machine_set(item):
+                    words += [flag, str(item)]
+        elif isinstance(value, tuple):  # a window A:B
+            words += [flag, ":".join(f"{v:g}" for v in value)]
+        else:
+            words += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return words
+
+
+def free_path(stem: str, suffix: str, near: str | None = None) -> str:
+    """A path for a hint's output that exists nowhere yet (a hint never replaces a user's file), in a
+    folder that does: near's folder, else recordings/ when there is one here, else here."""
+    folder = Path(near).parent if near else (Path("recordings") if Path("recordings").is_dir() else Path("."))
+    for n in range(1, 1000):
+        path = folder / f"{stem}{'' if n == 1 else f'-{n}'}{suffix}"
+        if not path.exists():
+            return str(path)
+    return str(folder / f"{stem}{suffix}")
+
+
+def command_line(*words: str) -> str:
+    """A command as it works when pasted into a shell (each word quoted where it must be)."""
+    import shlex
+
+    return " ".join([invocation(), *(shlex.quote(w) for w in words)])

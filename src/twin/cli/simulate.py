@@ -195,12 +195,17 @@ def run(args) -> int:
 
 
 def next_step(args) -> str:
-    """One line on what to try next (stderr: the results above stay the output)."""
+    """One line on what to try next (stderr: the results above stay the output), as a command that
+    works where it is printed: the executable that ran, the model, machine and options just used,
+    and an output path in an existing folder that replaces nothing."""
     if not args.record:
-        return ("next: add --record recordings/run.rrd to watch this run in the rerun viewer, or try the tour "
-                "in README.md (twin optimize, sweep, envelope, ...)")
-    return ("next: twin optimize --fitness f3 --population 20 --generations 10 --record recordings/ga.rrd finds a "
-            "better design (README.md: A tour)")
+        again = common.command_line("simulate", *common.carried_options(args, "simulate"), "--record",
+                                    common.free_path("run", ".rrd"))
+        return f"next: {again}  records this run for the rerun viewer (or try the tour in README.md)"
+    ga = common.command_line("optimize", *common.carried_options(args, "optimize", design=False), "--fitness", "f3",
+                             "--population", "20", "--generations", "10", "--record",
+                             common.free_path("ga", ".rrd", near=args.record))
+    return f"next: {ga}  searches this model for a better design (README.md: A tour)"
 
 
 def _run_loads(args, twin, design, machine, profile, windows, options, loads, how) -> int:
