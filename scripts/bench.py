@@ -11,7 +11,7 @@ equations (tests/reference_ode.py, at its test tolerance and at rtol 1e-6); a Da
 2 workers (timed after a warm-up task, so worker start-up is reported apart); whole-process
 `twin sweep --designs CSV` of 200 and 1000 designs (start-up, CSV in and out included, peak
 resident memory from /usr/bin/time); the paper's 262,144-design grid projected from an evenly
-spread subset run through twin.sweep.run_sweep; and the start-up of `twin --help` and
+spread subset run through twin.studies.sweep.run_sweep; and the start-up of `twin --help` and
 `twin simulate --help`. In-process timings are the best of --repeat runs; designs are a Latin
 hypercube over the paper's ranges (seed 0).
 """

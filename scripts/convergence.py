@@ -1,5 +1,5 @@
 """Convergence study: twin's MuJoCo metrics against the solve_ivp reference, per integrator and dt,
-and the step envelope the twin trusts without a check (twin.simulation.ENVELOPE).
+and the step envelope the twin trusts without a check (twin.sim.checks.ENVELOPE).
 
     python scripts/convergence.py [--out recordings/convergence.json] [--quick]
 
@@ -119,7 +119,7 @@ def main() -> None:
     env = ENVELOPE["rk4"]
     inside = [r for r in rows if all(r[k] <= env[k] * (1 + 1e-9) for k in env)]
     worst_inside = max((r["error_pct"] for r in inside), default=float("nan"))
-    print(f"twin.simulation.ENVELOPE['rk4'] = {env}: {len(inside)} runs inside it, worst error "
+    print(f"twin.sim.checks.ENVELOPE['rk4'] = {env}: {len(inside)} runs inside it, worst error "
           f"{worst_inside:.3f} %" + (" (within the tolerance)" if worst_inside <= TOLERANCE_PCT else " (TOO LARGE)"))
     if bad:
         least = min(bad, key=lambda r: r["spin"])

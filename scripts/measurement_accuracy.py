@@ -3,7 +3,7 @@
     python scripts/measurement_accuracy.py [--out recordings/measurement_accuracy] [--full]
     python scripts/measurement_accuracy.py --checks [--seeds 3]
 
-Synthesises records of the twin (twin.measurement.synthesize: 300 Hz, +-10 g, gravity on az) for
+Synthesises records of the twin (twin.measurement.sensor.synthesize: 300 Hz, +-10 g, gravity on az) for
 4 designs x 3 machines x 3 profiles (two run-up/hold/stop, one run-up cut at speed) x 4 sensor grades, estimates each with the
 paper's chain (twin.measurement.estimate, automatic steady window) and compares with the truth
 over the same windows. Prints markdown tables (worst case per sensor grade; --full: every record),
@@ -16,7 +16,7 @@ on at least 98 % of the samples whose true speed is above 3 Hz (outside the firs
 the Hilbert edge zone, invalid by construction), and within 2 % of the truth on 95 % of them (the
 worst single sample is reported too).
 
---checks measures the record checks (twin.measurement.inspect_samples) instead: how often they
+--checks measures the record checks (twin.measurement.damage.inspect_samples) instead: how often they
 refuse clean records (washer2d: 5 profiles, 900 and 1500 rpm among them, x 3 machines x 4 designs;
 washer2d_sidemotor, whose friction dampers step the acceleration: 5 profiles, 1200 rpm among them,
 x 4 machines x 10 designs, damper friction 10 to 80 N; each x 10 sensor grades x seeds), what they

@@ -7,13 +7,13 @@ small enough to simulate every design once.
     .venv/bin/python scripts/optimizer_benchmark.py --tune --seeds 16 --grid washer2d-rig-900 --grid washer2d-rig-1200
     .venv/bin/python scripts/optimizer_benchmark.py --patience --generations 100 --seeds 16
 
-Each grid's truth is computed once with twin.sweep.run_sweep (resumable) into
-recordings/optbench_GRID.csv; every optimiser run then uses twin.truth.Lookup as its evaluator,
+Each grid's truth is computed once with twin.studies.sweep.run_sweep (resumable) into
+recordings/optbench_GRID.csv; every optimiser run then uses twin.studies.truth.Lookup as its evaluator,
 so the whole benchmark costs no further simulation. Every run gets the same population x
 generations; what it costs is the unique designs it simulated, reported beside it. A run's rank
 is the place of its returned design among the grid's feasible designs (1 = the optimum; a dead
 design ranks last). Random search is the floor, by its exact rank distribution
-(twin.truth.RandomSearch), at each run's own number of simulations. Writes
+(twin.studies.truth.RandomSearch), at each run's own number of simulations. Writes
 recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json};
 --patience: recordings/optimizer_patience.{md,json}).
 

@@ -1,9 +1,9 @@
 """The paper's design space, exhaustively: all 8^6 = 262,144 level combinations (docs/paper.md).
 
-Runs `twin sweep --grid paper` through twin.sweep.run_sweep (streamed, resumable: run the same
+Runs `twin sweep --grid paper` through twin.studies.sweep.run_sweep (streamed, resumable: run the same
 command again after an interruption), then prints, for f1, f2 and f3, the global optimum over the
 feasible designs (stepping check passed, not diverged) next to the paper's Table 5 design for that
-criterion (twin.design.PRESETS['paper-f1'..'paper-f3']: as printed, and at its grid point) and,
+criterion (twin.core.design.PRESETS['paper-f1'..'paper-f3']: as printed, and at its grid point) and,
 with --ga, next to what `twin optimize --json` found. The tables also go to recordings/paper_grid.md.
 
     .venv/bin/python scripts/paper_grid.py                      # the full grid: ~25 min of both cores
@@ -37,7 +37,7 @@ CRITERIA = ("f1", "f2", "f3")
 
 
 def level_indices(designs: np.ndarray) -> np.ndarray:
-    """(n, 6) level number (0..7) of each gene: the nearest of twin.space.PAPER_LEVELS."""
+    """(n, 6) level number (0..7) of each gene: the nearest of twin.core.space.PAPER_LEVELS."""
     designs = np.atleast_2d(designs)
     out = np.empty(designs.shape, dtype=np.int64)
     for j, f in enumerate(FIELDS):

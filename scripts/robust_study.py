@@ -110,7 +110,7 @@ def designs_table(rows: list[tuple[str, dict, str]]) -> str:
 
 
 def envelope_grid(path: Path):
-    """An envelope JSON as the attributes twin.envelope.heatmap reads."""
+    """An envelope JSON as the attributes twin.studies.envelope.heatmap reads."""
     r = load(path)
     shape = (len(r["unbalance_kg"]), len(r["rpm"]))
     grid = r["grid"]

@@ -1,6 +1,7 @@
 """Semi-active dampers on the paper's machine: what a controlled damper buys over the best passive one.
 
     python scripts/semiactive_study.py [--quick] [--out recordings/semiactive] [--png-dir docs]
+    python scripts/semiactive_study.py --throughput | --convergence [--quick]
 
 Every number in docs/semiactive.md comes from here (it prints the tables and writes
 OUT/semiactive_study.json and five PNGs). The machine is the CLI's default (the rig's, models/rig.json),
@@ -16,8 +17,9 @@ the profile the paper's 900 rpm ramp (12 s), the windows the default ones, RK4 a
      law against its sensing delay;
   e. the force, coefficient and dissipated power of (b)'s dampers, nominal and in the worst case.
 
---quick: GA population 8 x 3 generations (instead of 24 x 12) and three points per sweep; the
-numbers differ, the code paths are the same.
+--quick: GA population 4 x 1 generation (instead of 24 x 12) and one point per sweep, the figures
+into OUT rather than docs/; the numbers differ, the code paths are the same (the test suite runs it;
+with --throughput or --convergence: 2 designs once, one case at one step).
 
 --throughput: instead, designs/s of the schedule and of the feedback law (the best of three calls
 of 32 designs each, taken in turn).
@@ -44,16 +46,21 @@ from twin.core.metrics import compute_metrics, stepping_margin
 from twin.core.output import write_json
 from twin.core.space import DesignSpace
 from twin.core.metrics import Windows
-from twin.evaluation.loads import Evaluator, evaluate_loads, load
+from twin.evaluation.designs import DesignEvaluator
+from twin.evaluation.loads import evaluate_loads, load
 from twin.sim.simulation import SimOptions
 from twin.model.twin_model import TwinModel, models_dir
 from twin.studies.optimize import GASettings, optimize
 
 SIX = ("k", "c", "xs", "zs", "xd", "zd")
 LAW = ("c_hi", "on", "off")
-FULL = {"population": 24, "generations": 12, "robust_population": 16, "robust_generations": 8, "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05),
-        "delays_s": (0.005, 0.01, 0.02, 0.03, 0.05)}
-QUICK = {"population": 8, "generations": 3, "robust_population": 6, "robust_generations": 2, "taus_s": (0.005, 0.015, 0.05), "delays_s": (0.005, 0.02, 0.05)}
+# The budget of each run; the spin profile and windows (duration_s, tau_s, transient, steady): the
+# paper's 12 s ramp and the default windows, or for --quick a short ramp that costs a quarter.
+FULL = {"population": 24, "generations": 12, "robust_population": 16, "robust_generations": 8,
+        "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05), "delays_s": (0.005, 0.01, 0.02, 0.03, 0.05),
+        "duration_s": 12.0, "tau_s": 1.8, "transient": (0.0, 5.0), "steady": (10.0, 12.0)}
+QUICK = {"population": 4, "generations": 1, "robust_population": 4, "robust_generations": 1, "taus_s": (0.015,),
+         "delays_s": (0.01,), "duration_s": 3.0, "tau_s": 0.3, "transient": (0.0, 1.5), "steady": (2.0, 3.0)}
 SEED = 0
 TABLE = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
          "span_tr_m", "span_st_m", "f3", "stepping_margin_N")
@@ -70,18 +77,24 @@ def with_numeric(twin: TwinModel, name: str, value: float) -> TwinModel:
     return TwinModel(head + key + repr(float(value)) + rest[rest.index('"'):], f"{twin.where} ({name}={value:g})")
 
 
-def full_spin_force(traj) -> dict:
+def run_of(budget: dict) -> tuple[SpinProfile, Windows]:
+    """The spin profile and windows every run of the study uses."""
+    return (SpinProfile(duration_s=budget["duration_s"], tau_s=budget["tau_s"]),
+            Windows(transient=tuple(budget["transient"]), steady=tuple(budget["steady"])))
+
+
+def full_spin_force(traj, windows: Windows) -> dict:
     """The cabinet force over the steady window (10-12 s): its largest horizontal, vertical and total."""
-    st = traj.t >= 10.0
+    st = traj.t >= windows.steady[0]
     f = traj.force[st]
     return {"f_hor_max_N": float(np.abs(f[:, 0]).max()), "f_ver_max_N": float(np.abs(f[:, 1]).max()),
             "f_max_N": float(np.hypot(f[:, 0], f[:, 1]).max())}
 
 
-def row(metrics, traj=None) -> dict:
+def row(metrics, traj=None, windows: Windows | None = None) -> dict:
     out = {k: float(getattr(metrics, k)) for k in TABLE}
     if traj is not None:
-        out |= full_spin_force(traj)
+        out |= full_spin_force(traj, windows)
     return out
 
 
@@ -93,26 +106,36 @@ def ga(twin: TwinModel, genes: tuple[str, ...], base, machine: Machine, budget: 
     pop, gens = ((budget["robust_population"], budget["robust_generations"]) if robust
                  else (budget["population"], budget["generations"]))
     settings = GASettings(fitness="f3", population=pop, generations=gens, seed=SEED)
+    profile, windows = run_of(budget)
     evaluator = None
     if robust:
-        evaluator = Evaluator(twin, machine, SpinProfile(), Windows(), SimOptions(), None, load("loads"), "worst")
+        evaluator = DesignEvaluator(twin, machine, profile, windows, SimOptions(), None, load("loads"), "worst")
     t0 = time.perf_counter()
-    result = optimize(twin, space, settings, machine=machine, evaluator=evaluator)
+    result = optimize(twin, space, settings, machine=machine, profile=profile, windows=windows, evaluator=evaluator)
     seconds = time.perf_counter() - t0
-    return result.best_design, evaluate(twin, [result.best_design], machine)[0], result.evaluations, seconds
+    best = evaluate(twin, [result.best_design], machine, profile, windows)[0]
+    return result.best_design, best, result.evaluations, seconds
 
 
-def loads_row(twin: TwinModel, design, machine: Machine) -> dict:
-    lr = evaluate_loads(twin, [design], load("loads"), machine)[0]
-    worst = lr.worst_case("f3")
-    return {"worst_case": worst, "f3_worst": float(lr.f3), "stepping_margin_worst_N": float(lr.stepping_margin_N),
-            "dead_cases": list(lr.dead_cases)}
+def loads_row(twin: TwinModel, design, machine: Machine, budget: dict) -> dict:
+    """The design over models/loads.toml: the case that limits it (worst_case: the first dead one,
+    else the one of lowest f3), and the lowest f3 and stepping margin over the cases, each with the
+    case it comes from (a case that gave no number, step_not_converged, counts as the lowest)."""
+    profile, windows = run_of(budget)
+    lr = evaluate_loads(twin, [design], load("loads"), machine, profile=profile, windows=windows)[0]
+    f3 = [float(m.f3) for m in lr.metrics]
+    margin = [float(m.stepping_margin_N) for m in lr.metrics]
+    i = next((k for k, v in enumerate(f3) if np.isnan(v)), int(np.nanargmin(f3)))
+    j = next((k for k, v in enumerate(margin) if np.isnan(v)), int(np.nanargmin(margin)))
+    return {"worst_case": lr.worst_case("f3"), "f3_worst": f3[i], "f3_worst_case": lr.names[i],
+            "stepping_margin_worst_N": margin[j], "margin_worst_case": lr.names[j], "dead_cases": list(lr.dead_cases)}
 
 
-def designs_per_s(twin: TwinModel, design, machine: Machine, n: int = 32) -> float:
-    evaluate(twin, [design], machine)  # the base is built once per model and run options
+def designs_per_s(twin: TwinModel, design, machine: Machine, n: int = 32, budget: dict = FULL) -> float:
+    profile, windows = run_of(budget)
+    evaluate(twin, [design], machine, profile, windows)  # the base is built once per model and run options
     t0 = time.perf_counter()
-    evaluate(twin, [design] * n, machine)
+    evaluate(twin, [design] * n, machine, profile, windows)
     return n / (time.perf_counter() - t0)
 
 
@@ -120,57 +143,61 @@ def study(budget: dict) -> dict:
     passive, semi, fb = load_model("washer2d"), load_model("washer2d_semiactive"), load_model("washer2d_feedback")
     machine = rig(semi)
     f3 = preset("paper-f3").as_dict()
+    profile, windows = run_of(budget)
     out: dict = {"machine": machine.as_dict(), "budget": {k: v for k, v in budget.items()}, "seed": SEED}
     # (a) the paper's f3 design, passive and scheduled
     d_sched = semi.design.replace(**f3)
-    tr_p, tr_s = simulate(passive, preset("paper-f3"), machine)[0], simulate(semi, d_sched, machine)[0]
+    tr_p, tr_s = (simulate(passive, preset("paper-f3"), machine, profile)[0],
+                  simulate(semi, d_sched, machine, profile)[0])
     out["a"] = {"law": semi.control_values(d_sched),
-                "passive": row(compute_metrics(tr_p), tr_p), "scheduled": row(compute_metrics(tr_s), tr_s)}
+                "passive": row(compute_metrics(tr_p, windows), tr_p, windows),
+                "scheduled": row(compute_metrics(tr_s, windows), tr_s, windows)}
     # (b) best passive against best semi-active, the same budget
     bp, mp, np_, tp = ga(passive, SIX, passive.design, machine, budget)
     bs, ms, ns, ts = ga(semi, SIX + LAW, semi.design, machine, budget)
     out["b"] = {"passive": {"design": bp.as_dict(), "evaluations": np_, "seconds": tp, **row(mp),
-                            **loads_row(passive, bp, machine)},
+                            **loads_row(passive, bp, machine, budget)},
                 "semiactive": {"design": bs.as_dict(), "evaluations": ns, "seconds": ts, **row(ms),
-                               **loads_row(semi, bs, machine)}}
+                               **loads_row(semi, bs, machine, budget)}}
     rp, mrp, nrp, trp = ga(passive, SIX, passive.design, machine, budget, robust=True)
     rs, mrs, nrs, trs = ga(semi, SIX + LAW, semi.design, machine, budget, robust=True)
     out["b"]["robust"] = {
-        "passive": {"design": rp.as_dict(), "evaluations": nrp, "seconds": trp, **row(mrp), **loads_row(passive, rp, machine)},
+        "passive": {"design": rp.as_dict(), "evaluations": nrp, "seconds": trp, **row(mrp), **loads_row(passive, rp, machine, budget)},
         "semiactive": {"design": rs.as_dict(), "evaluations": nrs, "seconds": trs, **row(mrs),
-                       **loads_row(semi, rs, machine)}}
+                       **loads_row(semi, rs, machine, budget)}}
     # (c) feedback against schedule: each law's genes for the paper's f3 design
     bsc, msc, nsc, tsc = ga(semi, LAW, semi.design.replace(**f3), machine, budget)
     bfb, mfb, nfb, tfb = ga(fb, LAW, fb.design.replace(**f3), machine, budget)
     out["c"] = {"schedule": {"design": bsc.as_dict(), "evaluations": nsc, "seconds": tsc, **row(msc),
-                             **loads_row(semi, bsc, machine), "designs_per_s": designs_per_s(semi, bsc, machine)},
+                             **loads_row(semi, bsc, machine, budget), "designs_per_s": designs_per_s(semi, bsc, machine, budget=budget)},
                 "feedback": {"design": bfb.as_dict(), "evaluations": nfb, "seconds": tfb, **row(mfb),
-                             **loads_row(fb, bfb, machine), "designs_per_s": designs_per_s(fb, bfb, machine)},
-                "passive_f3": row(compute_metrics(tr_p))}
+                             **loads_row(fb, bfb, machine, budget), "designs_per_s": designs_per_s(fb, bfb, machine, budget=budget)},
+                "passive_f3": row(compute_metrics(tr_p, windows))}
     # (d) response time and sensing delay
     ref_f3 = out["b"]["passive"]["f3"]
     taus = []
     for tau in budget["taus_s"]:
-        m = evaluate(with_numeric(semi, "tau_s", tau), [bs], machine)[0]
+        m = evaluate(with_numeric(semi, "tau_s", tau), [bs], machine, profile, windows)[0]
         taus.append({"tau_s": tau, "f3": m.f3, "gain_pct": 100 * (m.f3 / ref_f3 - 1), "status": m.status,
                      "stepping_margin_N": m.stepping_margin_N})
     delays = []
     for delay in budget["delays_s"]:
-        m = evaluate(with_numeric(fb, "delay_s", delay), [bfb], machine)[0]
+        m = evaluate(with_numeric(fb, "delay_s", delay), [bfb], machine, profile, windows)[0]
         delays.append({"delay_s": delay, "f3": m.f3, "gain_pct": 100 * (m.f3 / out["a"]["passive"]["f3"] - 1),
                        "status": m.status})
     out["d"] = {"tau": taus, "delay": delays, "reference_f3": ref_f3}
     # (e) sizing: (b)'s dampers, nominal and in the worst case
     cases = load("loads")
     worst = next(c for c in cases.cases if c.name == out["b"]["semiactive"]["worst_case"])
-    wm, wp = cases.runs(machine, SpinProfile())
+    wm, wp = cases.runs(machine, profile)
     k = cases.names.index(worst.name)
     sizing = {}
-    trajs = {"nominal": simulate(semi, bs, machine)[0], worst.name: simulate(semi, bs, wm[k], wp[k])[0]}
+    trajs = {"nominal": simulate(semi, bs, machine, profile)[0], worst.name: simulate(semi, bs, wm[k], wp[k])[0]}
     for name, tr in trajs.items():
         sizing[name] = {d: _sizing(tr, d) for d in tr.control}
     out["e"] = sizing
-    return out, {"a": (tr_p, tr_s), "e": trajs, "c": (simulate(semi, bsc, machine)[0], simulate(fb, bfb, machine)[0])}
+    return out, {"a": (tr_p, tr_s), "e": trajs, "c": (simulate(semi, bsc, machine, profile)[0],
+                                                               simulate(fb, bfb, machine, profile)[0])}
 
 
 def _sizing(tr, d: str) -> dict:
@@ -184,7 +211,7 @@ def _sizing(tr, d: str) -> dict:
 
 
 # -- figures ------------------------------------------------------------------------------------------------
-def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
+def figures(out: dict, trajs: dict, png_dir: Path, dpi: int = 110) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,14 +229,14 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     ax[2].axhline(tr_p.design.c, color="C0", lw=0.8, label="passive c")
     ax[0].set_ylabel("x (mm)"), ax[1].set_ylabel("z (mm)"), ax[2].set_ylabel("c (N s/m)")
     ax[3].set_ylabel("stepping margin (N)"), ax[3].axhline(0, color="k", lw=0.5)
-    ax[3].set_xlabel("t (s)"), ax[3].set_xlim(0, 12)
+    ax[3].set_xlabel("t (s)"), ax[3].set_xlim(0, tr_p.t[-1])
     for a in ax[:3]:
         a.set_xlim(0, 3)
     ax[2].set_xlabel("t (s)")
     for a in ax:
         a.legend(loc="upper right", fontsize=8)
     ax[0].set_title("(a) the paper's f3 design, passive and with the shipped schedule (rig machine)")
-    paths.append(_save(fig, png_dir / "semiactive_a.png"))
+    paths.append(_save(fig, png_dir / "semiactive_a.png", dpi))
 
     b = out["b"]
     fig, ax = plt.subplots(1, 3, figsize=(10, 3.6))
@@ -235,7 +262,7 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     bars(ax[2], [r["passive"]["stepping_margin_worst_N"] or 0.0, r["semiactive"]["stepping_margin_worst_N"] or 0.0])
     ax[2].set_ylabel("stepping margin (N), worst load case"), ax[2].set_title(title, fontsize=9)
     fig.suptitle(f"(b) best semi-active against best passive at the same budget, seed {out['seed']}")
-    paths.append(_save(fig, png_dir / "semiactive_b.png"))
+    paths.append(_save(fig, png_dir / "semiactive_b.png", dpi))
 
     sc, fbk = trajs["c"]
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -245,7 +272,7 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     ax[0].set_ylabel("radial (mm)"), ax[1].set_ylabel("damper state s"), ax[1].set_xlabel("t (s)")
     ax[0].legend(fontsize=8), ax[1].legend(fontsize=8)
     ax[0].set_title("(c) each law's best parameters for the paper's f3 design")
-    paths.append(_save(fig, png_dir / "semiactive_c.png"))
+    paths.append(_save(fig, png_dir / "semiactive_c.png", dpi))
 
     d = out["d"]
     fig, ax = plt.subplots(1, 2, figsize=(8, 3.4))
@@ -254,7 +281,7 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     ax[1].plot([1e3 * r["delay_s"] for r in d["delay"]], [r["gain_pct"] for r in d["delay"]], "o-", color="C2")
     ax[1].set_xlabel("sensing delay (ms)"), ax[1].set_ylabel("f3 gain over passive f3 design (%)")
     ax[0].set_title("(d) schedule (b)", fontsize=9), ax[1].set_title("feedback (c)", fontsize=9)
-    paths.append(_save(fig, png_dir / "semiactive_d.png"))
+    paths.append(_save(fig, png_dir / "semiactive_d.png", dpi))
 
     fig, ax = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for name, tr in trajs["e"].items():
@@ -264,7 +291,7 @@ def figures(out: dict, trajs: dict, png_dir: Path) -> list[Path]:
     ax[0].set_ylabel("|force| (N), max per 0.1 s"), ax[1].set_ylabel("power (W), mean per 0.1 s")
     ax[1].set_xlabel("t (s)")
     ax[0].legend(fontsize=7, ncol=2), ax[0].set_title("(e) the best semi-active design's dampers")
-    paths.append(_save(fig, png_dir / "semiactive_e.png"))
+    paths.append(_save(fig, png_dir / "semiactive_e.png", dpi))
     return paths
 
 
@@ -275,9 +302,9 @@ def _blocks(t, y, fn, block_s: float = 0.1):
     return t[:m:n] + block_s / 2, fn(y[:m].reshape(-1, n), axis=1)
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, dpi: int) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     import matplotlib.pyplot as plt
     plt.close(fig)
     return path
@@ -288,18 +315,16 @@ def tables(out: dict) -> str:
     keys = TABLE + ("f_hor_max_N", "f_ver_max_N", "f_max_N")
     lines = ["(a) paper f3 design | passive | scheduled"]
     lines += [f"  {k:<22} {a['passive'][k]:10.4g} {a['scheduled'][k]:10.4g}" for k in keys]
-    lines += ["", "(b) best by GA | f3 | margin N | worst case | f3 worst | margin worst N | evals | s | design"]
-    for name in ("passive", "semiactive"):
-        r = b[name]
-        lines.append(f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['worst_case']:<14} "
-                     f"{r['f3_worst']:8.3f} {r['stepping_margin_worst_N']:8.2f} {r['evaluations']:5d} "
-                     f"{r['seconds']:6.1f}  {r['design']}")
+    lines += ["", "(b) best by GA | f3 | margin N | over the load set: lowest f3 (its case) | lowest margin N (its case) "
+                  "| evals | s | design | dead in"]
+
+    def b_row(name, r):
+        return (f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['f3_worst']:8.3f} "
+                f"({r['f3_worst_case']}) {r['stepping_margin_worst_N']:8.2f} ({r['margin_worst_case']}) "
+                f"{r['evaluations']:5d} {r['seconds']:6.1f}  {r['design']} dead: {r['dead_cases']}")
+    lines += [b_row(name, b[name]) for name in ("passive", "semiactive")]
     lines += ["  robust (GA on the worst case of the load set):"]
-    for name in ("passive", "semiactive"):
-        r = b["robust"][name]
-        lines.append(f"  {name:<11} {r['f3']:8.3f} {r['stepping_margin_N']:8.2f} {r['worst_case']:<14} "
-                     f"{r['f3_worst']:8.3f} {r['stepping_margin_worst_N']:8.2f} {r['evaluations']:5d} "
-                     f"{r['seconds']:6.1f}  {r['design']} dead: {r['dead_cases']}")
+    lines += [b_row(name, b["robust"][name]) for name in ("passive", "semiactive")]
     lines += ["", "(c) law for the f3 design | f3 | margin N | f3 worst | designs/s | law"]
     for name in ("schedule", "feedback"):
         r = c[name]
@@ -319,7 +344,7 @@ def tables(out: dict) -> str:
     return "\n".join(lines)
 
 
-def throughput(n: int = 32, repeats: int = 3) -> dict:
+def throughput(n: int = 32, repeats: int = 3, budget: dict = FULL) -> dict:
     """Designs/s of the schedule (one batched rollout) and of the feedback law (stepped from Python),
     n designs per call, the best of `repeats` calls taken in turn (a shared machine's load varies)."""
     semi, fb = load_model("washer2d_semiactive"), load_model("washer2d_feedback")
@@ -328,14 +353,15 @@ def throughput(n: int = 32, repeats: int = 3) -> dict:
     best = {"schedule": 0.0, "feedback": 0.0}
     for _ in range(repeats):
         for name, twin in (("schedule", semi), ("feedback", fb)):
-            best[name] = max(best[name], designs_per_s(twin, twin.design.replace(**f3), machine, n))
+            best[name] = max(best[name], designs_per_s(twin, twin.design.replace(**f3), machine, n, budget))
     for name, v in best.items():
         print(f"{name:<9} {v:6.1f} designs/s ({n} designs per call, best of {repeats})")
     return best
 
 
-def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001)) -> list[dict]:
-    """The largest error of the scheduled damper against the reference, per case and step."""
+def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001), cases: int | None = None, budget: dict | None = None) -> list[dict]:
+    """The largest error of the scheduled damper against the reference, per case and step (the
+    first `cases` cases; None: all); budget: run each case on its profile and windows instead."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from reference_ode import paper_group, reference_metrics
     from test_semiactive import CASES, KEYS
@@ -346,10 +372,12 @@ def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001)) -> list[dict]:
 
     semi = load_model("washer2d_semiactive")
     rows = []
-    for six, c_high, schedule, profile in CASES:
+    for six, c_high, schedule, profile in CASES[:cases]:
         twin = with_numeric(semi, "tau_s", schedule.tau_s)
         d = twin.design.replace(**six, c_hi=c_high, on=float(schedule.on_rpm), off=float(schedule.off_rpm))
         windows = Windows(transient=(0.0, 5.0), steady=(6.0, 8.0)) if profile.kind == "updown" else Windows()
+        if budget is not None:
+            profile, windows = run_of(budget)
         paper = Design(**six)
         ref = reference_metrics(paper, twin.machine, profile, windows,
                                 group=paper_group(paper, twin.machine, schedule, c_high))
@@ -367,27 +395,28 @@ def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001)) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="small GA budgets and three points per sweep")
+    p.add_argument("--quick", action="store_true", help="tiny GA budgets and one point per sweep (seconds; the tests)")
     p.add_argument("--out", default="recordings/semiactive", help="folder for semiactive_study.json")
-    p.add_argument("--png-dir", default="docs", help="folder for the five figures")
+    p.add_argument("--png-dir", default=None, help="folder for the five figures (default docs; with --quick: OUT)")
     p.add_argument("--convergence", action="store_true", help="the schedule against the reference at four steps")
     p.add_argument("--throughput", action="store_true", help="designs/s of the schedule and the feedback law")
     args = p.parse_args(argv)
     if args.convergence:
-        convergence()
+        convergence(*(((0.005,), 1, QUICK) if args.quick else ()))
         return 0
     if args.throughput:
-        throughput()
+        throughput(*((2, 1, QUICK) if args.quick else ()))
         return 0
     budget = QUICK if args.quick else FULL
     t0 = time.perf_counter()
     out, trajs = study(budget)
     out["seconds"] = time.perf_counter() - t0
     out["command"] = "python scripts/semiactive_study.py" + (" --quick" if args.quick else "")
+    png_dir = Path(args.png_dir or (args.out if args.quick else "docs"))
     Path(args.out).mkdir(parents=True, exist_ok=True)
-    Path(args.png_dir).mkdir(parents=True, exist_ok=True)
+    png_dir.mkdir(parents=True, exist_ok=True)
     write_json(Path(args.out) / "semiactive_study.json", out)
-    for path in figures(out, trajs, Path(args.png_dir)):
+    for path in figures(out, trajs, png_dir, dpi=30 if args.quick else 110):  # quick: the figures' code, cheaply
         print(f"figure {path}")
     print(tables(out))
     print(f"\n{out['command']}: {out['seconds']:.0f} s", file=sys.stderr)

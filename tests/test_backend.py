@@ -122,7 +122,7 @@ def test_backend_from_args_combinations():
 def test_external_scheduler_and_worker(twin_model, tmp_path):
     """`dask scheduler` + `dask worker` processes, as docs/usage.md tells a user to start them; twin
     connects through the scheduler file and gets the local rows (the scheduler must unpickle the
-    graph, so this also proves twin.backend.evaluate_chunk is importable there)."""
+    graph, so this also proves twin.evaluation.backend.evaluate_chunk is importable there)."""
     bindir = Path(sys.executable).parent
     sched_file = tmp_path / "sched.json"
     common = ["--no-dashboard", "--dashboard-address", "127.0.0.1:0"]  # no clash on :8787

@@ -1,7 +1,8 @@
 """The package's layers: each module imports only from its own layer or those below it, no two
 modules import each other (however indirectly), and no module reaches for another's private names.
 
-core (designs, machines, profiles, spaces, metrics; numpy only) → model (MJCF ⇄ TwinModel) →
+core (designs, machines, profiles, spaces, metrics; numpy, and scipy for a Latin hypercube;
+no MuJoCo) → model (MJCF ⇄ TwinModel) →
 sim (runs → trajectories) → evaluation (runs → scored results, anywhere) → studies and
 measurement (what users ask of the twin) → recording → cli. Every import counts, the ones inside
 functions and under TYPE_CHECKING included: a function-local import is still a dependency, only a

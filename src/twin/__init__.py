@@ -2,7 +2,7 @@
 
 The API, by layer (each layer imports only the ones above it in this list):
 
-core: the vocabulary, numpy only (twin.core)
+core: the vocabulary, numpy and scipy, no MuJoCo (twin.core)
     Design, PRESETS, preset      a suspension design: values of the model's variables (SI units)
     Machine                      group mass, unbalance, machine mass, floor friction, motor
     SpinProfile                  the drum's commanded speed over time

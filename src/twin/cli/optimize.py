@@ -33,8 +33,8 @@ def add_parser(sub):
                    help="ga: PyGAD's genetic algorithm (default); de: scipy's differential evolution")
     g.add_argument("--mode", default="default", choices=MODES,
                    help="default: the measured defaults, best design ever evaluated, stop on --patience; paper: "
-                        "the paper's GA (rws, single point, no elitism, two-stage termination), bit for bit as "
-                        "recorded at commit 1f8e151")
+                        "the paper's GA (rws, single point, no elitism, two-stage termination), bit for bit as twin "
+                        "ran it before its defaults were measured (docs/optimisation.md)")
     g.add_argument("--fitness", default="f3", help=f"criterion: {', '.join(FITNESS)} (default f3)")
     g.add_argument("--objectives", default=None,
                    help=f"comma list of two or more of {', '.join(OBJECTIVES)}: NSGA-II Pareto run instead")

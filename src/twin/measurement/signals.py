@@ -331,7 +331,7 @@ def instantaneous_frequency(x, fs: float, chain: FrequencyChain | None = None) -
 
 
 def table2_measures(t, x_m, z_m, transient: tuple[float, float], steady: tuple[float, float]) -> dict[str, float]:
-    """The paper's Table 2 (docs/paper.md) from a displacement record, as ``twin.metrics.compute_metrics`` defines them.
+    """The paper's Table 2 (docs/paper.md) from a displacement record, as ``twin.core.metrics.compute_metrics`` defines them.
 
     Transient window [a, b), steady window [a, b] (s); x_m, z_m in metres; the result in mm under
     the metric names x_tr_max_mm, x_tr_min_mm, z_tr_max_mm, z_tr_min_mm (signed extremes) and

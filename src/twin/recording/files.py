@@ -172,7 +172,7 @@ def values_of(design, what: str = "design") -> dict[str, float]:
 
 
 def unit_of(name: str, units: Mapping[str, str] | None = None) -> str:
-    """A variable's unit: from `units`, else twin.design.UNITS for the paper's names, else none."""
+    """A variable's unit: from `units`, else twin.core.design.UNITS for the paper's names, else none."""
     return (units or {}).get(name, UNITS.get(name, ""))
 
 

@@ -1,7 +1,7 @@
 """Optimisation recordings: fitness history, best genes, populations and Pareto fronts per generation.
 
 Genes are whatever variables the history's designs hold, by name; their units come from a `units`
-mapping, else twin.design.UNITS for the paper's names, else none. The best genes are plotted one
+mapping, else twin.core.design.UNITS for the paper's names, else none. The best genes are plotted one
 chart per unit (lengths in mm), the population in planes of consecutive gene pairs.
 """
 
@@ -54,7 +54,7 @@ def _check_history(history, gene_names: Sequence[str] | None) -> tuple[list[dict
     if genes is not None and (not genes or len(set(genes)) != len(genes)):
         raise InputError(f"gene_names must be distinct names, at least one, got {list(genes)}")
     for i, h in enumerate(history):
-        h = h.as_dict() if hasattr(h, "as_dict") else h  # twin.optimize.Generation records
+        h = h.as_dict() if hasattr(h, "as_dict") else h  # twin.studies.optimize.Generation records
         if not isinstance(h, Mapping):
             raise InputError(f"optimisation history[{i}] must be a dict, got {type(h).__name__}")
         missing = [k for k in HISTORY_KEYS if k not in h]
@@ -311,7 +311,7 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         objective_names: names of the two Pareto objectives, for the view title.
         gene_names: the genes, in population column order (default: the keys of the first
             history row's `best_design`, in order); every best_design must hold them.
-        units: optional gene name -> unit; default twin.design.UNITS for the paper's names, else
+        units: optional gene name -> unit; default twin.core.design.UNITS for the paper's names, else
             no unit. Genes are charted one chart per unit, lengths (m) in mm.
 
     The first tab, *Optimisation*, charts the history and shows the population and front of

@@ -269,13 +269,13 @@ def record_simulation(path: str | Path, twin, traj, metrics: Metrics | None = No
 
     Args:
         path: the .rrd file to write (checked before any work; written atomically).
-        twin: the `twin.model.TwinModel` the run came from; the 3D scene is built from its MJCF
+        twin: the `twin.model.twin_model.TwinModel` the run came from; the 3D scene is built from its MJCF
             compiled with the run's design and machine.
-        traj: the `twin.simulation.Trajectory`.
-        metrics: its `twin.metrics.Metrics` (computed from traj and windows when None).
+        traj: the `twin.core.trajectory.Trajectory`.
+        metrics: its `twin.core.metrics.Metrics` (computed from traj and windows when None).
         windows: the transient/steady `Windows` (default: the run's, `Windows.for_profile`), marked on the displacement plot.
         spawn: open the finished file in the rerun viewer.
-        units: optional design variable name -> unit for the report (default twin.design.UNITS
+        units: optional design variable name -> unit for the report (default twin.core.design.UNITS
             for the paper's names, else none).
 
     Entities (timeline `sim_time`, s, which the recording opens on): `world/...` the body tree

@@ -8,7 +8,7 @@ Residuals are relative, (twin - target) / |target|, so "within 10 %" is their na
 
 scipy.optimize.least_squares runs once per start, all starts in lockstep (one thread each): every
 round, the points all running starts ask for (a residual, or the 2n points of a central-difference
-Jacobian) go through ONE batched twin.evaluate.evaluate call.
+Jacobian) go through ONE batched twin.evaluation.local.evaluate call.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Exhaustive truth for optimiser benchmarks: a swept grid's metrics as a lookup evaluator, the rank of
 a design among the grid's feasible designs, and random search's exact rank distribution.
 
-With every design of a grid simulated once (twin.sweep.run_sweep), an optimiser run on that grid
+With every design of a grid simulated once (twin.studies.sweep.run_sweep), an optimiser run on that grid
 needs no further simulation: Lookup hands optimize(evaluator=...) the stored Metrics and records
 the order in which designs were asked for, so "best after n simulations" can be read off a run.
 """

@@ -72,7 +72,7 @@ class GAResult:
                                                                   {"low": g.low, "high": g.high})
                                                          for g in self.space.genes}},
         }
-        if hasattr(self.best_metrics, "case_list"):  # a load set (twin.loads.LoadResult): each case kept
+        if hasattr(self.best_metrics, "case_list"):  # a load set (twin.evaluation.loads.LoadResult): each case kept
             out["best"]["cases"] = self.best_metrics.case_list()
         if self.pareto is not None:
             out["pareto"] = self.pareto

@@ -150,7 +150,7 @@ def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] 
 
 
 def paper_grid(base_machine: Machine | None = None, base: Design | None = None) -> Plan:
-    """All 8^6 = 262,144 level combinations of the paper's genes (twin.space.paper())."""
+    """All 8^6 = 262,144 level combinations of the paper's genes (twin.core.space.paper())."""
     return grid_plan(space_mod.paper(base), (), base_machine, label="paper grid")
 
 
@@ -159,7 +159,7 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
     """n Latin-hypercube samples (scipy.stats.qmc, this seed) over the genes and machine axes jointly.
 
     Intervals are sampled uniformly; variables with levels snap to the nearest level, as
-    twin.space.DesignSpace.lhs does (with no machine axes the designs are exactly space.lhs(n, seed)).
+    twin.core.space.DesignSpace.lhs does (with no machine axes the designs are exactly space.lhs(n, seed)).
     Default space: the paper's ranges as real intervals.
     """
     from scipy.stats import qmc

@@ -35,7 +35,7 @@ def extra_metric_keys(twin: TwinModel, options: SimOptions | None = None) -> tup
 
 def result_columns(plan: Plan, extra: Sequence[str] = (), keys: Sequence[str] = METRIC_KEYS) -> tuple[str, ...]:
     """index, design, varied machine parameters, the simulate schema's metrics (extra: the model's
-    additional measures; keys: a load set's aggregate instead, twin.loads.SWEEP_KEYS), status."""
+    additional measures; keys: a load set's aggregate instead, twin.evaluation.loads.SWEEP_KEYS), status."""
     return (*plan.columns, *keys, *extra, "status")
 
 

@@ -199,8 +199,8 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     on_chunk(designs, metrics): called after each chunk with its designs and their Metrics (a
     load set's: the aggregate), e.g. to stream it into a live view.
     Ctrl-C / SIGTERM raise SweepInterrupted after the finished chunks are safely on disk.
-    loads: a twin.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
-    holds the aggregate (twin.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
+    loads: a twin.evaluation.loads.LoadSet: every row runs every case (one evaluation per chunk) and the row
+    holds the aggregate (twin.evaluation.loads.SWEEP_KEYS, by `aggregate`) and each case's f3 and margin.
     A plan whose design columns end in profile genes (profile.*, after the model's variables) sweeps
     the drive too: each row's genes shape its profile from `profile`, and a row whose drive is not
     steady over the steady window is dead (profile_not_steady), not measured.
