@@ -17,8 +17,8 @@ the profile the paper's 900 rpm ramp (12 s), the windows the default ones, RK4 a
      law against its sensing delay;
   e. the force, coefficient and dissipated power of (b)'s dampers, nominal and in the worst case.
 
---quick: GA population 4 x 1 generation (instead of 24 x 12) and one point per sweep, the figures
-into OUT rather than docs/; the numbers differ, the code paths are the same (the test suite runs it;
+--quick: GA population 4 x 1 generation (instead of 24 x 12), one point per sweep, two of the load
+cases, a 3 s spin-up, the figures into OUT rather than docs/; the numbers differ, the code paths are the same (the test suite runs it;
 with --throughput or --convergence: 2 designs once, one case at one step).
 
 --throughput: instead, designs/s of the schedule and of the feedback law (the best of three calls
@@ -47,7 +47,7 @@ from twin.core.output import write_json
 from twin.core.space import DesignSpace
 from twin.core.metrics import Windows
 from twin.evaluation.designs import DesignEvaluator
-from twin.evaluation.loads import evaluate_loads, load
+from twin.evaluation.loads import LoadSet, evaluate_loads, load
 from twin.sim.simulation import SimOptions
 from twin.model.twin_model import TwinModel, models_dir
 from twin.studies.optimize import GASettings, optimize
@@ -58,9 +58,10 @@ LAW = ("c_hi", "on", "off")
 # paper's 12 s ramp and the default windows, or for --quick a short ramp that costs a quarter.
 FULL = {"population": 24, "generations": 12, "robust_population": 16, "robust_generations": 8,
         "taus_s": (0.005, 0.01, 0.015, 0.02, 0.03, 0.05), "delays_s": (0.005, 0.01, 0.02, 0.03, 0.05),
-        "duration_s": 12.0, "tau_s": 1.8, "transient": (0.0, 5.0), "steady": (10.0, 12.0)}
+        "duration_s": 12.0, "tau_s": 1.8, "transient": (0.0, 5.0), "steady": (10.0, 12.0), "timed_designs": 32}
 QUICK = {"population": 4, "generations": 1, "robust_population": 4, "robust_generations": 1, "taus_s": (0.015,),
-         "delays_s": (0.01,), "duration_s": 3.0, "tau_s": 0.3, "transient": (0.0, 1.5), "steady": (2.0, 3.0)}
+         "delays_s": (0.01,), "duration_s": 3.0, "tau_s": 0.3, "transient": (0.0, 1.5), "steady": (2.0, 3.0),
+         "cases": ("light-900", "heavy-1200"), "timed_designs": 2}
 SEED = 0
 TABLE = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss_amp_mm", "z_ss_amp_mm",
          "span_tr_m", "span_st_m", "f3", "stepping_margin_N")
@@ -75,6 +76,14 @@ def with_numeric(twin: TwinModel, name: str, value: float) -> TwinModel:
     key = f'<numeric name="twin:control:{name}" data="'
     head, rest = twin.xml.split(key, 1)
     return TwinModel(head + key + repr(float(value)) + rest[rest.index('"'):], f"{twin.where} ({name}={value:g})")
+
+
+def load_set(budget: dict) -> LoadSet:
+    """models/loads.toml, or the budget's cases of it."""
+    cases = load("loads")
+    if "cases" not in budget:
+        return cases
+    return LoadSet(tuple(c for c in cases.cases if c.name in budget["cases"]), cases.source)
 
 
 def run_of(budget: dict) -> tuple[SpinProfile, Windows]:
@@ -109,7 +118,7 @@ def ga(twin: TwinModel, genes: tuple[str, ...], base, machine: Machine, budget: 
     profile, windows = run_of(budget)
     evaluator = None
     if robust:
-        evaluator = DesignEvaluator(twin, machine, profile, windows, SimOptions(), None, load("loads"), "worst")
+        evaluator = DesignEvaluator(twin, machine, profile, windows, SimOptions(), None, load_set(budget), "worst")
     t0 = time.perf_counter()
     result = optimize(twin, space, settings, machine=machine, profile=profile, windows=windows, evaluator=evaluator)
     seconds = time.perf_counter() - t0
@@ -122,7 +131,7 @@ def loads_row(twin: TwinModel, design, machine: Machine, budget: dict) -> dict:
     else the one of lowest f3), and the lowest f3 and stepping margin over the cases, each with the
     case it comes from (a case that gave no number, step_not_converged, counts as the lowest)."""
     profile, windows = run_of(budget)
-    lr = evaluate_loads(twin, [design], load("loads"), machine, profile=profile, windows=windows)[0]
+    lr = evaluate_loads(twin, [design], load_set(budget), machine, profile=profile, windows=windows)[0]
     f3 = [float(m.f3) for m in lr.metrics]
     margin = [float(m.stepping_margin_N) for m in lr.metrics]
     i = next((k for k, v in enumerate(f3) if np.isnan(v)), int(np.nanargmin(f3)))
@@ -131,8 +140,9 @@ def loads_row(twin: TwinModel, design, machine: Machine, budget: dict) -> dict:
             "stepping_margin_worst_N": margin[j], "margin_worst_case": lr.names[j], "dead_cases": list(lr.dead_cases)}
 
 
-def designs_per_s(twin: TwinModel, design, machine: Machine, n: int = 32, budget: dict = FULL) -> float:
+def designs_per_s(twin: TwinModel, design, machine: Machine, n: int | None = None, budget: dict = FULL) -> float:
     profile, windows = run_of(budget)
+    n = n or budget["timed_designs"]
     evaluate(twin, [design], machine, profile, windows)  # the base is built once per model and run options
     t0 = time.perf_counter()
     evaluate(twin, [design] * n, machine, profile, windows)
@@ -187,7 +197,7 @@ def study(budget: dict) -> dict:
                        "status": m.status})
     out["d"] = {"tau": taus, "delay": delays, "reference_f3": ref_f3}
     # (e) sizing: (b)'s dampers, nominal and in the worst case
-    cases = load("loads")
+    cases = load_set(budget)
     worst = next(c for c in cases.cases if c.name == out["b"]["semiactive"]["worst_case"])
     wm, wp = cases.runs(machine, profile)
     k = cases.names.index(worst.name)
@@ -303,7 +313,8 @@ def _blocks(t, y, fn, block_s: float = 0.1):
 
 
 def _save(fig, path: Path, dpi: int) -> Path:
-    fig.tight_layout()
+    if dpi >= 100:  # the published figures (--quick draws them small and plain: the same code, cheaply)
+        fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     import matplotlib.pyplot as plt
     plt.close(fig)
@@ -361,7 +372,8 @@ def throughput(n: int = 32, repeats: int = 3, budget: dict = FULL) -> dict:
 
 def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001), cases: int | None = None, budget: dict | None = None) -> list[dict]:
     """The largest error of the scheduled damper against the reference, per case and step (the
-    first `cases` cases; None: all); budget: run each case on its profile and windows instead."""
+    first `cases` cases; None: all); budget: run each case on its profile and windows instead, the
+    reference at rtol 1e-6 (--quick: the code, not the accuracy)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from reference_ode import paper_group, reference_metrics
     from test_semiactive import CASES, KEYS
@@ -380,7 +392,8 @@ def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001), cases: int | None = None,
             profile, windows = run_of(budget)
         paper = Design(**six)
         ref = reference_metrics(paper, twin.machine, profile, windows,
-                                group=paper_group(paper, twin.machine, schedule, c_high))
+                                group=paper_group(paper, twin.machine, schedule, c_high),
+                                **({} if budget is None else {"rtol": 1e-6, "atol": 1e-9}))
         mgfc = twin.machine.machine_mass_kg * 9.81 * twin.machine.friction
         for dt in steps_s:
             got = evaluate(twin, [d], profile=profile, windows=windows,
@@ -416,7 +429,7 @@ def main(argv=None) -> int:
     Path(args.out).mkdir(parents=True, exist_ok=True)
     png_dir.mkdir(parents=True, exist_ok=True)
     write_json(Path(args.out) / "semiactive_study.json", out)
-    for path in figures(out, trajs, png_dir, dpi=30 if args.quick else 110):  # quick: the figures' code, cheaply
+    for path in figures(out, trajs, png_dir, dpi=20 if args.quick else 110):
         print(f"figure {path}")
     print(tables(out))
     print(f"\n{out['command']}: {out['seconds']:.0f} s", file=sys.stderr)
