@@ -9,7 +9,7 @@ cannot move, feet that carry the criteria) is what the optimiser evaluates: the 
 speed), a design dead in any case where a 3D criterion (translational, rotational or lift margin)
 fails. The best design and the model's own then run on washer3d_floor, the cabinet free on its
 feet: does the best one neither slide nor turn? A small GA budget (population x generations, stated
-in the output); --quick is smaller still (for the tests).
+in the output); --quick is smaller still (for the tests: one case, 4 designs x 1 generation, a 3 s spin-up).
 """
 
 from __future__ import annotations
@@ -30,15 +30,15 @@ MASSES = {"nominal": 0.712, "heavy": 1.0}  # kg at 0.25 m
 OFFSETS = {"front": -0.15, "middle": 0.0, "rear": 0.15}
 SPEEDS = (900, 1400)
 BUDGET = dict(population=12, generations=6)
-QUICK = dict(population=4, generations=2)
+QUICK = dict(population=4, generations=1)
 # On feet, landing feet make force peaks depend on the step (docs/walking.md): the free cabinet runs
 # at 2.5 ms without the step check, as the walking study does; the held one at the model's own step.
 FREE_OPTIONS = SimOptions(timestep_s=0.0025, check_step="never")
 
 
-def load_set(masses=MASSES, speeds=SPEEDS) -> LoadSet:
+def load_set(masses=MASSES, speeds=SPEEDS, offsets=OFFSETS) -> LoadSet:
     return LoadSet(tuple(Case(f"{m}-{where}-{rpm}", (("unbalance_mass_kg", mu), ("unbalance_offset_m", y)), rpm=rpm)
-                         for m, mu in masses.items() for where, y in OFFSETS.items() for rpm in speeds),
+                         for m, mu in masses.items() for where, y in offsets.items() for rpm in speeds),
                    "scripts/tilt_design.py")
 
 
@@ -49,7 +49,7 @@ def table(title: str, result, free=None) -> list[str]:
     for k, (name, m) in enumerate(zip(result.names, result.metrics)):
         e = m.extra
         row = (f"| {name} | {m.f3:.2f} | {e['translational_margin_N']:.1f} | {e['rotational_margin_Nm']:.1f} | "
-               f"{e['lift_margin_N']:.1f} |")
+               f"{e['lift_margin_N']:.1f} |" if m.status == "ok" else f"| {name} | {m.status} | | | |")
         if free:
             f = free.metrics[k]
             fe = f.extra
@@ -60,16 +60,18 @@ def table(title: str, result, free=None) -> list[str]:
     return lines
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a tiny budget (seconds), for the tests")
     ap.add_argument("--out", default="recordings/tilt_design.md")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     budget = QUICK if args.quick else BUDGET
     free = load_model("washer3d_floor")
     held = hold_cabinet(free)
-    loads = load_set() if not args.quick else load_set({"heavy": 1.0}, (1400,))
+    loads = load_set() if not args.quick else load_set({"heavy": 1.0}, (1400,), {"front": OFFSETS["front"]})
     profile, windows = SpinProfile(), Windows()
+    if args.quick:  # a short spin-up: the same code, a quarter of the steps
+        profile, windows = SpinProfile(duration_s=3.0, tau_s=0.3), Windows(transient=(0.0, 1.5), steady=(2.0, 3.0))
     start = time.perf_counter()
     settings = GASettings(fitness="f3", seed=1, **budget)
     evaluator = DesignEvaluator(held, held.machine, profile, windows, SimOptions(), loads=loads, how="worst")
