@@ -3,6 +3,7 @@
     .venv/bin/python scripts/bench.py                 # prints a markdown table (about 5 min)
     .venv/bin/python scripts/bench.py --designs 256 --repeat 3
     .venv/bin/python scripts/bench.py --worlds        # designs/s per thread by washers per MjModel
+    .venv/bin/python scripts/bench.py --quick         # every row but the whole-process sweeps, tiny (the tests)
 
 Rows, the engine of twin.sim.engine (SimOptions(engine="worlds"), the default) beside the one-model-
 per-design path it replaced (engine="models"), in one run on one machine: twin.evaluation.local on 2 and
@@ -111,14 +112,22 @@ def main(argv=None) -> int:
     p.add_argument("--no-dask", action="store_true", help="skip the Dask rows")
     p.add_argument("--worlds", action="store_true", help="instead: designs/s per thread by washers per model")
     p.add_argument("--counts", default="1,4,8,16,32,64", help="with --worlds: the washers per model to try")
+    p.add_argument("--quick", action="store_true",
+                   help="seconds, for the tests: 4 designs (1 one at a time, 1 reference), a 3 s spin-up, best of 1, "
+                        "no Dask, no whole-process sweep, a 4-row grid subset, start-up timed once")
     args = p.parse_args(argv)
     if args.worlds:
         return worlds_scan(args)
+    if args.quick:
+        args.designs, args.single, args.reference, args.repeat = 4, 1, 1, 1
+        args.sweeps, args.grid_subset, args.no_dask = "", 4, True
 
     twin = load_model()
     machine = twin.machine
     profile = SpinProfile(duration_s=12.0)
     windows = Windows()
+    if args.quick:
+        profile, windows = SpinProfile(duration_s=3.0, tau_s=0.3), Windows(transient=(0.0, 1.5), steady=(2.0, 3.0))
     designs = [Design.of(FIELDS, row) for row in space_mod.continuous().lhs(args.designs, 0)]
     rows = []  # (method, n, seconds, note)
 
@@ -162,7 +171,7 @@ def main(argv=None) -> int:
                     f"{b.threads_per_task} rollout thread per task; start-up {start:.1f} s")
     with tempfile.TemporaryDirectory() as tmp:
         memory = {}
-        for n in (int(x) for x in args.sweeps.split(",")):
+        for n in (int(x) for x in args.sweeps.split(",") if x):
             source = Path(tmp) / f"designs{n}.csv"
             with source.open("w", newline="") as f:
                 w = csv.writer(f)
@@ -186,11 +195,11 @@ def main(argv=None) -> int:
                 f"projects the whole grid at {projected[kind]:.0f} min")
     startup = {}
     for cmd in (["--help"], ["simulate", "--help"]):
-        times = [timed_process(TWIN + cmd)[0] for _ in range(5)]
+        times = [timed_process(TWIN + cmd)[0] for _ in range(1 if args.quick else 5)]
         startup[" ".join(cmd)] = min(times)
 
     base = rows[0][1] / rows[0][2]
-    print(f"\n12 s spin-up (RK4, dt = 5 ms, metrics included); {os.cpu_count()} cores, load average {load:.2f} at "
+    print(f"\n{profile.duration_s:g} s spin-up (RK4, dt = 5 ms, metrics included); {os.cpu_count()} cores, load average {load:.2f} at "
           f"start; best of {args.repeat} in process. CPU: this process's threads (Dask: its workers are not "
           "counted), per design; 2 idle cores give at most 2000 / CPU designs/s.\n")
     print("| method | designs | wall (s) | designs/s | vs engine 2 threads | CPU (ms/design) | note |")
@@ -199,7 +208,7 @@ def main(argv=None) -> int:
         cpu_text = f"{1e3 * cpu / n:.1f}" if cpu is not None and "Dask" not in method else "-"
         print(f"| {method} | {n} | {sec:.2f} | {n / sec:.1f} | {n / sec / base:.3g}x | {cpu_text} | {note} |")
     print(f"\nEngine plan for washer2d: {plan.worlds} washers per model, designs written into the {plan.writer} model.")
-    print("Start-up (best of 5, whole process): " + "; ".join(f"`twin {k}` {v:.2f} s" for k, v in startup.items()))
+    print(f"Start-up (best of {1 if args.quick else 5}, whole process): " + "; ".join(f"`twin {k}` {v:.2f} s" for k, v in startup.items()))
     print("Paper grid projected: " + "; ".join(f"{ENGINES[k]} {v:.0f} min" for k, v in projected.items()))
     print("Peak resident memory of `twin sweep`: " + "; ".join(f"{ENGINES[k]} {n} designs {mb:.0f} MB"
                                                                for (k, n), mb in memory.items()))

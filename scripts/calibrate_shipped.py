@@ -3,6 +3,7 @@ Table-2 comparison of docs/calibration.md (the paper's Table 2, docs/paper.md).
 
     .venv/bin/python scripts/calibrate_shipped.py            # fits both, writes both, prints tables
     .venv/bin/python scripts/calibrate_shipped.py --check    # only evaluates the shipped files
+    .venv/bin/python scripts/calibrate_shipped.py --quick --out DIR   # one short rig fit into DIR, then --check
 
 Both fits use the paper's original design and its ramp (tau = 1.8 s), so `--machine rig` works
 with every command's default profile. The --fit-tau variant of the rig fit is printed for
@@ -69,10 +70,19 @@ def comparison() -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="skip the fits; evaluate the shipped files")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true",
+                    help="one rig fit of 1 start and 3 residual evaluations on a 1.5 s spin-up into --out (never "
+                         "models/), then the shipped files' comparison (seconds, for the tests)")
+    ap.add_argument("--out", default="recordings", help="--quick: folder for its fitted machine")
+    args = ap.parse_args(argv)
+    if args.quick:
+        out = Path(args.out).absolute() / "rig-quick.json"
+        print(fit(["--target", "rig", "--starts", "1", "--max-nfev", "3", "--duration", "1.5", "--tau", "0.15",
+                   "--transient", "0:0.75", "--steady", "1:1.5", "--out", str(out)]))
+        args.check = True
     os.chdir(ROOT)  # the machine files record a command with repository-relative paths
     if not args.check:
         print(fit(["--target", "rig", "--out", "models/rig.json"]))

@@ -11,6 +11,8 @@ Prints two markdown tables:
    numbers (spin = top speed x dt, servo = kv gear^2 dt / I_drum, suspension = sqrt(sum k / m) dt)
    and its worst error; the largest numbers for which every run at or below them stays within
    0.5 % are the envelope.
+--quick: one design and machine, RK4 at 5 ms, the envelope at 900 rpm and one step, on a 3 s spin-up
+(seconds, for the tests; the numbers are not the study's).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference_ode import reference_metrics  # noqa: E402
 
-from twin import Design, Machine, SimOptions, SpinProfile, evaluate, load_model  # noqa: E402
+from twin import Design, Machine, SimOptions, SpinProfile, Windows, evaluate, load_model  # noqa: E402
 from twin.core.design import PRESETS  # noqa: E402
 from twin.sim.simulation import ENVELOPE, build_models, step_numbers  # noqa: E402
 
@@ -50,6 +52,7 @@ GRID = [("rk4", [0.001, 0.002, 0.004, 0.005, 0.00625]),
 ENVELOPE_RPM = (900.0, 1200.0, 1400.0)
 ENVELOPE_DT = (0.002, 0.004, 0.005, 0.00625, 0.008)
 TOLERANCE_PCT = 0.5
+QUICK_RUN = (SpinProfile(duration_s=3.0, tau_s=0.3), Windows(transient=(0.0, 1.5), steady=(2.0, 3.0)))
 
 
 def worst(got, ref) -> tuple[float, str, float]:
@@ -63,44 +66,48 @@ def worst(got, ref) -> tuple[float, str, float]:
     return errs[k], k, margin
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/convergence.json")
-    ap.add_argument("--quick", action="store_true", help="the envelope study only at 900 and 1400 rpm, 3 steps")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="one design, one step, a 3 s spin-up (seconds, for the tests)")
+    args = ap.parse_args(argv)
     twin = load_model()
     out = {"table": [], "envelope": []}
-    profile = SpinProfile()
-    pairs = [(d, m) for m in MACHINES for d in DESIGNS]
-    ref = [reference_metrics(d, m, profile) for d, m in pairs]
+    profile, windows = QUICK_RUN if args.quick else (SpinProfile(), None)
+    designs, machines = (DESIGNS[:1], MACHINES[:1]) if args.quick else (DESIGNS, MACHINES)
+    envelope_groups = (designs,) if args.quick else (DESIGNS, STIFF)
+    grid = [("rk4", [0.005])] if args.quick else GRID
+    pairs = [(d, m) for m in machines for d in designs]
+    ref = [reference_metrics(d, m, profile, windows) for d, m in pairs]
     print("| integrator | dt (ms) | worst error (%) | worst measure | stepping margin error (N) "
           "| ms per design (batch of 64) |")
     print("|---|---|---|---|---|---|")
-    for integrator, dts in GRID:
+    batch_n = 4 if args.quick else 64
+    for integrator, dts in grid:
         for dt in dts:
             opts = SimOptions(timestep_s=dt, integrator=integrator, check_step="never")
-            got = evaluate(twin, [d for d, _ in pairs], [m for _, m in pairs], profile, options=opts)
+            got = evaluate(twin, [d for d, _ in pairs], [m for _, m in pairs], profile, windows, options=opts)
             err, key, margin = worst(got, ref)
-            batch = [pairs[i % len(pairs)][0] for i in range(64)]
+            batch = [pairs[i % len(pairs)][0] for i in range(batch_n)]
             t0 = time.perf_counter()
-            evaluate(twin, batch, profile=profile, options=opts)
-            ms = (time.perf_counter() - t0) / 64 * 1e3
+            evaluate(twin, batch, profile=profile, windows=windows, options=opts)
+            ms = (time.perf_counter() - t0) / batch_n * 1e3
             out["table"].append(dict(integrator=integrator, dt_s=dt, worst_error_pct=err, worst_measure=key,
                                      margin_error_N=margin, ms_per_design=ms))
             print(f"| {integrator} | {dt * 1e3:g} | {err:.3f} | {key} | {margin:.3f} | {ms:.1f} |", flush=True)
 
-    rpms = (900.0, 1400.0) if args.quick else ENVELOPE_RPM
-    dts = (0.004, 0.005, 0.00625) if args.quick else ENVELOPE_DT
+    rpms = (900.0,) if args.quick else ENVELOPE_RPM
+    dts = (0.005,) if args.quick else ENVELOPE_DT
     print("\n| top rpm | dt (ms) | spin | servo | suspension | worst error (%) | worst measure |")
     print("|---|---|---|---|---|---|---|")
     for rpm in rpms:
-        prof = SpinProfile(rpm=rpm)
-        for designs in (DESIGNS, STIFF):
-            ps = [(d, m) for m in MACHINES for d in designs]
-            rf = [reference_metrics(d, m, prof) for d, m in ps]
+        prof = profile.replace(rpm=rpm)
+        for group_designs in envelope_groups:
+            ps = [(d, m) for m in machines for d in group_designs]
+            rf = [reference_metrics(d, m, prof, windows) for d, m in ps]
             for dt in dts:
                 opts = SimOptions(timestep_s=dt, integrator="rk4", check_step="never")
-                got = evaluate(twin, [d for d, _ in ps], [m for _, m in ps], prof, options=opts)
+                got = evaluate(twin, [d for d, _ in ps], [m for _, m in ps], prof, windows, options=opts)
                 models = build_models(twin, [d for d, _ in ps], [m for _, m in ps], opts)
                 nums = [step_numbers(mm, prof, twin) for mm in models]
                 for (d, m), g, r, n in zip(ps, got, rf, nums):

@@ -1,6 +1,6 @@
 """Example rerun recordings in recordings/ (git-ignored), and how long each took to record.
 
-    .venv/bin/python scripts/example_recordings.py [--out recordings] [--only simulation,...]
+    .venv/bin/python scripts/example_recordings.py [--out recordings] [--only simulation,...] [--quick]
 
 simulation.rrd       the paper's design, 12 s spin-up at 5 ms (2401 samples)
 simulation_1khz.rrd  the same at 1 ms (12001 samples: the issue's "12 s at 1 kHz")
@@ -13,7 +13,8 @@ measurement.rrd      a synthetic accelerometer record, its estimate, the truth, 
 
 Open any of them with `rerun recordings/<name>.rrd`. Times printed are for the record_* call
 alone (the simulation before it is not counted; for sweep.rrd the whole `twin sweep` command);
-each is the best of --repeat runs.
+each is the best of --repeat runs. --quick: every kind once, the GA runs 4 designs x 2 generations,
+the sweep 8 designs (seconds, for the tests; the numbers are not docs/recordings.md's).
 """
 
 from __future__ import annotations
@@ -74,22 +75,23 @@ def _ga(twin, settings):
     return res, population, best
 
 
-def optimization(twin, out: Path, repeat: int) -> str:
+def optimization(twin, out: Path, repeat: int, quick: bool = False) -> str:
     from twin.studies.optimize import GASettings
 
-    res, population, best = _ga(twin, GASettings(population=16, generations=8, seed=1, mode="paper"))  # docs/recordings.md numbers
+    budget = dict(population=4, generations=2) if quick else dict(population=16, generations=8)
+    res, population, best = _ga(twin, GASettings(**budget, seed=1, mode="paper"))  # docs/recordings.md numbers
     history = [g.as_dict() for g in res.history]
     s = timed(repeat, lambda: record_optimization(out / "optimization.rrd", history, best, res.best_metrics, twin,
                                                   GA_WINDOWS, population))
     return f"{'optimization.rrd':<20} {len(history):6d} generations  {s:.3f} s  best f3 {res.best_fitness:.4g}"
 
 
-def nsga2(twin, out: Path, repeat: int) -> str:
+def nsga2(twin, out: Path, repeat: int, quick: bool = False) -> str:
     from twin.studies.optimize import OBJECTIVES, GASettings, pareto_mask
 
     objectives = ("transient", "steady")
-    res, population, best = _ga(twin, GASettings(population=16, generations=6, seed=2, objectives=objectives,
-                                                 mode="paper"))
+    budget = dict(population=4, generations=2) if quick else dict(population=16, generations=6)
+    res, population, best = _ga(twin, GASettings(**budget, seed=2, objectives=objectives, mode="paper"))
     # Each generation's front among its living members (one batched evaluation for all of them).
     from twin.core.design import FIELDS, Design
     designs = [Design.of(FIELDS, row) for d, _ in population for row in d]
@@ -107,15 +109,15 @@ def nsga2(twin, out: Path, repeat: int) -> str:
     return f"{'nsga2.rrd':<20} {len(history):6d} generations  {s:.3f} s  last front {len(fronts[-1])} designs"
 
 
-def sweep(out: Path, repeat: int) -> str:
+def sweep(out: Path, repeat: int, n: int = 64) -> str:
     from twin.cli import main as twin_cli
 
-    argv = ["sweep", "--lhs", "64", "--seed", "1", "--duration", str(GA_PROFILE.duration_s),
+    argv = ["sweep", "--lhs", str(n), "--seed", "1", "--duration", str(GA_PROFILE.duration_s),
             "--transient", "%g:%g" % GA_WINDOWS.transient, "--steady", "%g:%g" % GA_WINDOWS.steady,
             "--out", str(out / "sweep.csv"), "--overwrite", "--no-progress", "--record", str(out / "sweep.rrd")]
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         s = timed(repeat, lambda: twin_cli(argv))
-    return f"{'sweep.rrd':<20} {64:6d} designs  {s:.3f} s  (the whole twin sweep command)"
+    return f"{'sweep.rrd':<20} {n:6d} designs  {s:.3f} s  (the whole twin sweep command)"
 
 
 def measurement(twin, out: Path, repeat: int) -> str:
@@ -135,12 +137,15 @@ def measurement(twin, out: Path, repeat: int) -> str:
     return f"{'measurement.rrd':<20} {len(rec.t):6d} samples  {s:.3f} s"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "recordings"), help="directory for the .rrd files")
     ap.add_argument("--only", default=",".join(KINDS), help=f"comma-separated subset of {','.join(KINDS)}")
     ap.add_argument("--repeat", type=int, default=3, help="record each file this many times, report the best")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="every kind once, tiny GA and sweep (seconds, for the tests)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.repeat = 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     only = args.only.split(",")
@@ -152,9 +157,9 @@ def main() -> None:
         "simulation": lambda: simulation(twin, out, args.repeat, 0.005, "simulation.rrd"),
         "simulation_1khz": lambda: simulation(twin, out, args.repeat, 0.001, "simulation_1khz.rrd"),
         "diverged": lambda: diverged(twin, out, args.repeat),
-        "optimization": lambda: optimization(twin, out, args.repeat),
-        "nsga2": lambda: nsga2(twin, out, args.repeat),
-        "sweep": lambda: sweep(out, args.repeat),
+        "optimization": lambda: optimization(twin, out, args.repeat, args.quick),
+        "nsga2": lambda: nsga2(twin, out, args.repeat, args.quick),
+        "sweep": lambda: sweep(out, args.repeat, 8 if args.quick else 64),
         "measurement": lambda: measurement(twin, out, args.repeat),
     }
     for kind in KINDS:

@@ -9,7 +9,9 @@ Designs: an asymmetric slide-only layout (tests/planar_models.py) with 20, 40 an
 and washer2d_sidemotor (rolling tub, side motor, gravity, xml rest lengths) at three designs.
 Prints a markdown table: integrator, dt, solreffriction time constant, worst relative error over
 the designs and the Table-2 measures and f3, the worst stepping-margin error as % of M g fc, and
-the time per design (one batch per model), then the cheapest setting within 3 %.
+the time per design (one batch per model), then the cheapest setting within 3 %. --quick: the
+shipped setting alone, one design of the slide layout, a 1 s spin-up, the reference at rtol 1e-5
+(seconds, for the tests; the numbers are not the study's).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from planar_models import Layout, Link, sidemotor_group  # noqa: E402
 from reference_ode import reference_metrics  # noqa: E402
 
-from twin import SimOptions, SpinProfile, TwinModel, evaluate, load_model  # noqa: E402
+from twin import SimOptions, SpinProfile, TwinModel, Windows, evaluate, load_model  # noqa: E402
 from twin.core.units import GRAVITY  # noqa: E402
 from twin.model.twin_model import models_dir  # noqa: E402
 
@@ -37,6 +39,8 @@ V_EPS = 3e-5
 VARS = '<text name="twin:variables" data="fric"/><text name="twin:var:fric" data="d_r.frictionloss d_l.frictionloss"/>'
 GRID = [("rk4", dt, tc) for dt in (0.001, 0.0005, 0.00025) for tc in (0.02, 0.005, 0.002)]
 GRID += [("implicitfast", dt, tc) for dt in (0.002, 0.001, 0.0005, 0.00025) for tc in (0.005, 0.002, 0.001)]
+SHIPPED = ("implicitfast", 0.00025, 0.002)  # what the friction models ship with
+QUICK_RUN = (SpinProfile(duration_s=1.0, tau_s=0.1), Windows(transient=(0.0, 0.5), steady=(0.6, 1.0)))
 
 
 def layout(friction: float = 40.0, solref: float = 0.002) -> Layout:
@@ -94,25 +98,29 @@ def time_settings(out: Path, repeats: int = 3) -> None:
           f"{best['solref_s']:g} s")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/friction_convergence.json")
-    ap.add_argument("--quick", action="store_true", help="only the shipped setting and its neighbours")
+    ap.add_argument("--quick", action="store_true",
+                    help="the shipped setting alone, one design, a 1 s spin-up (seconds, for the tests)")
     ap.add_argument("--time", action="store_true",
                     help="only time the settings within 3 % (from --out's earlier run): washer2d_sidemotor's "
                          "designs, the settings alternated three times on the same machine load")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.time:
         return time_settings(Path(args.out))
-    profile = SpinProfile()
-    grid = [g for g in GRID if not args.quick or g[0] == "implicitfast" and g[1] >= 0.0005]
+    profile, windows = QUICK_RUN if args.quick else (SpinProfile(), None)
+    grid = [SHIPPED] if args.quick else GRID
     out = {"v_eps": V_EPS, "reference": [], "grid": []}
     refs = []
     print("reference convergence (v_eps 1e-4 against 3e-5), worst relative difference:")
-    for label, make, designs, groups, machine in cases():
-        r = [reference_metrics(d, machine, profile, group=g, v_eps=V_EPS, rtol=1e-8, atol=1e-11)
+    rtol = 1e-5 if args.quick else 1e-8
+    for label, make, designs, groups, machine in cases()[:1 if args.quick else None]:
+        if args.quick:
+            designs, groups = designs[:1], groups[:1]
+        r = [reference_metrics(d, machine, profile, windows, group=g, v_eps=V_EPS, rtol=rtol, atol=rtol * 1e-3)
              for d, g in zip(designs, groups)]
-        r4 = [reference_metrics(d, machine, profile, group=g, v_eps=1e-4, rtol=1e-8, atol=1e-11)
+        r4 = [reference_metrics(d, machine, profile, windows, group=g, v_eps=1e-4, rtol=rtol, atol=rtol * 1e-3)
               for d, g in zip(designs, groups)]
         conv = max(abs(getattr(a, k) - getattr(b, k)) / abs(getattr(a, k)) * 100 for a, b in zip(r, r4) for k in KEYS)
         print(f"  {label}: {conv:.3f} %", flush=True)
@@ -127,7 +135,7 @@ def main() -> None:
             twin = make(tc)
             opts = SimOptions(timestep_s=dt, integrator=integrator, check_step="never")
             t0 = time.perf_counter()
-            got = evaluate(twin, designs, machine, profile, options=opts)
+            got = evaluate(twin, designs, machine, profile, windows, options=opts)
             seconds += time.perf_counter() - t0
             n += len(designs)
             mgf = machine.machine_mass_kg * GRAVITY * machine.friction

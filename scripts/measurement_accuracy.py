@@ -2,6 +2,7 @@
 
     python scripts/measurement_accuracy.py [--out recordings/measurement_accuracy] [--full]
     python scripts/measurement_accuracy.py --checks [--seeds 3]
+    python scripts/measurement_accuracy.py [--checks] --quick    # a few records (seconds, for the tests)
 
 Synthesises records of the twin (twin.measurement.sensor.synthesize: 300 Hz, +-10 g, gravity on az) for
 4 designs x 3 machines x 3 profiles (two run-up/hold/stop, one run-up cut at speed) x 4 sensor grades, estimates each with the
@@ -221,13 +222,13 @@ def _largest_departure(sp) -> float:
     return float(max([*sp.departure, *sp.burst_peaks], default=0.0))
 
 
-def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int) -> None:
+def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int, grades=CHECK_SENSORS) -> None:
     """How often the record checks refuse clean records, and how near the others came to it."""
     stats = {g: {"records": 0, "refused": [], "flagged": 0, "noise": 0.0, "pulse": (0.0, ""), "over_step": 0.0,
-                 "allowed": []} for g in CHECK_SENSORS}
+                 "allowed": []} for g in grades}
     for p in tqdm(profiles, file=sys.stderr, desc=f"clean {twin.name}"):
         for d, m, t, a, gravity, *_ in _records(twin, designs, machines, profiles[p]):
-            for (noise, bits), seed in itertools.product(CHECK_SENSORS, range(seeds)):
+            for (noise, bits), seed in itertools.product(grades, range(seeds)):
                 acc = _sensor(noise, bits, seed, 20.0 if p == "1500rpm" else 10.0).read(a, gravity_in_acc=gravity)[0]
                 s = stats[noise, bits]
                 s["records"] += 1
@@ -247,7 +248,7 @@ def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int)
                                                                    spike_floor(acc[:, j]))[0].max()) for j in range(3)))
     total = sum(s["records"] for s in stats.values())
     print(f"Clean records of {twin.name}: {total} ({len(designs)} designs x {len(machines)} machines x {len(profiles)} "
-          f"profiles x {len(CHECK_SENSORS)} sensor grades x {seeds} seeds), "
+          f"profiles x {len(grades)} sensor grades x {seeds} seeds), "
           f"refused: {sum(len(s['refused']) for s in stats.values())}\n")
     print("| noise (m/s2 RMS), bits | records | refused | with a spike or burst flagged (refused without the pulse "
           "allowance) | largest departure / spike threshold | largest flagged spike or burst / pulse allowance "
@@ -265,8 +266,9 @@ def clean_study(twin, designs: dict, machines: dict, profiles: dict, seeds: int)
     print()
 
 
-def damaged_study(twin) -> None:
-    """What the checks catch on the paper design's damaged records, and the error had they passed."""
+def damaged_study(twin, quick: bool = False) -> None:
+    """What the checks catch on the paper design's damaged records, and the error had they passed
+    (quick: one clipping range and one spike height)."""
     _, _, t, a, _, x, z = next(_records(twin, {"paper": PRESETS["paper"]}, {"default": MACHINES["default"]},
                                         PROFILES["900rpm"]))
     truth = argparse.Namespace(x=x, z=z)
@@ -276,12 +278,12 @@ def damaged_study(twin) -> None:
           f"{', '.join(f'{g[0]:g}/{g[1]}' for g in grades)}; steady x, z amplitude error (%) had it passed\n")
     print("| damage | verdicts | --range | error if passed (x, z %) |")
     print("|---|---|---|---|")
-    for rg in (2.0, 4.0, 4.6, 5.0, 5.05, 5.5):
+    for rg in (5.0,) if quick else (2.0, 4.0, 4.6, 5.0, 5.05, 5.5):
         accs = [dataclasses.replace(_sensor(nz, b, 1), range_g=rg).read(a)[0] for nz, b in grades]
         print(f"| clipped at +-{rg:g} g | {', '.join(_verdict(t, x) for x in accs)} "
               f"| {', '.join(_verdict(t, x, rg) for x in accs)} | {_ss_err(t, accs[2], truth)} |")
     i = int(round(GLITCH_AT_S * 300))
-    for h in (0.3, 0.5, 1.0, 2.0, 5.0, 10 * STANDARD_G - 20):
+    for h in (1.0,) if quick else (0.3, 0.5, 1.0, 2.0, 5.0, 10 * STANDARD_G - 20):
         accs = []
         for nz, b in grades:
             x = _sensor(nz, b, 1).read(a)[0]
@@ -375,32 +377,51 @@ def detection_study(cases: dict) -> None:
     print()
 
 
-def checks_study(twin, seeds: int) -> None:
+def checks_study(twin, seeds: int, quick: bool = False) -> None:
+    """quick: one washer2d record at two sensor grades, one seed, and no detection study (its searches
+    take a minute)."""
     sm = load_model(SM_MODEL)
     rig = Machine.load(models_dir() / "rig.json", base=sm.machine)  # the paper's rig machine, on this geometry
-    clean_study(twin, {d: PRESETS[d] for d in DESIGNS}, MACHINES, CHECK_PROFILES, seeds)
+    designs, machines, profiles = {d: PRESETS[d] for d in DESIGNS}, MACHINES, CHECK_PROFILES
     sm_designs = {f"{s}/fric {f:g}": sm.design.replace(fric=f, **SM_SHAPES[s])
                   for s in SM_SHAPES for f in SM_FRICTIONS_N[s]}
-    clean_study(sm, sm_designs, {"rig": rig, "model": sm.machine, "heavy": sm.machine.replace(**HEAVY),
-                                 "light": sm.machine.replace(**LIGHT)}, SM_PROFILES, seeds)
-    damaged_study(twin)
+    sm_machines = {"rig": rig, "model": sm.machine, "heavy": sm.machine.replace(**HEAVY),
+                   "light": sm.machine.replace(**LIGHT)}
+    sm_profiles, frictions, grades = SM_PROFILES, (10.0, 45.0, 80.0), CHECK_SENSORS
+    if quick:
+        designs, machines, profiles = {"paper": PRESETS["paper"]}, {"default": MACHINES["default"]}, \
+            {"900rpm": CHECK_PROFILES["900rpm"]}
+        seeds, grades = 1, CHECK_SENSORS[::5]
+    clean_study(twin, designs, machines, profiles, seeds, grades)
+    if not quick:  # quick: washer2d alone (the side motor's 0.25 ms steps cost a second a record)
+        clean_study(sm, sm_designs, sm_machines, sm_profiles, seeds, grades)
+    damaged_study(twin, quick)
+    if quick:
+        return
     detection_study({"washer2d paper, default machine": (twin, PRESETS["paper"], MACHINES["default"]),
-                     **{f"sidemotor fric {f:g} N, rig": (sm, sm.design.replace(fric=f), rig)
-                        for f in (10.0, 45.0, 80.0)}})
+                     **{f"sidemotor fric {f:g} N, rig": (sm, sm.design.replace(fric=f), rig) for f in frictions}})
 
 
-def main() -> int:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/measurement_accuracy", help="output stem (.json, .png)")
     ap.add_argument("--full", action="store_true", help="also print every record")
     ap.add_argument("--checks", action="store_true", help="measure the record checks instead (see above)")
     ap.add_argument("--seeds", type=int, default=3, help="--checks: noise seeds per clean record (default 3)")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true",
+                    help="the figure's design, machine and profile with two sensor grades (with --checks: one "
+                         "washer2d record, no detection study); seconds, for the tests")
+    args = ap.parse_args(argv)
     twin = load_model()
     if args.checks:
-        checks_study(twin, args.seeds)
+        checks_study(twin, args.seeds, args.quick)
         return 0
-    cases = [(d, m, p, s) for d in DESIGNS for m in MACHINES for p in PROFILES for s in SENSORS]
+    designs, machines, profiles, sensors = DESIGNS, MACHINES, PROFILES, SENSORS
+    if args.quick:  # the figure's case, and the ideal sensor the design table reads
+        d0, m0, p0, s0 = FIGURE_CASE
+        designs, machines, profiles = (d0,), {m0: MACHINES[m0]}, {p0: PROFILES[p0]}
+        sensors = {s: SENSORS[s] for s in SENSORS if s in (s0, "ideal")}
+    cases = [(d, m, p, s) for d in designs for m in machines for p in profiles for s in sensors]
     rows, fig_data = [], None
     for seed, (d, m, p, s) in enumerate(tqdm(cases, desc="records", file=sys.stderr)):
         sensor = SensorModel(fs_hz=300.0, seed=seed, **SENSORS[s])
@@ -423,14 +444,14 @@ def main() -> int:
     write_json(out.with_suffix(".json"), {"cases": rows, "track_hz": TRACK_HZ})
     figure(out.with_suffix(".png"), *fig_data, title=" / ".join(FIGURE_CASE))
 
-    print(f"Synthetic records: {len(DESIGNS)} designs x {len(MACHINES)} machines x {len(PROFILES)} profiles "
+    print(f"Synthetic records: {len(designs)} designs x {len(machines)} machines x {len(profiles)} profiles "
           f"per sensor grade; 300 Hz, +-10 g, gravity on az, bias {BIAS} m/s^2 except 'ideal'.")
     print("Worst case over each sensor grade (errors of the estimate against the truth, same windows):\n")
     print("| sensor | records | steady amp. x err (%) | steady amp. z err (%) | steady speed err (%) "
           "| valid above 3 Hz (min) | speed err above 3 Hz, p95 (%) | max (%) | max above 6 Hz (%) "
           "| transient abs. err (mm) | pass |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for s in SENSORS:
+    for s in sensors:
         g = [r for r in rows if r["sensor"] == s]
 
         def worst(key, g=g):
@@ -440,7 +461,7 @@ def main() -> int:
               f"| {max(r['p95_err_above_3hz_pct'] for r in g):.2f} | {max(r['max_err_above_3hz_pct'] for r in g):.1f} "
               f"| {max(r['max_err_above_6hz_pct'] for r in g):.1f} | {max(r['tr_abs_err_mm'] for r in g):.2f} "
               f"| {sum(r['pass'] for r in g)}/{len(g)} |")
-    gains = {p: [r["chain_gain"] for r in rows if r["sensor"] == "ideal" and r["profile"] == p] for p in PROFILES}
+    gains = {p: [r["chain_gain"] for r in rows if r["sensor"] == "ideal" and r["profile"] == p] for p in profiles}
     print("\nChain gain at the steady speed (filters and trapezoidal rule; 1 = exact): "
           + ", ".join(f"{p} {min(g):.4f}-{max(g):.4f}" for p, g in gains.items()))
     print("Displacement noise floor of the chain (white noise alone through it, 20 s at 300 Hz): "
@@ -453,7 +474,7 @@ def main() -> int:
           "error above 3 Hz (p95 / max, %) read from ax (default) and from az:\n")
     print("| design | " + " | ".join(TABLE2_KEYS[:4]) + " | true mean x, z in steady (mm) | speed from ax | from az |")
     print("|---|" + "---|" * 7)
-    for d in DESIGNS:
+    for d in designs:
         r = next(r for r in rows if (r["design"], r["machine"], r["profile"], r["sensor"]) ==
                  (d, "default", "900rpm", "ideal"))
         az = r["speed_from_az"]

@@ -6,6 +6,7 @@ small enough to simulate every design once.
     .venv/bin/python scripts/optimizer_benchmark.py --grid washer2d-rig-900 --seeds 8
     .venv/bin/python scripts/optimizer_benchmark.py --tune --seeds 16 --grid washer2d-rig-900 --grid washer2d-rig-1200
     .venv/bin/python scripts/optimizer_benchmark.py --patience --generations 100 --seeds 16
+    .venv/bin/python scripts/optimizer_benchmark.py --quick --out DIR   # a 2^6 grid, 2 seeds (the tests)
 
 Each grid's truth is computed once with twin.studies.sweep.run_sweep (resumable) into
 recordings/optbench_GRID.csv; every optimiser run then uses twin.studies.truth.Lookup as its evaluator,
@@ -69,6 +70,7 @@ GRIDS = {
         Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0),  # held out: only checks the defaults
     )
 }
+QUICK_GRID = Grid("washer2d-rig-900-2levels", "washer2d", None, 900.0, levels=2)  # 64 designs, for --quick
 
 
 def truth(grid: Grid, out_dir: Path, progress: bool = True):
@@ -239,7 +241,15 @@ def main(argv=None) -> int:
     p.add_argument("--truth-only", action="store_true", help="compute the grids' truth and stop")
     p.add_argument("--truth-dir", default=str(ROOT / "recordings"), help="folder of the grids' truth (cached)")
     p.add_argument("--out", default=str(ROOT / "recordings"), help="folder for the report")
+    p.add_argument("--quick", action="store_true",
+                   help="seconds, for the tests: a 2-level grid (64 designs, its truth in --out), 2 seeds, population "
+                        "5 x 3 generations, the figure's runs alike")
     args = p.parse_args(argv)
+    grids = {name: GRIDS[name] for name in args.grid or GRIDS}
+    if args.quick:
+        grids = {QUICK_GRID.name: QUICK_GRID}
+        args.seeds, args.population, args.generations = 2, 5, 3
+        args.curve_seeds, args.curve_generations, args.truth_dir = 2, 3, args.out
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = range(args.seeds)
@@ -248,8 +258,8 @@ def main(argv=None) -> int:
               f" — population {args.population}, generations {args.generations} (each mode's meaning), seeds 0-"
               f"{args.seeds - 1}; rank = place of the returned design among the grid's feasible designs.", ""]
     data, curves, tune = {}, {}, {}
-    for name in args.grid or list(GRIDS):
-        columns, space, machine = truth(GRIDS[name], Path(args.truth_dir))
+    for name, grid in grids.items():
+        columns, space, machine = truth(grid, Path(args.truth_dir), progress=not args.quick)
         ranking = Ranking(fitness_column(columns, "f3"))
         total = len(columns["index"])
         print(f"{name}: {total:,} designs, {ranking.feasible:,} feasible", file=sys.stderr)

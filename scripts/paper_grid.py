@@ -157,10 +157,13 @@ def main(argv=None) -> int:
                    help="a `twin optimize --json` result to compare (repeatable; several per fitness, e.g. "
                         "the paper mode and the default)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--quick", action="store_true", help="--subset 8 --no-progress: seconds, for the tests")
     common.add_model_args(p, design=False)
     common.add_profile_args(p)
     common.add_backend_args(p)
     args = p.parse_args(argv)
+    if args.quick:
+        args.subset, args.no_progress = args.subset or 8, True
     try:
         twin, _, machine = common.model_design_machine(args)
         profile, windows, options = common.profile_windows_options(args)

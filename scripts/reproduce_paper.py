@@ -44,7 +44,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--population", type=int, default=50)
     ap.add_argument("--generations", type=int, default=100)
@@ -52,7 +52,10 @@ def main() -> None:
     ap.add_argument("--machine", default=None, help="machine JSON or shipped name (default: rig, as the CLI)")
     ap.add_argument("--mode", default="paper,default", help="comma list of GA modes to run (default paper,default)")
     ap.add_argument("--out", default="recordings")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="population 4 x 2 generations: seconds, for the tests")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.population, args.generations = 4, 2
     twin = load_model()
     machine = default_machine(twin, args.machine)
     space = space_mod.paper()

@@ -1,7 +1,7 @@
 """Does gravity or damper friction explain the rig? The rig calibration (the paper's Table 2, docs/paper.md) redone on
 the shipped geometry with gravity on, and with friction dampers whose friction is fitted too.
 
-    python scripts/rig_fit_study.py [--starts 6] [--out recordings/rig_fit_study.json]
+    python scripts/rig_fit_study.py [--starts 6] [--out recordings/rig_fit_study.json] [--quick]
 
 The rig's steady amplitudes are x 5.8 mm and z 5.1 mm; the planar model without gravity cannot make
 x larger than z (the z mode is stiffer), so today's rig fit leaves x at -8 % and z at +6 %.
@@ -13,7 +13,8 @@ Variants (each fits group mass, unbalance mass and initial angle to all six Tabl
   4. the same, gravity on.
 Friction runs use the friction models' validated integration (RK4, 0.5 ms, solreffriction
 2 ms: scripts/friction_convergence.py). Prints one table (fitted values, every relative residual,
-the cost) and writes the fits as JSON.
+the cost) and writes the fits as JSON. --quick: variants 1 and 3 from the shipped rig machine alone (no
+scan), 2 residual evaluations each, on a 3 s spin-up (seconds, for the tests; the fits are not the study's).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from twin import SimOptions, TwinModel, load_model
+from twin import SimOptions, SpinProfile, TwinModel, Windows, load_model
 from twin.studies import calibrate as cal
 from twin.core.design import PRESETS, Design
 from twin.core.machine import Machine
@@ -48,11 +49,16 @@ def friction_variant() -> TwinModel:
     return TwinModel(xml, "washer2d + friction dampers")
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=6)
     ap.add_argument("--out", default="recordings/rig_fit_study.json")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="two variants, one start, a 3 s spin-up (the tests)")
+    args = ap.parse_args(argv)
+    run = dict(profile=None, windows=None, max_nfev=60)
+    if args.quick:
+        run = dict(profile=SpinProfile(duration_s=3.0, tau_s=0.3), windows=Windows(transient=(0.0, 1.5), steady=(2.0, 3.0)),
+                   max_nfev=2)
     target = cal.load_target("rig")
     plain = load_model()
     rig = Machine.load(models_dir() / "rig.json", base=plain.machine)
@@ -64,12 +70,18 @@ def main() -> None:
         ("friction dampers, gravity off", fric, fric_design, SimOptions(gravity=False), ("fric",)),
         ("friction dampers, gravity on", fric, fric_design, SimOptions(gravity=True), ("fric",)),
     ]
+    if args.quick:  # the shipped rig machine as the one start: no scan
+        variants = variants[::2]
+        args.starts = [{k: getattr(rig, k) for k in ("group_mass_kg", "unbalance_mass_kg", "unbalance_angle_rad")}]
     rows = []
     for label, twin, design, options, fit_design in variants:
         print(f"fitting: {label} ...", file=sys.stderr, flush=True)
-        starts = [design.replace(fric=f) for f in FRICTION_STARTS_N] if fit_design else [design]
-        fits = [cal.calibrate(twin, target, d, rig, options=options, starts=args.starts, fit_design=fit_design)
-                for d in starts]
+        frictions = FRICTION_STARTS_N[1:2] if args.quick else FRICTION_STARTS_N
+        starts = [design.replace(fric=f) for f in frictions] if fit_design else [design]
+        counts = [args.starts if isinstance(args.starts, int) else [s | {k: d[k] for k in fit_design}
+                                                                    for s in args.starts] for d in starts]
+        fits = [cal.calibrate(twin, target, d, rig, options=options, starts=n, fit_design=fit_design, **run)
+                for d, n in zip(starts, counts)]
         fit = min(fits, key=lambda f: f.cost)
         if fit_design:
             print("  friction starts -> fitted, cost: " + "; ".join(

@@ -2,12 +2,15 @@
 
     python scripts/robust_study.py [--out recordings/robust] [--population 50] [--generations 100]
                                    [--profile-population 20] [--profile-generations 20] [--fresh]
+    python scripts/robust_study.py --quick --out DIR   # every step at a tiny budget (the tests)
 
 Every number of the study in docs/robust.md comes from here. The machine is the CLI's default (rig) with a
 motor torque limit of TORQUE_NM (an estimate), the load set models/loads.toml. Each step is a
 `twin` command (printed before it runs) writing JSON under --out; a step whose JSON exists is
 skipped (the GA runs checkpoint, so an interrupted study resumes where it stopped; --fresh starts
-again). Then it writes OUT/robust_study.{md,json} and docs/robust_envelopes.png.
+again). Then it writes OUT/robust_study.{md,json} and docs/robust_envelopes.png. --quick: every GA
+4 x 1 over two of the load cases, envelopes of 2 x 2 cells (no PNG each), 1 design for the step check,
+the figure into OUT (seconds, for the tests).
 
   1. the twin's single-case f3 optimum (900 rpm, the rig's own unbalance) and the robust optimum
      (worst f3 over models/loads.toml), same GA settings and seed;
@@ -38,6 +41,17 @@ from twin.core.output import atomic_write_text, write_json
 
 TORQUE_NM = 30.0  # estimate of a washer drive's torque at the drum (the paper's ramp needs 18-25 N m here)
 LOADS = "loads"
+QUICK_LOADS = """# two cases of models/loads.toml, for scripts/robust_study.py --quick
+[[case]]
+name = "light-900"
+unbalance_mass_kg = 0.3
+rpm = 900
+
+[[case]]
+name = "heavy-1200"
+unbalance_mass_kg = 1.0
+rpm = 1200
+"""
 GA = ["--fitness", "f3", "--seed", "0"]  # twin optimize's defaults (scripts/optimizer_benchmark.py)
 # 3.5 ms keeps every load case (up to 1360 rpm) inside the validated step envelope (docs/accuracy.md):
 # at the models' 5 ms, 1200 rpm runs would each be repeated at half the step.
@@ -148,7 +162,7 @@ def step_check_cost(n: int = 12) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="recordings/robust")
     ap.add_argument("--population", type=int, default=50)
@@ -156,9 +170,16 @@ def main() -> None:
     ap.add_argument("--profile-population", type=int, default=20)
     ap.add_argument("--profile-generations", type=int, default=20)
     ap.add_argument("--fresh", action="store_true", help="run every step again")
-    a = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="every step at a tiny budget, the figure into --out (the tests)")
+    a = ap.parse_args(argv)
+    grid, loads = [], LOADS  # the envelopes' unbalance x speed grid: the command's default
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.quick:  # tiny budgets, two of the load set's cases
+        a.population, a.generations, a.profile_population, a.profile_generations = 4, 1, 4, 1
+        grid = ["--masses", "0.5,1.0", "--rpms", "900,1200"]
+        loads = str(out / "quick_loads.toml")
+        atomic_write_text(loads, QUICK_LOADS)
     budget = ["--population", str(a.population), "--generations", str(a.generations)]
     pbudget = ["--population", str(a.profile_population), "--generations", str(a.profile_generations)]
     timing = out / "seconds.json"  # wall time of each GA run, kept when a rerun skips it
@@ -170,7 +191,7 @@ def main() -> None:
             write_json(timing, seconds)
 
     # 1. the two optima
-    for name, extra in (("single", []), ("robust", ["--loads", LOADS, "--aggregate", "worst"])):
+    for name, extra in (("single", []), ("robust", ["--loads", loads, "--aggregate", "worst"])):
         timed(f"ga_{name}", twin("optimize", *GA, *budget, *MACHINE, *extra, "--quiet", "--json",
                                      str(out / f"ga_{name}.json"), "--checkpoint", str(out / f"ga_{name}.ckpt"),
                                      out=out / f"ga_{name}.json", fresh=a.fresh))
@@ -180,38 +201,39 @@ def main() -> None:
 
     # 2. every design case by case
     for name, d in designs.items():
-        twin("simulate", *design_args(d), *MACHINE, "--loads", LOADS, "--json", str(out / f"cases_{name}.json"),
+        twin("simulate", *design_args(d), *MACHINE, "--loads", loads, "--json", str(out / f"cases_{name}.json"),
              out=out / f"cases_{name}.json", fresh=a.fresh)
     cases = {n: load(out / f"cases_{n}.json") for n in designs}
 
     # 3. the profile lever alone, on the original and on the robust suspension
     for name in ("original", "robust"):
-        twin("simulate", *design_args(designs[name]), *MACHINE, "--loads", LOADS, *WHOLE_SPIN_UP, "--json",
+        twin("simulate", *design_args(designs[name]), *MACHINE, "--loads", loads, *WHOLE_SPIN_UP, "--json",
              str(out / f"ramp_{name}.json"), out=out / f"ramp_{name}.json", fresh=a.fresh)
         timed(f"profile_{name}", twin(
             "optimize", *GA, *pbudget, *MACHINE, "--space", "fixed", *design_args(designs[name]), "--profile-genes",
-            PROFILE_GENES, "--loads", LOADS, *WHOLE_SPIN_UP, "--quiet", "--json", str(out / f"profile_{name}.json"),
+            PROFILE_GENES, "--loads", loads, *WHOLE_SPIN_UP, "--quiet", "--json", str(out / f"profile_{name}.json"),
             "--checkpoint", str(out / f"profile_{name}.ckpt"), out=out / f"profile_{name}.json", fresh=a.fresh))
         best = load(out / f"profile_{name}.json")
-        twin("simulate", *design_args(designs[name]), *profile_args(best["best_profile"]), *MACHINE, "--loads", LOADS,
+        twin("simulate", *design_args(designs[name]), *profile_args(best["best_profile"]), *MACHINE, "--loads", loads,
              *WHOLE_SPIN_UP, "--json", str(out / f"tuned_{name}.json"), out=out / f"tuned_{name}.json", fresh=a.fresh)
 
     # 4. the envelopes of the original and the robust design
     for name in ("original", "robust"):
-        twin("envelope", *design_args(designs[name]), *MACHINE, "--quiet", "--json", str(out / f"envelope_{name}.json"),
-             "--png", str(out / f"envelope_{name}.png"), "--record", str(out / f"envelope_{name}.rrd"),
+        twin("envelope", *design_args(designs[name]), *MACHINE, *grid, "--quiet", "--json", str(out / f"envelope_{name}.json"),
+             *([] if a.quick else ["--png", str(out / f"envelope_{name}.png")]),
+             "--record", str(out / f"envelope_{name}.rrd"),
              out=out / f"envelope_{name}.json", fresh=a.fresh)
     from twin.studies.envelope import heatmap
 
     envs = {n: envelope_grid(out / f"envelope_{n}.json") for n in ("original", "robust")}
-    figure = ROOT / "docs" / "robust_envelopes.png"
+    figure = (out if a.quick else ROOT / "docs") / "robust_envelopes.png"
     heatmap([("the paper's original design", envs["original"]), ("the robust optimum (worst f3 over loads.toml)",
                                                                   envs["robust"])], figure,
             title=f"Safe spin-speed envelopes on the rig machine ({TORQUE_NM:g} N m drive, clearance "
                   f"{envs['original'].clearance_mm:g} mm); crosses: unsafe")
 
     # 5. the step check above the validated envelope
-    cost = step_check_cost()
+    cost = step_check_cost(1 if a.quick else 12)
 
     # the report
     md = ["# Robust design study (scripts/robust_study.py)", "",
@@ -223,7 +245,7 @@ def main() -> None:
                          ("twin single-case f3 optimum", designs["single"],
                           f"GA, {single['evaluations']} designs, {seconds.get('ga_single', 0):.0f} s"),
                          ("twin robust optimum", designs["robust"],
-                          f"GA worst over 6 cases, {robust['evaluations']} designs, "
+                          f"GA worst over {len(cases['original']['cases'])} cases, {robust['evaluations']} designs, "
                           f"{seconds.get('ga_robust', 0):.0f} s")]), "",
           "Case by case (f3 in 1/m, stepping margin in N; windows 0:5 and 10:12 s):", "",
           cases_table([("original", cases["original"]), ("paper f3", cases["paper-f3"]),
@@ -250,7 +272,7 @@ def main() -> None:
     from twin.sim.simulation import ENVELOPE
 
     env = ENVELOPE["rk4"]
-    md += ["", f"Step check outside the validated envelope (12 designs, 12 s at RK4 5 ms; envelope: spin <= "
+    md += ["", f"Step check outside the validated envelope ({1 if a.quick else 12} designs, 12 s at RK4 5 ms; envelope: spin <= "
            f"{env['spin']:g}, servo <= {env['servo']:g}, suspension <= {env['suspension']:g}):", "",
            "| run | spin number | servo number | check | seconds | statuses |", "|---|---|---|---|---|---|"]
     for key, v in cost.items():

@@ -35,8 +35,7 @@ ONSET_SPEEDS = tuple(range(500, 1601, 100))
 # half the step to count the verdicts (walks / turns / lifts / holds, criteria fail / hold) that change.
 OPTIONS = SimOptions(timestep_s=0.0025, check_step="never")
 HALF = SimOptions(timestep_s=0.00125, check_step="never")
-QUICK = dict(masses=(1.0, 1.8), frictions=(0.2,), speeds=(1400,), onset_loads=((1.4, "front"),),
-             onset_speeds=(900, 1200, 1500))
+QUICK = dict(masses=(1.8,), frictions=(0.2,), speeds=(1400,), onset_loads=((1.4, "front"),), onset_speeds=(900, 1500))
 
 
 def says(m) -> str:
@@ -146,11 +145,11 @@ def onset(model, design, loads, speeds, half: bool) -> list[str]:
     return lines
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a small subset (seconds), for the tests")
     ap.add_argument("--out", default="recordings/walking3d.md")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     q = QUICK if args.quick else {}
     masses, frictions = q.get("masses", MASSES), q.get("frictions", FRICTIONS)
     speeds = q.get("speeds", SPEEDS)

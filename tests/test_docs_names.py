@@ -129,6 +129,37 @@ def test_every_flag_named_exists(page):
     assert flag_problems(prose, known_flags(), twin_options()) == []
 
 
+COMMAND = re.compile(r"scripts/\w+\.py|`twin [a-z]+|^\$ twin |^\s*(?:\.venv/bin/)?twin [a-z]+", re.M)
+QUOTES = {"paper.md"}  # the reference paper's own tables, quoted, not computed
+
+
+def uncommanded_tables(page: Path) -> list[str]:
+    """Result tables (three or more decimal numbers) with no command in their section (from its
+    heading to just after the table): each published table says which command made it."""
+    lines = page.read_text(encoding="utf-8").split("\n")
+    out, section, fence, i = [], 0, False, 0
+    while i < len(lines):
+        if lines[i].lstrip().startswith("```"):
+            fence = not fence
+        elif not fence and lines[i].startswith("#"):
+            section = i
+        elif not fence and lines[i].startswith("|") and i + 1 < len(lines) and re.fullmatch(r"\|[-:| ]+\|", lines[i + 1]):
+            j = i
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            if len(re.findall(r"\d\.\d", "\n".join(lines[i:j]))) >= 3 and not COMMAND.search("\n".join(lines[section:j + 3])):
+                out.append(f"{page.name}:{i + 1}: {lines[i][:60]}")
+            i = j
+            continue
+        i += 1
+    return out
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if p.name not in QUOTES], ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_result_table_names_its_command(page):
+    assert uncommanded_tables(page) == []
+
+
 def test_every_shipped_model_is_listed():
     """usage.md's --model list and models.md name every model in models/."""
     shipped = sorted(p.stem for p in (ROOT / "models").glob("*.xml"))
@@ -186,6 +217,13 @@ def test_the_checks_catch_stale_names():
     assert flag_problems(prose, {"--record", "--spawn"}, per) == [
         "`--nothing`: no command takes --nothing", "`--spawn` (simulate,\nestimate): twin estimate has no --spawn",
         "`--spawn` (`twin simulate` and `twin estimate`): twin estimate has no --spawn"]
+
+
+def test_a_table_without_its_command_is_found(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text("# A\n\n| a | b |\n|---|---|\n| 1.5 | 2.5 |\n| 3.5 | 4 |\n\n# B\n\n`python scripts/x.py`:\n\n"
+                    "| a |\n|---|\n| 1.5 2.5 3.5 |\n")
+    assert uncommanded_tables(page) == ["p.md:3: | a | b |"]
 
 
 def test_a_planted_stale_path_fails_the_page_tests(tmp_path, monkeypatch):
