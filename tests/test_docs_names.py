@@ -180,14 +180,15 @@ def comments_and_docstrings(source: str) -> list[tuple[int, str]]:
     return out
 
 
-CODE = sorted((ROOT / "src").rglob("*.py")) + sorted((ROOT / "scripts").glob("*.py"))
+CODE = sorted((ROOT / "src").rglob("*.py")) + sorted((ROOT / "scripts").glob("*.py")) + sorted((ROOT / "models").glob("*.toml"))
 
 
 @pytest.mark.parametrize("path", CODE, ids=lambda p: str(p.relative_to(ROOT)))
 def test_the_code_names_only_module_paths_that_exist(path):
-    found = [f"{n}: {p}" for n, text in comments_and_docstrings(path.read_text(encoding="utf-8"))
-             for p in name_problems(text)]
-    assert found == []
+    source = path.read_text(encoding="utf-8")
+    notes = (comments_and_docstrings(source) if path.suffix == ".py" else
+             [(n, line) for n, line in enumerate(source.splitlines(), start=1) if line.lstrip().startswith("#")])
+    assert [f"{n}: {p}" for n, text in notes for p in name_problems(text)] == []
 
 
 def test_the_help_names_no_commit():
