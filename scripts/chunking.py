@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/chunking.py                       # every shipped model, 32 designs, 12 s
     .venv/bin/python scripts/chunking.py --models washer2d_sidemotor --designs 64
+    .venv/bin/python scripts/chunking.py --quick     # washer2d, 4 designs, 2 s (seconds, for the tests)
 
 The same designs (a Latin hypercube over the model's declared space, seed 0, on the model's default
 machine) run with SimOptions(chunk=1, nthread=1) as the reference (one design per MjModel), then
@@ -53,7 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", default=",".join(MODELS), help="comma-separated shipped model names")
     ap.add_argument("--designs", type=int, default=32)
     ap.add_argument("--duration", type=float, default=12.0, help="spin-up length (s); windows: the defaults for it")
+    ap.add_argument("--quick", action="store_true", help="washer2d, 4 designs, a 2 s spin-up (seconds, for the tests)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.models, args.designs, args.duration = "washer2d", 4, 2.0
     profile = SpinProfile(duration_s=args.duration)
     windows = Windows.for_profile(profile)
     if args.duration < 12.0:

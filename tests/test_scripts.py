@@ -20,6 +20,7 @@ SCRIPTS = sorted((ROOT / "scripts").glob("*.py"))
 QUICK = {
     "bench.py": ["--quick"],
     "calibrate_shipped.py": ["--quick", "--out", "{out}"],
+    "chunking.py": ["--quick"],
     "convergence.py": ["--quick", "--out", "{out}/convergence.json"],
     "example_recordings.py": ["--quick", "--out", "{out}"],
     "friction_convergence.py": ["--quick", "--out", "{out}/friction_convergence.json"],
