@@ -1,7 +1,7 @@
 """The twin's FMU against `twin simulate`: fmpy, as the FMI master, drives the FMU through the paper's 12 s
 spin-up and every output is compared with twin's own trajectory of the same design, machine and profile.
 
-    .venv/bin/python scripts/fmu_check.py [--model washer2d] [--duration 12]
+    .venv/bin/python scripts/fmu_check.py [--model washer2d] [--duration 12] [--quick]
 
 Two masters: `twin's commands` gives the FMU the commands twin's rollout holds over each step (the profile
 at the step's midpoint, with its rate as the servo's feed-forward; twin.studies.fmu.input_table), at a
@@ -36,13 +36,16 @@ UNITS = {"tub_x": ("m", 1e3, "mm"), "tub_z": ("m", 1e3, "mm"), "drum_speed_true"
          "motor_torque_true": ("N m", 1.0, "N m")}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     import fmpy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="washer2d")
     ap.add_argument("--duration", type=float, default=12.0)
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="a 2 s spin-up (the test suite's run)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.duration = 2.0
     twin = load_model(args.model)
     machine = default_machine(twin, None)
     profile = SpinProfile(duration_s=args.duration)
@@ -94,7 +97,8 @@ def main() -> None:
     worst = max(float(np.max(np.abs(runs["twin's commands"][k] - v))) for k, v in want.items() if k != "motor_torque_true")
     print(f"worst difference with twin's commands (motor torque aside): {worst:.2e} (target 1e-6): "
           + ("PASS" if worst < 1e-6 else "FAIL"))
+    return 0 if worst < 1e-6 else 1
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

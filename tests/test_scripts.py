@@ -23,6 +23,7 @@ QUICK = {
     "chunking.py": ["--quick"],
     "convergence.py": ["--quick", "--out", "{out}/convergence.json"],
     "example_recordings.py": ["--quick", "--out", "{out}"],
+    "fmu_check.py": ["--quick"],
     "friction_convergence.py": ["--quick", "--out", "{out}/friction_convergence.json"],
     "measurement_accuracy.py": ["--quick", "--out", "{out}/measurement_accuracy"],
     "optimizer_benchmark.py": ["--quick", "--out", "{out}"],
