@@ -13,6 +13,7 @@ from twin import Design, SimOptions, SpinProfile, evaluate, load_model, simulate
 from twin.sim import engine
 from twin.core.design import PRESETS
 from twin.core.metrics import Windows
+from twin.model.admissible import offset_acts
 from twin.model.twin_model import MODELS, TwinModel, models_dir
 from twin.sim.options import options_into
 
@@ -39,10 +40,12 @@ def across(twin: TwinModel, n: int = 5, seed: int = 0) -> list[Design]:
 
 
 def machines_for(twin: TwinModel):
-    """The model's machine, another, and one whose motor cannot hold the drum's speed (torque limit)."""
+    """The model's machine, another (its unbalance moved along the drum where that acts), and one whose
+    motor cannot hold the drum's speed (torque limit)."""
     m = twin.machine
+    offset = 0.05 if offset_acts(twin) else m.unbalance_offset_m
     return [m, m.replace(group_mass_kg=m.group_mass_kg * 1.2, unbalance_mass_kg=1.1, unbalance_radius_m=0.21,
-                         unbalance_angle_rad=2.0, unbalance_offset_m=0.05, machine_mass_kg=m.machine_mass_kg + 8,
+                         unbalance_angle_rad=2.0, unbalance_offset_m=offset, machine_mass_kg=m.machine_mass_kg + 8,
                          friction=0.35),
             m.replace(motor_torque_limit_Nm=1.5)]
 

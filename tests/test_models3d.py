@@ -28,7 +28,7 @@ def test_3d_reduces_to_the_planar_model_when_the_tub_cannot_rotate(twin_model):
     """
     xml = (models_dir() / "washer3d.xml").read_text()
     stiff = TwinModel(xml.replace('diaginertia="1.1287 1.3441 1.1287"', 'diaginertia="1e6 1e6 1e6"'), "stiff.xml")
-    planar = evaluate(twin_model, [twin_model.design], options=SimOptions(gravity=True))[0]
+    planar = evaluate(twin_model, [twin_model.design], stiff.machine, options=SimOptions(gravity=True))[0]
     spatial = evaluate(stiff, [stiff.design])[0]
     for k in KEYS:
         assert getattr(spatial, k) == pytest.approx(getattr(planar, k), rel=1e-3), k

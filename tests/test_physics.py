@@ -43,7 +43,7 @@ def test_metrics_match_solve_ivp_reference(twin_model, machine):
 def test_newtonian_unbalance_not_the_printed_sign(twin_model):
     """The unbalance force (docs/paper.md): the Newtonian x transient peak is about 6.1 mm, the printed sign's
     10.0 mm."""
-    m = evaluate(twin_model, [twin_model.design])[0]
+    m = evaluate(twin_model, [twin_model.design], twin_model.machine)[0]  # the model machine's numbers
     assert m.x_tr_max_mm == pytest.approx(6.1, abs=0.1)
     assert m.x_ss_amp_mm == pytest.approx(4.47, abs=0.03)
 
@@ -72,7 +72,7 @@ def test_batched_equals_one_at_a_time(twin_model):
 def test_spin_follows_the_profile(twin_model):
     tr = simulate(twin_model)[0]
     assert np.max(np.abs(tr.spin - tr.spin_command)) < 0.1  # rad/s, of 94 rad/s
-    assert tr.angle[0] == 0.0 and np.all(np.diff(tr.angle) >= 0)
+    assert tr.angle[0] == tr.machine.unbalance_angle_rad and np.all(np.diff(tr.angle) >= 0)
 
 
 def test_gravity_with_preload_keeps_the_equilibrium(twin_model):

@@ -129,7 +129,7 @@ def test_scheduled_damper_matches_the_reference(semi, six, c_high, schedule, pro
     if profile.kind == "updown":
         from twin.core.metrics import Windows
         windows = Windows(transient=(0.0, 5.0), steady=(6.0, 8.0))
-    got = evaluate(twin, [d], profile=profile, windows=windows)[0]
+    got = evaluate(twin, [d], twin.machine, profile=profile, windows=windows)[0]  # the reference's machine
     assert got.status == "ok"
     paper = Design(**six)
     ref = reference_metrics(paper, twin.machine, profile, windows, group=paper_group(paper, twin.machine, schedule, c_high),
@@ -142,9 +142,10 @@ def test_scheduled_damper_matches_the_reference(semi, six, c_high, schedule, pro
 
 
 def test_the_schedule_changes_the_run(semi):
-    """Against its own passive run (c_high = c): the on state must act (a test that cannot fail otherwise)."""
+    """Against its own passive run (c_high = c, below the declared levels: on purpose): the on state must
+    act (a test that cannot fail otherwise)."""
     d = semi.design.replace(**F3_DESIGN, c_hi=2000.0, on=30.0, off=400.0)
-    on, off = evaluate(semi, [d, d.replace(c_hi=F3_DESIGN["c"])])
+    on, off = evaluate(semi, [d, d.replace(c_hi=F3_DESIGN["c"])], options=SimOptions(beyond_declared=True))
     assert abs(on.x_tr_max_mm - off.x_tr_max_mm) > 1.0
 
 

@@ -14,7 +14,7 @@ core: the vocabulary, numpy and scipy, no MuJoCo (twin.core)
 model: MJCF ⇄ TwinModel (twin.model)
     TwinModel, load_model        a model file checked against the contract, its variables and statics
     default_model_path           the shipped paper model
-    default_machine              the machine every command runs by default (rig on the paper's models)
+    default_machine              the machine every command and function runs given none (rig on the paper's models)
 
 sim: runs → trajectories (twin.sim)
     SimOptions                   integrator, step, gravity, engine, checks

@@ -54,7 +54,7 @@ def command_line(args) -> str:
         v = getattr(args, opt)
         if v is not None:
             parts += [f"--{opt.replace('_', '-')}", str(v)]
-    if tuple(args.transient) != (0.0, 5.0):
+    if args.transient is not None:
         parts += ["--transient", ":".join(f"{v:g}" for v in args.transient)]
     if args.steady is not None:
         parts += ["--steady", ":".join(f"{v:g}" for v in args.steady)]
@@ -93,7 +93,7 @@ def result_dict(fit: cal.Calibration, command: str) -> dict:
 
 
 def format_table(fit: cal.Calibration) -> str:
-    from twin.studies.calibrate import TABLE2_LABELS
+    from twin.core.metrics import LABELS
 
     f = fit.fitted()
     lines = [f"target  {fit.target.source}",
@@ -113,7 +113,7 @@ def format_table(fit: cal.Calibration) -> str:
              f"  {'entry':<22}{'target':>9}{'twin':>9}{'error':>9}{'rel.':>8}",
              ]
     for e in fit.entries():
-        lines.append(f"  {TABLE2_LABELS[e['key']] + ' (mm)':<22}{e['target_mm']:9.3f}{e['twin_mm']:9.3f}"
+        lines.append(f"  {LABELS[e['key']]:<22}{e['target_mm']:9.3f}{e['twin_mm']:9.3f}"
                      f"{e['error_mm']:+9.3f}{100 * e['relative_error']:+7.1f}%")
     lines.append(f"\ncost 0.5*sum(rel^2) = {fit.cost:.6g}   ({len(fit.starts)} starts, {fit.rounds} batched rounds, "
                  f"{fit.simulations} simulations)")

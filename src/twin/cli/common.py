@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from twin.cli._flags import render  # noqa: F401  (library messages with options, for scripts too)
 from twin.core import design as design_mod
 from twin.core import machine as machine_mod
+from twin.core import metrics as metrics_mod
 from twin.core import names
 from twin.core.design import Design, preset
 from twin.core.errors import InputError, parse_number
@@ -40,9 +41,9 @@ def add_model_args(p: argparse.ArgumentParser, design: bool = True, design_defau
     if design:
         g.add_argument("--design", help=f"design preset: {', '.join(design_mod.PRESETS)} (default: {design_default})")
     g.add_argument("--machine", help="machine JSON file, a shipped machine (rig, paper-sim), or 'model' for the "
-                                     "model file's own (default: rig for the shipped models of the paper's rig, "
-                                     "washer2d, washer3d, washer2d_floor, washer2d_semiactive and washer2d_feedback; "
-                                     "else the model's own)")
+                                     "model file's own (default: twin.default_machine, the Python API's too: rig for the shipped "
+                                     "models of the paper's rig, washer2d, washer3d, washer2d_floor and the "
+                                     "semi-active ones; else the model's own)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help=f"override a design variable (the model's own: `twin inspect` lists them; the shipped "
                         f"models have {' '.join(design_mod.PAPER_VARIABLES)}) or machine parameter "
@@ -61,10 +62,12 @@ def add_profile_args(p: argparse.ArgumentParser) -> None:
                    help="ramp/updown: hold this speed setpoint first (rpm), then ramp on to --rpm")
     g.add_argument("--plateau-s", type=float, default=None,
                    help="ramp/updown: how long the plateau setpoint is held, from the start (s)")
-    g.add_argument("--transient", type=window, default=(0.0, 5.0), metavar="A:B",
-                   help="transient window in s (default 0:5)")
+    a, b = metrics_mod.TRANSIENT_S
+    g.add_argument("--transient", type=window, default=None, metavar="A:B",
+                   help=f"transient window in s (default {a:g}:{b:g})")
     g.add_argument("--steady", type=window, default=None, metavar="A:B",
-                   help="steady window in s (default 10:12 of a 12 s run)")
+                   help=f"steady window in s (default: the run's last {metrics_mod.STEADY_S:g} s, before the stop of "
+                        "an updown profile)")
     add_integration_args(p)
 
 
@@ -80,6 +83,9 @@ def add_integration_args(p: argparse.ArgumentParser) -> None:
                    help="repeat runs at half the step to check it: auto (outside the validated envelope), always, "
                         "never (default auto)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    g.add_argument("--beyond-declared", action="store_true",
+                   help="run design values outside the ranges the model declares (twin:bounds, twin:levels) on "
+                        "purpose; without it they are refused")
     g.add_argument("--engine", default="worlds", choices=("worlds", "models", "warp"),
                    help="worlds: designs written into compiled models, many per MjModel (twin.sim.engine); models: one "
                         "model compiled from the MJCF per design (same results, slower); warp: MuJoCo Warp, thousands "
@@ -101,7 +107,7 @@ def sim_options(args) -> SimOptions:
 
         warp_engine.modules()
     return SimOptions(timestep_s=args.dt, integrator=args.integrator, gravity=args.gravity, nthread=args.threads,
-                      check_step=args.check_step, engine=engine)
+                      check_step=args.check_step, engine=engine, beyond_declared=args.beyond_declared)
 
 
 def default_machine(twin: TwinModel, name: str | None) -> Machine:
@@ -175,8 +181,8 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         if not Path(args.profile).exists():
             raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
         profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
-    steady = args.steady or Windows.for_profile(profile).steady  # the library's default, not the CLI's
-    windows = Windows(transient=tuple(args.transient), steady=tuple(steady))
+    default = Windows.for_profile(profile)  # the library's defaults, not the CLI's own
+    windows = Windows(transient=tuple(args.transient or default.transient), steady=tuple(args.steady or default.steady))
     windows.check(profile, require_steady=args.steady is None)
     return profile, windows, sim_options(args)
 
@@ -200,8 +206,23 @@ def load_set(args, twin: TwinModel, machine: Machine, profile: SpinProfile, wind
             raise InputError("--aggregate applies to --loads only")
         return None, None
     loads = loads_mod.load(args.loads)
+    loads.check_free(chosen(args, twin))
     loads.check(twin, machine, profile, windows, require_steady=args.steady is None)  # a given --steady is the user's
     return loads, args.aggregate or "worst"
+
+
+def chosen(args, twin: TwinModel) -> dict[str, str]:
+    """The machine and profile fields the command line sets by value (field -> the option that set it):
+    --set of a machine parameter, --rpm, --tau."""
+    out = {}
+    for item in args.set:
+        name = item.split("=", 1)[0].strip()
+        if name not in twin.variable_names and (name in machine_mod.FIELDS or name in machine_mod.ALIASES):
+            out[machine_mod.ALIASES.get(name, name)] = f"--set {name}"
+    for field, option in (("rpm", "--rpm"), ("tau_s", "--tau")):
+        if getattr(args, option[2:], None) is not None:
+            out[field] = option
+    return out
 
 
 # -- evaluation backend ---------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import math
 import sys
 
 from twin.cli import common
-from twin.cli.simulate import LABELS
+from twin.core.metrics import LABELS
 from twin.core.errors import InputError
 from twin.core.output import write_csv, write_json
 

@@ -9,27 +9,9 @@ import numpy as np
 
 from twin.cli import common
 from twin.core.errors import InputError
-from twin.core.metrics import METRIC_KEYS, compute_metrics, stepping_margin
+from twin.core.metrics import FEET_LABELS, LABELS, METRIC_KEYS, compute_metrics, stepping_margin
 from twin.core.output import atomic_write_text, write_csv, write_json
 from twin.core.profiles import RPM
-
-LABELS = {
-    "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
-    "z_tr_max_mm": "z transient max (mm)", "z_tr_min_mm": "z transient min (mm)",
-    "x_ss_amp_mm": "x steady amplitude (mm)", "z_ss_amp_mm": "z steady amplitude (mm)",
-    "radial_max_mm": "radial max (mm)", "span_st_m": "Span_st (m)", "span_tr_m": "Span_tr (m)",
-    "f1": "f1 (1/m)", "f2": "f2 (1/m)", "f3": "f3 (1/m)",
-    "stepping_margin_N": "stepping margin (N)", "stepping_ok": "stepping check",
-    "spin_rpm_steady": "steady spin, as run (rpm)", "spin_error_max_rpm": "worst spin error (rpm)",
-    "spin_up_s": "spin-up to 95 % (s)", "spin_up_command_s": "command at 95 % (s)",
-}
-# A model with feet: the 3D stepping criteria; a cabinet free on them: what the feet did.
-FEET_LABELS = {
-    "translational_margin_N": "translational margin (N)", "rotational_margin_Nm": "rotational margin (N m)",
-    "lift_margin_N": "lift margin (N)", "cabinet_slide_mm": "cabinet slide (mm)",
-    "cabinet_yaw_deg": "cabinet yaw (deg)", "foot_lift_mm": "foot lift (mm)", "walked": "walked",
-    "turned": "turned", "lifted": "lifted",
-}
 
 
 def add_parser(sub):

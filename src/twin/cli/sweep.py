@@ -171,8 +171,8 @@ def _live(args, twin, plan, fitness):
 
     def on_chunk(designs, metrics) -> None:
         rows = np.array([[d[n] for n in names] for d in designs], float).reshape(len(designs), len(names))
-        fit = np.array([m.fitness(fitness) if m.status == "ok" and m.stepping_ok else 0.0 for m in metrics], float)
-        live.send("chunk", rows, fit)
+        fit = np.array([m.fitness(fitness) for m in metrics], float)  # 0 where not feasible
+        live.send("chunk", rows, fit, np.array([m.feasible for m in metrics], bool))
 
     return live, on_chunk
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.cli import common
-from twin.cli.simulate import LABELS
+from twin.core.metrics import LABELS
 from twin.core.errors import InputError
 from twin.core.metrics import compute_metrics
 from twin.core.output import names_stdout, write_csv, write_json

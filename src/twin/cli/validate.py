@@ -7,7 +7,7 @@ import io
 
 from twin.cli import common
 from twin.cli.estimate import add_record_args, estimate_from_args, format_summary, write_recording
-from twin.cli.simulate import LABELS
+from twin.core.metrics import LABELS
 from twin.core.output import atomic_write_text, write_json
 from twin.core.profiles import RPM
 

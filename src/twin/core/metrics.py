@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 from twin.core.errors import InputError
+from twin.core.profiles import SpinProfile
 from twin.core.units import GRAVITY, RPM, rpm_of
 
 if TYPE_CHECKING:
@@ -33,6 +34,24 @@ METRIC_KEYS = ("x_tr_max_mm", "x_tr_min_mm", "z_tr_max_mm", "z_tr_min_mm", "x_ss
                "radial_max_mm", "span_st_m", "span_tr_m", "f1", "f2", "f3", "stepping_ok", "stepping_margin_N",
                "spin_rpm_steady", "spin_error_max_rpm", "spin_up_s", "spin_up_command_s")
 TABLE2_KEYS = METRIC_KEYS[:6]  # the paper's Table 2: transient extremes and steady amplitudes of x and z (mm)
+# What each measure is called wherever it is shown (tables, recordings); the 3D and floor measures after.
+LABELS = {
+    "x_tr_max_mm": "x transient max (mm)", "x_tr_min_mm": "x transient min (mm)",
+    "z_tr_max_mm": "z transient max (mm)", "z_tr_min_mm": "z transient min (mm)",
+    "x_ss_amp_mm": "x steady amplitude (mm)", "z_ss_amp_mm": "z steady amplitude (mm)",
+    "radial_max_mm": "radial max (mm)", "span_st_m": "Span_st (m)", "span_tr_m": "Span_tr (m)",
+    "f1": "f1 (1/m)", "f2": "f2 (1/m)", "f3": "f3 (1/m)",
+    "stepping_margin_N": "stepping margin (N)", "stepping_ok": "stepping check",
+    "spin_rpm_steady": "steady spin, as run (rpm)", "spin_error_max_rpm": "worst spin error (rpm)",
+    "spin_up_s": "spin-up to 95 % (s)", "spin_up_command_s": "command at 95 % (s)",
+}
+FEET_LABELS = {  # a model with feet: the 3D stepping criteria; a cabinet free on them: what the feet did
+    "translational_margin_N": "translational margin (N)", "rotational_margin_Nm": "rotational margin (N m)",
+    "lift_margin_N": "lift margin (N)", "cabinet_slide_mm": "cabinet slide (mm)",
+    "cabinet_yaw_deg": "cabinet yaw (deg)", "foot_lift_mm": "foot lift (mm)", "walked": "walked",
+    "turned": "turned", "lifted": "lifted",
+}
+TABLE2_LABELS = {k: LABELS[k].removesuffix(" (mm)") for k in TABLE2_KEYS}  # the paper's row names
 FITNESS = ("f1", "f2", "f3")  # the paper's fitness functions (docs/paper.md#fitness-and-the-stepping-constraint)
 MIN_WINDOW_SAMPLES = 10
 MIN_STEADY_PERIODS = 2.0  # the steady window must hold this many turns of the drum
@@ -40,12 +59,18 @@ STEADY_SPEED_TOLERANCE = 0.02  # ... at a commanded speed that varies less than 
 SPIN_UP_FRACTION = 0.95  # spin-up time: when the drum (and its command) first reach this share of the top speed
 
 
+TRANSIENT_S = (0.0, 5.0)  # the default transient window (s): the paper's spin-up
+STEADY_S = 2.0  # the default steady window's length (s): a run's last 2 s (an updown profile's: before the stop)
+
+
 @dataclasses.dataclass(frozen=True)
 class Windows:
-    """Transient window [a, b) and steady window [a, b] in seconds."""
+    """Transient window [a, b) and steady window [a, b] in seconds; the defaults (TRANSIENT_S, the last
+    STEADY_S of the default 12 s run) are the one home of the default windows: Windows.for_profile
+    places them for any run, and every command and API function takes them from there."""
 
-    transient: tuple[float, float] = (0.0, 5.0)
-    steady: tuple[float, float] = (10.0, 12.0)
+    transient: tuple[float, float] = TRANSIENT_S
+    steady: tuple[float, float] = (SpinProfile.duration_s - STEADY_S, SpinProfile.duration_s)
 
     def __post_init__(self):
         for name in ("transient", "steady"):
@@ -55,8 +80,8 @@ class Windows:
 
     @classmethod
     def for_profile(cls, profile) -> "Windows":
-        """The default windows of a run (the one rule the API and the CLI share): the transient 0-5 s,
-        the steady window the run's last 2 s (an updown profile's: the 2 s before the drum stops).
+        """The default windows of a run (the one rule the API and the CLI share): the transient
+        TRANSIENT_S, the steady window the run's last STEADY_S (an updown profile's: before the drum stops).
         profile: a SpinProfile, a list of them (one duration: theirs; several: the 12 s default), or None."""
         if isinstance(profile, (list, tuple)):
             durations = {(p.duration_s, p.kind, p.down_at_s) for p in profile}
@@ -64,7 +89,7 @@ class Windows:
         if profile is None:
             return cls()
         end = profile.down_at_s if profile.kind == "updown" else profile.duration_s
-        return cls(steady=(max(0.0, end - 2.0), end))
+        return cls(steady=(max(0.0, end - STEADY_S), end))
 
     def check(self, profile_or_duration, require_steady: bool = False) -> None:
         """InputError unless both windows lie inside the run and, given the profile, the steady
@@ -223,6 +248,33 @@ def spin_up_time(t: np.ndarray, speed: np.ndarray, top: float, fraction: float =
     return float(t[i - 1] + (t[i] - t[i - 1]) * (level - w[i - 1]) / (w[i] - w[i - 1]))
 
 
+def window_masks(t: np.ndarray, windows: Windows) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the transient window [a, b) and of the steady window [a, b] (1e-9 s slack: sample
+    times are multiples of the step in floating point)."""
+    eps = 1e-9
+    tr = (t >= windows.transient[0] - eps) & (t < windows.transient[1] - eps)
+    st = (t >= windows.steady[0] - eps) & (t <= windows.steady[1] + eps)
+    return tr, st
+
+
+def extremes(t: np.ndarray, x: np.ndarray, z: np.ndarray, tr: np.ndarray,
+             st: np.ndarray) -> dict[tuple[str, str], tuple[float, float]]:
+    """(max, min) of x and z (m) over the transient (tr) and steady (st) samples, each a refined peak:
+    what Table 2 and the spans are made of."""
+    return {(name, w): (peak(t, y, mask, +1), peak(t, y, mask, -1))
+            for name, y in (("x", x), ("z", z)) for w, mask in (("tr", tr), ("st", st))}
+
+
+def table2(ext: dict[tuple[str, str], tuple[float, float]]) -> dict[str, float]:
+    """The paper's Table 2 (mm) from extremes(): signed transient extremes, steady amplitudes
+    (max - min) / 2. The one definition: the metrics and the measurement chain both take it."""
+    out = {}
+    for name in ("x", "z"):
+        out[f"{name}_tr_max_mm"], out[f"{name}_tr_min_mm"] = (1e3 * v for v in ext[name, "tr"])
+        out[f"{name}_ss_amp_mm"] = 1e3 * (ext[name, "st"][0] - ext[name, "st"][1]) / 2
+    return {k: out[k] for k in TABLE2_KEYS}
+
+
 def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics:
     """The paper's measures of one trajectory, with the transient/steady windows given (None: the
     run's default windows, Windows.for_profile)."""
@@ -230,16 +282,11 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     if not traj.ok:
         return Metrics.failed(traj.status)
     t = traj.t
-    eps = 1e-9
-    tr = (t >= windows.transient[0] - eps) & (t < windows.transient[1] - eps)
-    st = (t >= windows.steady[0] - eps) & (t <= windows.steady[1] + eps)
+    tr, st = window_masks(t, windows)
     if tr.sum() < MIN_WINDOW_SAMPLES or st.sum() < MIN_WINDOW_SAMPLES:
         raise InputError(f"transient and steady windows must each hold at least {MIN_WINDOW_SAMPLES} samples "
                          f"(they hold {int(tr.sum())} and {int(st.sum())} at dt = {t[1] - t[0]:g} s)")
-    ext = {}
-    for name, y in (("x", traj.x), ("z", traj.z)):
-        for wname, mask in (("tr", tr), ("st", st)):
-            ext[name, wname] = (peak(t, y, mask, +1), peak(t, y, mask, -1))
+    ext = extremes(t, traj.x, traj.z, tr, st)
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
     radial = peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
@@ -256,10 +303,7 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     held = margin > 0 and all(extra[k] > 0 for k in CRITERIA_KEYS if k in extra)
     top = traj.profile.top_rpm * RPM
     return Metrics(
-        x_tr_max_mm=1e3 * ext["x", "tr"][0], x_tr_min_mm=1e3 * ext["x", "tr"][1],
-        z_tr_max_mm=1e3 * ext["z", "tr"][0], z_tr_min_mm=1e3 * ext["z", "tr"][1],
-        x_ss_amp_mm=1e3 * (ext["x", "st"][0] - ext["x", "st"][1]) / 2,
-        z_ss_amp_mm=1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
+        **table2(ext),
         radial_max_mm=1e3 * radial, span_st_m=span_st, span_tr_m=span_tr,
         f1=_inverse(radial), f2=_inverse(span_st), f3=_inverse(span_st) + _inverse(span_tr),
         stepping_ok=bool(held), stepping_margin_N=margin,

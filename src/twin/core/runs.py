@@ -66,7 +66,8 @@ class Runs:
     def of(cls, designs: Sequence[Design] | Design | None, machines: Sequence[Machine] | Machine | None,
            profile: SpinProfile | Sequence[SpinProfile] | None = None, design: Design | None = None,
            machine: Machine | None = None) -> Runs:
-        """The broadcast (see the module); design, machine: what None stands for (a model's own)."""
+        """The broadcast (see the module); design, machine: what None stands for (a model's own design,
+        the default machine: twin.model.twin_model.default_machine)."""
         designs = [design] if designs is None else [designs] if isinstance(designs, Design) else list(designs)
         machines = [machine] if machines is None else [machines] if isinstance(machines, Machine) else list(machines)
         if any(d is None for d in designs) or any(m is None for m in machines):

@@ -34,11 +34,12 @@ from twin.core.errors import InputError
 from twin.core.machine import FIELDS as MACHINE_FIELDS
 from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
-from twin.model.twin_model import TwinModel
+from twin.model.twin_model import TwinModel, default_machine
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs
 from twin.evaluation.evaluator import Evaluator  # noqa: F401  (the protocol these backends implement)
 from twin.sim.options import SimOptions
+from twin.sim.runnable import check_runs
 
 CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler fails after this long, never hangs
 WORKER_WAIT_S = 10.0  # a reachable scheduler must show a worker within this long
@@ -73,9 +74,10 @@ class Backend:
         on_chunk(start, results) as each chunk finishes (e.g. for a live view)."""
         windows = windows or Windows.for_profile(profile)  # the library's default, as evaluate's
         options = options or SimOptions()
-        runs = Runs.of(designs, machines, profile, twin.design, twin.machine)
+        runs = Runs.of(designs, machines, profile, twin.design, default_machine(twin))
         for p in runs.distinct_profiles():
             windows.check(p)
+        check_runs(twin, self.planned(runs), options)  # every refusal before the work
         size = self.chunk_size(len(runs), options)
         starts = range(0, len(runs), size)
         out: list[list | None] = [None] * len(starts)
@@ -87,6 +89,16 @@ class Backend:
                 if progress:
                     progress(len(metrics))
         return [m for chunk in out for m in chunk]
+
+    def planned(self, runs: Runs) -> Runs:
+        """The runs this evaluator simulates for these (a wrapper's rewriting of them): what
+        evaluate checks before any work."""
+        return runs
+
+    def overrides(self) -> frozenset[str]:
+        """The machine fields and profile fields (rpm, tau_s) this evaluator writes over every run's
+        own (a load set's cases): a study that varies one of them would vary nothing."""
+        return frozenset()
 
     def describe(self) -> str:
         return self.name
@@ -112,11 +124,30 @@ class Wrapper(Backend):
     def chunk_size(self, n: int, options: SimOptions) -> int:
         return self.inner.chunk_size(n, options)
 
+    def rewrite(self, runs: Runs) -> Runs:
+        """The runs as this wrapper hands them to the inner evaluator (itself: unchanged)."""
+        return runs
+
+    def planned(self, runs: Runs) -> Runs:
+        inner = getattr(self.inner, "planned", None)
+        runs = self.rewrite(runs)
+        return inner(runs) if inner is not None else runs
+
+    def overrides(self) -> frozenset[str]:
+        return overrides(self.inner)
+
     def describe(self) -> str:
         return self.inner.describe()
 
     def close(self) -> None:
         self.inner.close()
+
+
+def overrides(evaluator) -> frozenset[str]:
+    """What an evaluator writes over every run's machine and profile (Backend.overrides); nothing for
+    an evaluator that does not say."""
+    fn = getattr(evaluator, "overrides", None)
+    return frozenset(fn()) if fn is not None else frozenset()
 
 
 class LocalBackend(Backend):

@@ -42,3 +42,8 @@ class Evaluator(Protocol):
     def describe(self) -> str: ...
 
     def close(self) -> None: ...
+
+    # Optional (twin.evaluation.backend.Backend has both): planned(runs) -> the runs it will simulate
+    # for these (what evaluate checks before any work, twin.sim.runnable.check_runs); overrides() ->
+    # the machine and profile fields it writes over every run's own (a load set's cases), which a
+    # study must not vary (twin.evaluation.loads.check_not_overridden).

@@ -34,6 +34,9 @@ def split_runs(runs: Runs) -> Runs:
 class ProfileGenes(Wrapper):
     """The inner evaluator, on runs whose designs' profile genes have become their profiles."""
 
+    def rewrite(self, runs: Runs) -> Runs:
+        return split_runs(runs)
+
     def run_chunks(self, twin: TwinModel, chunks: Iterable[Runs], windows: Windows,
                    options: SimOptions) -> Iterator[tuple[int, list]]:
         results = self.inner.run_chunks(twin, (split_runs(r) for r in chunks), windows, options)

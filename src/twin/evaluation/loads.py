@@ -24,7 +24,7 @@ from twin.core.design import Design
 from twin.core.errors import InputError, read_toml
 from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
-from twin.model.twin_model import TwinModel, models_dir
+from twin.model.twin_model import TwinModel, default_machine, models_dir
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs
 from twin.evaluation.backend import Wrapper
@@ -107,21 +107,32 @@ class LoadSet:
         """Whether any case changes this profile field (rpm, tau_s)."""
         return any(getattr(c, field) is not None for c in self.cases)
 
+    @property
+    def fields(self) -> frozenset[str]:
+        """Every machine field and profile field (rpm, tau_s) some case writes over the run's own."""
+        return frozenset(f for c in self.cases for f, _ in c.machine) | frozenset(
+            f for f in PROFILE_FIELDS if self.sets(f))
+
+    def check_free(self, given: dict[str, str]) -> None:
+        """InputError when a value the caller chose (field -> how it was given, e.g. "--set
+        unbalance_mass_kg") is one some case writes over (check_not_overridden)."""
+        for f in given:
+            if f in self.fields:
+                cases = [c.name for c in self.cases if f in dict(c.machine) or f in PROFILE_FIELDS and getattr(c, f)]
+                where = f"load set {self.source!r}" if self.source else "the load set"
+                which = "every case" if len(cases) == len(self.cases) else f"case {', '.join(cases)}"
+                check_not_overridden({f: given[f]}, self.fields, f"{where} ({which})")
+
     def runs(self, machine: Machine, profile: SpinProfile) -> tuple[list[Machine], list[SpinProfile]]:
         """Each case's machine and profile, built from these bases (InputError names the case)."""
         return [c.machine_for(machine) for c in self.cases], [c.profile_for(profile) for c in self.cases]
 
     def check(self, twin: TwinModel, machine: Machine, profile: SpinProfile, windows: Windows,
               require_steady: bool = True) -> None:
-        """InputError unless every case makes a valid machine and profile for this model and windows.
-        require_steady (a steady window placed by default, not one the user gave): each case's
-        command must be steady over it (Windows.check)."""
-        if not twin.contract.tub_free:
-            moved = [c.name for c in self.cases if "unbalance_offset_m" in dict(c.machine)]
-            if moved:
-                raise InputError(f"load case {moved[0]!r} sets unbalance_offset_m, which does not act on "
-                                 f"{twin.name} (its tub cannot rock); use a model with a free tub (washer3d, "
-                                 "models/loads3d.toml) or drop the offset")
+        """InputError unless every case makes a valid machine and profile for this model and windows
+        (a machine value that cannot act on the model, e.g. an axial offset on a planar one, is refused:
+        twin.model.admissible). require_steady (a steady window placed by default, not one the user
+        gave): each case's command must be steady over it (Windows.check)."""
         machines, profiles = self.runs(machine, profile)
         for c, m, p in zip(self.cases, machines, profiles):
             try:
@@ -132,6 +143,19 @@ class LoadSet:
 
     def as_dict(self) -> dict:
         return {"source": self.source, "cases": [c.as_dict() for c in self.cases]}
+
+
+def check_not_overridden(given: dict[str, str], fields, by: str) -> None:
+    """InputError when a value the caller chose (machine or profile field -> how it was given) is one
+    `by` writes over every run (fields): it would change nothing while the results still carry it.
+    The one rule for such conflicts: a swept or --set machine value, --rpm or --tau under a load set's
+    cases, a study's grid axis under an evaluator that overrides it (profile genes and cases likewise:
+    twin.core.profile_space.check)."""
+    clash = [f for f in given if f in fields]
+    if clash:
+        f = clash[0]
+        raise InputError(f"{given[f]} sets {f}, but {by} writes its own {f} over it, so it would change nothing "
+                         "while the results still carry it; drop one of them")
 
 
 def _number(v, what: str) -> float:
@@ -333,13 +357,13 @@ def evaluate_loads(twin: TwinModel, designs: Sequence[Design], loads: LoadSet, m
     """Every design in every case, in ONE batched evaluation; one LoadResult per design.
 
     profile: one for all designs or one per design; each case then overrides its rpm / tau_s.
-    machine: the base every case overrides (None: the model's own). backend: any evaluator.
+    machine: the base every case overrides (None: twin.model.twin_model.default_machine). backend: any evaluator.
     """
     from twin.evaluation.local import evaluate
 
     check_aggregate(how)
     designs = list(designs)
-    runs = Runs.of(designs, machine or twin.machine, profile) if designs else Runs((), (), ())
+    runs = Runs.of(designs, machine or default_machine(twin), profile) if designs else Runs((), (), ())
     ds, ms, ps = expand(loads, runs.designs, runs.machines, runs.profiles)
     return group(loads, evaluate(twin, ds, ms, ps, windows, options, progress=progress, backend=backend), how)
 
@@ -357,6 +381,12 @@ class LoadSets(Wrapper):
 
     def chunk_size(self, n: int, options: SimOptions) -> int:
         return max(1, self.inner.chunk_size(n * len(self.loads), options) // len(self.loads))
+
+    def rewrite(self, runs: Runs) -> Runs:
+        return Runs(*expand(self.loads, runs.designs, runs.machines, runs.profiles))
+
+    def overrides(self) -> frozenset[str]:
+        return super().overrides() | self.loads.fields
 
     def run_chunks(self, twin: TwinModel, chunks: Iterable[Runs], windows: Windows, options: SimOptions):
         expanded = (Runs(*expand(self.loads, r.designs, r.machines, r.profiles)) for r in chunks)

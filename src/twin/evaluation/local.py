@@ -33,17 +33,20 @@ def evaluate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
     from twin.core.metrics import Windows
     from twin.core.runs import Runs
     from twin.sim.options import SimOptions
+    from twin.model.twin_model import default_machine
+    from twin.sim.runnable import check_runs
 
     if backend is not None:
         return backend.evaluate(twin, designs, machines, profile, windows, options, progress,
                                 **({"on_chunk": on_chunk} if on_chunk is not None else {}))
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     options = options or SimOptions()
-    runs = Runs.of(list(designs), machines, profile, twin.design, twin.machine)
+    runs = Runs.of(list(designs), machines, profile, twin.design, default_machine(twin))
     if not len(runs):
         return []
     for p in runs.distinct_profiles():
         windows.check(p)
+    check_runs(twin, runs, options)  # every refusal before the work
     out: list[Metrics] = []
     for metrics in evaluate_chunks(twin, runs.chunks(options.chunk), windows, options):
         if on_chunk is not None:

@@ -141,7 +141,7 @@ def synthesize(twin: TwinModel, design: Design | None = None, machine: Machine |
         raise InputError(f"sample rate {sensor.fs_hz:g} Hz is too low for the spin frequency {top_hz:.3g} Hz "
                          f"(Nyquist: fs must exceed {2 * top_hz:.3g} Hz)")
     options, n = record_step(twin, options, sensor.fs_hz)
-    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
+    traj = simulate(twin, design or twin.design, machine, profile, options)[0]  # None: the default machine
     idx = np.arange(0, traj.t.size, n)
     t = traj.t[idx]  # every n-th simulation sample: sample k of the record is at k / fs
     acc, clipped = sensor.read(traj.acc[idx], gravity_in_acc=bool(np.any(twin.gravity_vector(options.gravity))))

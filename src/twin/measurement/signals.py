@@ -44,7 +44,7 @@ import math
 import numpy as np
 from scipy import integrate, ndimage, signal
 
-from twin.core.metrics import TABLE2_KEYS, peak
+from twin.core.metrics import TABLE2_KEYS, Windows, extremes, table2, window_masks  # noqa: F401 (TABLE2_KEYS: read from here)
 
 BTYPES = ("lowpass", "highpass")
 
@@ -339,17 +339,10 @@ def table2_measures(t, x_m, z_m, transient: tuple[float, float], steady: tuple[f
     same parabola through its three samples.
     """
     t = np.asarray(t, float)
-    eps = 1e-9
-    tr = (t >= transient[0] - eps) & (t < transient[1] - eps)
-    st = (t >= steady[0] - eps) & (t <= steady[1] + eps)
+    tr, st = window_masks(t, Windows(tuple(transient), tuple(steady)))
     if tr.sum() < 3 or st.sum() < 3:
         raise ValueError("transient and steady windows must each hold at least 3 samples")
-    out = {}
-    for name, y in (("x", np.asarray(x_m, float)), ("z", np.asarray(z_m, float))):
-        out[f"{name}_tr_max_mm"] = 1e3 * peak(t, y, tr, +1)
-        out[f"{name}_tr_min_mm"] = 1e3 * peak(t, y, tr, -1)
-        out[f"{name}_ss_amp_mm"] = 1e3 * (peak(t, y, st, +1) - peak(t, y, st, -1)) / 2
-    return {k: out[k] for k in TABLE2_KEYS}
+    return table2(extremes(t, np.asarray(x_m, float), np.asarray(z_m, float), tr, st))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -157,7 +157,7 @@ def validate_estimate(est: Estimate, twin: TwinModel, design: Design | None = No
 
     profile = profile_from_estimate(est)
     options = record_step(twin, options or SimOptions(), est.record.fs_hz)[0]
-    traj = simulate(twin, design or twin.design, machine or twin.machine, profile, options)[0]
+    traj = simulate(twin, design or twin.design, machine, profile, options)[0]  # None: the default machine
     t0 = float(est.t[0])
     windows = Windows(transient=tuple(w - t0 for w in est.transient_s),
                       steady=tuple(min(w - t0, profile.duration_s) for w in est.steady_s))

@@ -69,8 +69,9 @@ def default_machine(twin: Loaded, name: str | None = None) -> Machine:
     """The machine a run uses: the named one ('model': the model file's own), else, by default, rig on
     a shipped model of the paper's rig (paper_rig: the paper's six variables, perhaps with a
     semi-active law's), else the model's own.
-    The one home of this rule: every command uses it, and so should API callers that want the same
-    numbers (twin.simulate/evaluate with machines=None run the model file's own machine)."""
+    The one home of this rule: every command and every API function given no machine (simulate,
+    evaluate, the backends, load sets, sweep, optimize, envelope, sensitivity, calibrate, modes,
+    compile, export_xml) run this machine, so a notebook and the command line give the same numbers."""
     if name is None:
         shipped = Path(twin.where).resolve().parent == models_dir().resolve()
         name = DEFAULT_MACHINE if shipped and paper_rig(twin) else "model"

@@ -77,6 +77,17 @@ def check_params(law: str, values: dict[str, float]) -> list[str]:
     return problems
 
 
+def inversions(spans: dict[str, tuple[float, float]]) -> list[str]:
+    """The ordered pairs (ORDERED) that some values within these spans (parameter -> (lowest,
+    highest) it may take) would put out of order: the pair as ranges, not one value against another."""
+    out = []
+    for lo, hi in ORDERED:
+        if lo in spans and hi in spans and spans[lo][1] > spans[hi][0]:
+            out.append(f"twin:control:{lo} may reach {spans[lo][1]:g} while twin:control:{hi} may go down to "
+                       f"{spans[hi][0]:g}: keep {lo} <= {hi}")
+    return out
+
+
 def declared(spec: mujoco.MjSpec, dampers: tuple[str, ...]) -> tuple[Control | None, list[str]]:
     """The model's Control (None without twin:semiactive) and every problem with its declaration.
 

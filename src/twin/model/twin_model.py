@@ -20,7 +20,7 @@ from twin.core.design import PAPER_VARIABLES, Design
 from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 from twin.core.units import GRAVITY  # the gravity a run switches on where the model's <option> has none
-from twin.model import compiled
+from twin.model import admissible, compiled
 from twin.model import control as control_mod
 from twin.model import statics
 from twin.model import variables as variables_mod
@@ -163,23 +163,11 @@ class TwinModel:
                 raise InputError(f"design {design.as_dict()}: {bad[0]}")
         return design
 
-    def check_space(self, space, machine: Machine) -> None:
-        """InputError, before any run, when a design space holds a design this machine cannot run: each
-        gene at each end of its range with the others at the base design, and every gene at its low and
-        at its high end together (mass variables add up against the group mass)."""
-        genes = [g for g in space.genes if g.name in self.variable_names]
-        ends = [(g.name, g.levels if g.levels is not None else (g.low, g.high)) for g in genes]
-        trials = [(f"{n} = {v:g}", {n: v}) for n, vs in ends for v in (min(vs), max(vs))]
-        for side, pick in (("low", min), ("high", max)):
-            if len(ends) > 1:
-                trials.append((f"every gene at its {side} end", {n: pick(vs) for n, vs in ends}))
-        base = space.base
-        for what, values in trials:
-            design = Design.of(self.variable_names, [values.get(n, base[n]) for n in self.variable_names])
-            try:
-                self.edits(design, machine)
-            except InputError as e:
-                raise InputError(f"the design space holds designs this machine cannot run ({what}): {e}") from None
+    def check_space(self, space, machine: Machine, free: bool = False) -> None:
+        """InputError, before any run, when a design space holds a design this machine cannot run
+        (twin.model.admissible.check_space; free: leave the declared ranges on purpose)."""
+        admissible.check_space(self, space, machine, free)
+
     def control_values(self, design: Design) -> dict[str, float]:
         """The law's parameters with a design: its control variables' values, the rest as the XML gives."""
         return writer.control_values(self.contract, design)
@@ -231,6 +219,7 @@ class TwinModel:
         rest lengths under gravity come later (carry_weight).
         """
         self.check_design(design)
+        admissible.check_machine(self, machine)
         return writer.edits(self.drawn, design, machine)
 
     def build_spec(self, design: Design, machine: Machine, gravity: bool | None = None,
@@ -256,7 +245,7 @@ class TwinModel:
         compiles (twin.sim.engine leaves out parts its runs do not need). The spec keeps the drawn lengths of
         equilibrium-mode springs (export_xml notes the rest lengths that ran)."""
         design = self.design if design is None else design
-        machine = machine or self.machine
+        machine = machine or default_machine(self)
         spec, edits = self._spec_edits(design, machine, gravity, timestep_s, integrator)
         if trim is not None:
             trim(spec)
@@ -288,7 +277,8 @@ class TwinModel:
     def compile(self, design: Design | None = None, machine: Machine | None = None,
                 gravity: bool | None = None, timestep_s: float | None = None,
                 integrator: str | None = None) -> mujoco.MjModel:
-        """The MjModel of a design and machine (None: the model's own), checked after compiling."""
+        """The MjModel of a design and machine (None: the model's own design, the default machine:
+        default_machine), checked after compiling."""
         return self.build(design, machine, gravity, timestep_s, integrator)[1]
 
     def rest_pose(self, model: mujoco.MjModel, data: mujoco.MjData | None = None) -> np.ndarray | None:

@@ -21,6 +21,7 @@ import queue
 import subprocess
 import sys
 import threading
+import urllib.parse
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -44,6 +45,14 @@ def check_target(target: str | None) -> str | None:
     if not (target.startswith(("rerun+http://", "rerun+https://", "rerun://")) and target.rstrip("/").endswith("/proxy")):
         raise InputError(f"--live takes no value (spawn a viewer) or a viewer's address like {DEFAULT_URL}, "
                          f"got {target!r}")
+    address = urllib.parse.urlsplit(target.split("+", 1)[-1])
+    try:
+        port = address.port
+    except ValueError:  # not a number, or outside 0-65535
+        port = -1
+    if not address.hostname or port is not None and not 1 <= port <= 65535:
+        raise InputError(f"--live {target!r}: a viewer's address needs a host and a port from 1 to 65535, "
+                         f"like {DEFAULT_URL}")
     return target
 
 
@@ -172,13 +181,14 @@ class LiveSweep:
                     static=True),
             rec.log("progress/best", rr.SeriesLines(names=[f"best {fitness}"], colors=[(220, 60, 40)]), static=True)))
 
-    def chunk(self, designs: np.ndarray, fitness: np.ndarray) -> None:
-        """One finished chunk: its designs (n, genes) and their fitness (0: dead or stepping)."""
+    def chunk(self, designs: np.ndarray, fitness: np.ndarray, feasible: np.ndarray) -> None:
+        """One finished chunk: its designs (n, genes), their fitness (0: dead or stepping) and which
+        are feasible (twin.core.metrics.feasible, as the sweep counts them)."""
         from twin.recording.optimization import log_population, fitness_range
 
         f = np.asarray(fitness, float)
         self.done += len(f)
-        alive = np.isfinite(f) & (f > 0)
+        alive = np.asarray(feasible, bool)
         self.feasible += int(alive.sum())
         self.best = max(self.best, float(f[alive].max()) if alive.any() else 0.0)
         lo, hi = fitness_range(f)

@@ -30,7 +30,9 @@ class SimOptions:
     (one model compiled from the MJCF per design); both give the same results. warp: MuJoCo Warp
     (twin.sim.warp_engine, float32, on a CUDA device when there is one, else the CPU), the same results
     within 2e-4. worlds: washers per MjModel (None: twin.sim.engine's measured choice); on warp, worlds
-    per device batch (None: the device's default).
+    per device batch (None: the device's default). beyond_declared: run design values outside the
+    ranges the model declares (twin:bounds, twin:levels) on purpose; by default they are refused
+    (twin.model.admissible).
     """
 
     timestep_s: float | None = None
@@ -41,6 +43,7 @@ class SimOptions:
     check_step: str = "auto"
     engine: str = "worlds"
     worlds: int | None = None
+    beyond_declared: bool = False
 
     def __post_init__(self):
         if self.integrator is not None and self.integrator not in INTEGRATORS:

@@ -21,12 +21,13 @@ from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs, pairs, profiles_for  # noqa: F401
 from twin.core.trajectory import Trajectory
-from twin.model.twin_model import TwinModel
+from twin.model.twin_model import TwinModel, default_machine
 from twin.sim import engine, feedback, reference
 from twin.sim.checks import (DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, ENVELOPE, FRICTION_ENVELOPE,  # noqa: F401
                              SPEED_TOLERANCE, STEP_TOLERANCE, check_measures, check_steps, in_envelope,
                              servo_too_coarse, step_numbers)
 from twin.sim.options import CHECK_STEP, ENGINES, SimOptions, has_constraints, has_friction, options_into  # noqa: F401
+from twin.sim.runnable import check_runs
 from twin.sim.rollout import SETTLE_S, build_models, rollout, rollout_designs, spin_control  # noqa: F401
 from twin.sim.trajectories import trajectories  # noqa: F401
 
@@ -58,7 +59,9 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     twin.sim.feedback (the law needs the run's sensors: stepped from Python).
     """
     options = options or SimOptions()
-    designs, machines, profiles = Runs.of(designs, machines, profile, twin.design, twin.machine).lists()
+    runs = Runs.of(designs, machines, profile, twin.design, default_machine(twin))
+    check_runs(twin, runs, options)  # every refusal before the work
+    designs, machines, profiles = runs.lists()
     if not profiles:
         return []
     return runner_for(twin, options)(twin, designs, machines, profiles, options, progress)

@@ -33,6 +33,7 @@ from twin.core import names
 from twin.core.errors import InputError, ModelError
 from twin.core.trajectory import Trajectory
 from twin.model import design_table
+from twin.model.admissible import offset_acts
 from twin.model.twin_model import TwinModel
 from twin.sim import engine
 from twin.sim.checks import check_steps
@@ -308,7 +309,7 @@ def batched_fields(twin: TwinModel, options: SimOptions, detail: str) -> tuple[l
     key = ("warp-fields", options.gravity, options.timestep_s, options.integrator, detail)
     if key not in cache:
         base = writer.base_for(twin, options, detail, twin.design, twin.machine)
-        d, mach = writer.perturbed(twin.design, twin.machine)
+        d, mach = writer.perturbed(twin.design, twin.machine, offset_acts(twin))
         with base.lock:
             other = base.design_model(d, mach)
             found = engine.differences(base.model, other)

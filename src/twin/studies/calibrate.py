@@ -27,8 +27,8 @@ from twin.core.design import Design, preset
 from twin.core.errors import DivergedError, InputError
 from twin.evaluation.local import evaluate
 from twin.core.machine import Machine
-from twin.core.metrics import METRIC_KEYS, TABLE2_KEYS, Metrics, Windows, none_ok
-from twin.model.twin_model import TwinModel
+from twin.core.metrics import METRIC_KEYS, TABLE2_KEYS, TABLE2_LABELS, Metrics, Windows, none_ok  # noqa: F401 (TABLE2_LABELS: read from here too)
+from twin.model.twin_model import TwinModel, default_machine
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
@@ -40,9 +40,6 @@ TABLE2 = {
     "paper-sim": {"x_tr_max_mm": 10.93, "x_tr_min_mm": -10.46, "z_tr_max_mm": 7.75, "z_tr_min_mm": -7.13,
                   "x_ss_amp_mm": 4.45, "z_ss_amp_mm": 4.6},
 }
-TABLE2_LABELS = {"x_tr_max_mm": "x transient max", "x_tr_min_mm": "x transient min",
-                 "z_tr_max_mm": "z transient max", "z_tr_min_mm": "z transient min",
-                 "x_ss_amp_mm": "x steady amplitude", "z_ss_amp_mm": "z steady amplitude"}
 
 PARAMS = ("group_mass_kg", "unbalance_mass_kg", "unbalance_angle_rad", "tau_s")
 # Search bounds: a washer's oscillation group (tub, drum, motor, concrete counterweights) weighs
@@ -363,7 +360,7 @@ def calibrate(twin: TwinModel, target: Target, design: Design | None = None, mac
     the points (n, names) and their relative residuals (n, target keys), e.g. for a live view.
     """
     design = design or (preset("paper") if twin.variable_names == preset("paper").names else twin.design)
-    base = machine or twin.machine
+    base = machine or default_machine(twin)
     profile = profile or SpinProfile()
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
     windows.check(profile)

@@ -22,8 +22,10 @@ import numpy as np
 from twin.core.design import Design
 from twin.core.errors import InputError
 from twin.core.machine import Machine
-from twin.core.metrics import Metrics, Windows
-from twin.model.twin_model import TwinModel
+from twin.core.metrics import Metrics, Scored, Windows
+from twin.evaluation.backend import overrides
+from twin.evaluation.loads import LoadResult, check_not_overridden
+from twin.model.twin_model import TwinModel, default_machine
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
@@ -44,22 +46,33 @@ def clearance_of(twin: TwinModel) -> tuple[float, str]:
     return value, f"{twin.where} ({CLEARANCE_NUMERIC})"
 
 
-def excursion_mm(m: Metrics) -> float:
-    """The tub's largest excursion from rest over the run (mm): its centre, and on a 3D tub its ends."""
-    return max([m.radial_max_mm] + [m.extra[k] for k in ("front_radial_max_mm", "rear_radial_max_mm")
-                                    if k in m.extra])
+def runs_of(m: Scored) -> tuple[Metrics, ...]:
+    """The runs a grid point's result holds: one, or a load set's cases (LoadResult)."""
+    return tuple(m.metrics) if isinstance(m, LoadResult) else (m,)
 
 
-def problems(m: Metrics, clearance_mm: float) -> tuple[str, ...]:
-    """Why a grid point is not safe (empty: it is): its status, steps, walks, clearance."""
+def excursion_mm(m: Scored) -> float:
+    """The tub's largest excursion from rest over the run (mm): its centre, and on a 3D tub its ends;
+    over a load set's cases, the largest of them."""
+    return max(max([r.radial_max_mm] + [r.extra[k] for k in ("front_radial_max_mm", "rear_radial_max_mm")
+                                        if k in r.extra]) for r in runs_of(m))
+
+
+def _moved(m: Scored, key: str) -> bool:
+    return any(bool(r.extra.get(key)) for r in runs_of(m))
+
+
+def problems(m: Scored, clearance_mm: float) -> tuple[str, ...]:
+    """Why a grid point is not safe (empty: it is): its status, steps, walks, clearance (over a load
+    set's cases: the first case's status that is not ok, else every reason any case has)."""
     if m.status != "ok":
         return (m.status,)
     out = []
-    if not m.stepping_ok:
+    if not m.feasible:  # a clean run that is not feasible: its stepping criteria fail
         out.append("steps")
-    if m.extra.get("walked"):
+    if _moved(m, "walked"):
         out.append("walks")
-    if m.extra.get("turned"):
+    if _moved(m, "turned"):
         out.append("turns")
     if not excursion_mm(m) <= clearance_mm:
         out.append("clearance")
@@ -112,7 +125,7 @@ class Envelope:
     profile: SpinProfile
     masses_kg: tuple[float, ...]
     rpms: tuple[float, ...]
-    metrics: tuple[tuple[Metrics, ...], ...]
+    metrics: tuple[tuple[Scored, ...], ...]  # Metrics, or a load set's LoadResult per grid point
     clearance_mm: float
     clearance_source: str = ""
 
@@ -146,8 +159,8 @@ class Envelope:
     def as_dict(self) -> dict:
         grid = [{"unbalance_kg": mu, "rpm": r, "stepping_margin_N": m.stepping_margin_N,
                  "excursion_mm": excursion_mm(m), "status": m.status, "safe": not why, "why_not": list(why),
-                 **({"walked": m.extra["walked"]} if "walked" in m.extra else {}),
-                 **({"turned": m.extra["turned"]} if "turned" in m.extra else {})}
+                 **({"walked": _moved(m, "walked")} if any("walked" in r.extra for r in runs_of(m)) else {}),
+                 **({"turned": _moved(m, "turned")} if any("turned" in r.extra for r in runs_of(m)) else {})}
                 for mu, row, whys in zip(self.masses_kg, self.metrics, self.reasons)
                 for r, m, why in zip(self.rpms, row, whys)]
         return {"design": self.design.as_dict(), "machine": self.machine.as_dict(), "profile": self.profile.as_dict(),
@@ -171,10 +184,13 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
     speed i % len(rpms)). require_steady: every cell's command must be steady over the steady
     window (default: when the window is placed by default, windows None; one the caller gives is
     measured where given, as twin simulate measures it).
+    backend: any evaluator; a load set's (twin.evaluation.loads.LoadSets) makes each grid point the
+    worst of its cases (margin, excursion, every reason a case is unsafe), and is refused when its
+    cases set the unbalance mass or the top speed the grid varies.
     """
     from twin.evaluation.local import evaluate
 
-    machine = machine or twin.machine
+    machine = machine or default_machine(twin)
     profile = profile or SpinProfile()
     require_steady = windows is None if require_steady is None else require_steady
     windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
@@ -188,6 +204,10 @@ def envelope(twin: TwinModel, design: Design, machine: Machine | None = None, pr
     elif not (math.isfinite(clearance_mm) and clearance_mm > 0):
         raise InputError(f"clearance must be > 0 mm, got {clearance_mm:g}")
     twin.check_design(design)
+    if backend is not None:
+        check_not_overridden({"unbalance_mass_kg": "the envelope's grid of unbalance masses",
+                              "rpm": "the envelope's grid of top speeds"}, overrides(backend),
+                             f"the evaluator ({backend.describe()})")
     machines = [machine.replace(unbalance_mass_kg=mu) for mu in masses]
     profiles = [profile.replace(rpm=r) for r in speeds]
     for p in profiles:

@@ -21,7 +21,7 @@ import scipy.signal
 from twin.core.design import Design
 from twin.core.errors import DivergedError
 from twin.core.machine import Machine
-from twin.model.twin_model import GRAVITY, TwinModel
+from twin.model.twin_model import GRAVITY, TwinModel, default_machine
 from twin.core.profiles import RPM, SpinProfile
 from twin.sim.simulation import SimOptions, simulate
 
@@ -223,7 +223,7 @@ def sweep_resonances(twin: TwinModel, design: Design | None = None, machine: Mac
     up, down = sweep_profiles(top_rpm, sweep_s)
     hold = 0.25 * sweep_s
     design = design or twin.design
-    machine = machine or twin.machine
+    machine = machine or default_machine(twin)
     tr_up, tr_down = simulate(twin, [design, design], [machine, machine], [up, down], options)
     for tr, which in ((tr_up, "run-up"), (tr_down, "run-down")):
         if not tr.ok:

@@ -17,7 +17,8 @@ from twin.core.errors import InputError
 from twin.evaluation.local import evaluate
 from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
-from twin.model.twin_model import TwinModel
+from twin.model import admissible
+from twin.model.twin_model import TwinModel, default_machine
 from twin.core.profiles import SpinProfile
 from twin.sim.simulation import SimOptions
 
@@ -123,24 +124,41 @@ def study_designs(design: Design, steps: Sequence[float], variables: Sequence[st
     return oat, pairs
 
 
+def check_steps_run(twin: TwinModel, oat: Sequence[tuple[str, float, Design]], free: bool = False) -> None:
+    """InputError naming the first step whose design the model cannot run (twin.model.admissible: a
+    declared range left, unless free; the law's pair put out of order), before any simulation."""
+    for v, s, d in oat:
+        try:
+            admissible.check_designs(twin, [d], free)
+        except InputError as e:
+            raise InputError(f"the study's {s:+g} % step of {v} gives a design the model cannot run ({e}); give "
+                             f"smaller `steps` (or `elasticity_step`), or leave {v} out of `variables`") from None
+
+
 def sensitivity(twin: TwinModel, design: Design, machine: Machine | None = None,
                 profile: SpinProfile | None = None, windows: Windows | None = None,
                 options: SimOptions | None = None, steps: Sequence[float] = DEFAULT_STEPS,
                 variables: Sequence[str] | None = None, elasticity_step: float = ELASTICITY_STEP,
-                progress: Callable[[int], None] | None = None) -> Study:
+                progress: Callable[[int], None] | None = None, backend=None) -> Study:
     """The paper's one-at-a-time study around design, plus elasticities, in one batched evaluation.
 
     Outputs are the raw f1, f2, f3 (1/m) and stepping margin (N) of each run; stepping_ok says
-    whether the paper's GA would have counted the design dead.
+    whether the paper's GA would have counted the design dead. backend: any evaluator (a load set's,
+    twin.evaluation.loads.LoadSets: each output is then its aggregate over the cases, the margin the
+    worst case's). Every design of the study is checked before the first runs (a step that leaves a
+    declared range or puts the law's pair out of order is refused by name, naming the step).
     """
     steps = check_steps(steps)
     if not 0 < elasticity_step < 0.5:
         raise InputError(f"elasticity step must be in (0, 0.5), got {elasticity_step!r}")
-    machine = machine or twin.machine
+    machine = machine or default_machine(twin)
     variables = design.names if variables is None else tuple(variables)
     oat, pairs = study_designs(design, steps, variables, elasticity_step)
+    h = 100 * elasticity_step
+    check_steps_run(twin, oat + [(v, s, d) for v, dp, dm in pairs for s, d in ((h, dp), (-h, dm))],
+                    (options or SimOptions()).beyond_declared)
     designs = [design] + [d for _, _, d in oat] + [d for _, dp, dm in pairs for d in (dp, dm)]
-    got = evaluate(twin, designs, machine, profile, windows, options, progress)
+    got = evaluate(twin, designs, machine, profile, windows, options, progress, backend=backend)
     base, rest = got[0], got[1:]
     if base.status != "ok":
         raise InputError("the design's own simulation diverged; no sensitivity around it")

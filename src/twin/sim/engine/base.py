@@ -15,6 +15,7 @@ import numpy as np
 from twin.core.design import Design
 from twin.core.errors import TwinError
 from twin.core.machine import Machine
+from twin.model.admissible import offset_acts
 from twin.model.design_table import DesignTable
 from twin.model.twin_model import Edits, TwinModel
 from twin.sim.engine.trim import FULL, MAX_CONTACT_WORLDS, WORLDS, can_touch, geoms_idle, metric_sensors, trim
@@ -46,16 +47,19 @@ def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
     return out
 
 
-def perturbed(design: Design, machine: Machine) -> tuple[Design, Machine]:
-    """A design and machine near the given ones with every value changed (the writer's self-check)."""
+def perturbed(design: Design, machine: Machine, offset: bool = True) -> tuple[Design, Machine]:
+    """A design and machine near the given ones with every value changed (the writer's self-check),
+    the unbalance moved towards the drum's middle; offset: whether to move it along the drum axis too
+    (False where the offset cannot act, twin.model.admissible.offset_acts: the model refuses a change)."""
     n = max(1, len(design.names))
     d = Design.of(design.names, [v * (1 + 1e-3 * (k + 1) / n) if v else 1e-3 * (k + 1) / n
                                  for k, v in enumerate(design.as_tuple())])
     m = machine.replace(group_mass_kg=machine.group_mass_kg * 1.001,
                         unbalance_mass_kg=machine.unbalance_mass_kg * 1.002,
-                        unbalance_radius_m=machine.unbalance_radius_m * 1.003,
+                        unbalance_radius_m=machine.unbalance_radius_m * 0.997,
                         unbalance_angle_rad=machine.unbalance_angle_rad + 0.01,
-                        unbalance_offset_m=machine.unbalance_offset_m + 1e-3,
+                        unbalance_offset_m=machine.unbalance_offset_m + (
+                            (1e-3 if machine.unbalance_offset_m <= 0 else -1e-3) if offset else 0.0),
                         machine_mass_kg=machine.machine_mass_kg * 1.001, friction=machine.friction * 1.01,
                         motor_torque_limit_Nm=machine.motor_torque_limit_Nm * 1.01)  # inf stays inf
     return d, m
@@ -146,7 +150,7 @@ class Base:
     def _writer_agrees(self, design: Design, machine: Machine) -> bool:
         """Whether writing a design into the compiled base gives what compiling its spec gives."""
         try:
-            d, m = perturbed(design, machine)
+            d, m = perturbed(design, machine, offset_acts(self.twin))
             want = self.twin.build(d, m, trim=self.trim, **self.run)[1]
         except TwinError as e:
             self.notes.append(f"the compiled-model writer could not be checked ({e}); designs are compiled "

@@ -35,7 +35,7 @@ from twin.core.profiles import SpinProfile
 from twin.core.space import DesignSpace
 from twin.evaluation.evaluator import Evaluator
 from twin.evaluation.local import evaluate
-from twin.model.twin_model import TwinModel
+from twin.model.twin_model import TwinModel, default_machine
 from twin.sim.simulation import SimOptions, runner_for
 from twin.studies.optimize.checkpoint import CHECKPOINT_VERSION, load_checkpoint
 from twin.studies.optimize.results import GAResult, Generation, Interrupted, pareto_mask
@@ -350,11 +350,11 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
         profile = profile or SpinProfile()
         windows = windows or Windows.for_profile(profile)  # the library's default, as the CLI's
         windows.check(profile)
+        machine = machine or (default_machine(twin) if twin is not None else None)
         if twin is not None:  # one line now, not a traceback from inside the first generation
-            twin.check_space(space, machine or twin.machine)
+            twin.check_space(space, machine, (options or SimOptions()).beyond_declared)
             runner_for(twin, options or SimOptions())  # an engine that cannot run this model says so
-        run = _Run(twin, space, settings, machine or twin.machine, profile, windows,
-                   options or SimOptions(), evaluator)
+        run = _Run(twin, space, settings, machine, profile, windows, options or SimOptions(), evaluator)
         if settings.method == "ga":
             run.attach(run.build())
     run.progress = progress

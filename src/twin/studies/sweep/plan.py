@@ -29,8 +29,9 @@ RESULT_KEYS = (*METRIC_KEYS, "status")  # the simulate schema's metrics, then th
 class Plan:
     """Rows to evaluate: index (n,) strictly increasing ints, designs (n, len(design_names)) in the
     model's variable order, and the machine parameters that vary, machine_values (n,
-    len(machine_names)), written into base_machine row by row (None: the model's own machine,
-    filled in by run_sweep)."""
+    len(machine_names)), written into base_machine row by row (None: the model's default machine,
+    twin.model.twin_model.default_machine, filled in by run_sweep; until then the rows' machines are
+    not known, and a combination of values is checked there, before any row runs)."""
 
     index: np.ndarray
     designs: np.ndarray
@@ -67,8 +68,14 @@ class Plan:
     def design_list(self, rows) -> list[Design]:
         return [Design.of(self.design_names, r) for r in self.designs[rows]]
 
+    def _base(self) -> Machine:
+        if self.base_machine is None:
+            raise InputError("the plan has no base machine yet: give it one (base_machine), or let run_sweep fill in the "
+                             "model's default machine")
+        return self.base_machine
+
     def machine_list(self, rows) -> list[Machine]:
-        base = self.base_machine or Machine()
+        base = self._base()
         if not self.machine_names:
             return [base] * len(self.designs[rows])
         return [base.replace(**dict(zip(self.machine_names, r))) for r in self.machine_values[rows]]
@@ -85,16 +92,17 @@ class Plan:
         h = hashlib.sha256()
         for a in (self.index, self.designs, self.machine_values):
             h.update(np.ascontiguousarray(a).tobytes())
-        h.update(json.dumps([self.machine_names, (self.base_machine or Machine()).as_dict()]).encode())
+        h.update(json.dumps([self.machine_names, self._base().as_dict()]).encode())
         if self.design_names != DESIGN_FIELDS:  # the paper's plans keep their earlier fingerprints
             h.update(json.dumps(list(self.design_names)).encode())
         return h.hexdigest()
 
     def check_machines(self) -> None:
-        """Build the machine of every distinct row once, so a bad combination fails before any work."""
-        if self.machine_names and len(self):
+        """Build the machine of every distinct row once, so a bad combination fails before any work
+        (with no base machine yet, run_sweep does it once it has filled one in)."""
+        if self.machine_names and len(self) and self.base_machine is not None:
             for r in np.unique(self.machine_values, axis=0):
-                (self.base_machine or Machine()).replace(**dict(zip(self.machine_names, r)))
+                self.base_machine.replace(**dict(zip(self.machine_names, r)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,14 +127,16 @@ def _full_designs(space: space_mod.DesignSpace, values: np.ndarray) -> np.ndarra
     return out
 
 
-def _check_values(space: space_mod.DesignSpace, axes: Sequence[MachineAxis], base_machine: Machine) -> None:
-    """Every level (or interval end) must make a valid design / machine on its own."""
+def _check_values(space: space_mod.DesignSpace, axes: Sequence[MachineAxis], base_machine: Machine | None) -> None:
+    """Every level (or interval end) must make a valid design / machine on its own (a machine value only
+    once the base machine is known)."""
     for g in space.genes:
         for v in g.levels if g.discrete else (g.low, g.high):
             space.base.replace(**{g.name: v})
     for a in axes:
         for v in a.levels if a.discrete else (a.low, a.high):
-            base_machine.replace(**{a.name: v})
+            if base_machine is not None:
+                base_machine.replace(**{a.name: v})
 
 
 def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] = (),
@@ -139,7 +149,7 @@ def grid_plan(space: space_mod.DesignSpace, machine_axes: Sequence[MachineAxis] 
     if loose:
         raise InputError(f"a grid needs levels for every variable; {', '.join(loose)} only has low/high "
                          f"(add n = N levels, or sample it with `lhs=N`)")
-    _check_values(space, machine_axes, base_machine or Machine())
+    _check_values(space, machine_axes, base_machine)
     mesh = np.meshgrid(*[np.asarray(lv, float) for lv in levels], indexing="ij")
     values = np.stack([m.reshape(-1) for m in mesh], axis=1)
     ng = len(space.genes)
@@ -169,7 +179,7 @@ def lhs_plan(n: int, seed: int, space: space_mod.DesignSpace | None = None,
         raise InputError(f"a Latin hypercube needs N >= 1 samples, got {n!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError(f"`seed` must be an integer >= 0, got {seed!r}")
-    _check_values(space, machine_axes, base_machine or Machine())
+    _check_values(space, machine_axes, base_machine)
     axes = list(space.genes) + list(machine_axes)
     u = qmc.LatinHypercube(d=len(axes), seed=seed).random(n)  # seed=, as space.DesignSpace.lhs
     lo = np.array([a.low for a in axes])
@@ -264,8 +274,8 @@ def read_designs_csv(path: str | Path, base_machine: Machine | None = None, twin
             d = Design({f: values[f] for f in design_names})
             if twin is not None:
                 twin.check_design(d)
-            if mnames:
-                (base_machine or Machine()).replace(**{f: values[f] for f in mnames})
+            if mnames and base_machine is not None:
+                base_machine.replace(**{f: values[f] for f in mnames})
         except InputError as e:
             raise InputError(f"{here}: {e}") from None
         designs.append(d.as_tuple())

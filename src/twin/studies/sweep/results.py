@@ -24,12 +24,14 @@ from twin.studies.sweep.plan import FITNESS, Plan
 # -- result files ------------------------------------------------------------------------------------------
 def extra_metric_keys(twin: TwinModel, options: SimOptions | None = None) -> tuple[str, ...]:
     """The model's measures beyond the paper's (Metrics.extra: 3D tub rotations, a cabinet on feet),
-    in their order; empty for the planar washer. Read from a simulation a few steps long."""
+    in their order; empty for the planar washer. Read from a simulation a few steps long (on the runner
+    itself: the probe is no run of the user's, so the front door's checks of a run do not apply)."""
     from twin.core.metrics import extra_metrics
-    from twin.sim.simulation import simulate
+    from twin.sim.simulation import runner_for
 
     options = dataclasses.replace(options or SimOptions(), nthread=1, chunk=1, check_step="never")
-    traj = simulate(twin, twin.design, twin.machine, SpinProfile(duration_s=4 * options.timestep(twin)), options)[0]
+    probe = SpinProfile(duration_s=4 * options.timestep(twin))
+    traj = runner_for(twin, options)(twin, [twin.design], [twin.machine], [probe], options)[0]
     return tuple(extra_metrics(traj, np.ones(len(traj.t), bool), stepping_ok=True))
 
 

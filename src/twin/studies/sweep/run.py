@@ -31,10 +31,14 @@ from twin.core.output import check_writable, open_in_place, rename_target, write
 from twin.core import profile_space
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs
-from twin.evaluation.backend import LocalBackend
+from twin.evaluation.backend import LocalBackend, overrides
+from twin.evaluation.loads import check_not_overridden
 from twin.evaluation.evaluator import Evaluator
 from twin.evaluation.genes import ProfileGenes, Steady
-from twin.model.twin_model import TwinModel
+from twin.core.design import Design
+from twin.model import admissible
+from twin.model.twin_model import TwinModel, default_machine
+from twin.sim.runnable import check_laws
 from twin.sim.simulation import SimOptions
 from twin.studies.sweep.plan import Plan
 from twin.studies.sweep.results import (SweepFiles, drop_partial_line, is_parquet, csv_lines, write_csv_sorted,
@@ -76,20 +80,43 @@ def _integration(twin: TwinModel, options: SimOptions) -> dict:
     return out
 
 
-def check_plan(twin: TwinModel, plan: Plan, profile: SpinProfile | None = None) -> None:
-    """InputError unless the plan's design columns are the model's variables (then any profile genes,
-    profile.*, twin.core.profile_space), with physical values."""
+def check_plan(twin: TwinModel, plan: Plan, profile: SpinProfile | None = None, options: SimOptions | None = None,
+               loads=None) -> None:
+    """InputError, before any row runs, unless the plan's design columns are the model's variables (then
+    any profile genes, profile.*, twin.core.profile_space) and every row is one the model can run: its
+    design values physical and inside the declared ranges (unless options.beyond_declared), the law's
+    ordered pairs in order in that row (twin.model.admissible.check_table), its machine one the model
+    can run, and its law one the step and the run can carry out (twin.sim.runnable)."""
+    options = options or SimOptions()
+    profile = profile or SpinProfile()
     model = tuple(n for n in plan.design_names if not profile_space.is_profile(n))
     genes = plan.design_names[len(model):]
     if model != twin.variable_names or any(not profile_space.is_profile(n) for n in genes):
         raise InputError(f"the sweep's design columns ({', '.join(plan.design_names)}) are not the model's variables "
                          f"({', '.join(twin.variable_names)})")
-    for j, name in enumerate(plan.design_names):
+    values = plan.designs[:, :len(model)]
+    admissible.check_table(twin, model, values, options.beyond_declared,
+                           label=lambda i: f"row {int(plan.index[i])}")
+    profiles = [profile]
+    for j, name in enumerate(genes, start=len(model)):
         for value in np.unique(plan.designs[:, j]):
-            if j < len(model):
-                twin.check_design(twin.design.replace(**{name: float(value)}))
-            else:
-                (profile or SpinProfile()).replace(**{name[len(profile_space.PREFIX):]: float(value)})
+            p = profile.replace(**{name[len(profile_space.PREFIX):]: float(value)})
+            if name == profile_space.PREFIX + "rpm" and value == plan.designs[:, j].max():
+                profiles.append(p)  # the fastest drive: what a feedback law's sampling must follow
+    base = plan.base_machine or default_machine(twin)
+    if loads is not None:
+        profiles += loads.runs(base, profile)[1]
+    if plan.machine_names and len(plan):
+        for row in np.unique(plan.machine_values, axis=0):
+            bad = admissible.machine_problem(twin, base.replace(**dict(zip(plan.machine_names, row))))
+            if bad:
+                first = int(plan.index[np.flatnonzero((plan.machine_values == row).all(axis=1))[0]])
+                raise InputError(f"row {first}: {bad}")
+    else:
+        admissible.check_machine(twin, base)
+    if twin.contract.control is not None and len(plan):
+        laws = {tuple(sorted(twin.control_values(Design.of(model, r)).items())) for r in np.unique(values, axis=0)}
+        check_laws(twin, [dict(v) for v in sorted(laws)], list(dict.fromkeys(profiles)), options)
 
 
 _CHECKED = ("columns", "plan_sha256", "model_sha256", "profile_sha256", "windows", "integrator", "loads")
@@ -213,9 +240,14 @@ def run_sweep(twin: TwinModel, plan: Plan, out: str | Path | None = None, *, bac
     windows.check(profile)
     options = options or SimOptions()
     if plan.base_machine is None:
-        plan = dataclasses.replace(plan, base_machine=twin.machine)
+        plan = dataclasses.replace(plan, base_machine=default_machine(twin))
     plan.check_machines()
-    check_plan(twin, plan, profile)
+    check_plan(twin, plan, profile, options, loads)
+    varied = {n: f"the sweep's {n} column" for n in plan.machine_names} | {
+        n[len(profile_space.PREFIX):]: f"the sweep's {n} column" for n in plan.design_names if profile_space.is_profile(n)}
+    check_not_overridden(varied, overrides(backend), f"the evaluator ({backend.describe()})")
+    if loads is not None:
+        loads.check_free(varied)
     stream = Path(out) if out is not None and rename_target(out) is None else None  # written in place
     files = SweepFiles.for_output(out) if out is not None and stream is None else None
     genes = any(profile_space.is_profile(n) for n in plan.design_names)
