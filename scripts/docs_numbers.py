@@ -131,6 +131,18 @@ def machine_values(machine: str) -> Callable[[], str]:
     return compute
 
 
+@functools.cache
+def _simulated(machine: str | None) -> dict[str, float]:
+    """The original design's measures from `twin simulate` (on its default machine, or --machine)."""
+    out = _cli("simulate", *(("--machine", machine) if machine else ()))
+    return {k: float(_find(rf"(?m)^\s+{re.escape(label)}\s+(-?[\d.]+)", out, "twin simulate"))
+            for k, label in (("f3", "f3 (1/m)"), ("margin", "stepping margin (N)"))}
+
+
+def simulated(machine: str | None, key: str) -> Callable[[], str]:
+    return lambda: f"{_simulated(machine)[key]:.2f}"
+
+
 def robust_example_feasible() -> str:
     grid = ('[unbalance_angle_rad]\nlow = 0.0\nhigh = 5.497787143782138\nn = 8\n'
             '[unbalance_mass_kg]\nlevels = [0.5, 0.712, 1.0]\n')
@@ -162,6 +174,10 @@ CLAIMS = (
     Claim("modes model (measurement)", "docs/measurement.md", "the paper design's modes on the model machine are ",
           " (`twin modes", modes("model")),
     Claim("robust example", "docs/usage.md", "# 24 designs: 24 ok, ", " feasible", robust_example_feasible),
+    Claim("api default before", "docs/usage.md", "original design's f3 ", " (now", simulated("model", "f3")),
+    Claim("api default now", "docs/usage.md", "(now ", ") and stepping", simulated(None, "f3")),
+    Claim("api default before (margin)", "docs/usage.md", ") and stepping margin ", " N (now", simulated("model", "margin")),
+    Claim("api default now (margin)", "docs/usage.md", " N (now ", " N)", simulated(None, "margin")),
 )
 
 

@@ -105,7 +105,7 @@ def test_sweep_file_grid_over_designs_and_machine(tmp_path, twin_model):
     ("[k]\nlow = 5\n", "needs levels"),
     ("[k]\nlow = 7000\nhigh = 5000\n", "low < high"),
     ("[c]\nlow = 150\nhigh = 400\n", "a grid needs levels"),
-    ("[k]\nlevels = [-5, 5]\n", "design k = -5 makes spring1.stiffness negative"),
+    ("[k]\nlevels = [-5, 5]\n", "row 0: k = -5 makes spring1.stiffness negative"),
     ("", "declares no variable"),
 ])
 def test_bad_sweep_files_are_one_line_errors(tmp_path, twin_model, text, msg):
@@ -342,7 +342,7 @@ def test_a_sweep_sweeps_profile_genes(twin_model):
         if tau == taus[1]:
             assert res.columns["status"][i] == NOT_STEADY and np.isnan(res.columns["f3"][i])
             continue
-        want = evaluate(twin_model, [base.replace(k=k)], None, PROFILE.replace(tau_s=tau), WINDOWS)[0]
+        want = evaluate(twin_model, [base.replace(k=k)], twin_model.machine, PROFILE.replace(tau_s=tau), WINDOWS)[0]
         assert res.columns["status"][i] == "ok" and res.columns["f3"][i] == want.f3
         assert res.columns["x_tr_max_mm"][i] == want.x_tr_max_mm
 

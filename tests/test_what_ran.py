@@ -63,9 +63,9 @@ def test_a_sweep_counts_each_status_by_name_and_an_all_dead_one_exits_3(tmp_path
 
 def test_a_space_the_machine_cannot_run_is_refused_before_the_first_generation(tmp_path, capsys):
     space = tmp_path / "cw.toml"
-    space.write_text("[cw]\nlow = 1\nhigh = 40\n")
+    space.write_text("[cw]\nlow = 1\nhigh = 40\n")  # beyond the declared 1 .. 10 kg: on purpose
     rc = main(["optimize", "--model", "washer2d_sidemotor", "--space", str(space), "--population", "8",
-               "--generations", "1", "--quiet"] + SHORT)
+               "--generations", "1", "--quiet", "--beyond-declared"] + SHORT)
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err and "(cw = 40): group_mass_kg 45.0 kg is not more than" in err
 

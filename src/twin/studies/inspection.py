@@ -75,7 +75,7 @@ def inspect_model(path: str | Path | None) -> Report:
     from twin.studies.modes import modes
 
     c = twin.contract
-    model = twin.compile()
+    model = twin.compile(twin.design, twin.machine)  # the file as written: its own machine
     plain = spec_from(twin.xml, twin.where, twin.files)
     in_xml = sorted(s.name for s in plain.sensors)
     added = sorted(s.name for s in twin.spec().sensors if s.name not in set(in_xml))
@@ -115,7 +115,7 @@ def inspect_model(path: str | Path | None) -> Report:
     rest = twin.rest_pose(model)
     from twin.model.statics import sag
 
-    modal = modes(twin)
+    modal = modes(twin, twin.design, twin.machine)
     labels = modal.modes[0].labels if modal.modes else ()
     facts = {
         "model": twin.name, "parts": {"tub": c.tub, "drum joint": c.drum_joint, "spin actuator": c.spin_actuator,
