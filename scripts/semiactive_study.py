@@ -396,7 +396,7 @@ def convergence(steps_s=(0.005, 0.0025, 0.002, 0.001), cases: int | None = None,
                                 **({} if budget is None else {"rtol": 1e-6, "atol": 1e-9}))
         mgfc = twin.machine.machine_mass_kg * 9.81 * twin.machine.friction
         for dt in steps_s:
-            got = evaluate(twin, [d], profile=profile, windows=windows,
+            got = evaluate(twin, [d], twin.machine, profile=profile, windows=windows,  # the reference's machine
                            options=SimOptions(timestep_s=dt, check_step="never"))[0]
             err = max(abs(getattr(got, k) / getattr(ref, k) - 1) for k in KEYS)
             rows.append({"case": f"{six['k']:g}/{c_high:g}/{schedule}", "dt_s": dt, "max_rel_error": err,

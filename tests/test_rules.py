@@ -157,9 +157,9 @@ def test_a_swept_or_set_machine_value_the_load_set_writes_over_is_refused(planar
     loads = LoadSet((Case("a", (("unbalance_mass_kg", 0.3),)), Case("b")))
     with pytest.raises(InputError, match="the sweep's unbalance_mass_kg column sets unbalance_mass_kg, but the load set "
                                          r"\(case a\) writes its own"):
-        sw.run_sweep(planar, plan, loads=loads, profile=SHORT, windows=WINDOWS)
+        sw.run_sweep(planar, plan, loads=loads, profile=STEADY, windows=WINDOWS)
     with pytest.raises(InputError, match="writes its own unbalance_mass_kg"):
-        sw.run_sweep(planar, plan, backend=LoadSets(LocalBackend(), loads), profile=SHORT, windows=WINDOWS)
+        sw.run_sweep(planar, plan, backend=LoadSets(LocalBackend(), loads), profile=STEADY, windows=WINDOWS)
     for argv in (["--set", "unbalance_mass_kg=2.0"], ["--set", "mu=2.0"], ["--rpm", "1400"]):
         assert main(["simulate", "--loads", "loads", *argv]) == 2
     err = capsys.readouterr().err
