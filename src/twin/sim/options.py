@@ -72,7 +72,8 @@ class SimOptions:
         """What a run used (for JSON and sweep sidecars)."""
         g = twin.gravity_vector(self.gravity)
         return {"name": self.integrator_of(twin), "timestep_s": self.timestep(twin), "gravity": bool(np.any(g)),
-                "gravity_m_s2": [float(x) for x in g], "check_step": self.check_step}
+                "gravity_m_s2": [float(x) for x in g], "check_step": self.check_step} | (
+                    {"beyond_declared": True} if self.beyond_declared else {})  # design values left the declared ranges
 
 
 
