@@ -271,3 +271,28 @@ def test_the_design_table_places_every_variable_and_machine_value(models, name):
         table.write(one, e.writes)
         for f, arr in arrays.items():
             assert np.array_equal(arr[i], getattr(one, f)), f
+
+
+@pytest.mark.parametrize("name", ["washer2d_sidemotor", "washer2d_semiactive", "washer3d_floor"])
+def test_a_batch_of_designs_is_written_as_one_designs_edits(models, name):
+    """writer.edit_arrays (designs x variables in, every compiled key's values out: what the warp
+    engine writes on the device) holds what edits() gives each design alone, and refuses what it
+    refuses (an impossible machine, named as edits names it)."""
+    from twin.core.errors import InputError
+    from twin.core.machine import FIELDS
+    from twin.model import writer
+
+    twin = models[name]
+    designs, machines = across(twin, 3), machines_for(twin)
+    X = np.array([d.as_tuple() for d in designs])
+    M = {f: np.array([getattr(m, f) for m in machines], float) for f in FIELDS}
+    arrays = writer.edit_arrays(twin.drawn, X, M)
+    for i, (d, m) in enumerate(zip(designs, machines)):
+        e = twin.edits(d, m)
+        wanted = {k for k, x in e.writes.items() if k[0] != "numeric" and k[2] != "spec_pos"}
+        assert wanted == set(arrays)
+        for k in wanted:
+            assert np.allclose(np.asarray(arrays[k][i], float), np.asarray(e.writes[k], float), rtol=1e-12, atol=1e-12), k
+    light = dict(M, group_mass_kg=np.array([M["group_mass_kg"][0], 0.9, M["group_mass_kg"][2]]))
+    with pytest.raises(InputError, match="is not more than the drum and unbalance"):
+        writer.edit_arrays(twin.drawn, X, light)

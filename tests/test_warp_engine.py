@@ -1,5 +1,7 @@
 """The warp engine (MuJoCo Warp, float32, here on Warp's CPU backend) against the C engine: every
-shipped model's metrics, statuses and stepping margin on 8 designs, the trust checks, the batching.
+shipped model's metrics, statuses and stepping margin on 8 designs (designs written, spin commanded,
+dampers scheduled and measures taken on the device; tilted washer3d_floor designs and the
+semi-active schedule included), the trust checks, the batching, the read-back.
 
 Tolerances: 2e-4 relative on every finite metric (float32 with the drum angle wrapped measured
 within 1.6e-4 of the C engine on these runs, spin_error_max the worst: it is a small difference of
@@ -33,9 +35,8 @@ MARGIN = 1e-3
 FLOOR = {"mm": 2 * 2.0 ** -23 * 1e3, "deg": 2 * 2.0 ** -23 * 180 / math.pi}
 
 
-# Every shipped model the warp engine runs: all but those it refuses (controlled dampers, a tilt variable).
-REFUSED = {"washer2d_semiactive": "controlled dampers", "washer2d_feedback": "controlled dampers",
-           "washer3d_floor": "tilted tub"}
+# Every shipped model the warp engine runs: all but the one it refuses (a feedback law for its dampers).
+REFUSED = {"washer2d_feedback": "feedback law"}
 WARP_MODELS = tuple(n for n in MODELS if n not in REFUSED)
 
 
@@ -138,17 +139,19 @@ def test_simulate_says_which_device_ran(capsys, tmp_path):
 
 
 def test_device_batches_are_bounded_by_the_history_they_hold(models, monkeypatch):
-    """A sweep of any size streams through batches whose sensor history fits the budget (here room
-    for 5 worlds of a 12 s run); the model with its device batches still pickles (they are dropped)."""
+    """A full-trajectory batch holds the sensor history of its worlds: it is bounded by the budget
+    (here room for 5 worlds of a 12 s run); a metrics batch holds none, so only the device's batch
+    size bounds it. The model with its device batches still pickles (they are dropped)."""
     from twin.sim import warp_engine
 
     twin = models["washer2d"]
     nstep = 2401
-    per = nstep * (warp_engine.writer.base_for(twin, WARP, "metrics", twin.design, twin.machine).model.nsensordata + 2) * 4
+    per = nstep * (warp_engine.writer.base_for(twin, WARP, "full", twin.design, twin.machine).model.nsensordata + 2) * 4
     monkeypatch.setattr(warp_engine, "HISTORY_BYTES_CPU", 5 * per)
     monkeypatch.setattr(warp_engine, "device", lambda: "cpu")
-    assert warp_engine.worlds_for(twin, WARP, "metrics", nstep) == 5
-    assert warp_engine.worlds_for(twin, SimOptions(engine="warp", worlds=3), "metrics", nstep) == 3
+    assert warp_engine.worlds_for(twin, WARP, "full", nstep) == 5
+    assert warp_engine.worlds_for(twin, SimOptions(engine="warp", worlds=3), "full", nstep) == 3
+    assert warp_engine.worlds_for(twin, WARP, "metrics", nstep) == warp_engine.WORLDS["cpu"]
     assert [warp_engine._worlds(n, 5) for n in (1, 3, 9)] == [5, 5, 5]  # at least MIN_WORLDS, within the budget
     assert [warp_engine._worlds(n, 4096) for n in (1, 9, 100, 5000)] == [8, 16, 128, 4096]
     import pickle
@@ -169,8 +172,8 @@ def test_a_feature_mjwarp_lacks_is_refused_by_name(tmp_path):
 
 @pytest.mark.parametrize("name", sorted(REFUSED))
 def test_what_the_warp_engine_does_not_reproduce_is_refused_by_name(name):
-    """Controlled dampers (its kernels command the spin actuator alone) and a tilt variable: refused,
-    never run another way; evaluate refuses as simulate does."""
+    """A feedback law for controlled dampers (its command needs the run's sensors): refused, never
+    run another way; evaluate refuses as simulate does."""
     twin = load_model(name)
     with pytest.raises(ModelError, match=REFUSED[name]):
         simulate(twin, [twin.design], None, SHORT, WARP)
@@ -182,7 +185,35 @@ def test_optimize_refuses_an_engine_that_cannot_run_the_model_before_the_first_g
     """One line and exit 2, never a traceback logged from inside PyGAD's first generation."""
     from twin.cli import main
 
-    assert main(["optimize", "--model", "washer2d_semiactive", "--engine", "warp", "--population", "4",
+    assert main(["optimize", "--model", "washer2d_feedback", "--engine", "warp", "--population", "4",
                  "--generations", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "controlled dampers" in err and "Traceback" not in err
+    assert "feedback law" in err and "Traceback" not in err
+
+
+def test_a_wrong_write_on_the_device_is_caught_by_the_read_back(models, monkeypatch):
+    """The sampled worlds of a batch are read back against the C engine's compiled models: a value
+    written wrong (here every spring 1 % stiffer than the design says) stops the batch, naming it."""
+    from twin.model import writer
+
+    twin = models["washer2d"]
+    original = writer.edit_arrays
+
+    def stiffer(drawn, X, machine):
+        out = original(drawn, X, machine)
+        key = ("tendon", twin.contract.elements[0].name, "stiffness")
+        out[key] = out[key] * 1.01
+        return out
+
+    monkeypatch.setattr(writer, "edit_arrays", stiffer)
+    with pytest.raises(ModelError, match="tendon_stiffness"):
+        evaluate(twin, across(twin, 3), None, SHORT, SHORT_WINDOWS, WARP)
+
+
+def test_a_worlds_device_memory_does_not_grow_with_the_run(models):
+    """A metrics batch keeps no history: a world's device memory is the same for a 2 s and a 20 s run."""
+    from twin.sim import warp_engine
+
+    twin = models["washer2d"]
+    short, long = (warp_engine.memory_per_world(twin, WARP, s) for s in (2.0, 20.0))
+    assert short == long > 0

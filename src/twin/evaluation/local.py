@@ -58,8 +58,8 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable[Runs], windows: Windows,
                     options: SimOptions) -> Iterator[list[Metrics]]:
     """The metrics of each chunk of runs, in order, taking chunks one at a time (windows already
     checked against them). On the worlds engine the next chunk rolls out while this one's metrics
-    are computed and used; on the warp engine chunks are gathered into device batches
-    (twin.sim.warp_engine.stream); on the reference runner the chunks run one after another."""
+    are computed and used; on the warp engine chunks are gathered into device batches and
+    measured there (twin.sim.warp_engine.evaluate_stream); on the reference runner the chunks run one after another."""
     from twin.core.metrics import compute_metrics
     from twin.sim import engine
     from twin.sim.simulation import runner_for
@@ -71,11 +71,10 @@ def evaluate_chunks(twin: TwinModel, chunks: Iterable[Runs], windows: Windows,
             del trajs  # given up before the next chunk (stream reuses their arrays)
             yield metrics
         return
-    if options.engine == "warp" and not feedback:  # chunks gathered into device batches
+    if options.engine == "warp" and not feedback:  # device batches, measured on the device
         from twin.sim import warp_engine
 
-        for trajs in warp_engine.stream(twin, (r.lists() for r in chunks), options, detail="metrics"):
-            yield [compute_metrics(tr, windows) for tr in trajs]
+        yield from warp_engine.evaluate_stream(twin, (r.lists() for r in chunks), options, windows)
         return
     run = runner_for(twin, options)
     for runs in chunks:

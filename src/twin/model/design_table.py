@@ -193,6 +193,29 @@ class DesignTable:
                     arr[:, idx] = x[:, None] if x.ndim == 1 else x
         return out
 
+    def columns(self, shapes: Iterable[tuple[Key, tuple[int, ...]]],
+                fields: Iterable[str]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], int]:
+        """How a batch written as one designs x columns array lands in the fields: each key's values
+        (of the given per-design shape) take the next columns, flattened; for every field among
+        `fields`, (flat offsets in one world's row of it, the column each takes). And the number
+        of columns."""
+        keep = set(fields)
+        col = 0
+        parts: dict[str, tuple[list, list]] = {}
+        for key, shape in shapes:
+            width = int(np.prod(shape, dtype=int))
+            ids = np.arange(col, col + width).reshape(shape)
+            col += width
+            for p, idx in self.places(key):
+                if p.field not in keep:
+                    continue
+                arr = getattr(self.model, p.field)
+                flat = np.arange(arr.size).reshape(arr.shape)[idx]
+                offs, cols = parts.setdefault(p.field, ([], []))
+                offs.append(np.ravel(flat))
+                cols.append(np.ravel(np.broadcast_to(ids, np.shape(flat))))
+        return {f: (np.concatenate(o), np.concatenate(c)) for f, (o, c) in parts.items()}, col
+
     def describe(self, keys: Iterable[Key], sources: Mapping[Key, tuple[str, ...]]) -> list[dict]:
         """One row per written value: what sets it (variables, machine values), the spec attribute,
         the compiled array and index, and the MJWarp field (None where MJWarp has none)."""

@@ -280,3 +280,139 @@ def check_dead_bands(spec: mujoco.MjSpec, c: Contract, where: str) -> None:
     if bad:
         raise ModelError(f"{where}: " + "; ".join(bad) + ": drive a tendon with one springlength, or "
                          "leave the dead band out of the design")
+
+
+# -- a batch of designs at once ------------------------------------------------------------------------------
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, av, bw, bv = a[..., :1], a[..., 1:], b[..., :1], b[..., 1:]
+    return np.concatenate([aw * bw - np.sum(av * bv, axis=-1, keepdims=True),
+                           aw * bv + bw * av + np.cross(av, bv)], axis=-1)
+
+
+def check_values(c: Contract, X: np.ndarray) -> None:
+    """InputError naming the first design of a batch (X: designs x variables) with an unphysical
+    value or law parameter, as TwinModel.check_design says it for one design."""
+    for j, v in enumerate(c.variables):
+        for t in v.targets:
+            rule = variables_mod.ATTRIBUTES[t.attr][2]
+            x = t.factor * X[:, j]
+            bad = np.flatnonzero(x < 0 if rule == ">=0" else ~(x > 0) if rule == ">0" else np.zeros(len(x), bool))
+            if bad.size:
+                i = int(bad[0])
+                raise InputError(f"design {v.name} = {X[i, j]:g} " + variables_mod.check_value(v, float(X[i, j])))
+    if c.control is not None:
+        values = control_arrays(c, X)
+        for i in range(len(X)):  # the law's own rules, on the designs whose values differ from the XML's
+            bad = control_mod.check_params(c.control.law, {k: float(x[i]) for k, x in values.items()})
+            if bad:
+                raise InputError(f"design {dict(zip(c.variable_names, X[i].tolist()))}: {bad[0]}")
+            if not any(t.kind == variables_mod.CONTROL for v in c.variables for t in v.targets):
+                break  # every design has the XML's law: checked once
+
+
+def control_arrays(c: Contract, X: np.ndarray) -> dict[str, np.ndarray]:
+    """The law's parameters of each design of a batch (control_values, designs x variables in)."""
+    law = c.control
+    values = {k: np.full(len(X), x) for k, x in (law.values if law is not None else {}).items()}
+    for j, v in enumerate(c.variables):
+        for t in v.targets:
+            if t.kind == variables_mod.CONTROL:
+                values[t.attr] = t.factor * X[:, j]
+    return values
+
+
+def edit_arrays(drawn: Drawn, X: np.ndarray, machine: dict[str, np.ndarray]) -> dict[Key, np.ndarray]:
+    """edits() for a batch: X (n designs x the contract's variables) and each machine field as an (n,)
+    array in; each design-table key's values out ((n,) or (n, k)), for every key edits() writes into
+    the compiled model (not the spec-only site positions, nor the numerics, which MJWarp does not
+    hold). Designs are checked as edits() checks them: InputError naming the first that fails."""
+    g, c = drawn.geometry, drawn.contract
+    n = len(X)
+    check_values(c, X)
+    out: dict[Key, np.ndarray] = {}
+    ub_m, r, a = machine["unbalance_mass_kg"], machine["unbalance_radius_m"], machine["unbalance_angle_rad"]
+    out["body", c.unbalance, "mass"] = ub_m
+    out["body", c.unbalance, "pos"] = np.stack([r * np.cos(a), machine["unbalance_offset_m"], r * np.sin(a)], axis=1)
+    vectors = {name: np.repeat(v[None], n, axis=0) for name, v in g.vectors().items()}
+    tilt = None
+    masses = {}
+    for j, v in enumerate(c.variables):
+        for t in v.targets:
+            x = X[:, j] * t.factor
+            if t.attr in variables_mod.ANCHORS:
+                vectors[t.element][:, variables_mod.ANCHORS[t.attr]] = x
+            elif t.kind == "body":
+                masses[t.element] = x
+                out["body", t.element, "mass"] = x
+            elif t.kind == "tilt":
+                tilt = x
+            elif t.kind != variables_mod.CONTROL:
+                out[t.kind, t.element, t.attr] = x
+    moved = {t.element for v in c.variables for t in v.targets if t.attr in variables_mod.ANCHORS}
+    tub_sites = {k: np.repeat(p[None], n, axis=0) for k, p in g.tub_sites.items()}
+    if tilt is not None:
+        turn = tilt - g.tilt
+        cos, sin = np.cos(turn), np.sin(turn)
+        for k, p in g.tub_sites.items():
+            d = p - g.tub_pos
+            tub_sites[k] = g.tub_pos + np.stack([np.full(n, d[0]), cos * d[1] - sin * d[2], sin * d[1] + cos * d[2]], axis=1)
+        moved = {el.name for el in c.elements}
+        q = _quat_mul(np.stack([np.cos(turn / 2), np.sin(turn / 2), np.zeros(n), np.zeros(n)], axis=1), g.tub_quat[None])
+        out["body", c.tub, "quat"] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    placed: dict[str, tuple[str, np.ndarray]] = {}
+    for el in c.elements:
+        if el.name not in moved:
+            continue
+        world = tub_sites[el.name] + vectors[el.name]
+        site = el.cabinet_site
+        if site in placed:
+            far = np.flatnonzero(np.abs(placed[site][1] - world).max(axis=1) > 1e-12)
+            if far.size:
+                raise InputError(f"this design puts anchor site {site!r}, shared by {placed[site][0]} and "
+                                 f"{el.name}, in two places")
+        placed[site] = (el.name, world)
+        f = g.anchors[site]
+        if f.frame_in_body is not None:
+            pos, mat = f.frame_in_body
+            out["site", site, "pos"] = pos + np.linalg.solve(f.spec_axes, (world - f.spec_origin).T).T @ mat.reshape(3, 3).T
+        else:
+            out["site", site, "pos"] = (world - f.body_origin) @ f.body_axes
+    shifted = sum((masses[b] - drawn.base_masses[b] for b in masses), np.zeros(n))
+    others = drawn.fixed_group_mass + shifted + ub_m
+    tub_mass = machine["group_mass_kg"] - others
+    bad = np.flatnonzero(~(tub_mass > 0))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"group_mass_kg {machine['group_mass_kg'][i]} kg is not more than the drum and unbalance "
+                         f"masses it includes ({others[i]:.4g} kg)")
+    out["body", c.tub, "mass"] = tub_mass
+    if c.cabinet_free:
+        out["body", c.cabinet, "mass"] = machine["machine_mass_kg"] - machine["group_mass_kg"]
+        for geom in c.feet + ((c.floor,) if c.floor else ()):
+            out["geom", geom, "friction"] = machine["friction"]
+    for el in c.elements:
+        v = vectors[el.name]
+        length = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] ** 2 + v[:, 2] * v[:, 2])
+        if np.any(~(length > 1e-9)):
+            raise InputError(f"element {el.name} has zero length in this design")
+        if c.rest_length == "equilibrium":
+            out["tendon", el.name, "springlength"] = length
+    limit_Nm = machine["motor_torque_limit_Nm"]
+    limited = np.isfinite(limit_Nm)
+    xl, lo, hi = drawn.drive_xml
+    limit = limit_Nm / abs(drawn.drive_gear)
+    if xl and min(-lo, hi) > 0:
+        scale = limit / min(-lo, hi)
+        machine_range = np.stack([np.where(scale != 1, lo * scale, lo), np.where(scale != 1, hi * scale, hi)], axis=1)
+    else:
+        machine_range = np.stack([-limit, limit], axis=1)
+    out["actuator", c.spin_actuator, "forcelimited"] = np.where(limited, True, xl)
+    out["actuator", c.spin_actuator, "forcerange"] = np.where(limited[:, None], machine_range, np.array([lo, hi])[None])
+    law = c.control
+    if law is not None:
+        values = control_arrays(c, X)
+        for d in law.dampers:
+            c_low = out.get(("tendon", d, "damping"), np.full(n, drawn.damping_xml[d]))
+            out["actuator", law.actuator(d), "gain"] = -(values["c_high"] - c_low)
+            out["actuator", law.actuator(d), "tau"] = values["tau_s"]
+    return out

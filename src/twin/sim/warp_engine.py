@@ -1,90 +1,68 @@
 """The warp engine (SimOptions(engine="warp")): thousands of designs stepped together on MuJoCo Warp,
 on a CUDA device when there is one, else on the CPU through Warp's LLVM backend.
 
-Designs get into the device the way they get into the C engine's models: the C engine's base
-(twin.sim.engine.Base, the same checks and refusals) writes each design into a compiled model and
-derives its constants; the fields in which designs differ become batched fields of one MJWarp model
-(a leading world axis), filled from those models field by field for the whole batch. A field that
-differs but MJWarp cannot batch is refused by name, as is any feature MJWarp lacks.
+The host's part of a batch is a few array operations: the designs become a designs x variables
+array, the writer turns it into the values the design table places (twin.model.writer.edit_arrays,
+the same rules and refusals as one design's edits), and the profiles and machines become a row of
+parameters per world. Everything else happens on the device (twin.sim.warp_device): the values
+scattered into the batched fields, the constants derived, the springs' weight carried at each
+world's own qpos0, the spin command and the controlled dampers' schedule computed each step from
+the profile and the step counter, and the measures accumulated as the run goes
+(twin.sim.warp_measures): a few dozen floats per world come back, so a world's device memory does
+not grow with the run's length. The C engine checks the device: the first, the last and one drawn
+design of every batch are compiled by its writer and their fields read back against the device's.
 
-One step (spin command in, mjw.step, sensors recorded, drum angle wrapped) is captured as a graph
-and replayed. MJWarp computes in float32: the drum angle grows to ~1000 rad in a run, where float32
-resolves only ~6e-5 rad; wrapping it into
-[0, 2 pi) after each step and counting whole turns keeps every metric within 2e-4 of the C engine,
-most within a few 1e-5 (tests/test_warp_engine.py). Only the sensors the metrics read are kept (detail "metrics"),
-and their history comes back in slices of the designs' chunks, so memory is bounded per device
-batch (worlds_for). The trajectories are then built, checked and step-checked by the C engine's
-own code (sim.trajectories.trajectories, sim.checks.check_steps): the same statuses from the same tests.
+evaluate_stream (metrics) keeps the device stepping one batch while the host prepares the next and
+builds the last one's Metrics, and streams a sweep of any size through device-sized batches.
+stream (full trajectories, for recordings) records every step's sensors of a bounded batch and
+hands them to the C engine's own trajectory code.
+
+MJWarp computes in float32: the drum angle grows to ~1000 rad in a run, where float32 resolves only
+~6e-5 rad; wrapping it into [0, 2 pi) after each step and counting whole turns keeps every metric
+within 2e-4 of the C engine (tests/test_warp_engine.py). A field that differs between designs but
+MJWarp cannot batch is refused by name, as is any feature MJWarp lacks.
 """
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import copy
-import math
+import dataclasses
 import threading
 import time
 import weakref
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 
-import mujoco
 import numpy as np
 
-from twin.core import names
 from twin.core.errors import InputError, ModelError
+from twin.core.metrics import SPIN_UP_FRACTION, Metrics, Windows
+from twin.core.profiles import RPM
 from twin.core.trajectory import Trajectory
-from twin.model import design_table
+from twin.model import design_table, writer as model_writer
 from twin.model.twin_model import TwinModel
 from twin.sim import engine
-from twin.sim.checks import check_steps
+from twin.sim import warp_layout as L
+from twin.sim import warp_measures as measures
+from twin.sim.checks import ENVELOPE, STEP_TOLERANCE, check_friction_settings, check_steps, in_envelope
 from twin.sim.engine import base as writer
-from twin.sim.options import SimOptions, options_into
-from twin.sim.rollout import SETTLE_S, spin_control
+from twin.sim.options import SimOptions
 from twin.sim.trajectories import trajectories
+from twin.sim.warp_device import Device, device, mjwarp_fields, modules
 
 # Worlds per device batch unless SimOptions(worlds=N) says. The CPU backend runs each kernel over
-# the worlds on one thread, so more worlds only grow its working set: washer2d, 12 s runs, 2 cores
-# at load 12.6 (scripts/gpu_bench.py --quick): 11.9 designs/s at 32 worlds, 8.0 at 64, 5.2 at 128
-# (at load 22.8 not told apart). A GPU wants tens of thousands (not measured here).
+# the worlds on one thread, so more worlds only grow its working set; a GPU wants tens of thousands.
 WORLDS = {"cpu": 32, "cuda": 32768}
-# The sensor history of a batch may take this share of the device's free memory (CPU: this many bytes).
+# The sensor history of a full-trajectory batch may take this share of the device's free memory
+# (CPU: this many bytes); a metrics batch keeps no history.
 HISTORY_SHARE_CUDA = 0.4
 HISTORY_BYTES_CPU = 1 << 30
-# Steps in one captured graph: on a GPU 16 (fewer launches); on the CPU 1 (a capture there costs
-# seconds, a replay's launch microseconds against a step's ~0.2 ms).
-STEPS_PER_GRAPH = {"cpu": 1, "cuda": 16}
 MIN_WORLDS = 8  # a small run still takes a batch of 8: fewer shapes to build
-# The drum angle is wrapped after every step; scripts/gpu_bench.py --wrap-study turns this off to
-# measure what the wrap buys (nothing else should).
-WRAP_DRUM = True
-# The state fields of an MJWarp run beyond which a world has blown up (engine.HUGE_STATE's test).
-HUGE_STATE = engine.HUGE_STATE
-# MJWarp overflows that make a run untrustworthy (the solver's iteration limits are not: MuJoCo's C
-# engine stops there too, silently).
-_UNTRUSTED = ("NEFC", "NJMAX_NNZ", "BROADPHASE", "NARROWPHASE", "CCD", "HFIELD", "CONTACT_MATCH", "NVMAX",
-              "EPA_HORIZON")
 # What a design can change in a model, beyond what the writer's self-check finds: every MJWarp field
 # of the design table and the constants mj_setConst derives; all batched when MJWarp reads them.
 _WRITTEN = design_table.WARP_FIELDS + writer.INERTIAL
-
-
-def modules():
-    """(warp, mujoco_warp), or the one-line error saying how to get them."""
-    try:
-        import warp as wp
-
-        # before mujoco_warp initialises Warp: no banner, no kernel-load lines
-        wp.config.log_level = getattr(wp, "LOG_WARNING", 30)
-        import mujoco_warp as mjw
-    except ImportError as e:
-        raise InputError(f"the warp engine needs MuJoCo Warp and Warp ({e}); install them with "
-                         "pip install -e '.[gpu]'") from None
-    return wp, mjw
-
-
-def device() -> str:
-    """The device the warp engine runs on: the first CUDA device, else the CPU."""
-    wp, _ = modules()
-    return "cuda:0" if wp.is_cuda_available() else "cpu"
+_SAMPLE = np.random.default_rng(0)  # the drawn world of each batch's read-back
 
 
 def describe() -> str:
@@ -94,192 +72,29 @@ def describe() -> str:
     return f"{d.alias} ({d.name})" if d.is_cuda else f"cpu ({d.name}, Warp's LLVM backend)"
 
 
-def _fields():
-    """MJWarp's Model array fields: name -> batchable (its spec starts with a world axis)."""
-    import dataclasses as dc
-
-    from mujoco_warp._src import types, warp_util
-
-    return {f.name: getattr(f.type, "shape", ("",))[:1] == ("*",)
-            for f in dc.fields(types.Model) if warp_util.is_array_spec(f.type)}
-
-
-class Device:
-    """One model under one set of run options on the device: nworld worlds stepping nstep steps,
-    a graph of STEPS_PER_GRAPH steps (and one of a single step) replayed over them."""
-
-    def __init__(self, twin: TwinModel, options: SimOptions, detail: str, nstep: int, nworld: int,
-                 shared: dict[str, np.ndarray]):
-        wp, mjw = modules()
-        self.wp, self.mjw = wp, mjw
-        # a proxy: DEVICES is keyed weakly by the model, so a device must not keep it alive
-        self.twin, self.options, self.detail, self.nstep, self.nworld = weakref.proxy(twin), options, detail, nstep, nworld
-        self.base = base = writer.base_for(twin, options, detail, twin.design, twin.machine)
-        c = twin.contract
-        m = base.model
-        drum = m.joint(c.drum_joint).id
-        if m.jnt_limited[drum] or m.jnt_stiffness[drum] or int(m.jnt_type[drum]) != int(mujoco.mjtJoint.mjJNT_HINGE):
-            raise ModelError(f"the warp engine wraps the drum angle each step, which joint {c.drum_joint!r} forbids "
-                             "(it must be a free-turning hinge: no range, no stiffness)")
-        self.drum_qpos = int(m.jnt_qposadr[drum])
-        self.angle = m.sensor(names.SENSOR_DRUM_ANGLE)
-        if int(self.angle.type[0]) != int(mujoco.mjtSensor.mjSENS_JOINTPOS) or int(self.angle.objid[0]) != drum:
-            raise ModelError(f"the warp engine needs sensor {names.SENSOR_DRUM_ANGLE!r} to be the jointpos of "
-                             f"{c.drum_joint!r} (it puts the wrapped turns back into it)")
-        self.spin = m.actuator(c.spin_actuator).id
-        self.seconds = {"prepare": 0.0, "device": 0.0, "post": 0.0}  # where a batch's time goes (scripts/gpu_bench.py)
-        self.batched, self.fixed = batched_fields(twin, options, detail)
-        self.device = device()
-        self.template = self._template(shared)
-        with wp.ScopedDevice(self.device):
-            try:
-                self.m = mjw.put_model(self.template, batch_sizes={f: nworld for f in self.batched})
-            except (NotImplementedError, ValueError) as e:
-                raise ModelError(f"the warp engine cannot run this model exactly: {e}") from None
-            self.m.opt.warn_overflow = 0  # no kernel printing (stdout carries JSON): the flags are read after
-            for flag, field in (("has_tendon_stiffness", "tendon_stiffness"), ("has_tendon_damping", "tendon_damping")):
-                if field in self.batched and hasattr(self.m, flag):
-                    setattr(self.m, flag, True)  # put_model looks at world 0 only
-            self.d = mjw.make_data(self.template, nworld=nworld)
-            self.step_no = wp.zeros(1, dtype=wp.int32)
-            self.table = wp.zeros((nstep, nworld), dtype=wp.float32)
-            self.hist = wp.zeros((nworld, nstep, m.nsensordata), dtype=wp.float32)
-            self.turns = wp.zeros(nworld, dtype=wp.int32)
-            self.turns_hist = wp.zeros((nworld, nstep), dtype=wp.int32)
-            self.bad = wp.zeros(nworld, dtype=wp.int32)
-            from twin.sim import warp_kernels as k
-
-            self.k = k
-            self.per_graph = STEPS_PER_GRAPH["cpu" if self.device == "cpu" else "cuda"]
-            self.graphs = {n: self._capture(n) for n in sorted({self.per_graph, 1})}
-            self.settle_graph = self._capture_settle() if c.cabinet_free else None
-            with wp.ScopedCapture(device=self.device) as cap:  # replayed: mjw.reset_data rebuilds its kernels
-                mjw.reset_data(self.m, self.d)
-            self.reset_graph = cap.graph
-
-    # -- the model --------------------------------------------------------------------------------------------
-    def _template(self, shared: dict[str, np.ndarray]) -> mujoco.MjModel:
-        """The host model put_model reads: the base with the batch's values of the fields MJWarp
-        shares, every friction loss a design may switch on switched on (MJWarp sizes its constraint
-        rows from it), and the options a design needs."""
-        t = copy.copy(self.base.model)
-        for f, value in shared.items():
-            getattr(t, f)[...] = value
-        for f in ("tendon_frictionloss", "dof_frictionloss"):
-            if f in self.batched:
-                getattr(t, f)[:] = np.maximum(getattr(t, f), 1.0)
-        t.opt.disableflags = self.base.flags  # as the writer does: the solver on where friction may be
-        options_into(t)
-        return t
-
-    def _capture(self, steps: int):
-        wp, mjw, k = self.wp, self.mjw, self.k
-        with wp.ScopedCapture(device=self.device) as cap:
-            for _ in range(steps):
-                wp.launch(k.set_ctrl, self.nworld, inputs=[self.step_no, self.table, self.spin], outputs=[self.d.ctrl])
-                mjw.step(self.m, self.d)
-                wp.launch(k.record, self.nworld,
-                          inputs=[self.step_no, self.d.sensordata, self.drum_qpos, int(WRAP_DRUM), HUGE_STATE,
-                                  self.d.qpos, self.d.qvel],
-                          outputs=[self.hist, self.turns, self.turns_hist, self.bad])
-                wp.launch(k.tick, 1, inputs=[self.step_no])
-        return cap.graph
-
-    def _capture_settle(self):
-        with self.wp.ScopedCapture(device=self.device) as cap:
-            self.mjw.step(self.m, self.d)  # ctrl stays zero: the drum still while the feet find the floor
-        return cap.graph
-
-    # -- a batch ------------------------------------------------------------------------------------------------
-    def load(self, models: Sequence[mujoco.MjModel], poses, controls: np.ndarray) -> None:
-        """The batch's designs into the worlds (padded with repeats of the last), initial states at
-        rest, the spin commands (nstep, n)."""
-        self.n = n = len(models)
-        pad = self.nworld - n
-        t = self.template
-        wp = self.wp
-        for f in self.batched:
-            arr = getattr(self.m, f)
-            length = getattr(arr.dtype, "_length_", 1)
-            kind = np.int32 if getattr(arr.dtype, "_wp_scalar_type_", arr.dtype) == wp.int32 else np.float32
-            shape = arr.shape + ((length,) if length > 1 else ())
-            rows = np.stack([getattr(x, f) for x in models]).astype(kind)
-            arr.assign(np.concatenate([rows, np.repeat(rows[-1:], pad, axis=0)]).reshape(shape))
-        for x in models:
-            if _opt(x) != _opt(models[0]):
-                raise ModelError("the designs of one batch need the same options")
-        with wp.ScopedDevice(self.device):
-            wp.capture_launch(self.reset_graph)  # mj_resetData's state, as every C engine run starts from
-        qpos = np.stack([t.qpos0 if p is None else p for p in poses] + [poses[-1] if poses[-1] is not None
-                                                                       else t.qpos0] * (self.nworld - n))
-        self.d.qpos.assign(qpos.astype(np.float32))
-        table = np.empty((self.nstep, self.nworld), np.float32)
-        table[:, :n] = controls.T
-        table[:, n:] = controls[-1][:, None]
-        self.table.assign(table)
-        for a in (self.step_no, self.turns, self.bad):
-            a.zero_()
-
-    def run(self) -> None:
-        """The batch's steps (after the settle, where the cabinet stands on feet)."""
-        wp = self.wp
-        with wp.ScopedDevice(self.device):
-            if self.settle_graph is not None:
-                self.d.ctrl.zero_()
-                for _ in range(int(round(SETTLE_S / float(self.template.opt.timestep)))):
-                    wp.capture_launch(self.settle_graph)
-            left = self.nstep
-            while left:
-                n = self.per_graph if left >= self.per_graph else 1
-                wp.capture_launch(self.graphs[n])
-                left -= n
-            wp.synchronize_device(self.device)
-            flags = self.d.overflow.numpy()
-        from mujoco_warp._src.types import OverflowType
-
-        mask = 0
-        for name in _UNTRUSTED:
-            mask |= int(getattr(OverflowType, name, 0))
-        hit = flags[:self.n] & mask
-        if np.any(hit):
-            kinds = sorted({o.name for o in OverflowType if o.value and np.any(hit & int(o.value))})
-            raise ModelError(f"the warp engine's buffers overflowed ({', '.join(kinds)}) in "
-                             f"{int(np.count_nonzero(hit))} worlds: its results cannot be trusted")
-        self.unstable = (flags & int(getattr(OverflowType, "BADQACC", 0))) != 0
-
-    def sensors(self, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """(state, sensordata) of worlds start:stop as sim.trajectories reads them: float64,
-        the drum angle with its whole turns put back, and a state that is non-finite where a world
-        blew up (the time column the model's clock)."""
-        sens = self.hist[start:stop].numpy().astype(np.float64)
-        turns = self.turns_hist[start:stop].numpy()
-        sens[:, :, int(self.angle.adr[0])] += 2 * math.pi * turns
-        bad = (self.bad[start:stop].numpy() != 0) | self.unstable[start:stop]
-        dt = float(self.template.opt.timestep)
-        state = np.zeros((stop - start, self.nstep, 2))
-        state[:, :, 0] = (np.arange(self.nstep) + 1) * dt
-        state[bad, -1, 1] = np.nan
-        return state, sens
+def refuse_unsupported(twin: TwinModel) -> None:
+    """ModelError, naming it, for what the warp engine does not reproduce: a feedback law for
+    controlled dampers (its command comes from the run's sensors, stepped from Python on the C
+    engine; the schedule law runs on the device)."""
+    control = twin.contract.control
+    if control is not None and control.feedback:
+        raise ModelError(f"the warp engine does not run the {control.law!r} feedback law of controlled dampers "
+                         f"(twin:semiactive: {', '.join(control.dampers)}; its command needs the run's sensors); "
+                         "run this model with `engine='worlds'`")
 
 
-def _opt(m: mujoco.MjModel) -> tuple:
-    o = m.opt
-    return (float(o.timestep), int(o.integrator), tuple(o.gravity), int(o.cone), int(o.solver), int(o.iterations))
-
-
+# -- sizes -----------------------------------------------------------------------------------------------------
 def worlds_for(twin: TwinModel, options: SimOptions, detail: str, nstep: int) -> int:
-    """The most worlds per device batch: SimOptions(worlds=N), else the device's (WORLDS), no more
-    than the history's memory allows (a batch of fewer designs takes the next power of two, at
-    least MIN_WORLDS: few shapes to build)."""
+    """The most worlds per device batch: SimOptions(worlds=N), else the device's (WORLDS); a
+    full-trajectory batch no more than its history's memory allows."""
     wp, _ = modules()
     dev = device()
+    want = options.worlds or WORLDS["cpu" if dev == "cpu" else "cuda"]
+    if detail != "full":
+        return want
     base = writer.base_for(twin, options, detail, twin.design, twin.machine)
     per = nstep * (base.model.nsensordata + 2) * 4
-    if dev == "cpu":
-        budget = HISTORY_BYTES_CPU
-    else:
-        budget = int(HISTORY_SHARE_CUDA * wp.get_device(dev).free_memory)
-    want = options.worlds or WORLDS["cpu" if dev == "cpu" else "cuda"]
+    budget = HISTORY_BYTES_CPU if dev == "cpu" else int(HISTORY_SHARE_CUDA * wp.get_device(dev).free_memory)
     return max(1, min(want, budget // per))
 
 
@@ -303,7 +118,7 @@ def batched_fields(twin: TwinModel, options: SimOptions, detail: str) -> tuple[l
     """(batched, shared): the MJWarp fields that may differ between designs and get a world axis,
     and those that may differ but MJWarp reads from one copy for all worlds (a batch whose designs
     differ in one is refused by name). Fields MJWarp does not have never reach it (numeric data,
-    dof_M0: the host's post-processing reads them from each design's model)."""
+    dof_M0: the host reads them from the design, the drum's inertia from the device's mass matrix)."""
     cache = _cache(twin)
     key = ("warp-fields", options.gravity, options.timestep_s, options.integrator, detail)
     if key not in cache:
@@ -313,7 +128,7 @@ def batched_fields(twin: TwinModel, options: SimOptions, detail: str) -> tuple[l
             other = base.design_model(d, mach)
             found = engine.differences(base.model, other)
             base.release([other])
-        known = _fields()
+        known = mjwarp_fields()
         batched, shared = [], []
         for f in dict.fromkeys(found + list(_WRITTEN)):
             if f.startswith("opt.") or f not in known:
@@ -323,141 +138,382 @@ def batched_fields(twin: TwinModel, options: SimOptions, detail: str) -> tuple[l
     return cache[key]
 
 
-def _shared(models: Sequence[mujoco.MjModel], fields: Sequence[str]) -> dict[str, np.ndarray]:
-    """The batch's one value of each field MJWarp shares between worlds (refused where designs differ)."""
-    out = {}
-    for f in fields:
-        ref = getattr(models[0], f)
-        if not all(np.array_equal(getattr(x, f), ref) for x in models[1:]):
+# -- a batch on the host -----------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Batch:
+    """A batch of runs as the device takes it, and what the host keeps to read its results."""
+
+    ds: list
+    ms: list
+    ps: list
+    nstep: int
+    values: np.ndarray  # designs x columns (the design table's keys, flattened)
+    raw: dict  # the design table's key -> values ((n,) or (n, k))
+    profile: np.ndarray
+    points: np.ndarray
+    schedule: np.ndarray
+    params: np.ndarray
+    shared: dict
+    poses: list
+    sample: dict  # world -> the C engine's compiled model of its design
+    seconds: float = 0.0
+
+
+def _unique(items) -> tuple[list, np.ndarray]:
+    """The distinct items (hashable) and each item's index among them."""
+    index: dict = {}
+    which = np.fromiter((index.setdefault(x, len(index)) for x in items), dtype=np.int64, count=len(items))
+    return list(index), which
+
+
+def _profile_rows(profiles, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(one row of parameters per run, the table points of the table profiles)."""
+    rows, points = [], []
+    for p in profiles:
+        r = np.zeros(L.NPROFILE)
+        r[L.P_KIND] = {"ramp": L.KIND_RAMP, "updown": L.KIND_UPDOWN, "table": L.KIND_TABLE}[p.kind]
+        r[L.P_N], r[L.P_TAU] = p.rpm * RPM, p.tau_s
+        if p.kind == "table":
+            r[L.P_TABLE_AT], r[L.P_TABLE_N] = len(points), len(p.times_s)
+            points += list(zip(p.times_s, p.rpms))
+        if p.has_plateau:
+            r[L.P_PLATEAU], r[L.P_PLATEAU_W], r[L.P_PLATEAU_S] = 1.0, p.plateau_rpm * RPM, p.plateau_s
+            r[L.P_W_END] = p.plateau_rpm * RPM * -np.expm1(-p.plateau_s / p.tau_s)
+        if p.kind == "updown":
+            r[L.P_DOWN_AT], r[L.P_TAU_DOWN] = p.down_at_s, p.tau_down_s
+            r[L.P_W_DOWN] = float(p.omega(np.array(p.down_at_s)))
+        rows.append(r)
+    return np.array(rows)[which], np.array(points, float).reshape(-1, 2)
+
+
+def _machine_arrays(machines, which: np.ndarray) -> dict[str, np.ndarray]:
+    from twin.core.machine import FIELDS
+
+    return {f: np.array([getattr(m, f) for m in machines], float)[which] for f in FIELDS}
+
+
+def prepare(twin: TwinModel, options: SimOptions, detail: str, ds, ms, ps, nstep: int, sample: bool = True) -> Batch:
+    """A batch's host part: designs, machines and profiles as arrays, the values the design table
+    places (InputError for a design the writer refuses), and the C engine's models of the sampled
+    designs (every design's where the rest pose is solved on the host: twin:rest_length xml)."""
+    clock = time.perf_counter()
+    c = twin.contract
+    want = twin.variable_names
+    for d in ds:
+        if d.names != want:
+            twin.check_design(d)  # its InputError
+    X = np.array([d.as_tuple() for d in ds], float).reshape(len(ds), len(want))
+    machines, mi = _unique(ms)
+    M = _machine_arrays(machines, mi)
+    raw = model_writer.edit_arrays(twin.drawn, X, M)
+    n = len(ds)
+    batched, fixed = batched_fields(twin, options, detail)
+    base = writer.base_for(twin, options, detail, twin.design, twin.machine)
+    table = _table(twin, options, detail)
+    shared = {}
+    for f in fixed:  # a field MJWarp shares: the batch's designs must agree in it
+        keys = [k for k in raw if any(p.field == f for p, _ in table.places(k))]
+        if not keys:
+            continue
+        if any(not np.all(raw[k] == raw[k][:1]) for k in keys):
             raise ModelError(f"the warp engine cannot give each design its own {f} (MJWarp shares it between "
                              "worlds): run these designs in separate calls or on the C engine")
-        out[f] = ref.copy()
-    return out
+        shared[f] = table.arrays({k: raw[k][:1] for k in keys}, 1)[f][0]
+    values = np.concatenate([raw[k].reshape(n, -1).astype(np.float32) for k in raw], axis=1)
+    profiles, pi = _unique(ps)
+    profile, points = _profile_rows(profiles, pi)
+    schedule = np.zeros((n, 2))
+    if c.control is not None:
+        law = model_writer.control_arrays(c, X)
+        schedule[:, 0], schedule[:, 1] = law["on_rpm"], law["off_rpm"]
+    params = np.zeros((n, L.NPARAMS))
+    params[:, L.P_MACHINE_MASS], params[:, L.P_FRICTION] = M["machine_mass_kg"], M["friction"]
+    params[:, L.P_CABINET_MASS] = M["machine_mass_kg"] - M["group_mass_kg"]
+    params[:, L.P_SPIN_UP_LEVEL] = SPIN_UP_FRACTION * np.array([p.top_rpm * RPM for p in profiles])[pi]
+    poses: list = [None] * n
+    worlds = sorted({0, n - 1, int(_SAMPLE.integers(n))}) if sample else []
+    if c.rest_length != "equilibrium":
+        worlds = list(range(n))
+    models = {}
+    with base.lock:
+        for w in worlds:
+            models[w] = base.design_model(ds[w], ms[w])
+            if c.rest_length != "equilibrium":
+                poses[w] = twin.rest_pose(models[w], base.data)
+    return Batch(list(ds), list(ms), list(ps), nstep, values, raw, profile, points, schedule, params, shared, poses,
+                 models, time.perf_counter() - clock)
 
 
-def _device(twin: TwinModel, options: SimOptions, detail: str, nstep: int, nworld: int,
-            shared: dict[str, np.ndarray]) -> Device:
+def _table(twin: TwinModel, options: SimOptions, detail: str) -> design_table.DesignTable:
     cache = _cache(twin)
-    key = ("warp", options.gravity, options.timestep_s, options.integrator, detail, nstep, nworld,
-           tuple((f, v.tobytes()) for f, v in shared.items()))
+    key = ("table", options.gravity, options.timestep_s, options.integrator, detail)
     if key not in cache:
-        cache[key] = Device(twin, options, detail, nstep, nworld, shared)
+        cache[key] = design_table.DesignTable(writer.base_for(twin, options, detail, twin.design, twin.machine).model)
     return cache[key]
 
 
-def refuse_unsupported(twin: TwinModel) -> None:
-    """ModelError, naming it, for what the warp engine does not reproduce: controlled dampers (its
-    kernels command the spin actuator alone), and a tub tilt variable (tilted designs of
-    washer3d_floor came out up to 6 % off the C engine, untilted ones within 2e-6: not understood
-    yet, so refused rather than approximated)."""
-    if twin.contract.control is not None:
-        raise ModelError(f"the warp engine does not drive controlled dampers (twin:semiactive: "
-                         f"{', '.join(twin.contract.control.dampers)}); run this model with `engine='worlds'`")
-    tilts = [v.name for v in twin.contract.variables if any(t.kind == "tilt" for t in v.targets)]
-    if tilts:
-        raise ModelError(f"the warp engine does not reproduce a tilted tub (variable {', '.join(tilts)}); "
-                         "run this model with `engine='worlds'`")
+def _device(twin: TwinModel, options: SimOptions, detail: str, b: Batch, nworld: int, windows, stride: int) -> Device:
+    cache = _cache(twin)
+    keys = tuple((k, v.shape[1:]) for k, v in b.raw.items())
+    key = ("warp", options.gravity, options.timestep_s, options.integrator, detail, b.nstep, nworld, windows, stride,
+           keys, tuple((f, v.tobytes()) for f, v in b.shared.items()))
+    if key not in cache:
+        base = writer.base_for(twin, options, detail, twin.design, twin.machine)
+        slots = measures.slots(twin, base.model)
+        dt = float(base.model.opt.timestep)
+        reductions = (measures.plan(slots, windows, b.nstep, dt, stride) if detail == "metrics" else None)
+        cache[key] = Device(twin, options, detail, b.nstep, nworld, b.shared, batched_fields(twin, options, detail)[0],
+                            keys, reductions, slots)
+    return cache[key]
 
 
-def stream(twin: TwinModel, chunks: Iterable, options: SimOptions, detail: str = "full") -> Iterator[list[Trajectory]]:
-    """Each chunk's trajectories, in order (chunks as twin.sim.engine.stream takes them). Chunks are
-    gathered into device batches of up to worlds_for designs; each batch runs at once, then its
-    chunks are built and checked one by one (their sensors copied back a chunk at a time)."""
-    modules()
-    refuse_unsupported(twin)
+def _load(dev: Device, b: Batch) -> None:
+    """The batch into the device, its sampled worlds read back against the C engine's models."""
+    dev.load(b.values, b.profile, b.points, b.schedule, b.params, b.poses)
+    faults = dev.faults()
+    for i, why in enumerate(faults):
+        if why:
+            raise (InputError if "rest length" in why else ModelError)(why)
+    dev.compare(sorted(b.sample), [b.sample[w] for w in sorted(b.sample)])
+
+
+# -- measures: Metrics of a batch ----------------------------------------------------------------------------------
+_TOPS: dict = {}
+
+
+def _top(p, nstep: int, dt: float) -> tuple[float, float]:
+    """(the profile's top commanded speed over the samples, over 4001 points of the run: the step numbers')."""
+    key = (p, nstep, dt)
+    if key not in _TOPS:
+        _TOPS[key] = (float(np.max(np.abs(p.omega(np.arange(nstep) * dt)))),
+                      float(np.max(np.abs(p.omega(np.linspace(0.0, p.duration_s, 4001))))))
+    return _TOPS[key]
+
+
+def _envelope(twin: TwinModel, dev: Device, b: Batch, inertia: np.ndarray) -> np.ndarray:
+    """Whether each run's step lies inside the validated envelope (twin.sim.checks.in_envelope,
+    for the batch at once)."""
+    t = dev.base.model  # the designs' own values where they write none (the template switches friction on)
+    n = len(b.ds)
+    name = model_writer.integrator_name(t.opt.integrator)
+    dt = float(t.opt.timestep)
+    fields = dev.table.arrays({k: v for k, v in b.raw.items()}, n)
+
+    def field(f):
+        return fields[f] if f in fields else np.repeat(getattr(t, f)[None], n, axis=0)
+
+    on = np.concatenate([field("tendon_frictionloss") > 0, field("dof_frictionloss") > 0], axis=1)
+    fric = on.any(axis=1)
+    inside = np.zeros(n, bool)
+    for pattern in {tuple(row) for row in on[fric]}:  # the friction study's envelope: a model's, by its parts
+        m = copy.copy(t)
+        m.tendon_frictionloss[:] = np.array(pattern[:t.ntendon], float)
+        m.dof_frictionloss[:] = np.array(pattern[t.ntendon:], float)
+        inside[(on == np.array(pattern)).all(axis=1)] = in_envelope(m, b.ps[0], twin)[0]
+    env = ENVELOPE.get(name)
+    plain = ~fric
+    if env is None or not plain.any():
+        return inside
+    c = twin.contract
+    group = [t.body(x).id for x in c.group_bodies]
+    mass = field("body_mass")[:, group].sum(axis=1)
+    k = field("tendon_stiffness").sum(axis=1) + field("jnt_stiffness").sum(axis=1)
+    c_max = field("tendon_damping").astype(float).copy()
+    tau = np.full(n, np.inf)
+    if c.control is not None:
+        gain, dyn = field("actuator_gainprm"), field("actuator_dynprm")
+        for d in c.control.dampers:
+            i = t.actuator(c.control.actuator(d)).id
+            c_max[:, t.tendon(d).id] += np.maximum(0.0, -gain[:, i, 2])
+            tau = np.minimum(tau, dyn[:, i, 0])
+    top = np.array([_top(p, b.nstep, dt)[1] for p in b.ps])
+    numbers = {"spin": top * dt, "servo": measures.servo_number(dev.kv, dev.gear, dt, inertia),
+               "suspension": np.sqrt(np.maximum(k, 0.0) / mass) * dt, "control": dt / tau,
+               "damping": c_max.sum(axis=1) * dt / mass}
+    over = np.zeros(n, bool)
+    for key, limit in env.items():
+        over |= numbers[key] > limit * (1 + 1e-9)
+    inside[plain] = ~over[plain]
+    return inside
+
+
+def _statuses(dev: Device, b: Batch, got, bad, inertia) -> np.ndarray:
+    dt = float(dev.template.opt.timestep)
+    top = np.array([_top(p, b.nstep, dt)[0] for p in b.ps])
+    limit = measures.servo_limit(model_writer.integrator_name(dev.template.opt.integrator))
+    servo = measures.servo_number(dev.kv, dev.gear, dt, inertia)
+    return measures.statuses(got, bad, top, lambda i: limit is not None and servo[i] > limit * (1 + 1e-9))
+
+
+def _measure(twin: TwinModel, options: SimOptions, b: Batch, windows, stride: int = 1):
+    """Load and run a batch on the device (metrics detail); (device, reductions by name, bad, inertia, arm)."""
+    nworld = _worlds(len(b.ds), worlds_for(twin, options, "metrics", b.nstep))
+    dev = _device(twin, options, "metrics", b, nworld, windows, stride)
+    clock = time.perf_counter()
+    _load(dev, b)
+    dev.run()
+    got, bad = dev.measures()
+    out = (dev, dict(got), bad, dev.inertias(), dev.arm())
+    dev_seconds = time.perf_counter() - clock
+    SECONDS["device"] += dev_seconds
+    return out
+
+
+SECONDS = {"prepare": 0.0, "device": 0.0, "post": 0.0}  # where the warp engine's time goes (scripts/gpu_bench.py)
+
+
+def _step_check(twin: TwinModel, options: SimOptions, dev: Device, b: Batch, got, status: np.ndarray,
+                inertia: np.ndarray, on_device) -> np.ndarray:
+    """twin.sim.checks.check_steps on the device: the ok runs outside the validated envelope (all,
+    with check_step always) repeated at half the step; a repeat that disagrees makes the run
+    step_not_converged."""
+    if options.check_step == "never":
+        return status
+    ok = status == "ok"
+    todo = ok & (np.ones(len(ok), bool) if options.check_step == "always" else ~_envelope(twin, dev, b, inertia))
+    idx = np.flatnonzero(todo)
+    if not idx.size:
+        return status
+    dt = float(dev.template.opt.timestep)
+    half = dataclasses.replace(options, timestep_s=dt / 2, check_step="never")
+    nstep2 = int(round(b.ps[0].duration_s / (dt / 2))) + 1
+    a = measures.check_values(got)[idx]
+    for s in range(0, len(idx), worlds_for(twin, half, "metrics", nstep2)):
+        part = idx[s:s + worlds_for(twin, half, "metrics", nstep2)]
+        hb = prepare(twin, half, "metrics", [b.ds[i] for i in part], [b.ms[i] for i in part],
+                     [b.ps[i] for i in part], nstep2)
+        hdev, hgot, hbad, hinertia, _ = on_device(twin, half, hb, None, 2)
+        fine = _statuses(hdev, hb, hgot, hbad, hinertia)
+        diff = measures.check_difference(a[s:s + len(part)], measures.check_values(hgot))
+        for j, i in enumerate(part):
+            if fine[j] != "ok" or diff[j] > STEP_TOLERANCE:
+                status[i] = "step_not_converged"
+    return status
+
+
+def _metrics(twin: TwinModel, options: SimOptions, b: Batch, windows: Windows, measured, on_device) -> list[Metrics]:
+    """The batch's Metrics from its measures (its runs outside the step envelope repeated at half the step)."""
+    dev, got, bad, inertia, arm = measured
+    clock = time.perf_counter()
+    status = _statuses(dev, b, got, bad, inertia)
+    held = time.perf_counter()
+    status = _step_check(twin, options, dev, b, got, status, inertia, on_device)
+    clock += time.perf_counter() - held  # the repeats' time is the device's (and their preparing)
+    dt = float(dev.template.opt.timestep)
+    (_, _), (st0, st1) = measures.windows_steps(windows, b.nstep, dt)
+    got["spin_st_count"] = np.full(len(b.ds), float(st1 - st0 + 1))
+    got["nstep"] = b.nstep
+    out = measures.metrics(got, status, dev.slots, b.ps, b.ms, dt, arm)
+    SECONDS["post"] += time.perf_counter() - clock
+    return out
+
+
+def _pieces(twin: TwinModel, chunks: Iterable, options: SimOptions, detail: str) -> Iterator[tuple[list, list]]:
+    """Device batches of runs from the chunks: (the runs (d, m, p, nstep), the sizes of the chunks
+    that end in this batch, in order). Consecutive runs of one length share a batch of up to
+    worlds_for runs; a chunk bigger than that goes through in pieces."""
     dt = options.timestep(twin)
-    pending: list = []  # (ds, ms, ps) of chunks waiting for a batch
-    count = 0
-    nworld = None
+    runs: list = []
+    ends: list = []
+    nstep = None
     for chunk in chunks:
         ds, ms, ps = (list(x) for x in chunk)
-        if not ds:
-            yield []
-            continue
-        nstep = int(round(ps[0].duration_s / dt)) + 1
-        if pending and (count + len(ds) > nworld or nstep != pending[0][3]):
-            yield from _batch(twin, options, detail, pending, nworld)
-            pending, count = [], 0
-        if not pending:
-            nworld = worlds_for(twin, options, detail, nstep)
-        if len(ds) > nworld:  # a chunk bigger than the device batch: in pieces, joined again
-            out = []
-            for s in range(0, len(ds), nworld):
-                for trajs in _batch(twin, options, detail, [(ds[s:s + nworld], ms[s:s + nworld], ps[s:s + nworld], nstep)],
-                                    nworld):
-                    out += trajs
-            yield out
-            continue
-        pending.append((ds, ms, ps, nstep))
-        count += len(ds)
-    if pending:
-        yield from _batch(twin, options, detail, pending, nworld)
+        steps = int(round(ps[0].duration_s / dt)) + 1 if ds else nstep
+        if runs and steps != nstep:
+            yield runs, ends
+            runs, ends = [], []
+        nstep = steps
+        most = worlds_for(twin, options, detail, steps) if ds else 0
+        for i in range(len(ds)):
+            runs.append((ds[i], ms[i], ps[i], steps))
+            if len(runs) == most and i < len(ds) - 1:
+                yield runs, ends
+                runs, ends = [], []
+        ends.append(len(ds))
+        if ds and len(runs) >= most:
+            yield runs, ends
+            runs, ends = [], []
+    if runs or ends:
+        yield runs, ends
 
 
-def _batch(twin, options, detail, pending, most) -> Iterator[list[Trajectory]]:
-    nstep = pending[0][3]
-    clock = time.perf_counter()
+def evaluate_stream(twin: TwinModel, chunks: Iterable, options: SimOptions, windows: Windows) -> Iterator[list[Metrics]]:
+    """Each chunk's Metrics, in order (chunks as twin.sim.engine.stream takes them; windows checked
+    against them). While the device steps one batch, the host prepares the next and builds the
+    Metrics of the one before."""
+    modules()
+    refuse_unsupported(twin)
+    base = writer.base_for(twin, options, "metrics", twin.design, twin.machine)
+    check_friction_settings(twin, base.model, options)
+    done: list[Metrics] = []
+    with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="twin-warp") as pool:
+        def on_device(*args):  # every device call in turn, on the pool's one thread
+            return pool.submit(_measure, *args).result()
+
+        def post(job) -> Iterator[list[Metrics]]:
+            future, b, ends = job
+            if b is not None:
+                done.extend(_metrics(twin, options, b, windows, future.result(), on_device))
+            for size in ends:
+                yield done[:size]
+                del done[:size]
+
+        queue: collections.deque = collections.deque()
+        for runs, ends in _pieces(twin, chunks, options, "metrics"):
+            b = None
+            if runs:
+                clock = time.perf_counter()
+                b = prepare(twin, options, "metrics", [r[0] for r in runs], [r[1] for r in runs],
+                            [r[2] for r in runs], runs[0][3])
+                SECONDS["prepare"] += time.perf_counter() - clock
+            queue.append((pool.submit(_measure, twin, options, b, windows) if b is not None else None, b, ends))
+            while len(queue) > 1:  # the device steps the newest batch while the host reads the one before
+                yield from post(queue.popleft())
+        while queue:
+            yield from post(queue.popleft())
+
+
+# -- full trajectories -------------------------------------------------------------------------------------------
+def stream(twin: TwinModel, chunks: Iterable, options: SimOptions, detail: str = "full") -> Iterator[list[Trajectory]]:
+    """Each chunk's trajectories, in order (chunks as twin.sim.engine.stream takes them): every
+    step's sensors recorded on the device, in batches bounded by their history's memory, then
+    built, checked and step-checked by the C engine's own code (sim.trajectories, sim.checks)."""
+    modules()
+    refuse_unsupported(twin)
     base = writer.base_for(twin, options, detail, twin.design, twin.machine)
-    ds = [d for p in pending for d in p[0]]
-    ms = [m for p in pending for m in p[1]]
-    ps = [q for p in pending for q in p[2]]
-    with base.lock:
-        models = [base.design_model(d, m) for d, m in zip(ds, ms)]
-        poses = [twin.rest_pose(x, base.data) for x in models]
-    dev = _device(twin, options, detail, nstep, _worlds(len(models), most),
-                  _shared(models, batched_fields(twin, options, detail)[1]))
-    t_mid = (np.arange(nstep) + 0.5) * float(dev.template.opt.timestep)
-    dev.load(models, poses, _controls(twin, models, ps, t_mid, dev.batched))
-    now = time.perf_counter()
-    dev.seconds["prepare"] += now - clock
-    dev.run()
-    clock, now = now, time.perf_counter()
-    dev.seconds["device"] += now - clock
-    t = np.arange(nstep) * float(dev.template.opt.timestep)
-    commands: dict = {}
-    start = 0
+    check_friction_settings(twin, base.model, options)
+    done: list[Trajectory] = []
+    for runs, ends in _pieces(twin, chunks, options, detail):
+        if runs:
+            done.extend(_trajectories(twin, options, detail, runs))
+        for size in ends:
+            yield done[:size]
+            del done[:size]
+
+
+def _trajectories(twin: TwinModel, options: SimOptions, detail: str, runs) -> list[Trajectory]:
+    nstep = runs[0][3]
+    ds, ms, ps = [r[0] for r in runs], [r[1] for r in runs], [r[2] for r in runs]
+    b = prepare(twin, options, detail, ds, ms, ps, nstep)
+    base = writer.base_for(twin, options, detail, twin.design, twin.machine)
+    with base.lock:  # the trajectories read each design's compiled model
+        models = [b.sample[i] if i in b.sample else base.design_model(d, m) for i, (d, m) in enumerate(zip(ds, ms))]
     try:
-        for cds, cms, cps, _ in pending:
-            stop = start + len(cds)
-            state, sens = dev.sensors(start, stop)
-            mine = models[start:stop]
-            trajs = trajectories(twin, cds, cms, cps, mine, poses[start:stop], state, sens, [], t, commands, detail)
-            for w, tr in enumerate(trajs):
-                if tr.status == "diverged" and dev.unstable[start + w]:
-                    tr.message = "MuJoCo Warp found the simulation unstable (NaN, Inf or huge value in qacc)"
-            check_steps(twin, trajs, mine, cps, options, simulate)
-            dev.seconds["post"] += time.perf_counter() - now
-            yield trajs
-            now = time.perf_counter()
-            start = stop
+        dev = _device(twin, options, detail, b, _worlds(len(ds), worlds_for(twin, options, detail, nstep)), None, 1)
+        _load(dev, b)
+        dev.run()
+        dt = float(dev.template.opt.timestep)
+        t = np.arange(nstep) * dt
+        state, sens = dev.sensors(0, len(ds))
+        trajs = trajectories(twin, ds, ms, ps, models, b.poses, state, sens, [], t, {}, detail)
+        for w, tr in enumerate(trajs):
+            if tr.status == "diverged" and dev.unstable[w]:
+                tr.message = "MuJoCo Warp found the simulation unstable (NaN, Inf or huge value in qacc)"
+        check_steps(twin, trajs, models, ps, options, simulate)
+        return trajs
     finally:
         with base.lock:
             base.release(models)
-
-
-def _controls(twin: TwinModel, models, profiles, t_mid: np.ndarray, batched: Sequence[str]) -> np.ndarray:
-    """(n, nstep) spin commands: simulation.spin_control's for every design, computed per profile
-    and drum inertia at once where the servo's gain and gear are the same in every design (the
-    first design checked against spin_control itself), else design by design."""
-    c = twin.contract
-    spin = models[0].actuator(c.spin_actuator).id
-    if any(not np.array_equal(getattr(x, f)[spin], getattr(models[0], f)[spin]) for x in models[1:]
-           for f in ("actuator_gainprm", "actuator_biasprm", "actuator_gear")):
-        return np.array([spin_control(x, p, t_mid, c.spin_actuator, c.drum_joint) for x, p in zip(models, profiles)])
-    first = spin_control(models[0], profiles[0], t_mid, c.spin_actuator, c.drum_joint)
-    a = models[0].actuator(c.spin_actuator)
-    kv, gear = float(a.gainprm[0]), float(a.gear[0])
-    dof = models[0].jnt_dofadr[models[0].joint(c.drum_joint).id]
-    inertia = np.array([x.dof_M0[dof] for x in models])
-    out = np.empty((len(models), len(t_mid)))
-    by_profile: dict = {}
-    for i, p in enumerate(profiles):
-        by_profile.setdefault(p, []).append(i)
-    for p, rows in by_profile.items():
-        out[rows] = gear * p.omega(t_mid) + inertia[rows, None] * p.domega(t_mid) / (gear * kv)
-    if not np.array_equal(out[0], first):
-        raise ModelError("the warp engine's spin commands differ from simulation.spin_control's")
-    return out
 
 
 def simulate(twin: TwinModel, designs, machines, profiles, options: SimOptions,
@@ -469,3 +525,32 @@ def simulate(twin: TwinModel, designs, machines, profiles, options: SimOptions,
         if progress:
             progress(len(trajs))
     return out
+
+
+def memory_per_world(twin: TwinModel, options: SimOptions, duration_s: float, detail: str = "metrics",
+                     nworld: int = MIN_WORLDS) -> int:
+    """Bytes of device memory a world takes (its state, its batched fields, the accumulators or the
+    history) for runs of duration_s, measured on a device of nworld worlds: every array the
+    device holds for its worlds, divided by their number."""
+    from twin.core.profiles import SpinProfile
+
+    profile = SpinProfile(duration_s=duration_s)
+    dt = options.timestep(twin)
+    nstep = int(round(duration_s / dt)) + 1
+    b = prepare(twin, options, detail, [twin.design], [twin.machine], [profile], nstep, sample=False)
+    windows = Windows.for_profile(profile) if detail == "metrics" else None
+    dev = _device(twin, options, detail, b, nworld, windows, 1)
+    wp, _ = modules()
+    seen: set[int] = set()
+
+    def size(obj, every: bool) -> int:
+        out = 0
+        for v in vars(obj).values():
+            for x in (v.values() if isinstance(v, dict) else (v,)):
+                if isinstance(x, wp.array) and x.ptr not in seen and (every or (x.ndim and x.shape[0] == nworld)):
+                    seen.add(x.ptr)
+                    out += x.size * wp.types.type_size_in_bytes(x.dtype)
+        return out
+
+    # the device's own arrays and MJWarp's data, whole; the model's fields that have a world axis
+    return (size(dev, True) + size(dev.d, True) + size(dev.m, False)) // nworld
