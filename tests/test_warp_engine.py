@@ -114,8 +114,9 @@ def test_chunks_stream_through_smaller_device_batches_in_order(models):
     designs = across(twin, 10, seed=5)
     small = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, SimOptions(engine="warp", worlds=4, chunk=3))
     whole = evaluate(twin, designs, None, SHORT, SHORT_WINDOWS, WARP)
-    for a, b in zip(small, whole):
-        assert dataclasses.asdict(a) == dataclasses.asdict(b)
+    for a, b in zip(small, whole):  # bit for bit (NaN where both are NaN)
+        x, y = json.dumps(dataclasses.asdict(a)), json.dumps(dataclasses.asdict(b))
+        assert x == y
 
 
 def test_a_field_mjwarp_shares_between_worlds_is_refused_by_name(models):

@@ -79,6 +79,22 @@ def mjwarp_fields() -> dict[str, bool]:
             for f in dc.fields(types.Model) if warp_util.is_array_spec(f.type)}
 
 
+def refuse_limits(twin: TwinModel, model: mujoco.MjModel) -> None:
+    """ModelError, naming it, for a model beyond what the device's kernels hold: springs carrying
+    the weight with a nonlinear stiffness (stiffnesspoly), a tub of more than 6 DOFs, more than 8
+    elements or more than L.MAXFEET feet."""
+    c = twin.contract
+    where = f"the warp engine cannot run {twin.where} exactly"
+    if c.rest_length == "equilibrium" and any(np.any(model.tendon_stiffnesspoly[model.tendon(e.name).id])
+                                              for e in c.elements):
+        raise ModelError(f"{where}: it carries the group's weight with linear springs, and a spring here has "
+                         "stiffnesspoly; run it with `engine='worlds'`")
+    tub = model.body(c.tub).id
+    if len(statics.tub_dofs(model, tub)) > 6 or len(c.elements) > 8 or len(c.feet) > L.MAXFEET:
+        raise ModelError(f"{where}: its kernels hold a tub of at most 6 DOFs on at most 8 elements and at most "
+                         f"{L.MAXFEET} feet; run it with `engine='worlds'`")
+
+
 def _shape(arr) -> tuple:
     """A warp array's shape with its vector type's length (numpy's view of it)."""
     length = getattr(arr.dtype, "_length_", 1)
@@ -121,6 +137,7 @@ class Device:
         self.spin = a.id
         self.kv, self.gear = float(a.gainprm[0]), float(a.gear[0])
         self.batched, self.keys, self.reductions, self.slots = batched, keys, reductions, slots
+        self.shared = tuple(shared)
         self.device = device()
         self.template = self._template(shared)
         self.table = DesignTable(self.base.model)  # indices as the template's, values as the designs start
@@ -189,14 +206,7 @@ class Device:
         wp, t = self.wp, self.template
         tub, group, ub, drum = group_ids(t, c)
         self.carries = c.rest_length == "equilibrium" and bool(np.any(t.opt.gravity))
-        if self.carries:
-            springs = [t.tendon(e.name).id for e in c.elements]
-            if any(np.any(t.tendon_stiffnesspoly[i]) for i in springs):
-                raise ModelError("the warp engine carries the weight with linear springs; a spring with "
-                                 "stiffnesspoly is not reproduced (run it with `engine='worlds'`)")
         dofs = statics.tub_dofs(t, tub)
-        if len(dofs) > 6 or len(c.elements) > 8:
-            raise ModelError("the warp engine carries the weight of a tub with at most 6 DOFs on at most 8 elements")
         auto = [i for i in self.base.auto_length]
         self.carry_args = dict(
             group=wp.array(np.array(group, np.int32)), unbalance=int(ub), drum=int(drum),
@@ -390,6 +400,10 @@ class Device:
                 if not np.allclose(got, want, rtol=READ_BACK_RTOL, atol=READ_BACK_ATOL):
                     i = int(np.argmax(np.abs(got - want)))
                     bad.append(f"world {w} {f}[{i}] {got.ravel()[i]:.7g} instead of {want.ravel()[i]:.7g}")
+        for f in self.shared:  # MJWarp holds one copy for all worlds: every design must have it
+            for w, x in zip(worlds, models):
+                if not np.array_equal(getattr(x, f), getattr(self.template, f)):
+                    bad.append(f"world {w} {f} (MJWarp shares it between worlds: run these designs apart)")
         inertia = self.inertia.numpy()
         for w, x in zip(worlds, models):
             want = float(x.dof_M0[self.drum_dof])

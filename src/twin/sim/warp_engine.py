@@ -49,7 +49,7 @@ from twin.sim.checks import ENVELOPE, STEP_TOLERANCE, check_friction_settings, c
 from twin.sim.engine import base as writer
 from twin.sim.options import SimOptions
 from twin.sim.trajectories import trajectories
-from twin.sim.warp_device import Device, device, mjwarp_fields, modules
+from twin.sim.warp_device import Device, device, mjwarp_fields, modules, refuse_limits
 
 # Worlds per device batch unless SimOptions(worlds=N) says. The CPU backend runs each kernel over
 # the worlds on one thread, so more worlds only grow its working set; a GPU wants tens of thousands.
@@ -73,14 +73,15 @@ def describe() -> str:
 
 
 def refuse_unsupported(twin: TwinModel) -> None:
-    """ModelError, naming it, for what the warp engine does not reproduce: a feedback law for
-    controlled dampers (its command comes from the run's sensors, stepped from Python on the C
-    engine; the schedule law runs on the device)."""
+    """ModelError, naming it, before any work, for what the warp engine does not reproduce: a feedback
+    law for controlled dampers (its command comes from the run's sensors, stepped from Python on the
+    C engine; the schedule law runs on the device), and what its kernels do not hold (refuse_limits)."""
     control = twin.contract.control
     if control is not None and control.feedback:
         raise ModelError(f"the warp engine does not run the {control.law!r} feedback law of controlled dampers "
                          f"(twin:semiactive: {', '.join(control.dampers)}; its command needs the run's sensors); "
                          "run this model with `engine='worlds'`")
+    refuse_limits(twin, writer.base_for(twin, SimOptions(), "metrics", twin.design, twin.machine).model)
 
 
 # -- sizes -----------------------------------------------------------------------------------------------------
@@ -156,14 +157,18 @@ class Batch:
     shared: dict
     poses: list
     sample: dict  # world -> the C engine's compiled model of its design
-    seconds: float = 0.0
+    profiles: list  # the distinct profiles, and each run's among them
+    pi: np.ndarray
 
 
 def _unique(items) -> tuple[list, np.ndarray]:
-    """The distinct items (hashable) and each item's index among them."""
-    index: dict = {}
-    which = np.fromiter((index.setdefault(x, len(index)) for x in items), dtype=np.int64, count=len(items))
-    return list(index), which
+    """The distinct items (equal ones once) and each item's index among them: by identity first
+    (a sweep repeats one machine and one profile object), then by value."""
+    first: dict[int, int] = {}
+    which = np.fromiter((first.setdefault(id(x), i) for i, x in enumerate(items)), dtype=np.int64, count=len(items))
+    by_value: dict = {}
+    rep = {i: by_value.setdefault(items[i], len(by_value)) for i in sorted(set(first.values()))}
+    return list(by_value), np.array([rep[i] for i in which.tolist()], np.int64) if len(rep) > 1 else np.zeros(len(items), np.int64)
 
 
 def _profile_rows(profiles, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +201,6 @@ def prepare(twin: TwinModel, options: SimOptions, detail: str, ds, ms, ps, nstep
     """A batch's host part: designs, machines and profiles as arrays, the values the design table
     places (InputError for a design the writer refuses), and the C engine's models of the sampled
     designs (every design's where the rest pose is solved on the host: twin:rest_length xml)."""
-    clock = time.perf_counter()
     c = twin.contract
     want = twin.variable_names
     for d in ds:
@@ -241,7 +245,7 @@ def prepare(twin: TwinModel, options: SimOptions, detail: str, ds, ms, ps, nstep
             if c.rest_length != "equilibrium":
                 poses[w] = twin.rest_pose(models[w], base.data)
     return Batch(list(ds), list(ms), list(ps), nstep, values, raw, profile, points, schedule, params, shared, poses,
-                 models, time.perf_counter() - clock)
+                 models, profiles, pi)
 
 
 def _table(twin: TwinModel, options: SimOptions, detail: str) -> design_table.DesignTable:
@@ -326,7 +330,7 @@ def _envelope(twin: TwinModel, dev: Device, b: Batch, inertia: np.ndarray) -> np
             i = t.actuator(c.control.actuator(d)).id
             c_max[:, t.tendon(d).id] += np.maximum(0.0, -gain[:, i, 2])
             tau = np.minimum(tau, dyn[:, i, 0])
-    top = np.array([_top(p, b.nstep, dt)[1] for p in b.ps])
+    top = np.array([_top(p, b.nstep, dt)[1] for p in b.profiles])[b.pi]
     numbers = {"spin": top * dt, "servo": measures.servo_number(dev.kv, dev.gear, dt, inertia),
                "suspension": np.sqrt(np.maximum(k, 0.0) / mass) * dt, "control": dt / tau,
                "damping": c_max.sum(axis=1) * dt / mass}
@@ -339,10 +343,11 @@ def _envelope(twin: TwinModel, dev: Device, b: Batch, inertia: np.ndarray) -> np
 
 def _statuses(dev: Device, b: Batch, got, bad, inertia) -> np.ndarray:
     dt = float(dev.template.opt.timestep)
-    top = np.array([_top(p, b.nstep, dt)[0] for p in b.ps])
+    top = np.array([_top(p, b.nstep, dt)[0] for p in b.profiles])[b.pi]
     limit = measures.servo_limit(model_writer.integrator_name(dev.template.opt.integrator))
     servo = measures.servo_number(dev.kv, dev.gear, dt, inertia)
-    return measures.statuses(got, bad, top, lambda i: limit is not None and servo[i] > limit * (1 + 1e-9))
+    coarse = servo > limit * (1 + 1e-9) if limit is not None else np.zeros(len(servo), bool)
+    return measures.statuses(got, bad, top, coarse)
 
 
 def _measure(twin: TwinModel, options: SimOptions, b: Batch, windows, stride: int = 1):
@@ -351,6 +356,8 @@ def _measure(twin: TwinModel, options: SimOptions, b: Batch, windows, stride: in
     dev = _device(twin, options, "metrics", b, nworld, windows, stride)
     clock = time.perf_counter()
     _load(dev, b)
+    with dev.base.lock:  # the sampled models are read back: written over by later designs
+        dev.base.release(list(b.sample.values()))
     dev.run()
     got, bad = dev.measures()
     out = (dev, dict(got), bad, dev.inertias(), dev.arm())
@@ -403,7 +410,7 @@ def _metrics(twin: TwinModel, options: SimOptions, b: Batch, windows: Windows, m
     (_, _), (st0, st1) = measures.windows_steps(windows, b.nstep, dt)
     got["spin_st_count"] = np.full(len(b.ds), float(st1 - st0 + 1))
     got["nstep"] = b.nstep
-    out = measures.metrics(got, status, dev.slots, b.ps, b.ms, dt, arm)
+    out = measures.metrics(got, status, dev.slots, b.profiles, b.pi, dt, arm)
     SECONDS["post"] += time.perf_counter() - clock
     return out
 
@@ -547,10 +554,13 @@ def memory_per_world(twin: TwinModel, options: SimOptions, duration_s: float, de
         out = 0
         for v in vars(obj).values():
             for x in (v.values() if isinstance(v, dict) else (v,)):
-                if isinstance(x, wp.array) and x.ptr not in seen and (every or (x.ndim and x.shape[0] == nworld)):
-                    seen.add(x.ptr)
-                    out += x.size * wp.types.type_size_in_bytes(x.dtype)
+                if isinstance(x, wp.array):
+                    if x.ptr not in seen and (every or (x.ndim and x.shape[0] == nworld)):
+                        seen.add(x.ptr)
+                        out += x.size * wp.types.type_size_in_bytes(x.dtype)
+                elif dataclasses.is_dataclass(x) and not isinstance(x, type) and x is not dev.m:
+                    out += size(x, every)  # MJWarp's nested structs (contacts, constraint rows)
         return out
 
     # the device's own arrays and MJWarp's data, whole; the model's fields that have a world axis
-    return (size(dev, True) + size(dev.d, True) + size(dev.m, False)) // nworld
+    return (size(dev.d, True) + size(dev.m, False) + size(dev, True)) // nworld

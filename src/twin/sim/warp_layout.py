@@ -4,10 +4,11 @@ values kept from step 0, and the reductions (their kinds and state). Plain numbe
 read them as constants."""
 
 from twin.core.units import GRAVITY, RPM
-from twin.sim.control import SUBSAMPLES  # noqa: F401  (the kernels read it from here)
+from twin.sim import control
 
 GRAVITY_D = GRAVITY  # twin.core.metrics.stepping_margin's g
 RPM_D = RPM
+SUBSAMPLES = control.SUBSAMPLES  # the schedule's points per step
 
 # a world's spin profile (twin.core.profiles.SpinProfile), one row per world
 KIND_RAMP, KIND_UPDOWN, KIND_TABLE = 0, 1, 2

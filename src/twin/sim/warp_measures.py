@@ -12,14 +12,13 @@ twin.sim.trajectories and the inputs of twin.sim.checks' half-step check.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import mujoco
 import numpy as np
 
 from twin.core import names
 from twin.core.errors import InputError
-from twin.core.metrics import (CRITERIA_KEYS, LIFT_THRESHOLD_MM, MIN_WINDOW_SAMPLES, SPIN_UP_FRACTION,
+from twin.core.metrics import (CRITERIA_KEYS, LIFT_THRESHOLD_MM, MIN_MOTION_M, MIN_WINDOW_SAMPLES, SPIN_UP_FRACTION,
                                WALK_THRESHOLD_MM, Metrics, Windows, spin_up_time)
 from twin.core.profiles import RPM
 from twin.core.units import rpm_of
@@ -72,8 +71,6 @@ def slots(twin, model: mujoco.MjModel) -> Slots:
     group = np.array([[model.body(b).id, _adr(model, com_sensor(b))] + [_adr(model, s) for s in body_sensors(b).values()]
                       for b in c.group_bodies], np.int32).reshape(-1, 6)
     feet = tuple(f for f in c.feet if _adr(model, f"foot_{f}_pos") >= 0)
-    if len(feet) > L.MAXFEET:
-        raise InputError(f"the warp engine measures at most {L.MAXFEET} feet, the model has {len(feet)}")
     feet_arr = np.array([[_adr(model, f"foot_{f}_pos"), _adr(model, touch_sensor(f))] for f in feet], np.int32).reshape(-1, 2)
     radius = np.array([float(model.geom_size[model.geom(f).id, 0]) for f in feet])
     if c.feet and adr[L.A_CAB_COM] >= 0 and (group[:, 2:] < 0).any():
@@ -161,26 +158,19 @@ def plan(s: Slots, windows: Windows | None, nstep: int, dt: float, stride: int =
 
 
 def _inverse(length: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        return np.where(length > 1e-9, 1.0 / np.where(length > 0, length, 1.0), np.nan)
+    """1/length for the fitness values; NaN without motion (compute_metrics' rule, MIN_MOTION_M)."""
+    return np.where(length > MIN_MOTION_M, 1.0 / np.where(length > MIN_MOTION_M, length, 1.0), np.nan)
 
 
-def statuses(got: dict[str, np.ndarray], bad: np.ndarray, top: np.ndarray, servo_coarse) -> np.ndarray:
-    """Each run's status, as twin.sim.trajectories gives it (servo_coarse(i): whether run i's step
-    is too coarse for its spin servo)."""
-    out = np.full(len(bad), "ok", dtype=object)
+def statuses(got: dict[str, np.ndarray], bad: np.ndarray, top: np.ndarray, servo_coarse: np.ndarray) -> np.ndarray:
+    """Each run's status, as twin.sim.trajectories gives it (servo_coarse: whether each run's step is
+    too coarse for its spin servo)."""
     err = got["spin_error"]
     limit = SPEED_TOLERANCE[0] * top + SPEED_TOLERANCE[1]
-    for i in range(len(bad)):
-        if bad[i]:
-            out[i] = "diverged"
-        elif got["excursion"][i] > DIVERGED_EXCURSION_M:
-            out[i] = "diverged"
-        elif err[i] > DIVERGED_SPIN_ERROR * top[i] + 10.0:
-            out[i] = "diverged"
-        elif err[i] > limit[i]:
-            out[i] = "step_not_converged" if servo_coarse(i) else "speed_not_reached"
-    return out
+    diverged = bad | (got["excursion"] > DIVERGED_EXCURSION_M) | (err > DIVERGED_SPIN_ERROR * top + 10.0)
+    missed = err > limit
+    return np.select([diverged, missed & servo_coarse, missed], ["diverged", "step_not_converged", "speed_not_reached"],
+                     "ok").astype(object)
 
 
 def servo_number(kv: float, gear: float, dt: float, inertia: np.ndarray) -> np.ndarray:
@@ -208,62 +198,56 @@ def check_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.max(np.abs(a - b) / np.where(scale > 0, scale, 1.0), axis=1)
 
 
-def metrics(got: dict[str, np.ndarray], status: np.ndarray, s: Slots, profiles, machines, dt: float,
+def metrics(got: dict[str, np.ndarray], status: np.ndarray, s: Slots, profiles, pi: np.ndarray, dt: float,
             arm: np.ndarray) -> list[Metrics]:
     """compute_metrics' Metrics of each run from its reductions (runs not ok: Metrics.failed).
-    arm: the farthest foot from the footprint centre at the start (m), where the model has feet."""
+    profiles: the distinct profiles, pi each run's among them; arm: the farthest foot from the
+    footprint centre at the start (m), where the model has feet."""
     n = len(status)
     ext = {(y, w): (got[f"{y}_{w}_max"], got[f"{y}_{w}_min"]) for y in ("x", "z") for w in ("tr", "st")}
-    span_tr = sum((hi - lo for (y, w), (hi, lo) in ext.items() if w == "tr"), 0)
-    span_st = sum((hi - lo for (y, w), (hi, lo) in ext.items() if w == "st"), 0)
-    radial = got["radial"]
-    margin = got["margin"]
-    count = got["spin_st_count"]
-    spin_mean = got["spin_st"] / count
+    span_tr = sum((hi - lo for (y, w), (hi, lo) in ext.items() if w == "tr"), np.zeros(n))
+    span_st = sum((hi - lo for (y, w), (hi, lo) in ext.items() if w == "st"), np.zeros(n))
+    radial, margin = got["radial"], got["margin"]
+    t = np.arange(int(got["nstep"])) * dt
+    tops = [(p.top_rpm * RPM, spin_up_time(t, p.omega(t), p.top_rpm * RPM)) for p in profiles]
+    top = np.array([x[0] for x in tops])[pi]
+    cols = {
+        "x_tr_max_mm": 1e3 * ext["x", "tr"][0], "x_tr_min_mm": 1e3 * ext["x", "tr"][1],
+        "z_tr_max_mm": 1e3 * ext["z", "tr"][0], "z_tr_min_mm": 1e3 * ext["z", "tr"][1],
+        "x_ss_amp_mm": 1e3 * (ext["x", "st"][0] - ext["x", "st"][1]) / 2,
+        "z_ss_amp_mm": 1e3 * (ext["z", "st"][0] - ext["z", "st"][1]) / 2,
+        "radial_max_mm": 1e3 * radial, "span_st_m": span_st, "span_tr_m": span_tr,
+        "f1": _inverse(radial), "f2": _inverse(span_st), "f3": _inverse(span_st) + _inverse(span_tr),
+        "stepping_margin_N": margin, "spin_rpm_steady": rpm_of(got["spin_st"] / got["spin_st_count"]),
+        "spin_error_max_rpm": rpm_of(got["spin_error"]), "spin_up_s": _spin_up(got, top, dt),
+        "spin_up_command_s": np.array([x[1] for x in tops])[pi]}
     extra_cols = _extra(got, s, n, arm)
-    tops = {}
-    out = []
-    for i in range(n):
-        if status[i] != "ok":
-            out.append(Metrics.failed(status[i]))
-            continue
-        p = profiles[i]
-        if p not in tops:
-            top = p.top_rpm * RPM
-            t = np.arange(int(got["nstep"])) * dt
-            tops[p] = (top, spin_up_time(t, p.omega(t), top))
-        top, command_up = tops[p]
-        extra = {k: (bool(v[i]) if v.dtype == bool else float(v[i])) for k, v in extra_cols.items()}
-        stepping = bool(margin[i] > 0)
-        held = stepping and all(extra[k] > 0 for k in CRITERIA_KEYS if k in extra)
-        if "walked" in extra:
-            moved = extra["walked"] or extra.get("turned", False)
-            extra["criterion_agrees"] = bool(held != moved)
-        out.append(Metrics(
-            x_tr_max_mm=1e3 * float(ext["x", "tr"][0][i]), x_tr_min_mm=1e3 * float(ext["x", "tr"][1][i]),
-            z_tr_max_mm=1e3 * float(ext["z", "tr"][0][i]), z_tr_min_mm=1e3 * float(ext["z", "tr"][1][i]),
-            x_ss_amp_mm=1e3 * float(ext["x", "st"][0][i] - ext["x", "st"][1][i]) / 2,
-            z_ss_amp_mm=1e3 * float(ext["z", "st"][0][i] - ext["z", "st"][1][i]) / 2,
-            radial_max_mm=1e3 * float(radial[i]), span_st_m=float(span_st[i]), span_tr_m=float(span_tr[i]),
-            f1=float(_inverse(radial[i:i + 1])[0]), f2=float(_inverse(span_st[i:i + 1])[0]),
-            f3=float(_inverse(span_st[i:i + 1])[0] + _inverse(span_tr[i:i + 1])[0]),
-            stepping_ok=bool(held), stepping_margin_N=float(margin[i]),
-            spin_rpm_steady=rpm_of(float(spin_mean[i])), spin_error_max_rpm=rpm_of(float(got["spin_error"][i])),
-            spin_up_s=_spin_up(got, i, top, dt), spin_up_command_s=command_up, extra=extra))
-    return out
+    stepping = margin > 0
+    held = stepping.copy()
+    for k in CRITERIA_KEYS:
+        if k in extra_cols:
+            held &= extra_cols[k] > 0
+    if "walked" in extra_cols:
+        moved = extra_cols["walked"] | extra_cols.get("turned", np.zeros(n, bool))
+        extra_cols["criterion_agrees"] = held != moved
+    order = [f.name for f in dataclasses.fields(Metrics)][:18]  # positional: the fields before status and extra
+    cols["stepping_ok"] = held
+    rows = zip(*(cols[k].tolist() for k in order))
+    extras = ([dict(zip(extra_cols, row)) for row in zip(*(v.tolist() for v in extra_cols.values()))] if extra_cols
+              else [{} for _ in range(n)])
+    return [Metrics(*row, status="ok", extra=extra) if st == "ok" else Metrics.failed(st)
+            for row, extra, st in zip(rows, extras, status)]
 
 
-def _spin_up(got, i: int, top: float, dt: float) -> float:
+def _spin_up(got, top: np.ndarray, dt: float) -> np.ndarray:
     """spin_up_time from the first crossing of the level (its step, the speeds before and at it)."""
-    k = int(got["spinup_step"][i])
-    if not top > 0 or k < 0:
-        return math.nan
-    if k == 0:
-        return 0.0
+    k = got["spinup_step"].astype(np.int64)
     t0, t1 = (k - 1) * dt, k * dt
     level = SPIN_UP_FRACTION * top
-    w0, w1 = got["spinup_before"][i], got["spinup_at"][i]
-    return float(t0 + (t1 - t0) * (level - w0) / (w1 - w0))
+    w0, w1 = got["spinup_before"], got["spinup_at"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = t0 + (t1 - t0) * (level - w0) / (w1 - w0)
+    return np.where(~(top > 0) | (k < 0), np.nan, np.where(k == 0, 0.0, between))
 
 
 def _extra(got, s: Slots, n: int, arm: np.ndarray) -> dict[str, np.ndarray]:
