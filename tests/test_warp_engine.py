@@ -101,6 +101,10 @@ def test_the_trust_checks_behave_as_on_the_c_engine(models):
     a = simulate(twin, designs[:1], weak, SHORT, WARP)[0]
     b = simulate(twin, designs[:1], weak, SHORT, SimOptions())[0]
     assert a.status == b.status == "speed_not_reached"
+    still = SpinProfile(rpm=0, duration_s=2.5)  # a drum that does not turn: no motion, said as the C engine says it
+    a, b = (evaluate(twin, designs[:1], None, still, SHORT_WINDOWS, o)[0] for o in (WARP, SimOptions()))
+    assert a.status == b.status == "no_motion"
+    assert a.message.split(" (span")[0] == b.message.split(" (span")[0]  # the same window named; its span is noise
     coarse = simulate(twin, designs[:1], None, SHORT, SimOptions(engine="warp", timestep_s=0.008))[0]
     ref = simulate(twin, designs[:1], None, SHORT, SimOptions(timestep_s=0.008))[0]
     assert coarse.status == ref.status
@@ -218,3 +222,17 @@ def test_a_worlds_device_memory_does_not_grow_with_the_run(models):
     twin = models["washer2d"]
     short, long = (warp_engine.memory_per_world(twin, WARP, s) for s in (2.0, 20.0))
     assert short == long > 0
+
+
+def test_every_kind_of_profile_is_commanded_on_the_device(models):
+    """The spin command and its feed-forward come from each world's profile parameters in a kernel:
+    a ramp with a plateau, an up-hold-down and a measured table, in one batch, give the C engine's metrics."""
+    twin = models["washer2d"]
+    profiles = [SpinProfile(kind="ramp", duration_s=2.5, plateau_rpm=300.0, plateau_s=0.6),
+                SpinProfile(kind="updown", duration_s=2.5, down_at_s=2.0),
+                SpinProfile(kind="table", duration_s=2.5, times_s=(0.0, 0.4, 1.2, 2.5), rpms=(0.0, 250.0, 800.0, 800.0),
+                            rpm=800.0)]
+    designs = across(twin, 3)
+    new = evaluate(twin, designs, None, profiles, SHORT_WINDOWS, WARP)
+    old = evaluate(twin, designs, None, profiles, SHORT_WINDOWS, SimOptions())
+    assert_same(twin, new, old)

@@ -198,6 +198,19 @@ NO_MOTION = "no_motion"  # the status of a run whose tub did not move measurably
 STATUSES = ("ok", "diverged", "speed_not_reached", "step_not_converged", NO_MOTION, "profile_not_steady")
 
 
+def no_motion(windows: Windows, span_tr: float, span_st: float, radial: float) -> Metrics | None:
+    """The Metrics of a run whose tub did not move measurably (a window's span or the largest
+    excursion, m, not above MIN_MOTION_M: f1-f3 undefined), else None."""
+    still = next((f"over the {name} window {a:g}:{b:g} s (span {v:.3g} m)" for name, (a, b), v in
+                  (("transient", windows.transient, span_tr), ("steady", windows.steady, span_st))
+                  if not v > MIN_MOTION_M), None)
+    if still is not None or not radial > MIN_MOTION_M:
+        return Metrics.failed(NO_MOTION, f"the tub did not move measurably {still or f'(excursion {radial:.3g} m)'}, "
+                                         f"below {MIN_MOTION_M:g} m: f1-f3 are undefined; check that the drum turns "
+                                         "(rpm) and carries an unbalance (mass, radius)")
+    return None
+
+
 def _inverse(length_m: float) -> float:
     """1/length for the fitness values; NaN when there is no motion to measure."""
     return 1.0 / length_m if length_m > MIN_MOTION_M else float("nan")
@@ -243,13 +256,9 @@ def compute_metrics(traj: Trajectory, windows: Windows | None = None) -> Metrics
     span_tr = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "tr")
     span_st = sum(hi - lo for (n, w), (hi, lo) in ext.items() if w == "st")
     radial = peak(t, np.hypot(traj.x, traj.z), np.ones_like(t, bool), +1)
-    still = next((f"over the {name} window {a:g}:{b:g} s (span {v:.3g} m)" for name, (a, b), v in
-                  (("transient", windows.transient, span_tr), ("steady", windows.steady, span_st))
-                  if not v > MIN_MOTION_M), None)
-    if still is not None or not radial > MIN_MOTION_M:
-        return Metrics.failed(NO_MOTION, f"the tub did not move measurably {still or f'(excursion {radial:.3g} m)'}, "
-                                         f"below {MIN_MOTION_M:g} m: f1-f3 are undefined; check that the drum turns "
-                                         "(rpm) and carries an unbalance (mass, radius)")
+    still = no_motion(windows, span_tr, span_st, radial)
+    if still is not None:
+        return still
     margin_t = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
     margin = float(np.min(margin_t))
     extra = extra_metrics(traj, st, stepping_ok=bool(margin > 0))

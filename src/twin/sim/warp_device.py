@@ -28,7 +28,7 @@ from twin.sim import warp_layout as L
 from twin.sim.engine import base as writer
 from twin.sim.engine.trim import HUGE_STATE
 from twin.sim.options import SimOptions, options_into
-from twin.sim.rollout import SETTLE_S
+from twin.sim.rollout import SETTLE_S, Servo
 
 # Steps in one captured graph: on a GPU 16 (fewer launches); on the CPU 1 (a capture there costs
 # seconds, a replay's launch microseconds against a step's ~0.2 ms).
@@ -133,9 +133,9 @@ class Device:
         if int(self.angle.type[0]) != int(mujoco.mjtSensor.mjSENS_JOINTPOS) or int(self.angle.objid[0]) != drum:
             raise ModelError(f"the warp engine needs sensor {names.SENSOR_DRUM_ANGLE!r} to be the jointpos of "
                              f"{c.drum_joint!r} (it puts the wrapped turns back into it)")
-        a = m.actuator(c.spin_actuator)
-        self.spin = a.id
-        self.kv, self.gear = float(a.gainprm[0]), float(a.gear[0])
+        servo = Servo.of(m, c.spin_actuator, c.drum_joint)  # a velocity servo, or InputError
+        self.spin = m.actuator(c.spin_actuator).id
+        self.kv, self.gear = servo.kv, servo.gear
         self.batched, self.keys, self.reductions, self.slots = batched, keys, reductions, slots
         self.shared = tuple(shared)
         self.device = device()

@@ -410,7 +410,7 @@ def _metrics(twin: TwinModel, options: SimOptions, b: Batch, windows: Windows, m
     (_, _), (st0, st1) = measures.windows_steps(windows, b.nstep, dt)
     got["spin_st_count"] = np.full(len(b.ds), float(st1 - st0 + 1))
     got["nstep"] = b.nstep
-    out = measures.metrics(got, status, dev.slots, b.profiles, b.pi, dt, arm)
+    out = measures.metrics(got, status, dev.slots, b.profiles, b.pi, dt, arm, windows)
     SECONDS["post"] += time.perf_counter() - clock
     return out
 

@@ -19,7 +19,7 @@ import numpy as np
 from twin.core import names
 from twin.core.errors import InputError
 from twin.core.metrics import (CRITERIA_KEYS, LIFT_THRESHOLD_MM, MIN_MOTION_M, MIN_WINDOW_SAMPLES, SPIN_UP_FRACTION,
-                               WALK_THRESHOLD_MM, Metrics, Windows, spin_up_time)
+                               WALK_THRESHOLD_MM, Metrics, Windows, no_motion, spin_up_time)
 from twin.core.profiles import RPM
 from twin.core.units import rpm_of
 from twin.model.contract import body_sensors, com_sensor, touch_sensor
@@ -199,10 +199,10 @@ def check_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def metrics(got: dict[str, np.ndarray], status: np.ndarray, s: Slots, profiles, pi: np.ndarray, dt: float,
-            arm: np.ndarray) -> list[Metrics]:
-    """compute_metrics' Metrics of each run from its reductions (runs not ok: Metrics.failed).
-    profiles: the distinct profiles, pi each run's among them; arm: the farthest foot from the
-    footprint centre at the start (m), where the model has feet."""
+            arm: np.ndarray, windows: Windows) -> list[Metrics]:
+    """compute_metrics' Metrics of each run from its reductions (runs not ok: Metrics.failed; a tub
+    that did not move: no_motion's). profiles: the distinct profiles, pi each run's among them; arm:
+    the farthest foot from the footprint centre at the start (m), where the model has feet."""
     n = len(status)
     ext = {(y, w): (got[f"{y}_{w}_max"], got[f"{y}_{w}_min"]) for y in ("x", "z") for w in ("tr", "st")}
     span_tr = sum((hi - lo for (y, w), (hi, lo) in ext.items() if w == "tr"), np.zeros(n))
@@ -235,8 +235,10 @@ def metrics(got: dict[str, np.ndarray], status: np.ndarray, s: Slots, profiles, 
     rows = zip(*(cols[k].tolist() for k in order))
     extras = ([dict(zip(extra_cols, row)) for row in zip(*(v.tolist() for v in extra_cols.values()))] if extra_cols
               else [{} for _ in range(n)])
-    return [Metrics(*row, status="ok", extra=extra) if st == "ok" else Metrics.failed(st)
-            for row, extra, st in zip(rows, extras, status)]
+    still = {i: no_motion(windows, float(span_tr[i]), float(span_st[i]), float(radial[i]))
+             for i in np.flatnonzero(~((span_tr > MIN_MOTION_M) & (span_st > MIN_MOTION_M) & (radial > MIN_MOTION_M)))}
+    return [(still[i] if i in still else Metrics(*row, status="ok", extra=extra)) if st == "ok" else Metrics.failed(st)
+            for i, (row, extra, st) in enumerate(zip(rows, extras, status))]
 
 
 def _spin_up(got, top: np.ndarray, dt: float) -> np.ndarray:
