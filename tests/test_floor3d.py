@@ -178,7 +178,8 @@ def test_the_recording_shows_the_cabinet_from_above_its_feet_and_the_margins(flo
     assert {"/above/path", "/above/footprint", "/plots/cabinet/yaw", "/plots/cabinet/slide",
             *(f"/plots/feet/foot{i}" for i in range(1, 5)),
             *(f"/plots/criteria/{k}" for k in criteria.KEYS)} <= r.entities
-    assert {"Cabinet from above [mm]", "Feet normal forces [N]", "3D criteria margins"} <= r.view_names()
+    assert {"Cabinet from above [mm]", "Feet normal forces [N]", "3D criteria margins"} <= \
+        {n.split(":")[0] for n in r.view_names()}  # a chart's name goes on with its colour key
     t, yaw = r.series("plots/cabinet/yaw")
     np.testing.assert_allclose(yaw, np.degrees(yaw_angles(tr.extra["cabinet_quat"])), rtol=1e-6, atol=1e-6)
     _, n1 = r.series("plots/feet/foot1")

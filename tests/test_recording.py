@@ -30,6 +30,13 @@ FLOAT32_TOL_M = 1e-6
 SHORT = dict(profile=SpinProfile(duration_s=3.0), windows=Windows(transient=(0.0, 1.0), steady=(2.0, 3.0)))
 
 
+
+def _titled(reader, *titles) -> bool:
+    """Every title begins the name of a view or container of the file (a chart's name goes on
+    with the colour of each of its series)."""
+    names = reader.view_names()
+    return all(any(n == t or n.startswith((t + ":", t + " (")) for n in names) for t in titles)
+
 def verify(path):
     p = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True,
                        env={**os.environ, "CI": "true"})
@@ -79,8 +86,8 @@ def test_simulation_recording_holds_the_simulated_series(run12, sim_file):
     assert "# Simulation: OK" in text and "| k [N/m] | 6155 |" in text and "| stepping_ok | pass |" in text
     assert "x_ss_amp_mm" in text and "duration_s" in text and "group_mass_kg" in text
     assert r.recordings and r.blueprints
-    assert {"Machine (3D)", "Tub displacement [mm]", "Drum speed [rpm]", "Cabinet forces [N]",
-            "Stepping margin [N]", "Report"} <= r.view_names()
+    assert _titled(r, "Machine (3D)", "Tub displacement [mm]", "Drum speed [rpm]", "Cabinet forces [N]",
+                   "Stepping margin [N]", "Report")
 
 
 def test_scene_moves_like_the_mjcf(twin_model, run12, sim_file):
@@ -209,8 +216,8 @@ def test_optimization_recording(twin_model, tmp_path):
     assert [len(f) for f in fronts] == [2, 3, 4, 5]
     np.testing.assert_array_equal(r.series("best/plots/displacement/x")[1], best.x * 1e3)
     assert "# Optimisation: 4 generations" in r.text() and "# Simulation: OK" in r.text("best/report")
-    assert {"Fitness: best and mean", "Optimisation", "Best design", "Machine (3D)",
-            "Best k [N/m]", "Best c [N s/m]", "Best xs zs xd zd [mm]"} <= r.view_names()
+    assert _titled(r, "Fitness: best red, mean blue", "Optimisation", "Best design", "Machine (3D)",
+                   "Best k [N/m]", "Best c [N s/m]", "Best xs zs xd zd [mm]")
     assert "Pareto front: f2 vs f1" in r.view_names()
 
 
@@ -261,7 +268,7 @@ def test_measurement_recording(tmp_path):
     text = r.text()
     assert "| RMS x estimate - truth [mm] | 0.1 |" in text and "| RMS rpm estimate - twin [rpm] | 10 |" in text
     assert f"| valid rpm estimates | {int((t > 0.5).sum())} |" in text
-    assert {"Acceleration x [m/s²]", "Displacement x [mm]", "Drum speed [rpm]", "Report"} <= r.view_names()
+    assert _titled(r, "Acceleration x [m/s²]", "Displacement x [mm]", "Drum speed [rpm]", "Report")
 
 
 def test_measurement_bad_input_writes_nothing(tmp_path):

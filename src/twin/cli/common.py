@@ -323,16 +323,23 @@ def open_live(kind: str, args, **settings):
     from twin.recording.live import open_live as open_
 
     live = open_(kind, target, **settings)
-    live_hint(live)
+    live_hint(live, getattr(args, "record", None), hasattr(args, "record"))
     return live
 
 
-def live_hint(live) -> None:
-    """One line on stderr saying where the live view goes."""
-    if live is not None:
-        where = "a viewer it spawns" if live.target == "spawn" else live.target
-        print(f"live view: each step streams to {where} as it is computed (the run never waits for it)",
-              file=sys.stderr)
+def live_hint(live, record=None, records: bool = False) -> None:
+    """One line on stderr saying whether a viewer was found or started and where the steps go, or
+    that none could start and what the run writes instead (`record`: its --record path; `records`:
+    whether the command has --record)."""
+    if live is None:
+        return
+    if live.on:
+        print(f"{live.viewer.line()} (the run never waits for it)", file=sys.stderr)
+        return
+    rest = (f"the run goes on and writes {record}" if record else
+            "the run goes on without a live view" + ("; --record PATH.rrd keeps a recording to open later"
+                                                     if records else ""))
+    print(f"{live.viewer.line()}; {rest}", file=sys.stderr)
 
 
 # -- hints: commands printed for the user to run next ------------------------------------------------------

@@ -136,13 +136,19 @@ def _progress_bar(total: int, label: str, quiet: bool):
     return bar, update
 
 
-def _record(args, result, twin) -> None:
+def _best_traj(args, result, twin):
+    """The best design's run (with a load set: in its limiting case), for the recording and the live view."""
+    from twin.sim.simulation import simulate
+
+    return simulate(twin, *result.best_run(args.load_set), result.options)[0]
+
+
+def _record(args, result, twin, best=None) -> None:
     """The run as a rerun recording: history, genes, population per generation, the best run."""
     from twin.studies.optimize import OBJECTIVES
     from twin.recording import record_optimization
-    from twin.sim.simulation import simulate
 
-    best = simulate(twin, *result.best_run(args.load_set), result.options)[0]
+    best = best if best is not None else _best_traj(args, result, twin)
     history, population = _robust.recording_inputs(result)
     objectives = result.settings.objectives
     two = result.fronts is not None and len(objectives) == 2
@@ -154,7 +160,11 @@ def _record(args, result, twin) -> None:
     print(written(args.record), file=sys.stderr)
 
 
-def _write(args, result, twin) -> None:
+def _write(args, result, twin, live=None) -> None:
+    best = None
+    if live is not None and live.on:  # the live view's tab Best design, before the files are written
+        best = _best_traj(args, result, twin)
+        live.best(twin, best, result.best_run_metrics(), result.windows, {v.name: v.unit for v in twin.variables})
     if args.json:
         write_json(args.json, result.as_dict() | {"model": twin.where}
                    | _robust.json_extra(result, args.load_set, args.aggregate_used))
@@ -169,7 +179,7 @@ def _write(args, result, twin) -> None:
         cols |= {k: [r[k] for r in rows] for k in ("span_tr_m", "span_st_m", "radial_max_mm", "stepping_margin_N")}
         write_csv(args.pareto, cols)
     if args.record:
-        _record(args, result, twin)
+        _record(args, result, twin, best)
 
 
 def _termination(t: dict) -> str:
@@ -285,10 +295,15 @@ def _check_export(args, twin, design, machine, options) -> None:
 
 def _live(args, space, twin, label):
     """The live view of the run (None without --live): the model's genes over the space's bounds."""
+    if common.live_target(args) is None:
+        return None
+    from twin.recording.scene import eye_of
+
     genes = [g for g in space.genes if not profile_space.is_profile(g.name)]
     live = common.open_live("optimisation", args, genes=[g.name for g in genes],
                             units={v.name: v.unit for v in twin.variables}, lower=[g.low for g in genes],
-                            upper=[g.high for g in genes], label=f"twin optimize: {label}")
+                            upper=[g.high for g in genes], label=f"twin optimize: {label}",
+                            eye=eye_of(twin.compile()))  # frames the tab Best design's 3D view
     if live is not None:
         live.genes = [g.name for g in genes]
     return live
@@ -329,7 +344,7 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
         if dead:
             print(f"twin optimize: interrupted; {dead}", file=sys.stderr)
             return 130
-        _write(args, stop.result, stop.result.twin or twin)
+        _write(args, stop.result, stop.result.twin or twin, live)
         print(_summary(stop.result))
         print("twin optimize: interrupted; wrote what was found so far" +
               (f" (resume with --resume {args.checkpoint})" if args.checkpoint else ""), file=sys.stderr)
@@ -340,7 +355,7 @@ def _run(args, twin, space, settings, machine, profile, windows, options, backen
     if dead:  # nothing to call best: no design, no export
         print(f"twin optimize: {dead}", file=sys.stderr)
         return 3
-    _write(args, result, result.twin or twin)
+    _write(args, result, result.twin or twin, live)
     print(_summary(result))
     return 0
 

@@ -125,6 +125,7 @@ def run(args) -> int:
             result = sweep_mod.run_sweep(twin, plan, args.out, backend=backend, profile=profile, windows=windows,
                                          options=options, progress=not args.no_progress, overwrite=args.overwrite,
                                          loads=loads, aggregate=how or "worst", on_chunk=on_chunk)
+            best = _live_best(live, twin, plan, result, machine, profile, windows, options, args.fitness, loads)
         except sweep_mod.SweepInterrupted as e:
             where = (" (no --out)" if not e.out else f" are in {str(e.out)!r}; run the same command again to resume"
                      if e.resumable else f" went to {str(e.out)!r} (a stream: a sweep resumes from a regular file only)")
@@ -151,7 +152,7 @@ def run(args) -> int:
         print(format_top(c, rows, plan.machine_names, plan.design_names) if len(rows) else "  (no feasible design)")
     if args.record:
         record_sweep(args.record, twin, plan, result, machine, profile, windows, options, args.fitness, args.spawn,
-                     loads)
+                     loads, best)
     return 0
 
 
@@ -162,12 +163,14 @@ def _live(args, twin, plan, fitness):
         return None, None
     import numpy as np
 
+    from twin.recording.scene import eye_of
+
     lo, hi = (plan.designs.min(axis=0), plan.designs.max(axis=0)) if len(plan) else (None, None)
     cols = [j for j, _ in enumerate(plan.design_names) if lo is not None and hi[j] > lo[j]]
     names = [plan.design_names[j] for j in cols]
     live = common.open_live("sweep", args, genes=names, units={v.name: v.unit for v in twin.variables},
                             lower=[float(lo[j]) for j in cols], upper=[float(hi[j]) for j in cols], fitness=fitness,
-                            label=f"twin sweep: {plan.label}")
+                            label=f"twin sweep: {plan.label}", eye=eye_of(twin.compile()))  # tab Best design
 
     def on_chunk(designs, metrics) -> None:
         rows = np.array([[d[n] for n in names] for d in designs], float).reshape(len(designs), len(names))
@@ -177,37 +180,63 @@ def _live(args, twin, plan, fitness):
     return live, on_chunk
 
 
-def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn, loads=None) -> None:
-    """The sweep as one population on the recording's generation timeline (generation 0): every
-    design in design space coloured by its fitness (infeasible ones grey), plus the best run (with a
-    load set: in its case of lowest f3)."""
+def best_run(twin, plan, result, machine, profile, options, fitness, loads=None):
+    """(the best feasible design by `fitness` as {name: value}, its run or None where no design is
+    feasible; with a load set, the run in its case of lowest f3)."""
     import numpy as np
 
     from twin.studies import sweep as sweep_mod
     from twin.core.design import Design
-    from twin.recording import record_optimization
     from twin.sim.simulation import simulate
 
     c = result.columns
     names = plan.design_names
     designs = np.column_stack([c[f] for f in names])
-    fit = np.where(result.feasible(), c[fitness], 0.0)
     rows = sweep_mod.top(c, fitness, 1)
-    best_traj = best_metrics = None
-    best_design = dict(zip(names, designs[0]))
-    if len(rows):
-        i = int(rows[0])
-        best_design = dict(zip(names, designs[i]))
-        row_machine = machine.replace(**{n: float(c[n][i]) for n in plan.machine_names})
-        if loads is not None:
-            case = loads.cases[int(np.argmin([c[f"f3@{n}"][i] for n in loads.names]))]
-            row_machine, profile = case.machine_for(row_machine), case.profile_for(profile)
-        best_traj = simulate(twin, Design(best_design), row_machine, profile, options)[0]
+    if not len(rows):
+        return dict(zip(names, designs[0])), None
+    i = int(rows[0])
+    best_design = dict(zip(names, designs[i]))
+    row_machine = machine.replace(**{n: float(c[n][i]) for n in plan.machine_names})
+    if loads is not None:
+        case = loads.cases[int(np.argmin([c[f"f3@{n}"][i] for n in loads.names]))]
+        row_machine, profile = case.machine_for(row_machine), case.profile_for(profile)
+    return best_design, simulate(twin, Design(best_design), row_machine, profile, options)[0]
+
+
+def _live_best(live, twin, plan, result, machine, profile, windows, options, fitness, loads):
+    """The best run, sent to the live view's tab Best design (None without a live view)."""
+    if live is None or not live.on or not len(result):
+        return None
+    from twin.core.metrics import compute_metrics
+
+    best = best_run(twin, plan, result, machine, profile, options, fitness, loads)
+    if best[1] is not None:
+        live.best(twin, best[1], compute_metrics(best[1], windows), windows, {v.name: v.unit for v in twin.variables})
+    return best
+
+
+def record_sweep(path, twin, plan, result, machine, profile, windows, options, fitness, spawn, loads=None,
+                 best=None) -> None:
+    """The sweep as one population on the recording's generation timeline: every design in design
+    space coloured by its fitness (infeasible ones grey), plus the best run (with a load set: in its
+    case of lowest f3; `best`: `best_run`'s answer, when already computed)."""
+    import numpy as np
+
+    from twin.recording import record_optimization
+
+    c = result.columns
+    names = plan.design_names
+    designs = np.column_stack([c[f] for f in names])
+    fit = np.where(result.feasible(), c[fitness], 0.0)
+    best_design, best_traj = best if best is not None else best_run(twin, plan, result, machine, profile, options,
+                                                                    fitness, loads)
+    best_metrics = None
     history = [{"generation": 0, "best_fitness": float(fit.max()), "mean_fitness": float(fit.mean()),
                 "total_fitness": float(fit.sum()), "dead": int((fit == 0).sum()), "evaluations": len(fit),
                 "best_design": best_design}]
     record_optimization(path, history, best_traj, best_metrics, twin if best_traj is not None else None, windows,
-                        population=[(designs, fit)], spawn=spawn, gene_names=list(names),
+                        population=[(designs, fit)], spawn=spawn, gene_names=list(names), sweep=True,
                         units={v.name: v.unit for v in twin.variables})
     from twin.recording.files import written
     print(written(path), file=sys.stderr)

@@ -84,13 +84,13 @@ def bounds(width: float = 1.6, height: float = 1.0) -> rrb.VisualBounds2D:
     return rrb.VisualBounds2D(x_range=[-0.3 * h, w + 0.42 * h], y_range=[-0.2 * h, h + 0.36 * h])
 
 
-def readable_range(lo: float, hi: float, max_steps: int = 6) -> tuple[float, float] | None:
+def readable_range(lo: float, hi: float, max_steps: int = 6, edge: float = 0.05) -> tuple[float, float] | None:
     """A time-series chart's y range on which rerun's chart labels at least two values, or None
     where its own range does. Its charts label grid lines only at powers of ten, and only those
     far enough apart on screen: 0-900 rpm in a short chart has 100 rpm lines too close to label
     and one 1000 rpm line out of range (only "0" shows), and a tub moving +-8 mm gets one
     labelled 10 mm line, at 0. The range is then widened on its cheaper side to the next
-    multiple of the labelled step (0-1000 rpm, -8 to 10 mm), and a little beyond."""
+    multiple of the labelled step (0-1000 rpm, -8 to 10 mm), and `edge` of the step beyond."""
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         return None
     step = 10.0 ** math.floor(math.log10(hi - lo))
@@ -107,7 +107,7 @@ def readable_range(lo: float, hi: float, max_steps: int = 6) -> tuple[float, flo
         else:
             b, new_hi = b + 1, up
     # A margin of a twentieth of the step: a label on the range's very edge is not drawn.
-    return new_lo - 0.05 * step, new_hi + 0.05 * step
+    return new_lo - edge * step, new_hi + edge * step
 
 
 def y_axis(*values) -> rrb.ScalarAxis | None:
@@ -149,15 +149,16 @@ class Chart:
         ticks = [[[x, h], [x, h + TICK]] for x in xs] + [[[-TICK, y], [0, y]] for y in ys]
         rec.log(f"{path}/ticks", rr.LineStrips2D(ticks, colors=[INK], radii=0.003, draw_order=20), static=True)
         # Labels are drawn centred below a point: x labels under their tick, y labels left of theirs.
-        _text(rec, f"{path}/x_labels", np.stack([xs, np.full(len(xs), h + 1.6 * TICK)], axis=1), self.x.labels)
-        _text(rec, f"{path}/y_labels", np.stack([np.full(len(ys), -0.13 * h), ys - 0.035 * h], axis=1),
+        text(rec, f"{path}/x_labels", np.stack([xs, np.full(len(xs), h + 1.6 * TICK)], axis=1), self.x.labels)
+        text(rec, f"{path}/y_labels", np.stack([np.full(len(ys), -0.13 * h), ys - 0.035 * h], axis=1),
               self.y.labels)
-        _text(rec, f"{path}/x_title", [[w / 2, h + 0.17 * h]], [self.x.title])
-        _text(rec, f"{path}/y_title", [[0.0, -0.12 * h]], [self.y.title])
+        text(rec, f"{path}/x_title", [[w / 2, h + 0.17 * h]], [self.x.title])
+        text(rec, f"{path}/y_title", [[0.0, -0.12 * h]], [self.y.title])
 
 
-def _text(rec, path: str, positions, labels: Sequence[str]) -> None:
-    """Labels at scene positions, drawn by invisibly small points."""
+def text(rec, path: str, positions, labels: Sequence[str]) -> None:
+    """Labels at scene positions (static), drawn by invisibly small points: rerun centres each
+    label just below its point."""
     positions = np.asarray(positions, float).reshape(-1, 2)
     rec.log(path, rr.Points2D(positions, radii=1e-4, colors=[INK], labels=list(labels), show_labels=True,
                               draw_order=30), static=True)
@@ -182,8 +183,8 @@ def colorbar(rec, path: str, chart: Chart, colors: Callable[[np.ndarray], np.nda
     span = hi - lo if hi > lo else 1.0
     ticks = [t for t in nice_ticks(lo, hi, 4)] if hi > lo else [lo]
     ys = [h - (t - lo) / span * h for t in ticks]
-    _text(rec, f"{path}/labels", [[x1 + 0.1 * h, y - 0.035 * h] for y in ys], [fmt_tick(t) for t in ticks])
-    _text(rec, f"{path}/title", [[xm + 0.05 * h, -0.12 * h]], [title])
+    text(rec, f"{path}/labels", [[x1 + 0.1 * h, y - 0.035 * h] for y in ys], [fmt_tick(t) for t in ticks])
+    text(rec, f"{path}/title", [[xm + 0.05 * h, -0.12 * h]], [title])
     for i, (name, rgba) in enumerate(extra):
         y = h + (0.1 + 0.09 * i) * h
         rec.log(f"{path}/swatch_{i}", rr.Points2D([[xm, y]], radii=0.02 * h, colors=[rgba], labels=[name],

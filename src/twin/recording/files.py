@@ -30,6 +30,7 @@ APP_ID = "twin"
 SIM_TIMELINE = "sim_time"
 GEN_TIMELINE = "generation"
 MEAS_TIMELINE = "time"
+SWEEP_TIMELINE = "designs"  # a sweep: how many designs it had run (its recording: all of them)
 
 GREY = (150, 150, 150, 255)
 RED = (220, 40, 40, 255)
@@ -38,6 +39,13 @@ BLUE = (40, 90, 220, 255)
 
 class RecordingError(TwinError):
     """A recording that could not be written completely (the file is then not created)."""
+
+
+def stored_blueprint(layout: rrb.Container, timeline: str) -> rrb.Blueprint:
+    """The layout as the viewer opens it, for a file and for a live view alike: the time panel on
+    `timeline`, folded to its play bar; the blueprint and selection panels folded away."""
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline=timeline, state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 
 class RrdFile:
@@ -49,8 +57,7 @@ class RrdFile:
     def __init__(self, path: str | Path, what: str, layout: rrb.Container, timeline: str, name: str):
         self.path = check_path(path, what)
         self.target = rename_target(self.path)  # None: written in place, never replaced
-        blueprint = rrb.Blueprint(layout, rrb.TimePanel(timeline=timeline, state="collapsed"),
-                                  rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+        blueprint = stored_blueprint(layout, timeline)
         where = self.target.parent if self.target is not None else None  # None: the system's temporary folder
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=where)

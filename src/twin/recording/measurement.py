@@ -13,6 +13,7 @@ import rerun.blueprint as rrb
 from twin.core.errors import InputError
 from twin.recording import charts
 from twin.recording.files import MEAS_TIMELINE, RrdFile, check_path, log_series, md_table, open_viewer
+from twin.recording.palette import HIDDEN_LEGEND
 
 
 def _vector(a, n: int | None, what: str, finite: bool = False) -> np.ndarray:
@@ -59,7 +60,11 @@ def _rms_against(t, est, ref_t, ref_v) -> float:
 
 
 REF_COLORS = {"estimate": (220, 60, 40), "truth": (40, 40, 40), "twin": (40, 110, 220)}
-MORE_COLORS = [(0, 150, 110), (200, 120, 20), (150, 60, 170), (20, 150, 160)]
+REF_NAMES = {"estimate": "red", "truth": "black", "twin": "blue"}
+# More references (validate's twin through the chain and its exact motion) in hues far from the
+# estimate's red and from each other.
+MORE_COLORS = [((0, 150, 110), "green"), ((140, 50, 190), "purple"), ((230, 150, 0), "orange"),
+               ((20, 150, 200), "sky blue")]
 
 
 def _slug(name: str) -> str:
@@ -99,13 +104,13 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
         acc[name] = a
     est = {"x": _vector(x_est, n, "x_est"), "z": _vector(z_est, n, "z_est"), "rpm": _vector(rpm_est, n, "rpm_est")}
     refs = {"truth": _check_reference(truth, "truth"), "twin": _check_reference(twin_prediction, "twin_prediction")}
-    ref_colors = dict(REF_COLORS)
+    ref_colors, colour_names = dict(REF_COLORS), dict(REF_NAMES)
     for i, (name, ref) in enumerate((references or {}).items()):
         key = _slug(str(name))
         if key in refs or key == "estimate":
             raise InputError(f"references: {name!r} names a trace twice (estimate, truth and twin are taken)")
         refs[key] = _check_reference(ref, f"references[{name!r}]")
-        ref_colors[key] = MORE_COLORS[i % len(MORE_COLORS)]
+        ref_colors[key], colour_names[key] = MORE_COLORS[i % len(MORE_COLORS)]
     names = {"truth": "truth", "twin": "twin"} | {_slug(str(k)): str(k) for k in references or {}}
     check = check_path(path, "recording")
     tl = MEAS_TIMELINE
@@ -114,11 +119,20 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
     def shown(q):  # every trace of a quantity in its display unit, for a y range the viewer labels
         return [est[q] * display[q]] + [r[q] * display[q] for r in refs.values() if r is not None and q in r]
 
-    acc_views = [rrb.TimeSeriesView(origin=f"/acc/{ax}", name=f"Acceleration {ax} [m/s²]",
-                                    axis_y=charts.y_axis(acc["acc_raw"][:, "xyz".index(ax)])) for ax in "xzy"]
-    est_views = [rrb.TimeSeriesView(origin="/displacement/x", name="Displacement x [mm]", axis_y=charts.y_axis(*shown("x"))),
-                 rrb.TimeSeriesView(origin="/displacement/z", name="Displacement z [mm]", axis_y=charts.y_axis(*shown("z"))),
-                 rrb.TimeSeriesView(origin="/spin", name="Drum speed [rpm]", axis_y=charts.y_axis(*shown("rpm")))]
+    def key(q):  # the title's colour key (the legend box, which rerun draws over the data, is hidden)
+        return ", ".join(f"{'estimate' if k == 'estimate' else names[k]} {colour_names[k]}"
+                         for k in ("estimate", *refs) if k == "estimate" or (refs[k] is not None and q in refs[k]))
+
+    hidden = HIDDEN_LEGEND
+    acc_views = [rrb.TimeSeriesView(origin=f"/acc/{ax}", name=f"Acceleration {ax} [m/s²]: raw grey, filtered red",
+                                    axis_y=charts.y_axis(acc["acc_raw"][:, "xyz".index(ax)]), plot_legend=hidden)
+                 for ax in "xzy"]
+    est_views = [rrb.TimeSeriesView(origin="/displacement/x", name=f"Displacement x [mm]: {key('x')}",
+                                    axis_y=charts.y_axis(*shown("x")), plot_legend=hidden),
+                 rrb.TimeSeriesView(origin="/displacement/z", name=f"Displacement z [mm]: {key('z')}",
+                                    axis_y=charts.y_axis(*shown("z")), plot_legend=hidden),
+                 rrb.TimeSeriesView(origin="/spin", name=f"Drum speed [rpm]: {key('rpm')}",
+                                    axis_y=charts.y_axis(*shown("rpm")), plot_legend=hidden)]
     layout = rrb.Horizontal(rrb.Vertical(*acc_views, rrb.TextDocumentView(origin="/report", name="Report")),
                             rrb.Vertical(*est_views), column_shares=[1, 1])
     with RrdFile(check, "recording", layout, tl, f"measurement, {n} samples") as rec:
@@ -137,9 +151,8 @@ def record_measurement(path: str | Path, t, acc_raw, acc_filtered, x_est, z_est,
                             [ref_colors[rname]], tl, width=1.0)
                     rows[f"RMS {q} estimate - {names[rname]} [{unit}]"] = \
                         _rms_against(t, est[q], ref["t"], ref[q]) * scale
-        colours = {"truth": "truth black", "twin": "twin prediction blue"}
-        palette = dict(zip(MORE_COLORS, ("green", "orange", "purple", "teal")))
-        legend = [colours.get(k) or f"{names[k]} {palette[ref_colors[k]]}" for k, r in refs.items() if r is not None]
+        legend = [f"{'twin prediction' if k == 'twin' else names[k]} {colour_names[k]}" for k, r in refs.items()
+                  if r is not None]
         report = ["# Measurement: estimate from the accelerometer", "", md_table(rows), "",
                   "Raw acceleration grey, filtered red; estimates red" + "".join(f", {x}" for x in legend) + ". "
                   "RMS errors use the reference interpolated onto the measurement times, where both are valid."]

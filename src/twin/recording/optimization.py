@@ -7,6 +7,7 @@ chart per unit (lengths in mm), the population in planes of consecutive gene pai
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -17,8 +18,9 @@ import rerun.blueprint as rrb
 from twin.core.errors import InputError
 from twin.core.metrics import Metrics, Windows, compute_metrics
 from twin.recording import charts
-from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, RrdFile, check_path, label_of, log_series, md_table,
+from twin.recording.files import (GEN_TIMELINE, GREY, RED, SIM_TIMELINE, SWEEP_TIMELINE, RrdFile, check_path, label_of, log_series, md_table,
                                   open_viewer, timeline_tab, unit_of, values_of)
+from twin.recording.palette import HIDDEN_LEGEND
 from twin.recording.simulation import best_design_views, log_simulation
 
 HISTORY_KEYS = ("generation", "best_fitness", "mean_fitness", "total_fitness", "dead", "evaluations", "best_design")
@@ -28,6 +30,7 @@ VIRIDIS = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], 
                    float)
 GENE_COLORS = [(40, 160, 60), (200, 120, 20), (40, 110, 220), (150, 60, 170), (120, 200, 80), (240, 170, 60),
                (20, 150, 160), (200, 60, 110)]
+GENE_COLOR_NAMES = ["green", "orange", "blue", "purple", "light green", "light orange", "teal", "pink"]
 # Units shown scaled: lengths in mm read better than in m.
 DISPLAY = {"m": (1e3, "mm")}
 PLANE_BOUNDS = charts.bounds()  # every plane and front is a chart of the default size
@@ -162,7 +165,7 @@ def _merge_members(pos: np.ndarray, fitness: np.ndarray) -> tuple[np.ndarray, np
 
 
 def log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units=None,
-                    timeline: str = GEN_TIMELINE) -> None:
+                    timeline: str = GEN_TIMELINE, dead_label: str = "dead") -> None:
     """Each generation's designs as points in planes of consecutive gene pairs (axes in the genes'
     units), coloured by fitness (viridis, dead grey; a colour bar beside), members at the same
     point drawn once, larger by the square root of their number (`timeline`: a sequence)."""
@@ -173,7 +176,7 @@ def log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, u
         chart, scale = _plane_chart(genes, pair, lo, hi, units)
         chart.log(rec, plane)
         charts.colorbar(rec, f"{plane}/legend", chart, lambda v: viridis_colors(v, fit_lo, fit_hi), fit_lo, fit_hi,
-                        "fitness", extra=[("dead", GREY)])
+                        "fitness", extra=[(dead_label, GREY)])
         pts, cols, radii, labels, counts = [], [], [], [], []
         for d, f in zip(designs, fitness):
             p, n, best = _merge_members(chart.points(*(d[:, pair] * scale).T), f)
@@ -211,11 +214,29 @@ def _gene_views(genes: Sequence[str], units: Mapping[str, str] | None,
     for unit, group in _unit_groups(genes, units).items():
         scale, shown = DISPLAY.get(unit, (1.0, unit))
         title = f"Best {' '.join(group)}" + (f" [{shown}]" if shown else " (no unit)")
+        if len(group) > 1:
+            title += ": " + ", ".join(f"{g} {GENE_COLOR_NAMES[i % len(GENE_COLOR_NAMES)]}" for i, g in enumerate(group))
         paths = [_gene_path(g) for g in group]
         axis = charts.y_axis([h["best_design"][g] * scale for h in hist for g in group]) if hist else None
-        views.append(rrb.TimeSeriesView(origin=paths[0], name=title, axis_y=axis) if len(group) == 1 else
-                     rrb.TimeSeriesView(origin="/best_design", contents=paths, name=title, axis_y=axis))
+        kw = dict(name=title, axis_y=axis, plot_legend=HIDDEN_LEGEND, axis_x=generation_axis(hist))
+        views.append(rrb.TimeSeriesView(origin=paths[0], **kw) if len(group) == 1 else
+                     rrb.TimeSeriesView(origin="/best_design", contents=paths, **kw))
     return views
+
+
+def generation_axis(hist: Sequence[Mapping] | None) -> rrb.TimeAxis | None:
+    """The generation axis of a history's charts, on which the viewer labels at least two
+    generations: its charts label only powers of ten far enough apart on screen (0-8 generations
+    in a third of the window: "#0" alone), so the span is widened to the next multiple of the
+    labelled step as `charts.readable_range` does for values (0-8 to 0-10). None: the viewer's own
+    (it labels it, or there is no history yet, as in a live view)."""
+    if not hist:
+        return None
+    rng = charts.readable_range(float(hist[0]["generation"]), float(hist[-1]["generation"]))
+    if rng is None:
+        return None
+    return rrb.TimeAxis(view_range=rr.TimeRange(start=rr.TimeRangeBoundary.absolute(seq=math.floor(rng[0])),
+                                                end=rr.TimeRangeBoundary.absolute(seq=math.ceil(rng[1]))))
 
 
 def _gene_path(gene: str) -> str:
@@ -233,18 +254,22 @@ def fitness_range(fitness: np.ndarray) -> tuple[float, float]:
 
 
 def optimisation_tabs(genes, units, population: bool, pareto: bool, objective_names=("objective 1", "objective 2"),
-                      sweep: bool = False, hist: Sequence[Mapping] | None = None, best_model=None) -> list:
+                      sweep: bool = False, hist: Sequence[Mapping] | None = None, best_model=None,
+                      best_eye: rrb.EyeControls3D | None = None) -> list:
     """The tabs of an optimisation recording (and of its live view): history charts, best genes,
     population planes and Pareto front on the `generation` timeline, the report, and the best
     design's run (`best_model`: its compiled MJCF). `hist` (the whole history) fixes readable y
     ranges; a sweep (one generation) opens on its planes."""
     def view(origin, name, *values, **kw):
-        return rrb.TimeSeriesView(origin=origin, name=name, axis_y=charts.y_axis(*values) if hist else None, **kw)
+        return rrb.TimeSeriesView(origin=origin, name=name, axis_y=charts.y_axis(*values) if hist else None,
+                                  plot_legend=HIDDEN_LEGEND, axis_x=generation_axis(hist), **kw)
 
     col = (lambda k: [h[k] for h in hist]) if hist else (lambda k: [])
-    opt_views = [rrb.Vertical(view("/fitness", "Fitness: best and mean", col("best_fitness"), col("mean_fitness")),
+    opt_views = [rrb.Vertical(view("/fitness", "Fitness: best red, mean blue", col("best_fitness"),
+                                   col("mean_fitness")),
                               view("/fitness_total", "Total fitness", col("total_fitness")),
-                              view("/population", "Dead members, evaluations", col("dead"), col("evaluations"))),
+                              view("/population", "Dead members red, evaluations (cumulative) grey", col("dead"),
+                                   col("evaluations"))),
                  rrb.Vertical(*_gene_views(genes, units, hist))]
     spatial = []
     if population:
@@ -261,9 +286,43 @@ def optimisation_tabs(genes, units, population: bool, pareto: bool, objective_na
     else:
         tabs = [rrb.Horizontal(*opt_views, *([rrb.Vertical(*spatial)] if spatial else []), name="Optimisation"),
                 report_view]
-    if best_model is not None:
-        tabs.append(best_design_views(best_model, "best/", name=BEST_TAB))
+    if best_model is not None or best_eye is not None:
+        tabs.append(best_design_views(best_model, "best/", name=BEST_TAB, eye_controls=best_eye))
     return tabs
+
+
+def optimisation_report(hist: Sequence[Mapping], units, designs: int | None = None,
+                        fit_range: tuple[float, float] | None = None, best_ok: bool | None = None,
+                        sweep: bool = False, timeline: str = GEN_TIMELINE, live: bool = False) -> str:
+    """The report of an optimisation (or of a sweep: its one population of `designs`): the last
+    generation's numbers, the best design, how the planes are coloured (`fit_range`) and where the
+    best design's run is (`best_ok`: None, no run; else whether it ran ok)."""
+    last, n = hist[-1], len(hist)
+    gens = [int(h["generation"]) for h in hist]
+    if sweep:
+        report = [f"# Sweep: {designs if designs is not None else last['evaluations']} designs", "",
+                  md_table({"best fitness": last["best_fitness"], "mean fitness": last["mean_fitness"],
+                            "total fitness": last["total_fitness"],
+                            "infeasible (dead or stepping)": last["dead"], "designs run": last["evaluations"]}), ""]
+    else:
+        report = [f"# Optimisation: {n} generation{'s' if n > 1 else ''} ({gens[0]} to {gens[-1]})", "",
+                  md_table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
+                            "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
+                            "evaluations": last["evaluations"]}), ""]
+    report += ["## Best design", "", md_table({label_of(k, units): v for k, v in last["best_design"].items()}), ""]
+    if fit_range is not None:
+        who = "designs" if sweep else "members"
+        report += [f"{'Design' if sweep else 'Population'} planes: consecutive pairs of genes over the range the "
+                   f"{'sweep' if sweep else 'population'} covered, coloured by fitness (viridis, {fit_range[0]:.4g} to "
+                   f"{fit_range[1]:.4g}), {'infeasible designs' if sweep else 'dead members'} grey; {who} at the same "
+                   "point are drawn once, larger by the square root of their number (hover for it).", ""]
+    if best_ok is not None:
+        report += [f"The best design's run is in the tab *{BEST_TAB}*: its charts hold the whole run on any "
+                   f"timeline; the machine stands at rest on `{timeline}`: pick `{SIM_TIMELINE}` in the time "
+                   "panel's timeline menu to play it." + ("" if best_ok else " It DIVERGED."), ""]
+    elif live:
+        report += [f"When the run ends, its best design's run fills the tab *{BEST_TAB}*.", ""]
+    return "\n".join(report)
 
 
 def log_history(rec, hist: Sequence[Mapping], genes, units) -> None:
@@ -289,7 +348,8 @@ def log_history(rec, hist: Sequence[Mapping], genes, units) -> None:
 def record_optimization(path: str | Path, history, best_traj=None, best_metrics: Metrics | None = None,
                         twin=None, windows: Windows | None = None, population=None, pareto=None,
                         spawn: bool = False, objective_names: Sequence[str] = ("objective 1", "objective 2"),
-                        gene_names: Sequence[str] | None = None, units: Mapping[str, str] | None = None) -> Path:
+                        gene_names: Sequence[str] | None = None, units: Mapping[str, str] | None = None,
+                        sweep: bool = False) -> Path:
     """Write a GA run as a rerun recording (.rrd) that opens on the `generation` timeline; return its path.
 
     Args:
@@ -313,9 +373,10 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
             history row's `best_design`, in order); every best_design must hold them.
         units: optional gene name -> unit; default twin.core.design.UNITS for the paper's names, else
             no unit. Genes are charted one chart per unit, lengths (m) in mm.
+        sweep: the history's one row is a sweep's designs, not a generation (its report says so).
 
     The first tab, *Optimisation*, charts the history and shows the population and front of
-    the current generation; a history of one generation (a sweep) opens on the tab *Population*
+    the current generation; a sweep (or a history of one generation) opens on the tab *Population*
     instead: its planes and the report. Entities (timeline `generation`): `fitness/{best,mean}`,
     `fitness_total`, `population/{dead,evaluations}`, `best_design/<gene>` (its unit, m as mm),
     `design_space/<gene>_<gene>/members` (points in planes of consecutive gene pairs, normalised
@@ -344,39 +405,34 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
         fronts = _check_pareto(pareto)
         p_lo, p_hi = _range(np.concatenate(fronts))
     model = twin.compile(best_traj.design, best_traj.machine) if best_traj is not None else None
+    sweep_layout = sweep or (n == 1 and spatial)
     tabs = optimisation_tabs(genes, units, population is not None, pareto is not None, objective_names,
-                             sweep=n == 1 and spatial, hist=hist, best_model=model)
+                             sweep=sweep_layout, hist=hist, best_model=model)
 
-    with RrdFile(check, "recording", rrb.Tabs(*tabs), GEN_TIMELINE, f"optimisation, {n} generations") as rec:
-        log_history(rec, hist, genes, units)
+    name = (f"sweep, {len(designs[0]) if population is not None else hist[-1]['evaluations']} designs" if sweep
+            else f"optimisation, {n} generation{'s' if n > 1 else ''}")
+    # A sweep's designs lie on the `designs` timeline at their number (as its live view ends), not
+    # on a generation: it has none.
+    timeline = SWEEP_TIMELINE if sweep else GEN_TIMELINE
+    steps = np.array([len(designs[0]) if population is not None else int(hist[-1]["evaluations"])]) if sweep else gens
+    with RrdFile(check, "recording", rrb.Tabs(*tabs), timeline, name) as rec:
+        if not sweep:  # one population has no history to chart; its report holds the numbers
+            log_history(rec, hist, genes, units)
         if population is not None:
-            log_population(rec, gens, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units)
+            log_population(rec, steps, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units, timeline,
+                           "infeasible" if sweep else "dead")
         if pareto is not None:
             _log_pareto(rec, gens, fronts, p_lo, p_hi, objective_names)
-        last = hist[-1]
-        title = (f"# Optimisation: {n} generations ({gens[0]} to {gens[-1]})" if n > 1 else
-                 f"# Population of generation {gens[0]}" + (f": {len(designs[0])} designs" if population else ""))
-        report = [title, "",
-                  md_table({"best fitness (last)": last["best_fitness"], "mean fitness (last)": last["mean_fitness"],
-                          "total fitness (last)": last["total_fitness"], "dead members (last)": last["dead"],
-                          "evaluations": last["evaluations"]}), "",
-                  "## Best design", "",
-                  md_table({label_of(k, units): v for k, v in last["best_design"].items()}), ""]
-        if population is not None:
-            report += ["Population planes: consecutive pairs of genes over the range the population covered, "
-                       f"coloured by fitness (viridis, {fit_lo:.4g} to {fit_hi:.4g}), dead members grey; members at "
-                       "the same point are drawn once, larger by the square root of their number (hover for it).",
-                       ""]
         if best_traj is not None:
             w = windows or Windows.for_profile(best_traj.profile)
             m = best_metrics if best_metrics is not None else compute_metrics(best_traj, w)
             # Its scene at rest on the generation timeline too: the tab does not look broken there.
-            log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (GEN_TIMELINE, int(gens[0])),
+            log_simulation(rec, twin, model, best_traj, m, w, "best/", SIM_TIMELINE, (timeline, int(steps[0])),
                             units, static_charts=True)
-            report += [f"The best design's run is in the tab *{BEST_TAB}*: its charts hold the whole run on any "
-                       f"timeline; the machine stands at rest on `{GEN_TIMELINE}`: pick `{SIM_TIMELINE}` in the time "
-                       "panel's timeline menu to play it." + ("" if best_traj.ok else " It DIVERGED."), ""]
-        rec.log("report", rr.TextDocument("\n".join(report), media_type=rr.MediaType.MARKDOWN), static=True)
+        report = optimisation_report(hist, units, len(designs[0]) if population is not None else None,
+                                     (fit_lo, fit_hi) if population is not None else None,
+                                     None if best_traj is None else best_traj.ok, sweep=sweep, timeline=timeline)
+        rec.log("report", rr.TextDocument(report, media_type=rr.MediaType.MARKDOWN), static=True)
     if spawn:
         open_viewer(check)
     return check

@@ -77,6 +77,18 @@ class RecordingReader:
         v = self._blueprint.get("/time_panel", {}).get("TimePanelBlueprint:timeline")
         return v[0] if v else None
 
+    @property
+    def panel_states(self) -> dict[str, str]:
+        """How the viewer opens its panels: {"time_panel": "collapsed", ...} ("hidden", "collapsed"
+        or "expanded"; a panel the blueprint leaves to the viewer is left out)."""
+        names = {1: "hidden", 2: "collapsed", 3: "expanded"}
+        out = {}
+        for entity, components in self._blueprint.items():
+            for key, value in components.items():
+                if key.endswith("Blueprint:state") and value:
+                    out[entity.strip("/")] = names.get(value[0], str(value[0]))
+        return out
+
     def views(self) -> list[BlueprintView]:
         """Every view of the stored layout, depth first, with the timeline it reads on."""
         bp, out = self._blueprint, []

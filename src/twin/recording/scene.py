@@ -225,15 +225,26 @@ def extent(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     return p.min(axis=0), p.max(axis=0)
 
 
-def eye(model: mujoco.MjModel) -> rrb.EyeControls3D:
-    """The 3D view's eye: from the front (-y, looking +y, z up), slightly above, at the distance
-    where the machine's extent fills FILL of the view (its front face counted, not its centre)."""
+def eye_of(model: mujoco.MjModel) -> dict[str, list[float]]:
+    """The 3D view's eye, as data: from the front (-y, looking +y, z up), slightly above, at the
+    distance where the machine's extent fills FILL of the view (its front face counted, not its centre)."""
     lo, hi = extent(model)
     centre, size = (lo + hi) / 2, hi - lo
     half = max(size[0], size[2]) / 2  # seen from the front: width x, height z
     d = size[1] / 2 + half / (FILL * math.tan(FOV_Y / 2))
     position = centre + d * np.array([0.0, -math.cos(ELEVATION), math.sin(ELEVATION)])
-    return rrb.EyeControls3D(position=position, look_target=centre, eye_up=[0.0, 0.0, 1.0])
+    return {"position": position.tolist(), "look_target": centre.tolist(), "eye_up": [0.0, 0.0, 1.0]}
+
+
+def eye_controls(eye_data) -> rrb.EyeControls3D:
+    """A 3D view's eye from `eye_of`'s data."""
+    return rrb.EyeControls3D(position=eye_data["position"], look_target=eye_data["look_target"],
+                             eye_up=eye_data["eye_up"])
+
+
+def eye(model: mujoco.MjModel) -> rrb.EyeControls3D:
+    """The 3D view's eye framed on the machine (`eye_of`)."""
+    return eye_controls(eye_of(model))
 
 
 def log_scene(rec, model: mujoco.MjModel, contract, traj, prefix: str, timeline: str,

@@ -15,10 +15,13 @@ from twin.core.metrics import (CRITERIA_KEYS, FLAG_KEYS, METRIC_KEYS, Metrics, W
 from twin.core.profiles import RPM
 from twin.model.contract import touch_sensor
 from twin.recording import charts
-from twin.recording.files import (GREY, RED, SIM_TIMELINE, RrdFile, check_path, duration_column, label_of, log_series,
-                                  md_table, values_of,
-                                  open_viewer)
+from twin.recording.files import (GREY, RED, SIM_TIMELINE, RrdFile, check_path, label_of, log_series, md_table,
+                                  open_viewer, values_of)
+from twin.recording.above import TopView, feet_of, log_above, title as top_title
+from twin.recording.palette import (CONTROL_COLORS, DAMPER_COLORS, FOOT_COLORS, GREEN, HIDDEN_LEGEND, LIGHT_GREY,
+                                    LINE_BLUE, LINE_GREY, LINE_RED, ORANGE, PURPLE, SPRING_COLORS, key, short)
 from twin.recording.scene import log_scene, eye
+from twin.recording.schedule import same_schedule, schedule_span, switch_speeds
 
 
 def _window_level(t, y_mm, window, closed: bool) -> float:
@@ -28,7 +31,8 @@ def _window_level(t, y_mm, window, closed: bool) -> float:
     return float(np.max(np.abs(v))) if v.size and np.max(np.abs(v)) > 0 else 1.0
 
 
-def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
+def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str, kinds: Mapping[str, str] | None = None,
+               law: str | None = None) -> None:
     t = traj.t
 
     def line(path, values, names_, color, width=1.5, times=t):
@@ -37,77 +41,72 @@ def _log_plots(rec, traj, windows: Windows, prefix: str, timeline: str) -> None:
 
     x_mm, z_mm = traj.x * 1e3, traj.z * 1e3
     radial_mm = np.hypot(traj.x, traj.z) * 1e3
-    line("displacement/x", x_mm, "x [mm]", (220, 60, 40))
-    line("displacement/z", z_mm, "z [mm]", (40, 110, 220))
-    line("displacement/radial", radial_mm, "radial sqrt(x²+z²) [mm]", (90, 90, 90))
+    line("displacement/x", x_mm, "x [mm]", LINE_RED)
+    line("displacement/z", z_mm, "z [mm]", LINE_BLUE)
+    line("displacement/radial", radial_mm, "radial sqrt(x²+z²) [mm]", LINE_GREY)
     # Windows: a bracket (top and bottom line) over each window's time span at its largest excursion.
     t_end = float(t[-1])
-    for wname, win, closed, color in (("transient", windows.transient, False, (230, 150, 0)),
-                                      ("steady", windows.steady, True, (0, 160, 90))):
+    for wname, win, closed, color in (("transient", windows.transient, False, ORANGE),
+                                      ("steady", windows.steady, True, GREEN)):
         a, b = float(win[0]), min(float(win[1]), t_end)
         level = _window_level(t, radial_mm, win, closed)
         line(f"displacement/{wname}_window", [[level, -level], [level, -level]],
              [f"{wname} window {a:g}-{b:g} s"] * 2, color, width=3.0, times=[a, b])
-    line("spin/rpm", traj.spin / RPM, "drum speed [rpm]", (40, 110, 220))
-    line("spin/command", traj.spin_command / RPM, "command [rpm]", (150, 150, 150), width=1.0)
-    line("force/f_hor", traj.f_hor, "f_hor [N]", (220, 60, 40))
-    line("force/f_ver", traj.f_ver, "f_ver (down +) [N]", (40, 110, 220))
+    line("spin/rpm", traj.spin / RPM, "drum speed [rpm]", LINE_BLUE)
+    line("spin/command", traj.spin_command / RPM, "command [rpm]", LIGHT_GREY, width=1.0)
+    line("force/f_hor", traj.f_hor, "f_hor [N]", LINE_RED)
+    line("force/f_ver", traj.f_ver, "f_ver (down +) [N]", LINE_BLUE)
     margin = stepping_margin(traj.f_hor, traj.f_ver, traj.machine.machine_mass_kg, traj.machine.friction)
-    line("stepping/margin", margin, "stepping margin [N]", (120, 60, 160))
+    line("stepping/margin", margin, "stepping margin [N]", PURPLE)
     line("stepping/zero", [0.0, 0.0], "0 = cabinet steps", RED, width=1.0, times=[float(t[0]), t_end])
-    colors = [(40, 160, 60), (120, 200, 80), (200, 120, 20), (240, 170, 60), (20, 110, 40), (80, 150, 50),
-              (150, 80, 10), (190, 130, 40)]
+    count = {"spring": 0, "damper": 0}
     for j, e in enumerate(traj.elements):
-        line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", colors[j % len(colors)])
+        kind = (kinds or {}).get(e, "damper" if "damp" in e.lower() else "spring")
+        palette = SPRING_COLORS if kind == "spring" else DAMPER_COLORS
+        line(f"tension/{e}", traj.tension[:, j], f"{e} [N]", palette[count[kind] % len(palette)])
+        count[kind] += 1
+    same = same_schedule(traj.control) if traj.control else False
     for j, (d, series) in enumerate(traj.control.items()):  # semi-active dampers
-        tone = colors[(2 * j) % len(colors)]
-        line(f"control/{d}_u", series["u"], f"{d} command u", (150, 150, 150), width=1.0)
+        tone = CONTROL_COLORS[0 if same else j % len(CONTROL_COLORS)][0]
+        line(f"control/{d}_u", series["u"], f"{d} command u", LIGHT_GREY, width=1.0)
         line(f"control/{d}_s", series["s"], f"{d} state s", tone)
         line(f"damping/{d}", series["c_Ns_per_m"], f"{d} c(t) [N s/m]", tone)
         line(f"power/{d}", series["power_W"], f"{d} dissipated power [W]", tone)
+    speeds = switch_speeds(traj, law)
+    if speeds:  # the drum speeds the schedule switched at, over the span it acts in
+        span = schedule_span(traj) or (float(t[0]), t_end)
+        for what, rpm in zip(("on", "off"), speeds):
+            line(f"schedule/{what}", [rpm, rpm], f"u {what} at {rpm:.0f} rpm", CONTROL_COLORS[0][0], width=1.0,
+                 times=list(span))
     _log_feet(rec, traj, prefix, timeline, line)
-
-
-FOOT_COLORS = [(220, 60, 40), (40, 110, 220), (40, 160, 60), (200, 120, 20), (120, 60, 160), (90, 90, 90)]
 
 
 def _log_feet(rec, traj, prefix: str, timeline: str, line) -> None:
     """A cabinet on feet, or with feet the 3D criteria judge: the 3D margins over time, and on a free
-    cabinet its path and heading seen from above, its yaw and each foot's normal force."""
+    cabinet its footprint seen from above, its slide and yaw and each foot's normal force."""
     ex, t = traj.extra, traj.t
     if "cabinet_load_N" in ex:
         got = criteria.margins(ex["feet_xy_m"], ex["cabinet_load_N"], ex["cabinet_load_Nm"], traj.machine.friction)
-        for key, label, color in (("translational_margin_N", "translational margin [N]", (220, 60, 40)),
-                                  ("rotational_margin_Nm", "rotational margin [N m]", (40, 110, 220)),
-                                  ("lift_margin_N", "lift margin (least foot share) [N]", (40, 160, 60))):
-            line(f"criteria/{key}", got[key], label, color)
+        for name, label, color in (("translational_margin_N", "translational margin [N]", ORANGE),
+                                   ("rotational_margin_Nm", "rotational margin [N m]", LINE_BLUE),
+                                   ("lift_margin_N", "lift margin (least foot share) [N]", GREEN)):
+            line(f"criteria/{name}", got[name], label, color)
         line("criteria/zero", [0.0, 0.0], "0 = the criterion fails", RED, width=1.0, times=[float(t[0]), float(t[-1])])
     cab = ex.get(names.SENSOR_CABINET_POS)
     if cab is None:
         return
     path_mm = 1e3 * (cab[:, :2] - cab[0, :2])
-    line("cabinet/slide", np.hypot(path_mm[:, 0], path_mm[:, 1]), "slide [mm]", (120, 60, 160))
+    line("cabinet/slide", np.hypot(path_mm[:, 0], path_mm[:, 1]), "slide [mm]", PURPLE)
     q = ex.get(names.SENSOR_CABINET_QUAT)
     if q is not None:
-        line("cabinet/yaw", np.degrees(yaw_angles(q)), "yaw [deg]", (40, 110, 220))
-    feet = [k[5:-4] for k in ex if k.startswith("foot_") and k.endswith("_pos")]
+        line("cabinet/yaw", np.degrees(yaw_angles(q)), "yaw [deg]", LINE_BLUE)
+    feet = feet_of(traj)
     for k, foot in enumerate(feet):
         touch = ex.get(touch_sensor(foot))
         if touch is not None:
-            line(f"feet/{foot}", touch, f"{foot} normal force [N]", FOOT_COLORS[k % len(FOOT_COLORS)])
-    # Seen from above (mm, x right, y up the page = towards the rear): the path the cabinet's origin
-    # took (static) and, on the timeline, the footprint at each moment.
-    rec.log(f"{prefix}above/path", rr.LineStrips2D([path_mm], colors=[(120, 60, 160)], radii=[0.3]), static=True)
-    origin = cab[0]
+            line(f"feet/{foot}", touch, f"{foot} normal force [N]", FOOT_COLORS[k % len(FOOT_COLORS)][0])
     if feet:
-        pts = np.stack([1e3 * (ex[f"foot_{f}_pos"][:, :2] - origin[:2]) for f in feet], axis=1)  # (n, nfoot, 2)
-        order = np.argsort(np.arctan2(pts[0, :, 1], pts[0, :, 0]))
-        ring = np.concatenate([pts[:, order], pts[:, order[:1]]], axis=1)
-        step = max(1, len(t) // 400)  # the footprint at about 400 moments (it moves by mm; enough to see)
-        idx = np.arange(0, len(t), step)
-        rec.send_columns(f"{prefix}above/footprint", indexes=[duration_column(t[idx], timeline)],
-                         columns=rr.LineStrips2D.columns(strips=[[r] for r in ring[idx]]).partition([1] * len(idx)))
-        rec.log(f"{prefix}above/footprint", rr.LineStrips2D.from_fields(colors=[(60, 60, 60)], radii=[1.0]), static=True)
+        log_above(rec, traj, feet, prefix, timeline)
 
 
 def _simulation_report(twin, traj, metrics: Metrics, windows: Windows, notes: list[str],
@@ -167,35 +166,79 @@ def _plot_values(traj) -> dict[str, list[np.ndarray]]:
 
 def simulation_views(model, prefix: str = "", name: str = "Simulation", controlled: bool = False,
                      contract=None, traj=None) -> rrb.Container:
-    """The layout of a run: the machine framed in 3D, report and tensions below it, plots right
-    (controlled: the semi-active dampers' u, s and c(t) beside the displacement; with feet
-    (contract.feet) the 3D margins too, and on a free cabinet its path from above, yaw and feet;
-    `traj`: the run, whose values give each chart a y range the viewer labels)."""
+    """The layout of a run: the machine framed in 3D with the report and tensions below it, and its
+    charts right (each title names the colour of each series; the legends, which rerun draws over
+    the data, are hidden). A run with a story of its own gets a third column: semi-active dampers
+    (`controlled`) their schedule, damping, drum speed and displacement zoomed on the span the
+    schedule acts in (`schedule_span`); a cabinet free on its feet (`contract.cabinet_free`) its
+    footprint from above, the 3D criteria, the feet's normal forces and its slide and yaw. Feet the
+    3D criteria judge (`contract.feet`) put those margins in a tab beside the stepping margin.
+    `traj`: the run, whose values give each chart a y range the viewer labels."""
     p = f"/{prefix}plots"
     values = _plot_values(traj) if traj is not None else {}
+    span = schedule_span(traj) if traj is not None and controlled else None
 
-    def chart(key: str, title: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin=f"{p}/{key}", name=title,
-                                  axis_y=charts.y_axis(*values[key]) if key in values else None)
+    def chart(what: str, title: str, origin: str | None = None, zoom=None, contents=None) -> rrb.TimeSeriesView:
+        axis_x, shown = None, values.get(what)
+        if zoom is not None:  # a little beyond the span: a time label on the axis's very edge is not drawn
+            edge = 0.02 * (zoom[1] - zoom[0])
+            axis_x = rrb.TimeAxis(view_range=rr.TimeRange(
+                start=rr.TimeRangeBoundary.absolute(seconds=zoom[0] - edge),
+                end=rr.TimeRangeBoundary.absolute(seconds=zoom[1] + edge)))
+            inside = (traj.t >= zoom[0]) & (traj.t <= zoom[1])
+            shown = [np.asarray(v)[inside] for v in shown] if shown is not None else None
+        return rrb.TimeSeriesView(origin=origin or f"{p}/{what}", name=title, plot_legend=HIDDEN_LEGEND,
+                                  axis_y=charts.y_axis(*shown) if shown is not None else None, axis_x=axis_x,
+                                  **({"contents": contents} if contents else {}))
 
-    tabs = [rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"), chart("tension", "Element tension [N]")]
+    displacement = "Tub displacement [mm]: " + key(("x", "red"), ("z", "blue"), ("radial", "grey"))
+    if not (controlled or (contract is not None and contract.cabinet_free)):  # a wide column: room for more
+        displacement += "; windows: transient orange, steady green"
+    spin = "Drum speed [rpm]: " + key(("drum", "blue"), ("command", "grey"))
+    tension = chart("tension", "Tension [N]: springs green, dampers orange")
     free = contract is not None and contract.cabinet_free
-    if free:
-        tabs.insert(1, rrb.Spatial2DView(origin=f"/{prefix}above", name="Cabinet from above [mm]"))
+    judged = contract is not None and bool(contract.feet)
+    criteria_view = chart("criteria", "3D criteria margins: " + key(("translation [N]", "orange"),
+                                                                     ("rotation [N m]", "blue"), ("lift [N]", "green")))
     left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
-                        rrb.Tabs(*tabs), row_shares=[3, 2])
-    margins = [chart("stepping", "Stepping margin [N]")]
-    if contract is not None and contract.feet:
-        margins.append(rrb.TimeSeriesView(origin=f"{p}/criteria", name="3D criteria margins"))
-    semi = [rrb.TimeSeriesView(origin=f"{p}/control", name="Semi-active dampers: command u, state s"),
-            rrb.Tabs(rrb.TimeSeriesView(origin=f"{p}/damping", name="Damping c(t) [N s/m]"),
-                     rrb.TimeSeriesView(origin=f"{p}/power", name="Dissipated power [W]"))] if controlled else []
-    plots = [chart("displacement", "Tub displacement [mm]"), *semi, chart("spin", "Drum speed [rpm]"),
-             chart("force", "Cabinet forces [N]"), rrb.Tabs(*margins) if len(margins) > 1 else margins[0]]
+                        rrb.Tabs(rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"), tension),
+                        row_shares=[3, 2])
+    stepping = chart("stepping", "Stepping margin [N] (purple; below the red 0 line the cabinet steps)")
+    middle = rrb.Vertical(chart("displacement", displacement), chart("spin", spin),
+                          chart("force", "Cabinet forces [N]: f_hor red, f_ver (down +) blue"),
+                          rrb.Tabs(stepping, criteria_view) if judged and not free else stepping)
+    columns = [left, middle]
+    if controlled:
+        dampers = list(traj.control) if traj is not None else []
+        same = traj is not None and same_schedule(traj.control)
+        tones = ("all dampers", CONTROL_COLORS[0][1]) if same else None
+        colours = key(tones) if same else key(*((d, CONTROL_COLORS[j % len(CONTROL_COLORS)][1])
+                                                for j, d in enumerate(dampers)))
+        when = f", {span[0]:g}-{span[1]:g} s" if span else ""
+        speeds = switch_speeds(traj, contract.control.law if contract is not None and contract.control else None) \
+            if traj is not None else None
+        at = (f"; switched at {speeds[0]:.0f} and {speeds[1]:.0f} rpm {CONTROL_COLORS[0][1]}" if speeds else
+              ", command grey")
+        columns.append(rrb.Vertical(
+            chart("control", f"Schedule{when}: command u grey, state s ({colours})", zoom=span),
+            rrb.Tabs(chart("damping", f"Damping c(t) [N s/m]{when} ({colours})", zoom=span),
+                     chart("power", f"Dissipated power [W]{when} ({colours})", zoom=span)),
+            chart("spin", f"Drum speed [rpm]{when}: blue{at}", origin=f"{p}/spin", zoom=span,
+                  contents=["$origin/rpm", f"{p}/schedule/**"] if speeds else None),
+            chart("displacement", f"Tub displacement [mm]{when}: " + key(("x", "red"), ("z", "blue"),
+                                                                          ("radial", "grey")),
+                  origin=f"{p}/displacement", zoom=span)))
     if free:
-        plots.append(rrb.Tabs(rrb.TimeSeriesView(origin=f"{p}/feet", name="Feet normal forces [N]"),
-                              rrb.TimeSeriesView(origin=f"{p}/cabinet", name="Cabinet slide [mm] and yaw [deg]")))
-    return rrb.Horizontal(left, rrb.Vertical(*plots), column_shares=[1, 1], name=name)
+        feet = feet_of(traj) if traj is not None else []
+        colours = key(*((f, FOOT_COLORS[k % len(FOOT_COLORS)][1]) for k, f in enumerate(short(feet))))
+        top = TopView.of(traj, feet) if feet else None
+        above = rrb.Spatial2DView(origin=f"/{prefix}above", name=top_title(top) if top else "Cabinet from above [mm]",
+                                  **({"visual_bounds": top.chart.bounds} if top else {}))
+        columns.append(rrb.Vertical(
+            above, criteria_view, chart("feet", f"Feet normal forces [N]: {colours}"),
+            chart("cabinet", "Cabinet slide [mm] purple, yaw [deg] blue"), row_shares=[4, 2, 2, 2]))
+    shares = [1.0, 1.0] if len(columns) == 2 else [0.8] + [1.1] * (len(columns) - 1)  # the 3D view narrows
+    return rrb.Horizontal(*columns, column_shares=shares, name=name)
 
 
 # The static charts of a run (a tab read on another timeline than the run's, e.g. an optimisation's
@@ -213,10 +256,11 @@ STATIC_SIZE = (2.6, 1.0)  # the charts' box (wide: they sit in a column of four)
 _UNITS = {"displacement": "[mm]", "spin": "[rpm]", "force": "[N]", "stepping": "[N]"}
 
 
-def best_design_views(model, prefix: str, name: str) -> rrb.Container:
-    """A run's tab whose charts are static (they read on any timeline): the machine in 3D and the
-    report left, the charts over the run's time right."""
-    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=eye(model)),
+def best_design_views(model, prefix: str, name: str, eye_controls: rrb.EyeControls3D | None = None) -> rrb.Container:
+    """A run's tab whose charts are static (they read on any timeline): the machine in 3D (framed on
+    `model`, or by `eye_controls`) and the report left, the charts over the run's time right."""
+    view_eye = eye_controls if eye_controls is not None else eye(model)
+    left = rrb.Vertical(rrb.Spatial3DView(origin=f"/{prefix}world", name="Machine (3D)", eye_controls=view_eye),
                         rrb.TextDocumentView(origin=f"/{prefix}report", name="Report"), row_shares=[3, 2])
     right = rrb.Vertical(*(rrb.Spatial2DView(origin=f"/{prefix}charts/{key}", name=title,
                                              visual_bounds=charts.bounds(*STATIC_SIZE))
@@ -253,7 +297,9 @@ def log_simulation(rec, twin, model, traj, metrics: Metrics, windows: Windows, p
     `static_charts`: the run's charts also as static 2D charts under `charts/`, for
     `best_design_views`)."""
     notes = log_scene(rec, model, twin.contract, traj, prefix, timeline, rest_at)
-    _log_plots(rec, traj, windows, prefix, timeline)
+    control = twin.contract.control
+    _log_plots(rec, traj, windows, prefix, timeline, {e.name: e.kind for e in twin.contract.elements},
+               control.law if control is not None else None)
     if static_charts:
         _log_static_charts(rec, traj, prefix)
     rec.log(f"{prefix}report", rr.TextDocument(_simulation_report(twin, traj, metrics, windows, notes, units),
