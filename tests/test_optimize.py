@@ -249,7 +249,7 @@ def test_optimize_and_sweep_record_what_they_found(tmp_path):
     assert main(["sweep", "--lhs", "8", "--seed", "2", "--out", str(sw), "--record", str(srrd), "--no-progress",
                  "--duration", "6", "--transient", "0:3", "--steady", "4:6"]) == 0
     rec = RecordingReader(srrd)
-    _, best = rec.series("fitness/best", "generation")
+    _, best = rec.series("fitness/best", "designs")  # a sweep's timeline: the designs it ran
     from twin.studies import sweep as sweep_mod
     rows = sweep_mod.read_results(sw)
     feasible = (rows["status"] == "ok") & rows["stepping_ok"]

@@ -148,8 +148,9 @@ def timeline_tab(title: str, timeline: str) -> str:
 
 
 def duration_column(t: np.ndarray, timeline: str) -> rr.TimeColumn:
-    """Time column: seconds on the sim_time/time timelines, integers on the generation timeline."""
-    if timeline == GEN_TIMELINE:
+    """Time column: seconds on the sim_time/time timelines, integers on the generation and designs
+    timelines."""
+    if timeline in (GEN_TIMELINE, SWEEP_TIMELINE):
         return rr.TimeColumn(timeline, sequence=np.asarray(t, np.int64))
     return rr.TimeColumn(timeline, duration=np.asarray(t, float))
 

@@ -325,13 +325,14 @@ def optimisation_report(hist: Sequence[Mapping], units, designs: int | None = No
     return "\n".join(report)
 
 
-def log_history(rec, hist: Sequence[Mapping], genes, units) -> None:
-    """The history's series on the `generation` timeline (any number of rows: a live view logs one)."""
-    gens = np.array([int(h["generation"]) for h in hist])
+def log_history(rec, hist: Sequence[Mapping], genes, units, timeline: str = GEN_TIMELINE, steps=None) -> None:
+    """The history's series on the `generation` timeline (any number of rows: a live view logs one;
+    `steps`: other sequence values on another `timeline`, e.g. a sweep's number of designs)."""
+    gens = np.array([int(h["generation"]) for h in hist]) if steps is None else np.asarray(steps, np.int64)
 
     def seq(path_, key, labels, colors):
         values = [h[key] for h in hist] if isinstance(key, str) else key
-        log_series(rec, path_, gens, values, labels, colors, GEN_TIMELINE, points=True)
+        log_series(rec, path_, gens, values, labels, colors, timeline, points=True)
 
     seq("fitness/best", "best_fitness", "best fitness", [(220, 60, 40)])
     seq("fitness/mean", "mean_fitness", "mean fitness", [(40, 110, 220)])
@@ -416,8 +417,8 @@ def record_optimization(path: str | Path, history, best_traj=None, best_metrics:
     timeline = SWEEP_TIMELINE if sweep else GEN_TIMELINE
     steps = np.array([len(designs[0]) if population is not None else int(hist[-1]["evaluations"])]) if sweep else gens
     with RrdFile(check, "recording", rrb.Tabs(*tabs), timeline, name) as rec:
-        if not sweep:  # one population has no history to chart; its report holds the numbers
-            log_history(rec, hist, genes, units)
+        # A sweep's one row is not charted (one point per chart says nothing), but kept to read back.
+        log_history(rec, hist, genes, units, timeline, steps)
         if population is not None:
             log_population(rec, steps, genes, designs, fitness, lo, hi, fit_lo, fit_hi, units, timeline,
                            "infeasible" if sweep else "dead")
