@@ -343,7 +343,7 @@ def _rot(q: wp.vec4d, v: wp.vec3d) -> wp.vec3d:
 
 @wp.func
 def _rotvec(q0: wp.vec4d, q: wp.vec4d) -> wp.vec3d:
-    """The rotation vector (rad) of q relative to q0 (twin.core.metrics._rotation_vectors)."""
+    """The rotation vector (rad) of q relative to q0 (twin.core.metrics.rotation_vectors)."""
     w0 = q0[0]
     v0 = wp.vec3d(-q0[1], -q0[2], -q0[3])
     v = wp.vec3d(q[1], q[2], q[3])
