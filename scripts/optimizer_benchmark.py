@@ -1,32 +1,43 @@
-"""Optimisers against exhaustive truth: every method and setting, many seeds, equal budgets, on grids
-small enough to simulate every design once.
+"""Optimisers side by side at equal simulations: twin's default GA, its DE and the paper's GA against
+Optuna (TPE, and its CMA-ES sampler), pymoo's GA and the `cma` package, on grids small enough to
+simulate every design once, and on the semi-active model's nine genes as a continuous space.
 
-    .venv/bin/python scripts/optimizer_benchmark.py                     # all grids, seeds 0-63
-    .venv/bin/python scripts/optimizer_benchmark.py --truth-only        # just the grids' truth
-    .venv/bin/python scripts/optimizer_benchmark.py --grid washer2d-rig-900 --seeds 8
-    .venv/bin/python scripts/optimizer_benchmark.py --tune --seeds 16 --grid washer2d-rig-900 --grid washer2d-rig-1200
-    .venv/bin/python scripts/optimizer_benchmark.py --patience --generations 100 --seeds 16
-    .venv/bin/python scripts/optimizer_benchmark.py --quick --out DIR   # a 2^6 grid, 2 seeds (the tests)
+    .venv/bin/pip install -e '.[bench]'                                   # optuna, pymoo, cma (benchmark only)
+    .venv/bin/python scripts/optimizer_benchmark.py                       # everything: grids, NSGA-II, continuous
+    .venv/bin/python scripts/optimizer_benchmark.py --truth-only          # just the grids' truth (cached)
+    .venv/bin/python scripts/optimizer_benchmark.py --tune                # the twin variants the defaults came from
+    .venv/bin/python scripts/optimizer_benchmark.py --grid washer2d-rig-900 --seeds 4 --no-continuous
+    .venv/bin/python scripts/optimizer_benchmark.py --quick --out DIR   # seconds (the tests): twin's methods alone
 
-Each grid's truth is computed once with twin.studies.sweep.run_sweep (resumable) into
-recordings/optbench_GRID.csv; every optimiser run then uses twin.studies.truth.Lookup as its evaluator,
-so the whole benchmark costs no further simulation. Every run gets the same population x
-generations; what it costs is the unique designs it simulated, reported beside it. A run's rank
-is the place of its returned design among the grid's feasible designs (1 = the optimum; a dead
-design ranks last). Random search is the floor, by its exact rank distribution
-(twin.studies.truth.RandomSearch), at each run's own number of simulations. Writes
-recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json};
---patience: recordings/optimizer_patience.{md,json}).
+Every method gets the same budget in simulations (population x generations designs, each simulated
+once: a design a method asks for again costs nothing) and is read at that budget: its rank is the
+place of the best design among its first `budget` simulations among the grid's feasible designs
+(1 = the optimum). Every design of each grid is simulated once (twin.studies.sweep.run_sweep,
+resumable) into --truth-dir; the runs then look their designs up (twin.studies.truth.Lookup), so
+they cost no further simulation. Random search is the floor, by its exact rank distribution
+(twin.studies.truth.RandomSearch). On the continuous space the truth is the best design of a 10x
+budget of every method, and a run's score is its gap to it (%); those runs simulate, and each
+finished run is kept in --truth-dir (a rerun continues). NSGA-II: twin's against pymoo's, by the
+hypervolume of the feasible front of each run's simulations, as a share of the grid's own front.
 
-Grids: the paper's six genes at 4 levels each over the paper's ranges (4^6 = 4,096 designs) on
-washer2d with the rig machine at 900 rpm (the issue's grid) and at 1200 rpm, which chose the
-defaults; and with the paper-sim machine at 900 rpm, held out to check them.
+Grids (washer2d at 12 s unless said): the paper's six genes at 4 levels (4^6 = 4,096) with the rig
+machine at 900 and at 1200 rpm, which chose the defaults; held out: the paper-sim machine at 900 rpm,
+five genes at 4 levels with xd fixed at 1200 rpm (1,024), and washer2d_semiactive's seven of its
+nine declared genes at 3 levels (2,187; xd and off fixed). Writes recordings/optimizer_benchmark.
+{md,json,png} (--tune: recordings/optimizer_tuning.{md,json}).
+
+Size: 5 grids x 8 methods x 10 seeds at 192 simulations, NSGA-II 2 x 10, the continuous space 6 x 2
+runs at 192 and 6 at 1,920 simulations. On the shared 2-core machine: the grids' truth about 55 min
+(15,499 designs; the 1200 rpm grids repeat each run at half the step), the grid runs about 25 min (Optuna's
+samplers most of it), the continuous runs about 25 min; every finished part is kept, and a run
+with everything kept takes seconds.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -34,13 +45,16 @@ from pathlib import Path
 import numpy as np
 
 from twin import load_model
-from twin.studies import sweep as sweep_mod
 from twin.cli.common import default_machine
-from twin.core.metrics import Windows
-from twin.studies.optimize import GASettings, optimize
+from twin.core.design import Design
+from twin.core.machine import Machine
+from twin.core.metrics import Metrics, Windows, feasible
 from twin.core.output import atomic_write_text, write_json
 from twin.core.profiles import SpinProfile
 from twin.core.space import DesignSpace, Gene
+from twin.evaluation.local import evaluate
+from twin.studies import sweep as sweep_mod
+from twin.studies.optimize import GASettings, optimize
 from twin.studies.truth import Lookup, RandomSearch, Ranking, fitness_column
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,29 +62,37 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @dataclasses.dataclass(frozen=True)
 class Grid:
-    """A reduced design grid on one model, machine and spin speed: every variable the model declares at
-    `levels` evenly spaced levels over its declared range (washer2d: the paper's ranges)."""
+    """A reduced design grid on one model, machine and spin speed: the model's declared variables (less
+    `fixed`, which stay at the model's design) at `levels` evenly spaced levels over their ranges."""
 
     name: str
     model: str
     machine: str | None  # None: the CLI default (rig on the shipped models)
     rpm: float
     levels: int = 4
+    fixed: tuple[str, ...] = ()
+    role: str = "held out"  # "tuning": the defaults were chosen on it
 
     def space(self, twin) -> DesignSpace:
         genes = tuple(Gene(g.name, g.low, g.high, tuple(np.linspace(g.low, g.high, self.levels)))
-                      for g in twin.space().genes)
+                      for g in twin.space().genes if g.name not in self.fixed)
         return DesignSpace(genes, twin.design, self.name)
 
 
 GRIDS = {
     g.name: g for g in (
-        Grid("washer2d-rig-900", "washer2d", None, 900.0),
-        Grid("washer2d-rig-1200", "washer2d", None, 1200.0),
-        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0),  # held out: only checks the defaults
+        Grid("washer2d-rig-900", "washer2d", None, 900.0, role="tuning"),
+        Grid("washer2d-rig-1200", "washer2d", None, 1200.0, role="tuning"),
+        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0),
+        Grid("washer2d-rig-1200-xd", "washer2d", None, 1200.0, fixed=("xd",)),
+        Grid("semiactive-3x7", "washer2d_semiactive", None, 900.0, levels=3, fixed=("xd", "off")),
     )
 }
 QUICK_GRID = Grid("washer2d-rig-900-2levels", "washer2d", None, 900.0, levels=2)  # 64 designs, for --quick
+QUICK_METHODS = ("twin default", "twin DE", "twin paper GA", "twin previous default")  # no extra needed
+# The test's grid (tests/test_optimizer_methods.py): three genes at three levels, 6 s runs, 27 designs.
+SMALL = dict(genes=("k", "c", "zd"), levels=3, duration_s=6.0, windows=((0.0, 3.0), (4.0, 6.0)), population=4,
+             generations=3, seeds=16)
 
 
 def truth(grid: Grid, out_dir: Path, progress: bool = True):
@@ -79,230 +101,530 @@ def truth(grid: Grid, out_dir: Path, progress: bool = True):
     machine = default_machine(twin, grid.machine)
     space = grid.space(twin)
     plan = sweep_mod.grid_plan(space, (), machine, label=grid.name)
-    profile = SpinProfile(rpm=grid.rpm)
     out = out_dir / f"optbench_{grid.name}.csv"
     t0 = time.perf_counter()
-    res = sweep_mod.run_sweep(twin, plan, out, profile=profile, windows=Windows(), progress=progress)
+    res = sweep_mod.run_sweep(twin, plan, out, profile=SpinProfile(rpm=grid.rpm), windows=Windows(),
+                              progress=progress)
     if res.evaluated:
         print(f"{grid.name}: {res.evaluated:,} designs simulated in {time.perf_counter() - t0:.0f} s -> {out}",
               file=sys.stderr)
     return res.columns, space, machine
 
 
-@dataclasses.dataclass(frozen=True)
-class Config:
-    """One method and setting: a label and the GASettings fields beyond population/generations/seed."""
-
-    label: str
-    settings: dict
+GUARD = 4  # a method that repeats designs gets up to GUARD x generations batches to spend its budget
 
 
-def run_config(columns, space, machine, ranking: Ranking, config: Config, population: int, generations: int,
-               seeds) -> list[dict]:
-    """One run per seed on the lookup: returned design's rank, unique designs simulated, best-so-far curve."""
-    runs = []
-    lookup = Lookup(columns, space)
-    for seed in seeds:
-        lookup.asked = []
-        settings = GASettings(population=population, generations=generations, seed=seed, **config.settings)
-        res = optimize(None, space, settings, machine=machine, evaluator=lookup)
-        runs.append({"seed": seed, "rank": ranking.of(res.best_fitness), "fitness": res.best_fitness,
-                     "unique": len(lookup.asked), "populations": len(res.history), "termination": res.termination,
-                     "curve": ranking.best_after(lookup.asked).tolist()})
-    return runs
+# -- one evaluator for every method: each design simulated once, the budget counted -------------------------
+class Spent(Exception):
+    """The budget of simulations is spent."""
 
 
-def summary(runs: list[dict], rs: RandomSearch) -> dict:
-    ranks = np.array([r["rank"] for r in runs])
-    unique = np.array([r["unique"] for r in runs])
-    return {"median_rank": float(np.median(ranks)), "worst_rank": int(ranks.max()),
-            "top10": int((ranks <= 10).sum()), "runs": len(runs), "unique_mean": float(unique.mean()),
-            "random_expected": float(np.mean([rs.expected(n) for n in unique])),
-            "random_median": float(np.median([rs.median(n) for n in unique])),
-            "p_random_as_good": float(np.mean([rs.at_least_as_good(r["unique"], r["rank"]) for r in runs])),
-            "ranks": ranks.tolist(), "unique": unique.tolist()}
+class Counter:
+    """designs -> Metrics through `source`, each design once, in the order first asked; raises Spent
+    (after simulating what the budget still allows) when a batch asks for more new designs than are left."""
+
+    def __init__(self, source, budget: int):
+        self.source, self.budget = source, budget
+        self.cache: dict[tuple, Metrics] = {}
+        self.order: list[Design] = []
+
+    def __call__(self, designs: list[Design]) -> list[Metrics]:
+        new = list({d.as_tuple(): d for d in designs if d.as_tuple() not in self.cache}.values())
+        take = new[:max(0, self.budget - len(self.order))]
+        if take:
+            self.cache.update(zip((d.as_tuple() for d in take), self.source(take)))
+            self.order += take
+        if len(take) < len(new):
+            raise Spent
+        return [self.cache[d.as_tuple()] for d in designs]
 
 
-def table(rows: list[tuple[str, dict]]) -> str:
-    lines = ["| configuration | median rank | worst rank | top 10 | unique designs simulated (mean) | random search "
-             "at that count: expected / median rank | P(random search at least as good) |",
-             "|---|---|---|---|---|---|---|"]
-    for label, s in rows:
-        lines.append(f"| {label} | {s['median_rank']:g} | {s['worst_rank']} | {s['top10']}/{s['runs']} | "
-                     f"{s['unique_mean']:.1f} | {s['random_expected']:.1f} / {s['random_median']:g} | "
-                     f"{s['p_random_as_good']:.2f} |")
-    return "\n".join(lines)
+def _codes(space: DesignSpace, x: np.ndarray) -> list[Design]:
+    """Rows of level indices (a grid) or gene values (a range) -> designs."""
+    x = np.atleast_2d(x)
+    cols = []
+    for j, g in enumerate(space.genes):
+        if g.discrete:
+            lv = np.asarray(g.levels, float)
+            cols.append(lv[np.clip(np.rint(x[:, j]).astype(int), 0, len(lv) - 1)])
+        else:
+            cols.append(np.clip(x[:, j], g.low, g.high))
+    return space.designs(np.column_stack(cols))
 
 
-# The configurations of the docs/optimisation.md table (population x generations as each mode reads them).
-TABLE = (
-    Config("paper GA (--mode paper: rws, single point, no elitism, two-stage stop)", {"mode": "paper"}),
-    Config("**defaults** (tournament, single point, mutation 0.2, elitism 1, best ever)", {}),
-    Config("defaults, uniform crossover", {"crossover": "uniform"}),
-    Config("defaults, mutation 0.1", {"mutation_probability": 0.1}),
-    Config("defaults, mutation 0.3", {"mutation_probability": 0.3}),
-    Config("tournament, elitism 2, single point, mutation 0.05",
-           {"elitism": 2, "mutation_probability": 0.05}),
-    Config("rank, elitism 1, uniform, mutation 0.05", {"selection": "rank", "crossover": "uniform",
-                                                       "mutation_probability": 0.05}),
-    Config("tournament, elitism 2, uniform, mutation 0.15", {"elitism": 2, "crossover": "uniform",
-                                                             "mutation_probability": 0.15}),
-    Config("DE defaults (--method de: best1bin, F 0.5-1 dithered, CR 0.7)", {"method": "de"}),
-    Config("DE currenttobest1bin, F 0.8, CR 0.9", {"method": "de", "de_strategy": "currenttobest1bin",
-                                                    "de_mutation": 0.8, "de_recombination": 0.9}),
-    Config("DE best1bin, F 0.5, CR 0.3", {"method": "de", "de_mutation": 0.5, "de_recombination": 0.3}),
-)
+def _bounds(space: DesignSpace) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.array([0.0 if g.discrete else g.low for g in space.genes])
+    hi = np.array([len(g.levels) - 1.0 if g.discrete else g.high for g in space.genes])
+    return lo, hi
 
 
-# The stop rule: the defaults with several patience values (0: to the cap).
-PATIENCE = tuple(Config(f"{m} defaults, patience {p}", {"patience": p} | ({"method": "de"} if m == "DE" else {}))
-                 for m in ("GA", "DE") for p in (5, 10, 20, 30, 50, 0))
-
-# The figure's methods, run to the cap: the curve is the best design simulated so far.
-CURVES = (("paper GA (to the cap, no stage-1 stop)", {"mode": "paper", "stall_tolerance": 0.0}),
-          ("GA defaults", {"patience": 0}), ("DE defaults", {"method": "de", "patience": 0}))
+def _fit(counter: Counter, designs: list[Design], fitness: str = "f3") -> np.ndarray:
+    return np.array([m.fitness(fitness) for m in counter(designs)], float)
 
 
-def tuning_configs() -> list[Config]:
-    """The settings grid the defaults were chosen from: GA selection, elitism, crossover, mutation; DE strategy, F, CR."""
-    out = []
-    for sel in ("tournament", "rank"):
-        for elit in (1, 2, 4):
-            for cx in ("uniform", "single_point"):
-                for mp in (0.05, 0.1, 0.15, 0.2, 0.3):
-                    out.append(Config(f"{sel}, elitism {elit}, {cx}, mutation {mp:g}",
-                                      {"selection": sel, "elitism": elit, "crossover": cx, "mutation_probability": mp}))
-    for strat in ("best1bin", "rand1bin", "currenttobest1bin", "randtobest1bin"):
-        for f in ((0.5, 1.0), 0.5, 0.8):
-            for cr in (0.3, 0.7, 0.9):
-                out.append(Config(f"DE {strat}, F {f}, CR {cr:g}",
-                                  {"method": "de", "de_strategy": strat, "de_mutation": f, "de_recombination": cr}))
+# -- the methods: each runs until the budget is spent (or it ends), through the counter ----------------------
+def run_twin(space, counter, population, generations, seed, **settings):
+    optimize(None, space, GASettings(population=population, generations=generations, seed=seed, **settings),
+             machine=Machine(), evaluator=counter)
+
+
+def run_twin_until_spent(space, counter, population, generations, seed, **settings):
+    """A twin method without a budget of its own (DE, the paper's GA): run long, read at the budget."""
+    optimize(None, space, GASettings(population=population, generations=GUARD * generations, seed=seed, **settings),
+             machine=Machine(), evaluator=counter)
+
+
+def run_optuna(space, counter, population, generations, seed, sampler: str):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    if sampler == "tpe":
+        s = optuna.samplers.TPESampler(seed=seed)
+    else:
+        s = optuna.samplers.CmaEsSampler(seed=seed, popsize=population, with_margin=all(g.discrete for g in space.genes))
+    study = optuna.create_study(direction="maximize", sampler=s)
+    lo, hi = _bounds(space)
+    for _ in range(GUARD * generations):  # repeats cost nothing; a sampler that keeps repeating is stopped here
+        trials = [study.ask() for _ in range(population)]
+        x = np.array([[t.suggest_int(f"g{j}", 0, int(hi[j])) if g.discrete else t.suggest_float(f"g{j}", lo[j], hi[j])
+                       for j, g in enumerate(space.genes)] for t in trials], float)
+        f = _fit(counter, _codes(space, x))
+        for t, v in zip(trials, f):
+            study.tell(t, float(v))
+
+
+def _pymoo_problem(space, n_obj=1):
+    from pymoo.core.problem import Problem
+
+    lo, hi = _bounds(space)
+    grid = all(g.discrete for g in space.genes)
+    return Problem(n_var=len(space.genes), n_obj=n_obj, n_ieq_constr=0 if n_obj == 1 else 1, xl=lo, xu=hi,
+                   vtype=int if grid else float), grid
+
+
+def _pymoo_operators(grid: bool) -> dict:
+    if not grid:
+        return {}
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+    from pymoo.operators.repair.rounding import RoundingRepair
+    from pymoo.operators.sampling.rnd import IntegerRandomSampling
+
+    # pymoo's documented setting for integer variables
+    return dict(sampling=IntegerRandomSampling(), crossover=SBX(prob=1.0, eta=3.0, vtype=float, repair=RoundingRepair()),
+                mutation=PM(prob=1.0, eta=3.0, vtype=float, repair=RoundingRepair()))
+
+
+def _pymoo_loop(algorithm, problem, evaluate_batch, generations, seed):
+    from pymoo.core.evaluator import Evaluator
+    from pymoo.problems.static import StaticProblem
+
+    algorithm.setup(problem, termination=("n_gen", GUARD * generations), seed=seed, verbose=False)
+    while algorithm.has_next():
+        pop = algorithm.ask()
+        out = evaluate_batch(pop.get("X"))
+        Evaluator().eval(StaticProblem(problem, **out), pop)
+        algorithm.tell(infills=pop)
+
+
+def run_pymoo_ga(space, counter, population, generations, seed):
+    from pymoo.algorithms.soo.nonconvex.ga import GA
+
+    problem, grid = _pymoo_problem(space)
+    algorithm = GA(pop_size=population, eliminate_duplicates=True, **_pymoo_operators(grid))
+    _pymoo_loop(algorithm, problem, lambda x: {"F": -_fit(counter, _codes(space, x))[:, None]}, generations, seed)
+
+
+def run_cma(space, counter, population, generations, seed):
+    import cma
+
+    lo, hi = _bounds(space)
+    grid = all(g.discrete for g in space.genes)
+    # a grid in level-index coordinates (each level an interval of width 1), a range scaled to [0, 1]
+    low, high = (lo - 0.5 + 1e-9, hi + 0.5 - 1e-9) if grid else (np.zeros(len(lo)), np.ones(len(lo)))
+    opts = {"popsize": population, "seed": seed + 1, "bounds": [list(low), list(high)], "verbose": -9,
+            "maxfevals": GUARD * generations * population}
+    if grid:
+        opts["integer_variables"] = list(range(len(lo)))
+    es = cma.CMAEvolutionStrategy(list((low + high) / 2), float(np.mean(high - low)) / 4, opts)
+    while not es.stop():
+        xs = es.ask()
+        x = np.array(xs)
+        f = _fit(counter, _codes(space, x if grid else lo + x * (hi - lo)))
+        es.tell(xs, list(-f))
+
+
+METHODS = {
+    "twin default": lambda sp, c, p, g, s: run_twin(sp, c, p, g, s),
+    "twin DE": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, method="de"),
+    "twin paper GA": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, mode="paper", stall_tolerance=0.0),
+    "twin previous default": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, fresh=False, polish_after=0,
+                                                                          elitism=1, patience=0),
+    "Optuna TPE": lambda sp, c, p, g, s: run_optuna(sp, c, p, g, s, "tpe"),
+    "Optuna CMA-ES": lambda sp, c, p, g, s: run_optuna(sp, c, p, g, s, "cmaes"),
+    "pymoo GA": run_pymoo_ga,
+    "cma": run_cma,
+}
+FOREIGN = ("Optuna TPE", "Optuna CMA-ES", "pymoo GA", "cma")
+CONTINUOUS_METHODS = ("twin default", "twin DE", *FOREIGN)
+
+# Variants of twin's default GA (--tune): the stop-and-polish rule, the two-gene moves, elitism, mutation;
+# fresh children off (the previous default).
+TUNING = {
+    **{f"polish after {pa}, elitism {e}, mutation {mp:g}{', no pairs' if not pairs else ''}":
+       dict(polish_after=pa, elitism=e, mutation_probability=mp, polish_pairs=pairs)
+       for pairs in (True, False) for pa in (1, 2, 3) for e in (1, 2, 3, 4) for mp in (0.1, 0.2)},
+    "fresh, no polish, elitism 3, mutation 0.2": dict(polish_after=0),
+    "fresh, no polish, elitism 1, mutation 0.2": dict(polish_after=0, elitism=1),
+    "repeats allowed, no polish, elitism 1 (the previous default)": dict(fresh=False, polish_after=0, elitism=1),
+}
+
+
+def run_one(method, space, source, population, generations, seed, extra=None) -> list[Design]:
+    """The designs one run simulated, in order, at most population x generations of them."""
+    counter = Counter(source, population * generations)
+    try:
+        if extra is not None:
+            run_twin(space, counter, population, generations, seed, **extra)
+        else:
+            METHODS[method](space, counter, population, generations, seed)
+    except Spent:
+        pass
+    return counter.order
+
+
+def grid_runs(cols, space, ranking: Ranking, methods: dict, population, generations, seeds,
+              store: Path | None = None) -> dict:
+    """Per method, per seed: the rank of the best design after each simulation. store: a JSON file of
+    finished runs (a rerun, or another process on the same grid, takes them from it)."""
+    lookup = Lookup(cols, space)
+    out = {}
+    for label, (method, extra) in methods.items():
+        t0 = time.perf_counter()
+        curves = []
+        for seed in seeds:
+            key = f"{method}|{json.dumps(extra, sort_keys=True)}|{population}x{generations}|{seed}"
+            done = json.loads(store.read_text()) if store is not None and store.exists() else {}
+            if key not in done:
+                order = run_one(method, space, lookup, population, generations, seed, extra)
+                done = json.loads(store.read_text()) if store is not None and store.exists() else {}
+                done[key] = ranking.best_after(lookup.rows(order)).tolist()
+                if store is not None:
+                    atomic_write_text(store, json.dumps(done))
+            curves.append(done[key])
+        out[label] = curves
+        print(f"    {label}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return out
 
 
-def combined_table(results: dict[str, dict[str, dict]], sort: bool) -> str:
-    """Each configuration on every grid: median / worst rank / runs in the top 10 / unique designs. sort:
-    best first (most runs in the top 10 over all grids, then the worst median rank)."""
-    grids = list(results)
-    labels = list(results[grids[0]])
-    key = {c: (-sum(results[g][c]["top10"] for g in grids), max(results[g][c]["median_rank"] for g in grids),
-               sum(results[g][c]["worst_rank"] for g in grids)) for c in labels}
-    head = "| configuration | " + " | ".join(f"{g}: median / worst / top 10 / unique" for g in grids) + " |"
-    lines = [head, "|---|" + "---|" * len(grids)]
-    for c in sorted(labels, key=key.get) if sort else labels:
-        cells = [f"{results[g][c]['median_rank']:g} / {results[g][c]['worst_rank']} / {results[g][c]['top10']}/"
-                 f"{results[g][c]['runs']} / {results[g][c]['unique_mean']:.0f}" for g in grids]
-        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+def summarise(curves: list[list[int]], budget: int, rs: RandomSearch) -> dict:
+    ranks = np.array([c[min(budget, len(c)) - 1] for c in curves])
+    used = np.array([min(budget, len(c)) for c in curves])
+    return {"median_rank": float(np.median(ranks)), "worst_rank": int(ranks.max()), "top10": int((ranks <= 10).sum()),
+            "runs": len(ranks), "simulations_mean": float(used.mean()), "ranks": ranks.tolist(),
+            "p_random_as_good": float(np.mean([rs.at_least_as_good(int(n), int(r)) for n, r in zip(used, ranks)]))}
+
+
+def grid_table(results: dict[str, dict[str, dict]], names, grids: dict) -> str:
+    head = "| method | " + " | ".join(f"{g} ({grids[g].role}): median / worst / top 10" for g in names) + " |"
+    lines = [head, "|---|" + "---|" * len(names)]
+    for label in [k for k in next(iter(results.values())) if not k.startswith("_")]:
+        cells = []
+        for g in names:
+            s = results[g][label]
+            short = "" if s["simulations_mean"] >= results[g]["_budget"] else f" ({s['simulations_mean']:.0f} sims)"
+            cells.append(f"{s['median_rank']:g} / {s['worst_rank']} / {s['top10']}/{s['runs']}{short}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def figure(path: Path, curves: dict[str, dict], n_max: int) -> None:
-    """Median best-so-far rank against unique designs simulated, per method, random search exact."""
+# -- NSGA-II: twin's front against pymoo's, by hypervolume ---------------------------------------------------
+def hypervolume(points: np.ndarray, ref: np.ndarray) -> float:
+    """Area dominated by points (two objectives, maximised) above ref."""
+    p = points[np.all(points > ref, axis=1)]
+    if not len(p):
+        return 0.0
+    p = p[np.argsort(-p[:, 0])]
+    area, top = 0.0, ref[1]
+    for x, y in p:
+        if y > top:
+            area += (x - ref[0]) * (y - top)
+            top = y
+    return area
+
+
+def _objectives(metrics: list[Metrics]) -> np.ndarray:
+    """(1/Span_tr, 1/Span_st) of the feasible ones (twin's NSGA-II objectives)."""
+    ok = [m for m in metrics if feasible(m.status, m.stepping_ok)]
+    return np.array([[1 / m.span_tr_m, 1 / m.span_st_m] for m in ok]).reshape(-1, 2)
+
+
+def run_pymoo_nsga2(space, counter, population, generations, seed):
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+
+    problem, grid = _pymoo_problem(space, n_obj=2)
+
+    def batch(x):
+        ms = counter(_codes(space, x))
+        dead = np.array([not feasible(m.status, m.stepping_ok) for m in ms])
+        f = np.array([[m.span_tr_m, m.span_st_m] if not d else [1.0, 1.0] for m, d in zip(ms, dead)], float)
+        return {"F": f, "G": np.where(dead, 1.0, -1.0)[:, None]}
+
+    _pymoo_loop(NSGA2(pop_size=population, eliminate_duplicates=True, **_pymoo_operators(grid)), problem, batch,
+                generations, seed)
+
+
+def nsga2_runs(cols, space, population, generations, seeds) -> dict:
+    lookup = Lookup(cols, space)
+    every = _objectives([lookup.metrics(i) for i in range(len(cols["index"]))])
+    ref = every.min(axis=0) * 0.999
+    best = hypervolume(every, ref)
+    out = {}
+    for label, fn in (("twin NSGA-II", lambda sp, c, p, g, s: run_twin(sp, c, p, g, s,
+                                                                         objectives=("transient", "steady"))),
+                      ("pymoo NSGA-II", run_pymoo_nsga2)):
+        shares = []
+        for seed in seeds:
+            counter = Counter(lookup, population * generations)
+            try:
+                fn(space, counter, population, generations, seed)
+            except Spent:
+                pass
+            shares.append(hypervolume(_objectives(list(counter.cache.values())), ref) / best)
+        out[label] = {"median": float(np.median(shares)), "worst": float(np.min(shares)), "shares": shares}
+    return out
+
+
+# -- the continuous space: the semi-active model's nine genes as ranges ---------------------------------------
+def continuous_runs(out_dir: Path, population, generations, seeds, methods, reference_methods=None) -> dict:
+    """Each method's best f3 at the budget, and the reference: the best of a 10x budget of every method
+    (of reference_methods, where given), and of every run at the budget."""
+    twin = load_model("washer2d_semiactive")
+    machine = default_machine(twin, None)
+    space = DesignSpace(tuple(Gene(g.name, g.low, g.high) for g in twin.space().genes), twin.design, "semiactive-9")
+    profile = SpinProfile()
+    windows = Windows.for_profile(profile)
+
+    def simulate(designs):
+        return evaluate(twin, designs, machine, profile, windows)
+
+    store = out_dir / "optbench_continuous.json"
+    done = json.loads(store.read_text()) if store.exists() else {}
+
+    def run(method, gens, seed):
+        key = f"{method}|{population}x{gens}|{seed}"
+        if key not in done:
+            t0 = time.perf_counter()
+            counter = Counter(simulate, population * gens)
+            try:
+                METHODS[method](space, counter, population, gens, seed)
+            except Spent:
+                pass
+            f = [m.fitness("f3") for m in counter.cache.values()]
+            done[key] = {"curve": np.maximum.accumulate(f).tolist(),
+                         "best_design": counter.order[int(np.argmax(f))].as_dict()}
+            atomic_write_text(store, json.dumps(done))
+            print(f"    {key}: {len(f)} simulations, best f3 {max(f):.4f}, {time.perf_counter() - t0:.0f} s",
+                  file=sys.stderr)
+        return done[key]
+
+    for m in methods:  # the runs at the budget first, then each method's 10x run
+        for s in seeds:
+            run(m, generations, s)
+    reference = {m: run(m, 10 * generations, 0) for m in (reference_methods or methods)}
+    everything = {f"{m} (10x)": r for m, r in reference.items()} | {
+        f"{m} (seed {s})": run(m, generations, s) for m in methods for s in seeds}
+    ref_by = max(everything, key=lambda k: everything[k]["curve"][-1])
+    ref = everything[ref_by]["curve"][-1]
+    table = {}
+    for m in methods:
+        gaps = [100 * (ref - run(m, generations, s)["curve"][-1]) / ref for s in seeds]
+        table[m] = {"median_gap_pct": float(np.median(gaps)), "worst_gap_pct": float(np.max(gaps)), "gaps": gaps,
+                    "ten_x_f3": reference[m]["curve"][-1] if m in reference else None}
+    curves = {m: [run(m, generations, s)["curve"] for s in seeds] for m in methods}
+    return {"reference_f3": ref, "reference_method": ref_by, "reference_design": everything[ref_by]["best_design"],
+            "reference_methods": list(reference), "table": table, "curves": curves}
+
+
+# -- the small grid the test holds the default to -------------------------------------------------------------
+def small_grid():
+    """(columns, space, ranking) of SMALL: every one of its 27 designs simulated (a few seconds)."""
+    twin = load_model()
+    machine = default_machine(twin, None)
+    genes = tuple(Gene(g.name, g.low, g.high, tuple(np.linspace(g.low, g.high, SMALL["levels"])))
+                  for g in twin.space().genes if g.name in SMALL["genes"])
+    space = DesignSpace(genes, twin.design, "small")
+    profile = SpinProfile(duration_s=SMALL["duration_s"])
+    rows = list(space.grid())
+    ms = evaluate(twin, space.designs(rows), machine, profile, Windows(*SMALL["windows"]))
+    return ms, space
+
+
+def small_result() -> dict:
+    ms, space = small_grid()
+    rank = Ranking(np.array([m.fitness("f3") for m in ms]))
+    table = {space.design(r).as_tuple(): m for r, m in zip(space.grid(), ms)}
+    ranks = []
+    for seed in range(SMALL["seeds"]):
+        r = optimize(None, space, GASettings(population=SMALL["population"], generations=SMALL["generations"],
+                                             seed=seed), machine=Machine(), evaluator=lambda ds: [table[d.as_tuple()] for d in ds])
+        ranks.append(rank.of(r.best_fitness))
+    return {"median_rank": float(np.median(ranks)), "worst_rank": int(max(ranks)), "ranks": ranks,
+            "feasible": rank.feasible, "designs": len(ms)}
+
+
+# -- the figure ----------------------------------------------------------------------------------------------
+def figure(path: Path, panels: dict[str, dict], budget: int) -> None:
+    """Median rank of the best design so far against simulations, each method, each grid; the continuous
+    space's panel: the median gap to the 10x reference."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(curves), figsize=(6.5 * len(curves), 4.6), squeeze=False)
-    for ax, (grid, c) in zip(axes[0], curves.items()):
-        n = np.arange(1, n_max + 1)
-        ax.plot(n, [c["random"].expected(k) for k in n], "k--", lw=1.2, label="random search, expected")
-        ax.plot(n, [c["random"].median(k) for k in n], "k:", lw=1.2, label="random search, median")
-        for label, runs in c["runs"].items():
-            m = min(n_max, min(len(r["curve"]) for r in runs))
-            med = np.median(np.array([r["curve"][:m] for r in runs]), axis=0)
-            ax.plot(np.arange(1, m + 1), med, lw=1.6, label=label)
+    colour = {label: f"C{i}" for i, label in enumerate(METHODS)}  # one colour per method on every panel
+    n = len(panels)
+    cols = min(3, n)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 4.2 * rows), squeeze=False)
+    for ax, (title, p) in zip(axes.flat, panels.items()):
+        b = p.get("budget", budget)
+        x = np.arange(1, b + 1)
+        if "random" in p:
+            ax.plot(x, [p["random"].median(int(k)) for k in x], "k:", lw=1.2, label="random search, median")
+        for label, curves in p["curves"].items():
+            m = min(b, min(len(c) for c in curves))
+            y = np.median(np.array([c[:m] for c in curves], float), axis=0)
+            if "reference" in p:
+                y = np.maximum(100 * (p["reference"] - y) / p["reference"], 1e-3)
+            ax.plot(np.arange(1, m + 1), y, lw=2.0 if label == "twin default" else 1.2, label=label,
+                    color=colour.get(label))
         ax.set_yscale("log")
-        ax.set_xlabel("unique designs simulated")
-        ax.set_ylabel("rank of the best design simulated so far (median over seeds)")
-        ax.set_title(f"{grid}: {c['feasible']:,} feasible of {c['total']:,}")
+        ax.set_xlabel("simulations")
+        ax.set_ylabel("gap to the 10x reference, % (median)" if "reference" in p else "rank of the best so far (median)")
+        ax.set_title(title, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def main(argv=None) -> int:
+    import logging
+
+    logging.getLogger("pygad.utils.validation").disabled = True  # PyGAD logs the budget's stop as an error
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grid", action="append", choices=list(GRIDS), help="grid(s) to run (default: all)")
-    p.add_argument("--seeds", type=int, default=64, help="seeds 0..N-1 per configuration (default 64)")
-    p.add_argument("--population", type=int, default=20)
-    p.add_argument("--generations", type=int, default=15)
-    p.add_argument("--curve-generations", type=int, default=50,
-                   help="generations of the runs the figure's curves come from (default 50)")
-    p.add_argument("--curve-seeds", type=int, default=16, help="seeds of the figure's runs (default 16)")
-    p.add_argument("--tune", action="store_true",
-                   help="instead of the table: the settings grid the defaults were chosen from "
-                        "(recordings/optimizer_tuning.{md,json})")
-    p.add_argument("--patience", action="store_true",
-                   help="instead of the table: the default GA and DE for several --patience values at "
-                        "--generations (recordings/optimizer_patience.{md,json})")
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per method on the grids (default 10)")
+    p.add_argument("--continuous-seeds", type=int, default=2, help="seeds on the continuous space (default 2)")
+    p.add_argument("--continuous-population", type=int, default=16,
+                   help="the continuous space's population (default 16; its runs simulate)")
+    p.add_argument("--continuous-generations", type=int, default=12)
+    p.add_argument("--reference-methods", default=",".join(CONTINUOUS_METHODS),
+                   help="comma list: the methods whose 10x run makes the continuous reference (default: every one)")
+    p.add_argument("--population", type=int, default=16)
+    p.add_argument("--generations", type=int, default=12)
+    p.add_argument("--tune", action="store_true", help="instead: twin's default GA variants on the tuning grids")
+    p.add_argument("--no-continuous", action="store_true", help="leave out the continuous space (it simulates)")
+    p.add_argument("--no-nsga2", action="store_true", help="leave out NSGA-II")
+    p.add_argument("--only-continuous", action="store_true",
+                   help="only the continuous space's runs (kept in --truth-dir; the full command then reads them)")
     p.add_argument("--truth-only", action="store_true", help="compute the grids' truth and stop")
     p.add_argument("--truth-dir", default=str(ROOT / "recordings"), help="folder of the grids' truth (cached)")
     p.add_argument("--out", default=str(ROOT / "recordings"), help="folder for the report")
     p.add_argument("--quick", action="store_true",
-                   help="seconds, for the tests: a 2-level grid (64 designs, its truth in --out), 2 seeds, population "
-                        "5 x 3 generations, the figure's runs alike")
+                   help="seconds, for the tests: a 2-level grid (64 designs, its truth in --out), twin's own methods "
+                        "(no foreign optimiser, no NSGA-II, no continuous space), 2 seeds, population 5 x 3")
     args = p.parse_args(argv)
-    grids = {name: GRIDS[name] for name in args.grid or GRIDS}
+    grids = dict(GRIDS)
     if args.quick:
         grids = {QUICK_GRID.name: QUICK_GRID}
-        args.seeds, args.population, args.generations = 2, 5, 3
-        args.curve_seeds, args.curve_generations, args.truth_dir = 2, 3, args.out
-    out = Path(args.out)
+        args.grid, args.seeds, args.population, args.generations = [QUICK_GRID.name], 2, 5, 3
+        args.truth_dir, args.no_nsga2, args.no_continuous = args.out, True, True
+    out, truth_dir = Path(args.out), Path(args.truth_dir)
     out.mkdir(parents=True, exist_ok=True)
-    seeds = range(args.seeds)
-    stem = "optimizer_tuning" if args.tune else "optimizer_patience" if args.patience else "optimizer_benchmark"
-    report = [f"`python scripts/optimizer_benchmark.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
-              f" — population {args.population}, generations {args.generations} (each mode's meaning), seeds 0-"
-              f"{args.seeds - 1}; rank = place of the returned design among the grid's feasible designs.", ""]
-    data, curves, tune = {}, {}, {}
-    for name, grid in grids.items():
-        columns, space, machine = truth(grid, Path(args.truth_dir), progress=not args.quick)
-        ranking = Ranking(fitness_column(columns, "f3"))
-        total = len(columns["index"])
+    truth_dir.mkdir(parents=True, exist_ok=True)
+    P, G = args.population, args.generations
+    budget, seeds = P * G, range(args.seeds)
+    names = args.grid or [g for g in grids if not args.tune or grids[g].role == "tuning"]
+    stem = "optimizer_tuning" if args.tune else "optimizer_benchmark"
+    t_all = time.perf_counter()
+    report = [f"`python scripts/optimizer_benchmark.py {' '.join(argv if argv is not None else sys.argv[1:])}`: "
+              f"budget {budget} simulations (population {P} x {G} generations) for every method, seeds 0-"
+              f"{args.seeds - 1}; rank = place of the best design among the run's first {budget} simulations "
+              f"among the grid's feasible designs.", ""]
+    if args.tune:
+        methods = {label: ("twin default", kw) for label, kw in TUNING.items()}
+    else:
+        methods = {m: (m, None) for m in (QUICK_METHODS if args.quick else METHODS)}
+    results, panels, data = {}, {}, {"settings": vars(args)}
+    if args.only_continuous:
+        cont = continuous_runs(truth_dir, args.continuous_population, args.continuous_generations,
+                               range(args.continuous_seeds), CONTINUOUS_METHODS, args.reference_methods.split(","))
+        print(json.dumps({"reference_f3": cont["reference_f3"], "table": cont["table"]}, indent=1))
+        return 0
+    for name in names:
+        cols, space, machine = truth(grids[name], truth_dir, progress=not args.quick)
+        ranking = Ranking(fitness_column(cols, "f3"))
+        total = len(cols["index"])
         print(f"{name}: {total:,} designs, {ranking.feasible:,} feasible", file=sys.stderr)
         if args.truth_only:
             continue
         rs = RandomSearch(ranking)
-        t0 = time.perf_counter()
-
-        def runs(configs, generations=args.generations, seeds=seeds):
-            return {c.label: run_config(columns, space, machine, ranking, c, args.population, generations, seeds)
-                    for c in configs}
-
-        if args.tune or args.patience:
-            configs = tuning_configs() if args.tune else PATIENCE
-            tune[name] = {label: summary(r, rs) for label, r in runs(configs).items()}
-            data[name] = tune[name]
-        else:
-            report += [f"### {name}: {total:,} designs, {ranking.feasible:,} feasible, f3 "
-                       f"{ranking.live[-1]:.4g}–{ranking.live[0]:.4g}", ""]
-            rows = [(label, summary(r, rs)) for label, r in runs(TABLE).items()]
-            report += [table(rows), ""]
-            # The figure: best so far against simulations, each method run to the cap (no early stop).
-            curve_runs = runs([Config(label, kw) for label, kw in CURVES], args.curve_generations,
-                              range(args.curve_seeds))
-            curves[name] = {"random": rs, "runs": curve_runs, "feasible": ranking.feasible, "total": total}
-            data[name] = {"table": dict(rows), "feasible": ranking.feasible, "designs": total}
-        print(f"{name}: benchmark in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        curves = grid_runs(cols, space, ranking, methods, P, G, seeds, truth_dir / f"optbench_runs_{name}.json")
+        results[name] = {label: summarise(c, budget, rs) for label, c in curves.items()}
+        results[name]["_budget"] = budget
+        rand = {"median_rank": float(rs.median(budget)), "expected_rank": rs.expected(budget)}
+        data[name] = {"designs": total, "feasible": ranking.feasible, "role": grids[name].role, "random": rand,
+                      "methods": {k: v for k, v in results[name].items() if k != "_budget"}}
+        panels[f"{name} ({grids[name].role}): {ranking.feasible:,} feasible of {total:,}"] = {
+            "curves": curves, "random": rs}
+        if not args.tune and not args.no_nsga2 and name == "washer2d-rig-900":
+            data["nsga2"] = {name: nsga2_runs(cols, space, P, G, seeds)}
     if args.truth_only:
         return 0
-    if args.patience:
-        report += [combined_table(tune, sort=False), ""]
-    elif tune:
-        report += [f"Settings grid ({len(next(iter(tune.values())))} configurations), best first: most runs in the "
-                   f"top 10, then the worst median rank:", "", combined_table(tune, sort=True), ""]
-    else:
-        report += ["All grids:", "", combined_table({g: d["table"] for g, d in data.items()}, sort=False), ""]
-        n_max = max(len(r["curve"]) for c in curves.values() for runs in c["runs"].values() for r in runs)
-        figure(out / f"{stem}.png", curves, n_max)
+    report += ["Grids:", "", grid_table(results, names, grids), ""]
+    report += ["Random search at the budget, median rank: " + ", ".join(
+        f"{g} {data[g]['random']['median_rank']:g}" for g in names), ""]
+    if "nsga2" in data:
+        for g, r in data["nsga2"].items():
+            report += [f"NSGA-II on {g} (transient, steady), hypervolume of the feasible front as a share of the "
+                       f"grid's own front, median / worst over seeds: " + "; ".join(
+                           f"{k} {v['median']:.4f} / {v['worst']:.4f}" for k, v in r.items()), ""]
+    if not args.tune and not args.quick:
+        small = small_result()
+        data["small"] = small
+        report += [f"The test's small grid (washer2d {', '.join(SMALL['genes'])} at {SMALL['levels']} levels, "
+                   f"{SMALL['duration_s']:g} s runs, {small['designs']} designs, {small['feasible']} feasible), "
+                   f"twin default at {SMALL['population']} x {SMALL['generations']}, seeds 0-{SMALL['seeds'] - 1}: "
+                   f"median rank {small['median_rank']:g}, worst {small['worst_rank']}", ""]
+    if not args.tune and not args.no_continuous:
+        cP, cG = args.continuous_population, args.continuous_generations
+        cont = continuous_runs(truth_dir, cP, cG, range(args.continuous_seeds), CONTINUOUS_METHODS,
+                               args.reference_methods.split(","))
+        data["continuous"] = cont
+        report += [f"Continuous: washer2d_semiactive's nine genes as ranges, f3; reference {cont['reference_f3']:.4f} "
+                   f"(the best design of every run below and of a {10 * cP * cG}-simulation run (seed 0) of "
+                   f"{', '.join(cont['reference_methods'])}; found by {cont['reference_method']}). "
+                   f"Gap to it at {cP * cG} simulations ({cP} x {cG}), seeds 0-"
+                   f"{args.continuous_seeds - 1}:", "",
+                   "| method | median gap (%) | worst gap (%) | its own 10x run: f3 |", "|---|---|---|---|"]
+        report += [f"| {m} | {r['median_gap_pct']:.3f} | {r['worst_gap_pct']:.3f} | "
+                   f"{'' if r['ten_x_f3'] is None else format(r['ten_x_f3'], '.4f')} |"
+                   for m, r in cont["table"].items()] + [""]
+        panels["semiactive-9 continuous: gap to the 10x reference"] = {"curves": cont["curves"],
+                                                                       "reference": cont["reference_f3"],
+                                                                       "budget": cP * cG}
+    report.append(f"({time.perf_counter() - t_all:.0f} s)")
+    if not args.tune:
+        figure(out / f"{stem}.png", panels, budget)
     text = "\n".join(report)
     atomic_write_text(out / f"{stem}.md", text + "\n")
-    write_json(out / f"{stem}.json", {"settings": vars(args), "grids": data})
+    write_json(out / f"{stem}.json", data)
     print(text)
-    print(f"\n(written to {out / stem}.md, .json{'' if tune else ' and .png'})", file=sys.stderr)
     return 0
 
 

@@ -1,6 +1,7 @@
 """The GA (default and paper mode): dead members, two-stage termination, determinism, cache, checkpoint/resume."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -110,22 +111,78 @@ def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path, mode):
     full = run(full_eval, generations=8, **mode)
     ckpt = tmp_path / "ga.ckpt"
 
-    def stop_at_3(g):
-        if g.generation == 3:
+    def stop_at_2(g):
+        if g.generation == 2:
             raise KeyboardInterrupt
 
     first = Counting(smooth)
     with pytest.raises(Interrupted) as e:
         optimize(None, SPACE, GASettings(**({"population": 10, "generations": 8, "seed": 3} | mode)),
-                 machine=Machine(), evaluator=first, checkpoint=ckpt, progress=stop_at_3)
-    assert e.value.result.history[-1].generation == 3
-    saved = set(load_checkpoint(ckpt)["state"]["cache"])
+                 machine=Machine(), evaluator=first, checkpoint=ckpt, progress=stop_at_2)
+    assert e.value.result.history[-1].generation == 2
+    saved = {t for t, _ in load_checkpoint(ckpt).cache}
     again = Counting(smooth)
     resumed = optimize(None, None, resume=ckpt, evaluator=again)
     assert [g.as_dict() for g in resumed.history] == [g.as_dict() for g in full.history]
     assert resumed.best_design == full.best_design and resumed.termination == full.termination
+    assert resumed.polish == full.polish and (bool(full.polish) == (mode == {"mode": "default", "patience": 0}))
     # only what the checkpoint lacked is simulated (a DE resume replays the run from the cache)
     assert sorted(again.seen) == sorted(set(full_eval.seen) - saved)
+
+
+def _checkpoint(tmp_path, **kw):
+    ckpt = tmp_path / "ga.json"
+    optimize(None, SPACE, GASettings(**({"population": 6, "generations": 3, "seed": 1} | kw)), machine=Machine(),
+             evaluator=Counting(smooth), checkpoint=ckpt)
+    return ckpt
+
+
+def test_a_pickled_checkpoint_is_refused_unread_and_runs_nothing(tmp_path, capsys):
+    """A checkpoint is data: a pickle whose loading would run a command (here, in this process) is
+    refused by name, exit 2, and the command never runs."""
+    import os
+    import pickle
+
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return os.system, (f"touch {marker}",)
+
+    bad = tmp_path / "ga.ckpt"
+    bad.write_bytes(pickle.dumps({"version": 2, "state": Payload()}))
+    assert main(["optimize", "--resume", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a twin optimize checkpoint" in err[0] and "pickles" in err[0]
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("edit, text", [
+    (lambda d: d.pop("settings"), "missing field 'settings'"),
+    (lambda d: d.update(extra=1), "unknown field 'extra'"),
+    (lambda d: d["settings"].update(population="6"), "settings.population: expected an integer"),
+    (lambda d: d["settings"].update(population=1), "`population` must be >= 2"),
+    (lambda d: d["cache"]["results"][0]["metrics"].update(code="x"), "cache.results[0]: unknown field 'code'"),
+    (lambda d: d["cache"]["designs"].append(d["cache"]["designs"][0]), "one result per design"),
+    (lambda d: d.update(version=2), "is of version 2"),
+    (lambda d: d.update(format="pickle"), "is not a twin optimize checkpoint"),
+])
+def test_a_malformed_checkpoint_is_refused_by_name(tmp_path, edit, text):
+    ckpt = _checkpoint(tmp_path)
+    doc = json.loads(ckpt.read_text())
+    edit(doc)
+    ckpt.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=re.escape(text)):
+        optimize(None, None, resume=ckpt, evaluator=Counting(smooth))
+
+
+def test_a_checkpoint_whose_results_were_edited_does_not_replay(tmp_path):
+    ckpt = _checkpoint(tmp_path)
+    doc = json.loads(ckpt.read_text())
+    doc["cache"]["results"][0]["metrics"]["f3"] += 1.0
+    ckpt.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="does not replay: its generation 0 differs"):
+        optimize(None, None, resume=ckpt, evaluator=Counting(smooth))
 
 
 def test_pareto_mask():
@@ -213,7 +270,8 @@ def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
     import time
 
     ckpt, j, j2 = tmp_path / "c.ckpt", tmp_path / "part.json", tmp_path / "done.json"
-    args = ["--population", "8", "--generations", "40", "--patience", "0", "--seed", "2", "--quiet"]
+    args = ["--population", "8", "--generations", "40", "--patience", "0", "--polish-after", "0", "--seed", "2",
+            "--quiet"]
     p = subprocess.Popen([sys.executable, "-m", "twin", "optimize", *args, "--checkpoint", str(ckpt),
                           "--json", str(j)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
@@ -228,7 +286,8 @@ def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
     assert subprocess.run([sys.executable, "-m", "twin", "optimize", "--resume", str(ckpt), "--json", str(j2),
                            "--quiet"], capture_output=True).returncode == 0
     done = json.loads(j2.read_text())
-    assert done["termination"]["rule"] == "cap" and len(done["history"]) == 40  # 40 populations
+    assert done["termination"]["rule"] == "budget" and len(done["history"]) == 40  # 40 populations
+    assert done["evaluations"] == done["budget"] == 8 * 40  # each of them 8 designs not simulated before
     assert done["history"][:len(part["history"])] == part["history"]
 
 

@@ -146,11 +146,11 @@ def test_the_returned_design_is_the_best_evaluated(kw):
     best = ev.seen[fit.index(best_fit)]  # the first of equals, in the order they were simulated
     assert r.best_fitness == best_fit and r.best_design.as_tuple() == best
     assert r.best_evaluation == ev.seen.index(best) + 1
-    assert r.termination["rule"] == "cap"
+    assert r.termination["rule"] == ("cap" if kw.get("method") == "de" else "budget")
 
 
 def test_generations_count_populations_in_the_default_mode_and_the_cap_in_the_paper_mode():
-    ga = optimize(None, SPACE, GASettings(population=6, generations=15, patience=0), machine=Machine(),
+    ga = optimize(None, SPACE, GASettings(population=6, generations=15, patience=0, polish_after=0), machine=Machine(),
                   evaluator=Counting(smooth))
     de = optimize(None, SPACE, GASettings(population=6, generations=15, patience=0, method="de"), machine=Machine(),
                   evaluator=Counting(smooth))
@@ -198,5 +198,81 @@ def test_a_wholly_dead_start_keeps_searching(method):
     ev = Counting(smooth, dead=lambda d: not alive(d))
     r = optimize(None, SPACE, GASettings(population=6, generations=40, seed=1, method=method, patience=0),
                  machine=Machine(), evaluator=ev)
-    assert r.history[0].dead == 6 and len(r.history) == 40
+    assert r.history[0].dead == len(r.populations[0][0]) and r.history[0].evaluations == 6
+    assert len(r.history) == 40 if method == "de" else r.evaluations == r.budget == 240
     assert alive(r.best_design) and r.best_fitness > 0
+
+
+def test_every_generation_simulates_population_new_designs_within_the_budget():
+    """Fresh children: each generation adds exactly `population` designs never simulated before; the budget
+    (population x generations) is spent to the design, on a grid and on a continuous space."""
+    import twin.core.space as space_mod
+
+    for space in (SPACE, space_mod.continuous()):
+        ev = Counting(smooth)
+        r = optimize(None, space, GASettings(population=7, generations=9, seed=4, patience=0, polish_after=0),
+                     machine=Machine(), evaluator=ev)
+        assert len(ev.seen) == len(set(ev.seen)) == r.evaluations == r.budget == 63
+        assert [g.evaluations for g in r.history] == [7 * (i + 1) for i in range(9)]
+        assert r.termination["rule"] == "budget"
+
+
+def test_a_small_grid_is_simulated_to_its_last_design_and_no_further():
+    tiny = DesignSpace(tuple(Gene(n, lv[0], lv[-1], (lv[0], lv[-1])) for n, lv in PAPER_LEVELS.items()), SPACE.base)
+    ev = Counting(smooth)
+    r = optimize(None, tiny, GASettings(population=10, generations=20, seed=0, polish_after=0), machine=Machine(),
+                 evaluator=ev)
+    assert len(ev.seen) == len(set(ev.seen)) == 64 and r.termination["rule"] == "exhausted"
+
+
+def test_the_polish_ends_on_a_design_no_neighbour_beats():
+    """Once the GA stalls, the coordinate search climbs to a local optimum of the grid: every design one
+    level away in one gene was simulated and none is better."""
+    from twin.studies.optimize import search
+
+    ev = Counting(rugged)
+    r = optimize(None, SPACE, GASettings(population=8, generations=30, seed=5, polish_after=2), machine=Machine(),
+                 evaluator=ev)
+    assert r.polish and any(p["done"] for p in r.polish)
+    assert len(ev.seen) == len(set(ev.seen)) <= r.budget
+    seen = set(ev.seen)
+    for nb in search.neighbours(SPACE, SPACE.vector(r.best_design), search.first_steps(SPACE)):
+        d = SPACE.design(nb)
+        assert d.as_tuple() in seen and rugged(d) <= r.best_fitness
+
+
+# Published in docs/optimisation.md ("The test's small grid"), by python scripts/optimizer_benchmark.py.
+SMALL_GRID_RANK = {"median": 1.0, "worst": 2}
+
+
+def test_the_default_holds_its_published_rank_on_a_small_grid_simulated_exhaustively():
+    """washer2d's k, c and zd at 3 levels (27 designs, 6 s runs, the rig machine), every design simulated
+    here; the default GA at 4 x 3 (12 simulations), seeds 0-15, ranked among the feasible ones."""
+    from twin import load_model
+    from twin.cli.common import default_machine
+    from twin.core.metrics import Windows
+    from twin.core.profiles import SpinProfile
+    from twin.evaluation.local import evaluate
+
+    twin = load_model()
+    genes = tuple(Gene(g.name, g.low, g.high, tuple(np.linspace(g.low, g.high, 3)))
+                  for g in twin.space().genes if g.name in ("k", "c", "zd"))
+    space = DesignSpace(genes, twin.design, "small")
+    rows = list(space.grid())
+    metrics = evaluate(twin, space.designs(rows), default_machine(twin, None), SpinProfile(duration_s=6.0),
+                       Windows((0.0, 3.0), (4.0, 6.0)))
+    table = {space.design(r).as_tuple(): m for r, m in zip(rows, metrics)}
+    ranking = Ranking(np.array([m.fitness("f3") for m in metrics]))
+    ranks = []
+    for seed in range(16):
+        asked = []
+
+        def lookup(designs):
+            asked.extend(designs)
+            return [table[d.as_tuple()] for d in designs]
+
+        r = optimize(None, space, GASettings(population=4, generations=3, seed=seed), machine=Machine(),
+                     evaluator=lookup)
+        assert len(asked) == len(set(asked)) == 12
+        ranks.append(ranking.of(r.best_fitness))
+    assert np.median(ranks) <= SMALL_GRID_RANK["median"] and max(ranks) <= SMALL_GRID_RANK["worst"], ranks

@@ -22,13 +22,13 @@ SHORT = ["--duration", "3", "--transient", "0:1.5", "--steady", "2:3"]
 
 
 def test_nothing_twin_reads_is_unpickled_or_evaluated():
-    """The optimizer's checkpoint (studies/optimize/checkpoint.py) is the one reader left to rewrite."""
+    """Every reader, the optimizer's checkpoint (studies/optimize/checkpoint.py, JSON) included."""
     import re
 
     words = re.compile(r"\b(pickle\.loads?|cloudpickle\.loads?|eval|exec|marshal\.loads?|yaml\.load|literal_eval)\(|"
                        r"allow_pickle\s*=\s*True|\bshelve\.")
     found = sorted(f"{p.relative_to(SRC)}: {m.group(0)}" for p in SRC.rglob("*.py")
-                   if p != SRC / "studies" / "optimize" / "checkpoint.py" for m in words.finditer(p.read_text()))
+                   for m in words.finditer(p.read_text()))
     assert not found
 
 

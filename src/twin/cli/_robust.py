@@ -47,22 +47,22 @@ def setup(args, twin, space, machine, profile, windows, options, backend):
     return space, DesignEvaluator(twin, machine, profile, windows, options, backend, loads, how or "worst"), loads, how
 
 
-def resume_evaluator(args, state: dict, twin, backend, saved_cases=None):
-    """The evaluator a checkpoint needs (None: the plain one), after checking the options match it
-    (saved_cases: the load cases the checkpoint ran, whole: a case's contents may not change)."""
+def resume_evaluator(args, ck, twin, backend, saved_cases=None):
+    """The evaluator a checkpoint (twin.studies.optimize.Checkpoint) needs (None: the plain one), after
+    checking the options match it (saved_cases: the load cases the checkpoint ran, whole: a case's
+    contents may not change)."""
     from twin.evaluation.designs import DesignEvaluator
     from twin.evaluation.loads import LoadResult
 
-    cached = list(state["cache"].values())
-    made_with = next((m for m in cached if isinstance(m, LoadResult)), None)
-    has_genes = any(profile_space.is_profile(g.name) for g in state["space"].genes)
+    made_with = next((m for _, m in ck.cache if isinstance(m, LoadResult)), None)
+    has_genes = any(profile_space.is_profile(g.name) for g in ck.space.genes)
     if args.profile_genes:
         raise InputError("--profile-genes comes from the checkpoint on --resume; leave it out")
     loads, how = (None, None)
     if made_with is not None:
         if args.loads is None:
             raise InputError("the checkpoint was made with --loads; give the same --loads (and --aggregate) to resume")
-        loads, how = common.load_set(args, twin, state["machine"], state["profile"], state["windows"])
+        loads, how = common.load_set(args, twin, ck.machine, ck.profile, ck.windows)
         if (loads.names, loads.weights, how) != (made_with.names, made_with.weights, made_with.how):
             raise InputError(f"--loads/--aggregate differ from the checkpoint's (cases {', '.join(made_with.names)}, "
                              f"{made_with.how})")
@@ -74,8 +74,7 @@ def resume_evaluator(args, state: dict, twin, backend, saved_cases=None):
         raise InputError("the checkpoint was made without --loads; resume it without --loads")
     if loads is None and not has_genes:
         return None
-    return DesignEvaluator(twin, state["machine"], state["profile"], state["windows"], state["options"], backend, loads,
-                     how or "worst")
+    return DesignEvaluator(twin, ck.machine, ck.profile, ck.windows, ck.options, backend, loads, how or "worst")
 
 
 def recording_inputs(result) -> tuple[list[dict], list]:

@@ -20,8 +20,8 @@ if TYPE_CHECKING:
 
 
 def add_parser(sub):
-    from twin.studies.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_STOP, FITNESS, METHODS,
-                               MODES, MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS)
+    from twin.studies.optimize import (CROSSOVERS, DE_STRATEGIES, DEFAULT_DE, DEFAULT_GA, DEFAULT_SEARCH, DEFAULT_STOP,
+                                       FITNESS, METHODS, MODES, MUTATIONS, OBJECTIVES, PAPER_GA, PAPER_STOP, SELECTIONS)
 
     p = sub.add_parser("optimize", help="optimise the suspension: a tuned GA (default), the paper's GA, NSGA-II or "
                                         "differential evolution",
@@ -56,6 +56,16 @@ def add_parser(sub):
                         f"(default {PAPER_STOP['stall_tolerance']:g})")
     g.add_argument("--stall-generations", type=int, default=None,
                    help=f"paper mode: generations in a row (default {PAPER_STOP['stall_generations']})")
+    g.add_argument("--fresh", choices=("yes", "no"), default=None,
+                   help="default mode (GA, NSGA-II): every generation simulates --population designs not simulated "
+                        "before, a budget of population x generations simulations (default yes)")
+    g.add_argument("--polish-pairs", choices=("yes", "no"), default=None,
+                   help="default mode, a grid: once no one-gene move beats the best, try the two-gene moves "
+                        "before the polish ends (default yes)")
+    g.add_argument("--polish-after", type=int, default=None, metavar="N",
+                   help="default mode, one fitness: polish the best design by a coordinate search once it has not "
+                        f"improved for N generations, inside the budget; 0: never (default "
+                        f"{DEFAULT_SEARCH['polish_after']})")
     g = p.add_argument_group("GA (--method ga); defaults: --mode default / --mode paper")
     ga_defaults = {k: f"{DEFAULT_GA[k]:g} / {PAPER_GA[k]:g}" if not isinstance(DEFAULT_GA[k], str) else
                    f"{DEFAULT_GA[k]} / {PAPER_GA[k]}" for k in DEFAULT_GA}
@@ -117,7 +127,9 @@ def _settings(args) -> GASettings:
                       patience=args.patience, stall_tolerance=args.stall_tolerance,
                       stall_generations=args.stall_generations, de_strategy=args.de_strategy,
                       de_mutation=_de_mutation(args.de_mutation), de_recombination=args.de_recombination,
-                      objectives=objectives)
+                      objectives=objectives, fresh=None if args.fresh is None else args.fresh == "yes",
+                      polish_after=args.polish_after,
+                      polish_pairs=None if args.polish_pairs is None else args.polish_pairs == "yes")
 
 
 def _progress_bar(total: int, label: str, quiet: bool):
@@ -199,8 +211,14 @@ def _summary(result) -> str:
              f"  steady amplitude x {m.x_ss_amp_mm:.3f} mm  z {m.z_ss_amp_mm:.3f} mm   stepping margin "
              f"{m.stepping_margin_N:.2f} N ({'pass' if m.stepping_ok else 'FAIL'})",
              *_robust.summary_lines(result),
-             f"termination: {_termination(t)}; {result.evaluations} designs simulated (the best first at "
-             f"{result.best_evaluation})"]
+             f"termination: {_termination(t)}; {result.evaluations} designs simulated"
+             + (f" of a budget of {result.budget}" if result.budget else "")
+             + f" (the best first at {result.best_evaluation})"]
+    polished = [p for p in result.polish or () if p["to_fitness"] > p["from_fitness"]]
+    if result.polish:
+        lines.append(f"polish: {len(result.polish)} time(s), {sum(p['simulated'] for p in result.polish)} designs; "
+                     + (f"it raised the best from {polished[0]['from_fitness']:.6g} to {polished[-1]['to_fitness']:.6g}"
+                        if polished else "no neighbour beat the best"))
     if result.pareto is not None:
         lines.append(f"Pareto front: {len(result.pareto)} non-dominated feasible designs")
     return "\n".join(lines)
@@ -237,13 +255,14 @@ def run(args) -> int:
     if args.pareto and not args.objectives and not args.resume:
         raise InputError("--pareto needs --objectives (a multi-objective run)")
     common.live_target(args)
+    ck = None
     if args.resume:
         from twin.studies.optimize import load_checkpoint
 
-        state = load_checkpoint(args.resume)["state"]
-        if args.pareto and not state["settings"].multi_objective:
+        ck = load_checkpoint(args.resume)
+        if args.pareto and not ck.settings.multi_objective:
             raise InputError("--pareto needs a multi-objective run; the checkpoint is a single-objective one")
-        total = state["settings"].last_generation + 1
+        total = ck.settings.last_generation + 1
     else:
         total = None
     settings = None if args.resume else _settings(args)
@@ -264,19 +283,15 @@ def run(args) -> int:
     if not args.resume:
         _check_export(args, twin, design, machine, options)
     with common.backend_from_args(args) as backend:
-        if args.resume:
-            from twin.model.twin_model import TwinModel
-            from twin.studies.optimize import load_checkpoint
-
-            data = load_checkpoint(args.resume)
-            twin_ck = TwinModel(data["xml"], data["where"], data.get("files"))
+        if ck is not None:
+            twin_ck = ck.twin()
             _check_export(args, twin_ck, twin_ck.design, twin_ck.machine, options)
-            evaluator = _robust.resume_evaluator(args, data["state"], twin_ck, backend, data.get("loads"))
+            evaluator = _robust.resume_evaluator(args, ck, twin_ck, backend, ck.loads)
             args.load_set, args.aggregate_used = evaluator and evaluator.loads, evaluator and evaluator.how
         else:
             space, evaluator, args.load_set, args.aggregate_used = _robust.setup(
                 args, twin, space, machine, profile, windows, options, backend)
-        live = _live(args, space if space is not None else data["state"]["space"], twin, label)
+        live = _live(args, space if space is not None else ck.space, twin, label)
         try:
             return _run(args, twin, space, settings, machine, profile, windows, options, backend, total, label,
                         evaluator, live)

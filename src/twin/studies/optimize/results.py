@@ -55,6 +55,8 @@ class GAResult:
     fronts: list[np.ndarray] | None = None  # NSGA-II: objective values of each generation's front
     best_evaluation: int | None = None  # designs simulated up to and including the returned one's first run
     statuses: dict[str, int] | None = None  # every design evaluated, counted by status
+    budget: int | None = None  # simulations the run could spend (fresh children: population x generations)
+    polish: list[dict] | None = None  # each polish of the best: generation, fitness from and to, simulated, done
 
     def as_dict(self) -> dict:
         out = {
@@ -63,6 +65,7 @@ class GAResult:
             "history": [g.as_dict() for g in self.history],
             "termination": self.termination,
             "evaluations": self.evaluations,
+            "budget": self.budget,
             "best_evaluation": self.best_evaluation,
             "generations_meaning": self.settings.generations_meaning,
             "seed": self.settings.seed,
@@ -74,6 +77,8 @@ class GAResult:
         }
         if hasattr(self.best_metrics, "case_list"):  # a load set (twin.evaluation.loads.LoadResult): each case kept
             out["best"]["cases"] = self.best_metrics.case_list()
+        if self.polish is not None:
+            out["polish"] = self.polish
         if self.pareto is not None:
             out["pareto"] = self.pareto
         return out

@@ -7,8 +7,10 @@ design once (a cache keyed by the exact design), and the rules are applied here:
 (stepping constraint violated, or a diverged run) score 0, the lowest fitness there is.
 
 Two modes:
-- default: tournament selection, single-point crossover, mutation 0.2, elitism 1; `generations` populations are
-  evaluated (the initial one included); the run stops early when the best design has not
+- default: tournament selection, single-point crossover, mutation 0.2, elitism 3, and twin's own moves
+  (twin.studies.optimize.search): every child a design not simulated before, so a run spends a
+  budget of population x generations simulations; once the best stalls, a batched coordinate
+  search polishes it inside that budget. The run stops when the budget is spent or the best has not
   improved for `patience` generations; the result is the best design ever evaluated.
 - paper: roulette wheel, single-point crossover, no elitism, the paper's two-stage termination;
   `generations` is the cap of the second stage (generations + 1 populations, the initial one
@@ -22,7 +24,6 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-import cloudpickle
 import numpy as np
 import pygad
 
@@ -30,20 +31,21 @@ from twin.core.design import Design
 from twin.core.interrupt import sigterm_as_interrupt
 from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Scored, Windows, feasible
-from twin.core.output import atomic_write_bytes
 from twin.core.profiles import SpinProfile
 from twin.core.space import DesignSpace
 from twin.evaluation.evaluator import Evaluator
 from twin.evaluation.local import evaluate
 from twin.model.twin_model import TwinModel, default_machine
 from twin.sim.simulation import SimOptions, runner_for
-from twin.studies.optimize.checkpoint import CHECKPOINT_VERSION, load_checkpoint
+from twin.core.errors import InputError
+from twin.studies.optimize import search
+from twin.studies.optimize.checkpoint import Checkpoint, load_checkpoint, write_checkpoint
 from twin.studies.optimize.results import GAResult, Generation, Interrupted, pareto_mask
 from twin.studies.optimize.settings import GASettings, OBJECTIVES
 
 
 class _Run:
-    """State of one run (GA or DE); everything here but the hooks and the engine goes into the checkpoint."""
+    """State of one run (GA or DE): what it simulated (the cache, in order), what it recorded, and the hooks."""
 
     def __init__(self, twin: TwinModel, space: DesignSpace, settings: GASettings, machine: Machine,
                  profile: SpinProfile, windows: Windows, options: SimOptions, evaluator=None):
@@ -51,17 +53,15 @@ class _Run:
         self.machine, self.profile, self.windows, self.options = machine, profile, windows, options
         self.evaluator = evaluator
         self.cache: dict[tuple[float, ...], Metrics] = {}
+        # A resume replays the run: the checkpoint's results, taken as the run asks for each design again,
+        # and the generations it recorded, each checked as the replay records it again.
+        self.replay: dict[tuple[float, ...], Metrics] = {}
+        self.expected: list[dict] = []
+        self.source: str | None = None
         self.progress: Callable[[Generation], None] | None = None
         self.on_population: Callable[[Generation, list, np.ndarray], None] | None = None
+        self.after_generation: Callable[[], None] | None = None
         self.ga: pygad.GA | None = None
-        self.restart()
-
-    def restart(self) -> None:
-        """Forget the run but not what was simulated: a DE resume replays the run, taking each design from
-        the old cache as the run asks for it (so the history's counts come out as they did) and
-        simulating only the designs the old run had not reached."""
-        self.replay = {**getattr(self, "replay", {}), **getattr(self, "cache", {})}  # a replay may be interrupted too
-        self.cache = {}
         self.history: list[Generation] = []
         self.populations: list[tuple[np.ndarray, np.ndarray]] = []
         self.fronts: list[np.ndarray] = []
@@ -69,6 +69,20 @@ class _Run:
         self.best_gen = 0  # the generation that last improved best_all
         self.stall = 0
         self.stopped_at: int | None = None
+        self.stop_rule: str | None = None  # why a default-mode run stopped before its cap: patience, budget, exhausted
+        self.polish_log: list[dict] = []
+        self.polished: set[tuple[float, ...]] = set()
+        self.rng = np.random.default_rng(settings.seed)  # the fresh-children repairs'
+        self.limit = settings.budget if settings.budget is not None else math.inf
+
+    def key(self, row) -> tuple[float, ...]:
+        return self.space.design(row).as_tuple()
+
+    def seen(self, row) -> bool:
+        return self.key(row) in self.cache
+
+    def spent(self) -> int:
+        return len(self.cache)
 
     # -- evaluation ------------------------------------------------------------------------------
     def metrics_of(self, designs: list[Design]) -> list[Metrics]:
@@ -128,6 +142,11 @@ class _Run:
         g = Generation(generation=gen, best_fitness=float(fit[i]), mean_fitness=float(fit.mean()),
                        total_fitness=float(fit.sum()), dead=dead, evaluations=len(self.cache),
                        best_design=designs[i].as_dict())
+        n = len(self.history)
+        if n < len(self.expected) and g.as_dict() != self.expected[n]:
+            raise InputError(f"checkpoint {self.source!r} does not replay: its generation {self.expected[n]['generation']} "
+                             "differs from the one its own settings and results give again (the file was edited, "
+                             "or written by another version of twin or PyGAD): start the run again")
         self.history.append(g)
         self.populations.append((np.array(rows, float), fit))
         if len(self.history) >= 2 and self.settings.stall_tolerance is not None:  # the paper's stage 1
@@ -140,43 +159,167 @@ class _Run:
             self.on_population(g, designs, fit)
 
     def should_stop(self, gen: int) -> bool:
-        """Paper mode: stage 1 (flat total fitness); default mode: no improvement of the best for `patience`."""
+        """Paper mode: stage 1 (flat total fitness); default mode: no improvement of the best for
+        `patience`, the budget spent, or a grid with no design left to simulate."""
         s = self.settings
-        if s.multi_objective:
-            return False
-        flat = self.stall >= s.stall_generations if s.paper else s.patience and gen - self.best_gen >= s.patience
-        if flat:
-            self.stopped_at = gen
-        return bool(flat)
+        if s.fresh and self.spent() >= s.budget:
+            rule = "budget"
+        elif s.fresh and self.space.size() <= self.spent():
+            rule = "exhausted"
+        elif s.multi_objective:
+            rule = None
+        elif s.paper:
+            rule = "stage 1" if self.stall >= s.stall_generations else None
+        else:
+            rule = "patience" if s.patience and gen - self.best_gen >= s.patience else None
+        if rule is not None:
+            self.stopped_at, self.stop_rule = gen, rule
+        return rule is not None
 
     def on_fitness(self, ga, fitness):
         if ga.generations_completed == 0:
             self.record(ga)
+            if self.after_generation:
+                self.after_generation()
 
     def on_generation(self, ga):
         self.record(ga)
-        return "stop" if self.should_stop(ga.generations_completed) else None
+        gen = ga.generations_completed
+        s = self.settings
+        # polish once the best stalls, and (a best not polished yet) before the last generation's budget goes
+        last = self.limit - self.spent() < 2 * s.population
+        if (s.polish_after and not s.multi_objective and (gen - self.best_gen >= s.polish_after or last)
+                and self.spent() < self.limit):
+            self.polish(ga, gen)
+        if s.multi_objective and s.fresh and self.limit - self.spent() < search.FRONT_GENERATIONS * s.population:
+            self.polish_front(gen)
+        if self.after_generation:
+            self.after_generation()
+        return "stop" if self.should_stop(gen) else None
+
+    # -- the default GA's fresh children and polish -----------------------------------------------
+    def on_mutation(self, ga, offspring) -> None:
+        """Every child a design not simulated before (in place); past the budget, a copy of the
+        population's best (already simulated, so it costs nothing)."""
+        room = self.settings.budget - self.spent()
+        size = self.space.size()
+        taken: set[tuple[float, ...]] = set()
+        best = np.array(ga.population[int(np.argmax(self._scalar(ga.last_generation_fitness)))], float)
+        for i in range(len(offspring)):
+            row = np.asarray(offspring[i], float)
+            if len(taken) >= room:
+                offspring[i] = best
+                continue
+            k = self.key(row)
+            if k in self.cache or k in taken:
+                left = None if size == math.inf else int(size - self.spent() - len(taken))
+                row = search.fresh_row(self.space, row, lambda r: self.seen(r) or self.key(r) in taken, self.rng,
+                                       left)
+                if row is None:  # nothing left on the grid: the run ends after this generation
+                    offspring[i] = best
+                    room = len(taken)
+                    continue
+                offspring[i] = row
+                k = self.key(row)
+            taken.add(k)
+
+    @staticmethod
+    def _scalar(fitness) -> np.ndarray:
+        f = np.asarray(fitness, float)
+        return f.sum(axis=1) if f.ndim == 2 else f
+
+    def polish_front(self, gen: int) -> None:
+        """NSGA-II's last budget on the front: the one-gene neighbours of every non-dominated feasible
+        design simulated so far, a batch at a time, while they add to it and the budget lasts."""
+        start = self.spent()
+        while self.spent() < self.limit:
+            names = self.space.base.names
+            items = [(k, m) for k, m in self.cache.items() if feasible(m.status, m.stepping_ok)]
+            if not items:
+                break
+            obj = np.array([self.score(m) for _, m in items], float)
+            front = [self.space.vector(Design.of(names, k)) for (k, _), keep in zip(items, pareto_mask(obj)) if keep]
+            steps = search.first_steps(self.space)
+            rows = [r for c in front for r in search.neighbours(self.space, c, steps) if not self.seen(r)]
+            if not rows and all(g.discrete for g in self.space.genes):  # then the two-gene moves
+                rows = [r for c in front for r in search.pair_neighbours(self.space, c) if not self.seen(r)]
+            rows = list({self.key(r): r for r in rows}.values())[:int(min(self.limit - self.spent(), 1e9))]
+            if not rows:
+                break
+            self.metrics_of(self.space.designs(rows))
+        self.polish_log.append({"generation": gen, "front": True, "simulated": self.spent() - start})
+
+    def polish(self, ga, gen: int) -> None:
+        """Coordinate search from the best design ever simulated, one batch of its neighbours at a time,
+        while the budget lasts: on to the best neighbour that beats it; when none does, a grid tries
+        the two-gene moves once (then it is done), a range halves its step until it is below
+        POLISH_MIN_STEP. The result goes back into the GA's population in place of its worst member."""
+        s, space = self.settings, self.space
+        fit0, best = self.best_all
+        if best.as_tuple() in self.polished:
+            return
+        centre, fit, steps = space.vector(best), fit0, search.first_steps(space)
+        start, done, pairs = self.spent(), False, False
+        grid = all(g.discrete for g in space.genes)
+        while self.spent() < self.limit:
+            rows = search.pair_neighbours(space, centre) if pairs else search.neighbours(space, centre, steps)
+            room = int(min(self.limit - self.spent(), len(rows)))
+            allowed = set(list(dict.fromkeys(self.key(r) for r in rows if not self.seen(r)))[:room])
+            rows = [r for r in rows if self.seen(r) or self.key(r) in allowed]
+            if not rows and not (grid and s.polish_pairs and not pairs):
+                done = True
+                break
+            if not rows:
+                pairs = True
+                continue
+            scores = [m.fitness(s.fitness) for m in self.metrics_of(space.designs(rows))]
+            i = int(np.argmax(scores))
+            if scores[i] > fit:
+                centre, fit, pairs = rows[i], float(scores[i]), False
+                continue
+            if grid and s.polish_pairs and not pairs:
+                pairs = True
+                continue
+            if search.steps_done(space, steps / 2) or grid:
+                done = True
+                break
+            steps = steps / 2
+        if done:
+            self.polished.add(space.design(centre).as_tuple())
+        self.polish_log.append({"generation": gen, "from_fitness": fit0, "to_fitness": fit,
+                                "simulated": self.spent() - start, "done": done})
+        if fit > fit0:
+            self.best_all, self.best_gen = (fit, space.design(centre)), gen
+            f = np.asarray(ga.last_generation_fitness, float)
+            worst = int(np.argmin(f))
+            ga.population[worst] = centre
+            f[worst] = fit
+            ga.last_generation_fitness = f
 
     # -- the PyGAD instance ------------------------------------------------------------------------
     def build(self) -> pygad.GA:
         s = self.settings
         gene_space = [list(g.levels) if g.discrete else {"low": g.low, "high": g.high} for g in self.space.genes]
+        size = s.population
+        fresh = {}
+        if s.fresh:
+            # population distinct designs, then the elite's places filled by copies (simulated once), so that
+            # every generation after the first breeds `population` children beside the elite
+            first = search.initial_population(self.space, s.population, s.seed, self.key)
+            size = s.population + s.elitism
+            init = np.concatenate([first, first[np.arange(size - len(first)) % len(first)]])
+            fresh = dict(initial_population=init, on_mutation=self.on_mutation)
         ga = pygad.GA(
-            num_generations=s.last_generation, num_parents_mating=s.population, sol_per_pop=s.population,
+            num_generations=s.last_generation, num_parents_mating=size, sol_per_pop=size,
             num_genes=len(self.space.genes), gene_space=gene_space, gene_type=float,
-            fitness_func=self.fitness_batch, fitness_batch_size=s.population,
+            fitness_func=self.fitness_batch, fitness_batch_size=size,
             parent_selection_type="nsga2" if s.multi_objective else s.selection,
             keep_elitism=s.elitism, keep_parents=0, crossover_type=s.crossover,
             crossover_probability=s.crossover_probability, mutation_type=s.mutation,
             mutation_probability=s.mutation_probability, random_seed=s.seed, suppress_warnings=True,
-            on_fitness=self.on_fitness, on_generation=self.on_generation)
-        return ga
-
-    def attach(self, ga: pygad.GA) -> None:
-        ga.fitness_func = self.fitness_batch
-        ga.on_fitness = self.on_fitness
-        ga.on_generation = self.on_generation
+            on_fitness=self.on_fitness, on_generation=self.on_generation, **fresh)
         self.ga = ga
+        return ga
 
     def run_ga(self) -> None:
         self.ga.run()
@@ -207,11 +350,15 @@ class _Run:
             fit = np.array([self.score(m) for m in self.metrics_of(self.space.designs(rows))], float)
             if not self.history:
                 self.record_rows(0, rows)
+                if self.after_generation:
+                    self.after_generation()
             return -fit
 
         def callback(intermediate_result) -> bool:
             gen = self.history[-1].generation + 1
             self.record_rows(gen, values(intermediate_result.population))
+            if self.after_generation:
+                self.after_generation()
             return self.should_stop(gen)
 
         # scipy's own stop (std of the energies <= atol + tol |mean|) is off: a wholly dead or collapsed
@@ -222,22 +369,16 @@ class _Run:
                                integrality=[lv is not None for lv in levels])
 
     # -- checkpoints -------------------------------------------------------------------------------
-    def checkpoint(self, path: str | Path) -> None:
-        ga = self.ga
-        hooks = (ga.fitness_func, ga.on_fitness, ga.on_generation) if ga else None
-        if ga:
-            ga.fitness_func = ga.on_fitness = ga.on_generation = None
-        try:
-            state = {k: v for k, v in self.__dict__.items()
-                     if k not in ("ga", "progress", "on_population", "evaluator", "twin")}
-            twin = self.twin
-            blob = cloudpickle.dumps({"version": CHECKPOINT_VERSION, "xml": twin.xml if twin else None,
-                                      "where": twin.where if twin else None, "files": twin.files if twin else None,
-                                      "loads": _load_cases(self.evaluator), "state": state, "ga": ga})
-        finally:
-            if ga:
-                ga.fitness_func, ga.on_fitness, ga.on_generation = hooks
-        atomic_write_bytes(path, blob)
+    def checkpoint_data(self) -> Checkpoint:
+        """Everything that makes the run, and everything it simulated (a replay's unread part after the rest)."""
+        t = self.twin
+        loads = _load_cases(self.evaluator)
+        return Checkpoint(settings=self.settings, space=self.space, machine=self.machine, profile=self.profile,
+                          windows=self.windows, options=self.options,
+                          cache=list({**self.cache, **self.replay}.items()),
+                          history=[g.as_dict() for g in self.history] + self.expected[len(self.history):],
+                          model=(t.xml, t.where, t.files) if t is not None else None,
+                          loads=tuple(loads) if loads is not None else None)
 
     # -- the result --------------------------------------------------------------------------------
     def _paper_best(self) -> tuple[float, Design, dict]:
@@ -269,8 +410,11 @@ class _Run:
             i = int(np.argmax(fit))
             best_fit, best = float(fit[i]), Design.of(self.space.base.names, keys[i])
         gen = self.history[-1].generation if self.history else 0
-        if self.stopped_at is not None:
-            rule, reason = "patience", f"the best design did not improve for {s.patience} generations"
+        reasons = {"patience": f"the best design did not improve for {s.patience} generations",
+                   "budget": f"the budget of {s.budget} simulations is spent",
+                   "exhausted": "every design of the space has been simulated"}
+        if self.stop_rule is not None:
+            rule, reason = self.stop_rule, reasons[self.stop_rule]
         elif gen >= s.last_generation:
             rule, reason = "cap", "generation cap reached"
         else:
@@ -289,6 +433,7 @@ class _Run:
                         windows=self.windows, options=self.options, twin=self.twin, pareto=pareto,
                         populations=list(self.populations), fronts=list(self.fronts) if s.multi_objective else None,
                         best_evaluation=list(self.cache).index(best.as_tuple()) + 1,
+                        budget=s.budget, polish=list(self.polish_log) if s.polish_after else None,
                         statuses=dict(collections.Counter(m.status for m in self.cache.values())))
 
     def pareto(self) -> list[dict]:
@@ -321,10 +466,11 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
              on_population: Callable[[Generation, list, np.ndarray], None] | None = None) -> GAResult:
     """Run the optimiser; returns the result. On Ctrl-C/SIGTERM raises Interrupted with the partial result.
 
-    checkpoint: written atomically after every generation. resume: a checkpoint to continue from
-    (its settings, space, machine, profile and cache are used; the run ends where an
-    uninterrupted one would, bit for bit; a DE run is replayed from the cache, nothing simulated
-    twice). evaluator, the one extension point: an Evaluator (twin.evaluation.evaluator: e.g.
+    checkpoint: a JSON file (twin.studies.optimize.checkpoint) written atomically after every
+    generation. resume: a checkpoint to continue from: its settings, space, machine, profile and
+    results are used, and the run is replayed from its seed, each design taken from the file as the
+    run asks for it (nothing simulated twice, each recorded generation checked), so it ends where an
+    uninterrupted one would, bit for bit. evaluator, the one extension point: an Evaluator (twin.evaluation.evaluator: e.g.
     DaskBackend, or one wrapped for a load set) that runs each generation's new designs, with results
     identical to local ones; or a callable list[Design] -> one Scored result each, which replaces
     the simulation altogether (twin.evaluation.designs.DesignEvaluator for profile genes and load
@@ -333,18 +479,9 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
     (a list of Design) and their fitness, e.g. to stream it into a live view.
     """
     if resume is not None:
-        data = load_checkpoint(resume)
-        twin = TwinModel(data["xml"], data["where"], data.get("files")) if data["xml"] is not None else None
-        run = _Run.__new__(_Run)
-        run.__dict__.update(data["state"])
-        run.twin, run.evaluator, run.progress, run.ga = twin, evaluator, None, None
-        if run.settings.method == "de":
-            run.restart()
-        else:
-            run.attach(data["ga"])
-            if run.stopped_at is not None or run.ga.generations_completed >= run.settings.last_generation:
-                return run.result()
-            run.ga.num_generations = run.settings.last_generation - run.ga.generations_completed
+        ck = load_checkpoint(resume)
+        run = _Run(ck.twin(), ck.space, ck.settings, ck.machine, ck.profile, ck.windows, ck.options, evaluator)
+        run.replay, run.expected, run.source = dict(ck.cache), ck.history, str(resume)
     else:
         settings = settings or GASettings()
         profile = profile or SpinProfile()
@@ -355,23 +492,24 @@ def optimize(twin: TwinModel, space: DesignSpace, settings: GASettings | None = 
             twin.check_space(space, machine, (options or SimOptions()).beyond_declared)
             runner_for(twin, options or SimOptions())  # an engine that cannot run this model says so
         run = _Run(twin, space, settings, machine, profile, windows, options or SimOptions(), evaluator)
-        if settings.method == "ga":
-            run.attach(run.build())
+    if run.settings.method == "ga":
+        run.build()
     run.progress = progress
     run.on_population = on_population
     if checkpoint is not None:
-        user_progress = run.progress
+        same = resume is not None and Path(checkpoint).resolve() == Path(resume).resolve()
 
-        def progress_and_save(g: Generation) -> None:
-            if user_progress:
-                user_progress(g)
-            run.checkpoint(checkpoint)
+        def save() -> None:
+            if not (same and run.replay):  # while a replay reads its own file, that file already holds it all
+                write_checkpoint(checkpoint, run.checkpoint_data())
 
-        run.progress = progress_and_save
+        run.after_generation = save
 
     try:
         with sigterm_as_interrupt():
             run.run_de() if run.settings.method == "de" else run.run_ga()
+            if run.after_generation:
+                run.after_generation()
     except KeyboardInterrupt:
         raise Interrupted(run.result() if run.history else None) from None
     return run.result()

@@ -26,11 +26,16 @@ PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability
 PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
 # Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, docs/optimisation.md "Choosing the optimiser".
 DEFAULT_GA = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
-                  mutation_probability=0.2, elitism=1)
+                  mutation_probability=0.2, elitism=3)
 DEFAULT_STOP = dict(patience=30)
+# The default mode's search (single objective; NSGA-II takes fresh children only): every child a design not
+# simulated before, and the best polished by a coordinate search once the GA has not improved it for
+# polish_after generations. Chosen on scripts/optimizer_benchmark.py, docs/optimisation.md.
+DEFAULT_SEARCH = dict(fresh=True, polish_after=2, polish_pairs=True)
 DEFAULT_DE = dict(de_strategy="best1bin", de_mutation=(0.5, 1.0), de_recombination=0.7)
 GA_KNOBS = tuple(PAPER_GA)
 DE_KNOBS = tuple(DEFAULT_DE)
+SEARCH_KNOBS = tuple(DEFAULT_SEARCH)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +51,13 @@ class GASettings:
     first stage, relative change of the total fitness a generation for that many generations.
     de_mutation: DE's differential weight F, a number or (low, high) for dithering per generation;
     de_recombination: its crossover probability CR.
+    fresh (default-mode GA and NSGA-II): every generation simulates `population` designs not
+    simulated before (a child that repeats one is mutated until it is new; the elite rides on top),
+    so the run's budget is population x generations simulations, counted. polish_after (default-mode
+    GA, one fitness): once the best design has not improved for this many generations, a coordinate
+    search over its neighbours (the next level of each gene on a grid, a halving step on a range),
+    in batches, inside the same budget (0: no polish). polish_pairs: on a grid, once no one-gene move
+    beats the best, try every two-gene move once before the polish ends.
     """
 
     fitness: str = "f3"
@@ -67,6 +79,9 @@ class GASettings:
     de_mutation: float | tuple[float, float] | None = None
     de_recombination: float | None = None
     objectives: tuple[str, ...] = ()  # non-empty: NSGA-II over these instead of `fitness`
+    fresh: bool | None = None
+    polish_after: int | None = None
+    polish_pairs: bool | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -94,6 +109,8 @@ class GASettings:
         self._check_ga() if self.method == "ga" else self._check_de()
         if self.patience is not None and self.patience < 0:
             raise InputError(f"`patience` must be >= 0, got {self.patience}")
+        if self.polish_after is not None and (isinstance(self.polish_after, bool) or self.polish_after < 0):
+            raise InputError(f"`polish_after` must be >= 0, got {self.polish_after}")
         if self.stall_tolerance is not None and (not self.stall_tolerance >= 0 or self.stall_generations < 1):
             raise InputError("stall tolerance must be >= 0 and stall generations >= 1")
 
@@ -106,7 +123,11 @@ class GASettings:
             preset |= PAPER_STOP
         else:
             preset |= DEFAULT_STOP
-        given = [k for k in (*GA_KNOBS, *DE_KNOBS, *PAPER_STOP, *DEFAULT_STOP)
+        if self.method == "ga" and self.mode == "default":
+            preset |= {"fresh": DEFAULT_SEARCH["fresh"]} | ({} if self.objectives else
+                                                             {k: DEFAULT_SEARCH[k] for k in ("polish_after",
+                                                                                             "polish_pairs")})
+        given = [k for k in (*GA_KNOBS, *DE_KNOBS, *PAPER_STOP, *DEFAULT_STOP, *SEARCH_KNOBS)
                  if k not in preset and getattr(self, k) is not None]
         if given:
             what = f"`method={self.method!r}`" + (f" `mode={self.mode!r}`" if self.method == "ga" else "")
@@ -154,10 +175,20 @@ class GASettings:
         return self.generations if self.paper else self.generations - 1
 
     @property
+    def budget(self) -> int | None:
+        """Simulations a run with fresh children may spend (population x generations); None otherwise."""
+        return self.population * self.generations if self.fresh else None
+
+    @property
     def generations_meaning(self) -> str:
         if self.paper:
             return (f"paper mode: the cap of the second stage; up to {self.generations + 1} populations are "
                     f"evaluated, the initial one included")
+        if self.fresh:
+            return (f"a budget of {self.budget} simulations ({self.population} x {self.generations}): up to "
+                    f"{self.generations} populations, the initial one included, each of {self.population} designs "
+                    f"not simulated before" + (", the polish of the best design inside the same budget"
+                                               if self.polish_after else ""))
         return f"up to {self.generations} populations are evaluated, the initial one included"
 
     def as_dict(self) -> dict:
