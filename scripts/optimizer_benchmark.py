@@ -88,7 +88,7 @@ GRIDS = {
         Grid("semiactive-3x7", "washer2d_semiactive", None, 900.0, levels=3, fixed=("xd", "off")),
     )
 }
-QUICK_GRID = Grid("washer2d-rig-900-2levels", "washer2d", None, 900.0, levels=2)  # 64 designs, for --quick
+QUICK_GRID = Grid("washer2d-rig-900-2levels", "washer2d", None, 900.0, levels=2, role="quick")  # 64 designs
 QUICK_METHODS = ("twin default", "twin DE", "twin paper GA", "twin previous default")  # no extra needed
 # The test's grid (tests/test_optimizer_methods.py): three genes at three levels, 6 s runs, 27 designs.
 SMALL = dict(genes=("k", "c", "zd"), levels=3, duration_s=6.0, windows=((0.0, 3.0), (4.0, 6.0)), population=4,
