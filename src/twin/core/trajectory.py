@@ -24,6 +24,8 @@ class Trajectory:
     from the drawn one per tub DOF (m or rad; xml rest lengths under gravity sag).
     control: per semi-active damper, its series u (command), s (state), c_Ns_per_m, force_N
     (its viscous force, > 0 pulls) and power_W (what it dissipates); empty for passive models.
+    drive_torque: the motor's torque on the drum (N m, twin.sim.drive) at each sample, None where
+    the run did not compute it (runs for metrics only).
     """
 
     design: Design
@@ -47,6 +49,7 @@ class Trajectory:
     tension_note: str = "spring and viscous force"
     step_check: dict | None = None
     control: dict = dataclasses.field(default_factory=dict)
+    drive_torque: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:

@@ -13,6 +13,7 @@ from twin.core.trajectory import Trajectory
 from twin.model.statics import sag
 from twin.model.twin_model import TwinModel
 from twin.sim import forces
+from twin.sim.drive import drive_torque
 from twin.sim.checks import DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, SPEED_TOLERANCE, servo_too_coarse
 
 
@@ -103,6 +104,8 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     spin_error = np.max(np.abs(spin - w_cmd), axis=1)
     out = []
     for i, (d, m) in enumerate(zip(ds, ms)):
+        torque = (drive_torque(models[i], ps[i], t, spin[i], contract.spin_actuator, contract.drum_joint)
+                  if detail == "full" else None)
         status, message = "ok", ""
         limit = SPEED_TOLERANCE[0] * top[i] + SPEED_TOLERANCE[1]
         if reset[i]:
@@ -133,7 +136,8 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
                               elements=contract.element_names, extra={k: v[i] for k, v in extra.items()},
                               spin_error_max=float(spin_error[i]),
                               rest_offset=_offset(twin, models[i], poses[i]), tension_note=note,
-                              control={d: {k: v[i] for k, v in series.items()} for d, series in dampers.items()}))
+                              control={d: {k: v[i] for k, v in series.items()} for d, series in dampers.items()},
+                              drive_torque=torque))
     return out
 
 
