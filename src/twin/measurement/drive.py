@@ -155,20 +155,23 @@ def truth_of(twin: TwinModel, design: Design, machine: Machine) -> dict[str, flo
             "inertia_kg_m2": drum_inertia(twin, design, machine)}
 
 
-SERVO_STEP = 0.3  # a drive record is simulated at a step of at most 0.3 of the servo's time constant J / kv
+# A drive record is simulated at a step of at most 0.9 of the spin servo's time constant: there its
+# torque's 50 ms means lie within 0.2 % of the unbalance's ripple of a 20 times finer step's on the
+# plateau (washer2d at 2.5 ms: 0.0047 N m of 2.9 N m; 0.026 N m at 5 ms, 1.44 time constants).
+SERVO_STEP = 0.9
 
 
 def drive_step(twin: TwinModel, options: SimOptions, fs_hz: float, design: Design | None = None,
                machine: Machine | None = None) -> tuple[SimOptions, int]:
     """options at the simulation step for a drive record at fs_hz, and the steps per reading: the
     step of record_step no longer than SERVO_STEP of the spin servo's time constant J / (kv g^2), J the
-    empty drum's spin inertia (twin.sim.drive: the torque's mean over a step is then within 1 %)."""
+    empty drum's effective inertia (1 / the hinge's inverse-inertia entry; twin.sim.drive)."""
     design = design or twin.design
     machine = (machine or twin.machine).replace(unbalance_mass_kg=1e-3)
     model = twin.compile(design, machine)
     a = model.actuator(twin.contract.spin_actuator)
-    inertia = float(model.dof_M0[model.jnt_dofadr[model.joint(twin.contract.drum_joint).id]])
-    servo = inertia / (float(a.gainprm[0]) * float(a.gear[0]) ** 2)
+    dof = model.jnt_dofadr[model.joint(twin.contract.drum_joint).id]
+    servo = 1.0 / (float(model.dof_invweight0[dof]) * float(a.gainprm[0]) * float(a.gear[0]) ** 2)
     limit = min(SERVO_STEP * servo, options.timestep(twin))
     return record_step(twin, dataclasses.replace(options, timestep_s=limit), fs_hz)
 

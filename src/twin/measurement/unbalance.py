@@ -327,6 +327,27 @@ def _next(raw: float, a: _Replay, b: _Replay | None) -> float:
     return step if 0.25 * fixed <= step <= 4.0 * fixed else fixed
 
 
+def check_units(raw: Raw, twin, design: Design, machine: Machine) -> None:
+    """InputError when the raw fits cannot be this machine's: an unbalance over MAX_GROUP_SHARE of its
+    group's mass, or a ramp's inertia outside INERTIA_RANGE of its drum's with that unbalance (a torque
+    or a speed in other units; the suspension's bias is far smaller than these bounds)."""
+    where = f"record {raw.record.source!r}"
+    r = machine.unbalance_radius_m
+    u = raw.unbalance_kg_m / r
+    if u > MAX_GROUP_SHARE * machine.group_mass_kg:
+        raise InputError(f"{where}: its torque ripple ({raw.ripple.amplitude_Nm:.4g} N m) gives an unbalance of "
+                         f"{u:.4g} kg at r = {r:g} m, more than half of this machine's {machine.group_mass_kg:.4g} kg "
+                         f"group: is torque_Nm in N m?")
+    if raw.inertia is not None:
+        j = raw.inertia.inertia_kg_m2
+        model_j = drum_inertia(twin, design, machine.replace(unbalance_mass_kg=max(u, MIN_SIM_KG)))
+        lo, hi = INERTIA_RANGE
+        if not lo * model_j <= j <= hi * model_j:
+            raise InputError(f"{where}: its ramp gives a spin inertia of {j:.4g} kg m^2, outside {lo:g} to {hi:g} "
+                             f"times this model's drum with that load ({model_j:.4g} kg m^2): are torque_Nm in N m "
+                             f"and speed_rpm in rpm?")
+
+
 def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options=None,
             sensor: DriveSensor | None = None, iterations: int = CORRECTION_ITERATIONS) -> list[UnbalanceEstimate]:
     """Each raw estimate corrected on the twin (see the module): `iterations` runs per record, batched
@@ -337,6 +358,8 @@ def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options
     (its noise and quantisation left out; default DriveSensor())."""
     sensor = dataclasses.replace(sensor or DriveSensor(), torque_noise_Nm=0.0, torque_bits=0)
     r = machine.unbalance_radius_m
+    for raw in raws:
+        check_units(raw, twin, design, machine)
     n = len(raws)
     last: list[_Replay | None] = [None] * n
     before: list[_Replay | None] = [None] * n
@@ -351,11 +374,6 @@ def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options
     for i, raw in enumerate(raws):
         run, u = last[i], held[i]
         gain = raw.unbalance_kg_m / u if u > 0 else 1.0
-        where = f"record {raw.record.source!r}"
-        if u / r > MAX_GROUP_SHARE * machine.group_mass_kg:
-            raise InputError(f"{where}: its torque ripple ({raw.ripple.amplitude_Nm:.4g} N m) gives an unbalance of "
-                             f"{u / r:.4g} kg at r = {r:g} m, more than half of this machine's {machine.group_mass_kg:.4g} kg "
-                             f"group: is torque_Nm in N m?")
         k = min(raw.ripple.residual.size, run.ripple.residual.size)
         sigma = raw.ripple.sigma_of(raw.ripple.residual[:k] - run.ripple.residual[:k]) / raw.gravity_m_s2 / gain
         j = js = offset = None
@@ -364,12 +382,6 @@ def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options
             j = raw.inertia.inertia_kg_m2 - offset
             kb = min(raw.inertia.residual.size, run.inertia.residual.size)
             js = raw.inertia.sigma_of(raw.inertia.residual[:kb] - run.inertia.residual[:kb])
-            model_j = drum_inertia(twin, design, machine.replace(unbalance_mass_kg=max(u / r, MIN_SIM_KG)))
-            lo, hi = INERTIA_RANGE
-            if not lo * model_j <= j <= hi * model_j:
-                raise InputError(f"{where}: its ramp gives a spin inertia of {j:.4g} kg m^2, outside {lo:g} to {hi:g} "
-                                 f"times this model's drum with the estimated load ({model_j:.4g} kg m^2): are "
-                                 f"torque_Nm in N m and speed_rpm in rpm?")
         acc = None
         if raw.acc is not None and run.acc:
             acc = (run.held_kg_m * raw.acc[0] / run.acc, run.held_kg_m * raw.acc[1] / run.acc)
