@@ -32,6 +32,8 @@ COMMANDS = {
     "estimate": "estimate displacement and spin speed from an accelerometer record",
     "validate": "compare the twin with an accelerometer record (the paper's Table 2)",
     "fmu": "write one design as a co-simulation FMU (FMI 2.0) for Simulink, Modelica or any FMI master",
+    "unbalance": "estimate the unbalance and the load's inertia from a drive record (speed and torque)",
+    "cycle": "run the spin cycle's controller on the twin: plateau, estimate, decision, spin, for one load or many",
 }
 
 

@@ -163,6 +163,16 @@ def model_design_machine(args) -> tuple[TwinModel, Design, Machine]:
 
 def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
     from twin.core.metrics import Windows
+
+    profile = profile_from_args(args)
+    default = Windows.for_profile(profile)  # the library's defaults, not the CLI's own
+    windows = Windows(transient=tuple(args.transient or default.transient), steady=tuple(args.steady or default.steady))
+    windows.check(profile, require_steady=args.steady is None)
+    return profile, windows, sim_options(args)
+
+
+def profile_from_args(args) -> SpinProfile:
+    """The spin profile the command line gives (--profile and the options that shape it)."""
     from twin.core.profiles import SpinProfile
 
     if args.duration is not None and args.duration <= 0:
@@ -181,10 +191,7 @@ def profile_windows_options(args) -> tuple[SpinProfile, Windows, SimOptions]:
         if not Path(args.profile).exists():
             raise InputError(f"--profile {args.profile!r} is neither ramp, updown nor an existing CSV file")
         profile = SpinProfile.from_csv(args.profile, duration_s=args.duration)
-    default = Windows.for_profile(profile)  # the library's defaults, not the CLI's own
-    windows = Windows(transient=tuple(args.transient or default.transient), steady=tuple(args.steady or default.steady))
-    windows.check(profile, require_steady=args.steady is None)
-    return profile, windows, sim_options(args)
+    return profile
 
 
 def add_loads_args(p: argparse.ArgumentParser) -> None:

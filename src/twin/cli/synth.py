@@ -1,4 +1,5 @@
-"""twin synth: a synthetic accelerometer record of the twin through a sensor model, with ground truth."""
+"""twin synth: a synthetic record of the twin through a sensor model, with ground truth: the tub
+accelerometer, the drive's speed and torque, or both in one record."""
 
 from __future__ import annotations
 
@@ -21,20 +22,33 @@ def _bias(text: str) -> tuple[float, float, float]:
     return tuple(common.number(v, "--bias") for v in parts)
 
 
+SIGNALS = ("acc", "drive", "both")
+
+
 def add_parser(sub):
+    from twin.measurement.drive import DriveSensor
     from twin.measurement.sensor import SensorModel
 
     p = sub.add_parser("synth", description="Simulate the twin and read its accelerometer through a sensor model "
-                                   "(sample rate, range with clipping, gravity, bias, noise, quantisation). "
-                                   "Writes the record CSV (t,ax,ay,az) and a ground-truth CSV (t,x_mm,z_mm,rpm).")
+                                   "(sample rate, range with clipping, gravity, bias, noise, quantisation), or its "
+                                   "drive's speed and torque (Hall-sensor speed, current-sensor noise and "
+                                   "quantisation), or both. Writes the record CSV (t,ax,ay,az; t,speed_rpm,torque_Nm; "
+                                   "or all of them) and a ground-truth CSV (t,x_mm,z_mm,rpm, and torque_Nm).")
     p.add_argument("record_csv", metavar="RECORD.csv", help="the record to write")
+    p.add_argument("--signals", default="acc", choices=SIGNALS,
+                   help="acc: the tub accelerometer (default); drive: the drive's speed and torque; both. With the "
+                        "drive's signals the run has gravity on (the drive feels the unbalance's weight; --no-gravity "
+                        "takes it off) and the profile defaults to the measurement before a spin: a plateau at 90 rpm "
+                        "for 8 s, then 2 s of ramp towards 150 rpm (tau 0.5 s)")
     p.add_argument("--truth", help="ground-truth CSV to write (default: RECORD.truth.csv)")
     common.add_model_args(p)
     common.add_profile_args(p)
-    p.set_defaults(profile="updown")  # the paper's experiment: run up, hold, stop
+    p.set_defaults(profile=None)  # accelerometer: updown (the paper's run up, hold, stop); drive: see --signals
     s = SensorModel()
     g = p.add_argument_group("sensor model")
-    g.add_argument("--fs", type=float, default=s.fs_hz, help="sample rate in Hz (default %(default)s)")
+    g.add_argument("--fs", type=float, default=None,
+                   help=f"sample rate in Hz of the record (default {s.fs_hz:g}, the accelerometer's; "
+                        f"{DriveSensor.fs_hz:g} with --signals drive)")
     g.add_argument("--range", type=float, default=s.range_g, dest="range_g",
                    help="full scale in g, readings clip at +-range (default %(default)s)")
     g.add_argument("--sensor-no-gravity", action="store_true",
@@ -46,7 +60,20 @@ def add_parser(sub):
                                                             "(default %(default)s)")
     g.add_argument("--seed", type=int, default=s.seed, help="noise seed (default %(default)s)")
     g.add_argument("--units", default="m/s2", choices=("m/s2", "g"), help="units of the written record")
-    common.add_output_args(p, json="write design, machine, profile, sensor and the true metrics as JSON")
+    d = DriveSensor()
+    g = p.add_argument_group("drive model (with --signals drive or both; the sample rate is --fs)")
+    g.add_argument("--counts-per-rev", type=int, default=d.counts_per_rev,
+                   help="speed-sensor edges per drum turn, read edge to edge (default %(default)s)")
+    g.add_argument("--speed-resolution", type=float, default=d.speed_resolution_rpm,
+                   help="speed reading's resolution in rpm (default %(default)s)")
+    g.add_argument("--torque-noise", type=float, default=d.torque_noise_Nm,
+                   help="torque reading's white-noise RMS in N m (default %(default)s)")
+    g.add_argument("--torque-range", type=float, default=d.torque_range_Nm,
+                   help="torque reading's full scale in N m, readings clip at +-range (default %(default)s)")
+    g.add_argument("--torque-bits", type=int, default=d.torque_bits,
+                   help="torque quantisation bits over the range, 0 = none (default %(default)s)")
+    common.add_output_args(p, json="write design, machine, profile, sensor and the true metrics (and the drive's "
+                                   "truth: unbalance, its angle, the drum's inertia) as JSON")
     p.set_defaults(run=run)
 
 
@@ -57,20 +84,63 @@ def truth_path(record_csv: str, truth: str | None) -> Path:
     return p.with_name(p.stem + ".truth" + (p.suffix or ".csv"))
 
 
+def _drive_profile(args):
+    """The drive's profile and the truth's windows: the measurement before a spin unless the command
+    line shapes a profile (a ramp by default); the windows need not lie at a steady speed."""
+    from twin.core.metrics import Windows
+    from twin.measurement.drive import measurement_profile
+
+    shaped = [v for v in (args.rpm, args.tau, args.duration, args.down_at, args.plateau_rpm, args.plateau_s)
+              if v is not None]
+    if args.profile is None and not shaped:
+        profile = measurement_profile()
+    else:
+        profile = common.profile_from_args(_with(args, profile=args.profile or "ramp"))
+    default = Windows.for_profile(profile)
+    windows = Windows(transient=tuple(args.transient or default.transient), steady=tuple(args.steady or default.steady))
+    windows.check(profile, require_steady=False)
+    return profile, windows
+
+
+def _with(args, **changes):
+    import argparse
+
+    return argparse.Namespace(**{**vars(args), **changes})
+
+
 def run(args) -> int:
-    from twin.measurement.record import STANDARD_G
-    from twin.measurement.sensor import SensorModel, synthesize
+    from twin.measurement.drive import DriveSensor
+    from twin.measurement.sensor import SensorModel
 
     twin, design, machine = common.model_design_machine(args)
-    profile, windows, options = common.profile_windows_options(args)
-    sensor = SensorModel(fs_hz=args.fs, range_g=args.range_g, gravity=not args.sensor_no_gravity, bias_m_s2=_bias(args.bias),
+    drive = args.signals in ("drive", "both")
+    if drive:
+        profile, windows = _drive_profile(args)
+        options = common.sim_options(args)
+    else:
+        profile, windows, options = common.profile_windows_options(_with(args, profile=args.profile or "updown"))
+    fs = args.fs if args.fs is not None else (DriveSensor.fs_hz if args.signals == "drive" else SensorModel.fs_hz)
+    sensor = SensorModel(fs_hz=fs, range_g=args.range_g, gravity=not args.sensor_no_gravity, bias_m_s2=_bias(args.bias),
                          noise_m_s2=args.noise, bits=args.bits, seed=args.seed)
+    drive_sensor = DriveSensor(fs_hz=fs, counts_per_rev=args.counts_per_rev,
+                               speed_resolution_rpm=args.speed_resolution, torque_noise_Nm=args.torque_noise,
+                               torque_range_Nm=args.torque_range, torque_bits=args.torque_bits,
+                               seed=args.seed) if drive else None
     if names_stdout(args.record_csv) and not args.truth:
         raise InputError("the record goes to standard output: give --truth PATH for the ground truth")
     truth = truth_path(args.record_csv, args.truth)
     if Path(args.record_csv).resolve() == truth.resolve():
         raise InputError("--truth must differ from the record path")
     common.check_outputs(args, (args.record_csv, "record"), (truth, "--truth"))
+    if drive:
+        return _run_drive(args, twin, design, machine, profile, windows, options, sensor, drive_sensor, truth)
+    return _run_acc(args, twin, design, machine, profile, windows, options, sensor, truth)
+
+
+def _run_acc(args, twin, design, machine, profile, windows, options, sensor, truth) -> int:
+    from twin.measurement.record import STANDARD_G
+    from twin.measurement.sensor import synthesize
+
     syn = synthesize(twin, design, machine, profile, sensor, options)
     traj = syn.trajectory
     if not syn.ok:

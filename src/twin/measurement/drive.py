@@ -155,10 +155,10 @@ def truth_of(twin: TwinModel, design: Design, machine: Machine) -> dict[str, flo
             "inertia_kg_m2": drum_inertia(twin, design, machine)}
 
 
-# A drive record is simulated at a step of at most 0.9 of the spin servo's time constant: there its
+# A drive record is simulated at a step of at most the spin servo's time constant: at 0.72 of it its
 # torque's 50 ms means lie within 0.2 % of the unbalance's ripple of a 20 times finer step's on the
 # plateau (washer2d at 2.5 ms: 0.0047 N m of 2.9 N m; 0.026 N m at 5 ms, 1.44 time constants).
-SERVO_STEP = 0.9
+SERVO_STEP = 1.0
 
 
 def drive_step(twin: TwinModel, options: SimOptions, fs_hz: float, design: Design | None = None,
@@ -176,10 +176,9 @@ def drive_step(twin: TwinModel, options: SimOptions, fs_hz: float, design: Desig
     return record_step(twin, dataclasses.replace(options, timestep_s=limit), fs_hz)
 
 
-def record_of(traj: Trajectory, sensor: DriveSensor, every: int, accelerometer: SensorModel | None = None,
-              gravity_in_acc: bool = True) -> tuple[DriveRecord, int]:
+def record_of(traj: Trajectory, sensor: DriveSensor, every: int) -> tuple[DriveRecord, int]:
     """The drive record of a simulated run (sampled every `every` simulation steps), and how many
-    torque readings clipped; with an accelerometer, its x and z readings beside them."""
+    torque readings clipped."""
     if traj.drive_torque is None:
         raise InputError("the run holds no drive torque (it ran for metrics only)")
     idx = np.arange(0, traj.t.size, every)
@@ -187,11 +186,7 @@ def record_of(traj: Trajectory, sensor: DriveSensor, every: int, accelerometer: 
     hinge = traj.angle - traj.machine.unbalance_angle_rad
     speed = sensor.read_speed(traj.t, hinge, t)
     torque, clipped = sensor.read_torque(traj.drive_torque[idx])
-    acc = None
-    if accelerometer is not None:
-        acc = accelerometer.read(traj.acc[idx], gravity_in_acc=gravity_in_acc)[0][:, [0, 2]]
-    return DriveRecord(t=t, speed_rpm=speed, torque_Nm=torque, fs_hz=sensor.fs_hz, acc_xz=acc,
-                       source="synthetic"), clipped
+    return DriveRecord(t=t, speed_rpm=speed, torque_Nm=torque, fs_hz=sensor.fs_hz, source="synthetic"), clipped
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,6 +200,8 @@ class DriveSynthetic:
     truth: dict[str, float]
     clipped: int
     trajectory: Trajectory
+    samples: np.ndarray  # the trajectory's samples the record reads
+    acc: np.ndarray | None = None  # the accelerometer's readings (n, 3) m/s^2, where it was read
 
     @property
     def ok(self) -> bool:
@@ -231,11 +228,15 @@ def synthesize_drive(twin: TwinModel, design: Design | None = None, machine: Mac
                          "must share one sample rate in one record")
     options, every = drive_step(twin, options, sensor.fs_hz, design, machine)
     traj = simulate(twin, design, machine, profile, options)[0]
-    rec, clipped = record_of(traj, sensor, every, accelerometer,
-                             gravity_in_acc=bool(np.any(twin.gravity_vector(options.gravity))))
+    gravity = bool(np.any(twin.gravity_vector(options.gravity)))
+    rec, clipped = record_of(traj, sensor, every)
     idx = np.arange(0, traj.t.size, every)
+    acc = None
+    if accelerometer is not None:
+        acc = accelerometer.read(traj.acc[idx], gravity_in_acc=gravity)[0]
+        rec = dataclasses.replace(rec, acc_xz=acc[:, [0, 2]])
     return DriveSynthetic(record=rec, rpm=traj.spin[idx] / RPM, torque_Nm=traj.drive_torque[idx],
-                          truth=truth_of(twin, design, machine), clipped=clipped, trajectory=traj)
+                          truth=truth_of(twin, design, machine), clipped=clipped, trajectory=traj, samples=idx, acc=acc)
 
 
 # The measurement a controller makes before the spin (the default of synthesize_drive, twin cycle):

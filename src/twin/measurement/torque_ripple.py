@@ -165,10 +165,28 @@ class RippleFit:
     samples: int
     residual: np.ndarray = dataclasses.field(repr=False, default=None)
     gain: float = dataclasses.field(repr=False, default=0.0)
+    coef: np.ndarray = dataclasses.field(repr=False, default=None)
+    t_mid: float = 0.0
 
     def sigma_of(self, residual: np.ndarray) -> float:
         """A's standard deviation were the residual this (e.g. what the twin does not explain)."""
         return math.sqrt(max(0.0, self.gain * noise_variance(residual, 6)))
+
+    @property
+    def sigma_white_Nm(self) -> float:
+        """A's standard deviation for the white part of the residual alone (its variance from the
+        sample-to-sample differences, which the suspension's slow motion left in the residual hardly has)."""
+        d = np.diff(self.residual)
+        return math.sqrt(max(0.0, self.gain * float(d @ d) / (2 * max(1, d.size))))
+
+    def curve(self, t: np.ndarray, psi: np.ndarray, once_only: bool = False) -> np.ndarray:
+        """The fitted torque at times t (the record's, from its start) and drum angles psi; once_only:
+        the mean and the once-per-turn term alone (what the unbalance's weight makes)."""
+        X = np.column_stack([np.ones(np.size(t)), np.asarray(t) - self.t_mid, _ripple_terms(np.asarray(psi))])
+        c = self.coef.copy()
+        if once_only:
+            c[[1, 4, 5]] = 0.0
+        return X @ c
 
 
 def _ripple_terms(psi: np.ndarray) -> np.ndarray:
@@ -187,7 +205,8 @@ def fit_ripple(t: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Windo
     gain = float(u @ inv[2:4, 2:4] @ u)
     return RippleFit(amplitude_Nm=amp, sigma_Nm=math.sqrt(max(0.0, gain * noise_variance(res, X.shape[1]))),
                      phase_rad=math.atan2(-b, a), dc_Nm=float(coef[0]), second_Nm=math.hypot(coef[4], coef[5]),
-                     residual_Nm=float(np.sqrt(np.mean(res * res))), samples=int(tt.size), residual=res, gain=gain)
+                     residual_Nm=float(np.sqrt(np.mean(res * res))), samples=int(tt.size), residual=res, gain=gain,
+                     coef=coef, t_mid=0.5 * (window.start_s + window.end_s))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,6 +223,12 @@ class InertiaFit:
     def sigma_of(self, residual: np.ndarray) -> float:
         """J's standard deviation were the residual this."""
         return math.sqrt(max(0.0, self.gain * noise_variance(residual, 6)))
+
+    @property
+    def sigma_white_kg_m2(self) -> float:
+        """J's standard deviation for the white part of the block residuals alone (RippleFit's)."""
+        d = np.diff(self.residual)
+        return math.sqrt(max(0.0, self.gain * float(d @ d) / (2 * max(1, d.size))))
 
 
 def fit_inertia(t: np.ndarray, speed_rpm: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Window,
@@ -240,25 +265,23 @@ class Line:
 
 
 def strongest_line(t: np.ndarray, x: np.ndarray, window: Window, drum_hz: float, f_lo: float, f_hi: float) -> Line:
-    """The strongest sinusoid of x over the window at frequencies in [f_lo, f_hi] Hz, leaving out
-    those within one resolution (1 / window length) of the drum's first three harmonics; and the
-    amplitude at the drum frequency itself."""
+    """The strongest sinusoid of x over the window at frequencies in [f_lo, f_hi] Hz (a four-times
+    zero-padded FFT: a grid of a quarter of the resolution 1 / window length), leaving out those within
+    one resolution of the drum's first three harmonics; and the amplitude at the drum frequency itself."""
     m = window.mask
     tt, y = t[m], np.asarray(x, float)[m]
     y = y - np.polyval(np.polyfit(tt - tt.mean(), y, 1), tt - tt.mean())
-    span = float(tt[-1] - tt[0])
-    res = 1.0 / span
-    freqs = np.arange(f_lo, f_hi, res / 4)
-    keep = np.all(np.abs(freqs[:, None] - drum_hz * np.arange(1, 4)[None, :]) > res, axis=1)
-    freqs = freqs[keep]
-
-    def amplitude(f):
-        return 2 * np.abs(np.exp(-2j * math.pi * np.outer(f, tt)) @ y) / y.size
-
-    drum = float(amplitude(np.array([drum_hz]))[0])
-    if not freqs.size:
+    n = y.size
+    fs = (n - 1) / float(tt[-1] - tt[0])
+    res = fs / n
+    drum = float(2 * abs(np.exp(-2j * math.pi * drum_hz * (tt - tt[0])) @ y) / n)
+    spectrum = 2 * np.abs(np.fft.rfft(y, 4 * n)) / n
+    freqs = np.fft.rfftfreq(4 * n, 1.0 / fs)
+    keep = (freqs >= f_lo) & (freqs <= f_hi)
+    keep &= np.all(np.abs(freqs[:, None] - drum_hz * np.arange(1, 4)[None, :]) > res, axis=1)
+    if not keep.any():
         return Line(float("nan"), 0.0, drum, math.inf)
-    amps = amplitude(freqs)
+    amps, freqs = spectrum[keep], freqs[keep]
     k = int(np.argmax(amps))
-    noise = float(np.sqrt(np.median(amps ** 2) / math.log(2)))  # the median of a Rayleigh amplitude
+    noise = float(np.sqrt(np.median(amps ** 2) / math.log(2)))  # a Rayleigh amplitude's RMS from its median
     return Line(float(freqs[k]), float(amps[k]), drum, LINE_THRESHOLD * noise)

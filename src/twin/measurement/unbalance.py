@@ -393,6 +393,83 @@ def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options
     return out
 
 
+TABLE_MASSES_KG = (0.05, 0.1) + tuple(round(0.2 * i, 10) for i in range(1, 13))  # 0.05 ... 2.4 kg
+
+
+@dataclasses.dataclass(frozen=True)
+class BiasTable:
+    """The suspension's bias of one measurement on one machine, computed once on the twin (what a
+    controller's firmware would hold for its plateau): for each unbalance held (kg m), what the fit
+    reads, the inertia's offset and the fit's angle offset, at the machine's own angle and axial
+    offset. correct() interpolates it for records of that same measurement; the uncertainty is the
+    fit's for the white part of the residual (RippleFit.sigma_white_Nm). Faster than correct()'s
+    runs per record, and blind to what the angle changes (within 0.3 % on washer2d and
+    washer3d_floor at 90 rpm: docs/unbalance.md)."""
+
+    held_kg_m: np.ndarray
+    read_kg_m: np.ndarray
+    inertia_offset_kg_m2: np.ndarray
+    angle_offset_rad: np.ndarray
+    model: str
+    machine: Machine
+
+    @classmethod
+    def compute(cls, twin, design: Design, machine: Machine, profile: SpinProfile, masses_kg=TABLE_MASSES_KG,
+                options=None, sensor: DriveSensor | None = None) -> "BiasTable":
+        from twin.sim.simulation import simulate
+
+        sensor = dataclasses.replace(sensor or DriveSensor(), torque_noise_Nm=0.0, torque_bits=0)
+        opts, every = _sim_options(twin, options, sensor.fs_hz, design, machine)
+        machines = [machine.replace(unbalance_mass_kg=m) for m in masses_kg]
+        trajs = simulate(twin, design, machines, profile, opts)
+        g = float(np.linalg.norm(twin.gravity_vector(True)))
+        r = machine.unbalance_radius_m
+        held, read, joff, aoff = [], [], [], []
+        for m, traj in zip(machines, trajs):
+            if not traj.ok:
+                raise InputError(f"the twin's measurement on {twin.where} with {m.unbalance_mass_kg:g} kg failed "
+                                 f"({traj.status}: {traj.message}); no bias table")
+            raw = raw_estimate(record_of(traj, sensor, every)[0], r, g, where=f"the twin's measurement with "
+                                                                                 f"{m.unbalance_mass_kg:g} kg")
+            held.append(m.unbalance_mass_kg * r)
+            read.append(raw.unbalance_kg_m)
+            joff.append(raw.inertia.inertia_kg_m2 - drum_inertia(twin, design, m) if raw.inertia else np.nan)
+            aoff.append(math.remainder(raw.angle_rad - m.unbalance_angle_rad, 2 * math.pi))
+        if np.any(np.diff(read) <= 0):
+            raise InputError(f"the fit on {twin.where} does not read more for a heavier unbalance at this measurement "
+                             f"(reads {', '.join(f'{x:.4g}' for x in read)} kg m): no bias table")
+        return cls(np.array(held), np.array(read), np.array(joff), np.array(aoff), twin.where, machine)
+
+    def unbalance_of(self, read_kg_m: float) -> float:
+        """The unbalance (kg m) whose fit reads read_kg_m: interpolated, the end gains beyond the table."""
+        h, r = self.held_kg_m, self.read_kg_m
+        if read_kg_m <= r[0]:
+            return read_kg_m * h[0] / r[0]
+        if read_kg_m >= r[-1]:
+            return read_kg_m * h[-1] / r[-1]
+        return float(np.interp(read_kg_m, r, h))
+
+    def correct(self, raws: Sequence[Raw]) -> list[UnbalanceEstimate]:
+        out = []
+        r = self.machine.unbalance_radius_m
+        for raw in raws:
+            u = self.unbalance_of(raw.unbalance_kg_m)
+            gain = raw.unbalance_kg_m / u if u > 0 else 1.0
+            j = js = offset = None
+            if raw.inertia is not None and np.all(np.isfinite(self.inertia_offset_kg_m2)):
+                offset = float(np.interp(u, self.held_kg_m, self.inertia_offset_kg_m2))
+                j = raw.inertia.inertia_kg_m2 - offset
+                js = raw.inertia.sigma_white_kg_m2
+            out.append(UnbalanceEstimate(raw=raw, unbalance_kg_m=u,
+                                         unbalance_kg_m_sigma=raw.ripple.sigma_white_Nm / raw.gravity_m_s2 / gain,
+                                         radius_m=r, inertia_kg_m2=j, inertia_kg_m2_sigma=js, gain=gain,
+                                         inertia_offset_kg_m2=offset, accelerometer=None,
+                                         sticking_rpm=sticking_rpm(r, raw.gravity_m_s2),
+                                         angle_offset_rad=float(np.interp(u, self.held_kg_m, self.angle_offset_rad)),
+                                         model=self.model, machine=self.machine))
+        return out
+
+
 def estimate_unbalance(record: DriveRecord, twin, design: Design | None = None, machine: Machine | None = None,
                        options=None, sensor: DriveSensor | None = None,
                        iterations: int = CORRECTION_ITERATIONS) -> UnbalanceEstimate:
