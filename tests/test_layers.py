@@ -2,9 +2,9 @@
 modules import each other (however indirectly), and no module reaches for another's private names.
 
 core (designs, machines, profiles, spaces, metrics; numpy, and scipy for a Latin hypercube;
-no MuJoCo) → model (MJCF ⇄ TwinModel) →
-sim (runs → trajectories) → evaluation (runs → scored results, anywhere) → studies and
-measurement (what users ask of the twin) → recording → cli. Every import counts, the ones inside
+no MuJoCo) → model (MJCF ⇄ TwinModel) → sim (runs → trajectories) → evaluation (runs → scored results, anywhere) → measurement (records,
+sensors and what is estimated from them) → studies (what users ask of the twin; the spin cycle's
+controller reads the drive's estimate) → recording → cli. Every import counts, the ones inside
 functions and under TYPE_CHECKING included: a function-local import is still a dependency, only a
 later one.
 
@@ -26,8 +26,8 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "twin"
-RANK = {"core": 0, "model": 1, "sim": 2, "evaluation": 3, "studies": 4, "measurement": 4,
-        "recording": 5, "cli": 6}
+RANK = {"core": 0, "model": 1, "sim": 2, "evaluation": 3, "measurement": 4, "studies": 5,
+        "recording": 6, "cli": 7}
 
 
 def _module_name(path: Path) -> str:

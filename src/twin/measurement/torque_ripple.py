@@ -15,7 +15,10 @@ unbalance in kg m is its amplitude over g. On a ramp the torque the inertia take
 The fits here take each record as it is; twin.measurement.unbalance corrects what the suspension's
 part leaves in them, with the twin.
 
-Pure numpy functions of arrays; the windows are boolean masks over the record's samples.
+A torque reading is taken as the mean over the sample period before it (what twin.sim.drive gives,
+and what a drive that averages its current reads): the fits read it against the drum's angle at the
+middle of that period, and integrate it period by period. Pure numpy functions of arrays; the
+windows are boolean masks over the record's samples.
 """
 
 from __future__ import annotations
@@ -89,11 +92,17 @@ class Spans:
     longest_turns: float
     run: tuple[int, int] | None
 
+    @property
+    def turns(self) -> float:
+        """The plateau's fit window in drum turns."""
+        return 0.0 if self.plateau is None else (self.plateau.end_s - self.plateau.start_s) * self.plateau_rpm / 60.0
+
 
 def find_spans(t: np.ndarray, speed_rpm: np.ndarray, fs: float) -> Spans:
     """The plateau (the longest span of constant speed above MIN_RPM, less its first SETTLE_S) and the
     ramp after it (the rising span that follows, to where the speed levels off or falls again).
-    plateau is None when the longest constant span is shorter than MIN_PLATEAU_S or MIN_TURNS."""
+    plateau is None when the longest constant span is shorter than MIN_PLATEAU_S (one of fewer than
+    MIN_TURNS turns is returned: Spans.turns says so, the caller refuses it)."""
     smooth, slope = speed_slope(np.asarray(speed_rpm, float), fs)
     flat = (np.abs(slope) <= PLATEAU_SLOPE_RPM_S) & (smooth >= MIN_RPM)
     runs = _runs(flat)
@@ -104,10 +113,8 @@ def find_spans(t: np.ndarray, speed_rpm: np.ndarray, fs: float) -> Spans:
     end = float(t[b - 1])
     mask = (t >= start - 1e-9) & (t <= end + 1e-9)
     rpm = float(np.mean(speed_rpm[mask])) if mask.any() else float(np.mean(speed_rpm[a:b]))
-    length = max(0.0, end - start)
-    turns = length * rpm / 60.0
     whole_s, whole_turns = float(t[b - 1] - t[a]), float(t[b - 1] - t[a]) * rpm / 60.0
-    if length < MIN_PLATEAU_S - 1e-9 or turns < MIN_TURNS - 1e-9 or np.count_nonzero(mask) < 10:
+    if end - start < MIN_PLATEAU_S - 1e-9 or np.count_nonzero(mask) < 10:
         return Spans(None, None, rpm, whole_s, whole_turns, (a, b))
     plateau = Window(mask, start, end)
     ramp = None
@@ -126,6 +133,13 @@ def drum_angle(t: np.ndarray, speed_rpm: np.ndarray) -> np.ndarray:
     """The drum's angle (rad) from the record's start: its speed integrated (trapezoid)."""
     w = np.asarray(speed_rpm, float) * (2 * math.pi / 60.0)
     return np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))))
+
+
+def reading_angle(psi: np.ndarray) -> np.ndarray:
+    """The drum's angle at the middle of each reading's period (the period before it; the first
+    reading's own)."""
+    psi = np.asarray(psi, float)
+    return np.concatenate((psi[:1], 0.5 * (psi[1:] + psi[:-1])))
 
 
 def noise_variance(res: np.ndarray, parameters: int) -> float:
@@ -182,7 +196,7 @@ class RippleFit:
     def curve(self, t: np.ndarray, psi: np.ndarray, once_only: bool = False) -> np.ndarray:
         """The fitted torque at times t (the record's, from its start) and drum angles psi; once_only:
         the mean and the once-per-turn term alone (what the unbalance's weight makes)."""
-        X = np.column_stack([np.ones(np.size(t)), np.asarray(t) - self.t_mid, _ripple_terms(np.asarray(psi))])
+        X = np.column_stack([np.ones(np.size(t)), np.asarray(t) - self.t_mid, _ripple_terms(reading_angle(psi))])
         c = self.coef.copy()
         if once_only:
             c[[1, 4, 5]] = 0.0
@@ -197,7 +211,7 @@ def fit_ripple(t: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Windo
     """The plateau's torque ripple: least squares over the window (see RippleFit)."""
     m = window.mask
     tt = t[m] - 0.5 * (window.start_s + window.end_s)
-    X = np.column_stack([np.ones(tt.size), tt, _ripple_terms(psi[m])])
+    X = np.column_stack([np.ones(tt.size), tt, _ripple_terms(reading_angle(psi)[m])])
     coef, inv, res = _ols(X, np.asarray(torque, float)[m])
     a, b = coef[2], coef[3]
     amp = math.hypot(a, b)
@@ -234,7 +248,8 @@ class InertiaFit:
 def fit_inertia(t: np.ndarray, speed_rpm: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Window,
                 fs: float) -> InertiaFit:
     """Over the window (the plateau and the ramp after it), in blocks of BLOCK_S: the torque's integral
-    over each block ~ J (its change of speed) + c0 (its length) + the ripple's terms' integrals."""
+    over each block (its readings times their periods) ~ J (the block's change of speed) + c0 (its
+    length) + the ripple's terms' integrals (trapezoid)."""
     idx = np.flatnonzero(window.mask)
     per = max(2, int(round(BLOCK_S * fs)))
     nb = (idx.size - 1) // per
@@ -243,9 +258,9 @@ def fit_inertia(t: np.ndarray, speed_rpm: np.ndarray, torque: np.ndarray, psi: n
     k0 = idx[0] + per * np.arange(nb)
     k1 = k0 + per
     w = np.asarray(speed_rpm, float) * (2 * math.pi / 60.0)
-    f = np.column_stack([np.asarray(torque, float), np.ones(t.size), _ripple_terms(psi)])
-    seg = 0.5 * (f[1:] + f[:-1]) * np.diff(t)[:, None]
-    cum = np.vstack([np.zeros((1, f.shape[1])), np.cumsum(seg, axis=0)])
+    f = np.column_stack([np.ones(t.size), _ripple_terms(psi)])
+    seg = np.column_stack([np.asarray(torque, float)[1:], 0.5 * (f[1:] + f[:-1])]) * np.diff(t)[:, None]
+    cum = np.vstack([np.zeros((1, seg.shape[1])), np.cumsum(seg, axis=0)])
     integral = cum[k1] - cum[k0]
     X = np.column_stack([w[k1] - w[k0], integral[:, 1:]])
     coef, inv, res = _ols(X, integral[:, 0])

@@ -98,14 +98,16 @@ def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRA
     t, s, q = record.t - record.t[0], np.asarray(record.speed_rpm, float), np.asarray(record.torque_Nm, float)
     fs = record.fs_hz
     spans = tr.find_spans(t, s, fs)
+    need = (f"at least {tr.MIN_PLATEAU_S:g} s and {tr.MIN_TURNS:g} drum turns after its first {tr.SETTLE_S:g} s "
+            f"(the speed changing by less than {tr.PLATEAU_SLOPE_RPM_S:g} rpm/s, above {tr.MIN_RPM:g} rpm)")
+    top = float(np.max(s))
+    units = (f"; the record's highest speed is {top:.3g} rpm: is speed_rpm in rpm?" if top < 3 * tr.MIN_RPM else "")
     if spans.plateau is None:
-        need = (f"at least {tr.MIN_PLATEAU_S:g} s and {tr.MIN_TURNS:g} drum turns after its first {tr.SETTLE_S:g} s "
-                f"(the speed changing by less than {tr.PLATEAU_SLOPE_RPM_S:g} rpm/s, above {tr.MIN_RPM:g} rpm)")
         if spans.run is None:
-            hint = f" (the speed never stays constant above {tr.MIN_RPM:g} rpm: is speed_rpm in rpm?)"
-            raise InputError(f"{where} has no constant-speed plateau{hint}; the unbalance needs one of {need}")
+            raise InputError(f"{where} has no constant-speed plateau: the speed never stays constant above "
+                             f"{tr.MIN_RPM:g} rpm{units}; the unbalance needs one of {need}")
         raise InputError(f"{where} has no constant-speed plateau long enough: the longest lasts {spans.longest_s:.3g} s "
-                         f"({spans.longest_turns:.3g} turns at {spans.plateau_rpm:.4g} rpm); the unbalance needs "
+                         f"({spans.longest_turns:.3g} turns at {spans.plateau_rpm:.4g} rpm){units}; the unbalance needs "
                          f"{need}")
     p = spans.plateau
     drum_hz = spans.plateau_rpm / 60.0
@@ -120,6 +122,10 @@ def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRA
                          f"({line.amplitude:.3g} N m) is at {line.freq_hz:.4g} Hz, {ratio:.3g} times the drum frequency "
                          f"{drum_hz:.4g} Hz that speed_rpm gives ({line.drum_amplitude:.3g} N m there){hint}; a drive "
                          f"record's speed and torque must come from one run, on one clock")
+    if spans.turns < tr.MIN_TURNS - 1e-9:
+        raise InputError(f"{where} has no constant-speed plateau long enough: its plateau at {spans.plateau_rpm:.4g} rpm "
+                         f"holds {spans.turns:.3g} turns after its first {tr.SETTLE_S:g} s{units}; the unbalance needs "
+                         f"{need}")
     stick = sticking_rpm(radius_m, gravity_m_s2)
     if spans.plateau_rpm < stick:
         raise InputError(f"{where}: the plateau at {spans.plateau_rpm:.4g} rpm is below the speed at which the laundry "

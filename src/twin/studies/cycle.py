@@ -90,24 +90,29 @@ class Plant:
     """The twin as the spin cycle's plant: its measurement, its spins, and the safe map policies read.
 
     spin_profile: the spin's drive (its rpm replaced by each top speed; default the paper's ramp),
-    the envelope's; plateau_rpm: the measurement's plateau; sensor: the drive's (seed: the first
+    the envelope's; plateau_rpm: the measurement's plateau (measurement: the whole measurement run
+    instead, default measurement_profile(plateau_rpm)); sensor: the drive's (seed: the first
     load's noise; load i's try k reads with seed + 1000 k + i); safe: the policy's envelope (None:
     computed by safe_map when first needed, on the default grid); correction: "table" (the bias
     table of the measurement on this machine, computed once: twin.measurement.unbalance.BiasTable,
-    what firmware would hold) or "runs" (the twin's runs per record, as `twin unbalance` corrects).
+    what firmware would hold; table_masses_kg its unbalances) or "runs" (the twin's runs per record,
+    as `twin unbalance` corrects).
     """
 
     def __init__(self, twin: TwinModel, design: Design | None = None, machine: Machine | None = None,
                  spin_profile: SpinProfile | None = None, plateau_rpm: float = 90.0,
                  sensor: DriveSensor | None = None, options: SimOptions | None = None,
-                 safe: SafeMap | None = None, clearance_mm: float | None = None, correction: str = "table"):
+                 safe: SafeMap | None = None, clearance_mm: float | None = None, correction: str = "table",
+                 measurement: SpinProfile | None = None, table_masses_kg: Sequence[float] = ub.TABLE_MASSES_KG):
         self.twin = twin
         self.design = twin.check_design(design or twin.design)
         self.machine = machine or twin.machine
         self.spin_profile = spin_profile or SpinProfile()
         if self.spin_profile.kind == "table":
             raise InputError("the cycle's spin sets the top speed of a ramp or updown profile, not a table")
-        self.measurement = measurement_profile(plateau_rpm=plateau_rpm)
+        self.measurement = measurement or measurement_profile(plateau_rpm=plateau_rpm)
+        plateau_rpm = self.measurement.plateau_rpm if self.measurement.plateau_rpm is not None else plateau_rpm
+        self.table_masses_kg = tuple(table_masses_kg)
         self.sensor = sensor or DriveSensor()
         self.options = options or SimOptions()
         self.clearance_mm = clearance_mm if clearance_mm is not None else env_mod.clearance_of(twin)[0]
@@ -178,7 +183,7 @@ class Plant:
         """The measurement's bias table on this machine (computed once)."""
         if self._table is None:
             self._table = ub.BiasTable.compute(self.twin, self.design, self.machine, self.measurement,
-                                               options=self.options, sensor=self.sensor)
+                                               self.table_masses_kg, self.options, self.sensor)
         return self._table
 
     # -- spinning ---------------------------------------------------------------------------------------
