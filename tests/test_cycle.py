@@ -105,3 +105,21 @@ def test_twin_cycle_with_an_envelope_file(tmp_path, twin_model, capsys):
     env.write_text(json.dumps({**json.loads(env.read_text()), "design": {**twin_model.design.as_dict(), "k": 5000.0}}))
     assert main(["cycle", "--envelope", str(env)]) == 2
     assert "is of the design" in capsys.readouterr().err
+
+
+def test_the_cycle_recording_holds_each_try_and_the_spin(plant, tmp_path):
+    from twin.recording import RecordingReader
+    from twin.recording.cycle import CYCLE_TIMELINE, record_cycle, record_unbalance
+
+    cycle = run_cycles(plant, Policy(min_rpm=800.0, tries=1), [Load(1.3, 4.0)], Laundry(0.1, 1.0), seed=5).cycles[0]
+    path = record_cycle(tmp_path / "cycle.rrd", cycle, plant)
+    rd = RecordingReader(path)
+    assert rd.time_panel_timeline == CYCLE_TIMELINE
+    assert {"/drive/torque/try0/fit", "/drive/torque/try1/once_per_turn", "/estimate/unbalance", "/estimate/truth/try1",
+            "/decision", "/spin/displacement", "/spin/margin", "/report"} <= rd.entities
+    t, est = rd.series("/estimate/unbalance", CYCLE_TIMELINE)
+    assert est.ravel() == pytest.approx([m.estimate.unbalance_kg for m in cycle.measured])
+    t_fit, fit = rd.series("/drive/torque/try1/fit", CYCLE_TIMELINE)
+    assert t_fit.min() > 30  # the second try after the first's 7.5 s and 30 s of tumbling
+    one = record_unbalance(tmp_path / "one.rrd", cycle.measured[0].estimate)
+    assert "/drive/torque/record/measured" in RecordingReader(one).entities

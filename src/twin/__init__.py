@@ -23,8 +23,10 @@ sim: runs → trajectories (twin.sim)
 evaluation: runs → scored results, anywhere (twin.evaluation)
     evaluate                     designs × machines × profiles → metrics (twin.evaluation.backend: Dask)
 
-studies (twin.studies): optimize, sweep, envelope, sensitivity, modes, calibrate, truth, inspection, fmu
-measurement (twin.measurement): record, sensor, damage, reading, estimate, validate, signals
+measurement (twin.measurement): record, sensor, damage, reading, estimate, validate, signals; drive,
+    drive_reading, torque_ripple, unbalance (the drive's signals and the unbalance from them)
+studies (twin.studies): optimize, sweep, envelope, sensitivity, modes, calibrate, truth, inspection, fmu,
+    policy and cycle (the spin cycle's controller)
 recording (twin.recording): rerun recordings of every study; cli (twin.cli): the `twin` command
 
 The names load on first use (`from twin import simulate` imports mujoco then), so that importing

@@ -20,14 +20,21 @@ TORQUE, FIT, ONCE, SPEED = (150, 150, 150), (220, 60, 40), (40, 90, 220), (40, 4
 ESTIMATE, TRUTH = (220, 60, 40), (40, 40, 40)
 
 
+def _series(origin: str, name: str) -> rrb.TimeSeriesView:
+    """A time-series view of the whole cycle, wherever the time cursor stands."""
+    whole = rrb.VisibleTimeRange(CYCLE_TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.infinite())
+    return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=whole)
+
+
 def _layout(spin: bool) -> rrb.Container:
-    left = [rrb.TimeSeriesView(origin="/drive/torque", name="Drive torque [N m]: measured grey, fit red, once per turn blue"),
-            rrb.TimeSeriesView(origin="/drive/speed", name="Drum speed [rpm]"),
-            rrb.TimeSeriesView(origin="/estimate", name="Unbalance [kg]: estimate red (+- 1 sigma), truth black")]
+    left = [_series("/drive/torque", "Drive torque [N m]: measured grey, fit red, once per turn blue"),
+            _series("/drive/speed", "Drum speed [rpm]"),
+            _series("/estimate", "Unbalance [kg]: estimate red (+- 1 sigma), truth black")]
     right = [rrb.TextLogView(origin="/decision", name="Decisions")]
     if spin:
-        right += [rrb.TimeSeriesView(origin="/spin/displacement", name="Spin: tub displacement [mm]"),
-                  rrb.TimeSeriesView(origin="/spin/margin", name="Spin: stepping margin [N]")]
+        right += [_series("/spin/displacement", "Spin: tub displacement [mm]"),
+                  _series("/spin/margin", "Spin: stepping margin [N]")]
     right.append(rrb.TextDocumentView(origin="/report", name="Report"))
     return rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2])
 
@@ -52,17 +59,24 @@ def _log_measurement(rec, est, offset: float, label: str) -> float:
     return offset + float(t[-1])
 
 
+def _points(rec, path: str, t, values, names_, colors, size: float) -> None:
+    values = np.asarray(values, float)
+    rec.log(path, rr.SeriesPoints(names=names_, colors=colors, marker_sizes=[size] * len(names_)), static=True)
+    rec.send_columns(path, indexes=[rr.TimeColumn(CYCLE_TIMELINE, duration=np.asarray(t, float))],
+                     columns=rr.Scalars.columns(scalars=values))
+
+
 def _log_estimate(rec, times, values, sigmas, truth) -> None:
-    tl = CYCLE_TIMELINE
+    """Each estimate as a point with its +-sigma (no line joins measurements of different loads), and
+    the truth as one segment per measurement."""
     times, values, sigmas = (np.asarray(x, float) for x in (times, values, sigmas))
     if times.size:
-        log_series(rec, "estimate/unbalance", times, values, "estimate [kg]", [ESTIMATE], tl, points=True)
-        log_series(rec, "estimate/band", times, np.column_stack([values - sigmas, values + sigmas]),
-                   ["estimate - sigma", "estimate + sigma"], [(240, 160, 150), (240, 160, 150)], tl, width=1.0,
-                   points=True)
-    if truth is not None:
-        tt, tv = np.asarray(truth[0], float), np.asarray(truth[1], float)
-        log_series(rec, "estimate/truth", tt, tv, "truth [kg]", [TRUTH], tl, points=True)
+        _points(rec, "estimate/unbalance", times, values, ["estimate [kg]"], [ESTIMATE], 6.0)
+        _points(rec, "estimate/band", times, np.column_stack([values - sigmas, values + sigmas]),
+                ["estimate - sigma", "estimate + sigma"], [(240, 160, 150), (240, 160, 150)], 3.0)
+    for k, (t0, t1, value) in enumerate(truth or ()):
+        log_series(rec, f"estimate/truth/try{k}", [t0, t1], [value, value], f"truth try{k} [kg]", [TRUTH],
+                   CYCLE_TIMELINE)
 
 
 def record_unbalance(path: str | Path, est, spawn: bool = False) -> Path:
@@ -73,7 +87,7 @@ def record_unbalance(path: str | Path, est, spawn: bool = False) -> Path:
         raise InputError("record_unbalance needs an UnbalanceEstimate")
     with RrdFile(check, "recording", _layout(False), CYCLE_TIMELINE, "unbalance estimate") as rec:
         end = _log_measurement(rec, est, 0.0, "record")
-        _log_estimate(rec, [end], [est.unbalance_kg], [est.unbalance_kg_sigma], None)
+        _log_estimate(rec, [end], [est.unbalance_kg], [est.unbalance_kg_sigma], ())
         rec.set_time(CYCLE_TIMELINE, duration=end)
         rec.log("decision", rr.TextLog(_estimate_line(est)))
         rec.log("report", rr.TextDocument(_estimate_report(est), media_type=rr.MediaType.MARKDOWN), static=True)
@@ -111,7 +125,7 @@ def record_cycle(path: str | Path, cycle, plant, spawn: bool = False) -> Path:
     spin = cycle.spin is not None
     with RrdFile(check, "recording", _layout(spin), CYCLE_TIMELINE, "spin cycle") as rec:
         clock = 0.0
-        times, values, sigmas, truth_t, truth_v = [], [], [], [], []
+        times, values, sigmas, truth = [], [], [], []
         lines = []
         n = len(cycle.measured)
         for k, m in enumerate(cycle.measured):
@@ -128,12 +142,11 @@ def record_cycle(path: str | Path, cycle, plant, spawn: bool = False) -> Path:
             else:
                 clock += plant.measurement.duration_s
                 lines.append((clock, f"try {k}: the record was refused ({m.refused}){then}"))
-            truth_t += [start, clock]
-            truth_v += [m.load.mass_kg, m.load.mass_kg]
+            truth.append((start, clock, m.load.mass_kg))
         decided = (f"spin to {cycle.top_rpm:.0f} rpm" if cycle.top_rpm > 0 else "no safe speed: no spin (unbalance error)")
         why = f" after {cycle.redistributions} redistribution(s)" if cycle.redistributions else ""
         lines.append((clock, f"decision{why}: {decided}"))
-        _log_estimate(rec, times, values, sigmas, (truth_t, truth_v) if truth_t else None)
+        _log_estimate(rec, times, values, sigmas, truth)
         for at, text in lines:
             rec.set_time(CYCLE_TIMELINE, duration=at)
             rec.log("decision", rr.TextLog(text))
