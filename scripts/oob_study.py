@@ -117,7 +117,8 @@ def cells(rows: list[dict]) -> dict[tuple, dict]:
     agg = {}
     for k, rs in out.items():
         err = np.array([r["err"] for r in rs])
-        agg[k] = {"raw_bias": float(np.mean([r["raw_err"] for r in rs])), "rms": float(np.sqrt(np.mean(err ** 2))),
+        agg[k] = {"bias": float(np.mean([r["gain"] for r in rs])) - 1,
+                  "raw_bias": float(np.mean([r["raw_err"] for r in rs])), "rms": float(np.sqrt(np.mean(err ** 2))),
                   "mean": float(err.mean()), "sd": float(err.std(ddof=1)) if err.size > 1 else math.nan,
                   "sigma": float(np.mean([r["sigma_rel"] for r in rs])),
                   "j_rms": float(np.sqrt(np.nanmean([r["j_err"] ** 2 for r in rs]))),
@@ -126,22 +127,45 @@ def cells(rows: list[dict]) -> dict[tuple, dict]:
     return agg
 
 
+def estimate_summary(agg: dict, models) -> str:
+    """One row per model: the suspension's bias (its range over the unbalances, at the plateau speeds
+    every model ran), the worst corrected RMS error for 0.2-2 kg (every plateau) and at 0.1 kg, and
+    the worst inertia error."""
+    names = [n for n in models if any(k[0] == n for k in agg)]
+    plateaus = sorted(set.intersection(*({k[1] for k in agg if k[0] == n} for n in names))) if names else []
+    out = ["| model | " + " | ".join(f"bias at {p} rpm, %" for p in plateaus) + " | worst RMS error 0.2-2 kg, "
+           "% | at 0.1 kg, % | worst inertia RMS error, % |", "|---|" + "---|" * (len(plateaus) + 3)]
+    for name in names:
+        keys = [k for k in agg if k[0] == name]
+        cols = []
+        for p in plateaus:
+            b = [100 * agg[k]["bias"] for k in keys if k[1] == p]
+            cols.append(f"{min(b):+.1f} to {max(b):+.1f}")
+        big = [100 * agg[k]["rms"] for k in keys if 0.2 <= k[2] <= 2.0]
+        small = [100 * agg[k]["rms"] for k in keys if k[2] < 0.2]
+        j = [100 * agg[k]["j_rms"] for k in keys]
+        out.append(f"| {name} | " + " | ".join(cols) + f" | {max(big):.2f} | {max(small) if small else math.nan:.2f} | "
+                   f"{max(j):.2f} |")
+    return "\n".join(out)
+
+
 def estimate_tables(agg: dict, models) -> str:
-    out = []
+    out = [estimate_summary(agg, models)]
     for name in models:
         keys = sorted(k for k in agg if k[0] == name)
         if not keys:
             continue
         plateaus = sorted({k[1] for k in keys})
         masses = sorted({k[2] for k in keys})
-        for title, field, scale in (("raw fit's bias (the suspension's), %", "raw_bias", 100),
+        for title, field, scale in (("the suspension's bias: what the fit reads on the twin over the truth, less 1, %",
+                                     "bias", 100),
                                     ("corrected error, RMS over the noise seeds (bias included), %", "rms", 100),
                                     ("stated sigma, %", "sigma", 100), ("inertia error, RMS, %", "j_rms", 100)):
             out += ["", f"{name}: {title}", "",
                     "| m_u kg | " + " | ".join(f"{p} rpm" for p in plateaus) + " |",
                     "|---|" + "---|" * len(plateaus)]
             for m in masses:
-                out.append(f"| {m:g} | " + " | ".join(f"{scale * agg[(name, p, m)][field]:+.2f}" if field == "raw_bias"
+                out.append(f"| {m:g} | " + " | ".join(f"{scale * agg[(name, p, m)][field]:+.2f}" if field == "bias"
                                                     else f"{scale * agg[(name, p, m)][field]:.2f}" for p in plateaus) + " |")
         target = [v["rms"] for k, v in agg.items() if k[0] == name and 0.2 <= k[2] <= 2.0]
         out.append(f"\n{name}: worst RMS error for 0.2 to 2 kg: {100 * max(target):.2f} % (target 5 %)")
@@ -241,13 +265,13 @@ def figures(agg: dict, results: list[dict], folder: Path) -> None:
         masses = sorted({k[2] for k in keys})
         fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
         for p, c in zip(plateaus, plt.cm.viridis(np.linspace(0, 0.9, len(plateaus)))):
-            a.plot(masses, [100 * agg[("washer2d", p, m)]["raw_bias"] for m in masses], "--", color=c)
+            a.plot(masses, [100 * agg[("washer2d", p, m)]["bias"] for m in masses], "--", color=c)
             a.plot(masses, [100 * agg[("washer2d", p, m)]["mean"] for m in masses], "-o", color=c, ms=3, label=f"{p} rpm")
             b.plot(masses, [100 * agg[("washer2d", p, m)]["rms"] for m in masses], "-o", color=c, ms=3, label=f"{p} rpm")
             b.plot(masses, [100 * agg[("washer2d", p, m)]["sigma"] for m in masses], ":", color=c)
         a.axhline(0, color="k", lw=0.5)
         a.set(xlabel="unbalance (kg at 0.25 m)", ylabel="error (%)",
-              title="washer2d (rig): raw fit's bias dashed, corrected mean solid")
+              title="washer2d (rig): the suspension's bias dashed, corrected error solid")
         b.axhline(5, color="r", lw=0.8)
         b.set(xlabel="unbalance (kg at 0.25 m)", ylabel="RMS error over noise seeds (%)", yscale="log",
               title="corrected error RMS solid, stated sigma dotted; target 5 % red")
@@ -261,10 +285,10 @@ def figures(agg: dict, results: list[dict], folder: Path) -> None:
             ks = [k for k in agg if k[0] == name]
             plateaus = sorted({k[1] for k in ks})
             for m, c in zip(sorted({k[2] for k in ks}), plt.cm.plasma(np.linspace(0, 0.85, 12))):
-                ax.plot(plateaus, [100 * agg[(name, p, m)]["raw_bias"] for p in plateaus], "-o", ms=3, color=c,
+                ax.plot(plateaus, [100 * agg[(name, p, m)]["bias"] for p in plateaus], "-o", ms=3, color=c,
                         label=f"{m:g} kg")
             ax.axhline(0, color="k", lw=0.5)
-            ax.set(title=name, xlabel="plateau (rpm)", ylabel="raw fit's bias (%)")
+            ax.set(title=name, xlabel="plateau (rpm)", ylabel="the suspension's bias (%)")
         axes[0][0].legend(fontsize=6, ncol=2)
         save(fig, "unbalance_bias.png")
     if results:
@@ -288,7 +312,17 @@ def main() -> int:
     ap.add_argument("--part", choices=("estimate", "policies", "all"), default="all")
     ap.add_argument("--figures", type=Path, default=None, help="folder for the PNG figures")
     ap.add_argument("--json", type=Path, default=None, help="write every number as JSON")
+    ap.add_argument("--from", dest="source", type=Path, default=None,
+                    help="print the tables and draw the figures of a JSON this script wrote, without running")
     args = ap.parse_args()
+    if args.source:
+        data = json.loads(args.source.read_text())
+        agg = cells(data["estimate"])
+        print(estimate_tables(agg, dict.fromkeys(r["model"] for r in data["estimate"])))
+        print(policy_table(data["policies"]))
+        if args.figures:
+            figures(agg, data["policies"], args.figures)
+        return 0
     rows, results = [], []
     if args.part in ("estimate", "all"):
         for name, grid in (QUICK_MODELS if args.quick else ESTIMATE_MODELS).items():

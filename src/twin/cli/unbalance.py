@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 from twin.cli import common
 from twin.core.errors import InputError
@@ -56,7 +57,7 @@ def format_estimate(est) -> str:
         lines.append(f"tub acc.   {est.accelerometer[0]:.5f} +- {est.accelerometer[1]:.5f} kg m (the tub's once-per-turn "
                      f"acceleration against the twin's)")
     offset = (f", its inertia {est.inertia_offset_kg_m2:+.5f} kg m^2 off" if est.inertia_offset_kg_m2 is not None else "")
-    lines.append(f"bias       on the twin ({est.model}) the fit reads the ripple at {est.gain:.4f} of m_u g r{offset}: "
+    lines.append(f"bias       on the twin ({Path(est.model).name}) the fit reads the ripple at {est.gain:.4f} of m_u g r{offset}: "
                  f"corrected (raw {raw.unbalance_kg_m:.5f} kg m"
                  + (f", {raw.inertia.inertia_kg_m2:.5f} kg m^2)" if raw.inertia is not None else ")"))
     return "\n".join(lines)

@@ -136,14 +136,16 @@ class Plant:
     def safe_map(self, masses_kg: Sequence[float] = tuple(round(0.1 * i, 10) for i in range(1, 21)),
                  rpms: Sequence[float] = env_mod.DEFAULT_RPMS, offsets_m: Sequence[float] = (0.0,),
                  progress=None) -> SafeMap:
-        """The envelope the policies read (computed once): cells safe at every axial offset given (the
-        load's offset is not in the drive's signals), on the spin profile, one batched evaluation each."""
+        """The envelope the policies read (computed once): cells whose runs have none of spin_problems
+        (the envelope's reasons, and a foot that lifted) at every axial offset given (the load's offset
+        is not in the drive's signals), on the spin profile, one batched evaluation each."""
         if self._safe is None:
             envs = [env_mod.envelope(self.twin, self.design, self.machine.replace(unbalance_offset_m=ey),
                                      self.spin_profile, masses_kg, rpms, self.clearance_mm, options=self.options,
                                      progress=progress) for ey in offsets_m]
             where = ", ".join(f"{ey:+g} m" for ey in offsets_m)
-            self._safe = SafeMap.of(envs, f"twin envelope on {self.twin.where}, axial offsets {where}")
+            self._safe = SafeMap.of(envs, f"twin envelope on {self.twin.where}, axial offsets {where}",
+                                    safe=lambda m, clearance: not spin_problems(m, clearance))
         return self._safe
 
     # -- measuring --------------------------------------------------------------------------------------

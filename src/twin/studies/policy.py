@@ -92,14 +92,18 @@ class SafeMap:
         object.__setattr__(self, "safe", safe)
 
     @classmethod
-    def of(cls, envelopes: Sequence, source: str = "") -> "SafeMap":
-        """The cells safe in every one of these envelopes (twin.studies.envelope.Envelope, one grid)."""
+    def of(cls, envelopes: Sequence, source: str = "", safe=None) -> "SafeMap":
+        """The cells safe in every one of these envelopes (twin.studies.envelope.Envelope, one grid);
+        safe(metrics, clearance_mm): whether a cell's run is safe (default: the envelope's own rule)."""
         first = envelopes[0]
         for e in envelopes[1:]:
             if e.masses_kg != first.masses_kg or e.rpms != first.rpms:
                 raise InputError("envelopes combined into one safe map must share their grid")
-        safe = np.logical_and.reduce([e.safe for e in envelopes])
-        return cls(tuple(first.masses_kg), tuple(first.rpms), safe, source)
+        if safe is None:
+            cells = [e.safe for e in envelopes]
+        else:
+            cells = [np.array([[safe(m, e.clearance_mm) for m in row] for row in e.metrics], bool) for e in envelopes]
+        return cls(tuple(first.masses_kg), tuple(first.rpms), np.logical_and.reduce(cells), source)
 
     def top_rpm(self, low_kg: float, high_kg: float) -> float | None:
         """The highest grid speed safe for every grid unbalance from the largest at or below low_kg (the
