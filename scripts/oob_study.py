@@ -49,7 +49,7 @@ FULL = dict(masses=(0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0), platea
 COARSE = dict(masses=(0.1, 0.2, 0.5, 1.0, 2.0), plateaus=(60, 90, 120), seeds=3)
 ESTIMATE_MODELS = {"washer2d": FULL, "washer2d_floor": COARSE, "washer2d_semiactive": COARSE,
                    "washer2d_feedback": COARSE, "washer2d_sidemotor": COARSE, "washer3d_floor": COARSE}
-QUICK_MODELS = {"washer2d": dict(masses=(0.2, 1.5), plateaus=(60, 100), seeds=2)}
+QUICK_MODELS = {"washer2d": dict(masses=(0.5,), plateaus=(90,), seeds=2)}
 LOADS = 200
 POLICY_SEED = 1
 MARGINS = (0.0, 0.02, 0.05, 0.1, 0.2)
@@ -179,10 +179,11 @@ def policies(name: str, loads: int, quick: bool) -> dict:
     three_d = "3d" in name
     laundry = Laundry(0.1, 2.0, 0.15 if three_d else 0.0)
     options = FLOOR3D_OPTIONS if three_d else SimOptions()
-    plant = Plant(twin, machine=machine, options=options)
+    plant = Plant(twin, machine=machine, options=options,
+                  **(dict(table_masses_kg=(0.2, 1.0, 2.0)) if quick else {}))
     t0 = time.time()
-    masses = (0.2, 0.6, 1.0, 1.4, 1.8) if quick else tuple(round(0.1 * i, 10) for i in range(1, 21))
-    rpms = (400.0, 800.0, 1200.0) if quick else tuple(float(r) for r in range(400, 1401, 100))
+    masses = (0.5, 1.0, 1.5, 2.0) if quick else tuple(round(0.1 * i, 10) for i in range(1, 21))
+    rpms = (400.0, 1200.0) if quick else tuple(float(r) for r in range(400, 1401, 100))
     safe = plant.safe_map(masses, rpms, (-laundry.offset_m, 0.0, laundry.offset_m) if three_d else (0.0,))
     t_safe = time.time() - t0
     t0 = time.time()
@@ -306,7 +307,7 @@ def figures(agg: dict, results: list[dict], folder: Path) -> None:
         save(fig, "unbalance_policies.png")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small subset (for the tests)")
     ap.add_argument("--part", choices=("estimate", "policies", "all"), default="all")
@@ -314,7 +315,7 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="write every number as JSON")
     ap.add_argument("--from", dest="source", type=Path, default=None,
                     help="print the tables and draw the figures of a JSON this script wrote, without running")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.source:
         data = json.loads(args.source.read_text())
         agg = cells(data["estimate"])
@@ -336,7 +337,7 @@ def main() -> int:
     if args.part in ("policies", "all"):
         for name in (("washer2d",) if args.quick else ("washer2d", "washer3d_floor")):
             t0 = time.time()
-            results.append(policies(name, 6 if args.quick else LOADS, args.quick))
+            results.append(policies(name, 4 if args.quick else LOADS, args.quick))
             print(f"# policies on {name}: {time.time() - t0:.0f} s (load average {load_average()})", flush=True)
         print(policy_table(results), flush=True)
     if args.figures:

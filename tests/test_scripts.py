@@ -26,6 +26,7 @@ QUICK = {
     "fmu_check.py": ["--quick"],
     "friction_convergence.py": ["--quick", "--out", "{out}/friction_convergence.json"],
     "measurement_accuracy.py": ["--quick", "--out", "{out}/measurement_accuracy"],
+    "oob_study.py": ["--quick", "--figures", "{out}", "--json", "{out}/oob_study.json"],
     "optimizer_benchmark.py": ["--quick", "--out", "{out}"],
     "reproduce_paper.py": ["--quick", "--out", "{out}"],
     "rig_fit_study.py": ["--quick", "--out", "{out}/rig_fit_study.json"],

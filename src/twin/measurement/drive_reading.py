@@ -98,6 +98,11 @@ def read_drive_record(path: str | Path) -> DriveRecord:
     dup = sorted({h for h in header if header.count(h) > 1 and h})
     if dup:
         raise InputError(f"{where}: duplicate column(s) {', '.join(dup)} in the header")
+    known = [c.lower() for c in COLUMNS + ACC_COLUMNS] + ["ay"]
+    unknown = [h for h in header if h not in known]
+    if unknown:
+        raise InputError(f"{where} has column(s) {', '.join(unknown)} that a drive record does not define; its "
+                         f"columns are t, speed_rpm, torque_Nm and optionally ax, az (ay is accepted, not used)")
     missing = [c for c in COLUMNS if c.lower() not in header]
     if missing:
         raise InputError(f"{where} lacks column(s) {', '.join(missing)}; found {', '.join(header) or 'none'} "

@@ -310,6 +310,11 @@ def run_cycle(plant: Plant, policy: Policy, load: Load, laundry: Laundry | None 
     return run_cycles(plant, policy, [load], laundry, seed).cycles[0]
 
 
+# What else `twin envelope --json` writes beside what the cycle reads (twin.studies.envelope.Envelope.as_dict, cli.envelope)
+ENVELOPE_OTHER_KEYS = {"clearance_source", "max_safe_rpm", "unsafe_below_rpm", "definition", "model", "windows",
+                       "integrator"}
+
+
 def load_envelope(path, design: Design, machine: Machine) -> tuple[SafeMap, SpinProfile, float]:
     """A `twin envelope --json` file as (the safe map, the spin profile it ran, its clearance in mm); it
     must be of this design and of this machine but for the unbalance (InputError naming what differs)."""
@@ -325,9 +330,17 @@ def load_envelope(path, design: Design, machine: Machine) -> tuple[SafeMap, Spin
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(f"{where} is not a twin envelope JSON file ({' '.join(str(e).split())})") from None
     need = ("unbalance_kg", "rpm", "grid", "design", "machine", "profile", "clearance_mm")
-    missing = [k for k in need if not isinstance(data, dict) or k not in data]
+    if not isinstance(data, dict):
+        raise InputError(f"{where} is not a JSON object: write it with `twin envelope --json`")
+    missing = [k for k in need if k not in data]
     if missing:
         raise InputError(f"{where} lacks {', '.join(missing)}: write it with `twin envelope --json`")
+    unknown = sorted(set(data) - set(need) - ENVELOPE_OTHER_KEYS)
+    if unknown:
+        raise InputError(f"{where} has key(s) {', '.join(unknown)} that `twin envelope --json` does not write")
+    for cell in data["grid"]:
+        if not isinstance(cell, dict) or not {"unbalance_kg", "rpm", "safe"} <= set(cell):
+            raise InputError(f"{where}: a grid cell lacks unbalance_kg, rpm or safe: {cell!r}")
     theirs = {k: float(v) for k, v in data["design"].items()}
     if theirs != {k: float(v) for k, v in design.as_dict().items()}:
         raise InputError(f"{where} is of the design {theirs}, not this run's {design.as_dict()}")
@@ -340,7 +353,10 @@ def load_envelope(path, design: Design, machine: Machine) -> tuple[SafeMap, Spin
     masses, rpms = [float(x) for x in data["unbalance_kg"]], [float(x) for x in data["rpm"]]
     safe = np.zeros((len(masses), len(rpms)), bool)
     for cell in data["grid"]:
-        safe[masses.index(float(cell["unbalance_kg"])), rpms.index(float(cell["rpm"]))] = bool(cell["safe"])
+        try:
+            safe[masses.index(float(cell["unbalance_kg"])), rpms.index(float(cell["rpm"]))] = bool(cell["safe"])
+        except (ValueError, TypeError):
+            raise InputError(f"{where}: the grid cell {cell!r} is not on its unbalance_kg x rpm grid") from None
     prof = {k: v for k, v in data["profile"].items() if k in ("kind", "rpm", "tau_s", "duration_s", "down_at_s",
                                                                "tau_down_s", "plateau_rpm", "plateau_s")}
     if prof.get("kind") == "table":
