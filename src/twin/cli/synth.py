@@ -137,6 +137,55 @@ def run(args) -> int:
     return _run_acc(args, twin, design, machine, profile, windows, options, sensor, truth)
 
 
+def _run_drive(args, twin, design, machine, profile, windows, options, sensor, drive_sensor, truth) -> int:
+    import dataclasses
+
+    from twin.measurement.drive import synthesize_drive
+    from twin.measurement.record import STANDARD_G
+
+    if options.gravity is None:
+        options = dataclasses.replace(options, gravity=True)
+    acc = sensor if args.signals == "both" else None
+    syn = synthesize_drive(twin, design, machine, profile, drive_sensor, options, accelerometer=acc)
+    traj = syn.trajectory
+    if not syn.ok:
+        print(f"simulation diverged ({traj.message}); nothing written", file=sys.stderr)
+        return 3
+    rec = syn.record
+    columns = {"t": rec.t}
+    if acc is not None:
+        scale = 1.0 / STANDARD_G if args.units == "g" else 1.0
+        columns |= {"ax": syn.acc[:, 0] * scale, "ay": syn.acc[:, 1] * scale, "az": syn.acc[:, 2] * scale}
+    columns |= {"speed_rpm": rec.speed_rpm, "torque_Nm": rec.torque_Nm}
+    idx = syn.samples
+    write_csv(args.record_csv, columns, fmt="%.10g")
+    write_csv(truth, {"t": rec.t, "x_mm": 1e3 * traj.x[idx], "z_mm": 1e3 * traj.z[idx], "rpm": syn.rpm,
+                      "torque_Nm": syn.torque_Nm}, fmt="%.10g")
+    metrics = compute_metrics(traj, windows)
+    if args.json:
+        write_json(args.json, {"design": design.as_dict(), "machine": machine.as_dict(), "profile": profile.as_dict(),
+                               "signals": args.signals, "drive_sensor": drive_sensor.as_dict(),
+                               **({"sensor": sensor.as_dict(), "units": args.units} if acc is not None else {}),
+                               "simulation_step_s": traj.dt, "gravity": bool(options.gravity),
+                               "clipped_torque_samples": syn.clipped, "drive_truth": syn.truth,
+                               "windows": windows.as_dict(), "truth_metrics": metrics.as_dict(),
+                               "record": str(args.record_csv), "truth": str(truth)})
+    if syn.clipped:
+        print(f"warning: {syn.clipped} torque readings clipped at +-{drive_sensor.torque_range_Nm:g} N m", file=sys.stderr)
+    print(f"record  {args.record_csv}  {rec.t.size} samples at {drive_sensor.fs_hz:g} Hz ({rec.duration_s:.3f} s), "
+          f"{', '.join(columns)}; simulated at {1e3 * traj.dt:.4g} ms, gravity {'on' if options.gravity else 'off'}")
+    print(f"truth   {truth}  (t, x_mm, z_mm, rpm, torque_Nm)")
+    print(f"drive   {drive_sensor.counts_per_rev} edges per turn read edge to edge, speed resolution "
+          f"{drive_sensor.speed_resolution_rpm:g} rpm; torque noise {drive_sensor.torque_noise_Nm:g} N m RMS, range "
+          f"+-{drive_sensor.torque_range_Nm:g} N m, {drive_sensor.torque_bits or 'no'} bits, seed {drive_sensor.seed}; "
+          f"{syn.clipped} clipped")
+    tr_ = syn.truth
+    print(f"true unbalance {tr_['unbalance_kg_m']:.5f} kg m ({tr_['unbalance_kg']:.4g} kg at r = {tr_['radius_m']:g} m, "
+          f"at {np.degrees(tr_['unbalance_angle_rad']):.1f} deg), drum inertia with its load "
+          f"{tr_['inertia_kg_m2']:.5f} kg m^2; true spin max {np.max(syn.rpm):.1f} rpm")
+    return 0
+
+
 def _run_acc(args, twin, design, machine, profile, windows, options, sensor, truth) -> int:
     from twin.measurement.record import STANDARD_G
     from twin.measurement.sensor import synthesize
