@@ -280,17 +280,20 @@ def figures(agg: dict, results: list[dict], folder: Path) -> None:
         save(fig, "unbalance_estimate.png")
     models = sorted({k[0] for k in agg})
     if models:
-        fig, axes = plt.subplots(1, len(models), figsize=(3.2 * len(models), 3.4), squeeze=False, sharey=False,
-                                 constrained_layout=True)
-        for ax, name in zip(axes[0], models):
+        cols = min(3, len(models))
+        rows_ = -(-len(models) // cols)
+        fig, axes = plt.subplots(rows_, cols, figsize=(4.2 * cols, 3.3 * rows_), squeeze=False, constrained_layout=True)
+        for ax in axes.ravel()[len(models):]:
+            ax.set_visible(False)
+        for ax, name in zip(axes.ravel(), models):
             ks = [k for k in agg if k[0] == name]
             plateaus = sorted({k[1] for k in ks})
-            for m, c in zip(sorted({k[2] for k in ks}), plt.cm.plasma(np.linspace(0, 0.85, 12))):
-                ax.plot(plateaus, [100 * agg[(name, p, m)]["bias"] for p in plateaus], "-o", ms=3, color=c,
-                        label=f"{m:g} kg")
+            for m in sorted({k[2] for k in ks}):
+                ax.plot(plateaus, [100 * agg[(name, p, m)]["bias"] for p in plateaus], "-o", ms=3,
+                        color=plt.cm.plasma(0.85 * m / 2.0), label=f"{m:g} kg")
             ax.axhline(0, color="k", lw=0.5)
             ax.set(title=name, xlabel="plateau (rpm)", ylabel="the suspension's bias (%)")
-        axes[0][0].legend(fontsize=6, ncol=2)
+            ax.legend(fontsize=6, ncol=2)
         save(fig, "unbalance_bias.png")
     if results:
         fig, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 3.8), squeeze=False,

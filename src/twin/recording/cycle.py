@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.encodings import TimeRange
 
 from twin.core.errors import InputError
 from twin.recording.files import RrdFile, check_path, log_series, md_table, open_viewer
@@ -20,21 +21,25 @@ TORQUE, FIT, ONCE, SPEED = (150, 150, 150), (220, 60, 40), (40, 90, 220), (40, 4
 ESTIMATE, TRUTH = (220, 60, 40), (40, 40, 40)
 
 
-def _series(origin: str, name: str) -> rrb.TimeSeriesView:
-    """A time-series view of the whole cycle, wherever the time cursor stands."""
+def _series(origin: str, name: str, span: tuple[float, float]) -> rrb.TimeSeriesView:
+    """A time-series view that holds its data wherever the time cursor stands, its axis on span (s)."""
     whole = rrb.VisibleTimeRange(CYCLE_TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.infinite())
-    return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=whole)
+    axis = rrb.archetypes.TimeAxis(view_range=TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=span[0]),
+                                                        end=rrb.TimeRangeBoundary.absolute(seconds=span[1])))
+    return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=whole, axis_x=axis)
 
 
-def _layout(spin: bool) -> rrb.Container:
-    left = [_series("/drive/torque", "Drive torque [N m]: measured grey, fit red, once per turn blue"),
-            _series("/drive/speed", "Drum speed [rpm]"),
-            _series("/estimate", "Unbalance [kg]: estimate red (+- 1 sigma), truth black")]
+def _layout(spin: bool, measured_s: float, end_s: float) -> rrb.Container:
+    """The measurements' views on the cycle from 0 to measured_s, the spin's from there to end_s."""
+    whole, tail = (0.0, end_s), (measured_s, end_s)
+    left = [_series("/drive/torque", "Drive torque [N m]: measured grey, fit red, once per turn blue", (0.0, measured_s)),
+            _series("/drive/speed", "Drum speed [rpm]", whole),
+            _series("/estimate", "Unbalance [kg]: estimate red (+- 1 sigma), truth black", (0.0, measured_s))]
     right = [rrb.TextLogView(origin="/decision", name="Decisions")]
     if spin:
-        right += [_series("/spin/displacement", "Spin: tub displacement [mm]"),
-                  _series("/spin/margin", "Spin: stepping margin [N]")]
+        right += [_series("/spin/displacement", "Spin: tub displacement [mm]", tail),
+                  _series("/spin/margin", "Spin: stepping margin [N]", tail)]
     right.append(rrb.TextDocumentView(origin="/report", name="Report"))
     return rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2])
 
@@ -85,7 +90,8 @@ def record_unbalance(path: str | Path, est, spawn: bool = False) -> Path:
     check = check_path(path, "recording")
     if est is None or getattr(est, "raw", None) is None:
         raise InputError("record_unbalance needs an UnbalanceEstimate")
-    with RrdFile(check, "recording", _layout(False), CYCLE_TIMELINE, "unbalance estimate") as rec:
+    span = float(est.raw.record.t[-1] - est.raw.record.t[0])
+    with RrdFile(check, "recording", _layout(False, span, span), CYCLE_TIMELINE, "unbalance estimate") as rec:
         end = _log_measurement(rec, est, 0.0, "record")
         _log_estimate(rec, [end], [est.unbalance_kg], [est.unbalance_kg_sigma], ())
         rec.set_time(CYCLE_TIMELINE, duration=end)
@@ -123,7 +129,10 @@ def record_cycle(path: str | Path, cycle, plant, spawn: bool = False) -> Path:
 
     check = check_path(path, "recording")
     spin = cycle.spin is not None
-    with RrdFile(check, "recording", _layout(spin), CYCLE_TIMELINE, "spin cycle") as rec:
+    measured = (len(cycle.measured) * plant.measurement.duration_s + max(0, len(cycle.measured) - 1) * TUMBLE_S)
+    end = measured + (plant.spin_profile.duration_s if spin else 0.0)
+    with RrdFile(check, "recording", _layout(spin, max(measured, 1.0), max(end, 1.0)), CYCLE_TIMELINE,
+                 "spin cycle") as rec:
         clock = 0.0
         times, values, sigmas, truth = [], [], [], []
         lines = []
