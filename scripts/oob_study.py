@@ -11,7 +11,8 @@ the uncertainty the estimate states, the inertia's. On washer2d (the rig machine
 on the other planar models and washer3d_floor over a coarser one.
 
 Part 2, the policies: a population of loads (uniform 0.1 to 2 kg at random angles; on
-washer3d_floor also uniform over +-0.15 m along the drum) through three policies on the twin as the
+washer3d_floor also uniform over +-0.15 m along the drum, the safe map there at the offsets -0.15, 0,
++0.15 m and --safe-angles starting angles) through three policies on the twin as the
 plant: a fixed top speed (1000 rpm), the envelope read with the true unbalance (the oracle), and the
 envelope read with the drive's estimate (margin 5 %, 2 sigma, redistribute below 1000 rpm, up to 3
 times): spins that walk (break the stepping criterion, or move the cabinet on its feet), lift a foot
@@ -173,7 +174,7 @@ def estimate_tables(agg: dict, models) -> str:
 
 
 # -- part 2: the policies -------------------------------------------------------------------------------
-def policies(name: str, loads: int, quick: bool) -> dict:
+def policies(name: str, loads: int, quick: bool, safe_angles: int = 4) -> dict:
     twin = load_model(name)
     machine = default_machine(twin)
     three_d = "3d" in name
@@ -184,7 +185,11 @@ def policies(name: str, loads: int, quick: bool) -> dict:
     t0 = time.time()
     masses = (0.5, 1.0, 1.5, 2.0) if quick else tuple(round(0.1 * i, 10) for i in range(1, 21))
     rpms = (400.0, 1200.0) if quick else tuple(float(r) for r in range(400, 1401, 100))
-    safe = plant.safe_map(masses, rpms, (-laundry.offset_m, 0.0, laundry.offset_m) if three_d else (0.0,))
+    # on the machine on its feet the unbalance's starting angle moves the tub's ends and the feet near the
+    # safe map's edges (loads the map at one angle called safe reached the clearance): four angles there
+    angles = (tuple(machine.unbalance_angle_rad + 2 * math.pi * k / safe_angles for k in range(safe_angles))
+              if three_d and not quick else None)
+    safe = plant.safe_map(masses, rpms, (-laundry.offset_m, 0.0, laundry.offset_m) if three_d else (0.0,), angles)
     t_safe = time.time() - t0
     t0 = time.time()
     plant.bias_table()
@@ -243,7 +248,7 @@ def policy_table(results: list[dict]) -> str:
 
 
 # -- figures ------------------------------------------------------------------------------------------------
-def figures(agg: dict, results: list[dict], folder: Path) -> None:
+def figures(agg: dict, results: list[dict], folder: Path, dpi: int = 110) -> None:
     import io
 
     import matplotlib
@@ -255,7 +260,7 @@ def figures(agg: dict, results: list[dict], folder: Path) -> None:
 
     def save(fig, name):
         buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
+        fig.savefig(buf, format="png", dpi=dpi)
         plt.close(fig)
         atomic_write_bytes(folder / name, buf.getvalue())
         print(f"wrote {folder / name}")
@@ -316,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--part", choices=("estimate", "policies", "all"), default="all")
     ap.add_argument("--figures", type=Path, default=None, help="folder for the PNG figures")
     ap.add_argument("--json", type=Path, default=None, help="write every number as JSON")
+    ap.add_argument("--safe-angles", type=int, default=4,
+                    help="washer3d_floor's safe map at this many starting angles of the unbalance (default 4)")
     ap.add_argument("--from", dest="source", type=Path, default=None,
                     help="print the tables and draw the figures of a JSON this script wrote, without running")
     args = ap.parse_args(argv)
@@ -340,11 +347,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("policies", "all"):
         for name in (("washer2d",) if args.quick else ("washer2d", "washer3d_floor")):
             t0 = time.time()
-            results.append(policies(name, 4 if args.quick else LOADS, args.quick))
+            results.append(policies(name, 4 if args.quick else LOADS, args.quick, args.safe_angles))
             print(f"# policies on {name}: {time.time() - t0:.0f} s (load average {load_average()})", flush=True)
         print(policy_table(results), flush=True)
     if args.figures:
-        figures(agg, results, args.figures)
+        figures(agg, results, args.figures, dpi=30 if args.quick else 110)  # quick: the same figures, coarse
     if args.json:
         atomic_write_text(args.json, json.dumps({"estimate": rows, "cells": {"|".join(map(str, k)): v for k, v in agg.items()},
                                                  "policies": results}, indent=1, default=float))

@@ -56,6 +56,9 @@ def add_parser(sub):
                    help="the safe map from `twin envelope --json` of this design and machine (default: computed "
                         "here, unbalance 0.1 to 2 kg by 0.1 x 400 to 1400 rpm by 100, at the laundry's axial "
                         "offsets 0 and +-its offset)")
+    g.add_argument("--safe-angles", type=int, default=1, metavar="N",
+                   help="the computed safe map holds at N starting angles of the unbalance, evenly spaced from the "
+                        "machine's (default 1: its own; the drive cannot see the angle the load falls at)")
     g.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     g = p.add_argument_group("output")
     common.add_output_args(g, json="write every load's cycle and each policy's summary as JSON",
@@ -142,6 +145,10 @@ def run(args) -> int:
     common.check_outputs(args, (args.csv, "--csv"))
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads must be >= 1, got {args.threads}")
+    if args.safe_angles < 1:
+        raise InputError(f"--safe-angles must be >= 1, got {args.safe_angles}")
+    if args.envelope and args.safe_angles != 1:
+        raise InputError("--safe-angles shapes the safe map computed here; an --envelope file holds its own")
     twin, design, machine = common.model_design_machine(args)
     loads, laundry = _loads(args, machine)
     if args.record and len(loads) > 1:
@@ -161,7 +168,8 @@ def run(args) -> int:
         offsets = (0.0,) if laundry.offset_m == 0 else (-laundry.offset_m, 0.0, laundry.offset_m)
         print("computing the safe map (twin envelope on the default grid; give --envelope FILE.json to reuse one)",
               file=sys.stderr)
-        plant.safe_map(offsets_m=offsets)
+        angles = [machine.unbalance_angle_rad + 2 * math.pi * k / args.safe_angles for k in range(args.safe_angles)]
+        plant.safe_map(offsets_m=offsets, angles_rad=angles)
     pops = {k: run_cycles(plant, base.replace(kind=k), loads, laundry, args.seed) for k in kinds}
     if args.record:
         from twin.recording.cycle import record_cycle

@@ -135,16 +135,21 @@ class Plant:
     # -- the policy's envelope ---------------------------------------------------------------------------
     def safe_map(self, masses_kg: Sequence[float] = tuple(round(0.1 * i, 10) for i in range(1, 21)),
                  rpms: Sequence[float] = env_mod.DEFAULT_RPMS, offsets_m: Sequence[float] = (0.0,),
-                 progress=None) -> SafeMap:
+                 angles_rad: Sequence[float] | None = None, progress=None) -> SafeMap:
         """The envelope the policies read (computed once): cells whose runs have none of spin_problems
-        (the envelope's reasons, and a foot that lifted) at every axial offset given (the load's offset
-        is not in the drive's signals), on the spin profile, one batched evaluation each."""
+        (the envelope's reasons, and a foot that lifted) at every axial offset and starting angle of
+        the unbalance given (neither is in the drive's signals; angles_rad None: the machine's own), on
+        the spin profile, one batched evaluation per (offset, angle)."""
         if self._safe is None:
-            envs = [env_mod.envelope(self.twin, self.design, self.machine.replace(unbalance_offset_m=ey),
+            angles = (self.machine.unbalance_angle_rad,) if angles_rad is None else tuple(angles_rad)
+            envs = [env_mod.envelope(self.twin, self.design,
+                                     self.machine.replace(unbalance_offset_m=ey, unbalance_angle_rad=a),
                                      self.spin_profile, masses_kg, rpms, self.clearance_mm, options=self.options,
-                                     progress=progress) for ey in offsets_m]
+                                     progress=progress) for ey in offsets_m for a in angles]
             where = ", ".join(f"{ey:+g} m" for ey in offsets_m)
-            self._safe = SafeMap.of(envs, f"twin envelope on {self.twin.where}, axial offsets {where}",
+            turns = ", ".join(f"{math.degrees(a):.0f}" for a in angles)
+            self._safe = SafeMap.of(envs, f"twin envelope on {self.twin.where}, axial offsets {where}, starting "
+                                          f"angles {turns} deg",
                                     safe=lambda m, clearance: not spin_problems(m, clearance))
         return self._safe
 
