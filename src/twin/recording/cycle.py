@@ -34,12 +34,12 @@ def _layout(spin: bool, measured_s: float, end_s: float) -> rrb.Container:
     """The measurements' views on the cycle from 0 to measured_s, the spin's from there to end_s."""
     whole, tail = (0.0, end_s), (measured_s, end_s)
     left = [_series("/drive/torque", "Drive torque [N m]: measured grey, fit red, once per turn blue", (0.0, measured_s)),
-            _series("/drive/speed", "Drum speed [rpm]", whole),
+            _series("/drive/speed", "Drum speed [rpm]: each measurement and the spin, black", whole),
             _series("/estimate", "Unbalance [kg]: estimate red (+- 1 sigma), truth black", (0.0, measured_s))]
     right = [rrb.TextLogView(origin="/decision", name="Decisions")]
     if spin:
-        right += [_series("/spin/displacement", "Spin: tub displacement [mm]", tail),
-                  _series("/spin/margin", "Spin: stepping margin [N]", tail)]
+        right += [_series("/spin/displacement", "Spin: tub displacement [mm]: x red, z blue", tail),
+                  _series("/spin/margin", "Spin: stepping margin [N], green", tail)]
     right.append(rrb.TextDocumentView(origin="/report", name="Report"))
     return rrb.Horizontal(rrb.Vertical(*left), rrb.Vertical(*right), column_shares=[3, 2])
 
