@@ -3,13 +3,19 @@
 Tolerance 1 % (the issue's bar). scripts/convergence.py measures the default RK4 at 5 ms within
 0.17 % of this reference on these designs and machines (floor 0.11 % from the spin servo's
 compliance at kv = 100), so 1 % leaves a 6x margin and would still catch a wrong sign or force.
+
+The ten references (five designs on two machines) are integrated together, once for both tests
+(reference_metrics_batch: one solve_ivp, a tenth of the Python calls); integrated one at a time
+instead, every metric moves by at most 4e-10 relative (measured on these ten: the reference's own
+tolerance at rtol 1e-10), 2.5e7 times below the bar; tests/test_reference_ode.py holds groups
+integrated together to the groups integrated alone.
 """
 
 import math
 
 import numpy as np
 import pytest
-from reference_ode import reference_metrics
+from reference_ode import reference_metrics_batch
 
 from twin import Design, Machine, SimOptions, SpinProfile, evaluate, simulate
 
@@ -26,12 +32,19 @@ MACHINES = [Machine(), Machine(group_mass_kg=55.0, unbalance_mass_kg=1.2, unbala
                                unbalance_angle_rad=1.0)]
 
 
+@pytest.fixture(scope="module")
+def references():
+    """The reference metrics of every design on every machine: {machine index: [metrics per design]}."""
+    pairs = [(i, d) for i in range(len(MACHINES)) for d in DESIGNS]
+    got = reference_metrics_batch([d for _, d in pairs], [MACHINES[i] for i, _ in pairs], SpinProfile())
+    return {i: [r for (j, _), r in zip(pairs, got) if j == i] for i in range(len(MACHINES))}
+
+
 @pytest.mark.parametrize("machine", MACHINES, ids=["default-machine", "heavy-machine"])
-def test_metrics_match_solve_ivp_reference(twin_model, machine):
+def test_metrics_match_solve_ivp_reference(twin_model, machine, references):
     profile = SpinProfile()
     got = evaluate(twin_model, DESIGNS, machine, profile)
-    for design, g in zip(DESIGNS, got):
-        r = reference_metrics(design, machine, profile)
+    for design, g, r in zip(DESIGNS, got, references[MACHINES.index(machine)]):
         assert g.status == "ok"
         for k in KEYS:
             assert getattr(g, k) == pytest.approx(getattr(r, k), rel=0.01), (design, k)
