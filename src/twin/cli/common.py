@@ -309,7 +309,9 @@ def add_live_arg(group) -> None:
 
 
 def live_target(args) -> str | None:
-    """The checked --live target (None: no live view)."""
+    """The checked --live target (None: no live view; rerun is imported only for one)."""
+    if getattr(args, "live", None) is None:
+        return None
     from twin.recording.live import check_target
 
     return check_target(getattr(args, "live", None))
