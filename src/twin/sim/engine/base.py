@@ -27,9 +27,23 @@ INERTIAL = ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_subtre
              "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0", "tendon_length0")
 
 
+@functools.cache
+def _public_names(kind: type) -> tuple[str, ...]:
+    """The public attribute names of a model class (dir() of an MjModel costs more than the compare)."""
+    return tuple(f for f in dir(kind) if not f.startswith("_"))
+
+
 def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
-    return {f: getattr(model, f) for f in dir(model)
-            if not f.startswith("_") and isinstance(getattr(model, f, None), np.ndarray)}
+    return {f: v for f in _public_names(type(model)) if isinstance(v := getattr(model, f, None), np.ndarray)}
+
+
+def _same(x: np.ndarray, y: np.ndarray) -> bool:
+    """Equal shape and values, NaN equal to NaN (identical bytes first: the common case, 10x cheaper)."""
+    if x.shape != y.shape:
+        return False
+    if x.dtype == y.dtype and x.tobytes() == y.tobytes():
+        return True
+    return bool(np.array_equal(x, y, equal_nan=x.dtype.kind == "f"))
 
 
 def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
@@ -37,8 +51,7 @@ def differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
     out = []
     x, y = _model_arrays(a), _model_arrays(b)
     for f in sorted(set(x) | set(y)):
-        if f not in x or f not in y or x[f].shape != y[f].shape or not np.array_equal(
-                x[f], y[f], equal_nan=x[f].dtype.kind == "f"):
+        if f not in x or f not in y or not _same(x[f], y[f]):
             out.append(f)
     for f in ("timestep", "integrator", "disableflags", "enableflags", "gravity", "cone", "solver",
               "iterations", "tolerance", "impratio", "jacobian"):
