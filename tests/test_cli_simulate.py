@@ -47,7 +47,7 @@ def test_diverged_simulation_is_reported(tmp_path, capsys):
     assert "diverged" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv, text", [
+BAD = [
     (["--set", "foo=1"], "unknown --set name 'foo'"),
     (["--set", "k=abc"], "--set k must be a number"),
     (["--set", "c=-3"], "design c = -3 makes damper1.damping negative"),
@@ -59,25 +59,35 @@ def test_diverged_simulation_is_reported(tmp_path, capsys):
     (["--machine", "nope.json"], "cannot read machine file"),
     (["--json", "/nonexistent-dir/r.json"], "does not exist"),
     (["--frobnicate"], "unrecognized arguments"),
-])
-def test_bad_input_is_one_line_and_status_2(argv, text, tmp_path):
-    p = subprocess.run([sys.executable, "-m", "twin", "simulate", *argv], capture_output=True, text=True,
-                       cwd=tmp_path)
-    assert p.returncode == 2, p.stderr
-    assert text in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+]
+# Through a real `python -m twin` process, once for each way out: an error twin raises (main prints
+# it and returns 2) and one argparse raises (SystemExit 2). The rest run main in this process.
+IN_A_PROCESS = ("unknown --set name 'foo'", "unrecognized arguments")
 
 
-def test_model_lacking_parts_names_them(tmp_path):
+@pytest.mark.parametrize("argv, text", BAD)
+def test_bad_input_is_one_line_and_status_2(argv, text, tmp_path, monkeypatch, cli):
+    if text in IN_A_PROCESS:
+        p = subprocess.run([sys.executable, "-m", "twin", "simulate", *argv], capture_output=True, text=True,
+                           cwd=tmp_path)
+        rc, err = p.returncode, p.stderr
+    else:
+        monkeypatch.chdir(tmp_path)
+        rc, _, err = cli("simulate", *argv)
+    assert rc == 2, err
+    assert text in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_model_lacking_parts_names_them(tmp_path, cli):
     bad = tmp_path / "bad.xml"
     bad.write_text("<mujoco><worldbody><body name='tub'><joint name='tub_x' type='slide'/>"
                    "<geom size='0.1' mass='1'/></body></worldbody></mujoco>")
-    p = subprocess.run([sys.executable, "-m", "twin", "simulate", "--model", str(bad)],
-                       capture_output=True, text=True)
-    assert p.returncode == 2
-    assert "missing body 'unbalance' (unbalance; found: tub)" in p.stderr
-    assert "missing joint 'drum_spin' (drum joint; found: tub_x)" in p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1
+    rc, _, err = cli("simulate", "--model", str(bad))
+    assert rc == 2
+    assert "missing body 'unbalance' (unbalance; found: tub)" in err
+    assert "missing joint 'drum_spin' (drum joint; found: tub_x)" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_shipped_models_default_to_the_rig_machine_and_user_models_to_their_own(tmp_path):

@@ -1,15 +1,13 @@
 """twin inspect, and every command on every shipped model."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
 from twin.cli import main
 from twin.model.twin_model import MODELS
 
-SHORT = ["--duration", "6", "--transient", "0:3", "--steady", "4:6"]
+SHORT = ["--duration", "3", "--tau", "0.6", "--transient", "0:1.5", "--steady", "2:3"]
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -24,18 +22,18 @@ def test_inspect_describes_each_shipped_model(model, tmp_path, capsys):
     assert all(m["natural_hz"] >= 0 for m in r["modes"])
 
 
-def test_inspect_reports_every_problem_and_exits_2(tmp_path):
+def test_inspect_reports_every_problem_and_exits_2(tmp_path, cli):
     bad = tmp_path / "bad.xml"
     bad.write_text("<mujoco><custom><numeric name='twin:bounds:k' data='9 1'/></custom><worldbody>"
                    "<body name='tub'><joint name='tub_x' type='slide'/><geom size='0.1' mass='1'/></body>"
                    "</worldbody></mujoco>")
-    p = subprocess.run([sys.executable, "-m", "twin", "inspect", str(bad)], capture_output=True, text=True)
-    assert p.returncode == 2 and "Traceback" not in p.stderr
+    rc, _, err = cli("inspect", str(bad))
+    assert rc == 2 and "Traceback" not in err
     for part in ("missing body 'unbalance'", "missing body 'cabinet'", "missing joint 'drum_spin'",
                  "missing actuator 'spin'", "missing spring tendon(s)", "missing damper tendon(s)",
                  "bounds must be two numbers low < high"):
-        assert part in p.stderr
-    assert "(7 problems)" in p.stderr
+        assert part in err
+    assert "(7 problems)" in err
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -2,8 +2,6 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -78,7 +76,7 @@ def test_a_profile_the_motor_cannot_follow_is_reported_not_tracked(twin2d):
     assert simulate(twin2d, twin2d.design, weak, slow)[0].ok
 
 
-def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused(twin2d, tmp_path):
+def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused(twin2d, tmp_path, cli):
     from twin.model.twin_model import TwinModel
 
     weak = twin2d.machine.replace(motor_torque_limit_Nm=12.345678901234)
@@ -88,9 +86,8 @@ def test_the_torque_limit_round_trips_through_the_xml_and_bad_limits_are_refused
     for bad in (0.0, -3.0):
         with pytest.raises(InputError, match="motor_torque_limit_Nm must be > 0"):
             Machine(motor_torque_limit_Nm=bad)
-    p = subprocess.run([sys.executable, "-m", "twin", "simulate", "--set", "motor_torque_limit_Nm=0"],
-                       capture_output=True, text=True)
-    assert p.returncode == 2 and "motor_torque_limit_Nm must be > 0" in p.stderr and len(p.stderr.splitlines()) == 1
+    rc, _, err = cli("simulate", "--set", "motor_torque_limit_Nm=0")
+    assert rc == 2 and "motor_torque_limit_Nm must be > 0" in err and len(err.splitlines()) == 1
 
 
 # -- load sets ---------------------------------------------------------------------------------------------------
