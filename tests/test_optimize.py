@@ -248,9 +248,9 @@ def test_nsga2_writes_a_non_dominated_front(tmp_path):
     (["--method", "de", "--de-mutation", "1.5:0.5"], "--de-mutation must be F or LOW:HIGH with 0 <= LOW <= HIGH"),
     (["--method", "de", "--crossover", "uniform"], "--crossover does not apply to --method de"),
 ])
-def test_bad_input_exits_2(argv, text):
-    p = subprocess.run([sys.executable, "-m", "twin", "optimize", *argv], capture_output=True, text=True)
-    assert p.returncode == 2 and text in p.stderr and len(p.stderr.strip().splitlines()) == 1
+def test_bad_input_exits_2(argv, text, cli):
+    rc, _, err = cli("optimize", *argv)
+    assert rc == 2 and text in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("toml, text", [
@@ -258,11 +258,11 @@ def test_bad_input_exits_2(argv, text):
     ("[k\nlow = 1\n", "does not parse"),
     ("[q]\nlow = 1\nhigh = 2\n", "unknown design variable"),
 ])
-def test_bad_space_files_exit_2(tmp_path, toml, text):
+def test_bad_space_files_exit_2(tmp_path, toml, text, cli):
     f = tmp_path / "space.toml"
     f.write_text(toml)
-    p = subprocess.run([sys.executable, "-m", "twin", "optimize", "--space", str(f)], capture_output=True, text=True)
-    assert p.returncode == 2 and text in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    rc, _, err = cli("optimize", "--space", str(f))
+    assert rc == 2 and text in err and len(err.strip().splitlines()) == 1
 
 
 def test_sigterm_keeps_what_was_found_and_resume_finishes(tmp_path):
@@ -315,10 +315,9 @@ def test_optimize_and_sweep_record_what_they_found(tmp_path):
     assert best[0] == pytest.approx(rows["f3"][feasible].max(), rel=1e-12)
 
 
-def test_bad_record_path_is_refused_before_the_run(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "twin", "optimize", "--record", str(tmp_path / "x.txt")],
-                       capture_output=True, text=True)
-    assert p.returncode == 2 and "must end in .rrd" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+def test_bad_record_path_is_refused_before_the_run(tmp_path, cli):
+    rc, _, err = cli("optimize", "--record", str(tmp_path / "x.txt"))
+    assert rc == 2 and "must end in .rrd" in err and len(err.strip().splitlines()) == 1
 
 
 def test_resume_writes_the_checkpointed_model_not_the_default(tmp_path):
