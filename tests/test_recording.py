@@ -319,9 +319,10 @@ def test_cli_simulate_record(tmp_path, capsys):
     assert len(t) == 601 and f"{result['metrics']['x_ss_amp_mm']:.6g}" in r.text()
 
 
-def _cli(args, cwd):
-    return subprocess.run([sys.executable, "-m", "twin", "simulate", "--duration", "2", "--transient", "0:1", "--steady", "1:2",
-                           *args], capture_output=True, text=True, cwd=cwd)
+def _cli(cli, monkeypatch, args, cwd):
+    """twin simulate, a 2 s run, in cwd, through the CLI's main in this process: (status, stdout, stderr)."""
+    monkeypatch.chdir(cwd)
+    return cli("simulate", "--duration", "2", "--transient", "0:1", "--steady", "1:2", *args)
 
 
 @pytest.mark.parametrize("record, text", [
@@ -329,26 +330,26 @@ def _cli(args, cwd):
     ("missing/s.rrd", "directory 'missing' does not exist"),
     ("/proc/twin-test.rrd", "cannot write recording '/proc/twin-test.rrd'"),  # passes the check, fails to write
 ])
-def test_cli_bad_record_path_keeps_json(record, text, tmp_path):
+def test_cli_bad_record_path_keeps_json(record, text, tmp_path, cli, monkeypatch):
     if record.startswith("/proc") and not Path("/proc").is_dir():
         pytest.skip("no /proc")
     (tmp_path / "DIR").mkdir()
-    p = _cli(["--record", record, "--json", "r.json"], tmp_path)
-    assert p.returncode == 2, p.stderr
-    assert text in p.stderr and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    rc, _, err = _cli(cli, monkeypatch, ["--record", record, "--json", "r.json"], tmp_path)
+    assert rc == 2, err
+    assert text in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert json.loads((tmp_path / "r.json").read_text())["status"] == "ok"
     assert sorted(q.name for q in tmp_path.iterdir()) == ["DIR", "r.json"]
 
 
-def test_cli_unwritable_record_path(tmp_path):
+def test_cli_unwritable_record_path(tmp_path, cli, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o555)
     try:
         if os.access(ro, os.W_OK):
             pytest.skip("running as a user who can write anywhere (root)")
-        p = _cli(["--record", "ro/s.rrd", "--json", "r.json"], tmp_path)
-        assert p.returncode == 2 and "is not writable" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+        rc, _, err = _cli(cli, monkeypatch, ["--record", "ro/s.rrd", "--json", "r.json"], tmp_path)
+        assert rc == 2 and "is not writable" in err and len(err.strip().splitlines()) == 1
         assert (tmp_path / "r.json").is_file()
     finally:
         ro.chmod(0o755)
@@ -359,9 +360,9 @@ def test_cli_unwritable_record_path(tmp_path):
     (["--record", "s.txt"], "must end in .rrd"),
     (["--spawn"], "--spawn needs --record PATH.rrd"),
 ])
-def test_cli_record_errors_without_other_outputs(args, text, tmp_path):
+def test_cli_record_errors_without_other_outputs(args, text, tmp_path, cli, monkeypatch):
     (tmp_path / "DIR").mkdir()
-    p = _cli(args, tmp_path)
-    assert p.returncode == 2 and text in p.stderr and len(p.stderr.strip().splitlines()) == 1
-    assert p.stdout == ""  # nothing was simulated
+    rc, out, err = _cli(cli, monkeypatch, args, tmp_path)
+    assert rc == 2 and text in err and len(err.strip().splitlines()) == 1
+    assert out == ""  # nothing was simulated
     assert sorted(q.name for q in tmp_path.iterdir()) == ["DIR"]
