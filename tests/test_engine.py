@@ -82,12 +82,14 @@ def test_designs_written_into_the_compiled_model_equal_compiling_them(models, na
             assert base.fast, base.notes
             designs = across(twin) + ([twin.design.replace(fric=0.0)] if "fric" in twin.variable_names else [])
             pairs = [(d, m) for d in designs for m in machines_for(twin)]  # fric 0: no friction solver
+            wants = [twin.build(d, m, gravity, trim=base.trim)[1] for d, m in pairs]  # compiled once for both rounds
+            for want in wants:
+                options_into(want)
             for rnd in range(2):  # fresh copies of the base, then the same models written over again
-                got = [base.design_model(d, m) for d, m in pairs[rnd:] + pairs[:rnd]]
-                for model, (d, m) in zip(got, pairs[rnd:] + pairs[:rnd]):
-                    want = twin.build(d, m, gravity, trim=base.trim)[1]
-                    options_into(want)
-                    assert engine.differences(model, want) == [], (gravity, detail, d, m)
+                order = list(range(rnd, len(pairs))) + list(range(rnd))
+                got = [base.design_model(*pairs[i]) for i in order]
+                for model, i in zip(got, order):
+                    assert engine.differences(model, wants[i]) == [], (gravity, detail, *pairs[i])
                 base.release(got)
 
 
