@@ -94,11 +94,13 @@ def test_a_live_optimisation_fills_the_viewer_generation_by_generation(viewer, t
     _stop(server)
     got = RecordingReader(rrd)
     gens, best = got.series("fitness/best", GEN_TIMELINE)
-    assert gens.tolist() == [0, 1, 2]  # every generation, as it was computed
-    file = RecordingReader(record)  # and the run's own recording, written as without --live
-    np.testing.assert_array_equal(best, file.series("fitness/best", GEN_TIMELINE)[1])
+    file = RecordingReader(record)  # the run's own recording, written as without --live
+    file_gens, file_best = file.series("fitness/best", GEN_TIMELINE)
+    # every generation the run computed (its budget of 18 simulations, the polish's share included), as it was computed
+    assert len(file_gens) >= 2 and gens.tolist() == file_gens.tolist() == list(range(len(file_gens)))
+    np.testing.assert_array_equal(best, file_best)
     g, members = got.column("design_space/k_c/members", "Points2D:positions", GEN_TIMELINE)
-    assert g.tolist() == [0, 1, 2] and all(len(m) >= 1 for m in members)
+    assert g.tolist() == gens.tolist() and all(len(m) >= 1 for m in members)
     assert got.static("design_space/k_c/x_title", "Points2D:labels")[0] == ["k [N/m]"]
     assert got.time_panel_timeline == GEN_TIMELINE
     # The layout of the run's recording: the same tabs and views, the best design's run in its tab,
