@@ -8,7 +8,7 @@ viewer, a helper process owns the stream (an explicit recording stream with one 
 `Live.send(method, *args)` hands it each step (a method of the kind's class and its arguments).
 Nothing here may stop or slow the run: `send` only queues (a full queue drops the step and
 counts it), the helper connects, retries and logs on its own, and `close` gives it at most
-`CLOSE_S` to pass on the last steps (of which at most `FLUSH_S` waiting on the viewer), then ends
+`CLOSE_S` to pass on the last steps (of which at most `DRAIN_S` waiting on the viewer), then ends
 it: no helper outlives its run. The run's .rrd is
 written by the recording functions as before, with the same layout the live view shows. Kinds:
 "optimisation" (`LiveOptimisation`), "sweep" (`LiveSweep`), "envelope" (`LiveEnvelope`),
@@ -46,7 +46,8 @@ from twin.recording.scene import eye_controls
 
 SPAWN = "spawn"
 SPAWN_PORT = 9876  # rerun's default port: where --live alone looks for a viewer, and starts one
-FLUSH_S = 0.5  # the longest the helper waits, after its last step, for the viewer to take what it sent
+FLUSH_S = 0.5  # the longest the helper waits, after its last step, for a viewer that is not listening
+DRAIN_S = 4.0  # ... and for one that listens to take what it sent (inside CLOSE_S: the run never waits longer)
 CLOSE_S = 5.0  # the longest a finished run waits for its helper to pass on its last steps; then it is ended
 START_S = 10.0  # a run that ends before its helper has started (seconds) waits for that, at most this long
 SPAWN_WAIT_S = 10.0  # the longest a viewer started by --live gets to listen on its port
@@ -211,11 +212,15 @@ class LiveView:
         except Exception as e:  # noqa: BLE001
             self._off(e)
 
-    def close(self, timeout_s: float = FLUSH_S) -> None:
-        """Wait at most timeout_s for the viewer to take what is queued. The stream is kept, not
-        dropped: dropping it waits up to 5 s more for a viewer; the helper exits after this instead."""
+    def close(self, timeout_s: float | None = None) -> None:
+        """Wait for the viewer to take what is queued: at most DRAIN_S where it listens (a loaded
+        machine's viewer takes a last image in more than a second), FLUSH_S where it does not. The
+        stream is kept, not dropped: dropping it waits up to 5 s more for a viewer; the helper
+        exits after this instead."""
         if self.rec is None:
             return
+        if timeout_s is None:
+            timeout_s = DRAIN_S if listening(*address(self.url)) else FLUSH_S
         try:
             self.rec.flush(timeout_sec=timeout_s)
         except Exception:  # noqa: BLE001 - no viewer took it: what is queued is dropped
@@ -506,8 +511,9 @@ def _steps(kind: str, frames):
 def _serve(kind: str, url: str) -> int:
     """The helper process: its settings, then every step, from stdin until the run closes it. The
     input is data (JSON frames, see encode); anything else stops the helper with one line, status 2.
-    It says it is ready (one byte on stdout) once its view is set up, and ends at most FLUSH_S
-    after its last step: what the viewer has not taken by then is dropped (the run's files hold it)."""
+    It says it is ready (one byte on stdout) once its view is set up, and ends at most DRAIN_S
+    after its last step (FLUSH_S where no viewer listens): what the viewer has not taken by then
+    is dropped (the run's files hold it)."""
     if kind not in KINDS:
         print(f"twin live view: unknown kind {kind!r}; expected one of {', '.join(KINDS)}", file=sys.stderr)
         return 2
@@ -552,7 +558,7 @@ class Live:
     queued steps to its stdin. `close` ends the input and gives the helper CLOSE_S to pass on the
     rest (a run that ends before its helper has started first waits for that start, at most
     START_S), then ends it: no helper outlives the run. A run killed outright closes the helper's
-    input all the same: the helper passes on what it was given and ends FLUSH_S after at most."""
+    input all the same: the helper passes on what it was given and ends DRAIN_S after at most."""
 
     def __init__(self, kind: str, viewer: Viewer, settings: dict):
         if kind not in KINDS:
@@ -613,7 +619,7 @@ class Live:
         """The best design's run into the live view's tab *Best design*, as its recording holds it
         under `best/` (the machine at rest from the start of the timeline on). A run is no step to
         send the helper (its input is data), so the run logs it itself, through a stream of its own
-        into the same recording, and waits at most FLUSH_S for the viewer to take it; nothing
+        into the same recording, and waits at most DRAIN_S for the viewer to take it (the run's last step); nothing
         where no viewer listens now. Whether it was sent."""
         rest = {"optimisation": GEN_TIMELINE, "sweep": SWEEP_TIMELINE}.get(self.kind)
         if not self.on or rest is None or not listening(*address(self.target)):
@@ -627,7 +633,7 @@ class Live:
             rec.connect_grpc(self.target)
             log_simulation(rec, twin, model, traj, metrics, windows, "best/", SIM_TIMELINE, (rest, 0), units,
                            static_charts=True)
-            rec.flush(timeout_sec=FLUSH_S)
+            rec.flush(timeout_sec=DRAIN_S)
         except Exception:  # noqa: BLE001 - a viewer that did not take it never stops the run
             return False
         return True
