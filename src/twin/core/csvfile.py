@@ -4,6 +4,7 @@ reader, so that every such file is opened, decoded and refused the same way."""
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 
@@ -32,3 +33,20 @@ def read_rows(path: str | Path, where: str, *, skip_blank: bool = False) -> tupl
         raise InputError(f"{where} is empty")
     (_, header), *data = numbered
     return [h.strip() for h in header], data
+
+
+def number_cell(text: str, line: int, column: str, where: str) -> float:
+    """One cell of a numeric column as a finite float; InputError naming the file, line and column
+    for an empty cell, one that is not a number, NaN or an infinity."""
+    from twin.core.errors import InputError
+
+    s = text.strip()
+    if not s:
+        raise InputError(f"{where} line {line}: column {column} is empty")
+    try:
+        v = float(s)
+    except ValueError:
+        raise InputError(f"{where} line {line}: column {column} is not a number: {s!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{where} line {line}: column {column} is {s!r} (NaN or infinite values are not allowed)")
+    return v

@@ -3,12 +3,11 @@ stamps, a clipped torque, and the accelerometer's columns through the accelerome
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from twin.core.csvfile import read_rows
+from twin.core.csvfile import number_cell, read_rows
 from twin.core.errors import InputError
 from twin.measurement import signals
 from twin.measurement.damage import inspect_samples
@@ -20,19 +19,6 @@ CLIP_MIN_SAMPLES = 3  # flat-top torque samples at one extreme that make a recor
 CLIP_MIN_LEVELS = 10  # ... when that extreme lies at least 10 quanta from the torque's median
 CLIP_NOISE_K = 4.0  # ... entered and left by steps 4 noise RMS beyond a smooth crest's
 FLOAT_REL = 1e-8  # differences below this of the largest |value| are the CSV's decimal rounding
-
-
-def _number(text: str, line: int, column: str, where: str) -> float:
-    s = text.strip()
-    if not s:
-        raise InputError(f"{where} line {line}: column {column} is empty")
-    try:
-        v = float(s)
-    except ValueError:
-        raise InputError(f"{where} line {line}: column {column} is not a number: {s!r}") from None
-    if not math.isfinite(v):
-        raise InputError(f"{where} line {line}: column {column} is {s!r} (NaN or infinite values are not allowed)")
-    return v
 
 
 def _quantum(x: np.ndarray) -> float:
@@ -120,7 +106,7 @@ def read_drive_record(path: str | Path) -> DriveRecord:
         if len(row) != len(header):
             raise InputError(f"{where} line {line} has {len(row)} cells; the header has {len(header)}")
         for j, (c, name) in enumerate(zip(cols, names)):
-            data[i, j] = _number(row[c], line, lowered.get(name, name), where)
+            data[i, j] = number_cell(row[c], line, lowered.get(name, name), where)
     if data.shape[0] < MIN_SAMPLES:
         raise InputError(f"{where} has {data.shape[0]} data row(s); a drive record needs at least {MIN_SAMPLES} "
                          f"(a plateau of several drum turns)")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from scipy import interpolate
 
-from twin.core.csvfile import read_rows
+from twin.core.csvfile import number_cell, read_rows
 from twin.core.errors import InputError
 from twin.measurement.damage import inspect_samples
 from twin.measurement.record import COLUMNS, Record, UNITS
@@ -17,19 +17,6 @@ from twin.measurement.record import COLUMNS, Record, UNITS
 
 UNEVEN_TOLERANCE = 0.01  # a time step more than 1 % off the median one makes the record uneven
 MAX_RESAMPLE_GAP = 2.0  # resampling bridges steps of up to 2 median steps, not missing stretches
-
-
-def _cell(text: str, line: int, column: str, where: str) -> float:
-    s = text.strip()
-    if not s:
-        raise InputError(f"{where} line {line}: column {column} is empty")
-    try:
-        v = float(s)
-    except ValueError:
-        raise InputError(f"{where} line {line}: column {column} is not a number: {s!r}") from None
-    if not math.isfinite(v):
-        raise InputError(f"{where} line {line}: column {column} is {s!r} (NaN or infinite values are not allowed)")
-    return v
 
 
 def _uniform(t: np.ndarray, where: str, resample: bool) -> tuple[np.ndarray | None, str]:
@@ -93,7 +80,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
         if len(row) != len(header):
             raise InputError(f"{where} line {line} has {len(row)} cells; the header has {len(header)}")
         for j, (c, name) in enumerate(zip(cols, names)):
-            data[i, j] = _cell(row[c], line, name, where)
+            data[i, j] = number_cell(row[c], line, name, where)
     if data.shape[0] < 2:
         raise InputError(f"{where} has {data.shape[0]} data row(s); a record needs many more")
     acc = data[:, -3:] * UNITS[units]
