@@ -50,3 +50,24 @@ def number_cell(text: str, line: int, column: str, where: str) -> float:
     if not math.isfinite(v):
         raise InputError(f"{where} line {line}: column {column} is {s!r} (NaN or infinite values are not allowed)")
     return v
+
+
+def number_table(header: list[str], rows: list[tuple[int, list[str]]], names: list[str], where: str,
+                 shown: dict[str, str] | None = None):
+    """The named columns of read_rows' rows as a float array (rows x names); InputError for an empty
+    row, a row whose cell count is not the header's, or a cell number_cell refuses. shown: the name
+    to give a column in messages (the header's own spelling), where it is not the name itself."""
+    import numpy as np
+
+    from twin.core.errors import InputError
+
+    cols = [header.index(c) for c in names]
+    data = np.empty((len(rows), len(names)))
+    for i, (line, row) in enumerate(rows):
+        if not any(c.strip() for c in row):
+            raise InputError(f"{where} line {line} is empty")
+        if len(row) != len(header):
+            raise InputError(f"{where} line {line} has {len(row)} cells; the header has {len(header)}")
+        for j, (c, name) in enumerate(zip(cols, names)):
+            data[i, j] = number_cell(row[c], line, (shown or {}).get(name, name), where)
+    return data

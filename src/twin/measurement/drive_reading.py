@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.core.csvfile import number_cell, read_rows
+from twin.core.csvfile import number_table, read_rows
 from twin.core.errors import InputError
 from twin.measurement import signals
 from twin.measurement.damage import inspect_samples
@@ -98,15 +98,7 @@ def read_drive_record(path: str | Path) -> DriveRecord:
         raise InputError(f"{where} has {acc_given[0]} but not {({'ax', 'az'} - set(acc_given)).pop()}: the tub "
                          f"accelerometer needs both ax and az")
     names = [c.lower() for c in COLUMNS] + (list(ACC_COLUMNS) if acc_given else [])
-    cols = [header.index(c) for c in names]
-    data = np.empty((len(rows), len(names)))
-    for i, (line, row) in enumerate(rows):
-        if not any(c.strip() for c in row):
-            raise InputError(f"{where} line {line} is empty")
-        if len(row) != len(header):
-            raise InputError(f"{where} line {line} has {len(row)} cells; the header has {len(header)}")
-        for j, (c, name) in enumerate(zip(cols, names)):
-            data[i, j] = number_cell(row[c], line, lowered.get(name, name), where)
+    data = number_table(header, rows, names, where, lowered)
     if data.shape[0] < MIN_SAMPLES:
         raise InputError(f"{where} has {data.shape[0]} data row(s); a drive record needs at least {MIN_SAMPLES} "
                          f"(a plateau of several drum turns)")

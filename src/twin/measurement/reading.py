@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from scipy import interpolate
 
-from twin.core.csvfile import number_cell, read_rows
+from twin.core.csvfile import number_table, read_rows
 from twin.core.errors import InputError
 from twin.measurement.damage import inspect_samples
 from twin.measurement.record import COLUMNS, Record, UNITS
@@ -72,15 +72,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
     if not has_t and fs_hz is None:
         raise InputError(f"{where} has no t column; give the sample rate with `fs_hz`")
     names = (["t"] if has_t else []) + list(COLUMNS)
-    cols = [header.index(c) for c in names]
-    data = np.empty((len(rows), len(names)))
-    for i, (line, row) in enumerate(rows):
-        if not any(c.strip() for c in row):
-            raise InputError(f"{where} line {line} is empty")
-        if len(row) != len(header):
-            raise InputError(f"{where} line {line} has {len(row)} cells; the header has {len(header)}")
-        for j, (c, name) in enumerate(zip(cols, names)):
-            data[i, j] = number_cell(row[c], line, name, where)
+    data = number_table(header, rows, names, where)
     if data.shape[0] < 2:
         raise InputError(f"{where} has {data.shape[0]} data row(s); a record needs many more")
     acc = data[:, -3:] * UNITS[units]
