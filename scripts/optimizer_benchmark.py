@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import sys
 import time
@@ -83,13 +84,17 @@ GRIDS = {
     g.name: g for g in (
         Grid("washer2d-rig-900", "washer2d", None, 900.0, role="tuning"),
         Grid("washer2d-rig-1200", "washer2d", None, 1200.0, role="tuning"),
-        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0),
-        Grid("washer2d-rig-1200-xd", "washer2d", None, 1200.0, fixed=("xd",)),
-        Grid("semiactive-3x7", "washer2d_semiactive", None, 900.0, levels=3, fixed=("xd", "off")),
+        Grid("washer2d-papersim-900", "washer2d", "paper-sim", 900.0, role="tuning"),
+        Grid("washer2d-rig-1200-xd", "washer2d", None, 1200.0, fixed=("xd",), role="tuning"),
+        Grid("semiactive-3x7", "washer2d_semiactive", None, 900.0, levels=3, fixed=("xd", "off"), role="tuning"),
+        # held out: chosen before any run on them, and run only after the defaults were fixed
+        Grid("sidemotor-3x6", "washer2d_sidemotor", None, 900.0, levels=3),
+        Grid("washer2d-papersim-1000-6x4", "washer2d", "paper-sim", 1000.0, levels=6, fixed=("k", "c")),
+        Grid("washer2d-rig-800-5x5", "washer2d", None, 800.0, levels=5, fixed=("zd",)),
     )
 }
 QUICK_GRID = Grid("washer2d-rig-900-2levels", "washer2d", None, 900.0, levels=2, role="quick")  # 64 designs
-QUICK_METHODS = ("twin default", "twin DE", "twin paper GA", "twin previous default")  # no extra needed
+QUICK_METHODS = ("twin default", "twin DE", "twin paper GA", "twin previous default", "twin first default")
 # The test's grid (tests/test_optimizer_methods.py): three genes at three levels, 6 s runs, 27 designs.
 SMALL = dict(genes=("k", "c", "zd"), levels=3, duration_s=6.0, windows=((0.0, 3.0), (4.0, 6.0)), population=4,
              generations=3, seeds=16)
@@ -109,6 +114,17 @@ def truth(grid: Grid, out_dir: Path, progress: bool = True):
         print(f"{grid.name}: {res.evaluated:,} designs simulated in {time.perf_counter() - t0:.0f} s -> {out}",
               file=sys.stderr)
     return res.columns, space, machine
+
+
+# A kept run of one of twin's methods is keyed by the optimiser's code as well, so that a change to it runs
+# them again (they take seconds on a grid); the foreign optimisers' runs are kept across such changes.
+TWIN_CODE = hashlib.sha256(b"".join(f.read_bytes() for f in sorted(
+    (ROOT / "src" / "twin" / "studies" / "optimize").glob("*.py")))).hexdigest()[:12]
+
+
+def run_key(method: str, extra, population: int, generations: int, seed: int, grid: bool = True) -> str:
+    key = f"{method}|{json.dumps(extra, sort_keys=True) + '|' if grid else ''}{population}x{generations}|{seed}"
+    return key + f"|twin {TWIN_CODE}" if method.startswith("twin") else key
 
 
 GUARD = 4  # a method that repeats designs gets up to GUARD x generations batches to spend its budget
@@ -254,12 +270,18 @@ def run_cma(space, counter, population, generations, seed):
         es.tell(xs, list(-f))
 
 
+# twin's earlier defaults, pinned (so that they stay what they were when the defaults move on)
+PREVIOUS = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
+                mutation_probability=0.2, elitism=3, polish_after=2, polish_pairs=True, polish_restarts=False)
+FIRST = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
+             mutation_probability=0.2, elitism=1, fresh=False, polish_after=0, patience=0)
+
 METHODS = {
     "twin default": lambda sp, c, p, g, s: run_twin(sp, c, p, g, s),
     "twin DE": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, method="de"),
     "twin paper GA": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, mode="paper", stall_tolerance=0.0),
-    "twin previous default": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, fresh=False, polish_after=0,
-                                                                          elitism=1, patience=0),
+    "twin previous default": lambda sp, c, p, g, s: run_twin(sp, c, p, g, s, **PREVIOUS),
+    "twin first default": lambda sp, c, p, g, s: run_twin_until_spent(sp, c, p, g, s, **FIRST),
     "Optuna TPE": lambda sp, c, p, g, s: run_optuna(sp, c, p, g, s, "tpe"),
     "Optuna CMA-ES": lambda sp, c, p, g, s: run_optuna(sp, c, p, g, s, "cmaes"),
     "pymoo GA": run_pymoo_ga,
@@ -268,15 +290,26 @@ METHODS = {
 FOREIGN = ("Optuna TPE", "Optuna CMA-ES", "pymoo GA", "cma")
 CONTINUOUS_METHODS = ("twin default", "twin DE", *FOREIGN)
 
-# Variants of twin's default GA (--tune): the stop-and-polish rule, the two-gene moves, elitism, mutation;
-# fresh children off (the previous default).
+# Variants of twin's default GA (--tune), on the tuning grids: the previous default with the new moves one at a
+# time, and SBX with polynomial mutation over elitism, the polish's trigger, its restarts and mutation.
+_SBX = dict(crossover="sbx", mutation="polynomial", mutation_probability=1 / 6)
 TUNING = {
-    **{f"polish after {pa}, elitism {e}, mutation {mp:g}{', no pairs' if not pairs else ''}":
-       dict(polish_after=pa, elitism=e, mutation_probability=mp, polish_pairs=pairs)
-       for pairs in (True, False) for pa in (1, 2, 3) for e in (1, 2, 3, 4) for mp in (0.1, 0.2)},
-    "fresh, no polish, elitism 3, mutation 0.2": dict(polish_after=0),
-    "fresh, no polish, elitism 1, mutation 0.2": dict(polish_after=0, elitism=1),
-    "repeats allowed, no polish, elitism 1 (the previous default)": dict(fresh=False, polish_after=0, elitism=1),
+    "previous default (single point, random 0.2, elitism 3, polish after 2)": PREVIOUS,
+    "previous default, restarts": PREVIOUS | dict(polish_restarts=True),
+    "previous default, polish after 1": PREVIOUS | dict(polish_after=1),
+    "previous default, polish after 1, restarts": PREVIOUS | dict(polish_after=1, polish_restarts=True),
+    **{f"SBX/PM 1/6, elitism {e}, polish after {pa}{', restarts' if r else ''}":
+       _SBX | dict(elitism=e, polish_after=pa, polish_restarts=r)
+       for pa in (1, 2) for r in (True, False) for e in (3, 4, 6, 8, 10, 12, 15)},
+    "SBX/PM 1/6, elitism 8, polish after 3, restarts": _SBX | dict(elitism=8, polish_after=3, polish_restarts=True),
+    "SBX/PM 1/6, elitism 8, no polish": _SBX | dict(elitism=8, polish_after=0),
+    "SBX/PM 0.1, elitism 8, polish after 1, restarts": _SBX | dict(elitism=8, polish_after=1, polish_restarts=True,
+                                                                   mutation_probability=0.1),
+    "SBX/PM 0.25, elitism 8, polish after 1, restarts": _SBX | dict(elitism=8, polish_after=1, polish_restarts=True,
+                                                                    mutation_probability=0.25),
+    "SBX (Pc 1)/PM 1/6, elitism 8, polish after 1, restarts": _SBX | dict(elitism=8, polish_after=1,
+                                                                          polish_restarts=True,
+                                                                          crossover_probability=1.0),
 }
 
 
@@ -303,7 +336,7 @@ def grid_runs(cols, space, ranking: Ranking, methods: dict, population, generati
         t0 = time.perf_counter()
         curves = []
         for seed in seeds:
-            key = f"{method}|{json.dumps(extra, sort_keys=True)}|{population}x{generations}|{seed}"
+            key = run_key(method, extra, population, generations, seed)
             done = json.loads(store.read_text()) if store is not None and store.exists() else {}
             if key not in done:
                 order = run_one(method, space, lookup, population, generations, seed, extra)
@@ -396,9 +429,44 @@ def nsga2_runs(cols, space, population, generations, seeds) -> dict:
 
 
 # -- the continuous space: the semi-active model's nine genes as ranges ---------------------------------------
-def continuous_runs(out_dir: Path, population, generations, seeds, methods, reference_methods=None) -> dict:
+# the continuous reference's check: a compass search from the best design found (share of a range; budget)
+REFINE_STEP, REFINE_MIN_STEP, REFINE_BUDGET = 0.02, 1e-4, 600
+
+
+def refine(simulate, space: DesignSpace, start: Design, budget: int, step: float = REFINE_STEP) -> tuple[float, Design, int]:
+    """A check of the continuous reference: a batched compass search from `start` (every gene -/+ its step,
+    a share of its range; on to the best neighbour that beats the centre, else the steps halve), until the
+    step is below REFINE_MIN_STEP or `budget` simulations are spent. (best f3, its design, simulations)."""
+    lo = np.array([g.low for g in space.genes])
+    width = np.array([g.high - g.low for g in space.genes])
+    centre = space.vector(start)
+    fit = simulate([start])[0].fitness("f3")
+    spent, h = 1, step
+    while spent < budget and h >= REFINE_MIN_STEP:
+        rows = []
+        for j in range(len(lo)):
+            for sign in (-1, 1):
+                r = centre.copy()
+                r[j] = np.clip(r[j] + sign * h * width[j], lo[j], lo[j] + width[j])
+                if r[j] != centre[j]:
+                    rows.append(r)
+        rows = rows[:budget - spent]
+        scores = [m.fitness("f3") for m in simulate(space.designs(np.array(rows)))]
+        spent += len(rows)
+        i = int(np.argmax(scores))
+        if scores[i] > fit:
+            centre, fit = rows[i], float(scores[i])
+        else:
+            h /= 2
+    return fit, space.design(centre), spent
+
+
+def continuous_runs(out_dir: Path, population, generations, seeds, methods, reference_methods=None,
+                    reference_seeds=range(1)) -> dict:
     """Each method's best f3 at the budget, and the reference: the best of a 10x budget of every method
-    (of reference_methods, where given), and of every run at the budget."""
+    (of reference_methods, where given; twin's run to that budget, patience off) over reference_seeds, and
+    of every run at the budget, then checked by a compass search from it (`refine`): the reference is the
+    best of all of these."""
     twin = load_model("washer2d_semiactive")
     machine = default_machine(twin, None)
     space = DesignSpace(tuple(Gene(g.name, g.low, g.high) for g in twin.space().genes), twin.design, "semiactive-9")
@@ -412,12 +480,17 @@ def continuous_runs(out_dir: Path, population, generations, seeds, methods, refe
     done = json.loads(store.read_text()) if store.exists() else {}
 
     def run(method, gens, seed):
-        key = f"{method}|{population}x{gens}|{seed}"
+        long = gens > generations and method.startswith("twin")  # a 10x run: to its budget, patience off
+        key = run_key(method, None, population, gens, seed, grid=False) + (" (patience 0)" if long else "")
         if key not in done:
             t0 = time.perf_counter()
             counter = Counter(simulate, population * gens)
             try:
-                METHODS[method](space, counter, population, gens, seed)
+                if long:
+                    run_twin(space, counter, population, gens, seed, patience=0,
+                             **({"method": "de"} if method == "twin DE" else {}))
+                else:
+                    METHODS[method](space, counter, population, gens, seed)
             except Spent:
                 pass
             f = [m.fitness("f3") for m in counter.cache.values()]
@@ -428,22 +501,37 @@ def continuous_runs(out_dir: Path, population, generations, seeds, methods, refe
                   file=sys.stderr)
         return done[key]
 
-    for m in methods:  # the runs at the budget first, then each method's 10x run
+    for m in methods:  # the runs at the budget first, then each method's 10x runs
         for s in seeds:
             run(m, generations, s)
-    reference = {m: run(m, 10 * generations, 0) for m in (reference_methods or methods)}
-    everything = {f"{m} (10x)": r for m, r in reference.items()} | {
+    reference = {m: [run(m, 10 * generations, s) for s in reference_seeds] for m in (reference_methods or methods)}
+    everything = {f"{m} (10x, seed {s})": r for m, rs in reference.items() for s, r in zip(reference_seeds, rs)} | {
         f"{m} (seed {s})": run(m, generations, s) for m in methods for s in seeds}
     ref_by = max(everything, key=lambda k: everything[k]["curve"][-1])
-    ref = everything[ref_by]["curve"][-1]
+    found = everything[ref_by]["curve"][-1]
+    key = f"refine|{json.dumps(everything[ref_by]['best_design'], sort_keys=True)}|{REFINE_STEP}|{REFINE_BUDGET}"
+    if key not in done:
+        t0 = time.perf_counter()
+        fit, design, n = refine(simulate, space, Design.from_dict(everything[ref_by]["best_design"]), REFINE_BUDGET)
+        done[key] = {"f3": fit, "design": design.as_dict(), "simulations": n}
+        atomic_write_text(store, json.dumps(done))
+        print(f"    refine: {n} simulations, f3 {found:.4f} -> {fit:.4f}, {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr)
+    refined = done[key]
+    ref, ref_design = (refined["f3"], refined["design"]) if refined["f3"] > found else (
+        found, everything[ref_by]["best_design"])
     table = {}
     for m in methods:
         gaps = [100 * (ref - run(m, generations, s)["curve"][-1]) / ref for s in seeds]
-        table[m] = {"median_gap_pct": float(np.median(gaps)), "worst_gap_pct": float(np.max(gaps)), "gaps": gaps,
-                    "ten_x_f3": reference[m]["curve"][-1] if m in reference else None}
+        table[m] = {"median_gap_pct": float(np.median(gaps)), "worst_gap_pct": float(np.max(gaps)),
+                    "best_gap_pct": float(np.min(gaps)), "gaps": gaps,
+                    "ten_x_f3": [r["curve"][-1] for r in reference[m]] if m in reference else None,
+                    "ten_x_first_within_1pct": [next((i + 1 for i, v in enumerate(r["curve"]) if v >= 0.99 * ref),
+                                                     None) for r in reference[m]] if m in reference else None}
     curves = {m: [run(m, generations, s)["curve"] for s in seeds] for m in methods}
-    return {"reference_f3": ref, "reference_method": ref_by, "reference_design": everything[ref_by]["best_design"],
-            "reference_methods": list(reference), "table": table, "curves": curves}
+    return {"reference_f3": ref, "reference_found_f3": found, "reference_method": ref_by,
+            "refined": refined, "reference_design": ref_design, "reference_methods": list(reference),
+            "reference_seeds": list(reference_seeds), "table": table, "curves": curves}
 
 
 # -- the small grid the test holds the default to -------------------------------------------------------------
@@ -518,11 +606,15 @@ def main(argv=None) -> int:
     logging.getLogger("pygad.utils.validation").disabled = True  # PyGAD logs the budget's stop as an error
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grid", action="append", choices=list(GRIDS), help="grid(s) to run (default: all)")
+    p.add_argument("--method", action="append", choices=list(METHODS),
+                   help="method(s) to run on the grids (default: all)")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per method on the grids (default 10)")
     p.add_argument("--continuous-seeds", type=int, default=2, help="seeds on the continuous space (default 2)")
     p.add_argument("--continuous-population", type=int, default=16,
                    help="the continuous space's population (default 16; its runs simulate)")
     p.add_argument("--continuous-generations", type=int, default=12)
+    p.add_argument("--reference-seeds", type=int, default=1,
+                   help="seeds 0..N-1 of each method's 10x run on the continuous space (default 1)")
     p.add_argument("--reference-methods", default=",".join(CONTINUOUS_METHODS),
                    help="comma list: the methods whose 10x run makes the continuous reference (default: every one)")
     p.add_argument("--population", type=int, default=16)
@@ -559,11 +651,14 @@ def main(argv=None) -> int:
     if args.tune:
         methods = {label: ("twin default", kw) for label, kw in TUNING.items()}
     else:
-        methods = {m: (m, None) for m in (QUICK_METHODS if args.quick else METHODS)}
+        methods = {m: (m, None) for m in (args.method or (QUICK_METHODS if args.quick else METHODS))}
     results, panels, data = {}, {}, {"settings": vars(args)}
+    cont_methods = [m for m in CONTINUOUS_METHODS if not args.method or m in args.method]
     if args.only_continuous:
         cont = continuous_runs(truth_dir, args.continuous_population, args.continuous_generations,
-                               range(args.continuous_seeds), CONTINUOUS_METHODS, args.reference_methods.split(","))
+                               range(args.continuous_seeds), cont_methods,
+                               [m for m in args.reference_methods.split(",") if m in cont_methods],
+                               range(args.reference_seeds))
         print(json.dumps({"reference_f3": cont["reference_f3"], "table": cont["table"]}, indent=1))
         return 0
     for name in names:
@@ -582,18 +677,21 @@ def main(argv=None) -> int:
                       "methods": {k: v for k, v in results[name].items() if k != "_budget"}}
         panels[f"{name} ({grids[name].role}): {ranking.feasible:,} feasible of {total:,}"] = {
             "curves": curves, "random": rs}
-        if not args.tune and not args.no_nsga2 and name == "washer2d-rig-900":
-            data["nsga2"] = {name: nsga2_runs(cols, space, P, G, seeds)}
+        if not args.tune and not args.no_nsga2:
+            data.setdefault("nsga2", {})[name] = nsga2_runs(cols, space, P, G, seeds)
     if args.truth_only:
         return 0
     report += ["Grids:", "", grid_table(results, names, grids), ""]
     report += ["Random search at the budget, median rank: " + ", ".join(
         f"{g} {data[g]['random']['median_rank']:g}" for g in names), ""]
     if "nsga2" in data:
-        for g, r in data["nsga2"].items():
-            report += [f"NSGA-II on {g} (transient, steady), hypervolume of the feasible front as a share of the "
-                       f"grid's own front, median / worst over seeds: " + "; ".join(
-                           f"{k} {v['median']:.4f} / {v['worst']:.4f}" for k, v in r.items()), ""]
+        labels = list(next(iter(data["nsga2"].values())))
+        report += ["NSGA-II (transient, steady): hypervolume of the feasible front of each run's simulations as a "
+                   "share of the grid's own front; median / worst over seeds / seeds that found the whole front:", "",
+                   "| grid | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+        report += [f"| {g} ({grids[g].role}) | " + " | ".join(
+            f"{r[k]['median']:.7f} / {r[k]['worst']:.7f} / {sum(v >= 1 - 1e-12 for v in r[k]['shares'])}"
+            for k in labels) + " |" for g, r in data["nsga2"].items()] + [""]
     if not args.tune and not args.quick:
         small = small_result()
         data["small"] = small
@@ -603,17 +701,25 @@ def main(argv=None) -> int:
                    f"median rank {small['median_rank']:g}, worst {small['worst_rank']}", ""]
     if not args.tune and not args.no_continuous:
         cP, cG = args.continuous_population, args.continuous_generations
-        cont = continuous_runs(truth_dir, cP, cG, range(args.continuous_seeds), CONTINUOUS_METHODS,
-                               args.reference_methods.split(","))
+        cont = continuous_runs(truth_dir, cP, cG, range(args.continuous_seeds), cont_methods,
+                               [m for m in args.reference_methods.split(",") if m in cont_methods],
+                               range(args.reference_seeds))
         data["continuous"] = cont
-        report += [f"Continuous: washer2d_semiactive's nine genes as ranges, f3; reference {cont['reference_f3']:.4f} "
-                   f"(the best design of every run below and of a {10 * cP * cG}-simulation run (seed 0) of "
-                   f"{', '.join(cont['reference_methods'])}; found by {cont['reference_method']}). "
-                   f"Gap to it at {cP * cG} simulations ({cP} x {cG}), seeds 0-"
-                   f"{args.continuous_seeds - 1}:", "",
-                   "| method | median gap (%) | worst gap (%) | its own 10x run: f3 |", "|---|---|---|---|"]
-        report += [f"| {m} | {r['median_gap_pct']:.3f} | {r['worst_gap_pct']:.3f} | "
-                   f"{'' if r['ten_x_f3'] is None else format(r['ten_x_f3'], '.4f')} |"
+        best_at_budget = max(c[-1] for cs in cont["curves"].values() for c in cs)
+        rf = cont["refined"]
+        report += [f"Continuous: washer2d_semiactive's nine genes as ranges, f3; reference {cont['reference_f3']:.4f}: "
+                   f"the best of every run below and of {10 * cP * cG}-simulation runs (seeds "
+                   f"{', '.join(map(str, cont['reference_seeds']))}; twin's with patience off) of "
+                   f"{', '.join(cont['reference_methods'])}, found by {cont['reference_method']} "
+                   f"({cont['reference_found_f3']:.4f}), then a compass search from it ({rf['simulations']} "
+                   f"simulations: {rf['f3']:.4f}). Gap to it at {cP * cG} simulations ({cP} x {cG}), seeds 0-"
+                   f"{args.continuous_seeds - 1}; the best of any run at {cP * cG}: {best_at_budget:.4f} "
+                   f"(gap {100 * (cont['reference_f3'] - best_at_budget) / cont['reference_f3']:.2f} %):", "",
+                   "| method | median gap (%) | worst gap (%) | best gap (%) | its own 10x runs: f3 | "
+                   "10x runs: simulations to within 1 % |", "|---|---|---|---|---|---|"]
+        report += [f"| {m} | {r['median_gap_pct']:.3f} | {r['worst_gap_pct']:.3f} | {r['best_gap_pct']:.3f} | "
+                   f"{'' if r['ten_x_f3'] is None else ', '.join(format(v, '.4f') for v in r['ten_x_f3'])} | "
+                   f"{'' if r['ten_x_f3'] is None else ', '.join('never' if v is None else str(v) for v in r['ten_x_first_within_1pct'])} |"
                    for m, r in cont["table"].items()] + [""]
         panels["semiactive-9 continuous: gap to the 10x reference"] = {"curves": cont["curves"],
                                                                        "reference": cont["reference_f3"],

@@ -62,6 +62,9 @@ def add_parser(sub):
     g.add_argument("--polish-pairs", choices=("yes", "no"), default=None,
                    help="default mode, a grid: once no one-gene move beats the best, try the two-gene moves "
                         "before the polish ends (default yes)")
+    g.add_argument("--polish-restarts", choices=("yes", "no"), default=None,
+                   help="default mode, one fitness: once the best is polished to its end, later polishes climb "
+                        "from the best design no polish has looked at (default yes)")
     g.add_argument("--polish-after", type=int, default=None, metavar="N",
                    help="default mode, one fitness: polish the best design by a coordinate search once it has not "
                         f"improved for N generations, inside the budget; 0: never (default "
@@ -77,7 +80,8 @@ def add_parser(sub):
     g.add_argument("--mutation-probability", type=float, default=None,
                    help=f"per gene ({ga_defaults['mutation_probability']})")
     g.add_argument("--elitism", type=int, default=None,
-                   help=f"best members copied unchanged ({ga_defaults['elitism']})")
+                   help="best members copied unchanged (half the population, at least 1 / "
+                        f"{PAPER_GA['elitism']})")
     g = p.add_argument_group("differential evolution (--method de)")
     g.add_argument("--de-strategy", default=None, help=f"{', '.join(DE_STRATEGIES)} "
                                                         f"(default {DEFAULT_DE['de_strategy']})")
@@ -129,7 +133,8 @@ def _settings(args) -> GASettings:
                       de_mutation=_de_mutation(args.de_mutation), de_recombination=args.de_recombination,
                       objectives=objectives, fresh=None if args.fresh is None else args.fresh == "yes",
                       polish_after=args.polish_after,
-                      polish_pairs=None if args.polish_pairs is None else args.polish_pairs == "yes")
+                      polish_pairs=None if args.polish_pairs is None else args.polish_pairs == "yes",
+                      polish_restarts=None if args.polish_restarts is None else args.polish_restarts == "yes")
 
 
 def _progress_bar(total: int, label: str, quiet: bool):
@@ -214,10 +219,10 @@ def _summary(result) -> str:
              f"termination: {_termination(t)}; {result.evaluations} designs simulated"
              + (f" of a budget of {result.budget}" if result.budget else "")
              + f" (the best first at {result.best_evaluation})"]
-    polished = [p for p in result.polish or () if p["to_fitness"] > p["from_fitness"]]
+    polished = [p for p in result.polish or () if p["to_fitness"] > p["best_before"]]
     if result.polish:
         lines.append(f"polish: {len(result.polish)} time(s), {sum(p['simulated'] for p in result.polish)} designs; "
-                     + (f"it raised the best from {polished[0]['from_fitness']:.6g} to {polished[-1]['to_fitness']:.6g}"
+                     + (f"it raised the best from {polished[0]['best_before']:.6g} to {polished[-1]['to_fitness']:.6g}"
                         if polished else "no neighbour beat the best"))
     if result.pareto is not None:
         lines.append(f"Pareto front: {len(result.pareto)} non-dominated feasible designs")

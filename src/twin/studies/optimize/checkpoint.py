@@ -34,7 +34,7 @@ from twin.sim.options import SimOptions
 from twin.studies.optimize.settings import GASettings
 
 FORMAT = "twin optimize checkpoint"
-CHECKPOINT_VERSION = 3  # 3: JSON, replayed on resume; 1-2 were pickles, which are refused unread
+CHECKPOINT_VERSION = 4  # 3-4: JSON, replayed on resume (4: the polish's restarts); 1-2 were pickles, refused unread
 
 _NONFINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 _CLASSES = (GASettings, DesignSpace, Gene, Machine, SpinProfile, Windows, SimOptions, Metrics, LoadResult, Case,
@@ -222,7 +222,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         doc = json.loads(raw.decode("utf-8"), parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
     except (UnicodeDecodeError, ValueError):
         raise InputError(f"{name} is not a twin optimize checkpoint (not JSON text; checkpoints of twin before "
-                         f"version {CHECKPOINT_VERSION} were pickles, which twin does not read: start the run again)"
+                         f"version 3 were pickles, which twin does not read: start the run again)"
                          ) from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(f"{name} is not a twin optimize checkpoint (no \"format\": {json.dumps(FORMAT)})")

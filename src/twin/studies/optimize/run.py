@@ -7,7 +7,7 @@ design once (a cache keyed by the exact design), and the rules are applied here:
 (stepping constraint violated, or a diverged run) score 0, the lowest fitness there is.
 
 Two modes:
-- default: tournament selection, single-point crossover, mutation 0.2, elitism 3, and twin's own moves
+- default: tournament selection, SBX crossover, polynomial mutation, the best half kept, and twin's own moves
   (twin.studies.optimize.search): every child a design not simulated before, so a run spends a
   budget of population x generations simulations; once the best stalls, a batched coordinate
   search polishes it inside that budget. The run stops when the budget is spent or the best has not
@@ -41,7 +41,7 @@ from twin.core.errors import InputError
 from twin.studies.optimize import search
 from twin.studies.optimize.checkpoint import Checkpoint, load_checkpoint, write_checkpoint
 from twin.studies.optimize.results import GAResult, Generation, Interrupted, pareto_mask
-from twin.studies.optimize.settings import GASettings, OBJECTIVES
+from twin.studies.optimize.settings import GASettings, OBJECTIVES, PM_ETA, SBX_ETA
 
 
 class _Run:
@@ -72,6 +72,8 @@ class _Run:
         self.stop_rule: str | None = None  # why a default-mode run stopped before its cap: patience, budget, exhausted
         self.polish_log: list[dict] = []
         self.polished: set[tuple[float, ...]] = set()
+        self.covered: set[tuple[float, ...]] = set()  # every design a polish started from or looked at
+        self.last_polish: int | None = None
         self.rng = np.random.default_rng(settings.seed)  # the fresh-children repairs'
         self.limit = settings.budget if settings.budget is not None else math.inf
 
@@ -253,12 +255,28 @@ class _Run:
         """Coordinate search from the best design ever simulated, one batch of its neighbours at a time,
         while the budget lasts: on to the best neighbour that beats it; when none does, a grid tries
         the two-gene moves once (then it is done), a range halves its step until it is below
-        POLISH_MIN_STEP. The result goes back into the GA's population in place of its worst member."""
+        POLISH_MIN_STEP. The result goes back into the GA's population in place of its worst member.
+
+        A restart (polish_restarts), once the best is a finished polish's end: the climb starts instead from
+        the best design simulated that no polish has started from or looked at (another basin: the
+        best two designs of a grid can be local optima apart, every design between them worse), at most
+        once every polish_after generations; a climb that steps onto a finished polish's end stops there."""
         s, space = self.settings, self.space
         fit0, best = self.best_all
-        if best.as_tuple() in self.polished:
-            return
-        centre, fit, steps = space.vector(best), fit0, search.first_steps(space)
+        restart = best.as_tuple() in self.polished
+        if restart:
+            if not s.polish_restarts or (self.last_polish is not None and gen - self.last_polish < s.polish_after):
+                return
+            rest = [(f, k) for k, m in self.cache.items() if k not in self.covered and (f := m.fitness(s.fitness)) > 0]
+            if not rest:
+                return
+            fit, k_start = max(rest, key=lambda r: r[0])  # the first of equals, in the order simulated
+            centre = space.vector(Design.of(space.base.names, k_start))
+        else:
+            centre, fit = space.vector(best), fit0
+        steps, f_start = search.first_steps(space), fit
+        self.last_polish = gen
+        self.covered.add(space.design(centre).as_tuple())
         start, done, pairs = self.spent(), False, False
         grid = all(g.discrete for g in space.genes)
         while self.spent() < self.limit:
@@ -273,9 +291,13 @@ class _Run:
                 pairs = True
                 continue
             scores = [m.fitness(s.fitness) for m in self.metrics_of(space.designs(rows))]
+            self.covered.update(self.key(r) for r in rows)
             i = int(np.argmax(scores))
             if scores[i] > fit:
                 centre, fit, pairs = rows[i], float(scores[i]), False
+                if self.key(centre) in self.polished:  # a climb onto a finished polish's end: it ends there
+                    done = True
+                    break
                 continue
             if grid and s.polish_pairs and not pairs:
                 pairs = True
@@ -286,8 +308,8 @@ class _Run:
             steps = steps / 2
         if done:
             self.polished.add(space.design(centre).as_tuple())
-        self.polish_log.append({"generation": gen, "from_fitness": fit0, "to_fitness": fit,
-                                "simulated": self.spent() - start, "done": done})
+        self.polish_log.append({"generation": gen, "restart": restart, "from_fitness": f_start, "to_fitness": fit,
+                                "best_before": fit0, "simulated": self.spent() - start, "done": done})
         if fit > fit0:
             self.best_all, self.best_gen = (fit, space.design(centre)), gen
             f = np.asarray(ga.last_generation_fitness, float)
@@ -317,6 +339,7 @@ class _Run:
             keep_elitism=s.elitism, keep_parents=0, crossover_type=s.crossover,
             crossover_probability=s.crossover_probability, mutation_type=s.mutation,
             mutation_probability=s.mutation_probability, random_seed=s.seed, suppress_warnings=True,
+            sbx_crossover_eta=SBX_ETA, polynomial_mutation_eta=PM_ETA,
             on_fitness=self.on_fitness, on_generation=self.on_generation, **fresh)
         self.ga = ga
         return ga

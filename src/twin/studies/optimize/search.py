@@ -16,7 +16,7 @@ from twin.core.space import DesignSpace
 RANDOM_TRIES = 200  # single-gene mutations, then uniform draws, before a grid is searched for the designs left
 POLISH_STEP = 0.1  # a continuous gene's first polish step, as a share of its range
 POLISH_MIN_STEP = 1e-3  # ... and the step below which the polish of that best design is done
-FRONT_GENERATIONS = 4  # NSGA-II: the last this many generations' budget goes to the front's neighbours
+FRONT_GENERATIONS = 8  # NSGA-II: the last this many generations' budget goes to the front's neighbours
 
 
 def snap(space: DesignSpace, u: np.ndarray) -> np.ndarray:

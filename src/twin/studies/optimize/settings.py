@@ -16,22 +16,28 @@ OBJECTIVES = {
 METHODS = ("ga", "de")
 MODES = ("default", "paper")
 SELECTIONS = ("rws", "sus", "sss", "rank", "tournament", "random")
-CROSSOVERS = ("single_point", "two_points", "uniform", "scattered")
-MUTATIONS = ("random", "swap", "inversion", "scramble")
+CROSSOVERS = ("single_point", "two_points", "uniform", "scattered", "sbx")  # sbx: simulated binary, PyGAD 3.9
+MUTATIONS = ("random", "swap", "inversion", "scramble", "polynomial")
 DE_STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "rand2exp", "best2bin", "best2exp",
                  "currenttobest1bin", "currenttobest1exp", "randtobest1bin", "randtobest1exp")
 # The paper's GA (docs/paper.md#the-genetic-algorithm-and-the-gene-levels) where it speaks, a classic simple GA where it is silent.
 PAPER_GA = dict(selection="rws", crossover="single_point", crossover_probability=0.85, mutation="random",
                 mutation_probability=0.05, elitism=0)
 PAPER_STOP = dict(stall_tolerance=0.01, stall_generations=5)
-# Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, docs/optimisation.md "Choosing the optimiser".
-DEFAULT_GA = dict(selection="tournament", crossover="single_point", crossover_probability=0.85, mutation="random",
-                  mutation_probability=0.2, elitism=3)
+# Chosen by measurement against exhaustive truth: scripts/optimizer_benchmark.py, docs/optimisation.md "Choosing the
+# optimiser". Elitism: "half" keeps the best half of a population (population // 2, at least 1), so that each
+# generation breeds `population` children from the best of parents and children together.
+DEFAULT_GA = dict(selection="tournament", crossover="sbx", crossover_probability=0.85, mutation="polynomial",
+                  mutation_probability=1 / 6, elitism="half")
+# The distribution indices of SBX and polynomial mutation (small: children spread widely around their parents;
+# pymoo's documented integer setting uses 3 for both). They act only when those operators are chosen.
+SBX_ETA = 3.0
+PM_ETA = 3.0
 DEFAULT_STOP = dict(patience=30)
 # The default mode's search (single objective; NSGA-II takes fresh children only): every child a design not
 # simulated before, and the best polished by a coordinate search once the GA has not improved it for
 # polish_after generations. Chosen on scripts/optimizer_benchmark.py, docs/optimisation.md.
-DEFAULT_SEARCH = dict(fresh=True, polish_after=2, polish_pairs=True)
+DEFAULT_SEARCH = dict(fresh=True, polish_after=1, polish_pairs=True, polish_restarts=True)
 DEFAULT_DE = dict(de_strategy="best1bin", de_mutation=(0.5, 1.0), de_recombination=0.7)
 GA_KNOBS = tuple(PAPER_GA)
 DE_KNOBS = tuple(DEFAULT_DE)
@@ -57,7 +63,9 @@ class GASettings:
     GA, one fitness): once the best design has not improved for this many generations, a coordinate
     search over its neighbours (the next level of each gene on a grid, a halving step on a range),
     in batches, inside the same budget (0: no polish). polish_pairs: on a grid, once no one-gene move
-    beats the best, try every two-gene move once before the polish ends.
+    beats the best, try every two-gene move once before the polish ends. polish_restarts: once the best
+    is polished to its end, later polishes climb from the best design no polish has looked at.
+    elitism left None in the default mode: half the population (population // 2, at least 1).
     """
 
     fitness: str = "f3"
@@ -82,6 +90,7 @@ class GASettings:
     fresh: bool | None = None
     polish_after: int | None = None
     polish_pairs: bool | None = None
+    polish_restarts: bool | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -126,7 +135,8 @@ class GASettings:
         if self.method == "ga" and self.mode == "default":
             preset |= {"fresh": DEFAULT_SEARCH["fresh"]} | ({} if self.objectives else
                                                              {k: DEFAULT_SEARCH[k] for k in ("polish_after",
-                                                                                             "polish_pairs")})
+                                                                                             "polish_pairs",
+                                                                                             "polish_restarts")})
         given = [k for k in (*GA_KNOBS, *DE_KNOBS, *PAPER_STOP, *DEFAULT_STOP, *SEARCH_KNOBS)
                  if k not in preset and getattr(self, k) is not None]
         if given:
@@ -135,7 +145,7 @@ class GASettings:
             raise InputError(f"{', '.join(f'`{k}`' for k in given)} does not apply to {what}")
         for k, v in preset.items():
             if getattr(self, k) is None:
-                object.__setattr__(self, k, v)
+                object.__setattr__(self, k, max(1, self.population // 2) if v == "half" else v)
 
     def _check_ga(self) -> None:
         choices = [("crossover", CROSSOVERS), ("mutation", MUTATIONS)]
