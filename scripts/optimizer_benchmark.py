@@ -20,17 +20,21 @@ budget of every method, and a run's score is its gap to it (%); those runs simul
 finished run is kept in --truth-dir (a rerun continues). NSGA-II: twin's against pymoo's, by the
 hypervolume of the feasible front of each run's simulations, as a share of the grid's own front.
 
-Grids (washer2d at 12 s unless said): the paper's six genes at 4 levels (4^6 = 4,096) with the rig
-machine at 900 and at 1200 rpm, which chose the defaults; held out: the paper-sim machine at 900 rpm,
-five genes at 4 levels with xd fixed at 1200 rpm (1,024), and washer2d_semiactive's seven of its
-nine declared genes at 3 levels (2,187; xd and off fixed). Writes recordings/optimizer_benchmark.
-{md,json,png} (--tune: recordings/optimizer_tuning.{md,json}).
+Grids (washer2d at 12 s unless said; GRIDS below). Tuning grids, which chose the defaults: the paper's
+six genes at 4 levels (4^6 = 4,096) with the rig machine at 900 and at 1200 rpm and with the paper-sim
+machine at 900 rpm, five genes at 4 levels with xd fixed at 1200 rpm (1,024), and washer2d_semiactive's
+seven of its nine declared genes at 3 levels (2,187; xd and off fixed). Held out, run only after the
+defaults were fixed: washer2d_sidemotor's six declared genes at 3 levels (729), washer2d's four anchors at
+6 levels on the paper-sim machine at 1000 rpm (1,296), five genes at 5 levels at 800 rpm (3,125). Writes
+recordings/optimizer_benchmark.{md,json,png} (--tune: recordings/optimizer_tuning.{md,json}; --out DIR
+elsewhere).
 
-Size: 5 grids x 8 methods x 10 seeds at 192 simulations, NSGA-II 2 x 10, the continuous space 6 x 2
-runs at 192 and 6 at 1,920 simulations. On the shared 2-core machine: the grids' truth about 55 min
-(15,499 designs; the 1200 rpm grids repeat each run at half the step), the grid runs about 25 min (Optuna's
-samplers most of it), the continuous runs about 25 min; every finished part is kept, and a run
-with everything kept takes seconds.
+Size: 8 grids x 9 methods x 10 seeds at 192 simulations, NSGA-II 8 x 2 x 10, the continuous space 6
+methods x --continuous-seeds runs at 192 and 6 at 1,920 simulations. On the shared 2-core machine: the
+grids' truth about 63 min (20,649 designs; the 1200 rpm grids repeat each run at half the step), the grid
+runs tens of minutes (Optuna's samplers most of it), the continuous runs 12 s a run at 192 simulations;
+every finished run is kept, and a run with everything kept takes about 3 minutes (NSGA-II and the
+test's small grid run again).
 """
 
 from __future__ import annotations
@@ -354,19 +358,23 @@ def summarise(curves: list[list[int]], budget: int, rs: RandomSearch) -> dict:
     ranks = np.array([c[min(budget, len(c)) - 1] for c in curves])
     used = np.array([min(budget, len(c)) for c in curves])
     return {"median_rank": float(np.median(ranks)), "worst_rank": int(ranks.max()), "top10": int((ranks <= 10).sum()),
+            "top1": int((ranks == 1).sum()),
             "runs": len(ranks), "simulations_mean": float(used.mean()), "ranks": ranks.tolist(),
             "p_random_as_good": float(np.mean([rs.at_least_as_good(int(n), int(r)) for n, r in zip(used, ranks)]))}
 
 
-def grid_table(results: dict[str, dict[str, dict]], names, grids: dict) -> str:
-    head = "| method | " + " | ".join(f"{g} ({grids[g].role}): median / worst / top 10" for g in names) + " |"
+def grid_table(results: dict[str, dict[str, dict]], names, grids: dict, top: int = 10) -> str:
+    """Cells: median rank / worst rank / runs in the top `top` (10, or 1: runs that found the optimum)."""
+    head = "| method | " + " | ".join(f"{g} ({grids[g].role}): median / worst / {'top 10' if top == 10 else 'at rank 1'}"
+                                     for g in names) + " |"
     lines = [head, "|---|" + "---|" * len(names)]
     for label in [k for k in next(iter(results.values())) if not k.startswith("_")]:
         cells = []
         for g in names:
             s = results[g][label]
             short = "" if s["simulations_mean"] >= results[g]["_budget"] else f" ({s['simulations_mean']:.0f} sims)"
-            cells.append(f"{s['median_rank']:g} / {s['worst_rank']} / {s['top10']}/{s['runs']}{short}")
+            cells.append(f"{s['median_rank']:g} / {s['worst_rank']} / {s['top10' if top == 10 else 'top1']}/{s['runs']}"
+                         f"{short}")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -620,6 +628,8 @@ def main(argv=None) -> int:
     p.add_argument("--population", type=int, default=16)
     p.add_argument("--generations", type=int, default=12)
     p.add_argument("--tune", action="store_true", help="instead: twin's default GA variants on the tuning grids")
+    p.add_argument("--variant", action="append", choices=list(TUNING), metavar="LABEL",
+                   help="with --tune: only this variant (its label as in the tuning table; repeatable)")
     p.add_argument("--no-continuous", action="store_true", help="leave out the continuous space (it simulates)")
     p.add_argument("--no-nsga2", action="store_true", help="leave out NSGA-II")
     p.add_argument("--only-continuous", action="store_true",
@@ -631,6 +641,8 @@ def main(argv=None) -> int:
                    help="seconds, for the tests: a 2-level grid (64 designs, its truth in --out), twin's own methods "
                         "(no foreign optimiser, no NSGA-II, no continuous space), 2 seeds, population 5 x 3")
     args = p.parse_args(argv)
+    if args.variant and not args.tune:
+        p.error("--variant applies only with --tune")
     grids = dict(GRIDS)
     if args.quick:
         grids = {QUICK_GRID.name: QUICK_GRID}
@@ -649,7 +661,8 @@ def main(argv=None) -> int:
               f"{args.seeds - 1}; rank = place of the best design among the run's first {budget} simulations "
               f"among the grid's feasible designs.", ""]
     if args.tune:
-        methods = {label: ("twin default", kw) for label, kw in TUNING.items()}
+        methods = {label: ("twin default", kw) for label, kw in TUNING.items()
+                   if not args.variant or label in args.variant}
     else:
         methods = {m: (m, None) for m in (args.method or (QUICK_METHODS if args.quick else METHODS))}
     results, panels, data = {}, {}, {"settings": vars(args)}
@@ -681,7 +694,7 @@ def main(argv=None) -> int:
             data.setdefault("nsga2", {})[name] = nsga2_runs(cols, space, P, G, seeds)
     if args.truth_only:
         return 0
-    report += ["Grids:", "", grid_table(results, names, grids), ""]
+    report += ["Grids:", "", grid_table(results, names, grids, top=1 if args.tune else 10), ""]
     report += ["Random search at the budget, median rank: " + ", ".join(
         f"{g} {data[g]['random']['median_rank']:g}" for g in names), ""]
     if "nsga2" in data:
