@@ -7,10 +7,11 @@ Two masters: `twin's commands` gives the FMU the commands twin's rollout holds o
 at the step's midpoint, with its rate as the servo's feed-forward; twin.studies.fmu.input_table), at a
 communication step of one timestep, and must give twin's trajectory (the target: within 1e-6); `sampled`
 is what a master that knows only the speed command gives it (the profile at each communication point, no
-feed-forward): how far that lag moves the run. The motor torque is checked against the velocity servo's
-law, kv (u - g w) g, at the speed the step ended at and the command held over it (fmpy reads a point
-before it sets the next command). Prints a table, the FMU's wall time per run and the MuJoCo steps' alone.
-Needs the test extra (pythonfmu, fmpy).
+feed-forward): how far that lag moves the run. The motor torque is twin's one definition of it, the
+drive's mean over the timestep that ended at each point (twin.sim.drive), checked against the
+trajectory's drive_torque like every other output. --machine runs another machine (a JSON file, or
+--set kp=13 --set ki=240: a PI speed loop). Prints a table, the FMU's wall time per run and the MuJoCo
+steps' alone. Needs the test extra (pythonfmu, fmpy).
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from twin.core.machine import Machine
 from twin.core.metrics import stepping_margin
 from twin.core.profiles import SpinProfile
 from twin.model.twin_model import default_machine, load_model
-from twin.sim.rollout import spin_control
 from twin.sim.simulation import SimOptions, simulate
 from twin.studies.fmu import build_fmu, input_table
 
@@ -43,16 +44,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default="washer2d")
     ap.add_argument("--duration", type=float, default=12.0)
     ap.add_argument("--quick", action="store_true", help="a 2 s spin-up (the test suite's run)")
+    ap.add_argument("--machine", default=None, help="the machine (a shipped name or a JSON file; default the model's)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a machine value, e.g. ki=240")
     args = ap.parse_args(argv)
     if args.quick:
         args.duration = 2.0
     twin = load_model(args.model)
-    machine = default_machine(twin, None)
+    machine = default_machine(twin, args.machine)
+    if args.set:
+        machine = Machine.from_dict({k: float(v) for k, v in (x.split("=", 1) for x in args.set)}, machine)
     profile = SpinProfile(duration_s=args.duration)
     traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
     model = twin.compile(twin.design, machine)
-    a = model.actuator(twin.contract.spin_actuator)
-    kv, gear = float(a.gainprm[0]), float(a.gear[0])
     with tempfile.TemporaryDirectory() as tmp:
         built = build_fmu(twin, Path(tmp) / "twin.fmu", machine=machine)
         dt = built.timestep_s
@@ -66,13 +69,14 @@ def main(argv: list[str] | None = None) -> int:
             runs[name] = fmpy.simulate_fmu(str(built.path), stop_time=args.duration, output_interval=dt, input=table)
             runs[name + " s"] = time.perf_counter() - t0
     margin = stepping_margin(traj.f_hor, traj.f_ver, machine.machine_mass_kg, machine.friction)
-    u = spin_control(model, profile, traj.t + dt / 2)
     want = {"tub_x": traj.x, "tub_z": traj.z, "drum_speed_true": traj.spin, "drum_angle": traj.angle,
             "f_hor": traj.f_hor, "f_ver": traj.f_ver, "stepping_margin": margin,
-            "stepping_margin_min": np.minimum.accumulate(margin),
-            "motor_torque_true": kv * (np.concatenate([u[:1], u[:-1]]) - gear * traj.spin) * gear}
+            "stepping_margin_min": np.minimum.accumulate(margin), "motor_torque_true": traj.drive_torque}
+    loop = (f", speed loop kp {machine.speed_kp_Nms:g} N m s/rad, ki {machine.speed_ki_Nm:g} N m/rad"
+            if machine.speed_kp_Nms or machine.speed_ki_Nm else "")
     print(f"{twin.where}: {args.duration:g} s spin-up to {profile.rpm:g} rpm, {len(traj.t)} points at dt = {dt:g} s, "
-          f"machine {machine.group_mass_kg:g} kg group, unbalance {machine.unbalance_mass_kg:g} kg; status {traj.status}")
+          f"machine {machine.group_mass_kg:g} kg group, unbalance {machine.unbalance_mass_kg:g} kg{loop}; "
+          f"status {traj.status}")
     data = mujoco.MjData(model)
     t0 = time.perf_counter()
     mujoco.mj_step(model, data, nstep=len(traj.t) - 1)
@@ -84,18 +88,15 @@ def main(argv: list[str] | None = None) -> int:
     for key, ref in want.items():
         unit, scale, shown = UNITS[key]
         exact_err = float(np.max(np.abs(runs["twin's commands"][key] - ref)))
-        if key == "motor_torque_true":
-            lag = "(another command)"
-        else:
-            lag = f"{float(np.max(np.abs(runs['sampled'][key] - ref))) * scale:.3g} {shown}"
+        lag = f"{float(np.max(np.abs(runs['sampled'][key] - ref))) * scale:.3g} {shown}"
         print(f"{key:<22} {float(np.max(np.abs(ref))) * scale:>14.4g} {shown:<5} {exact_err:>26.2e} {unit:<7} {lag:>28}")
     steady = traj.t >= args.duration - 2.0
     amp = {name: [float(np.ptp(x[steady])) / 2 * 1e3 for x in (r["tub_x"], r["tub_z"])]
            for name, r in (("twin", {"tub_x": traj.x, "tub_z": traj.z}), ("sampled", runs["sampled"]))}
     print(f"steady amplitudes over the last 2 s (x, z): twin {amp['twin'][0]:.3f}, {amp['twin'][1]:.3f} mm; "
           f"the sampled master's {amp['sampled'][0]:.3f}, {amp['sampled'][1]:.3f} mm")
-    worst = max(float(np.max(np.abs(runs["twin's commands"][k] - v))) for k, v in want.items() if k != "motor_torque_true")
-    print(f"worst difference with twin's commands (motor torque aside): {worst:.2e} (target 1e-6): "
+    worst = max(float(np.max(np.abs(runs["twin's commands"][k] - v))) for k, v in want.items())
+    print(f"worst difference with twin's commands: {worst:.2e} (target 1e-6): "
           + ("PASS" if worst < 1e-6 else "FAIL"))
     return 0 if worst < 1e-6 else 1
 

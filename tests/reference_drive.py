@@ -12,11 +12,14 @@ axle (twin's docs/paper.md frame: beta from +x towards +z, gravity -g z):
     M z'' + m_u r (cos psi w' - sin psi w^2)          = F_z - M g
     (J_d + I_u + m_u r^2) w' + m_u r (cos psi z'' - sin psi x'') = T - m_u g r cos psi
 
-with F the elements' forces (reference_ode.System) and T the servo's torque kv (u(t) - w), u = w_cmd
-+ J_ff w_cmd' / kv (the velocity servo with inertia feed-forward, J_ff = J_d + I_u + m_u r^2, held
-continuous here where twin holds it over each step). The springs carry the group's weight at the
-drawn pose (twin's equilibrium rest lengths). The state carries Q = the integral of T, so the mean
-torque over any interval is exact.
+with F the elements' forces (reference_ode.System) and T the drive's torque: the servo's kv (u(t) - w),
+u = w_cmd + J_ff w_cmd' / kv (the velocity servo with inertia feed-forward, J_ff = J_d + I_u + m_u r^2,
+held continuous here where twin holds it over each step), and for a PI drive its integral term
+ki (theta_cmd - beta), theta_cmd the integral of w_cmd (a state here). With a torque limit L the
+servo's term and the integral term are each clipped to +-L and their sum to +-L (the PI drive's
+clamps as docs/unbalance.md states them). The springs carry the group's weight at the drawn pose
+(twin's equilibrium rest lengths). The state carries Q = the integral of T, so the mean torque over
+any interval is exact.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ class Drive:
     kv: float = 100.0  # N m s / rad
     drum_iyy: float = 0.3  # kg m^2, the drum's own spin inertia (washer2d's)
     unbalance_iyy: float = 1e-5  # kg m^2, the unbalance body's own
+    ki: float = 0.0  # N m / rad, a PI drive's integral gain (0: the velocity servo alone)
+    limit: float = math.inf  # N m, the motor's torque limit
 
 
 def weight_carrying(group: Group) -> Group:
@@ -49,7 +54,7 @@ def weight_carrying(group: Group) -> Group:
 
 
 class DriveSystem:
-    """The equations above; state (x, z, vx, vz, beta, w, Q). The element forces are reference_ode's
+    """The equations above; state (x, z, vx, vz, beta, w, Q, theta_cmd). The element forces are reference_ode's
     (System.element_forces), written out here in scalars for speed (tests check the two agree)."""
 
     def __init__(self, group: Group, profile, drive: Drive):
@@ -77,10 +82,12 @@ class DriveSystem:
         e = math.exp(-(t - p.plateau_s) / tau)
         return w_end + (n - w_end) * (1 - e), (n - w_end) / tau * e
 
-    def torque(self, t: float, w: float) -> float:
+    def torque(self, t: float, w: float, beta: float = 0.0, theta_cmd: float = 0.0) -> float:
         d = self.drive
         w_cmd, dw_cmd = self.command(t)
-        return d.kv * (w_cmd + self.inertia * dw_cmd / d.kv - w)
+        servo = min(max(d.kv * (w_cmd + self.inertia * dw_cmd / d.kv - w), -d.limit), d.limit)
+        integral = min(max(d.ki * (theta_cmd - beta), -d.limit), d.limit) if d.ki else 0.0
+        return min(max(servo + integral, -d.limit), d.limit)
 
     def forces(self, x: float, z: float, vx: float, vz: float) -> tuple[float, float]:
         fx = fz = 0.0
@@ -95,40 +102,42 @@ class DriveSystem:
 
     def rhs(self, t, y):
         g = self.g
-        x, z, vx, vz, beta, w, _ = y
+        x, z, vx, vz, beta, w, _, theta_cmd = y
         fx, fz = self.forces(x, z, vx, vz)
         psi = beta + g.beta0
         c, s = math.cos(psi), math.sin(psi)
         mr, m = g.mu * g.r, g.total
-        tq = self.torque(t, w)
+        tq = self.torque(t, w, beta, theta_cmd)
         # A = [[m, 0, -mr s], [0, m, mr c], [-mr s, mr c, J]]: eliminate x'' and z'' into the drum's row
         bx, bz = fx + mr * w * w * c, fz - m * G + mr * w * w * s
         bw = tq - mr * G * c
         dw = (bw + mr * s * bx / m - mr * c * bz / m) / (self.inertia - mr * mr / m)
         ax, az = (bx + mr * s * dw) / m, (bz - mr * c * dw) / m
-        return [vx, vz, ax, az, w, dw, tq]
+        return [vx, vz, ax, az, w, dw, tq, self.command(t)[0]]
 
 
-def reference_drive(design, machine, profile, t_eval, drive: Drive | None = None, rtol=1e-10, atol=1e-12):
+def reference_drive(design, machine, profile, t_eval, drive: Drive | None = None, rtol=1e-10, atol=1e-12,
+                    max_step=math.inf):
     """(x, z (m), beta (rad), w (rad/s), T (N m), Q (N m s)) at t_eval of the paper's group (paper_group)
-    with gravity, its drum driven by the servo from rest at the drawn pose; integrated piecewise on
-    either side of the plateau's end, where the command's derivative jumps."""
+    with gravity, its drum driven by the drive from rest at the drawn pose; integrated piecewise on
+    either side of the plateau's end, where the command's derivative jumps (max_step: solve_ivp's,
+    where a clamp's corners need it)."""
     sys_ = DriveSystem(weight_carrying(paper_group(design, machine)), profile, drive or Drive())
     t_eval = np.asarray(t_eval, float)
     t_end = float(t_eval[-1])
     edges = [0.0] + ([profile.plateau_s] if profile.has_plateau and profile.plateau_s < t_end else []) + [t_end]
-    y = np.zeros(7)
-    out = np.empty((7, t_eval.size))
+    y = np.zeros(8)
+    out = np.empty((8, t_eval.size))
     for a, b in zip(edges[:-1], edges[1:]):
         last = b == t_end
         mask = (t_eval >= a) & ((t_eval <= b) if last else (t_eval < b))
         times = t_eval[mask] if last else np.append(t_eval[mask], b)
-        sol = solve_ivp(sys_.rhs, (a, b), y, method="DOP853", t_eval=times, rtol=rtol, atol=atol)
+        sol = solve_ivp(sys_.rhs, (a, b), y, method="DOP853", t_eval=times, rtol=rtol, atol=atol, max_step=max_step)
         assert sol.success, sol.message
         out[:, mask] = sol.y[:, :mask.sum()]
         y = sol.y[:, -1]
-    x, z, _, _, beta, w, q = out
-    torque = np.array([sys_.torque(t, wi) for t, wi in zip(t_eval, w)])
+    x, z, _, _, beta, w, q, theta_cmd = out
+    torque = np.array([sys_.torque(t, wi, b, c) for t, wi, b, c in zip(t_eval, w, beta, theta_cmd)])
     return x, z, beta, w, torque, q
 
 

@@ -301,3 +301,38 @@ def test_a_batch_of_designs_is_written_as_one_designs_edits(models, name):
     light = dict(M, group_mass_kg=np.array([M["group_mass_kg"][0], 0.9, M["group_mass_kg"][2]]))
     with pytest.raises(InputError, match="is not more than the drum and unbalance"):
         writer.edit_arrays(twin.drawn, X, light)
+
+
+def test_a_pi_drive_is_written_into_the_compiled_model_as_compiling_it():
+    """A machine with a PI speed loop (the integral actuator in the layout, gains, a torque limit on the
+    hinge): the written models equal the spec path's bit for bit; the worlds' results the one-model-per-
+    design ones bit for bit; the batch writer holds what edits() gives; machines with and without integral
+    action in one run are refused by name (they need models of two layouts)."""
+    from twin.core.errors import InputError
+    from twin.core.machine import FIELDS
+    from twin.model import writer
+
+    twin = load_model("washer2d_semiactive")  # its controlled dampers' actuators beside the drive's two
+    m = twin.machine
+    pi = [m.replace(speed_kp_Nms=13.0, speed_ki_Nm=240.0), m.replace(speed_ki_Nm=120.0, motor_torque_limit_Nm=20.0),
+          m.replace(speed_kp_Nms=30.0, speed_ki_Nm=240.0, unbalance_mass_kg=1.4, motor_torque_limit_Nm=9.0)]
+    base = engine.base_for(twin, SimOptions(), "full", twin.design, pi[0])
+    assert base.fast and base.integral, base.notes
+    designs = across(twin, 3)
+    for d, mm in zip(designs, pi):
+        model = base.design_model(d, mm)
+        want = twin.build(d, mm, None, trim=base.trim)[1]
+        options_into(want)
+        assert engine.differences(model, want) == [], mm
+        assert model.nu == twin.compile(d, m).nu + 1
+    X = np.array([d.as_tuple() for d in designs])
+    arrays = writer.edit_arrays(twin.drawn, X, {f: np.array([getattr(x, f) for x in pi], float) for f in FIELDS})
+    for i, (d, mm) in enumerate(zip(designs, pi)):
+        e = twin.edits(d, mm)
+        for k in (k for k in e.writes if k[0] != "numeric" and k[2] != "spec_pos"):
+            assert np.allclose(np.asarray(arrays[k][i], float), np.asarray(e.writes[k], float), rtol=1e-12), k
+    for a, b in zip(simulate(twin, designs, pi, SHORT, NEW), simulate(twin, designs, pi, SHORT, OLD)):
+        compare(a, b, 0)
+        np.testing.assert_array_equal(a.drive_torque, b.drive_torque)
+    with pytest.raises(InputError, match="all have, or all lack, integral action"):
+        simulate(twin, designs[:2], [pi[0], m], SHORT, NEW)

@@ -68,19 +68,38 @@ def test_fmpy_driving_the_fmu_gives_twin_simulates_trajectory(run):
     assert np.max(np.abs(traj.x)) > 5e-3 and np.max(traj.spin) > 60  # a real spin-up, not a rest
 
 
-def test_the_motor_torque_is_the_servos_at_the_state_with_the_command_held(run):
-    """fmpy reads a communication point before it sets the next command: the torque there is the velocity
-    servo's kv (u - g w) g with the step's command u and the drum speed w the step ended at."""
+def test_the_motor_torque_is_the_trajectorys_drive_torque(run):
+    """One definition of the motor torque: the FMU's is the drive's mean over the timestep that ended at
+    each point, a trajectory's drive_torque (twin.sim.drive), within the target; on the spin-up's ramp
+    it is not the servo's force at the point's instant (kv (u - g w) g with the command held)."""
     twin, machine, profile, traj, res, built = run
+    assert np.max(np.abs(res["motor_torque_true"] - traj.drive_torque)) < TOL
     model = twin.compile(twin.design, machine)
     a = model.actuator(twin.contract.spin_actuator)
-    kv, gear = float(a.gainprm[0]), float(a.gear[0])
     u = spin_control(model, profile, traj.t + built.timestep_s / 2)
-    held = np.concatenate([u[:1], u[:-1]])  # at t = 0 fmpy has set the first command before it reads
-    want = kv * (held - gear * traj.spin) * gear
-    assert not model.actuator_forcelimited[a.id]
-    assert np.max(np.abs(res["motor_torque_true"] - want)) < TOL * np.max(np.abs(want))
-    assert np.max(np.abs(want)) > 1.0
+    instant = float(a.gainprm[0]) * (np.concatenate([u[:1], u[:-1]]) - float(a.gear[0]) * traj.spin) * float(a.gear[0])
+    assert np.max(np.abs(instant - traj.drive_torque)[1:]) > 0.1 * np.max(np.abs(traj.drive_torque))
+
+
+def test_cosim_runs_a_pi_drive_as_twin_simulate_does():
+    """A machine with a PI speed loop and a torque limit that binds (washer2d, 13 N m s/rad, 240 N m/rad,
+    15 N m): stepped with twin's commands, the drum, the tub and the motor torque are the trajectory's."""
+    twin = load_model("washer2d")
+    machine = default_machine(twin, None).replace(speed_kp_Nms=13.0, speed_ki_Nm=240.0, motor_torque_limit_Nm=15.0)
+    profile = SpinProfile(duration_s=1.0)
+    traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
+    sim = CoSim(twin, twin.design, machine)
+    speed, rate = profile_commands(profile, traj.t, sim.dt)
+    rows = []
+    for k in range(len(traj.t)):
+        sim.set_inputs(float(speed[k]), float(rate[k]))
+        rows.append(dict(sim.outputs()))
+        if k < len(traj.t) - 1:
+            sim.step(sim.dt)
+    got = {k: np.array([r[k] for r in rows]) for k in ("drum_speed_true", "tub_x", "motor_torque_true")}
+    for key, want in (("drum_speed_true", traj.spin), ("tub_x", traj.x), ("motor_torque_true", traj.drive_torque)):
+        assert np.max(np.abs(got[key] - want)) < TOL, key
+    assert np.max(np.abs(traj.drive_torque)) == pytest.approx(15.0)  # the limit binds on the ramp
 
 
 def test_the_fmu_carries_its_model_files(tmp_path):

@@ -18,12 +18,18 @@ FIELDS = (
     "friction",
     "unbalance_offset_m",
     "motor_torque_limit_Nm",
+    "speed_kp_Nms",
+    "speed_ki_Nm",
 )
 # Short aliases accepted by --set on the command line.
 ALIASES = {"m": "group_mass_kg", "mu": "unbalance_mass_kg", "r": "unbalance_radius_m",
            "beta0": "unbalance_angle_rad", "M": "machine_mass_kg", "fc": "friction",
-           "ey": "unbalance_offset_m", "torque": "motor_torque_limit_Nm"}
+           "ey": "unbalance_offset_m", "torque": "motor_torque_limit_Nm", "kp": "speed_kp_Nms",
+           "ki": "speed_ki_Nm"}
 UNLIMITED = math.inf  # motor_torque_limit_Nm of a drive without a torque limit
+MODEL_SERVO = 0.0  # speed_kp_Nms of the drive the model draws: its velocity servo's own gain
+NO_INTEGRAL = 0.0  # speed_ki_Nm of a drive without integral action
+DRIVE_DEFAULTS = {"motor_torque_limit_Nm": UNLIMITED, "speed_kp_Nms": MODEL_SERVO, "speed_ki_Nm": NO_INTEGRAL}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +42,14 @@ class Machine:
     motor_torque_limit_Nm bounds the drive's torque on the drum (the spin actuator's forcerange
     times its gear); inf (the default, and what as_dict leaves out) writes no limit (a model's own
     forcerange, which TwinModel.machine reads back as this limit, then stays as the XML has it).
+
+    The drive's speed loop (docs/unbalance.md#the-drives-speed-loop): speed_kp_Nms, its proportional
+    gain, the drum torque per rad/s of speed error (N m s/rad; the spin actuator's kv times its gear
+    squared), 0 (the default) for the model's own velocity servo; speed_ki_Nm, its integral gain, the
+    drum torque per rad of accumulated speed error (N m/rad), 0 (the default) for none. With
+    speed_ki_Nm > 0 the drive is a PI speed controller: twin adds an integrated-velocity actuator on
+    the drum hinge beside the spin servo, and a torque limit then bounds their sum (the hinge's
+    actuatorfrcrange) and the integral term alone. Both defaults are what as_dict leaves out.
     """
 
     group_mass_kg: float = 40.0
@@ -46,6 +60,8 @@ class Machine:
     friction: float = 0.2
     unbalance_offset_m: float = 0.0  # along the drum axis (+y, towards the rear); 3D models only
     motor_torque_limit_Nm: float = UNLIMITED
+    speed_kp_Nms: float = MODEL_SERVO
+    speed_ki_Nm: float = NO_INTEGRAL
 
     def __post_init__(self):
         for name in FIELDS:
@@ -56,6 +72,11 @@ class Machine:
             object.__setattr__(self, name, float(v))
         if not self.motor_torque_limit_Nm > 0:
             raise InputError(f"machine motor_torque_limit_Nm must be > 0 N m, got {self.motor_torque_limit_Nm!r}")
+        if self.speed_kp_Nms < 0:
+            raise InputError(f"machine speed_kp_Nms must be > 0 N m s/rad (0: the model's own velocity servo), "
+                             f"got {self.speed_kp_Nms!r}")
+        if self.speed_ki_Nm < 0:
+            raise InputError(f"machine speed_ki_Nm must be >= 0 N m/rad (0: no integral action), got {self.speed_ki_Nm!r}")
         for name in ("group_mass_kg", "unbalance_mass_kg", "unbalance_radius_m", "machine_mass_kg"):
             if getattr(self, name) <= 0:
                 raise InputError(f"machine {name} must be > 0, got {getattr(self, name)!r}")
@@ -74,9 +95,15 @@ class Machine:
     def torque_limited(self) -> bool:
         return math.isfinite(self.motor_torque_limit_Nm)
 
+    @property
+    def speed_integral(self) -> bool:
+        """Whether the drive's speed loop integrates its error (a PI speed controller)."""
+        return self.speed_ki_Nm > 0
+
     def as_dict(self) -> dict[str, float]:
-        """Every parameter; the torque limit only where there is one (JSON has no infinity)."""
-        return {f: getattr(self, f) for f in FIELDS if f != "motor_torque_limit_Nm" or self.torque_limited}
+        """Every parameter; the drive's only where they are not its defaults (the torque limit where there
+        is one: JSON has no infinity; the speed loop's gains where they are set)."""
+        return {f: getattr(self, f) for f in FIELDS if f not in DRIVE_DEFAULTS or getattr(self, f) != DRIVE_DEFAULTS[f]}
 
     def replace(self, **changes: float) -> "Machine":
         changes = {ALIASES.get(k, k): v for k, v in changes.items()}

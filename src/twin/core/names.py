@@ -10,6 +10,9 @@ CABINET_BODY = "cabinet"
 TUB_JOINTS = ("tub_x", "tub_z")  # washer2d's slide joints (the contract accepts any slide/free joints)
 DRUM_JOINT = "drum_spin"
 SPIN_ACTUATOR = "spin"
+# The integral term of a PI speed loop (a machine's speed_ki_Nm): an integrated-velocity actuator twin
+# adds on the drum hinge beside the spin servo (twin.model.drive_loop), by this name.
+SPIN_INTEGRAL = "twin_spin_integral"
 
 SPRINGS = ("spring1", "spring2")
 DAMPERS = ("damper1", "damper2")

@@ -53,7 +53,18 @@ def read_machine(spec: mujoco.MjSpec, model: mujoco.MjModel, c: Contract) -> Mac
         friction=numeric(spec, names.NUMERIC_FRICTION, Machine.friction),
         unbalance_offset_m=y,
         motor_torque_limit_Nm=torque_limit(model, c.spin_actuator),
+        speed_ki_Nm=integral_gain(model, c.spin_actuator),
     )
+
+
+def integral_gain(model: mujoco.MjModel, actuator: str) -> float:
+    """The PI drive's integral gain on the drum (N m/rad): twin's integral actuator's kp times the spin
+    servo's gear squared (twin.model.drive_loop); 0 in a model without it."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, names.SPIN_INTEGRAL)
+    if i < 0:
+        return 0.0
+    g = float(model.actuator(actuator).gear[0])
+    return float(model.actuator_gainprm[i, 0]) * g * g
 
 
 def check_options(model: mujoco.MjModel, want: dict, where: str) -> None:

@@ -69,6 +69,9 @@ ENTRIES: dict[tuple[str, str], Entry] = {
     ("joint", "stiffness"): Entry("stiffness[0]", (Place("jnt_stiffness", "id"),)),
     ("joint", "damping"): Entry("damping[0]", (Place("dof_damping", "dofs"),)),
     ("joint", "frictionloss"): Entry("frictionloss", (Place("dof_frictionloss", "dofs"),)),
+    # the drum hinge's clamp on the sum of its actuators' torques (a PI drive's torque limit)
+    ("joint", "actfrclimited"): Entry("actfrclimited", (Place("jnt_actfrclimited", "id"),)),
+    ("joint", "actfrcrange"): Entry("actfrcrange", (Place("jnt_actfrcrange", "id"),)),
     ("body", "mass"): Entry("mass", (Place("body_mass", "id"),)),
     ("body", "pos"): Entry("pos", (Place("body_pos", "id"),), tol=None),  # the unbalance: checked as the machine's
     # a tilted tub: its free joint starts (qpos0) and springs back (qpos_spring) to the new orientation
@@ -79,6 +82,11 @@ ENTRIES: dict[tuple[str, str], Entry] = {
     ("geom", "friction"): Entry("friction[0]", (Place("geom_friction", "id", 0),)),
     ("actuator", "forcelimited"): Entry("forcelimited", (Place("actuator_forcelimited", "id"),)),
     ("actuator", "forcerange"): Entry("forcerange", (Place("actuator_forcerange", "id"),)),
+    # the drive's speed loop (twin.model.drive_loop): the spin servo's kv (gainprm[0], and -kv in
+    # biasprm[2]); the integral actuator's kp (gainprm[0], and -kp in biasprm[1])
+    ("actuator", "gainprm0"): Entry("gainprm[0]", (Place("actuator_gainprm", "id", 0),)),
+    ("actuator", "biasprm1"): Entry("biasprm[1]", (Place("actuator_biasprm", "id", 1),)),
+    ("actuator", "biasprm2"): Entry("biasprm[2]", (Place("actuator_biasprm", "id", 2),)),
     # a controlled damper's actuator (twin.model.control): -(c_high - c_low), and tau_s
     ("actuator", "gain"): Entry("gainprm[2]", (Place("actuator_gainprm", "id", 2),)),
     ("actuator", "tau"): Entry("dynprm[0]", (Place("actuator_dynprm", "id", 0),)),
@@ -91,10 +99,17 @@ COPIED: dict[str, str | None] = {p.field: p.per for e in ENTRIES.values() for p 
 WARP_FIELDS: tuple[str, ...] = tuple(dict.fromkeys(p.field for e in ENTRIES.values() for p in e.places if p.warp))
 
 
+LIMITED = {True: mujoco.mjtLimited.mjLIMITED_TRUE, False: mujoco.mjtLimited.mjLIMITED_FALSE}
+
+
 def write_spec(spec: mujoco.MjSpec, key: Key, x) -> None:
     """One written value into a spec, as ENTRIES says."""
     kind, name, attr = key
-    if kind in ("tendon", "joint"):
+    if kind == "joint" and attr == "actfrclimited":
+        spec.joint(name).actfrclimited = LIMITED[bool(x)]
+    elif kind == "joint" and attr == "actfrcrange":
+        spec.joint(name).actfrcrange = list(x)
+    elif kind in ("tendon", "joint"):
         variables_mod.set_attribute(spec, kind, name, attr, x)
     elif kind == "body":
         body = spec.body(name)
@@ -111,9 +126,14 @@ def write_spec(spec: mujoco.MjSpec, key: Key, x) -> None:
     elif kind == "actuator":
         a = spec.actuator(name)
         if attr == "forcelimited":
-            a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE if x else mujoco.mjtLimited.mjLIMITED_FALSE
+            a.forcelimited = LIMITED[bool(x)]
         elif attr == "forcerange":
             a.forcerange = list(x)
+        elif attr in ("gainprm0", "biasprm1", "biasprm2"):  # one parameter, the others as they are
+            prm = "gainprm" if attr == "gainprm0" else "biasprm"
+            values = list(getattr(a, prm))
+            values[ENTRIES[kind, attr].places[0].column] = x
+            setattr(a, prm, values)
         else:  # a controlled damper's gain or time constant: the rest of its parameters zero
             prm = "gainprm" if attr == "gain" else "dynprm"
             values = [0.0] * len(getattr(a, prm))

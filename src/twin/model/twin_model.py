@@ -22,6 +22,7 @@ from twin.core.machine import Machine
 from twin.core.units import GRAVITY  # the gravity a run switches on where the model's <option> has none
 from twin.model import admissible, compiled
 from twin.model import control as control_mod
+from twin.model import drive_loop
 from twin.model import statics
 from twin.model import variables as variables_mod
 from twin.model import writer
@@ -85,7 +86,8 @@ class TwinModel:
             # a controlled damper's off state is its own damping, as the XML draws it (or a variable sets it)
             damping_xml={d: float(base.tendon_damping[base.tendon(d).id]) for d in (c.control.dampers if c.control else ())},
             drive_gear=float(base.actuator_gear[a, 0]),
-            drive_xml=(bool(base.actuator_forcelimited[a]), *(float(v) for v in base.actuator_forcerange[a])))
+            drive_xml=(bool(base.actuator_forcelimited[a]), *(float(v) for v in base.actuator_forcerange[a])),
+            loop=drive_loop.drawn(base, c.spin_actuator, c.drum_joint, where))
         self.machine = compiled.read_machine(spec, base, c)
         o = spec.option
         self.options = ModelOptions(float(o.timestep), integrator_name(o.integrator),

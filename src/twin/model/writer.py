@@ -16,6 +16,7 @@ from twin.core.errors import InputError, ModelError
 from twin.core.machine import Machine
 from twin.model import control as control_mod
 from twin.model import design_table
+from twin.model import drive_loop
 from twin.model import statics
 from twin.model import variables as variables_mod
 from twin.model.contract import Contract
@@ -45,6 +46,7 @@ class Drawn:
     damping_xml: dict[str, float]  # a controlled damper's off state: its own damping as drawn
     drive_gear: float
     drive_xml: tuple[bool, float, float]  # the spin actuator's forcelimited, forcerange as drawn
+    loop: drive_loop.DrawnLoop  # the drive's speed loop as drawn (twin.model.drive_loop)
 
 
 @dataclasses.dataclass
@@ -56,6 +58,7 @@ class Edits:
     sources: dict[Key, tuple[str, ...]] = dataclasses.field(default_factory=dict)
     vectors: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # element: tub site -> anchor, world
     xml_drive: bool = False  # the drive as the XML draws it: the spec keeps its own
+    integral: tuple[str, float] | None = None  # the PI drive's integral actuator: (the drum joint, its gear)
 
     def set(self, key: Key, x, *sources: str) -> None:
         self.writes[key] = x
@@ -161,6 +164,11 @@ def edits(drawn: Drawn, design: Design, machine: Machine) -> Edits:
         e.xml_drive = True
     e.set(("actuator", spin, "forcelimited"), drive[0], "machine.motor_torque_limit_Nm")
     e.set(("actuator", spin, "forcerange"), drive[1:], "machine.motor_torque_limit_Nm")
+    integral = integral_layout(drawn, machine)
+    for key, (x, srcs) in drive_loop.writes(drawn.loop, spin, c.drum_joint, machine.speed_kp_Nms, machine.speed_ki_Nm,
+                                            machine.motor_torque_limit_Nm, integral).items():
+        e.set(key, x, *srcs)
+    e.integral = (c.drum_joint, drawn.loop.gear) if integral else None
     numerics = {names.NUMERIC_MACHINE_MASS: ([machine.machine_mass_kg], ("machine.machine_mass_kg",)),
                 names.NUMERIC_FRICTION: ([machine.friction], ("machine.friction",)),
                 names.NUMERIC_DESIGN: (list(design.as_tuple()), c.variable_names)}
@@ -180,8 +188,17 @@ def edits(drawn: Drawn, design: Design, machine: Machine) -> Edits:
     return e
 
 
+def integral_layout(drawn: Drawn, machine: Machine) -> bool:
+    """Whether a machine's model holds the PI drive's integral actuator: the XML draws it, or the
+    machine's speed loop integrates (speed_ki_Nm > 0). Designs of one compiled base share this."""
+    return drawn.loop.integral or machine.speed_integral
+
+
 def write_spec(spec: mujoco.MjSpec, e: Edits) -> None:
-    """The edits into a spec (the drive left as the XML draws it where the machine does not limit it)."""
+    """The edits into a spec (the drive left as the XML draws it where the machine does not limit it;
+    the PI drive's integral actuator added where the edits have one and the spec not)."""
+    if e.integral is not None:
+        drive_loop.add_integral(spec, *e.integral)
     for key, x in e.writes.items():
         if e.xml_drive and key[0] == "actuator" and key[2] in ("forcelimited", "forcerange"):
             continue
@@ -408,6 +425,11 @@ def edit_arrays(drawn: Drawn, X: np.ndarray, machine: dict[str, np.ndarray]) -> 
         machine_range = np.stack([-limit, limit], axis=1)
     out["actuator", c.spin_actuator, "forcelimited"] = np.where(limited, True, xl)
     out["actuator", c.spin_actuator, "forcerange"] = np.where(limited[:, None], machine_range, np.array([lo, hi])[None])
+    ki = machine["speed_ki_Nm"]
+    integral = drawn.loop.integral or bool(np.any(ki > 0))
+    for key, (x, _) in drive_loop.writes(drawn.loop, c.spin_actuator, c.drum_joint, machine["speed_kp_Nms"], ki,
+                                         limit_Nm, integral).items():
+        out[key] = np.broadcast_to(x, (n,) + np.shape(x)[1:]) if np.ndim(x) else np.full(n, x)
     law = c.control
     if law is not None:
         values = control_arrays(c, X)

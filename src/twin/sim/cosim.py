@@ -12,8 +12,11 @@ The outputs at a communication point are the state there, each defined as twin's
 metrics define it (twin.sim.trajectories, twin.sim.forces, twin.core.metrics, twin.core.criteria),
 computed by the same functions from the same sensors: a run driven with the commands twin gives the
 rollout (the profile's speed and rate at each step's midpoint, twin.sim.rollout.spin_control) gives
-`twin simulate`'s trajectory. The motor torque is the drive's at that state with the command it
-holds (it follows a new command at once).
+`twin simulate`'s trajectory. The motor torque is twin's one definition of it (twin.sim.drive, a
+trajectory's drive_torque): the drive's mean torque over the timestep that ended at the communication
+point, as a drive that averages its current over its sample period reads it (at t = 0, with no step
+before it, the torque at that instant with the command held). A machine with a PI speed loop
+(speed_ki_Nm > 0, twin.model.drive_loop) runs it: its integral actuator takes the speed command.
 
 A run that blows up (MuJoCo resets it, its state is not finite, the tub leaves the cabinet, the drum
 runs away) raises DivergedError and stays refused; a drum faster than the step's validated envelope
@@ -41,7 +44,8 @@ from twin.sim import forces
 from twin.sim.checks import (DIVERGED_EXCURSION_M, DIVERGED_SPIN_ERROR, ENVELOPE, check_friction_settings,
                              in_envelope)
 from twin.sim.options import SimOptions, has_friction, options_into
-from twin.sim.rollout import SETTLE_S, Servo
+from twin.sim.drive import instant_torque, integral_force, step_torque
+from twin.sim.rollout import SETTLE_S, Servo, integral_actuator, integral_command
 from twin.sim.trajectories import cabinet_loads, extra_series, tub_travel
 
 STEP_REL_TOL = 1e-6  # a communication step within this share of a timestep of a whole number of them is one
@@ -65,8 +69,8 @@ DAMPER_COMMAND = Signal("damper_command", "1", "the controlled dampers' command,
 # The drive's signals carry _true: the drum speed and torque themselves, beside which a drive's own
 # measurement of them (sampled, quantised) can sit.
 DRIVE = (Signal("drum_speed_true", "rad/s", "the drum's speed on its hinge, relative to the tub (twin's spin)"),
-         Signal("motor_torque_true", "N.m", "the drive's torque on the drum: the spin actuator's force times its gear, "
-                                           "at this state with the command held"),
+         Signal("motor_torque_true", "N.m", "the drive's torque on the drum: its mean over the timestep that ended here "
+                                           "(twin's drive_torque; at t = 0 the torque at that instant)"),
          Signal("drum_angle", "rad", "the drum's angle, from the unbalance's angle in the drawing (twin's angle)"))
 TUB = (Signal("tub_x", "m", "the tub centre's horizontal travel from its rest pose, in the cabinet (twin's x)"),
        Signal("tub_z", "m", "the tub centre's vertical travel from its rest pose, in the cabinet (twin's z)"))
@@ -144,6 +148,10 @@ class CoSim:
             data.qpos[:] = pose
         self.spin_id = model.actuator(c.spin_actuator).id
         self.servo = Servo.of(model, c.spin_actuator, c.drum_joint)  # refuses a spin actuator that is no servo
+        self.integral_id = integral_actuator(model)  # a PI drive's integral actuator, else None
+        drum = model.joint(c.drum_joint).id
+        self.drum_qpos, self.drum_dof = int(model.jnt_qposadr[drum]), int(model.jnt_dofadr[drum])
+        self._last_step: tuple | None = None  # (command, speed, integral force) at the last timestep's start
         self.damper_ids = [model.actuator(a).id for a in c.control.actuators] if c.control is not None else []
         self.get = _Slices(model)
         self.inputs, self.outputs_list = inputs_of(twin), outputs_of(twin)
@@ -200,7 +208,10 @@ class CoSim:
         n = self.steps_of(step_s)
         self._control()
         self._top_command = max(self._top_command, abs(self.speed_command))
-        self._steps(n)
+        if n > 1:
+            self._steps(n - 1)
+        self._last_step = (float(self.data.ctrl[self.spin_id]), self._hinge_speed(), self._integral_force())
+        self._steps(1)
         self.steps_done += n
         self._forward()
         self._check(self._series())
@@ -213,6 +224,9 @@ class CoSim:
 
     def _control(self) -> None:
         self.data.ctrl[self.spin_id] = self.servo.command(self.speed_command, self.acceleration_command)
+        if self.integral_id is not None:
+            self.data.ctrl[self.integral_id] = integral_command(self.model, self.speed_command,
+                                                                self.twin.contract.spin_actuator)
         for i in self.damper_ids:
             self.data.ctrl[i] = self.damper_command
 
@@ -227,6 +241,27 @@ class CoSim:
 
     def _steps(self, n: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=n)
+
+    def _hinge_speed(self) -> float:
+        return float(self.data.qvel[self.drum_dof])
+
+    def _integral_force(self) -> float:
+        """The PI drive's integral actuator's force at this state (0 without one; twin.sim.drive)."""
+        if self.integral_id is None:
+            return 0.0
+        act = self.data.act[self.model.actuator_actadr[self.integral_id]]
+        return float(integral_force(self.model, act, self.data.qpos[self.drum_qpos]))
+
+    def motor_torque(self) -> float:
+        """The drive's torque on the drum (N m): its mean over the last timestep (twin.sim.drive.step_torque,
+        as a trajectory's drive_torque), at t = 0 the torque at that instant with the command held."""
+        c = self.twin.contract
+        if self._last_step is None:
+            return float(instant_torque(self.model, c.spin_actuator, c.drum_joint, self.data.ctrl[self.spin_id],
+                                        self._hinge_speed(), self._integral_force()))
+        u, w0, f0 = self._last_step
+        return float(step_torque(self.model, c.spin_actuator, c.drum_joint, u, w0, self._hinge_speed(), f0,
+                                 self._integral_force()))
 
     def _state(self) -> np.ndarray:
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -299,7 +334,7 @@ class CoSim:
         f_hor, f_ver = float(force[0]), float(-force[2])
         self._margin_min = min(self._margin_min, margin)
         values = {"drum_speed_true": s["spin"],
-                  "motor_torque_true": float(self.data.actuator_force[self.spin_id]) * self.servo.gear,
+                  "motor_torque_true": self.motor_torque(),
                   "drum_angle": float(get(sens, names.SENSOR_DRUM_ANGLE)[0, 0]) + self.machine.unbalance_angle_rad,
                   "tub_x": float(travel[0]), "tub_z": float(travel[2]), "f_hor": f_hor, "f_ver": f_ver,
                   "stepping_margin": margin, "stepping_margin_min": self._margin_min}

@@ -1,4 +1,6 @@
-"""The drive's torque on the drum: what the spin actuator applies, as a drive measures it.
+"""The drive's torque on the drum: what the spin actuator (and a PI drive's integral actuator) apply,
+as a drive measures it. The one definition of the motor torque: a trajectory's drive_torque and the
+FMU's motor_torque_true are both step_torque's.
 
 The spin actuator is a velocity servo on the drum hinge (twin.sim.rollout.spin_control gives its
 command u, held over each step); MuJoCo applies the force kv (u - g w) (g the gear, w the hinge's
@@ -17,7 +19,11 @@ w_eff = w_inf + (w_k - w_k+1) / (kv g^2 dt / J). That is what a drive that avera
 each sample period reads, and what the drum's momentum shows: on washer2d's ramp from 90 to 150 rpm
 the torque less J w' and the unbalance's load is 0.14 % of J w' at RK4's 5 ms (0.01 % at 2.5 ms);
 on the plateau within 0.02 N m (tests/test_unbalance.py holds it against an independent solution).
-Sample 0 has no step before it: its force at that instant.
+A PI drive's integral term (twin.model.drive_loop) changes slowly over a step: it is part of the
+load the servo's law takes as constant, and its own mean is the mean of its force at the step's two
+ends (integral_force); the sum is clipped to the drum hinge's actuatorfrcrange where it has one.
+Sample 0 has no step before it: its force at that instant. An instantaneous force (instant_torque)
+reads up to 28 % high on a ramp against this mean.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import mujoco
 import numpy as np
 
 from twin.core.profiles import SpinProfile
-from twin.sim.rollout import spin_control
+from twin.sim.rollout import integral_actuator, integral_command, spin_control
 
 IMPLICIT = (int(mujoco.mjtIntegrator.mjINT_IMPLICIT), int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST))
 
@@ -40,24 +46,76 @@ def step_factor(integrator: int, z: float) -> float:
     return 1 + z
 
 
-def drive_torque(model: mujoco.MjModel, profile: SpinProfile, t: np.ndarray, speed: np.ndarray, actuator: str,
-                 joint: str) -> np.ndarray:
-    """The motor's torque on the drum (N m) at sample times t (s, a uniform grid from 0, one sample per
-    step) of a run of `model` through `profile`, with the drum's hinge speed `speed` (rad/s) there."""
-    t = np.asarray(t, float)
-    w = np.asarray(speed, float)
-    dt = float(t[1] - t[0]) if t.size > 1 else float(model.opt.timestep)
+def _clip(force, model: mujoco.MjModel, actuator: int):
+    if model.actuator_forcelimited[actuator]:
+        lo, hi = model.actuator_forcerange[actuator]
+        return np.clip(force, lo, hi)
+    return force
+
+
+def integral_force(model: mujoco.MjModel, act, hinge_angle) -> np.ndarray:
+    """A PI drive's integral actuator's force (its own units: times its gear for the drum's torque) at
+    its activation act and the drum hinge's angle (rad): kp (act - g theta), clipped to its forcerange
+    (MuJoCo's actuator_force); 0 in a model without one."""
+    i = integral_actuator(model)
+    if i is None:
+        return np.zeros(np.shape(hinge_angle))
+    kp, g = float(model.actuator_gainprm[i, 0]), float(model.actuator_gear[i, 0])
+    return _clip(kp * (np.asarray(act, float) - g * np.asarray(hinge_angle, float)), model, i)
+
+
+def _total(torque, model: mujoco.MjModel, joint: str):
+    j = model.joint(joint).id
+    if model.jnt_actfrclimited[j]:
+        lo, hi = model.jnt_actfrcrange[j]
+        return np.clip(torque, lo, hi)
+    return torque
+
+
+def step_torque(model: mujoco.MjModel, actuator: str, joint: str, u, w0, w1, f0=0.0, f1=0.0) -> np.ndarray:
+    """The drive's mean torque on the drum (N m) over steps of the model's timestep: the servo's command
+    u held over each, the hinge's speed w0 at its start and w1 at its end (rad/s), and a PI drive's
+    integral force (integral_force) f0 and f1 there (the module's law). Arrays of any one shape."""
     a = model.actuator(actuator)
     kv, gear = float(a.gainprm[0]), float(a.gear[0])
-    u = spin_control(model, profile, t + 0.5 * dt, actuator, joint)
+    dt = float(model.opt.timestep)
+    w0, w1 = np.asarray(w0, float), np.asarray(w1, float)
     dof = model.jnt_dofadr[model.joint(joint).id]
     rate = kv * gear * gear * float(model.dof_invweight0[dof]) * dt
     factor = step_factor(model.opt.integrator, -rate)
-    w_inf = (w[1:] - factor * w[:-1]) / (1 - factor)
-    w_eff = w_inf + (w[:-1] - w[1:]) / rate
-    force = np.empty_like(w)
-    force[0] = kv * (u[0] - gear * w[0])
-    force[1:] = kv * (u[:-1] - gear * w_eff)
-    if a.forcelimited[0]:
-        force = np.clip(force, a.forcerange[0], a.forcerange[1])
-    return gear * force
+    w_inf = (w1 - factor * w0) / (1 - factor)
+    w_eff = w_inf + (w0 - w1) / rate
+    servo = _clip(kv * (np.asarray(u, float) - gear * w_eff), model, a.id)
+    return _total(gear * (servo + 0.5 * (np.asarray(f0, float) + np.asarray(f1, float))), model, joint)
+
+
+def instant_torque(model: mujoco.MjModel, actuator: str, joint: str, u, w, f=0.0) -> np.ndarray:
+    """The drive's torque on the drum (N m) at an instant: the servo's command u, the hinge's speed w,
+    a PI drive's integral force f there (each actuator's force clipped, then their sum)."""
+    a = model.actuator(actuator)
+    kv, gear = float(a.gainprm[0]), float(a.gear[0])
+    servo = _clip(kv * (np.asarray(u, float) - gear * np.asarray(w, float)), model, a.id)
+    return _total(gear * (servo + np.asarray(f, float)), model, joint)
+
+
+def drive_torque(model: mujoco.MjModel, profile: SpinProfile, t: np.ndarray, speed: np.ndarray, actuator: str,
+                 joint: str, hinge_angle: np.ndarray | None = None) -> np.ndarray:
+    """The motor's torque on the drum (N m) at sample times t (s, a uniform grid from 0, one sample per
+    step) of a run of `model` through `profile`, with the drum's hinge speed `speed` (rad/s) and angle
+    `hinge_angle` (rad; needed where the model has a PI drive's integral actuator) there."""
+    t = np.asarray(t, float)
+    w = np.asarray(speed, float)
+    dt = float(t[1] - t[0]) if t.size > 1 else float(model.opt.timestep)
+    u = spin_control(model, profile, t + 0.5 * dt, actuator, joint)
+    f = np.zeros_like(w)
+    if integral_actuator(model) is not None:
+        if hinge_angle is None:
+            raise ValueError("a PI drive's torque needs the drum hinge's angle")
+        # its activation: the integral of its command held over each step, from 0 at t = 0 (the settle
+        # of a cabinet on feet holds the command at 0)
+        act = np.concatenate(([0.0], np.cumsum(integral_command(model, profile.omega(t[:-1] + 0.5 * dt), actuator) * dt)))
+        f = integral_force(model, act, hinge_angle)
+    out = np.empty_like(w)
+    out[0] = instant_torque(model, actuator, joint, u[0], w[0], f[0])
+    out[1:] = step_torque(model, actuator, joint, u[:-1], w[:-1], w[1:], f[:-1], f[1:])
+    return out

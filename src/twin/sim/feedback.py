@@ -25,26 +25,28 @@ from twin.core.trajectory import Trajectory
 from twin.sim.checks import check_steps
 from twin.sim.engine import FULL, WORLDS, base_for
 from twin.sim.options import SimOptions
-from twin.sim.rollout import spin_control
+from twin.sim.rollout import drive_controls
 from twin.sim.trajectories import trajectories
 
 WORLDS_PER_MODEL = WORLDS["plain"]
 
 
 def simulate(twin, designs: Sequence[Design], machines: Sequence[Machine], profiles: Sequence[SpinProfile],
-             options: SimOptions, progress: Callable[[int], None] | None = None) -> list[Trajectory]:
-    """The runner of a feedback law (inputs already broadcast): every trajectory, complete."""
+             options: SimOptions, progress: Callable[[int], None] | None = None,
+             detail: str = "full") -> list[Trajectory]:
+    """The runner of a feedback law (inputs already broadcast): every trajectory, complete (detail
+    "drive": what a drive record reads, twin.sim.trajectories)."""
     out: list[Trajectory] = []
     per = options.worlds or WORLDS_PER_MODEL
     for start in range(0, len(designs), per):
         ds, ms, ps = (list(x[start:start + per]) for x in (designs, machines, profiles))
-        out += _chunk(twin, ds, ms, ps, options)
+        out += _chunk(twin, ds, ms, ps, options, detail)
         if progress:
             progress(len(ds))
     return out
 
 
-def _chunk(twin, ds, ms, ps, options: SimOptions) -> list[Trajectory]:
+def _chunk(twin, ds, ms, ps, options: SimOptions, detail: str = "full") -> list[Trajectory]:
     base = base_for(twin, options, "full", ds[0], ms[0])
     dt = options.timestep(twin)
     nstep = int(round(ps[0].duration_s / dt)) + 1
@@ -54,11 +56,12 @@ def _chunk(twin, ds, ms, ps, options: SimOptions) -> list[Trajectory]:
         poses = [twin.rest_pose(m, base.data) for m in models]
     try:
         worlds = base.worlds(len(models)) if len(models) > 1 and base.can_batch else None
-        trajs = _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t) if worlds or len(ds) == 1 else None
+        trajs = (_run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, detail=detail)
+                 if worlds or len(ds) == 1 else None)
         if trajs is None:  # a washer blew up and stopped the model, or they cannot share one: each alone
             trajs = [tr for i in range(len(ds)) for tr in
                      _run(twin, base, None, ds[i:i + 1], ms[i:i + 1], ps[i:i + 1], models[i:i + 1], poses[i:i + 1],
-                          nstep, dt, t, alone=True)]
+                          nstep, dt, t, alone=True, detail=detail)]
     finally:
         with base.lock:
             base.release(models)
@@ -66,7 +69,7 @@ def _chunk(twin, ds, ms, ps, options: SimOptions) -> list[Trajectory]:
     return trajs
 
 
-def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=False):
+def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=False, detail="full"):
     """Step the washers together (worlds) or one washer alone; their trajectories, or None when the
     many-world model stalled (alone: MuJoCo's own reset marks the run diverged)."""
     c = twin.contract
@@ -76,7 +79,8 @@ def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=Fals
         with worlds.lock:
             m = worlds.load(models)
             state0 = worlds.initial_state(m, poses)
-        spin = worlds.actuator[:, base.model.actuator(c.spin_actuator).id]
+        drive = {a: worlds.actuator[:, a] for a in drive_controls(base.model, ps[0], np.zeros(1), c.spin_actuator,
+                                                                    c.drum_joint)}
         dampers = worlds.actuator[:, [base.model.actuator(a).id for a in control.actuators]]
         acc_cols = worlds.sensordata[:, _cols(base.model, names.SENSOR_TUB_ACC)]
         speed_cols = worlds.sensordata[:, _cols(base.model, names.SENSOR_DRUM_SPEED)][:, 0]
@@ -87,12 +91,13 @@ def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=Fals
             d0.qpos[:] = poses[0]
         state0 = np.empty(mujoco.mj_stateSize(m, FULL))
         mujoco.mj_getState(m, d0, state0, FULL)
-        spin = np.array([m.actuator(c.spin_actuator).id])
+        drive = {a: np.array([a]) for a in drive_controls(m, ps[0], np.zeros(1), c.spin_actuator, c.drum_joint)}
         dampers = np.array([[m.actuator(a).id for a in control.actuators]])
         acc_cols = _cols(m, names.SENSOR_TUB_ACC)[None, :]
         speed_cols = _cols(m, names.SENSOR_DRUM_SPEED)[None, :][:, 0]
     t_mid = (np.arange(nstep) + 0.5) * dt
-    spin_u = np.array([spin_control(models[i], ps[i], t_mid, c.spin_actuator, c.drum_joint) for i in range(n)])
+    drive_u = [drive_controls(models[i], ps[i], t_mid, c.spin_actuator, c.drum_joint) for i in range(n)]
+    drive_u = {a: np.array([u[a] for u in drive_u]) for a in drive}
     law = control_mod.Amplitude([control_mod.params_of(x, control) for x in models], dt)
     every, delay = law.timing.every, law.timing.delay
     data = mujoco.MjData(m)
@@ -108,7 +113,8 @@ def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=Fals
         for k in range(nstep):
             if k in pending:
                 u = pending.pop(k)
-            data.ctrl[spin] = spin_u[:, k]
+            for a, ids in drive.items():
+                data.ctrl[ids] = drive_u[a][:, k]
             data.ctrl[dampers] = u[:, None]
             u_steps[k] = u
             mujoco.mj_step(m, data)
@@ -126,7 +132,7 @@ def _run(twin, base, worlds, ds, ms, ps, models, poses, nstep, dt, t, alone=Fals
         se = worlds.sensors(sens, n, np.empty((n, nstep, worlds.sensordata.shape[1])))
     else:
         st, se = state[None], sens[None]
-    trajs = trajectories(twin, ds, ms, ps, models, poses, st, se, warnings, t, {}, "full")
+    trajs = trajectories(twin, ds, ms, ps, models, poses, st, se, warnings, t, {}, detail)
     for i, tr in enumerate(trajs):
         for d in control.dampers:
             tr.control[d]["u"] = u_steps[:, i].copy()

@@ -23,9 +23,10 @@ from twin.sim.trajectories import trajectories
 
 def simulate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine],
              profiles: Sequence[SpinProfile], options: SimOptions,
-             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
+             progress: Callable[[int], None] | None = None, detail: str = "full") -> list[Trajectory]:
     """Every run (inputs already broadcast to one length), options.chunk designs per rollout call;
-    runs outside the step envelope are checked at half the step on this runner."""
+    runs outside the step envelope are checked at half the step on this runner. detail: as
+    twin.sim.trajectories takes it ("full", or "drive")."""
     if not profiles:
         return []
     dt = options.timestep(twin)
@@ -43,7 +44,7 @@ def simulate(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Mach
         poses = [twin.rest_pose(m) for m in models]
         state, sens, warnings = rollout_designs(models, ps, options, nstep, contract,
                                             settle=contract.cabinet_free, poses=poses)
-        out += trajectories(twin, ds, ms, ps, models, poses, state, sens, warnings, t, commands)
+        out += trajectories(twin, ds, ms, ps, models, poses, state, sens, warnings, t, commands, detail)
         check_steps(twin, out[start:], models, ps, options, simulate)
         if progress:
             progress(len(ds))

@@ -61,6 +61,30 @@ def servo_command(model: mujoco.MjModel, omega, domega, actuator: str = names.SP
     return Servo.of(model, actuator, joint).command(omega, domega)
 
 
+def integral_actuator(model: mujoco.MjModel) -> int | None:
+    """The id of a PI drive's integral actuator in a compiled model (twin.model.drive_loop), else None."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, names.SPIN_INTEGRAL)
+    return None if i < 0 else i
+
+
+def integral_command(model: mujoco.MjModel, omega, actuator: str = names.SPIN_ACTUATOR):
+    """A PI drive's integral actuator's command for a drum speed omega (rad/s): g omega, so that its
+    activation integrates to g times the commanded angle (no feed-forward: at the commanded speed the
+    integral term is zero and the servo supplies the inertia's torque)."""
+    return float(model.actuator(actuator).gear[0]) * np.asarray(omega, float)
+
+
+def drive_controls(model: mujoco.MjModel, profile: SpinProfile, t_mid: np.ndarray,
+                   actuator: str = names.SPIN_ACTUATOR, joint: str = names.DRUM_JOINT) -> dict[int, np.ndarray]:
+    """The drive's commands over the steps whose midpoints are t_mid, by actuator id: the spin servo's
+    (spin_control) and, where the model has a PI drive's integral actuator, its (integral_command)."""
+    out = {model.actuator(actuator).id: spin_control(model, profile, t_mid, actuator, joint)}
+    i = integral_actuator(model)
+    if i is not None:
+        out[i] = integral_command(model, profile.omega(t_mid), actuator)
+    return out
+
+
 
 def build_models(twin: TwinModel, designs: Sequence[Design], machines: Sequence[Machine],
                  options: SimOptions) -> list[mujoco.MjModel]:
@@ -87,11 +111,10 @@ def rollout_designs(models, profiles: Sequence[SpinProfile], options: SimOptions
         mujoco.mj_getState(m, d, state0[i], full)
     dt = float(m0.opt.timestep)
     t_mid = (np.arange(nstep) + 0.5) * dt
-    spin_index = m0.actuator(contract.spin_actuator).id
     control = np.zeros((len(models), nstep, m0.nu))
     for i, m in enumerate(models):
-        control[i, :, spin_index] = spin_control(m, profiles[i], t_mid, contract.spin_actuator,
-                                                 contract.drum_joint)
+        for a, u in drive_controls(m, profiles[i], t_mid, contract.spin_actuator, contract.drum_joint).items():
+            control[i, :, a] = u
         for name, u in control_mod.commands(m, contract.control, profiles[i], nstep, dt).items():
             control[i, :, m.actuator(name).id] = u
     return rollout(models, state0, control, options.threads(), settle)

@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from twin.core.design import Design
+from twin.core.errors import InputError
 from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.core.runs import Runs, pairs, profiles_for  # noqa: F401
@@ -49,14 +50,16 @@ def broadcast_runs(designs, machines, profile) -> tuple[list, list, list[SpinPro
 def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
              machines: Sequence[Machine] | Machine | None = None,
              profile: SpinProfile | Sequence[SpinProfile] | None = None, options: SimOptions | None = None,
-             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
+             progress: Callable[[int], None] | None = None, detail: str = "full") -> list[Trajectory]:
     """Simulate every (design, machine) pair through the spin profile; one list entry per pair.
 
     A single design or machine is broadcast against a list of the other. Designs run in chunks of
     options.chunk, each chunk one mujoco.rollout over all threads. progress(n) is called after
     each chunk with the number of designs just finished. profile may also be a list, one per pair
     (twin.core.runs: the one broadcast). A model whose dampers follow a feedback law runs on
-    twin.sim.feedback (the law needs the run's sensors: stepped from Python).
+    twin.sim.feedback (the law needs the run's sensors: stepped from Python). detail "drive" leaves out
+    what a drive record does not read (the elements' tensions, the cabinet's loads on its feet:
+    twin.sim.trajectories), for the drive's measurement runs.
     """
     options = options or SimOptions()
     runs = Runs.of(designs, machines, profile, twin.design, default_machine(twin))
@@ -64,7 +67,9 @@ def simulate(twin: TwinModel, designs: Sequence[Design] | Design | None = None,
     designs, machines, profiles = runs.lists()
     if not profiles:
         return []
-    return runner_for(twin, options)(twin, designs, machines, profiles, options, progress)
+    if detail not in ("full", "drive"):
+        raise InputError(f"detail must be 'full' or 'drive', got {detail!r}")
+    return runner_for(twin, options)(twin, designs, machines, profiles, options, progress, detail=detail)
 
 
 def runner_for(twin: TwinModel, options: SimOptions):

@@ -73,7 +73,9 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
                   warnings: list[str], t: np.ndarray, commands: dict, detail: str = "full") -> list[Trajectory]:
     """The checked trajectories of one chunk from its rollout (state and sensors per design, in the
     layout of its model). detail "metrics" leaves out what no metric reads: the accelerometer and
-    the tensions (the models then need not have their sensors)."""
+    the tensions (the models then need not have their sensors); "drive" what a drive record does
+    not read (twin.measurement.drive): the tensions and, on feet, the cabinet's loads (its criteria's
+    series), its drive torque and accelerometer kept."""
     for p in ps:
         if p not in commands:
             commands[p] = p.omega(t)
@@ -88,15 +90,18 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     angle = get(sens, names.SENSOR_DRUM_ANGLE)
     force3 = forces.cabinet_force(models, sens, get, contract.group_bodies)
     dampers = {}
-    if detail == "full":
+    if detail in ("full", "drive"):
         acc = get(sens, names.SENSOR_TUB_ACC)
         dampers = _controlled(twin, models, ps, state, sens, get, float(t[1] - t[0]) if len(t) > 1 else 0.0)
+    if detail == "full":
         tension, note = _tensions(twin, models, sens, get, force3, dampers)
+    elif detail == "drive":
+        tension, note = np.empty(sens.shape[:2] + (0,)), "not computed (a drive record's run)"
     else:
         acc = tension = np.empty(sens.shape[:2] + (0,))
         note = "not computed (metrics only)"
     force = force3[..., [0, 2]]
-    if contract.feet:
+    if contract.feet and detail != "drive":
         extra.update(cabinet_loads(twin, models, ms, sens, get))
     reset = ~np.all(np.diff(state[:, :, 0], axis=1) > 0, axis=1)
     finite = np.all(np.isfinite(sens), axis=(1, 2)) & np.all(np.isfinite(state), axis=(1, 2))
@@ -104,8 +109,8 @@ def trajectories(twin: TwinModel, ds, ms, ps, models, poses, state: np.ndarray, 
     spin_error = np.max(np.abs(spin - w_cmd), axis=1)
     out = []
     for i, (d, m) in enumerate(zip(ds, ms)):
-        torque = (drive_torque(models[i], ps[i], t, spin[i], contract.spin_actuator, contract.drum_joint)
-                  if detail == "full" else None)
+        torque = (drive_torque(models[i], ps[i], t, spin[i], contract.spin_actuator, contract.drum_joint, angle[i])
+                  if detail != "metrics" else None)
         status, message = "ok", ""
         limit = SPEED_TOLERANCE[0] * top[i] + SPEED_TOLERANCE[1]
         if reset[i]:

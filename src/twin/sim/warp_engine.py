@@ -36,7 +36,9 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
+from twin.core import names
 from twin.core.errors import InputError, ModelError
+from twin.core.machine import MODEL_SERVO, NO_INTEGRAL
 from twin.core.metrics import SPIN_UP_FRACTION, Metrics, Windows
 from twin.core.profiles import RPM
 from twin.core.trajectory import Trajectory
@@ -82,7 +84,22 @@ def refuse_unsupported(twin: TwinModel) -> None:
         raise ModelError(f"the warp engine does not run the {control.law!r} feedback law of controlled dampers "
                          f"(twin:semiactive: {', '.join(control.dampers)}; its command needs the run's sensors); "
                          "run this model with `engine='worlds'`")
+    if twin.drawn.loop.integral:
+        raise ModelError(f"{twin.where} draws a PI speed loop's integral actuator ({names.SPIN_INTEGRAL!r}); the warp "
+                         "engine runs the model's velocity servo alone (it wraps the drum's angle each step, which "
+                         "the integral term reads): run it with `engine='worlds'`")
     refuse_limits(twin, writer.base_for(twin, SimOptions(), "metrics", twin.design, twin.machine).model)
+
+
+def refuse_speed_loop(machines) -> None:
+    """ModelError, naming it, for a machine whose drive's speed loop is not the model's own velocity
+    servo (speed_kp_Nms, speed_ki_Nm: the warp kernels command the servo with the model's kv, and wrap
+    the drum's angle each step, which a PI drive's integral term reads)."""
+    for m in machines:
+        if m.speed_kp_Nms != MODEL_SERVO or m.speed_ki_Nm != NO_INTEGRAL:
+            raise ModelError(f"the warp engine runs the model's own velocity servo, not a machine's speed loop "
+                             f"(speed_kp_Nms {m.speed_kp_Nms:g}, speed_ki_Nm {m.speed_ki_Nm:g}): run it with "
+                             "`engine='worlds'`")
 
 
 # -- sizes -----------------------------------------------------------------------------------------------------
@@ -209,6 +226,7 @@ def prepare(twin: TwinModel, options: SimOptions, detail: str, ds, ms, ps, nstep
             twin.check_design(d)  # its InputError
     X = np.array([d.as_tuple() for d in ds], float).reshape(len(ds), len(want))
     machines, mi = _unique(ms)
+    refuse_speed_loop(machines)
     M = _machine_arrays(machines, mi)
     raw = model_writer.edit_arrays(twin.drawn, X, M)
     n = len(ds)
@@ -525,8 +543,9 @@ def _trajectories(twin: TwinModel, options: SimOptions, detail: str, runs) -> li
 
 
 def simulate(twin: TwinModel, designs, machines, profiles, options: SimOptions,
-             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
-    """simulation.simulate on the warp engine (inputs already broadcast): every trajectory, complete."""
+             progress: Callable[[int], None] | None = None, detail: str = "full") -> list[Trajectory]:
+    """simulation.simulate on the warp engine (inputs already broadcast): every trajectory, complete
+    (detail "drive" too: the device records every series either way)."""
     out: list[Trajectory] = []
     for trajs in stream(twin, engine.chunks_of(designs, machines, profiles, options.chunk), options, "full"):
         out += trajs

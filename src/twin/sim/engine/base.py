@@ -13,11 +13,12 @@ import mujoco
 import numpy as np
 
 from twin.core.design import Design
-from twin.core.errors import TwinError
+from twin.core.errors import InputError, TwinError
 from twin.core.machine import Machine
 from twin.model.admissible import offset_acts
 from twin.model.design_table import DesignTable
 from twin.model.twin_model import Edits, TwinModel
+from twin.model.writer import integral_layout
 from twin.sim.engine.trim import FULL, MAX_CONTACT_WORLDS, WORLDS, can_touch, geoms_idle, metric_sensors, trim
 from twin.sim.engine.worlds import ModelMismatch, Worlds
 from twin.sim.options import SimOptions, has_constraints, options_into
@@ -74,7 +75,8 @@ def perturbed(design: Design, machine: Machine, offset: bool = True) -> tuple[De
                         unbalance_offset_m=machine.unbalance_offset_m + (
                             (1e-3 if machine.unbalance_offset_m <= 0 else -1e-3) if offset else 0.0),
                         machine_mass_kg=machine.machine_mass_kg * 1.001, friction=machine.friction * 1.01,
-                        motor_torque_limit_Nm=machine.motor_torque_limit_Nm * 1.01)  # inf stays inf
+                        motor_torque_limit_Nm=machine.motor_torque_limit_Nm * 1.01,  # inf stays inf
+                        speed_kp_Nms=machine.speed_kp_Nms * 1.01, speed_ki_Nm=machine.speed_ki_Nm * 1.01)  # 0 stays 0
     return d, m
 
 
@@ -88,6 +90,7 @@ class Base:
         self.lock = threading.Lock()  # the scratch data serves one design at a time
         sensors = metric_sensors(twin) if detail == "metrics" else None
         self.trim = functools.partial(trim, sensors=sensors)
+        self.integral = integral_layout(twin.drawn, machine)  # the PI drive's integral actuator is in the layout
         self.spec, self.model = twin.build(design, machine, trim=self.trim, **self.run)
         if geoms_idle(self.model):  # geoms cost kinematics every step: leave them out, masses unchanged
             bare = functools.partial(trim, sensors=sensors, geoms=True)
@@ -130,6 +133,10 @@ class Base:
     def design_model(self, design: Design, machine: Machine) -> mujoco.MjModel:
         """The compiled model of one design and machine, equal to TwinModel.compile's (checked)."""
         e = self.twin.edits(design, machine)  # the spec path's InputErrors, for the same designs
+        if (e.integral is not None) != self.integral:
+            raise InputError("the machines of one run must all have, or all lack, integral action in the drive's "
+                             "speed loop (speed_ki_Nm > 0: a model with the PI drive's integral actuator); run them "
+                             "in separate calls")
         moving = set(self.twin.contract.group_bodies) | ({self.twin.contract.cabinet}
                                                           if self.twin.contract.cabinet_free else set())
         masses = e.of("body", "mass")
@@ -234,7 +241,7 @@ _BASES_LOCK = threading.Lock()
 
 def base_for(twin: TwinModel, options: SimOptions, detail: str, design: Design, machine: Machine) -> Base:
     """The model's base for these run options (built on first use, kept in BASES while the model lives)."""
-    key = (options.gravity, options.timestep_s, options.integrator, detail)
+    key = (options.gravity, options.timestep_s, options.integrator, detail, integral_layout(twin.drawn, machine))
     with _BASES_LOCK:
         cache = BASES.setdefault(twin, {})
         if key not in cache:

@@ -47,7 +47,7 @@ from twin.sim.engine.base import base_for
 from twin.sim.engine.trim import FULL, HUGE_STATE, IN_FLIGHT, ROLLOUTS
 from twin.sim.engine.worlds import Worlds
 from twin.sim.options import SimOptions
-from twin.sim.rollout import rollout, rollout_designs, spin_control
+from twin.sim.rollout import drive_controls, rollout, rollout_designs
 from twin.sim.trajectories import trajectories
 
 
@@ -86,7 +86,7 @@ class _Run:
     def __init__(self, twin: TwinModel, options: SimOptions, detail: str, nstep: int, dt: float,
                  design: Design, machine: Machine):
         self.twin, self.options, self.detail = twin, options, detail
-        self.base = base_for(twin, options, detail, design, machine)
+        self.base = base_for(twin, options, "metrics" if detail == "metrics" else "full", design, machine)
         check_friction_settings(twin, self.base.model, options)
         self.nstep, self.dt = nstep, dt
         self.t = np.arange(nstep) * dt
@@ -137,7 +137,6 @@ class _Run:
         if worlds is None:
             return functools.partial(self._alone, index, models, ps, poses)
         k = -(-n // per)
-        spin = worlds.actuator[:, self.base.model.actuator(self.twin.contract.spin_actuator).id]
         batches, wmodels, states = [], [], []
         controls = np.zeros((k, self.nstep, worlds.model.nu))
         for b in range(k):
@@ -147,9 +146,9 @@ class _Run:
                 wm = worlds.load([models[i] for i in fill])
                 states.append(worlds.initial_state(wm, [poses[i] for i in fill]))
             for slot, i in enumerate(fill):
-                controls[b, :, spin[slot]] = spin_control(models[i], ps[i], self.t_mid,
-                                                              self.twin.contract.spin_actuator,
-                                                              self.twin.contract.drum_joint)
+                for a, u in drive_controls(models[i], ps[i], self.t_mid, self.twin.contract.spin_actuator,
+                                           self.twin.contract.drum_joint).items():
+                    controls[b, :, worlds.actuator[slot, a]] = u
                 for name, u in control_mod.commands(models[i], self.twin.contract.control, ps[i], self.nstep,
                                                     self.dt).items():
                     controls[b, :, worlds.actuator[slot, models[i].actuator(name).id]] = u
@@ -308,11 +307,12 @@ def stream(twin: TwinModel, chunks: Iterable[Chunk], options: SimOptions, detail
 
 
 def simulate(twin: TwinModel, designs, machines, profiles, options: SimOptions,
-             progress: Callable[[int], None] | None = None) -> list[Trajectory]:
+             progress: Callable[[int], None] | None = None, detail: str = "full") -> list[Trajectory]:
     """The engine as a runner: every run (inputs already broadcast to one length), each trajectory
-    complete; runs outside the step envelope are checked at half the step on this engine."""
+    complete (detail "drive": what a drive record reads, twin.sim.trajectories); runs outside the step
+    envelope are checked at half the step on this engine."""
     out: list[Trajectory] = []
-    for trajs in stream(twin, chunks_of(designs, machines, profiles, options.chunk), options, "full"):
+    for trajs in stream(twin, chunks_of(designs, machines, profiles, options.chunk), options, detail):
         out += trajs
         if progress:
             progress(len(trajs))
