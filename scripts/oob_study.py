@@ -68,10 +68,14 @@ def load_average() -> str:
 
 
 # -- part 1: the estimate -----------------------------------------------------------------------------
-def estimate_grid(name: str, grid: dict) -> list[dict]:
-    """Every (mass, plateau, seed) record of one model, estimated as `twin unbalance` does."""
+def estimate_grid(name: str, grid: dict, drive: dict | None = None, corrected_on: dict | None = None,
+                  label: str | None = None) -> list[dict]:
+    """Every (mass, plateau, seed) record of one model, estimated as `twin unbalance` does. drive: the
+    machine's drive values the records are made with (its speed loop), corrected_on: those the correction
+    runs with (default: drive's); label: the rows' model name (default the model's)."""
     twin = load_model(name)
-    machine = default_machine(twin)
+    machine = default_machine(twin).replace(**(drive or {}))
+    correction_machine = default_machine(twin).replace(**(drive if corrected_on is None else corrected_on))
     design = twin.design
     sensor = DriveSensor()
     options = SimOptions()
@@ -84,7 +88,7 @@ def estimate_grid(name: str, grid: dict) -> list[dict]:
         machines = [machine.replace(unbalance_mass_kg=m) for m in grid["masses"]]
         opts, every = drive_step(twin, dataclasses.replace(options, gravity=True, check_step="never"), sensor.fs_hz,
                                  design, machine)
-        trajs = simulate(twin, design, machines, profile, opts)
+        trajs = simulate(twin, design, machines, profile, opts, detail="drive")
         raws, keys = [], []
         for m, traj in zip(machines, trajs):
             if not traj.ok:
@@ -95,10 +99,13 @@ def estimate_grid(name: str, grid: dict) -> list[dict]:
                 rec, _ = record_of(traj, dataclasses.replace(sensor, seed=seed), every)
                 raws.append(raw_estimate(rec, machine.unbalance_radius_m, g))
                 keys.append((m.unbalance_mass_kg, seed, truth))
-        ests = correct(raws, twin, design, machine, options, sensor)
+        ests = correct(raws, twin, design, correction_machine, options, sensor)
         for (mass, seed, truth), raw, est in zip(keys, raws, ests):
-            rows.append({"model": name, "plateau_rpm": p, "mass_kg": mass, "seed": seed,
+            weight = truth["unbalance_kg_m"] * g
+            rows.append({"model": label or name, "plateau_rpm": p, "mass_kg": mass, "seed": seed,
                          "raw_err": raw.unbalance_kg_m / truth["unbalance_kg_m"] - 1,
+                         "torque_err": math.hypot(raw.ripple.coef[2], raw.ripple.coef[3]) / weight - 1,
+                         "speed_ripple_rpm": raw.ripple.speed_ripple_rpm,
                          "err": est.unbalance_kg_m / truth["unbalance_kg_m"] - 1,
                          "sigma_rel": est.unbalance_kg_m_sigma / truth["unbalance_kg_m"],
                          "gain": est.gain,

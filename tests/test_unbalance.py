@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from reference_drive import reference_drive
+from reference_drive import Drive, reference_drive
 from twin import SpinProfile, load_model
 from twin.cli import main
 from twin.core.errors import InputError
@@ -194,6 +194,97 @@ def test_the_estimate_of_a_reference_record_is_its_unbalance(against_reference):
     assert est.inertia_kg_m2 == pytest.approx(syn.truth["inertia_kg_m2"], rel=0.03)
     assert abs(math.remainder(est.angle_rad - machine.unbalance_angle_rad, 2 * math.pi)) < math.radians(2)
     assert 0 < est.unbalance_kg_sigma < 0.01
+
+
+def test_a_drive_records_run_is_the_full_runs_series_without_the_cabinets_loads():
+    """simulate(detail="drive"), what the measurement's runs ask for, gives the full run's drum, tub,
+    accelerometer and drive torque bit for bit, without the tensions and the feet's loads it does not read;
+    the drum's inertia, read off its line in the unbalance's mass (DrumInertia), is the compiled model's to
+    rounding at another mass and angle, and the line refuses a machine it was not made for."""
+    from twin.measurement.drive import DrumInertia, drum_inertia
+    from twin.sim.simulation import SimOptions, simulate
+
+    twin = load_model("washer3d_floor")
+    machine = default_machine(twin).replace(unbalance_mass_kg=1.1)
+    profile = measurement_profile(plateau_rpm=90.0, plateau_s=0.3, ramp_s=0.2)
+    full, drive = (simulate(twin, twin.design, machine, profile, SimOptions(gravity=True), detail=d)[0]
+                   for d in ("full", "drive"))
+    for key in ("t", "x", "z", "angle", "spin", "acc", "force", "drive_torque"):
+        np.testing.assert_array_equal(getattr(drive, key), getattr(full, key), err_msg=key)
+    assert (drive.status, drive.message) == (full.status, full.message) and drive.tension.size == 0
+    assert "cabinet_load_N" in full.extra and "cabinet_load_N" not in drive.extra
+    line = DrumInertia.of(twin, twin.design, default_machine(twin))
+    other = machine.replace(unbalance_angle_rad=machine.unbalance_angle_rad + 2.0)
+    for m in (machine, other):
+        assert line.at(twin.design, m) == pytest.approx(drum_inertia(twin, twin.design, m), rel=1e-12)
+    assert line.slope_m2 == pytest.approx(machine.unbalance_radius_m ** 2, rel=0.01)  # m r^2, and its own inertia
+    with pytest.raises(ValueError, match="not the one the line was made for"):
+        line.at(twin.design, machine.replace(group_mass_kg=machine.group_mass_kg + 1))
+    with pytest.raises(InputError, match="detail must be"):
+        simulate(twin, twin.design, machine, profile, detail="metrics")
+
+
+# -- a PI speed loop, its torque limit binding, against the reference ----------------------------------
+PI = dict(speed_kp_Nms=13.0, speed_ki_Nm=240.0, motor_torque_limit_Nm=6.0)
+
+
+@pytest.fixture(scope="module")
+def pi_against_reference(twin_model):
+    """washer2d on the rig machine with 1.2 kg and a soft PI drive (13 N m s/rad, 240 N m/rad: about 4 Hz)
+    whose 6 N m limit binds on the ramp: the twin's drive run and the reference's with the same law."""
+    machine = default_machine(twin_model).replace(unbalance_mass_kg=1.2, **PI)
+    syn = synthesize_drive(twin_model, twin_model.design, machine, PROFILE, DriveSensor(seed=3))
+    traj = syn.trajectory
+    drive = Drive(kv=PI["speed_kp_Nms"], ki=PI["speed_ki_Nm"], limit=PI["motor_torque_limit_Nm"])
+    return twin_model, machine, syn, reference_drive(twin_model.design, machine, PROFILE, traj.t, drive,
+                                                     max_step=traj.dt)
+
+
+def test_a_pi_drive_with_its_limit_binding_is_the_reference(pi_against_reference):
+    """The PI drive (twin.model.drive_loop: the spin servo as its P term, an integrated-velocity actuator as
+    its I term, each and their sum clipped to the limit) against the reference's equations with the same
+    clamps, at the run's 5 ms: the torque of each step on the plateau within 0.005 N m of a 6.4 N m peak-to-
+    peak ripple (measured 0.0024); in 50 ms means over the whole run within 0.06 N m (0.041, where the limit
+    binds inside a step on the ramp: the step's mean is clipped, not its force at each instant); the drum
+    within 0.01 rad/s (0.0047) and 0.001 rad (0.0004), the tub within 1e-5 m (2.3e-6). The limit binds, and
+    the speed ripples: +-1.4 rpm on the plateau (measured 2.8 rpm peak to peak), the stiff servo's +-0.4."""
+    _, machine, syn, (x, z, beta, w, torque, q) = pi_against_reference
+    traj = syn.trajectory
+    mean = np.diff(q) / traj.dt
+    plateau = (traj.t[1:] > 2.5) & (traj.t[1:] < PROFILE.plateau_s - 0.1)
+    assert np.abs(traj.drive_torque[1:] - mean)[plateau].max() < 0.005
+    n = int(round(0.05 / traj.dt))
+    twin_blocks = np.add.reduceat(traj.drive_torque[1:], np.arange(0, mean.size, n))[:-1] / n
+    ref_blocks = np.add.reduceat(mean, np.arange(0, mean.size, n))[:-1] / n
+    assert np.abs(twin_blocks - ref_blocks)[1:].max() < 0.06
+    assert np.abs(traj.spin - w).max() < 0.01 and np.abs(traj.angle - machine.unbalance_angle_rad - beta).max() < 1e-3
+    assert np.abs(traj.x - x).max() < 1e-5
+    assert np.count_nonzero(np.isclose(np.abs(traj.drive_torque[1:]), PI["motor_torque_limit_Nm"])) >= 20
+    assert np.ptp(w[1:][plateau]) / RPM > 2.5
+
+
+def test_the_estimate_of_a_pi_drives_record_takes_the_inertias_share_out(pi_against_reference):
+    """The reference's PI record through the drive's sensor, estimated on the twin with that machine: within
+    1 % (measured -0.08 %, sigma 0.45 %). The soft loop ripples the speed (+-1.1 rpm once per turn), and the
+    drum's inertia takes J w' of the torque at the drum frequency (14 % of m_u g r): the torque's own ripple
+    reads 5 % high at least (measured +10.3 %); the fit takes J w' out (the ramp's J times the fitted
+    acceleration) and reads the load's within 3 % of the truth (-1.7 %: the suspension's share, which the
+    twin corrects)."""
+    twin, machine, syn, (x, z, beta, w, torque, q) = pi_against_reference
+    traj = syn.trajectory
+    sensor = DriveSensor(seed=3)
+    every = int(round(1 / (sensor.fs_hz * traj.dt)))
+    idx = np.arange(0, traj.t.size, every)
+    mean = np.concatenate(([torque[0]], np.diff(q) / traj.dt))
+    record = DriveRecord(t=traj.t[idx], speed_rpm=sensor.read_speed(traj.t, beta, traj.t[idx]),
+                         torque_Nm=sensor.read_torque(mean[idx])[0], fs_hz=sensor.fs_hz, source="reference PI")
+    est = estimate_unbalance(record, twin, twin.design, machine)
+    assert est.unbalance_kg == pytest.approx(1.2, rel=0.01)
+    truth = 1.2 * machine.unbalance_radius_m * G
+    ripple = est.raw.ripple
+    assert math.hypot(ripple.coef[2], ripple.coef[3]) / truth - 1 > 0.05  # the torque as read
+    assert ripple.amplitude_Nm / truth == pytest.approx(1.0, abs=0.03)  # the load's
+    assert ripple.inertia_Nm > 0.05 * truth and ripple.speed_ripple_rpm > 1.0
 
 
 # -- the command line ---------------------------------------------------------------------------------

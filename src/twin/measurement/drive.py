@@ -146,13 +146,51 @@ def drum_inertia(twin: TwinModel, design: Design, machine: Machine) -> float:
     return float(model.dof_M0[model.jnt_dofadr[model.joint(twin.contract.drum_joint).id]])
 
 
-def truth_of(twin: TwinModel, design: Design, machine: Machine) -> dict[str, float]:
+@dataclasses.dataclass(frozen=True)
+class DrumInertia:
+    """drum_inertia of one design and machine for any unbalance mass and angle, from two compiles.
+
+    The hinge's entry is affine in the unbalance's mass (the body keeps its distance from the axis and
+    its own inertia) and blind to its angle (a turn about the axis): of() compiles the machine at two
+    masses and at() reads each machine off the line. A measurement's correction asks for it once per
+    record and run, where a compile each would cost more than the fit; the caller holds it for the
+    (design, machine) it was made for, and at() refuses any other."""
+
+    design: Design
+    machine: Machine  # the machine it was made for, at MASSES_KG[0] and angle 0
+    j0_kg_m2: float  # the inertia at no unbalance
+    slope_m2: float  # its change per kg of unbalance (r^2 and the body's own inertia per kg)
+
+    MASSES_KG = (0.1, 1.0)
+
+    @classmethod
+    def of(cls, twin: TwinModel, design: Design, machine: Machine) -> DrumInertia:
+        a, b = cls.MASSES_KG
+        ja, jb = (drum_inertia(twin, design, machine.replace(unbalance_mass_kg=m)) for m in (a, b))
+        slope = (jb - ja) / (b - a)
+        return cls(design, cls._rest(machine), ja - slope * a, slope)
+
+    @classmethod
+    def _rest(cls, machine: Machine) -> Machine:
+        return machine.replace(unbalance_mass_kg=cls.MASSES_KG[0], unbalance_angle_rad=0.0)
+
+    def at(self, design: Design, machine: Machine) -> float:
+        """drum_inertia(twin, design, machine) for this line's design and machine at any unbalance mass
+        and angle (ValueError for another: a line is one machine's)."""
+        if design != self.design or self._rest(machine) != self.machine:
+            raise ValueError("DrumInertia.at: the design or machine (other than its unbalance's mass and angle) is "
+                             "not the one the line was made for")
+        return self.j0_kg_m2 + self.slope_m2 * machine.unbalance_mass_kg
+
+
+def truth_of(twin: TwinModel, design: Design, machine: Machine, inertia: DrumInertia | None = None) -> dict[str, float]:
     """What a drive record of this machine should give: the unbalance (kg m, kg, its angle at t = 0 in
-    rad from +x towards +z) and the drum's spin inertia with its load (kg m^2)."""
+    rad from +x towards +z) and the drum's spin inertia with its load (kg m^2; read off inertia, the
+    machine's DrumInertia, where the caller holds one for many records)."""
     return {"unbalance_kg_m": machine.unbalance_mass_kg * machine.unbalance_radius_m,
             "unbalance_kg": machine.unbalance_mass_kg, "radius_m": machine.unbalance_radius_m,
             "unbalance_angle_rad": machine.unbalance_angle_rad,
-            "inertia_kg_m2": drum_inertia(twin, design, machine)}
+            "inertia_kg_m2": inertia.at(design, machine) if inertia else drum_inertia(twin, design, machine)}
 
 
 # A drive record is simulated at a step of at most the spin servo's time constant: at 0.72 of it its

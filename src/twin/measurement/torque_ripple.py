@@ -15,6 +15,13 @@ unbalance in kg m is its amplitude over g. On a ramp the torque the inertia take
 The fits here take each record as it is; twin.measurement.unbalance corrects what the suspension's
 part leaves in them, with the twin.
 
+A drive's speed loop does not hold the speed exactly constant: the unbalance's weight ripples it
+(a stiff velocity servo by +-0.5 rpm under 2 kg at 90 rpm; a soft PI loop, a machine's speed_kp_Nms
+and speed_ki_Nm, by several rpm), and the drum's inertia then takes J w' of the torque at the drum
+frequency: the motor's torque ripple is not the unbalance's weight alone. fit_ripple therefore fits
+the drum's mean acceleration over each reading's period with the same terms and takes J times it out
+of the torque's (the load's torque, T - J w'), with J the record's own inertia from its ramp.
+
 A torque reading is taken as the mean over the sample period before it (what twin.sim.drive gives,
 and what a drive that averages its current reads): the fits read it against the drum's angle at the
 middle of that period, and integrate it period by period. Pure numpy functions of arrays; the
@@ -163,11 +170,14 @@ def _ols(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 class RippleFit:
     """The torque on a plateau as  c0 + c1 (t - t_mid) + A cos(psi + phi) + second-harmonic terms.
 
-    amplitude_Nm: A, with sigma_Nm its standard deviation (least squares, widened for correlated
-    residuals); phase_rad: phi, the angle of the unbalance at psi = 0; dc_Nm: c0 (friction and the
-    power the suspension takes); second_Nm: the twice-per-turn amplitude; residual_Nm: the RMS left;
-    residual: what is left at each sample, and gain: the 2 x 2 block of (X^T X)^-1 along A's
-    direction (sigma_of gives the standard deviation for another residual).
+    The torque is the load's, T - J w' (the module): amplitude_Nm: A, with sigma_Nm its standard
+    deviation (least squares, widened for correlated residuals); phase_rad: phi, the angle of the
+    unbalance at psi = 0; dc_Nm: c0 (friction and the power the suspension takes); second_Nm: the
+    twice-per-turn amplitude; residual_Nm: the RMS left; residual: what is left at each sample, and
+    gain: the 2 x 2 block of (X^T X)^-1 along A's direction (sigma_of gives the standard deviation for
+    another residual). inertia_kg_m2: the J taken out (0: none); speed_ripple_rpm: the speed's
+    once-per-turn amplitude; inertia_Nm: the once-per-turn amplitude of the J w' taken out. coef: the
+    torque's own terms as read (curve), load_coef: the load's.
     """
 
     amplitude_Nm: float
@@ -181,6 +191,10 @@ class RippleFit:
     gain: float = dataclasses.field(repr=False, default=0.0)
     coef: np.ndarray = dataclasses.field(repr=False, default=None)
     t_mid: float = 0.0
+    inertia_kg_m2: float = 0.0
+    speed_ripple_rpm: float = 0.0
+    inertia_Nm: float = 0.0
+    load_coef: np.ndarray = dataclasses.field(repr=False, default=None)
 
     def sigma_of(self, residual: np.ndarray) -> float:
         """A's standard deviation were the residual this (e.g. what the twin does not explain)."""
@@ -195,9 +209,9 @@ class RippleFit:
 
     def curve(self, t: np.ndarray, psi: np.ndarray, once_only: bool = False) -> np.ndarray:
         """The fitted torque at times t (the record's, from its start) and drum angles psi; once_only:
-        the mean and the once-per-turn term alone (what the unbalance's weight makes)."""
+        the load's mean and once-per-turn term alone (what the unbalance's weight makes)."""
         X = np.column_stack([np.ones(np.size(t)), np.asarray(t) - self.t_mid, _ripple_terms(reading_angle(psi))])
-        c = self.coef.copy()
+        c = (self.load_coef if once_only and self.load_coef is not None else self.coef).copy()
         if once_only:
             c[[1, 4, 5]] = 0.0
         return X @ c
@@ -207,20 +221,42 @@ def _ripple_terms(psi: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(psi), np.sin(psi), np.cos(2 * psi), np.sin(2 * psi)], axis=1)
 
 
-def fit_ripple(t: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Window) -> RippleFit:
-    """The plateau's torque ripple: least squares over the window (see RippleFit)."""
+def mean_acceleration(t: np.ndarray, speed_rpm: np.ndarray) -> np.ndarray:
+    """The drum's mean acceleration (rad/s^2) over each reading's period (the period before it, as a
+    torque reading's: the change of the speed over it; the first reading's 0)."""
+    w = np.asarray(speed_rpm, float) * (2 * math.pi / 60.0)
+    return np.concatenate(([0.0], np.diff(w) / np.diff(t)))
+
+
+def fit_ripple(t: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Window, speed_rpm: np.ndarray | None = None,
+               inertia_kg_m2: float = 0.0) -> RippleFit:
+    """The plateau's torque ripple: least squares over the window (see RippleFit); with the record's
+    speed and the drum's inertia, the load's (T - J w', the speed fitted with the same terms)."""
     m = window.mask
     tt = t[m] - 0.5 * (window.start_s + window.end_s)
     X = np.column_stack([np.ones(tt.size), tt, _ripple_terms(reading_angle(psi)[m])])
     coef, inv, res = _ols(X, np.asarray(torque, float)[m])
-    a, b = coef[2], coef[3]
+    load, speed_ripple, inertia_Nm = coef, 0.0, 0.0
+    if speed_rpm is not None and inertia_kg_m2 > 0:
+        # the acceleration over each reading's period fitted with the same terms: J times it is the share
+        # of the torque the drum's inertia took (its readings' differences: the speed sensor's noise is
+        # differenced, nearly nothing of it at the drum frequency)
+        dw = np.linalg.lstsq(X, mean_acceleration(t, speed_rpm)[m], rcond=None)[0]
+        load = coef - inertia_kg_m2 * dw
+        speed = np.linalg.lstsq(X, np.asarray(speed_rpm, float)[m], rcond=None)[0]
+        speed_ripple = math.hypot(speed[2], speed[3])
+        inertia_Nm = inertia_kg_m2 * math.hypot(dw[2], dw[3])
+    else:
+        inertia_kg_m2 = 0.0
+    a, b = load[2], load[3]
     amp = math.hypot(a, b)
     u = np.array([a, b]) / amp if amp > 0 else np.array([1.0, 0.0])
     gain = float(u @ inv[2:4, 2:4] @ u)
     return RippleFit(amplitude_Nm=amp, sigma_Nm=math.sqrt(max(0.0, gain * noise_variance(res, X.shape[1]))),
-                     phase_rad=math.atan2(-b, a), dc_Nm=float(coef[0]), second_Nm=math.hypot(coef[4], coef[5]),
+                     phase_rad=math.atan2(-b, a), dc_Nm=float(load[0]), second_Nm=math.hypot(load[4], load[5]),
                      residual_Nm=float(np.sqrt(np.mean(res * res))), samples=int(tt.size), residual=res, gain=gain,
-                     coef=coef, t_mid=0.5 * (window.start_s + window.end_s))
+                     coef=coef, t_mid=0.5 * (window.start_s + window.end_s), inertia_kg_m2=float(inertia_kg_m2),
+                     speed_ripple_rpm=speed_ripple, inertia_Nm=inertia_Nm, load_coef=load)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -27,7 +27,7 @@ from twin.core.machine import Machine
 from twin.core.profiles import SpinProfile
 from twin.core.units import GRAVITY, RPM
 from twin.measurement import torque_ripple as tr
-from twin.measurement.drive import (MEASUREMENT_TAU_S, DriveRecord, DriveSensor, drive_step, drum_inertia,
+from twin.measurement.drive import (MEASUREMENT_TAU_S, DriveRecord, DriveSensor, DrumInertia, drive_step, drum_inertia,
                                     measurement_profile, record_of)
 
 CORRECTION_ITERATIONS = 3  # twin runs per estimate, each at the secant's next value (docs/unbalance.md)
@@ -91,9 +91,11 @@ def _lag(t: np.ndarray, speed: np.ndarray, start_rpm: float, t_guess: float, lev
 
 
 def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRAVITY,
-                 where: str | None = None) -> Raw:
+                 where: str | None = None, inertia_kg_m2: float | None = None) -> Raw:
     """The record's fits (InputError, one line, for a record without a constant-speed plateau, with the
-    drum below the sticking speed at radius_m, or with speed and torque out of step)."""
+    drum below the sticking speed at radius_m, or with speed and torque out of step). The plateau's
+    ripple is the load's, T - J w' (twin.measurement.torque_ripple.fit_ripple), J the ramp's inertia,
+    else inertia_kg_m2 (a model's drum: a record without a ramp), else none taken out."""
     where = where or f"record {record.source!r}"
     t, s, q = record.t - record.t[0], np.asarray(record.speed_rpm, float), np.asarray(record.torque_Nm, float)
     fs = record.fs_hz
@@ -131,7 +133,6 @@ def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRA
         raise InputError(f"{where}: the plateau at {spans.plateau_rpm:.4g} rpm is below the speed at which the laundry "
                          f"sticks to the drum ({stick:.4g} rpm at r = {radius_m:g} m, where w^2 r = g): below it the "
                          f"laundry tumbles and the torque's ripple is not its unbalance; hold the plateau above it")
-    ripple = tr.fit_ripple(t, q, psi, p)
     inertia = None
     ramp_rpm = ramp_start = None
     lag = None
@@ -139,7 +140,7 @@ def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRA
         win = tr.Window(p.mask | spans.ramp.mask | ((t >= p.start_s) & (t <= spans.ramp.end_s)), p.start_s,
                         spans.ramp.end_s)
         fit = tr.fit_inertia(t, s, q, psi, win, fs)
-        inertia = fit if math.isfinite(fit.inertia_kg_m2) else None
+        inertia = fit if math.isfinite(fit.inertia_kg_m2) and fit.inertia_kg_m2 > 0 else None
         smooth, _ = tr.speed_slope(s, fs)
         ramp_rpm = float(np.max(smooth[spans.ramp.mask]))
         span = (t >= p.end_s) & (t <= spans.ramp.end_s)
@@ -151,6 +152,8 @@ def raw_estimate(record: DriveRecord, radius_m: float, gravity_m_s2: float = GRA
     if lag is None and s[0] < tr.MIN_RPM:
         lag = _lag(t[t <= p.end_s], s[t <= p.end_s], 0.0, 0.0, spans.plateau_rpm)
     tau = float(lag[0]) if lag is not None else MEASUREMENT_TAU_S
+    j = inertia.inertia_kg_m2 if inertia is not None else (inertia_kg_m2 or 0.0)
+    ripple = tr.fit_ripple(t, q, psi, p, s, j)
     acc = None
     if record.acc_xz is not None:
         fx = tr.fit_ripple(t, record.acc_xz[:, 0], psi, p)
@@ -276,8 +279,9 @@ def _replay(raw: Raw, traj, sensor: DriveSensor, every: int, held: float, inerti
     def win(w: tr.Window) -> tr.Window:
         return tr.Window((t >= w.start_s - 1e-9) & (t <= w.end_s + 1e-9), w.start_s, w.end_s)
 
-    ripple = tr.fit_ripple(t, q, psi, win(sp.plateau))
     inertia = tr.fit_inertia(t, s, q, psi, win(raw.inertia_window), rec.fs_hz) if raw.inertia is not None else None
+    j = inertia.inertia_kg_m2 if inertia is not None and inertia.inertia_kg_m2 > 0 else raw.ripple.inertia_kg_m2
+    ripple = tr.fit_ripple(t, q, psi, win(sp.plateau), s, j)
     acc = None
     if raw.acc is not None:
         a = traj.acc[np.arange(0, traj.t.size, every)][:n]
@@ -288,11 +292,11 @@ def _replay(raw: Raw, traj, sensor: DriveSensor, every: int, held: float, inerti
 
 
 def _replays(raws: Sequence[Raw], held: dict[int, float], twin, design: Design, machine: Machine, options,
-             sensor: DriveSensor) -> dict[int, _Replay]:
+             sensor: DriveSensor, inertia: DrumInertia) -> dict[int, _Replay]:
     """The correction runs of the records in `held` (index: the unbalance in kg m each is to hold),
     batched into one simulate call per sample rate and duration. A run the twin cannot complete (its
     drum misses the record's speeds with that much unbalance) is repeated at half the unbalance, up to
-    RETRIES times, before the record is refused."""
+    RETRIES times, before the record is refused. inertia: the machine's drum inertia line (DrumInertia.of)."""
     from twin.sim.simulation import simulate
 
     r = machine.unbalance_radius_m
@@ -307,10 +311,11 @@ def _replays(raws: Sequence[Raw], held: dict[int, float], twin, design: Design, 
             opts, every = _sim_options(twin, options, fs, design, machine)
             machines = [machine.replace(unbalance_mass_kg=max(todo[i] / r, MIN_SIM_KG),
                                         unbalance_angle_rad=raws[i].angle_rad) for i in members]
-            trajs = simulate(twin, design, machines, [correction_profile(raws[i]) for i in members], opts)
+            trajs = simulate(twin, design, machines, [correction_profile(raws[i]) for i in members], opts,
+                             detail="drive")
             for i, m, traj in zip(members, machines, trajs):
                 if traj.ok:
-                    out[i] = _replay(raws[i], traj, sensor, every, m.unbalance_mass_kg * r, drum_inertia(twin, design, m))
+                    out[i] = _replay(raws[i], traj, sensor, every, m.unbalance_mass_kg * r, inertia.at(design, m))
                 else:
                     failed[i] = f"{traj.status}: {traj.message}"
         if not failed:
@@ -333,10 +338,11 @@ def _next(raw: float, a: _Replay, b: _Replay | None) -> float:
     return step if 0.25 * fixed <= step <= 4.0 * fixed else fixed
 
 
-def check_units(raw: Raw, twin, design: Design, machine: Machine) -> None:
+def check_units(raw: Raw, twin, design: Design, machine: Machine, inertia: DrumInertia | None = None) -> None:
     """InputError when the raw fits cannot be this machine's: an unbalance over MAX_GROUP_SHARE of its
     group's mass, or a ramp's inertia outside INERTIA_RANGE of its drum's with that unbalance (a torque
-    or a speed in other units; the suspension's bias is far smaller than these bounds)."""
+    or a speed in other units; the suspension's bias is far smaller than these bounds). inertia: the
+    machine's DrumInertia where the caller checks many records (else one compile)."""
     where = f"record {raw.record.source!r}"
     r = machine.unbalance_radius_m
     u = raw.unbalance_kg_m / r
@@ -346,7 +352,8 @@ def check_units(raw: Raw, twin, design: Design, machine: Machine) -> None:
                          f"group: is torque_Nm in N m?")
     if raw.inertia is not None:
         j = raw.inertia.inertia_kg_m2
-        model_j = drum_inertia(twin, design, machine.replace(unbalance_mass_kg=max(u, MIN_SIM_KG)))
+        loaded = machine.replace(unbalance_mass_kg=max(u, MIN_SIM_KG))
+        model_j = inertia.at(design, loaded) if inertia else drum_inertia(twin, design, loaded)
         lo, hi = INERTIA_RANGE
         if not lo * model_j <= j <= hi * model_j:
             raise InputError(f"{where}: its ramp gives a spin inertia of {j:.4g} kg m^2, outside {lo:g} to {hi:g} "
@@ -364,14 +371,15 @@ def correct(raws: Sequence[Raw], twin, design: Design, machine: Machine, options
     (its noise and quantisation left out; default DriveSensor())."""
     sensor = dataclasses.replace(sensor or DriveSensor(), torque_noise_Nm=0.0, torque_bits=0)
     r = machine.unbalance_radius_m
+    inertia = DrumInertia.of(twin, design, machine)  # one line for every record's runs
     for raw in raws:
-        check_units(raw, twin, design, machine)
+        check_units(raw, twin, design, machine, inertia)
     n = len(raws)
     last: list[_Replay | None] = [None] * n
     before: list[_Replay | None] = [None] * n
     held = {i: raw.unbalance_kg_m for i, raw in enumerate(raws)}
     for _ in range(max(1, iterations)):
-        runs = _replays(raws, held, twin, design, machine, options, sensor)
+        runs = _replays(raws, held, twin, design, machine, options, sensor, inertia)
         for i, run in runs.items():
             before[i], last[i] = last[i], run
         held = {i: _next(raws[i].unbalance_kg_m, last[i], before[i]) for i in range(n)}
@@ -427,10 +435,11 @@ class BiasTable:
         sensor = dataclasses.replace(sensor or DriveSensor(), torque_noise_Nm=0.0, torque_bits=0)
         opts, every = _sim_options(twin, options, sensor.fs_hz, design, machine)
         machines = [machine.replace(unbalance_mass_kg=m) for m in masses_kg]
-        trajs = simulate(twin, design, machines, profile, opts)
+        trajs = simulate(twin, design, machines, profile, opts, detail="drive")
         g = float(np.linalg.norm(twin.gravity_vector(True)))
         r = machine.unbalance_radius_m
         held, read, joff, aoff = [], [], [], []
+        inertia = DrumInertia.of(twin, design, machine)
         for m, traj in zip(machines, trajs):
             if not traj.ok:
                 raise InputError(f"the twin's measurement on {twin.where} with {m.unbalance_mass_kg:g} kg failed "
@@ -439,7 +448,7 @@ class BiasTable:
                                                                                  f"{m.unbalance_mass_kg:g} kg")
             held.append(m.unbalance_mass_kg * r)
             read.append(raw.unbalance_kg_m)
-            joff.append(raw.inertia.inertia_kg_m2 - drum_inertia(twin, design, m) if raw.inertia else np.nan)
+            joff.append(raw.inertia.inertia_kg_m2 - inertia.at(design, m) if raw.inertia else np.nan)
             aoff.append(math.remainder(raw.angle_rad - m.unbalance_angle_rad, 2 * math.pi))
         if np.any(np.diff(read) <= 0):
             raise InputError(f"the fit on {twin.where} does not read more for a heavier unbalance at this measurement "
@@ -483,5 +492,5 @@ def estimate_unbalance(record: DriveRecord, twin, design: Design | None = None, 
     design = design or twin.design
     machine = machine or twin.machine
     g = float(np.linalg.norm(twin.gravity_vector(True)))
-    raw = raw_estimate(record, machine.unbalance_radius_m, g)
+    raw = raw_estimate(record, machine.unbalance_radius_m, g, inertia_kg_m2=drum_inertia(twin, design, machine))
     return correct([raw], twin, design, machine, options, sensor, iterations)[0]

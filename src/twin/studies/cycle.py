@@ -28,7 +28,7 @@ from twin.core.machine import Machine
 from twin.core.metrics import Metrics, Windows
 from twin.core.profiles import SpinProfile
 from twin.measurement import unbalance as ub
-from twin.measurement.drive import DriveSensor, drive_step, measurement_profile, record_of
+from twin.measurement.drive import DriveSensor, DrumInertia, drive_step, measurement_profile, record_of
 from twin.model.twin_model import TwinModel
 from twin.sim.simulation import SimOptions
 from twin.studies import envelope as env_mod
@@ -162,9 +162,11 @@ class Plant:
             opts, every = drive_step(self.twin, opts, self.sensor.fs_hz, self.design, self.machine)
             from twin.sim.simulation import simulate
 
-            trajs = simulate(self.twin, self.design, [self.machine_of(ld) for ld, _ in todo], self.measurement, opts)
+            trajs = simulate(self.twin, self.design, [self.machine_of(ld) for ld, _ in todo], self.measurement, opts,
+                             detail="drive")
             g = float(np.linalg.norm(self.twin.gravity_vector(True)))
             raws, where = [], []
+            inertia = DrumInertia.of(self.twin, self.design, self.machine)  # every load's check reads its line
             for (ld, s), traj in zip(todo, trajs):
                 if not traj.ok:
                     self._measured[ld, s] = Measured(ld, s, None, f"measurement run {traj.status}: {traj.message}")
@@ -173,7 +175,7 @@ class Plant:
                 record = dataclasses.replace(record, source=f"load {ld.mass_kg:.3f} kg, seed {s}")
                 try:
                     raw = ub.raw_estimate(record, self.machine.unbalance_radius_m, g)
-                    ub.check_units(raw, self.twin, self.design, self.machine)
+                    ub.check_units(raw, self.twin, self.design, self.machine, inertia)
                 except InputError as e:
                     self._measured[ld, s] = Measured(ld, s, None, str(e))
                     continue
