@@ -1,6 +1,6 @@
 """The unbalance from the drive's own signals, and the spin-cycle controller that uses it: docs/unbalance.md.
 
-    python scripts/oob_study.py [--quick] [--part estimate|policies|all] [--figures docs] [--json FILE]
+    python scripts/oob_study.py [--quick] [--part estimate|policies|drive|all] [--figures docs] [--json FILE]
 
 Part 1, the estimate: over unbalance mass x plateau speed, each with several noise seeds of the
 default drive sensor (0.1 N m torque noise, 12 bits over +-50 N m; 144 Hall edges per turn, speed
@@ -20,6 +20,13 @@ or strike the cabinet (tub beyond its 25 mm clearance), the mean top speed, the 
 redistributing (30 s of tumbling plus the 10 s measurement each time). Then the estimate-driven
 policy's margin as a design variable: the mean top speed and the unsafe spins over a few margins.
 Timings: one cycle, and each population, with the machine's load average beside them.
+
+Part 3, the drive's speed loop (--part drive): part 1's estimate on washer2d's full
+grid with a soft PI speed loop (speed_kp_Nms 13, speed_ki_Nm 240: about 4 Hz, where the model's own
+servo is stiff), its records corrected on that machine; and on the coarse grid corrected on the
+model's own servo (a twin that does not know the machine's loop). Beside the estimate: the torque's
+own once-per-turn ripple over the unbalance's weight (what a fit that leaves the drum's J w' in
+reads), and the speed's once-per-turn ripple.
 
 Prints markdown tables; --figures writes unbalance_estimate.png, unbalance_bias.png and
 unbalance_policies.png there; --quick runs a small subset (for the tests).
@@ -51,6 +58,11 @@ COARSE = dict(masses=(0.1, 0.2, 0.5, 1.0, 2.0), plateaus=(60, 90, 120), seeds=3)
 ESTIMATE_MODELS = {"washer2d": FULL, "washer2d_floor": COARSE, "washer2d_semiactive": COARSE,
                    "washer2d_feedback": COARSE, "washer2d_sidemotor": COARSE, "washer3d_floor": COARSE}
 QUICK_MODELS = {"washer2d": dict(masses=(0.5,), plateaus=(90,), seeds=2)}
+PI_LOOP = dict(speed_kp_Nms=13.0, speed_ki_Nm=240.0)  # a soft PI speed loop, about 4 Hz on washer2d's drum
+# part 3's runs: (the rows' label, the grid, the drive the records are made with, the drive the correction runs)
+DRIVE_RUNS = (("washer2d, PI loop", FULL, PI_LOOP, None),
+              ("washer2d, PI loop, corrected on the model's servo", COARSE, PI_LOOP, {}))
+QUICK_DRIVE_RUNS = (("washer2d, PI loop", QUICK_MODELS["washer2d"], PI_LOOP, None),)
 LOADS = 200
 POLICY_SEED = 1
 MARGINS = (0.0, 0.02, 0.05, 0.1, 0.2)
@@ -75,7 +87,7 @@ def estimate_grid(name: str, grid: dict, drive: dict | None = None, corrected_on
     runs with (default: drive's); label: the rows' model name (default the model's)."""
     twin = load_model(name)
     machine = default_machine(twin).replace(**(drive or {}))
-    correction_machine = default_machine(twin).replace(**(drive if corrected_on is None else corrected_on))
+    correction_machine = default_machine(twin).replace(**((drive or {}) if corrected_on is None else corrected_on))
     design = twin.design
     sensor = DriveSensor()
     options = SimOptions()
@@ -177,6 +189,23 @@ def estimate_tables(agg: dict, models) -> str:
                                                     else f"{scale * agg[(name, p, m)][field]:.2f}" for p in plateaus) + " |")
         target = [v["rms"] for k, v in agg.items() if k[0] == name and 0.2 <= k[2] <= 2.0]
         out.append(f"\n{name}: worst RMS error for 0.2 to 2 kg: {100 * max(target):.2f} % (target 5 %)")
+    return "\n".join(out)
+
+
+def drive_table(rows: list[dict]) -> str:
+    """Per label and unbalance, over its plateaus and seeds: the torque's own once-per-turn ripple over
+    the weight, less 1 (the drum's J w' left in), the load's (the fit's raw value: J w' out, the
+    suspension's bias left), the corrected estimate's RMS error, the speed's once-per-turn ripple."""
+    out = ["| drive | m_u kg | torque's ripple over m g r, less 1, % | the load's (J w' out), % | "
+           "corrected, RMS, % | speed ripple, rpm |", "|---|---|---|---|---|---|"]
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["model"], r["mass_kg"]), []).append(r)
+    for (label, mass), rs in groups.items():
+        te, re_, err, sr = (np.array([r[k] for r in rs]) for k in ("torque_err", "raw_err", "err", "speed_ripple_rpm"))
+        out.append(f"| {label} | {mass:g} | {100 * te.min():+.1f} to {100 * te.max():+.1f} | {100 * re_.min():+.1f} to "
+                   f"{100 * re_.max():+.1f} | {100 * math.sqrt(float(np.mean(err ** 2))):.2f} | "
+                   f"{sr.min():.2f} to {sr.max():.2f} |")
     return "\n".join(out)
 
 
@@ -325,7 +354,7 @@ def figures(agg: dict, results: list[dict], folder: Path, dpi: int = 110) -> Non
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a small subset (for the tests)")
-    ap.add_argument("--part", choices=("estimate", "policies", "all"), default="all")
+    ap.add_argument("--part", choices=("estimate", "policies", "drive", "all"), default="all")
     ap.add_argument("--figures", type=Path, default=None, help="folder for the PNG figures")
     ap.add_argument("--json", type=Path, default=None, help="write every number as JSON")
     ap.add_argument("--safe-angles", type=int, default=4,
@@ -338,10 +367,14 @@ def main(argv: list[str] | None = None) -> int:
         agg = cells(data["estimate"])
         print(estimate_tables(agg, dict.fromkeys(r["model"] for r in data["estimate"])))
         print(policy_table(data["policies"]))
+        if data.get("drive"):
+            drive_rows = data["drive"]
+            print(estimate_tables(cells(drive_rows), dict.fromkeys(r["model"] for r in drive_rows)))
+            print("\n" + drive_table(drive_rows))
         if args.figures:
             figures(agg, data["policies"], args.figures)
         return 0
-    rows, results = [], []
+    rows, results, drive_rows = [], [], []
     if args.part in ("estimate", "all"):
         for name, grid in (QUICK_MODELS if args.quick else ESTIMATE_MODELS).items():
             t0 = time.time()
@@ -357,11 +390,20 @@ def main(argv: list[str] | None = None) -> int:
             results.append(policies(name, 4 if args.quick else LOADS, args.quick, args.safe_angles))
             print(f"# policies on {name}: {time.time() - t0:.0f} s (load average {load_average()})", flush=True)
         print(policy_table(results), flush=True)
-    if args.figures:
+    if args.part in ("drive", "all"):
+        runs = QUICK_DRIVE_RUNS if args.quick else DRIVE_RUNS
+        for label, grid, drive, corrected_on in runs:
+            t0 = time.time()
+            drive_rows += estimate_grid("washer2d", grid, drive, corrected_on, label)
+            print(f"# estimate, {label}: {time.time() - t0:.0f} s (load average {load_average()})", flush=True)
+        labels = dict.fromkeys(label for label, *_ in runs)
+        print(estimate_tables(cells(drive_rows), labels), flush=True)
+        print("\n" + drive_table(drive_rows), flush=True)
+    if args.figures and args.part != "drive":
         figures(agg, results, args.figures, dpi=30 if args.quick else 110)  # quick: the same figures, coarse
     if args.json:
         atomic_write_text(args.json, json.dumps({"estimate": rows, "cells": {"|".join(map(str, k)): v for k, v in agg.items()},
-                                                 "policies": results}, indent=1, default=float))
+                                                 "policies": results, "drive": drive_rows}, indent=1, default=float))
     return 0
 
 

@@ -186,6 +186,23 @@ def test_what_the_warp_engine_does_not_reproduce_is_refused_by_name(name):
         evaluate(twin, [twin.design], None, SHORT, SHORT_WINDOWS, WARP)
 
 
+def test_a_machines_speed_loop_is_refused_by_name(tmp_path):
+    """A machine's speed loop (speed_kp_Nms, speed_ki_Nm: the kernels command the model's own servo and
+    wrap the drum's angle, which a PI loop's integral term reads), and a model whose XML draws twin's
+    integral actuator: refused, naming them, by simulate and evaluate; never run as the plain servo."""
+    from twin.model.twin_model import TwinModel
+
+    twin = load_model("washer2d")
+    for pi in (twin.machine.replace(speed_ki_Nm=240.0), twin.machine.replace(speed_kp_Nms=13.0)):
+        with pytest.raises(ModelError, match="not a machine's speed loop"):
+            simulate(twin, [twin.design], pi, SHORT, WARP)
+        with pytest.raises(ModelError, match="not a machine's speed loop"):
+            evaluate(twin, [twin.design], pi, SHORT, SHORT_WINDOWS, WARP)
+    exported = TwinModel(twin.export_xml(twin.design, twin.machine.replace(speed_ki_Nm=240.0)), str(tmp_path / "pi.xml"))
+    with pytest.raises(ModelError, match="integral actuator \\('twin_spin_integral'\\)"):
+        simulate(exported, [exported.design], None, SHORT, WARP)
+
+
 def test_optimize_refuses_an_engine_that_cannot_run_the_model_before_the_first_generation(capsys):
     """One line and exit 2, never a traceback logged from inside PyGAD's first generation."""
     from twin.cli import main

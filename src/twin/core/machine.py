@@ -73,7 +73,7 @@ class Machine:
         if not self.motor_torque_limit_Nm > 0:
             raise InputError(f"machine motor_torque_limit_Nm must be > 0 N m, got {self.motor_torque_limit_Nm!r}")
         if self.speed_kp_Nms < 0:
-            raise InputError(f"machine speed_kp_Nms must be > 0 N m s/rad (0: the model's own velocity servo), "
+            raise InputError(f"machine speed_kp_Nms must be >= 0 N m s/rad (0: the model's own velocity servo), "
                              f"got {self.speed_kp_Nms!r}")
         if self.speed_ki_Nm < 0:
             raise InputError(f"machine speed_ki_Nm must be >= 0 N m/rad (0: no integral action), got {self.speed_ki_Nm!r}")
