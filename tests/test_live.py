@@ -70,7 +70,7 @@ def viewer(tmp_path):
         yield f"rerun+http://127.0.0.1:{port}/proxy", rrd, server
     finally:
         if server.poll() is None:
-            os.killpg(server.pid, signal.SIGINT)
+            os.killpg(server.pid, signal.SIGTERM)
         try:
             server.wait(10)
         except subprocess.TimeoutExpired:
@@ -79,7 +79,10 @@ def viewer(tmp_path):
 
 
 def _stop(server) -> None:
-    os.killpg(server.pid, signal.SIGINT)  # --save finishes its file on Ctrl-C
+    """End rerun --save (it writes what it receives as it comes; its native server does not catch a
+    signal, so SIGINT and SIGTERM end it alike). SIGTERM, not SIGINT: a suite started in the background
+    by a shell without job control starts with SIGINT ignored, and the server inherits that."""
+    os.killpg(server.pid, signal.SIGTERM)
     server.wait(10)
 
 
