@@ -177,18 +177,23 @@ def test_the_drive_torque_is_the_reference_torque(against_reference):
     assert np.abs(traj.x - x).max() < 1e-6 and np.abs(traj.spin - w).max() < 0.01  # m, rad/s
 
 
+def _reference_record(traj, ref, source: str) -> DriveRecord:
+    """The reference solution's drum angle and mean torque over each step, read by the drive's sensor
+    (0.1 N m noise, seed 3) at its sample rate."""
+    _, _, beta, _, torque, q = ref
+    sensor = DriveSensor(seed=3)
+    idx = np.arange(0, traj.t.size, int(round(1 / (sensor.fs_hz * traj.dt))))
+    mean = np.concatenate(([torque[0]], np.diff(q) / traj.dt))
+    return DriveRecord(t=traj.t[idx], speed_rpm=sensor.read_speed(traj.t, beta, traj.t[idx]),
+                       torque_Nm=sensor.read_torque(mean[idx])[0], fs_hz=sensor.fs_hz, source=source)
+
+
 def test_the_estimate_of_a_reference_record_is_its_unbalance(against_reference):
     """The reference's speed and torque through the drive's sensor (0.1 N m noise, seed 3), estimated on
     the twin: the unbalance within 1 % (measured +0.03 %, sigma 0.21 %), the inertia within 3 % (measured
     +0.5 %, sigma 0.9 %), the angle within 2 degrees (measured 0.04)."""
-    twin, machine, syn, (x, z, beta, w, torque, q) = against_reference
-    traj = syn.trajectory
-    sensor = DriveSensor(seed=3)
-    every = int(round(1 / (sensor.fs_hz * traj.dt)))
-    idx = np.arange(0, traj.t.size, every)
-    mean = np.concatenate(([torque[0]], np.diff(q) / traj.dt))
-    record = DriveRecord(t=traj.t[idx], speed_rpm=sensor.read_speed(traj.t, beta, traj.t[idx]),
-                         torque_Nm=sensor.read_torque(mean[idx])[0], fs_hz=sensor.fs_hz, source="reference")
+    twin, machine, syn, ref = against_reference
+    record = _reference_record(syn.trajectory, ref, "reference")
     est = estimate_unbalance(record, twin, twin.design, default_machine(twin))
     assert est.unbalance_kg == pytest.approx(1.2, rel=0.01)
     assert est.inertia_kg_m2 == pytest.approx(syn.truth["inertia_kg_m2"], rel=0.03)
@@ -270,14 +275,8 @@ def test_the_estimate_of_a_pi_drives_record_takes_the_inertias_share_out(pi_agai
     reads 5 % high at least (measured +10.3 %); the fit takes J w' out (the ramp's J times the fitted
     acceleration) and reads the load's within 3 % of the truth (-1.7 %: the suspension's share, which the
     twin corrects)."""
-    twin, machine, syn, (x, z, beta, w, torque, q) = pi_against_reference
-    traj = syn.trajectory
-    sensor = DriveSensor(seed=3)
-    every = int(round(1 / (sensor.fs_hz * traj.dt)))
-    idx = np.arange(0, traj.t.size, every)
-    mean = np.concatenate(([torque[0]], np.diff(q) / traj.dt))
-    record = DriveRecord(t=traj.t[idx], speed_rpm=sensor.read_speed(traj.t, beta, traj.t[idx]),
-                         torque_Nm=sensor.read_torque(mean[idx])[0], fs_hz=sensor.fs_hz, source="reference PI")
+    twin, machine, syn, ref = pi_against_reference
+    record = _reference_record(syn.trajectory, ref, "reference PI")
     est = estimate_unbalance(record, twin, twin.design, machine)
     assert est.unbalance_kg == pytest.approx(1.2, rel=0.01)
     truth = 1.2 * machine.unbalance_radius_m * G
