@@ -19,6 +19,7 @@ SCRIPTS = sorted((ROOT / "scripts").glob("*.py"))
 # Each script's quick mode: its arguments, "{out}" standing for an empty folder.
 QUICK = {
     "bench.py": ["--quick"],
+    "bias_blindness.py": ["--quick"],
     "calibrate_shipped.py": ["--quick", "--out", "{out}"],
     "chunking.py": ["--quick"],
     "convergence.py": ["--quick", "--out", "{out}/convergence.json"],

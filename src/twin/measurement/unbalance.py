@@ -417,8 +417,8 @@ class BiasTable:
     reads, the inertia's offset and the fit's angle offset, at the machine's own angle and axial
     offset. correct() interpolates it for records of that same measurement; the uncertainty is the
     fit's for the white part of the residual (RippleFit.sigma_white_Nm). Faster than correct()'s
-    runs per record, and blind to what the angle changes (within 0.3 % on washer2d and
-    washer3d_floor at 90 rpm: docs/unbalance.md)."""
+    runs per record, and blind to what the angle changes (within 0.45 % on washer2d and
+    washer3d_floor at 90 rpm; the axial offset up to 3.4 %: scripts/bias_blindness.py, docs/unbalance.md)."""
 
     held_kg_m: np.ndarray
     read_kg_m: np.ndarray
