@@ -30,13 +30,7 @@ def models():
 
 
 def across(twin: TwinModel, n: int = 5, seed: int = 0) -> list[Design]:
-    """Designs over the model's gene ranges: both corners, the middle and random points."""
-    genes = twin.space().genes
-    names = tuple(g.name for g in genes)
-    lo, hi = np.array([g.low for g in genes]), np.array([g.high for g in genes])
-    rng = np.random.default_rng(seed)
-    rows = [lo, hi, (lo + hi) / 2] + [lo + rng.random(len(genes)) * (hi - lo) for _ in range(n - 3)]
-    return [Design.of(names, row) for row in rows]
+    return twin.space().spread(n, seed)
 
 
 def machines_for(twin: TwinModel):

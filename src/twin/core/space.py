@@ -85,6 +85,15 @@ class DesignSpace:
             raise InputError("a grid needs levels for every gene (the space has continuous genes)")
         return itertools.product(*(g.levels for g in self.genes))
 
+    def spread(self, n: int, seed: int = 0) -> list[Design]:
+        """n designs over the genes' [low, high], as the engines' parity checks take them: both corners,
+        the middle, then uniform random points (not snapped to levels), each of the genes alone."""
+        lo = np.array([g.low for g in self.genes])
+        hi = np.array([g.high for g in self.genes])
+        rng = np.random.default_rng(seed)
+        rows = [lo, hi, (lo + hi) / 2] + [lo + rng.random(len(self.genes)) * (hi - lo) for _ in range(n - 3)]
+        return [Design.of(self.names, row) for row in rows[:n]]
+
     def lhs(self, n: int, seed: int) -> np.ndarray:
         """n Latin-hypercube samples over the genes' [low, high] (levels snap to the nearest)."""
         from scipy.stats import qmc
