@@ -12,7 +12,7 @@ from twin.core.errors import InputError
 from twin.measurement import signals
 from twin.measurement.damage import inspect_samples
 from twin.measurement.drive import ACC_COLUMNS, COLUMNS, DriveRecord
-from twin.measurement.reading import UNEVEN_TOLERANCE
+from twin.measurement.reading import UNEVEN_TOLERANCE, check_increasing
 
 MIN_SAMPLES = 50  # a record shorter than this holds no plateau
 CLIP_MIN_SAMPLES = 3  # flat-top torque samples at one extreme that make a record clipped
@@ -103,11 +103,7 @@ def read_drive_record(path: str | Path) -> DriveRecord:
         raise InputError(f"{where} has {data.shape[0]} data row(s); a drive record needs at least {MIN_SAMPLES} "
                          f"(a plateau of several drum turns)")
     t = data[:, 0]
-    back = np.flatnonzero(np.diff(t) <= 0)
-    if back.size:
-        k = int(back[0])
-        raise InputError(f"{where}: time stamps must increase: line {k + 3} (t = {t[k + 1]:.6g} s) is not after "
-                         f"line {k + 2} (t = {t[k]:.6g} s)")
+    check_increasing(t, where)
     dt = np.diff(t)
     step = float(np.median(dt))
     if float(np.max(np.abs(dt - step))) > UNEVEN_TOLERANCE * step:

@@ -19,6 +19,16 @@ UNEVEN_TOLERANCE = 0.01  # a time step more than 1 % off the median one makes th
 MAX_RESAMPLE_GAP = 2.0  # resampling bridges steps of up to 2 median steps, not missing stretches
 
 
+def check_increasing(t: np.ndarray, where: str) -> None:
+    """InputError naming the first time stamp of a CSV (header on line 1, a sample a line) that is not
+    after the one before it."""
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0])
+        raise InputError(f"{where}: time stamps must increase: line {k + 3} (t = {t[k + 1]:.6g} s) is not "
+                         f"after line {k + 2} (t = {t[k]:.6g} s)")
+
+
 def _uniform(t: np.ndarray, where: str, resample: bool) -> tuple[np.ndarray | None, str]:
     """None if t is uniform; otherwise the uniform grid to resample onto (or an InputError)."""
     dt = np.diff(t)
@@ -79,11 +89,7 @@ def read_record(path: str | Path, fs_hz: float | None = None, units: str = "m/s2
     note = ""
     if has_t:
         t = data[:, 0]
-        back = np.flatnonzero(np.diff(t) <= 0)
-        if back.size:
-            k = int(back[0])
-            raise InputError(f"{where}: time stamps must increase: line {k + 3} (t = {t[k + 1]:.6g} s) is not "
-                             f"after line {k + 2} (t = {t[k]:.6g} s)")
+        check_increasing(t, where)
         grid, note = _uniform(t, where, resample)
         fs_t = (t.size - 1) / float(t[-1] - t[0])  # the mean step: exact for rounded time stamps
         if fs_hz is not None and abs(fs_t - fs_hz) > UNEVEN_TOLERANCE * fs_hz:
