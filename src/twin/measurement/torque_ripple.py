@@ -241,9 +241,9 @@ def fit_ripple(t: np.ndarray, torque: np.ndarray, psi: np.ndarray, window: Windo
         # the acceleration over each reading's period fitted with the same terms: J times it is the share
         # of the torque the drum's inertia took (its readings' differences: the speed sensor's noise is
         # differenced, nearly nothing of it at the drum frequency)
-        dw = np.linalg.lstsq(X, mean_acceleration(t, speed_rpm)[m], rcond=None)[0]
+        both = np.column_stack([mean_acceleration(t, speed_rpm)[m], np.asarray(speed_rpm, float)[m]])
+        dw, speed = np.linalg.lstsq(X, both, rcond=None)[0].T  # one factorisation for both fits
         load = coef - inertia_kg_m2 * dw
-        speed = np.linalg.lstsq(X, np.asarray(speed_rpm, float)[m], rcond=None)[0]
         speed_ripple = math.hypot(speed[2], speed[3])
         inertia_Nm = inertia_kg_m2 * math.hypot(dw[2], dw[3])
     else:
