@@ -17,6 +17,7 @@ steps' alone. Needs the test extra (pythonfmu, fmpy).
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,10 +25,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from twin.core.machine import Machine
+from twin.cli import common
+from twin.core.errors import TwinError
 from twin.core.metrics import stepping_margin
 from twin.core.profiles import SpinProfile
-from twin.model.twin_model import default_machine, load_model
 from twin.sim.simulation import SimOptions, simulate
 from twin.studies.fmu import build_fmu, input_table
 
@@ -45,19 +46,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=12.0)
     ap.add_argument("--quick", action="store_true", help="a 2 s spin-up (the test suite's run)")
     ap.add_argument("--machine", default=None, help="the machine (a shipped name or a JSON file; default the model's)")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a machine value, e.g. ki=240")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a design variable or machine value, as twin's --set, e.g. ki=240")
     args = ap.parse_args(argv)
     if args.quick:
         args.duration = 2.0
-    twin = load_model(args.model)
-    machine = default_machine(twin, args.machine)
-    if args.set:
-        machine = Machine.from_dict({k: float(v) for k, v in (x.split("=", 1) for x in args.set)}, machine)
-    profile = SpinProfile(duration_s=args.duration)
-    traj = simulate(twin, twin.design, machine, profile, SimOptions())[0]
-    model = twin.compile(twin.design, machine)
+    try:
+        twin, design, machine = common.model_design_machine(args)
+        profile = SpinProfile(duration_s=args.duration)
+    except TwinError as e:
+        print(f"fmu_check: error: {common.render(str(e))}", file=sys.stderr)
+        return 2
+    traj = simulate(twin, design, machine, profile, SimOptions())[0]
+    model = twin.compile(design, machine)
     with tempfile.TemporaryDirectory() as tmp:
-        built = build_fmu(twin, Path(tmp) / "twin.fmu", machine=machine)
+        built = build_fmu(twin, Path(tmp) / "twin.fmu", design=design, machine=machine)
         dt = built.timestep_s
         exact = input_table(profile, dt)
         sampled = exact.copy()
